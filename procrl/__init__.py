@@ -1,0 +1,5 @@
+"""procrl: deep-RL set-point tracking controllers for discrete-time processes."""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"

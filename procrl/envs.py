@@ -1,0 +1,105 @@
+"""Builders of the transformed environments for training and for evaluation."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
+
+from procrl.plant import LTIPlant, PlantSpec
+from procrl.setpoints import FixedSetpoints, SetpointSchedule
+from procrl.transforms import make_state_transforms
+
+# The public evaluation protocol (DESIGN.md): fixed set-points, one 200-step episode
+# each from rest, and a fixed reward so that runs trained on other rewards compare.
+TEST_SETPOINTS: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0, 0.5, 2.5, 4.5)
+VALIDATION_SETPOINTS: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0)
+EVAL_ALPHA: tuple[float, ...] = (0.01, 0.005)
+EVAL_STEPS = 200
+
+
+def make_env(
+    plant: PlantSpec,
+    setpoints: SetpointSchedule,
+    *,
+    num_envs: int = 1,
+    d_y: int = 2,
+    d_a: int = 2,
+    alpha: Sequence[float] = EVAL_ALPHA,
+    max_steps: int = 200,
+    noise_std: float = 0.0,
+    disturbance_size: float = 0.0,
+    disturbance_time: int = 0,
+    seed: int | None = None,
+) -> TransformedEnv:
+    """The plant of batch ``[num_envs]`` with the eq. 9 state, the eq. 13 reward and a time limit.
+
+    Parameters
+    ----------
+    plant : PlantSpec
+        The process and its actuator limits.
+    setpoints : SetpointSchedule
+        What each copy tracks; drawn anew at each reset.
+    num_envs : int >= 1
+        Plant copies stepped together.
+    d_y, d_a : int >= 0
+        Window lengths of eq. 9.
+    alpha : list of float
+        Diagonal of ``Q`` for the input-increment penalty (``[]``: ``Q = 0``).
+    max_steps : int >= 1
+        Episode length ``T`` [samples]; episodes are truncated there, never terminated.
+    noise_std : float >= 0
+        Std of Gaussian noise on the measured ``y`` [y unit].
+    disturbance_size : float
+        Step output disturbance [y unit], added from sample ``disturbance_time`` on.
+    seed : int or None
+        Seed of the env's generator (set-points, noise).
+    """
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"env.num_envs must be an integer >= 1, got {num_envs!r}")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+        raise ValueError(f"env.max_steps must be an integer >= 1 [samples], got {max_steps!r}")
+    state = make_state_transforms(d_y, d_a, alpha)  # validates before the plant is built
+    base = LTIPlant(
+        plant,
+        setpoints,
+        horizon=max_steps,
+        batch_size=[num_envs],
+        noise_std=noise_std,
+        disturbance_size=disturbance_size,
+        disturbance_time=disturbance_time,
+        seed=seed,
+    )
+    return TransformedEnv(
+        base,
+        Compose(*state, StepCounter(max_steps=max_steps), InitTracker(), RewardSum()),
+    )
+
+
+def make_eval_env(
+    plant: PlantSpec,
+    setpoint_values: Sequence[float] = TEST_SETPOINTS,
+    *,
+    d_y: int = 2,
+    d_a: int = 2,
+    alpha: Sequence[float] = EVAL_ALPHA,
+    max_steps: int = EVAL_STEPS,
+    noise_std: float = 0.0,
+    disturbance_size: float = 0.0,
+    disturbance_time: int = 0,
+    seed: int = 0,
+) -> TransformedEnv:
+    """One plant copy per fixed set-point, from rest, scored with the protocol's fixed ``alpha``."""
+    return make_env(
+        plant,
+        FixedSetpoints(setpoint_values),
+        num_envs=len(setpoint_values),
+        d_y=d_y,
+        d_a=d_a,
+        alpha=alpha,
+        max_steps=max_steps,
+        noise_std=noise_std,
+        disturbance_size=disturbance_size,
+        disturbance_time=disturbance_time,
+        seed=seed,
+    )

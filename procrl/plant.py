@@ -1,0 +1,317 @@
+"""The process: a linear time-invariant plant as a batched TorchRL environment."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from procrl.setpoints import SetpointSchedule
+
+
+def _coefficients(name: str, value: object) -> tuple[float, ...]:
+    """Read a list of polynomial coefficients, refusing MIMO or malformed input early."""
+    expected = "a non-empty list of numbers in descending powers (e.g. [1, -0.86, 0, 0])"
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence):
+        raise ValueError(f"plant.{name} must be {expected}, got {value!r}")
+    if any(isinstance(v, Sequence) and not isinstance(v, str) for v in value):
+        raise ValueError(
+            f"plant.{name} = {list(value)!r} looks like a MIMO system (nested lists); "
+            "only SISO plants are supported for now: give one list of coefficients"
+        )
+    try:
+        coeffs = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"plant.{name} must be {expected}, got {value!r}") from None
+    if not coeffs or not all(math.isfinite(c) for c in coeffs):
+        raise ValueError(f"plant.{name} must be {expected} of finite numbers, got {value!r}")
+    return coeffs
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """A SISO transfer function with its sampling and actuator limits, checked on creation.
+
+    Parameters
+    ----------
+    num, den : list of float
+        Numerator and denominator coefficients in descending powers of ``z`` (``dt``
+        given) or of ``s`` (``dt`` null, then discretised by zero-order hold at
+        ``sample_time``), as ``control.tf(num, den, dt)`` takes them.
+    dt : float > 0 or None
+        Sampling period of a discrete transfer function [time unit].
+    sample_time : float > 0 or None
+        Sampling period used to discretise a continuous one (``dt`` null) [time unit].
+    delay : int >= 0
+        Extra input delay [samples], appended as ``z**-delay``.
+    u_min, u_max : float, u_min < u_max
+        Actuator limits [input unit]; every applied input is clipped to them.
+
+    Examples
+    --------
+    >>> spec = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10, u_max=30)
+    >>> round(spec.steady_state_gain, 3)
+    0.357
+    """
+
+    num: Sequence[float]
+    den: Sequence[float]
+    dt: float | None = 1.0
+    sample_time: float | None = None
+    delay: int = 0
+    u_min: float = -10.0
+    u_max: float = 30.0
+    _system: control.TransferFunction = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        num = _coefficients("num", self.num)
+        den = _coefficients("den", self.den)
+        if den[0] == 0.0:
+            raise ValueError(
+                f"plant.den = {list(den)} has a leading zero: the first coefficient is the "
+                "highest power and must be non-zero (drop the leading zeros)"
+            )
+        num_trimmed = np.trim_zeros(np.asarray(num), "f")
+        if num_trimmed.size == 0:
+            raise ValueError(f"plant.num = {list(num)} is all zeros: the plant has no gain")
+        if num_trimmed.size > len(den):
+            raise ValueError(
+                f"plant.num = {list(num)} has a higher degree than plant.den = {list(den)}: "
+                "the transfer function is improper; pad den with trailing zeros for a "
+                "pure delay (e.g. den=[1, -0.86, 0, 0] for z^-3)"
+            )
+        for name in ("dt", "sample_time"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, int | float) and value > 0):
+                raise ValueError(f"plant.{name} must be a positive number or null, got {value!r}")
+        if self.dt is None and self.sample_time is None:
+            raise ValueError(
+                "plant.dt and plant.sample_time are both null: give dt for a discrete "
+                "transfer function in z, or sample_time to discretise a continuous one in s"
+            )
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
+            raise ValueError(f"plant.delay must be an integer >= 0 [samples], got {self.delay!r}")
+        for name in ("u_min", "u_max"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"plant.{name} must be a number, got {value!r}")
+        if not self.u_min < self.u_max:
+            raise ValueError(f"plant.u_min = {self.u_min} must be below plant.u_max = {self.u_max}")
+        object.__setattr__(self, "num", num)
+        object.__setattr__(self, "den", den)
+        object.__setattr__(self, "u_min", float(self.u_min))
+        object.__setattr__(self, "u_max", float(self.u_max))
+        object.__setattr__(self, "_system", self._discretise(num, den))
+
+    def _discretise(self, num: tuple[float, ...], den: tuple[float, ...]):
+        if self.dt is None:
+            system = control.sample_system(control.tf(num, den), self.sample_time, method="zoh")
+        else:
+            system = control.tf(num, den, self.dt)
+        if self.delay:
+            system = system * control.tf([1.0], [1.0] + [0.0] * self.delay, system.dt)
+        return system
+
+    @property
+    def system(self) -> control.TransferFunction:
+        """The discrete transfer function, delay included, in powers of ``z``."""
+        return self._system
+
+    @property
+    def period(self) -> float:
+        """Sampling period of the discrete plant [time unit]."""
+        return float(self._system.dt)
+
+    @property
+    def steady_state_gain(self) -> float:
+        """DC gain ``G(1)`` [output unit / input unit]; inf for an integrating plant."""
+        return float(np.real(control.dcgain(self._system)))
+
+    @property
+    def is_stable(self) -> bool:
+        """Whether every pole lies strictly inside the unit circle."""
+        return bool(np.all(np.abs(self._system.poles()) < 1.0))
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``A, B, C, D`` of a realisation of :attr:`system`, converted once."""
+        ss = control.tf2ss(self._system)
+        return tuple(
+            np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (ss.A, ss.B, ss.C, ss.D)
+        )
+
+
+class LTIPlant(EnvBase):
+    """``N`` copies of a discrete LTI plant stepped in one batched matrix product.
+
+    Description
+        A SISO transfer function (:class:`PlantSpec`) converted once to state space
+        ``x_{t+1} = A x_t + B u_t``, ``y_{t+1} = C x_{t+1} + D u_t + d_{t+1}``, where ``d``
+        is an optional step output disturbance. Every copy tracks its own set-point
+        schedule. Shapes carry trailing ``n_y``/``n_u`` dimensions (1 and 1 for SISO).
+
+    Observation (time convention: the tensordict of step ``t`` holds what the
+    controller knows when it chooses ``u_t``)
+
+        ============ ================== ==================================================
+        key          shape              meaning
+        ============ ================== ==================================================
+        ``y``        ``[*B, n_y]``      measured output ``y_t`` (true output + noise) [y unit]
+        ``y_true``   ``[*B, n_y]``      noise-free output ``y_t``; the reward uses it
+        ``setpoint`` ``[*B, n_y]``      set-point ``sp_t`` for this step [y unit]
+        ``u_last``   ``[*B, n_u]``      input applied at the previous step ``u_{t-1}``
+                                        (after clipping; 0 at reset) [u unit]
+        ``x``        ``[*B, n_x]``      plant state ``x_t`` of the realisation
+        ``t``        ``[*B, 1]``        sample index ``t`` since reset (int64)
+        ============ ================== ==================================================
+
+    Action
+        ``action`` ``[*B, n_u]``: the input ``u_t``, clipped to ``[u_min, u_max]`` before
+        it is applied.
+
+    Reward
+        ``-|sp_t - y_true_{t+1}|``: the tracking part of the paper's eq. 11, taken after the
+        move so that it credits the action that caused it. The input-increment penalty is
+        added by :class:`procrl.transforms.InputIncrementPenalty`.
+
+    Start
+        At rest: ``x_0 = 0``, ``u_{-1} = 0``; a new set-point schedule is drawn per copy.
+
+    Episode end
+        Never terminated; truncation at ``T`` steps comes from ``StepCounter``.
+
+    Arguments
+        ``plant`` (:class:`PlantSpec`), ``setpoints`` (:class:`SetpointSchedule`),
+        ``horizon`` (steps of set-point schedule to draw), ``batch_size``,
+        ``noise_std`` (std of Gaussian noise on ``y`` [y unit], 0 = off),
+        ``disturbance_size``/``disturbance_time`` (step of that size added to the output
+        from sample ``disturbance_time`` on; 0 = off), ``seed``.
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        plant: PlantSpec,
+        setpoints: SetpointSchedule,
+        *,
+        horizon: int = 200,
+        batch_size: Sequence[int] = (),
+        noise_std: float = 0.0,
+        disturbance_size: float = 0.0,
+        disturbance_time: int = 0,
+        seed: int | None = None,
+    ) -> None:
+        if noise_std < 0:
+            raise ValueError(f"env.noise_std must be >= 0 [y unit], got {noise_std}")
+        if disturbance_time < 0:
+            raise ValueError(f"env.disturbance_time must be >= 0 [samples], got {disturbance_time}")
+        if horizon < 1:
+            raise ValueError(f"env.max_steps must be >= 1, got {horizon}")
+        super().__init__(batch_size=torch.Size(batch_size))
+        self.plant = plant
+        self.setpoints = setpoints
+        self.horizon = horizon
+        self.noise_std = float(noise_std)
+        self.disturbance_size = float(disturbance_size)
+        self.disturbance_time = int(disturbance_time)
+        a, b, c, d = (torch.as_tensor(m, dtype=torch.float32) for m in plant.state_space())
+        # Transposed once so that a batch of row vectors steps as x @ A^T + u @ B^T.
+        self.register_buffer("_a_t", a.T.contiguous())
+        self.register_buffer("_b_t", b.T.contiguous())
+        self.register_buffer("_c_t", c.T.contiguous())
+        self.register_buffer("_d_t", d.T.contiguous())
+        self.n_x, self.n_u, self.n_y = a.shape[0], b.shape[1], c.shape[0]
+        self._schedule = torch.zeros(*self.batch_size, horizon + 1, self.n_y)
+        self._make_spec()
+        self.set_seed(torch.seed() % 2**32 if seed is None else seed)
+
+    def _make_spec(self) -> None:
+        batch = self.batch_size
+        self.observation_spec = Composite(
+            y=Unbounded((*batch, self.n_y)),
+            y_true=Unbounded((*batch, self.n_y)),
+            setpoint=Unbounded((*batch, self.n_y)),
+            u_last=Bounded(self.plant.u_min, self.plant.u_max, (*batch, self.n_u)),
+            # The plant state lives in the observation, not state_spec: step_mdp would
+            # otherwise carry the root x forward and the plant would freeze.
+            x=Unbounded((*batch, self.n_x)),
+            t=Unbounded((*batch, 1), dtype=torch.int64),
+            shape=batch,
+        )
+        self.action_spec = Bounded(self.plant.u_min, self.plant.u_max, (*batch, self.n_u))
+        self.reward_spec = Unbounded((*batch, 1))
+        self.done_spec = Composite(
+            done=Categorical(2, (*batch, 1), dtype=torch.bool),
+            terminated=Categorical(2, (*batch, 1), dtype=torch.bool),
+            shape=batch,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng = torch.Generator().manual_seed(int(seed))
+
+    def _output(self, x: torch.Tensor, u: torch.Tensor, t: torch.Tensor):
+        y_true = x @ self._c_t + u @ self._d_t
+        if self.disturbance_size:
+            y_true = y_true + self.disturbance_size * (t >= self.disturbance_time)
+        y = y_true
+        if self.noise_std:
+            y = y_true + self.noise_std * torch.randn(
+                y_true.shape, generator=self.rng, dtype=y_true.dtype
+            )
+        return y, y_true
+
+    def _setpoint_at(self, t: torch.Tensor) -> torch.Tensor:
+        index = t.clamp(max=self.horizon).unsqueeze(-1).expand(*t.shape[:-1], 1, self.n_y)
+        return self._schedule.gather(-2, index).squeeze(-2)
+
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        batch = self.batch_size
+        fresh = self.setpoints.sample(batch, self.horizon + 1, self.n_y, self.rng)
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            self._schedule = fresh
+        else:  # partial reset: only the chosen copies get a new schedule
+            self._schedule = torch.where(reset.reshape(*batch, 1, 1), fresh, self._schedule)
+        x = torch.zeros(*batch, self.n_x)
+        u = torch.zeros(*batch, self.n_u)
+        t = torch.zeros(*batch, 1, dtype=torch.int64)
+        y, y_true = self._output(x, u, t)
+        done = torch.zeros(*batch, 1, dtype=torch.bool)
+        return TensorDict(
+            x=x,
+            y=y,
+            y_true=y_true,
+            setpoint=self._setpoint_at(t),
+            u_last=u,
+            t=t,
+            done=done,
+            terminated=done.clone(),
+            batch_size=batch,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        u = tensordict["action"].clamp(self.plant.u_min, self.plant.u_max)
+        x = tensordict["x"] @ self._a_t + u @ self._b_t
+        t = tensordict["t"] + 1
+        y, y_true = self._output(x, u, t)
+        tracking_error = (tensordict["setpoint"] - y_true).abs().sum(-1, keepdim=True)
+        done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
+        return TensorDict(
+            x=x,
+            y=y,
+            y_true=y_true,
+            setpoint=self._setpoint_at(t),
+            u_last=u,
+            t=t,
+            reward=-tracking_error,
+            done=done,
+            terminated=done.clone(),
+            batch_size=self.batch_size,
+        )

@@ -1,0 +1,100 @@
+"""Set-point schedules: what each plant copy is asked to track, step by step."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+
+class SetpointSchedule:
+    """Draws one set-point trajectory per plant copy at reset.
+
+    Subclasses implement :meth:`sample`, which returns ``[*batch, length, n_y]``: the
+    set-point of every sample ``t = 0 … length-1`` of the episode.
+    """
+
+    def sample(
+        self, batch: torch.Size, length: int, n_y: int, generator: torch.Generator
+    ) -> torch.Tensor:
+        raise NotImplementedError
+
+
+class PiecewiseConstantSetpoints(SetpointSchedule):
+    """Set-points drawn uniformly in ``[low, high]`` and held, with ``changes`` random jumps.
+
+    Parameters
+    ----------
+    low, high : float, low <= high
+        Range of the set-point [y unit].
+    integer : bool
+        Draw integers in ``{ceil(low), …, floor(high)}`` (the paper: 0 … 5) instead of reals.
+    changes : int >= 0
+        Number of set-point changes within an episode (0: one set-point per episode).
+    min_hold : int >= 1
+        No change happens in the first ``min_hold`` samples [samples].
+    """
+
+    def __init__(
+        self,
+        low: float = 0.0,
+        high: float = 5.0,
+        *,
+        integer: bool = False,
+        changes: int = 0,
+        min_hold: int = 20,
+    ) -> None:
+        if not low <= high:
+            raise ValueError(f"setpoint.low = {low} must not exceed setpoint.high = {high}")
+        if integer and int(torch.tensor(high).floor()) < int(torch.tensor(low).ceil()):
+            raise ValueError(f"setpoint range [{low}, {high}] holds no integer")
+        if changes < 0:
+            raise ValueError(f"setpoint.changes must be >= 0, got {changes}")
+        if min_hold < 1:
+            raise ValueError(f"setpoint.min_hold must be >= 1 [samples], got {min_hold}")
+        self.low, self.high = float(low), float(high)
+        self.integer, self.changes, self.min_hold = bool(integer), int(changes), int(min_hold)
+
+    def _values(self, shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
+        if self.integer:
+            low, high = int(torch.tensor(self.low).ceil()), int(torch.tensor(self.high).floor())
+            return torch.randint(low, high + 1, shape, generator=generator).float()
+        return self.low + (self.high - self.low) * torch.rand(shape, generator=generator)
+
+    def sample(
+        self, batch: torch.Size, length: int, n_y: int, generator: torch.Generator
+    ) -> torch.Tensor:
+        values = self._values((*batch, self.changes + 1, n_y), generator)
+        if self.changes == 0 or length <= self.min_hold:
+            return values[..., :1, :].expand(*batch, length, n_y).clone()
+        change_times = torch.randint(
+            self.min_hold, length, (*batch, 1, self.changes), generator=generator
+        )
+        steps = torch.arange(length).reshape(length, 1)
+        segment = (steps >= change_times).sum(-1, keepdim=True)  # [*batch, length, 1]
+        return values.gather(-2, segment.expand(*batch, length, n_y))
+
+
+class FixedSetpoints(SetpointSchedule):
+    """Copy ``i`` of the batch tracks ``values[i]`` for the whole episode (evaluation).
+
+    Parameters
+    ----------
+    values : list of float
+        One set-point per plant copy [y unit]; the env's batch must be ``[len(values)]``.
+    """
+
+    def __init__(self, values: Sequence[float]) -> None:
+        if len(values) == 0:
+            raise ValueError("FixedSetpoints needs at least one set-point value")
+        self.values = torch.tensor([float(v) for v in values])
+
+    def sample(
+        self, batch: torch.Size, length: int, n_y: int, generator: torch.Generator
+    ) -> torch.Tensor:
+        if tuple(batch) != (len(self.values),):
+            raise ValueError(
+                f"FixedSetpoints holds {len(self.values)} set-points but the env batch is "
+                f"{tuple(batch)}: build the env with num_envs={len(self.values)}"
+            )
+        return self.values.reshape(-1, 1, 1).expand(len(self.values), length, n_y).clone()

@@ -1,0 +1,165 @@
+"""Transforms that turn plant observations into the paper's RL state (eq. 9) and reward.
+
+Keys added to the plant's observation (oldest sample first on every time axis):
+
+================== ======================== ===============================================
+key                shape                    content
+================== ======================== ===============================================
+``ye``             ``[*B, 1, 2 n_y]``       ``(y_t, sp_t - y_t)`` for the current step
+``window``         ``[*B, d_y + 1, 2 n_y]`` ``(y, sp - y)`` at ``t - d_y … t``; before the
+                                            episode start the first sample is repeated
+                                            (a plant at rest shows ``y = 0``)
+``u_history``      ``[*B, d_a, n_u]``       ``u_{t-d_a} … u_{t-1}`` (only when ``d_a > 0``),
+                                            zero before the start
+``u_cost_window``  ``[*B, L + 1, n_u]``     ``u_{t-L} … u_t`` for the reward, ``L = len(alpha)``
+================== ======================== ===============================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import CatFrames, Compose, Transform, UnsqueezeTransform
+from torchrl.envs.transforms.utils import _set_missing_tolerance
+
+WINDOW_KEY = "window"
+U_HISTORY_KEY = "u_history"
+U_COST_KEY = "u_cost_window"
+
+
+def check_window(d_y: object, d_a: object) -> None:
+    """Raise a ``ValueError`` naming ``state.d_y``/``state.d_a`` unless both are ints >= 0."""
+    for name, value in (("d_y", d_y), ("d_a", d_a)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(
+                f"state.{name} must be an integer >= 0 (eq. 9 window length; 0 = memoryless), "
+                f"got {value!r}"
+            )
+
+
+def check_alpha(alpha: object) -> tuple[float, ...]:
+    """The diagonal of ``Q`` (eq. 14) as floats: non-negative and non-increasing."""
+    expected = "a list of non-negative, non-increasing weights like [0.01, 0.005], or [] for Q = 0"
+    if isinstance(alpha, str | bytes) or not isinstance(alpha, Sequence):
+        raise ValueError(f"reward.alpha must be {expected}, got {alpha!r}")
+    try:
+        weights = tuple(float(a) for a in alpha)
+    except (TypeError, ValueError):
+        raise ValueError(f"reward.alpha must be {expected}, got {alpha!r}") from None
+    if any(not a >= 0 for a in weights):
+        raise ValueError(f"reward.alpha = {list(weights)} has a negative weight: {expected}")
+    if any(later > earlier for earlier, later in zip(weights, weights[1:], strict=False)):
+        raise ValueError(
+            f"reward.alpha = {list(weights)} increases: eq. 14 asks alpha_1 >= … >= alpha_da "
+            "(the most recent increment weighs most)"
+        )
+    return weights
+
+
+class TrackingError(Transform):
+    """Appends the ``(y_t, sp_t - y_t)`` tuple the recurrent networks read, shaped ``[*, 1, 2 n_y]``.
+
+    No TorchRL transform combines two keys arithmetically, hence this one.
+    """
+
+    def __init__(self, *, y_key: str = "y", setpoint_key: str = "setpoint", out_key: str = "ye"):
+        super().__init__(in_keys=[y_key, setpoint_key], out_keys=[out_key])
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        y_key, setpoint_key = self.in_keys
+        y = next_tensordict.get(y_key)
+        error = next_tensordict.get(setpoint_key) - y
+        next_tensordict.set(self.out_keys[0], torch.cat([y, error], dim=-1).unsqueeze(-2))
+        return next_tensordict
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        with _set_missing_tolerance(self, True):
+            return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        y_spec = observation_spec[self.in_keys[0]]
+        shape = (*y_spec.shape[:-1], 1, 2 * y_spec.shape[-1])
+        observation_spec[self.out_keys[0]] = Unbounded(shape, dtype=y_spec.dtype)
+        return observation_spec
+
+
+class InputIncrementPenalty(Transform):
+    """Subtracts ``||Δu_t||_Q = sqrt(Δu_tᵀ Q Δu_t)`` (eqs. 10-14) from the plant's reward.
+
+    ``Δu_t = [u_t - u_{t-1}, …, u_{t-L+1} - u_{t-L}]`` with ``Q = diag(alpha)``,
+    ``L = len(alpha)``, read from the ``u_cost_window`` that a ``CatFrames`` keeps. No
+    TorchRL reward transform computes a norm of action increments, hence this one.
+    """
+
+    def __init__(self, alpha: Sequence[float], *, window_key: str = U_COST_KEY):
+        super().__init__(in_keys=[window_key], out_keys=["reward"])
+        # Most recent increment first, as alpha_1 weighs u_t - u_{t-1}.
+        self.register_buffer("alpha", torch.tensor(check_alpha(alpha)).reshape(-1, 1))
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        window = next_tensordict.get(self.in_keys[0])
+        increments = (window[..., 1:, :] - window[..., :-1, :]).flip(-2)
+        penalty = (self.alpha * increments.square()).sum((-2, -1)).sqrt().unsqueeze(-1)
+        next_tensordict.set("reward", next_tensordict.get("reward") - penalty)
+        return next_tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict  # the penalty needs the step; reset has no reward
+
+
+def make_state_transforms(d_y: int, d_a: int, alpha: Sequence[float]) -> Compose:
+    """Transforms that build the eq. 9 window and the eq. 13 reward from the plant keys.
+
+    Parameters
+    ----------
+    d_y : int >= 0
+        Past outputs in the window: it holds ``d_y + 1`` samples ``t - d_y … t``.
+    d_a : int >= 0
+        Past inputs ``u_{t-1} … u_{t-d_a}`` in the state (0: none).
+    alpha : list of float
+        Diagonal of ``Q``; its length sets how many increments the reward penalises,
+        independently of ``d_a``. ``[]`` or all zeros: ``Q = 0``.
+    """
+    check_window(d_y, d_a)
+    weights = check_alpha(alpha)
+    transforms: list[Transform] = [
+        TrackingError(),
+        CatFrames(N=d_y + 1, dim=-2, in_keys=["ye"], out_keys=[WINDOW_KEY], padding="same"),
+    ]
+    penalised = any(w > 0 for w in weights)
+    if d_a > 0 or penalised:
+        transforms.append(UnsqueezeTransform(-2, in_keys=["u_last"], out_keys=["u_frame"]))
+    if d_a > 0:
+        transforms.append(
+            CatFrames(
+                N=d_a,
+                dim=-2,
+                in_keys=["u_frame"],
+                out_keys=[U_HISTORY_KEY],
+                padding="constant",
+                padding_value=0.0,
+            )
+        )
+    if penalised:
+        transforms += [
+            CatFrames(
+                N=len(weights) + 1,
+                dim=-2,
+                in_keys=["u_frame"],
+                out_keys=[U_COST_KEY],
+                padding="constant",
+                padding_value=0.0,
+            ),
+            InputIncrementPenalty(weights),
+        ]
+    return Compose(*transforms)
+
+
+def policy_keys(d_a: int) -> list[str]:
+    """The observation keys the actor and critic read for a state with ``d_a`` past inputs."""
+    return [WINDOW_KEY, U_HISTORY_KEY] if d_a > 0 else [WINDOW_KEY]

@@ -1,0 +1,30 @@
+"""Shared helpers for the tests: plants of the paper and a known-input rollout."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import step_mdp
+
+from procrl.plant import PlantSpec
+
+PAPER = dict(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
+
+
+@pytest.fixture
+def paper_plant() -> PlantSpec:
+    return PlantSpec(**PAPER)
+
+
+def rollout_with_inputs(env: EnvBase, u: torch.Tensor) -> list[TensorDictBase]:
+    """Step ``env`` with the inputs ``u[..., k, :]`` at step ``k``; return each step's tensordict."""
+    td = env.reset()
+    steps = []
+    for k in range(u.shape[-2]):
+        td["action"] = u[..., k, :]
+        td = env.step(td)
+        steps.append(td.clone())
+        td = step_mdp(td)
+    return steps

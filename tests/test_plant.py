@@ -1,0 +1,139 @@
+"""The LTI plant: dynamics against python-control, specs, seeding, resets, bad input."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+import torch
+from conftest import PAPER, rollout_with_inputs
+from torchrl.envs.utils import check_env_specs, step_mdp
+
+from procrl.plant import LTIPlant, PlantSpec
+from procrl.setpoints import PiecewiseConstantSetpoints
+
+SETPOINTS = PiecewiseConstantSetpoints(0, 5, integer=True)
+SECOND_ORDER = dict(num=[0.1], den=[1, -1.2, 0.35], dt=1.0, u_min=-50.0, u_max=50.0)
+# K e^{-3 s} / (10 s + 1), sampled at 1 s by zero-order hold, dead time as 3 samples.
+FOPDT = dict(num=[2.0], den=[10.0, 1.0], dt=None, sample_time=1.0, delay=3, u_min=-50, u_max=50)
+
+
+def reference_system(fields: dict) -> control.TransferFunction:
+    """The discrete system built independently of PlantSpec, with python-control."""
+    if fields.get("dt") is None:
+        system = control.c2d(control.tf(fields["num"], fields["den"]), fields["sample_time"])
+    else:
+        system = control.tf(fields["num"], fields["den"], fields["dt"])
+    delay = fields.get("delay", 0)
+    return system * control.tf([1], [1] + [0] * delay, system.dt) if delay else system
+
+
+@pytest.mark.parametrize("fields", [PAPER, SECOND_ORDER, FOPDT], ids=["paper", "2nd", "fopdt"])
+@pytest.mark.parametrize("batch", [(), (5,)], ids=["unbatched", "batched"])
+def test_step_response_matches_python_control(fields, batch):
+    steps = 60
+    generator = torch.Generator().manual_seed(1)
+    u = -5 + 20 * torch.rand(*batch, steps, 1, generator=generator)
+    plant = LTIPlant(PlantSpec(**fields), SETPOINTS, horizon=steps, batch_size=batch, seed=0)
+    y = torch.stack([td["next", "y_true"] for td in rollout_with_inputs(plant, u)], dim=-2)
+    system = reference_system(fields)
+    for index in np.ndindex(*batch):
+        inputs = u[index].squeeze(-1).double().numpy()
+        response = control.forced_response(system, T=np.arange(steps + 1), U=np.r_[inputs, 0.0])
+        # y_{t+1} under "next" of step t; y_0 = 0 at rest.
+        np.testing.assert_allclose(y[index].squeeze(-1), response.y[0, 1:], rtol=1e-5, atol=1e-5)
+
+
+def test_fopdt_matches_the_zero_order_hold_formula():
+    a, b = np.exp(-1 / 10), 2.0 * (1 - np.exp(-1 / 10))
+    u = torch.linspace(0, 10, 40).reshape(40, 1)
+    plant = LTIPlant(PlantSpec(**FOPDT), SETPOINTS, horizon=40, seed=0)
+    y = [td["next", "y_true"].item() for td in rollout_with_inputs(plant, u)]
+    expected, previous = [], 0.0
+    for t in range(40):  # y_{t+1} = a y_t + b u_{t-3}
+        previous = a * previous + (b * u[t - 3].item() if t >= 3 else 0.0)
+        expected.append(previous)
+    np.testing.assert_allclose(y, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_paper_plant_outputs_zero_for_three_steps_whatever_the_input(paper_plant):
+    plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(2,), seed=0)
+    u = torch.full((2, 3, 1), 25.0)
+    y = [td["next", "y_true"] for td in rollout_with_inputs(plant, u)]
+    assert torch.all(y[0] == 0) and torch.all(y[1] == 0)
+    assert torch.allclose(y[2], torch.full((2, 1), 0.05 * 25.0))
+
+
+def test_input_is_clipped_to_the_actuator_limits(paper_plant):
+    plant = LTIPlant(paper_plant, SETPOINTS, seed=0)
+    steps = rollout_with_inputs(plant, torch.tensor([[100.0], [-100.0], [0.0], [0.0]]))
+    assert steps[0]["next", "u_last"].item() == 30.0
+    assert steps[1]["next", "u_last"].item() == -10.0
+    assert steps[2]["next", "y_true"].item() == pytest.approx(0.05 * 30.0)
+    assert steps[3]["next", "y_true"].item() == pytest.approx(0.86 * 1.5 + 0.05 * -10.0)
+
+
+@pytest.mark.parametrize("batch", [(1,), (64,)])
+def test_check_env_specs_passes_for_the_plant(paper_plant, batch):
+    check_env_specs(LTIPlant(paper_plant, SETPOINTS, batch_size=batch, seed=0))
+
+
+def test_partial_reset_resets_only_the_chosen_plants(paper_plant):
+    plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(4,), seed=0)
+    td = plant.reset()
+    for _ in range(6):
+        td = step_mdp(plant.step(td.set("action", torch.full((4, 1), 10.0))))
+    before = td.clone()
+    chosen = torch.tensor([[True], [False], [True], [False]])
+    after = plant.reset(td.set("_reset", chosen))
+    assert after["t"].squeeze(-1).tolist() == [0, 6, 0, 6]
+    assert torch.all(after["x"][[0, 2]] == 0)
+    assert torch.equal(after["x"][[1, 3]], before["x"][[1, 3]])
+    assert torch.equal(after["setpoint"][[1, 3]], before["setpoint"][[1, 3]])
+    # the kept copies keep stepping on from where they were
+    nxt = plant.step(after.set("action", torch.full((4, 1), 10.0)))
+    assert nxt["next", "t"].squeeze(-1).tolist() == [1, 7, 1, 7]
+
+
+def test_noise_reaches_the_measured_output_only(paper_plant):
+    plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(256,), noise_std=0.2, seed=0)
+    td = plant.reset()
+    assert torch.all(td["y_true"] == 0)
+    assert td["y"].std().item() == pytest.approx(0.2, rel=0.15)
+
+
+def test_step_output_disturbance_starts_at_its_time(paper_plant):
+    plant = LTIPlant(paper_plant, SETPOINTS, disturbance_size=0.5, disturbance_time=3, seed=0)
+    y = [td["next", "y_true"].item() for td in rollout_with_inputs(plant, torch.zeros(5, 1))]
+    assert y == pytest.approx([0.0, 0.0, 0.5, 0.5, 0.5])
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        (dict(num=[], den=[1, -0.5]), "plant.num"),
+        (dict(num=[1.0], den=[]), "plant.den"),
+        (dict(num="0.05", den=[1, -0.5]), "plant.num"),
+        (dict(num=[1, 2, 3], den=[1, -0.5]), "improper"),
+        (dict(num=[0, 0], den=[1, -0.5]), "plant.num"),
+        (dict(num=[1.0], den=[0, 1, -0.5]), "leading zero"),
+        (dict(num=[1.0], den=[1, -0.5], u_min=5, u_max=5), "plant.u_min"),
+        (dict(num=[1.0], den=[1, -0.5], u_min=10, u_max=-10), "plant.u_min"),
+        (dict(num=[1.0], den=[1, -0.5], delay=-1), "plant.delay"),
+        (dict(num=[1.0], den=[1, -0.5], delay=1.5), "plant.delay"),
+        (dict(num=[[1.0], [2.0]], den=[1, -0.5]), "SISO"),
+        (dict(num=[1.0], den=[1, -0.5], dt=None, sample_time=None), "plant.dt"),
+        (dict(num=[1.0], den=[1, -0.5], dt=-1.0), "plant.dt"),
+        (dict(num=[float("nan")], den=[1, -0.5]), "plant.num"),
+    ],
+)
+def test_bad_plant_is_refused_with_a_message_naming_the_field(fields, message):
+    with pytest.raises(ValueError, match=message):
+        PlantSpec(**fields)
+
+
+def test_continuous_plant_is_sampled_at_sample_time():
+    spec = PlantSpec(num=[1.0], den=[5.0, 1.0], dt=None, sample_time=0.5)
+    assert spec.period == 0.5
+    assert spec.steady_state_gain == pytest.approx(1.0)
+    assert spec.is_stable
