@@ -19,6 +19,11 @@ class SetpointSchedule:
     ) -> torch.Tensor:
         raise NotImplementedError
 
+    @property
+    def magnitude(self) -> float:
+        """The largest ``|set-point|`` the schedule can ask for [y unit]."""
+        raise NotImplementedError
+
 
 class PiecewiseConstantSetpoints(SetpointSchedule):
     """Set-points drawn uniformly in ``[low, high]`` and held, with ``changes`` random jumps.
@@ -55,6 +60,10 @@ class PiecewiseConstantSetpoints(SetpointSchedule):
         self.low, self.high = float(low), float(high)
         self.integer, self.changes, self.min_hold = bool(integer), int(changes), int(min_hold)
 
+    @property
+    def magnitude(self) -> float:
+        return max(abs(self.low), abs(self.high))
+
     def _values(self, shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
         if self.integer:
             low, high = int(torch.tensor(self.low).ceil()), int(torch.tensor(self.high).floor())
@@ -88,6 +97,10 @@ class FixedSetpoints(SetpointSchedule):
         if len(values) == 0:
             raise ValueError("FixedSetpoints needs at least one set-point value")
         self.values = torch.tensor([float(v) for v in values])
+
+    @property
+    def magnitude(self) -> float:
+        return float(self.values.abs().max())
 
     def sample(
         self, batch: torch.Size, length: int, n_y: int, generator: torch.Generator

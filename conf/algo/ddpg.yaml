@@ -1,0 +1,17 @@
+# DDPG: TorchRL's DDPGLoss, TD(0) targets, soft target updates.
+name: ddpg
+lr_actor: 1.0e-4
+lr_critic: 1.0e-3
+grad_clip: 10.0              # max gradient norm per network
+frames_per_batch: 200        # collected per iteration, all plant copies together
+init_random_frames: 2000     # uniform random inputs before the policy takes over
+updates_per_frame: 0.25      # gradient updates per collected frame
+batch_size: 128              # transitions per update
+buffer_size: 100000          # replay capacity [transitions]
+reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
+loss:
+  _target_: procrl.losses.make_ddpg_loss
+  _partial_: true
+  gamma: 0.95
+  tau: 0.005
+  loss_function: l2

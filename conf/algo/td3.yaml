@@ -1,0 +1,20 @@
+# TD3: twin critics, target policy smoothing, delayed actor updates.
+name: td3
+lr_actor: 1.0e-4
+lr_critic: 1.0e-3
+grad_clip: 10.0
+frames_per_batch: 200
+init_random_frames: 2000
+updates_per_frame: 0.25
+batch_size: 128
+buffer_size: 100000
+reward_scale: 0.1
+loss:
+  _target_: procrl.losses.make_td3_loss
+  _partial_: true
+  gamma: 0.95
+  tau: 0.005
+  policy_noise: 0.05     # fraction of the actuator range
+  noise_clip: 0.125      # fraction of the actuator range
+  policy_delay: 2
+  loss_function: l2

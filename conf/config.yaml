@@ -1,0 +1,46 @@
+# procrl training configuration. The defaults are the paper's setup: plant eq. 15,
+# integer set-points 0…5, 300 episodes × 200 steps, LSTM with 150 units,
+# d_y = d_a = 2, alpha = [0.01, 0.005].
+defaults:
+  - plant: paper
+  - setpoint: paper
+  - reward: paper
+  - network: lstm
+  - algo: ddpg
+  - exploration: gaussian
+  - logger: tensorboard
+  - _self_
+  - experiment: null
+  - hparams_search: null
+  - debug: null
+
+seed: 0
+# Where the run writes everything (hydra's run/sweep dir unless overridden).
+run_dir: ${hydra:runtime.output_dir}
+
+state:  # eq. 9: (y, sp - y) at t-d_y … t, and u_{t-1} … u_{t-d_a}
+  d_y: 2
+  d_a: 2
+
+env:
+  num_envs: 8            # plant copies stepped together by the collector
+  max_steps: 200         # episode length T [samples]; truncated, not terminated
+  noise_std: 0.0         # Gaussian noise on the measured y [y unit]; 0 = off
+  disturbance_size: 0.0  # step output disturbance [y unit]; 0 = off
+  disturbance_time: 100  # sample at which the disturbance steps in
+
+train:
+  total_frames: 60000            # 300 episodes × 200 steps
+  eval_every_frames: 5000        # greedy evaluation on validation and test protocols
+  checkpoint_every_frames: 20000
+  num_threads: 1                 # torch threads; the LSTM update is fastest on one here
+  progress: true                 # tqdm progress bar
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,2 @@
+# TensorBoard event files under <run_dir>/tensorboard.
+tensorboard: true

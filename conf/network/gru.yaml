@@ -1,0 +1,6 @@
+_target_: procrl.networks.NetworkSpec
+kind: recurrent
+cell: gru
+hidden_size: 150
+num_layers: 1
+activation: relu

@@ -1,0 +1,7 @@
+# The feed-forward design the paper replaces: an MLP on the flattened window.
+_target_: procrl.networks.NetworkSpec
+kind: mlp
+cell: lstm      # unused by kind=mlp
+hidden_size: 256
+num_layers: 2
+activation: relu

@@ -1,0 +1,2 @@
+# Q = 0: the reward is the tracking error alone.
+alpha: []

@@ -1,0 +1,117 @@
+"""The agent: networks wrapped as TorchRL actor and critic, and exploration noise."""
+
+from __future__ import annotations
+
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.envs import EnvBase
+from torchrl.modules import (
+    Actor,
+    AdditiveGaussianModule,
+    OrnsteinUhlenbeckProcessModule,
+    ValueOperator,
+)
+
+from procrl.networks import Dims, NetworkSpec
+from procrl.transforms import U_HISTORY_KEY, WINDOW_KEY, policy_keys
+
+
+def dims_from_env(env: EnvBase, y_scale: float = 1.0) -> Dims:
+    """Window length, feature and input sizes and actuator bounds, read from the env's specs."""
+    observation = env.observation_spec
+    action = env.action_spec_unbatched
+    window = observation[WINDOW_KEY].shape
+    d_a = observation[U_HISTORY_KEY].shape[-2] if U_HISTORY_KEY in observation.keys() else 0
+    return Dims(
+        window=window[-2],
+        n_features=window[-1],
+        d_a=d_a,
+        n_u=action.shape[-1],
+        u_min=float(action.space.low.min()),
+        u_max=float(action.space.high.max()),
+        y_scale=float(y_scale),
+    )
+
+
+def make_actor(spec: NetworkSpec, dims: Dims, env: EnvBase) -> Actor:
+    """The deterministic policy ``u_t = mu(s_t)`` reading the state keys of ``env``."""
+    return Actor(
+        spec.make_actor(dims),
+        in_keys=policy_keys(dims.d_a),
+        spec=env.action_spec_unbatched,
+    )
+
+
+def make_critic(spec: NetworkSpec, dims: Dims) -> ValueOperator:
+    """``Q(s_t, u_t)`` written to ``state_action_value``."""
+    return ValueOperator(spec.make_critic(dims), in_keys=["action", *policy_keys(dims.d_a)])
+
+
+def make_gaussian_exploration(
+    actor: TensorDictModule,
+    env: EnvBase,
+    *,
+    sigma_init: float = 0.1,
+    sigma_end: float = 0.01,
+    annealing_frames: int = 30_000,
+) -> TensorDictSequential:
+    """The actor plus Gaussian noise, annealed linearly over ``annealing_frames``.
+
+    ``sigma_init``/``sigma_end`` are fractions of the actuator range ``u_max - u_min``,
+    so one setting carries over between plants. The noise is off under
+    ``ExplorationType.DETERMINISTIC``.
+    """
+    spec = env.action_spec_unbatched
+    span = float((spec.space.high - spec.space.low).max())
+    _check_sigma(sigma_init, sigma_end, annealing_frames)
+    noise = AdditiveGaussianModule(
+        spec,
+        sigma_init=sigma_init * span,
+        sigma_end=sigma_end * span,
+        annealing_num_steps=annealing_frames,
+        safe=True,
+    )
+    return TensorDictSequential(actor, noise)
+
+
+def make_ou_exploration(
+    actor: TensorDictModule,
+    env: EnvBase,
+    *,
+    sigma: float = 0.1,
+    theta: float = 0.15,
+    eps_end: float = 0.1,
+    annealing_frames: int = 30_000,
+) -> TensorDictSequential:
+    """The actor plus Ornstein-Uhlenbeck noise (``sigma`` as a fraction of the actuator range).
+
+    The process restarts at every episode start (``is_init`` from ``InitTracker``).
+    """
+    spec = env.action_spec_unbatched
+    span = float((spec.space.high - spec.space.low).max())
+    _check_sigma(sigma, 0.0, annealing_frames)
+    noise = OrnsteinUhlenbeckProcessModule(
+        spec,
+        eps_init=1.0,
+        eps_end=eps_end,
+        annealing_num_steps=annealing_frames,
+        theta=theta,
+        sigma=sigma * span,
+        dt=1.0,
+        safe=True,
+    )
+    return TensorDictSequential(actor, noise)
+
+
+def _check_sigma(sigma_init: float, sigma_end: float, annealing_frames: int) -> None:
+    if not sigma_init >= sigma_end >= 0:
+        raise ValueError(
+            "exploration sigma must satisfy sigma_init >= sigma_end >= 0 (fractions of the "
+            f"actuator range), got sigma_init={sigma_init}, sigma_end={sigma_end}"
+        )
+    if annealing_frames < 1:
+        raise ValueError(f"exploration.annealing_frames must be >= 1, got {annealing_frames}")
+
+
+def noise_module(policy: TensorDictSequential):
+    """The exploration module of a policy built above (to anneal it by collected frames)."""
+    return next(m for m in policy.module if hasattr(m, "step"))

@@ -1,0 +1,127 @@
+"""A trained controller, loadable without hydra or the training code: reset, then step."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections import deque
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from procrl.networks import Dims, NetworkSpec
+
+FORMAT = "procrl.controller"
+VERSION = 1
+BEST_FILE = "controller.pt"
+FINAL_FILE = "controller_final.pt"
+
+
+def save_atomic(obj: object, path: str | Path) -> None:
+    """``torch.save`` to a temporary file beside ``path``, then rename: never a torn file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            torch.save(obj, stream)
+        os.chmod(temporary, 0o644)  # mkstemp creates 0600; run outputs are shared files
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+class Controller:
+    """The trained actor with the window and input history that training built for it.
+
+    Examples
+    --------
+    >>> ctrl = Controller.load("outputs/<run>")  # doctest: +SKIP
+    >>> ctrl.reset()                              # doctest: +SKIP
+    >>> u = ctrl.step(y=0.0, setpoint=3.0)        # doctest: +SKIP
+    """
+
+    def __init__(
+        self, actor: nn.Module, spec: NetworkSpec, dims: Dims, metadata: dict | None = None
+    ) -> None:
+        self.actor = actor.eval()
+        self.spec, self.dims = spec, dims
+        self.metadata = dict(metadata or {})
+        self.reset()
+
+    @property
+    def d_y(self) -> int:
+        return self.dims.window - 1
+
+    @property
+    def d_a(self) -> int:
+        return self.dims.d_a
+
+    def reset(self) -> None:
+        """Plant at rest: history cleared, past inputs zero."""
+        self._window: deque[list[float]] = deque(maxlen=self.dims.window)
+        self._u_history: deque[float] = deque([0.0] * self.dims.d_a, maxlen=self.dims.d_a)
+
+    def step(self, *, y: float, setpoint: float) -> float:
+        """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
+        sample = [float(y), float(setpoint) - float(y)]
+        if not self._window:  # as CatFrames(padding="same"): the first sample repeats
+            self._window.extend([sample] * self.dims.window)
+        else:
+            self._window.append(sample)
+        window = torch.tensor([list(self._window)], dtype=torch.float32)
+        inputs = [window]
+        if self.dims.d_a:
+            inputs.append(torch.tensor(list(self._u_history), dtype=torch.float32).reshape(1, -1, 1))
+        with torch.no_grad():
+            u = self.actor(*inputs).clamp(self.dims.u_min, self.dims.u_max)
+        u_value = float(u.reshape(-1)[0])
+        if self.dims.d_a:
+            self._u_history.append(u_value)
+        return u_value
+
+    def save(self, path: str | Path) -> None:
+        """Write the controller file (atomically)."""
+        save_atomic(
+            {
+                "format": FORMAT,
+                "version": VERSION,
+                "network": self.spec.as_dict(),
+                "dims": self.dims.as_dict(),
+                "state_dict": self.actor.state_dict(),
+                "metadata": self.metadata,
+            },
+            path,
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> Controller:
+        """Load ``controller.pt`` from a run directory, or a controller file itself."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / BEST_FILE
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"no controller file at {path}: give a run directory of procrl.train "
+                f"(it holds {BEST_FILE}) or the path of a controller file"
+            )
+        try:
+            content = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as error:
+            raise ValueError(
+                f"{path} is not a readable procrl controller file (truncated or foreign?): "
+                f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+            ) from None
+        if not isinstance(content, dict) or content.get("format") != FORMAT:
+            raise ValueError(f"{path} is not a procrl controller file (no '{FORMAT}' header)")
+        if content.get("version") != VERSION:
+            raise ValueError(
+                f"{path} has controller format version {content.get('version')}; this procrl "
+                f"reads version {VERSION}"
+            )
+        spec, dims = NetworkSpec(**content["network"]), Dims(**content["dims"])
+        actor = spec.make_actor(dims)
+        actor.load_state_dict(content["state_dict"])
+        return cls(actor, spec, dims, content.get("metadata"))

@@ -1,0 +1,73 @@
+"""Greedy evaluation during and after training on the validation and test protocols."""
+
+from __future__ import annotations
+
+import copy
+
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from torch import nn
+from torchrl.envs import EnvBase
+
+from procrl.controller import Controller
+from procrl.envs import EVAL_STEPS
+from procrl.logs import RunLogger
+from procrl.metrics import episode_metrics, evaluate_policy, summarize
+from procrl.networks import Dims, NetworkSpec
+from procrl.plotting import tracking_figure
+from procrl.transforms import policy_keys
+
+FIGURE_EPISODES = (0, 2, 4, 6)  # set-points 1, 3, 5, 2.5 of the test protocol
+
+
+class Evaluator:
+    """Scores a policy on the validation protocol (model selection) and the public test.
+
+    Validation uses the training distribution (integer set-points 1…5) so that picking
+    the best controller never looks at the test's non-integer set-points.
+    """
+
+    def __init__(
+        self, *, validation: EnvBase, test: EnvBase, spec: NetworkSpec, dims: Dims, dt: float
+    ) -> None:
+        self.envs = {"validation": validation, "test": test}
+        self.spec, self.dims, self.dt = spec, dims, dt
+
+    def evaluate(self, policy: TensorDictModuleBase) -> tuple[dict, dict]:
+        """``({"validation": means, "test": means, "test_episodes": lists}, rollouts)``."""
+        rollouts = {name: evaluate_policy(env, policy, EVAL_STEPS) for name, env in self.envs.items()}
+        per_episode = {name: episode_metrics(r) for name, r in rollouts.items()}
+        report = {name: summarize(values) for name, values in per_episode.items()}
+        report["test_episodes"] = {k: v.tolist() for k, v in per_episode["test"].items()}
+        return report, rollouts
+
+    def run(
+        self, policy: TensorDictModuleBase, logger: RunLogger, frames: int, *, figure: bool = True
+    ) -> dict:
+        """Evaluate, log ``eval/…`` (validation) and ``eval/test_…`` scalars and the figure."""
+        report, rollouts = self.evaluate(policy)
+        scalars = {f"eval/{k}": v for k, v in report["validation"].items()}
+        scalars.update({f"eval/test_{k}": v for k, v in report["test"].items()})
+        logger.scalars(scalars, frames)
+        if figure:
+            title = f"greedy policy after {frames} frames (test set-points)"
+            plot = tracking_figure(
+                {"procrl": rollouts["test"]}, FIGURE_EPISODES, dt=self.dt, title=title
+            )
+            logger.figure("eval/tracking", plot, frames)
+        return report
+
+    def controller(self, actor: nn.Module, frames: int, report: dict) -> Controller:
+        """A frozen copy of ``actor`` as a :class:`Controller` with its scores attached."""
+        metadata = {
+            "frames": frames,
+            "validation_return": report["validation"]["return"],
+            "test_return": report["test"]["return"],
+        }
+        return Controller(copy.deepcopy(actor), self.spec, self.dims, metadata)
+
+    def report(self, controller: Controller) -> dict:
+        """The report of a saved controller, run through the same envs."""
+        policy = TensorDictModule(
+            controller.actor, in_keys=policy_keys(controller.d_a), out_keys=["action"]
+        )
+        return self.evaluate(policy)[0]

@@ -1,0 +1,93 @@
+"""Objectives: TorchRL's DDPG and TD3 losses with TD(0) targets and soft target updates."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from torchrl.data import TensorSpec
+from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueEstimators
+
+from tensordict.nn import TensorDictModule
+
+
+@dataclass
+class Objective:
+    """A loss module, its target-network updater and how the training loop reads it."""
+
+    loss: LossModule
+    target_updater: SoftUpdate
+    critic_loss_key: str
+    policy_delay: int = 1  # actor (and targets) updated every policy_delay critic updates
+    actor_loss_key: str = "loss_actor"
+
+    def actor_parameters(self) -> list:
+        return list(self.loss.actor_network_params.flatten_keys().values())
+
+    def critic_parameters(self) -> list:
+        params = getattr(self.loss, "value_network_params", None)
+        if params is None:
+            params = self.loss.qvalue_network_params
+        return list(params.flatten_keys().values())
+
+
+def _check(gamma: float, tau: float) -> None:
+    if not 0 < gamma < 1:
+        raise ValueError(f"algo.loss.gamma must be in (0, 1), got {gamma}")
+    if not 0 < tau <= 1:
+        raise ValueError(f"algo.loss.tau must be in (0, 1], got {tau}")
+
+
+def make_ddpg_loss(
+    actor: TensorDictModule,
+    critic: TensorDictModule,
+    action_spec: TensorSpec,
+    *,
+    gamma: float = 0.95,
+    tau: float = 0.005,
+    loss_function: str = "l2",
+) -> Objective:
+    """DDPG (the paper's deterministic actor-critic) with target actor and critic.
+
+    ``tau`` is the Polyak rate of the targets: ``theta' <- (1 - tau) theta' + tau theta``.
+    """
+    _check(gamma, tau)
+    loss = DDPGLoss(actor, critic, loss_function=loss_function, delay_actor=True, delay_value=True)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+    return Objective(loss, SoftUpdate(loss, tau=tau), critic_loss_key="loss_value")
+
+
+def make_td3_loss(
+    actor: TensorDictModule,
+    critic: TensorDictModule,
+    action_spec: TensorSpec,
+    *,
+    gamma: float = 0.95,
+    tau: float = 0.005,
+    policy_noise: float = 0.05,
+    noise_clip: float = 0.125,
+    policy_delay: int = 2,
+    loss_function: str = "l2",
+) -> Objective:
+    """TD3: twin critics, target policy smoothing, delayed actor updates.
+
+    ``policy_noise`` and ``noise_clip`` are fractions of the actuator range (TorchRL's
+    defaults assume actions in ``[-1, 1]``).
+    """
+    _check(gamma, tau)
+    if policy_delay < 1:
+        raise ValueError(f"algo.loss.policy_delay must be >= 1, got {policy_delay}")
+    span = float((action_spec.space.high - action_spec.space.low).max())
+    loss = TD3Loss(
+        actor,
+        critic,
+        action_spec=action_spec,
+        num_qvalue_nets=2,
+        policy_noise=policy_noise * span,
+        noise_clip=noise_clip * span,
+        loss_function=loss_function,
+        deactivate_vmap=True,  # nn.LSTM does not support vmap over the Q ensemble
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+    return Objective(
+        loss, SoftUpdate(loss, tau=tau), critic_loss_key="loss_qvalue", policy_delay=policy_delay
+    )

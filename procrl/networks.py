@@ -1,0 +1,211 @@
+"""Actor and critic networks over the eq. 9 window: the paper's RNNs and an MLP ablation.
+
+Every network reads the ``(y, sp - y)`` window ``[*, d_y + 1, 2 n_y]`` (oldest first)
+and, when ``d_a > 0``, the past inputs ``[*, d_a, n_u]``.
+
+How the past inputs reach the networks: they do not share the window's time axis
+(``d_a`` need not equal ``d_y + 1``, and ``u_{t-k}`` is not measured at the same
+instant as ``y_{t-k}``), so they are not fed to the RNN as a third feature. They are
+scaled to ``[-1, 1]`` by the actuator range and concatenated to the RNN's final hidden
+state: in the actor just before the affine output layer, in the critic beside the
+scaled action before its feed-forward layer. For the paper plant the state
+``(y_t, u_{t-1}, u_{t-2})`` is exactly Markov, so without them the policy could not
+know the inputs already on their way through the 3-sample delay.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+CELLS = {"lstm": nn.LSTM, "gru": nn.GRU}
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """Architecture of the actor and critic, checked on creation (the ``network`` config group).
+
+    Parameters
+    ----------
+    kind : {"recurrent", "mlp"}
+        The paper's RNN over the window, or a feed-forward net on the flattened window.
+    cell : {"lstm", "gru"}
+        Recurrent cell (``kind: recurrent`` only).
+    hidden_size : int > 0
+        Units of the RNN (or of each MLP layer).
+    num_layers : int > 0
+        Stacked RNN layers (or MLP hidden layers).
+    activation : {"relu", "tanh", "elu", "silu"}
+        Non-linearity of the critic's feed-forward layer and of the MLP layers.
+    """
+
+    kind: str = "recurrent"
+    cell: str = "lstm"
+    hidden_size: int = 150
+    num_layers: int = 1
+    activation: str = "relu"
+
+    def __post_init__(self) -> None:
+        if self.kind not in NETWORKS:
+            raise ValueError(f"network.kind must be one of {sorted(NETWORKS)}, got {self.kind!r}")
+        if self.cell not in CELLS:
+            raise ValueError(f"network.cell must be one of {sorted(CELLS)}, got {self.cell!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(
+                f"network.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}"
+            )
+        for name in ("hidden_size", "num_layers"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+                raise ValueError(f"network.{name} must be an integer > 0, got {value!r}")
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+    def make_actor(self, dims: Dims) -> nn.Module:
+        return NETWORKS[self.kind][0](dims, self)
+
+    def make_critic(self, dims: Dims) -> nn.Module:
+        return NETWORKS[self.kind][1](dims, self)
+
+
+@dataclass(frozen=True)
+class Dims:
+    """Sizes and bounds a network needs, read from the env's specs."""
+
+    window: int  # d_y + 1 samples
+    n_features: int  # 2 n_y: (y, sp - y) per output
+    d_a: int
+    n_u: int
+    u_min: float
+    u_max: float
+    y_scale: float = 1.0  # typical |y| [y unit], divides the window
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+class _Scaling(nn.Module):
+    """Maps between physical inputs and ``[-1, 1]``, and scales the window."""
+
+    def __init__(self, dims: Dims) -> None:
+        super().__init__()
+        self.register_buffer("u_mid", torch.tensor((dims.u_max + dims.u_min) / 2))
+        self.register_buffer("u_half", torch.tensor((dims.u_max - dims.u_min) / 2))
+        self.register_buffer("y_scale", torch.tensor(dims.y_scale))
+
+    def u_to_unit(self, u: torch.Tensor) -> torch.Tensor:
+        return (u - self.u_mid) / self.u_half
+
+    def unit_to_u(self, unit: torch.Tensor) -> torch.Tensor:
+        return self.u_mid + self.u_half * unit
+
+    def window(self, window: torch.Tensor) -> torch.Tensor:
+        return window / self.y_scale
+
+
+def _flat_inputs(scaling: _Scaling, u_history: torch.Tensor | None) -> list[torch.Tensor]:
+    if u_history is None:
+        return []
+    return [scaling.u_to_unit(u_history).flatten(-2)]
+
+
+class _RecurrentEncoder(nn.Module):
+    """Runs the RNN over the window and returns its final hidden state ``[*, hidden]``."""
+
+    def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
+        super().__init__()
+        self.rnn = CELLS[spec.cell](
+            dims.n_features, spec.hidden_size, spec.num_layers, batch_first=True
+        )
+
+    def forward(self, window: torch.Tensor) -> torch.Tensor:
+        batch = window.shape[:-2]
+        output, _ = self.rnn(window.reshape(-1, *window.shape[-2:]))
+        return output[:, -1].reshape(*batch, -1)
+
+
+class RecurrentActor(nn.Module):
+    """The paper's actor: RNN over the window, final hidden state → affine → ``u`` in bounds."""
+
+    def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
+        super().__init__()
+        self.scaling = _Scaling(dims)
+        self.encoder = _RecurrentEncoder(dims, spec)
+        self.head = nn.Linear(spec.hidden_size + dims.d_a * dims.n_u, dims.n_u)
+
+    def forward(self, window: torch.Tensor, u_history: torch.Tensor | None = None) -> torch.Tensor:
+        hidden = self.encoder(self.scaling.window(window))
+        features = torch.cat([hidden, *_flat_inputs(self.scaling, u_history)], dim=-1)
+        return self.scaling.unit_to_u(torch.tanh(self.head(features)))
+
+
+class RecurrentCritic(nn.Module):
+    """The paper's critic: RNN final hidden state with the scaled action → one layer → ``Q``."""
+
+    def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
+        super().__init__()
+        self.scaling = _Scaling(dims)
+        self.encoder = _RecurrentEncoder(dims, spec)
+        inputs = spec.hidden_size + (dims.d_a + 1) * dims.n_u
+        self.head = nn.Sequential(
+            nn.Linear(inputs, spec.hidden_size),
+            ACTIVATIONS[spec.activation](),
+            nn.Linear(spec.hidden_size, 1),
+        )
+
+    def forward(
+        self, action: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        hidden = self.encoder(self.scaling.window(window))
+        features = [hidden, self.scaling.u_to_unit(action), *_flat_inputs(self.scaling, u_history)]
+        return self.head(torch.cat(features, dim=-1))
+
+
+def _mlp(inputs: int, outputs: int, spec: NetworkSpec) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for _ in range(spec.num_layers):
+        layers += [nn.Linear(inputs, spec.hidden_size), ACTIVATIONS[spec.activation]()]
+        inputs = spec.hidden_size
+    return nn.Sequential(*layers, nn.Linear(inputs, outputs))
+
+
+class MLPActor(nn.Module):
+    """Feed-forward actor on the flattened window and past inputs (the design the paper replaces)."""
+
+    def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
+        super().__init__()
+        self.scaling = _Scaling(dims)
+        self.net = _mlp(dims.window * dims.n_features + dims.d_a * dims.n_u, dims.n_u, spec)
+
+    def forward(self, window: torch.Tensor, u_history: torch.Tensor | None = None) -> torch.Tensor:
+        features = [self.scaling.window(window).flatten(-2), *_flat_inputs(self.scaling, u_history)]
+        return self.scaling.unit_to_u(torch.tanh(self.net(torch.cat(features, dim=-1))))
+
+
+class MLPCritic(nn.Module):
+    """Feed-forward critic on the flattened window, past inputs and the scaled action."""
+
+    def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
+        super().__init__()
+        self.scaling = _Scaling(dims)
+        self.net = _mlp(dims.window * dims.n_features + (dims.d_a + 1) * dims.n_u, 1, spec)
+
+    def forward(
+        self, action: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        features = [
+            self.scaling.window(window).flatten(-2),
+            self.scaling.u_to_unit(action),
+            *_flat_inputs(self.scaling, u_history),
+        ]
+        return self.net(torch.cat(features, dim=-1))
+
+
+NETWORKS: dict[str, tuple[type[nn.Module], type[nn.Module]]] = {
+    "recurrent": (RecurrentActor, RecurrentCritic),
+    "mlp": (MLPActor, MLPCritic),
+}

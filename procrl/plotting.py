@@ -1,0 +1,48 @@
+"""Figure-1-style plots: output against set-point, and the input, for a few episodes."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from matplotlib.figure import Figure
+from tensordict import TensorDictBase
+
+
+def tracking_figure(
+    rollouts: Mapping[str, TensorDictBase],
+    episodes: Sequence[int] | None = None,
+    *,
+    dt: float = 1.0,
+    title: str = "",
+) -> Figure:
+    """Tracking (left) and input (right) of each controller in ``rollouts`` for ``episodes``.
+
+    ``rollouts`` maps a controller's label to its ``[episodes, T]`` evaluation rollout;
+    every controller is drawn on the same axes, one colour per episode, one line style
+    per controller.
+    """
+    figure = Figure(figsize=(11, 4), layout="constrained")
+    ax_y, ax_u = figure.subplots(1, 2, sharex=True)
+    styles = ["-", "--", ":", "-."]
+    colours = [f"C{i}" for i in range(10)]
+    for k, (label, rollout) in enumerate(rollouts.items()):
+        chosen = range(rollout.shape[0]) if episodes is None else episodes
+        steps = rollout.shape[-1]
+        time = [dt * t for t in range(steps + 1)]
+        for c, i in enumerate(chosen):
+            colour, style = colours[c % 10], styles[k % 4]
+            y = [0.0, *rollout["next", "y_true"][i, :, 0].tolist()]  # at rest at t = 0
+            u = rollout["next", "u_last"][i, :, 0].tolist()
+            setpoint = rollout["setpoint"][i, :, 0].tolist()
+            ax_y.plot(time, y, style, color=colour, label=f"{label}, sp={setpoint[0]:g}")
+            ax_u.step(time[:-1], u, style, where="post", color=colour)
+            if k == 0:
+                ax_y.step(time[:-1], setpoint, where="post", color=colour, lw=0.8, alpha=0.5)
+    ax_y.set(xlabel="time [samples × dt]", ylabel="output y", title="tracking (thin: set-point)")
+    ax_u.set(xlabel="time [samples × dt]", ylabel="input u", title="input")
+    ax_y.legend(fontsize=7, ncol=2)
+    for ax in (ax_y, ax_u):
+        ax.grid(alpha=0.3)
+    if title:
+        figure.suptitle(title)
+    return figure

@@ -1,0 +1,72 @@
+"""Actor and critic networks: output shapes, actuator bounds, options."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from procrl.networks import Dims, NetworkSpec
+
+SPECS = [
+    NetworkSpec(kind="recurrent", cell="lstm", hidden_size=12),
+    NetworkSpec(kind="recurrent", cell="gru", hidden_size=12, num_layers=2, activation="tanh"),
+    NetworkSpec(kind="mlp", hidden_size=12, num_layers=2, activation="elu"),
+]
+
+
+def dims(d_a: int) -> Dims:
+    return Dims(window=3, n_features=2, d_a=d_a, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
+
+
+def inputs(batch: tuple[int, ...], d_a: int, scale: float = 1.0) -> list[torch.Tensor]:
+    window = scale * torch.randn(*batch, 3, 2)
+    return [window, scale * torch.randn(*batch, d_a, 1)] if d_a else [window]
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=["lstm", "gru2", "mlp"])
+@pytest.mark.parametrize("d_a", [0, 2])
+@pytest.mark.parametrize("batch", [(7,), (4, 5)])
+def test_actor_and_critic_shapes(spec, d_a, batch):
+    actor, critic = spec.make_actor(dims(d_a)), spec.make_critic(dims(d_a))
+    x = inputs(batch, d_a)
+    u = actor(*x)
+    assert u.shape == (*batch, 1)
+    assert critic(u, *x).shape == (*batch, 1)
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=["lstm", "gru2", "mlp"])
+def test_actor_output_stays_within_the_actuator_limits_for_extreme_inputs(spec):
+    actor = spec.make_actor(dims(2))
+    with torch.no_grad():
+        for layer in actor.modules():  # large weights drive tanh into saturation
+            if isinstance(layer, torch.nn.Linear):
+                layer.weight.mul_(50)
+        u = actor(*inputs((500,), 2, scale=100.0))
+    assert u.min() >= -10.0 and u.max() <= 30.0
+    assert u.min() < -9.0 and u.max() > 29.0  # both ends are reachable
+
+
+def test_past_inputs_reach_the_actor_and_the_critic():
+    spec = SPECS[0]
+    actor, critic = spec.make_actor(dims(2)), spec.make_critic(dims(2))
+    window, history = inputs((3,), 2)
+    other = history + 5.0
+    assert not torch.allclose(actor(window, history), actor(window, other))
+    action = torch.zeros(3, 1)
+    assert not torch.allclose(critic(action, window, history), critic(action, window, other))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(hidden_size=0), "network.hidden_size"),
+        (dict(hidden_size=-3), "network.hidden_size"),
+        (dict(num_layers=0), "network.num_layers"),
+        (dict(cell="rnn"), "network.cell"),
+        (dict(kind="transformer"), "network.kind"),
+        (dict(activation="gelu2"), "network.activation"),
+    ],
+)
+def test_bad_network_spec_is_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        NetworkSpec(**kwargs)

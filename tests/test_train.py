@@ -1,0 +1,142 @@
+"""Training: config composition, every config option, in-process and CLI runs, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from tensordict.nn import TensorDictModule
+
+from procrl import Controller
+from procrl.envs import make_eval_env
+from procrl.train import CHECKPOINT_FILE, METRICS_FILE, setup, train
+from procrl.transforms import policy_keys
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+ROOT = CONF.parent
+
+
+def config(tmp_path: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("config", overrides=[f"run_dir={tmp_path}", *overrides])
+
+
+def options() -> list[tuple[str, str]]:
+    return [
+        (group.name, option.stem)
+        for group in sorted(CONF.iterdir())
+        if group.is_dir()
+        for option in sorted(group.glob("*.yaml"))
+    ]
+
+
+def test_default_config_is_the_papers_setup(tmp_path):
+    cfg = config(tmp_path)
+    assert list(cfg.plant.num) == [0.05] and list(cfg.plant.den) == [1, -0.86, 0, 0]
+    assert (cfg.setpoint.low, cfg.setpoint.high, cfg.setpoint.integer) == (0, 5, True)
+    assert cfg.train.total_frames == 300 * cfg.env.max_steps == 60_000
+    assert cfg.network.hidden_size == 150 and cfg.network.cell == "lstm"
+    assert (cfg.state.d_y, cfg.state.d_a) == (2, 2)
+    assert list(cfg.reward.alpha) == [0.01, 0.005]
+
+
+@pytest.mark.parametrize(("group", "option"), options())
+def test_every_option_of_every_group_builds(tmp_path, group, option):
+    s = setup(config(tmp_path, f"{group}={option}", "debug=smoke"))
+    assert s.buffer is not None and s.collector is not None
+    s.collector.shutdown()
+
+
+def test_plant_override_builds_that_plant(tmp_path):
+    s = setup(config(tmp_path, "plant.num=[0.1]", "plant.den=[1,-1.2,0.35]", "debug=smoke"))
+    plant = s.evaluator.envs["test"].base_env.plant
+    assert plant.num == (0.1,) and plant.den == (1.0, -1.2, 0.35)
+    assert plant.steady_state_gain == pytest.approx(0.1 / 0.15)
+    s.collector.shutdown()
+
+
+def test_train_runs_in_process_with_the_smoke_budget(tmp_path):
+    metrics = train(config(tmp_path, "debug=smoke", "logger=none"))
+    assert metrics["frames"] == 400 and metrics["updates"] == 75  # 0.25 per frame after 100
+    for name in (METRICS_FILE, CHECKPOINT_FILE, "controller.pt", "controller_final.pt"):
+        assert (tmp_path / name).is_file()
+    written = json.loads((tmp_path / METRICS_FILE).read_text())
+    assert written["best"]["test"]["return"] == pytest.approx(metrics["best"]["test"]["return"])
+    assert len(written["final"]["test_episodes"]["iae"]) == 8
+    # the best controller is the one with the highest validation return seen
+    assert metrics["best"]["validation"]["return"] >= metrics["final"]["validation"]["return"]
+
+
+def test_controller_returns_exactly_what_the_trained_actor_returns(tmp_path):
+    train(config(tmp_path, "debug=smoke", "logger=none"))
+    ctrl = Controller.load(tmp_path)
+    env = make_eval_env(ctrl_plant(), [3.0], d_y=ctrl.d_y, d_a=ctrl.d_a)
+    actor = TensorDictModule(ctrl.actor, in_keys=policy_keys(ctrl.d_a), out_keys=["action"])
+    with torch.no_grad():
+        rollout = env.rollout(60, actor, break_when_any_done=False)
+    ctrl.reset()
+    stepped = [ctrl.step(y=y, setpoint=3.0) for y in rollout["y"][0, :, 0].tolist()]
+    assert stepped == rollout["action"][0, :, 0].tolist()
+
+
+def ctrl_plant():
+    from procrl.plant import PlantSpec
+
+    return PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
+
+
+def run_cli(tmp_path: Path, *overrides: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "procrl.train", f"run_dir={tmp_path}", *overrides],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.mark.slow
+def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_controller(tmp_path):
+    result = run_cli(
+        tmp_path, "debug=smoke", "plant.num=[0.1]", "plant.den=[1,-1.2,0.35]", "seed=3",
+        "network.hidden_size=8", "algo.lr_actor=3e-4",
+    )
+    assert result.returncode == 0, result.stderr
+    assert "Controller.load" in result.stdout and "tensorboard --logdir" in result.stdout
+    events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
+    tags = events.Tags()["scalars"]
+    for tag in ("eval/return", "eval/iae", "eval/tv", "eval/test_return", "loss/critic",
+                "loss/actor", "time/fps", "train/episode_return"):
+        assert tag in tags, tag
+    assert [e.step for e in events.Scalars("eval/return")] == [100, 200, 300, 400]
+    assert "eval/tracking" in events.Tags()["images"]
+    assert (tmp_path / CHECKPOINT_FILE).is_file()
+    ctrl = Controller.load(tmp_path / "controller.pt")
+    assert ctrl.spec.hidden_size == 8
+    assert isinstance(ctrl.step(y=0.0, setpoint=2.0), float)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["no_such_key=1"], "no_such_key"),
+        (["network.hidden_size=0"], "network.hidden_size"),
+        (["algo=nope"], "algo"),
+        (["plant.den=[0,1,-0.5]"], "leading zero"),
+        (["reward.alpha=[0.001,0.01]"], "reward.alpha"),
+        (["state.d_y=-1"], "state.d_y"),
+    ],
+)
+def test_bad_input_ends_the_run_before_training_with_a_message(tmp_path, overrides, message):
+    result = run_cli(tmp_path, "debug=smoke", *overrides, timeout=120)
+    assert result.returncode != 0
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+    assert not (tmp_path / CHECKPOINT_FILE).exists()
