@@ -3,3 +3,7 @@
 from __future__ import annotations
 
 __version__ = "0.1.0"
+
+from procrl.controller import Controller
+
+__all__ = ["Controller", "__version__"]

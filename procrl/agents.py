@@ -20,7 +20,7 @@ def dims_from_env(env: EnvBase, y_scale: float = 1.0) -> Dims:
     observation = env.observation_spec
     action = env.action_spec_unbatched
     window = observation[WINDOW_KEY].shape
-    d_a = observation[U_HISTORY_KEY].shape[-2] if U_HISTORY_KEY in observation.keys() else 0
+    d_a = observation[U_HISTORY_KEY].shape[-2] if U_HISTORY_KEY in observation else 0
     return Dims(
         window=window[-2],
         n_features=window[-1],

@@ -74,7 +74,9 @@ class Controller:
         window = torch.tensor([list(self._window)], dtype=torch.float32)
         inputs = [window]
         if self.dims.d_a:
-            inputs.append(torch.tensor(list(self._u_history), dtype=torch.float32).reshape(1, -1, 1))
+            inputs.append(
+                torch.tensor(list(self._u_history), dtype=torch.float32).reshape(1, -1, 1)
+            )
         with torch.no_grad():
             u = self.actor(*inputs).clamp(self.dims.u_min, self.dims.u_max)
         u_value = float(u.reshape(-1)[0])

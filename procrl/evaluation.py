@@ -34,7 +34,9 @@ class Evaluator:
 
     def evaluate(self, policy: TensorDictModuleBase) -> tuple[dict, dict]:
         """``({"validation": means, "test": means, "test_episodes": lists}, rollouts)``."""
-        rollouts = {name: evaluate_policy(env, policy, EVAL_STEPS) for name, env in self.envs.items()}
+        rollouts = {
+            name: evaluate_policy(env, policy, EVAL_STEPS) for name, env in self.envs.items()
+        }
         per_episode = {name: episode_metrics(r) for name, r in rollouts.items()}
         report = {name: summarize(values) for name, values in per_episode.items()}
         report["test_episodes"] = {k: v.tolist() for k, v in per_episode["test"].items()}

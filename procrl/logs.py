@@ -56,7 +56,8 @@ class RunLogger:
     def hparams(self, config: Mapping, metrics: Mapping[str, float]) -> None:
         if self._logger is not None:
             self._logger.experiment.add_hparams(
-                flatten(config), {f"hparam/{k}": float(v) for k, v in metrics.items()},
+                flatten(config),
+                {f"hparam/{k}": float(v) for k, v in metrics.items()},
                 run_name="hparams",
             )
 

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from tensordict.nn import TensorDictModule
 from torchrl.data import TensorSpec
 from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueEstimators
-
-from tensordict.nn import TensorDictModule
 
 
 @dataclass

@@ -174,7 +174,7 @@ def _mlp(inputs: int, outputs: int, spec: NetworkSpec) -> nn.Sequential:
 
 
 class MLPActor(nn.Module):
-    """Feed-forward actor on the flattened window and past inputs (the design the paper replaces)."""
+    """Feed-forward actor on the flattened window and past inputs (what the paper replaces)."""
 
     def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
         super().__init__()

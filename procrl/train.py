@@ -10,7 +10,7 @@ import json
 import logging
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import hydra
@@ -39,8 +39,10 @@ class ConfigError(ValueError):
 def _build(node: DictConfig, *args):
     """``hydra.utils.instantiate`` that reports the builder's own ``ValueError`` message."""
     try:
-        return instantiate(node, _convert_="all")(*args) if args else instantiate(
-            node, _convert_="all"
+        return (
+            instantiate(node, _convert_="all")(*args)
+            if args
+            else instantiate(node, _convert_="all")
         )
     except InstantiationException as error:
         cause = error.__cause__
@@ -108,7 +110,9 @@ def setup(cfg: DictConfig) -> Setup:
             if not cfg.algo[name] > 0:
                 raise ValueError(f"algo.{name} must be > 0, got {cfg.algo[name]}")
         if not cfg.algo.updates_per_frame >= 0:
-            raise ValueError(f"algo.updates_per_frame must be >= 0, got {cfg.algo.updates_per_frame}")
+            raise ValueError(
+                f"algo.updates_per_frame must be >= 0, got {cfg.algo.updates_per_frame}"
+            )
     except ValueError as error:
         raise ConfigError(str(error)) from None
     return Setup(
@@ -148,12 +152,24 @@ def update(s: Setup, grad_clip: float, index: int) -> dict[str, float]:
     return out
 
 
-def save_checkpoint(s: Setup, frames: int, updates: int, best: float) -> None:
+@dataclass
+class Progress:
+    """Counters of a run (what a checkpoint records besides the weights)."""
+
+    frames: int = 0
+    updates: int = 0
+    update_credit: float = 0.0  # fractional updates carried to the next batch
+    next_eval: int = 0
+    next_checkpoint: int = 0
+    best_validation_return: float = -float("inf")
+    latest_validation_return: float = float("nan")
+    episode_return: float = float("nan")
+
+
+def save_checkpoint(s: Setup, progress: Progress) -> None:
     save_atomic(
         {
-            "frames": frames,
-            "updates": updates,
-            "best_validation_return": best,
+            "progress": asdict(progress),
             "loss": s.objective.loss.state_dict(),
             "optim_actor": s.optim_actor.state_dict(),
             "optim_critic": s.optim_critic.state_dict(),
@@ -161,6 +177,35 @@ def save_checkpoint(s: Setup, frames: int, updates: int, best: float) -> None:
         },
         s.run_dir / CHECKPOINT_FILE,
     )
+
+
+def learn(s: Setup, cfg: DictConfig, batch, progress: Progress) -> dict[str, float]:
+    """Store a collected batch, anneal the noise, and run the updates it pays for."""
+    progress.frames += batch.numel()
+    s.buffer.extend(transitions(batch, s.d_a, cfg.algo.reward_scale))
+    noise = noise_module(s.policy)
+    noise.step(batch.numel())
+    done = batch["next", "done"]
+    if done.any():
+        progress.episode_return = batch["next", "episode_reward"][done].mean().item()
+    scalars = {"train/episode_return": progress.episode_return, "train/sigma": float(noise.sigma)}
+    if progress.frames >= cfg.algo.init_random_frames and len(s.buffer) >= cfg.algo.batch_size:
+        progress.update_credit += batch.numel() * cfg.algo.updates_per_frame
+        for _ in range(int(progress.update_credit)):
+            scalars.update(update(s, cfg.algo.grad_clip, progress.updates))
+            progress.updates += 1
+        progress.update_credit -= int(progress.update_credit)
+    return scalars
+
+
+def evaluate_and_keep_best(s: Setup, progress: Progress, logger: RunLogger) -> dict:
+    """Greedy evaluation; the controller file is replaced when validation improves."""
+    report = s.evaluator.run(s.policy, logger, progress.frames)
+    progress.latest_validation_return = report["validation"]["return"]
+    if progress.latest_validation_return > progress.best_validation_return:
+        progress.best_validation_return = progress.latest_validation_return
+        s.evaluator.controller(s.actor, progress.frames, report).save(s.run_dir / BEST_FILE)
+    return report
 
 
 def train(cfg: DictConfig) -> dict:
@@ -172,60 +217,48 @@ def train(cfg: DictConfig) -> dict:
     s.run_dir.mkdir(parents=True, exist_ok=True)
     logger = RunLogger(s.run_dir, enabled=cfg.logger.tensorboard)
     logger.text("config", f"```\n{OmegaConf.to_yaml(cfg)}\n```")
-    noise = noise_module(s.policy)
     total, started = cfg.train.total_frames, time.perf_counter()
-    frames = updates = 0
-    credit, next_eval, next_checkpoint = 0.0, 0, cfg.train.checkpoint_every_frames
-    best, latest, episode_return = -float("inf"), float("nan"), float("nan")
+    progress = Progress(next_checkpoint=cfg.train.checkpoint_every_frames)
+    report: dict = {}
     bar = tqdm(total=total, disable=not cfg.train.progress, unit="frame", dynamic_ncols=True)
     for batch in s.collector:
-        frames += batch.numel()
-        s.buffer.extend(transitions(batch, s.d_a, cfg.algo.reward_scale))
-        noise.step(batch.numel())
-        done = batch["next", "done"]
-        if done.any():
-            episode_return = batch["next", "episode_reward"][done].mean().item()
-        scalars = {"train/episode_return": episode_return, "train/sigma": float(noise.sigma)}
-        if frames >= cfg.algo.init_random_frames and len(s.buffer) >= cfg.algo.batch_size:
-            credit += batch.numel() * cfg.algo.updates_per_frame
-            for _ in range(int(credit)):
-                scalars.update(update(s, cfg.algo.grad_clip, updates))
-                updates += 1
-            credit -= int(credit)
+        scalars = learn(s, cfg, batch, progress)
         elapsed = time.perf_counter() - started
-        scalars.update({"time/fps": frames / elapsed, "time/updates_per_s": updates / elapsed})
-        if frames >= next_eval or frames >= total:
-            next_eval += cfg.train.eval_every_frames
-            report = s.evaluator.run(s.policy, logger, frames)
-            latest = report["validation"]["return"]
-            if latest > best:
-                best = latest
-                s.evaluator.controller(s.actor, frames, report).save(s.run_dir / BEST_FILE)
-        if frames >= next_checkpoint:
-            next_checkpoint += cfg.train.checkpoint_every_frames
-            save_checkpoint(s, frames, updates, best)
-        logger.scalars(scalars, frames)
+        scalars["time/fps"] = progress.frames / elapsed
+        scalars["time/updates_per_s"] = progress.updates / elapsed
+        if progress.frames >= progress.next_eval or progress.frames >= total:
+            progress.next_eval += cfg.train.eval_every_frames
+            report = evaluate_and_keep_best(s, progress, logger)
+        if progress.frames >= progress.next_checkpoint:
+            progress.next_checkpoint += cfg.train.checkpoint_every_frames
+            save_checkpoint(s, progress)
+        logger.scalars(scalars, progress.frames)
         bar.update(batch.numel())
-        bar.set_postfix(episode_return=f"{episode_return:.1f}", eval_return=f"{latest:.2f}")
+        bar.set_postfix(
+            episode_return=f"{progress.episode_return:.1f}",
+            eval_return=f"{progress.latest_validation_return:.2f}",
+        )
     bar.close()
     s.collector.shutdown()
-    save_checkpoint(s, frames, updates, best)
-    final = s.evaluator.run(s.policy, logger, frames, figure=False)
-    s.evaluator.controller(s.actor, frames, final).save(s.run_dir / FINAL_FILE)
-    best_report = s.evaluator.report(Controller.load(s.run_dir / BEST_FILE))
+    save_checkpoint(s, progress)
+    # the last batch is always evaluated: its report is the final controller's
+    s.evaluator.controller(s.actor, progress.frames, report).save(s.run_dir / FINAL_FILE)
     metrics = {
-        "frames": frames,
-        "updates": updates,
+        "frames": progress.frames,
+        "updates": progress.updates,
         "wall_time_s": time.perf_counter() - started,
-        "final": final,
-        "best": best_report,
+        "final": report,
+        "best": s.evaluator.report(Controller.load(s.run_dir / BEST_FILE)),
         "run_dir": str(s.run_dir),
     }
     (s.run_dir / METRICS_FILE).write_text(json.dumps(metrics, indent=2))
+    best = metrics["best"]
     logger.hparams(
         OmegaConf.to_container(cfg, resolve=True),
-        {"best_validation_return": best_report["validation"]["return"],
-         "best_test_return": best_report["test"]["return"]},
+        {
+            "best_validation_return": best["validation"]["return"],
+            "best_test_return": best["test"]["return"],
+        },
     )
     logger.close()
     return metrics

@@ -17,6 +17,7 @@ key                shape                    content
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import torch
@@ -51,7 +52,7 @@ def check_alpha(alpha: object) -> tuple[float, ...]:
         raise ValueError(f"reward.alpha must be {expected}, got {alpha!r}") from None
     if any(not a >= 0 for a in weights):
         raise ValueError(f"reward.alpha = {list(weights)} has a negative weight: {expected}")
-    if any(later > earlier for earlier, later in zip(weights, weights[1:], strict=False)):
+    if any(later > earlier for earlier, later in itertools.pairwise(weights)):
         raise ValueError(
             f"reward.alpha = {list(weights)} increases: eq. 14 asks alpha_1 >= … >= alpha_da "
             "(the most recent increment weighs most)"
@@ -60,7 +61,7 @@ def check_alpha(alpha: object) -> tuple[float, ...]:
 
 
 class TrackingError(Transform):
-    """Appends the ``(y_t, sp_t - y_t)`` tuple the recurrent networks read, shaped ``[*, 1, 2 n_y]``.
+    """Appends the ``(y_t, sp_t - y_t)`` tuple the networks read, shaped ``[*, 1, 2 n_y]``.
 
     No TorchRL transform combines two keys arithmetically, hence this one.
     """

@@ -19,7 +19,7 @@ def paper_plant() -> PlantSpec:
 
 
 def rollout_with_inputs(env: EnvBase, u: torch.Tensor) -> list[TensorDictBase]:
-    """Step ``env`` with the inputs ``u[..., k, :]`` at step ``k``; return each step's tensordict."""
+    """Step ``env`` with ``u[..., k, :]`` at step ``k``; return each step's tensordict."""
     td = env.reset()
     steps = []
     for k in range(u.shape[-2]):

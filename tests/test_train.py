@@ -63,7 +63,7 @@ def test_plant_override_builds_that_plant(tmp_path):
 
 def test_train_runs_in_process_with_the_smoke_budget(tmp_path):
     metrics = train(config(tmp_path, "debug=smoke", "logger=none"))
-    assert metrics["frames"] == 400 and metrics["updates"] == 75  # 0.25 per frame after 100
+    assert metrics["frames"] == 400 and metrics["updates"] == 100  # 0.25 per frame
     for name in (METRICS_FILE, CHECKPOINT_FILE, "controller.pt", "controller_final.pt"):
         assert (tmp_path / name).is_file()
     written = json.loads((tmp_path / METRICS_FILE).read_text())
@@ -104,17 +104,34 @@ def run_cli(tmp_path: Path, *overrides: str, timeout: int = 300) -> subprocess.C
 @pytest.mark.slow
 def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_controller(tmp_path):
     result = run_cli(
-        tmp_path, "debug=smoke", "plant.num=[0.1]", "plant.den=[1,-1.2,0.35]", "seed=3",
-        "network.hidden_size=8", "algo.lr_actor=3e-4",
+        tmp_path,
+        "debug=smoke",
+        "plant.num=[0.1]",
+        "plant.den=[1,-1.2,0.35]",
+        "seed=3",
+        "network.hidden_size=8",
+        "algo.lr_actor=3e-4",
     )
     assert result.returncode == 0, result.stderr
     assert "Controller.load" in result.stdout and "tensorboard --logdir" in result.stdout
     events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
     tags = events.Tags()["scalars"]
-    for tag in ("eval/return", "eval/iae", "eval/tv", "eval/test_return", "loss/critic",
-                "loss/actor", "time/fps", "train/episode_return"):
+    for tag in (
+        "eval/return",
+        "eval/iae",
+        "eval/tv",
+        "eval/test_return",
+        "loss/critic",
+        "loss/actor",
+        "time/fps",
+        "train/episode_return",
+    ):
         assert tag in tags, tag
-    assert [e.step for e in events.Scalars("eval/return")] == [100, 200, 300, 400]
+    assert [e.step for e in events.Scalars("eval/return")] == [
+        100,
+        200,
+        400,
+    ]  # first batch, every 200, last
     assert "eval/tracking" in events.Tags()["images"]
     assert (tmp_path / CHECKPOINT_FILE).is_file()
     ctrl = Controller.load(tmp_path / "controller.pt")

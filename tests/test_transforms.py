@@ -73,7 +73,7 @@ def test_memoryless_state_is_the_current_tuple_only(paper_plant):
     env = make_env(paper_plant, FixedSetpoints([SETPOINT]), d_y=0, d_a=0, seed=0)
     steps = rollout_with_inputs(env, torch.tensor(INPUTS).reshape(1, -1, 1))
     y = hand_outputs(INPUTS)
-    assert "u_history" not in steps[0].keys()
+    assert "u_history" not in steps[0]
     for t, td in enumerate(steps):
         assert td["window"].shape == (1, 1, 2)
         assert td["window"][0, 0].tolist() == pytest.approx([y[t], SETPOINT - y[t]], abs=1e-6)
