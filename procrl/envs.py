@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 
 from procrl.plant import LTIPlant, PlantSpec
-from procrl.setpoints import FixedSetpoints, SetpointSchedule
+from procrl.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
 from procrl.transforms import make_state_transforms
 
 # The public evaluation protocol (DESIGN.md): fixed set-points, one 200-step episode
@@ -78,8 +78,9 @@ def make_env(
 
 def make_eval_env(
     plant: PlantSpec,
-    setpoint_values: Sequence[float] = TEST_SETPOINTS,
+    setpoint_values: Sequence[float] | Sequence[Sequence[float]] = TEST_SETPOINTS,
     *,
+    hold: int = 50,
     d_y: int = 2,
     d_a: int = 2,
     alpha: Sequence[float] = EVAL_ALPHA,
@@ -89,10 +90,18 @@ def make_eval_env(
     disturbance_time: int = 0,
     seed: int = 0,
 ) -> TransformedEnv:
-    """One plant copy per fixed set-point, from rest, scored with the protocol's fixed ``alpha``."""
+    """One plant copy per set-point, from rest, scored with the protocol's fixed ``alpha``.
+
+    ``setpoint_values`` holds one number per copy (a constant set-point), or one sequence
+    per copy (a change schedule, each value held ``hold`` samples).
+    """
+    if all(isinstance(v, Sequence) for v in setpoint_values):
+        setpoints: SetpointSchedule = SetpointSequences(setpoint_values, hold=hold)
+    else:
+        setpoints = FixedSetpoints(setpoint_values)
     return make_env(
         plant,
-        FixedSetpoints(setpoint_values),
+        setpoints,
         num_envs=len(setpoint_values),
         d_y=d_y,
         d_a=d_a,

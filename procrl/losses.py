@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import torch
 from tensordict.nn import TensorDictModule
 from torchrl.data import TensorSpec
 from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueEstimators
@@ -90,3 +92,46 @@ def make_td3_loss(
     return Objective(
         loss, SoftUpdate(loss, tau=tau), critic_loss_key="loss_qvalue", policy_delay=policy_delay
     )
+
+
+@dataclass
+class Optimizers:
+    """Adam for actor and critic, with learning rates annealed over the run's updates."""
+
+    actor: torch.optim.Optimizer
+    critic: torch.optim.Optimizer
+    schedules: list[torch.optim.lr_scheduler.LRScheduler]
+
+    def step_schedules(self) -> None:
+        for schedule in self.schedules:
+            schedule.step()
+
+
+def make_optimizers(
+    objective: Objective,
+    *,
+    lr_actor: float,
+    lr_critic: float,
+    total_updates: int,
+    final_lr_fraction: float = 1.0,
+) -> Optimizers:
+    """Adam per network; the learning rates follow a half cosine from ``lr`` to
+    ``final_lr_fraction * lr`` over ``total_updates`` (1.0: constant). A smaller step
+    late in training lets the actor settle on the exact steady-state input."""
+    for name, value in (("lr_actor", lr_actor), ("lr_critic", lr_critic)):
+        if not value > 0:
+            raise ValueError(f"algo.{name} must be > 0, got {value}")
+    if not 0 < final_lr_fraction <= 1:
+        raise ValueError(f"algo.final_lr_fraction must be in (0, 1], got {final_lr_fraction}")
+    horizon = max(total_updates, 1)
+
+    def factor(update: int) -> float:
+        progress = min(update / horizon, 1.0)
+        return final_lr_fraction + (1 - final_lr_fraction) * 0.5 * (
+            1 + math.cos(math.pi * progress)
+        )
+
+    actor = torch.optim.Adam(objective.actor_parameters(), lr=lr_actor)
+    critic = torch.optim.Adam(objective.critic_parameters(), lr=lr_critic)
+    schedules = [torch.optim.lr_scheduler.LambdaLR(o, factor) for o in (actor, critic)]
+    return Optimizers(actor, critic, schedules)

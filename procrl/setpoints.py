@@ -111,3 +111,47 @@ class FixedSetpoints(SetpointSchedule):
                 f"{tuple(batch)}: build the env with num_envs={len(self.values)}"
             )
         return self.values.reshape(-1, 1, 1).expand(len(self.values), length, n_y).clone()
+
+
+class SetpointSequences(SetpointSchedule):
+    """Copy ``i`` tracks the sequence ``sequences[i]``, each value held ``hold`` samples.
+
+    A fixed, repeatable change schedule for evaluation, e.g.
+    ``[[1, 4, 2, 5], [3, 0.5, 4.5, 2]]`` with ``hold=50`` over a 200-sample episode; the
+    last value is held to the end.
+
+    Parameters
+    ----------
+    sequences : list of list of float
+        One sequence of set-points per plant copy [y unit].
+    hold : int >= 1
+        Samples each value is held.
+    """
+
+    def __init__(self, sequences: Sequence[Sequence[float]], hold: int = 50) -> None:
+        if not sequences or any(len(seq) == 0 for seq in sequences):
+            raise ValueError("SetpointSequences needs at least one non-empty sequence per copy")
+        if hold < 1:
+            raise ValueError(f"setpoint hold must be >= 1 [samples], got {hold}")
+        width = max(len(seq) for seq in sequences)
+        padded = [
+            [float(v) for v in seq] + [float(seq[-1])] * (width - len(seq)) for seq in sequences
+        ]
+        self.values = torch.tensor(padded)
+        self.hold = int(hold)
+
+    @property
+    def magnitude(self) -> float:
+        return float(self.values.abs().max())
+
+    def sample(
+        self, batch: torch.Size, length: int, n_y: int, generator: torch.Generator
+    ) -> torch.Tensor:
+        copies = self.values.shape[0]
+        if tuple(batch) != (copies,):
+            raise ValueError(
+                f"SetpointSequences holds {copies} sequences but the env batch is "
+                f"{tuple(batch)}: build the env with num_envs={copies}"
+            )
+        segment = (torch.arange(length) // self.hold).clamp(max=self.values.shape[1] - 1)
+        return self.values[:, segment].unsqueeze(-1).expand(copies, length, n_y).clone()

@@ -26,8 +26,9 @@ from procrl.data import make_collector, make_replay_buffer, transitions
 from procrl.envs import TEST_SETPOINTS, VALIDATION_SETPOINTS, make_env, make_eval_env
 from procrl.evaluation import Evaluator
 from procrl.logs import RunLogger
-from procrl.losses import Objective
+from procrl.losses import Objective, Optimizers, make_optimizers
 
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 CHECKPOINT_FILE = "checkpoint.pt"
 METRICS_FILE = "metrics.json"
 
@@ -55,8 +56,7 @@ class Setup:
 
     run_dir: Path
     objective: Objective
-    optim_actor: torch.optim.Optimizer
-    optim_critic: torch.optim.Optimizer
+    optimizers: Optimizers
     collector: object
     buffer: object
     policy: object
@@ -106,20 +106,23 @@ def setup(cfg: DictConfig) -> Setup:
             dims=dims,
             dt=plant.period,
         )
-        for name in ("lr_actor", "lr_critic"):
-            if not cfg.algo[name] > 0:
-                raise ValueError(f"algo.{name} must be > 0, got {cfg.algo[name]}")
         if not cfg.algo.updates_per_frame >= 0:
             raise ValueError(
                 f"algo.updates_per_frame must be >= 0, got {cfg.algo.updates_per_frame}"
             )
+        optimizers = make_optimizers(
+            objective,
+            lr_actor=cfg.algo.lr_actor,
+            lr_critic=cfg.algo.lr_critic,
+            total_updates=int(cfg.train.total_frames * cfg.algo.updates_per_frame),
+            final_lr_fraction=cfg.algo.final_lr_fraction,
+        )
     except ValueError as error:
         raise ConfigError(str(error)) from None
     return Setup(
         run_dir=Path(cfg.run_dir),
         objective=objective,
-        optim_actor=torch.optim.Adam(objective.actor_parameters(), lr=cfg.algo.lr_actor),
-        optim_critic=torch.optim.Adam(objective.critic_parameters(), lr=cfg.algo.lr_critic),
+        optimizers=optimizers,
         collector=collector,
         buffer=buffer,
         policy=policy,
@@ -134,21 +137,23 @@ def update(s: Setup, grad_clip: float, index: int) -> dict[str, float]:
     objective = s.objective
     losses = objective.loss(s.buffer.sample())
     update_actor = index % objective.policy_delay == 0
-    s.optim_critic.zero_grad(set_to_none=True)
-    s.optim_actor.zero_grad(set_to_none=True)
+    optim = s.optimizers
+    optim.critic.zero_grad(set_to_none=True)
+    optim.actor.zero_grad(set_to_none=True)
     # Both backward passes before any step: the actor loss reads (detached views of) the
     # critic's weights, which an optimizer step would modify in place.
     losses[objective.critic_loss_key].backward()
     if update_actor:
         losses[objective.actor_loss_key].backward()
     torch.nn.utils.clip_grad_norm_(objective.critic_parameters(), grad_clip)
-    s.optim_critic.step()
+    optim.critic.step()
     out = {"loss/critic": losses[objective.critic_loss_key].item()}
     if update_actor:
         torch.nn.utils.clip_grad_norm_(objective.actor_parameters(), grad_clip)
-        s.optim_actor.step()
+        optim.actor.step()
         objective.target_updater.step()
         out["loss/actor"] = losses[objective.actor_loss_key].item()
+    optim.step_schedules()
     return out
 
 
@@ -171,8 +176,8 @@ def save_checkpoint(s: Setup, progress: Progress) -> None:
         {
             "progress": asdict(progress),
             "loss": s.objective.loss.state_dict(),
-            "optim_actor": s.optim_actor.state_dict(),
-            "optim_critic": s.optim_critic.state_dict(),
+            "optim_actor": s.optimizers.actor.state_dict(),
+            "optim_critic": s.optimizers.critic.state_dict(),
             "exploration": noise_module(s.policy).state_dict(),
         },
         s.run_dir / CHECKPOINT_FILE,

@@ -52,3 +52,10 @@ def test_eval_env_gives_one_copy_per_test_setpoint(paper_plant):
 def test_bad_env_arguments_are_refused(paper_plant, kwargs, message):
     with pytest.raises(ValueError, match=message):
         make_env(paper_plant, PAPER_SETPOINTS, **kwargs)
+
+
+def test_eval_env_follows_a_setpoint_change_schedule(paper_plant):
+    env = make_eval_env(paper_plant, [[1.0, 3.0], [2.0, 0.5]], hold=100)
+    rollout = env.rollout(200, break_when_any_done=False)
+    setpoint = rollout["setpoint"][..., 0]
+    assert setpoint[:, 99].tolist() == [1.0, 2.0] and setpoint[:, 100].tolist() == [3.0, 0.5]

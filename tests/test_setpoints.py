@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from procrl.setpoints import FixedSetpoints, PiecewiseConstantSetpoints
+from procrl.setpoints import FixedSetpoints, PiecewiseConstantSetpoints, SetpointSequences
 
 
 def draw(schedule, batch=(500,), length=200):
@@ -45,3 +45,12 @@ def test_fixed_setpoints_give_copy_i_value_i_and_refuse_a_wrong_batch():
 def test_bad_schedule_is_refused(kwargs):
     with pytest.raises(ValueError, match="setpoint"):
         PiecewiseConstantSetpoints(**kwargs)
+
+
+def test_sequences_hold_each_value_then_keep_the_last():
+    schedule = SetpointSequences([[1.0, 4.0, 2.0], [3.0, 0.5]], hold=3)
+    sp = draw(schedule, batch=(2,), length=10)[..., 0]
+    assert sp[0].tolist() == [1.0] * 3 + [4.0] * 3 + [2.0] * 4
+    assert sp[1].tolist() == [3.0] * 3 + [0.5] * 7
+    with pytest.raises(ValueError, match="hold"):
+        SetpointSequences([[1.0]], hold=0)

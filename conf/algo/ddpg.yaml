@@ -2,6 +2,7 @@
 name: ddpg
 lr_actor: 1.0e-4
 lr_critic: 1.0e-3
+final_lr_fraction: 1.0      # learning rates follow a half cosine to this fraction (1: constant)
 grad_clip: 10.0              # max gradient norm per network
 frames_per_batch: 200        # collected per iteration, all plant copies together
 init_random_frames: 2000     # uniform random inputs before the policy takes over

@@ -2,6 +2,7 @@
 name: td3
 lr_actor: 1.0e-4
 lr_critic: 1.0e-3
+final_lr_fraction: 1.0      # learning rates follow a half cosine to this fraction (1: constant)
 grad_clip: 10.0
 frames_per_batch: 200
 init_random_frames: 2000

@@ -1,0 +1,114 @@
+"""Gradient updates per second of procrl's full update step against plain torch.
+
+procrl's step (``procrl.train.update``): replay sample, TorchRL ``DDPGLoss`` (critic
+TD(0) loss through the target actor and critic, actor loss through the critic), both
+backward passes, gradient clipping, two Adam steps, the soft target update and the
+learning-rate schedule. The plain torch step does the same arithmetic by hand on the
+same networks and the same batch: the floor any framework overhead is measured against.
+
+Run: ``python benchmarks/update_throughput.py [--hidden 150] [--batch 128] [--threads 1]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import resource
+import statistics
+import time
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from procrl.data import transitions
+from procrl.train import CONF_DIR, setup, update
+
+
+def procrl_setup(hidden: int, batch: int, cell: str):
+    overrides = [
+        "run_dir=/tmp/procrl-update-benchmark",
+        f"network.hidden_size={hidden}",
+        f"network.cell={cell}",
+        f"algo.batch_size={batch}",
+        "algo.init_random_frames=2000",
+        "algo.frames_per_batch=2000",
+    ]
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        s = setup(compose("config", overrides=overrides))
+    collected = next(iter(s.collector))
+    s.buffer.extend(transitions(collected, s.d_a, 0.1))
+    s.collector.shutdown()
+    return s
+
+
+def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005):
+    """The DDPG update written directly in torch on copies of procrl's networks."""
+    loss = s.objective.loss
+    actor = copy.deepcopy(s.actor)
+    critic = copy.deepcopy(loss.value_network.module)
+    actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
+    optim_actor = torch.optim.Adam(actor.parameters(), lr=1e-4)
+    optim_critic = torch.optim.Adam(critic.parameters(), lr=1e-3)
+    sample = s.buffer.sample()
+    state = (sample["window"], sample["u_history"])
+    next_state = (sample["next", "window"], sample["next", "u_history"])
+    action, reward = sample["action"], sample["next", "reward"]
+    not_terminated = (~sample["next", "terminated"]).float()
+
+    def step() -> None:
+        with torch.no_grad():
+            next_q = critic_target(actor_target(*next_state), *next_state)
+            target_q = reward + gamma * not_terminated * next_q
+        critic_loss = (critic(action, *state) - target_q).square().mean()
+        actor_loss = -critic(actor(*state), *state).mean()
+        optim_critic.zero_grad()
+        optim_actor.zero_grad()
+        critic_loss.backward(inputs=list(critic.parameters()))
+        actor_loss.backward(inputs=list(actor.parameters()))
+        torch.nn.utils.clip_grad_norm_(critic.parameters(), 10.0)
+        torch.nn.utils.clip_grad_norm_(actor.parameters(), 10.0)
+        optim_critic.step()
+        optim_actor.step()
+        with torch.no_grad():
+            for net, target in ((actor, actor_target), (critic, critic_target)):
+                for p, p_target in zip(net.parameters(), target.parameters(), strict=True):
+                    p_target.lerp_(p, tau)
+
+    return step
+
+
+def rate(step, updates: int, repeats: int = 3) -> float:
+    for _ in range(10):
+        step()
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(updates):
+            step()
+        rates.append(updates / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--hidden", type=int, nargs="+", default=[150, 64])
+    parser.add_argument("--batch", type=int, nargs="+", default=[128, 64])
+    parser.add_argument("--cell", default="lstm")
+    parser.add_argument("--updates", type=int, default=100)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"updates per second, torch threads {args.threads}, median of 3 × {args.updates}")
+    print(f"{'hidden':>6} {'batch':>5} {'procrl/s':>9} {'plain/s':>8} {'ratio':>6}")
+    for hidden in args.hidden:
+        for batch in args.batch:
+            s = procrl_setup(hidden, batch, args.cell)
+            ours = rate(lambda s=s: update(s, 10.0, 0), args.updates)
+            plain = rate(plain_step_factory(s), args.updates)
+            print(f"{hidden:>6} {batch:>5} {ours:>9.1f} {plain:>8.1f} {ours / plain:>6.2f}")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak resident memory of this process: {peak:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
