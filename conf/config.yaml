@@ -35,6 +35,7 @@ train:
   checkpoint_every_frames: 20000
   num_threads: 1                 # torch threads; the LSTM update is fastest on one here
   progress: true                 # tqdm progress bar
+  baselines: true                # at the end: best controller vs tuned PI and optimum
 
 hydra:
   run:

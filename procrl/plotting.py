@@ -26,7 +26,8 @@ def tracking_figure(
     styles = ["-", "--", ":", "-."]
     colours = [f"C{i}" for i in range(10)]
     for k, (label, rollout) in enumerate(rollouts.items()):
-        chosen = range(rollout.shape[0]) if episodes is None else episodes
+        count = rollout.shape[0]
+        chosen = range(count) if episodes is None else [i for i in episodes if i < count] or [0]
         steps = rollout.shape[-1]
         time = [dt * t for t in range(steps + 1)]
         for c, i in enumerate(chosen):
@@ -34,7 +35,8 @@ def tracking_figure(
             y = [0.0, *rollout["next", "y_true"][i, :, 0].tolist()]  # at rest at t = 0
             u = rollout["next", "u_last"][i, :, 0].tolist()
             setpoint = rollout["setpoint"][i, :, 0].tolist()
-            ax_y.plot(time, y, style, color=colour, label=f"{label}, sp={setpoint[0]:g}")
+            name = f"sp={setpoint[0]:g}" if min(setpoint) == max(setpoint) else f"episode {i}"
+            ax_y.plot(time, y, style, color=colour, label=f"{label}, {name}")
             ax_u.step(time[:-1], u, style, where="post", color=colour)
             if k == 0:
                 ax_y.step(time[:-1], setpoint, where="post", color=colour, lw=0.8, alpha=0.5)

@@ -18,18 +18,22 @@ import torch
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 from tqdm import tqdm
 
 from procrl.agents import dims_from_env, make_actor, make_critic, noise_module
+from procrl.baselines import tune_pi
+from procrl.comparison import RL, Protocol, compare, tuning_setpoints, write_report
 from procrl.controller import BEST_FILE, FINAL_FILE, Controller, save_atomic
 from procrl.data import make_collector, make_replay_buffer, transitions
 from procrl.envs import TEST_SETPOINTS, VALIDATION_SETPOINTS, make_env, make_eval_env
-from procrl.evaluation import Evaluator
+from procrl.evaluation import FIGURE_EPISODES, Evaluator
 from procrl.logs import RunLogger
 from procrl.losses import Objective, Optimizers, make_optimizers
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 CHECKPOINT_FILE = "checkpoint.pt"
+CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
 
 
@@ -221,7 +225,9 @@ def train(cfg: DictConfig) -> dict:
     s = setup(cfg)
     s.run_dir.mkdir(parents=True, exist_ok=True)
     logger = RunLogger(s.run_dir, enabled=cfg.logger.tensorboard)
-    logger.text("config", f"```\n{OmegaConf.to_yaml(cfg)}\n```")
+    config_text = OmegaConf.to_yaml(cfg, resolve=True)
+    (s.run_dir / CONFIG_FILE).write_text(config_text)  # what procrl.evaluate reads back
+    logger.text("config", f"```\n{config_text}\n```")
     total, started = cfg.train.total_frames, time.perf_counter()
     progress = Progress(next_checkpoint=cfg.train.checkpoint_every_frames)
     report: dict = {}
@@ -256,6 +262,8 @@ def train(cfg: DictConfig) -> dict:
         "best": s.evaluator.report(Controller.load(s.run_dir / BEST_FILE)),
         "run_dir": str(s.run_dir),
     }
+    if cfg.train.baselines:
+        metrics["comparison"] = compare_with_baselines(cfg, s.run_dir)
     (s.run_dir / METRICS_FILE).write_text(json.dumps(metrics, indent=2))
     best = metrics["best"]
     logger.hparams(
@@ -267,6 +275,26 @@ def train(cfg: DictConfig) -> dict:
     )
     logger.close()
     return metrics
+
+
+def compare_with_baselines(cfg: DictConfig, run_dir: Path) -> dict:
+    """The best controller against the tuned PI and the optimum on the public test.
+
+    Writes ``comparison/`` (metrics.json, table.md, tracking.png) in the run dir and
+    returns the mean figures and the gaps.
+    """
+    plant = _build(cfg.plant)
+    pi = tune_pi(plant, tuning_setpoints(cfg))
+    report, rollouts = compare(Controller.load(run_dir / BEST_FILE), plant, Protocol(), pi=pi)
+    write_report(
+        report, rollouts, run_dir / "comparison", episodes=FIGURE_EPISODES, dt=plant.period
+    )
+    return {
+        "mean": {label: c["mean"] for label, c in report["controllers"].items()},
+        "gap_to_optimum_pct": report["gap_to_optimum_pct"],
+        "gap_to_pi_pct": report["gap_to_pi_pct"],
+        "pi_gains": {"kp": pi.kp, "ki": pi.ki},
+    }
 
 
 def summary(metrics: dict) -> str:
@@ -283,6 +311,13 @@ def summary(metrics: dict) -> str:
             f"  {label:<12} validation return {m['validation']['return']:.2f}, test return "
             f"{m['test']['return']:.2f} (IAE {m['test']['iae']:.2f}, TV {m['test']['tv']:.1f})"
         )
+    if "comparison" in metrics:
+        gaps = metrics["comparison"]
+        rows.append(
+            f"  best vs      optimum {gaps['gap_to_optimum_pct'][RL]:+.1f} %, "
+            f"tuned PI {gaps['gap_to_pi_pct'][RL]:+.1f} % (return; + is worse, "
+            f"see {Path(run_dir) / 'comparison' / 'table.md'})"
+        )
     rows += [
         f"  controller   Controller.load({run_dir!r})",
         f"  tensorboard  tensorboard --logdir {Path(run_dir) / 'tensorboard'}",
@@ -295,7 +330,7 @@ def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation return (what a sweeper maximises)."""
     try:
         metrics = train(cfg)
-    except ConfigError as error:
+    except (ConfigError, OmegaConfBaseException) as error:
         print(f"procrl.train: invalid configuration: {error}", file=sys.stderr)
         sys.exit(2)
     print(summary(metrics))

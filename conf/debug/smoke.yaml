@@ -5,6 +5,7 @@ train:
   eval_every_frames: 200
   checkpoint_every_frames: 200
   progress: false
+  baselines: false
 env:
   num_envs: 4
 algo:

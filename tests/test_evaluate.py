@@ -1,0 +1,104 @@
+"""procrl.evaluate: the CLI on a trained run, protocols, plant drift, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from procrl.comparison import OPTIMUM, PI, RL, gap_percent, markdown_table
+
+NO_BASELINES = ("baselines.pi=false", "baselines.optimum=false")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    """A smoke training run, shared by the tests of this module."""
+    directory = tmp_path_factory.mktemp("run")
+    result = subprocess.run(
+        [sys.executable, "-m", "procrl.train", "debug=smoke", f"hydra.run.dir={directory}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=directory,
+    )
+    assert result.returncode == 0, result.stderr
+    return directory
+
+
+def evaluate(*overrides: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "procrl.evaluate", *overrides],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def latest_report(run_dir: Path, name: str) -> tuple[dict, Path]:
+    directory = sorted((run_dir / "evaluation").glob(f"{name}-*"))[-1]
+    return json.loads((directory / "metrics.json").read_text()), directory
+
+
+def test_gap_is_the_shortfall_in_percent_of_the_reference():
+    assert gap_percent(-15.0, -10.0) == pytest.approx(50.0)
+    assert gap_percent(-10.0, -10.0) == 0.0
+    assert gap_percent(-9.0, -10.0) == pytest.approx(-10.0)
+
+
+@pytest.mark.slow
+def test_evaluate_compares_the_run_with_the_pi_and_the_optimum(run_dir):
+    result = evaluate(f"run={run_dir}")
+    assert result.returncode == 0, result.stderr
+    report, directory = latest_report(run_dir, "test")
+    controllers = report["controllers"]
+    assert set(controllers) == {RL, PI, OPTIMUM}
+    assert controllers[OPTIMUM]["mean"]["return"] == pytest.approx(-13.73, abs=0.05)
+    assert controllers[PI]["mean"]["return"] == pytest.approx(-15.38, abs=0.05)
+    for label in controllers:
+        assert len(controllers[label]["episodes"]["iae"]) == 8
+    assert report["gap_to_optimum_pct"][OPTIMUM] == 0.0
+    assert report["gap_to_pi_pct"][RL] == pytest.approx(
+        gap_percent(controllers[RL]["mean"]["return"], controllers[PI]["mean"]["return"])
+    )
+    assert (directory / "tracking.png").stat().st_size > 10_000
+    assert (directory / "table.md").read_text().strip() == markdown_table(report)
+    assert "| optimum (knows the plant) |" in result.stdout
+
+
+@pytest.mark.slow
+def test_evaluate_runs_a_setpoint_schedule_and_a_drifted_plant(run_dir):
+    schedule = "protocol.setpoints=[[1,4,2,5],[3,0.5,4.5,2]]"
+    result = evaluate(f"run={run_dir}", schedule, "protocol.name=steps", *NO_BASELINES)
+    assert result.returncode == 0, result.stderr
+    report, _ = latest_report(run_dir, "steps")
+    assert len(report["controllers"][RL]["episodes"]["return"]) == 2
+    # the paper plant with its gain 25 % higher: the optimum knows it, the PI does not
+    result = evaluate(f"run={run_dir}", "plant.num=[0.0625]", "protocol.name=gain125")
+    assert result.returncode == 0, result.stderr
+    report, _ = latest_report(run_dir, "gain125")
+    assert report["plant"]["num"] == [0.0625]
+    assert report["controllers"][OPTIMUM]["mean"]["return"] > -13.73  # more gain, less effort
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("make_overrides", "message"),
+    [
+        (lambda run, tmp: [f"run={tmp / 'nowhere'}"], "is not a directory"),
+        (lambda run, tmp: [f"run={tmp}"], "no controller file"),
+        (lambda run, tmp: [f"run={run}", "state.d_y=5"], "state.d_y=5"),
+        (lambda run, tmp: [f"run={run}", "plant.den=[0,1]"], "leading zero"),
+        (lambda run, tmp: [], "run"),
+    ],
+    ids=["missing-dir", "no-controller", "window-mismatch", "bad-plant", "no-run"],
+)
+def test_bad_evaluation_requests_end_with_a_message(run_dir, tmp_path, make_overrides, message):
+    result = evaluate(*make_overrides(run_dir, tmp_path), *NO_BASELINES)
+    assert result.returncode != 0
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "nowhere").exists()
