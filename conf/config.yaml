@@ -15,6 +15,8 @@ defaults:
   - debug: null
 
 seed: 0
+# Continue a killed run from its last checkpoint: resume=<run dir> (its own config is used).
+resume: null
 # Where the run writes everything (hydra's run/sweep dir unless overridden).
 run_dir: ${hydra:runtime.output_dir}
 

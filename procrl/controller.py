@@ -2,35 +2,19 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections import deque
 from pathlib import Path
 
 import torch
 from torch import nn
 
+from procrl.files import save_atomic
 from procrl.networks import Dims, NetworkSpec
 
 FORMAT = "procrl.controller"
 VERSION = 1
 BEST_FILE = "controller.pt"
 FINAL_FILE = "controller_final.pt"
-
-
-def save_atomic(obj: object, path: str | Path) -> None:
-    """``torch.save`` to a temporary file beside ``path``, then rename: never a torn file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            torch.save(obj, stream)
-        os.chmod(temporary, 0o644)  # mkstemp creates 0600; run outputs are shared files
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 class Controller:

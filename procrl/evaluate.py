@@ -22,6 +22,7 @@ from omegaconf.errors import OmegaConfBaseException
 from procrl.baselines import tune_pi
 from procrl.comparison import Protocol, compare, markdown_table, tuning_setpoints, write_report
 from procrl.controller import Controller
+from procrl.files import CONF_DIR
 from procrl.logs import RunLogger
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
@@ -114,7 +115,7 @@ def evaluate(cfg: DictConfig) -> dict:
     return report
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="evaluate")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point of the evaluation."""
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -14,6 +15,8 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from procrl.setpoints import SetpointSchedule
+
+STATE_LIMIT = 1e6  # bound on |x| of an unstable plant (allow_unstable=true)
 
 
 def _coefficients(name: str, value: object) -> tuple[float, ...]:
@@ -53,6 +56,9 @@ class PlantSpec:
         Extra input delay [samples], appended as ``z**-delay``.
     u_min, u_max : float, u_min < u_max
         Actuator limits [input unit]; every applied input is clipped to them.
+    allow_unstable : bool
+        Accept poles outside the unit circle (with a warning); the simulated state is
+        then bounded (``STATE_LIMIT``) so that training cannot overflow.
 
     Examples
     --------
@@ -68,6 +74,7 @@ class PlantSpec:
     delay: int = 0
     u_min: float = -10.0
     u_max: float = 30.0
+    allow_unstable: bool = False
     _system: control.TransferFunction = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -109,6 +116,23 @@ class PlantSpec:
         object.__setattr__(self, "u_min", float(self.u_min))
         object.__setattr__(self, "u_max", float(self.u_max))
         object.__setattr__(self, "_system", self._discretise(num, den))
+        if not isinstance(self.allow_unstable, bool):
+            raise ValueError(
+                f"plant.allow_unstable must be true or false, got {self.allow_unstable!r}"
+            )
+        radius = self.spectral_radius
+        if radius > 1.0 + 1e-9:
+            if not self.allow_unstable:
+                raise ValueError(
+                    f"the plant is unstable (a pole of modulus {radius:.4g} lies outside the unit "
+                    "circle): check plant.den, or set plant.allow_unstable=true to train on it "
+                    "anyway (its state is then bounded)"
+                )
+            warnings.warn(
+                f"training on an unstable plant (pole modulus {radius:.4g}); its state is "
+                f"clipped to ±{STATE_LIMIT:g} so outputs stay finite",
+                stacklevel=2,
+            )
 
     def _discretise(self, num: tuple[float, ...], den: tuple[float, ...]):
         if self.dt is None:
@@ -137,7 +161,13 @@ class PlantSpec:
     @property
     def is_stable(self) -> bool:
         """Whether every pole lies strictly inside the unit circle."""
-        return bool(np.all(np.abs(self._system.poles()) < 1.0))
+        return self.spectral_radius < 1.0
+
+    @property
+    def spectral_radius(self) -> float:
+        """The largest pole modulus (1 for an integrating plant)."""
+        poles = self._system.poles()
+        return float(np.max(np.abs(poles))) if poles.size else 0.0
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``A, B, C, D`` of a realisation of :attr:`system`, converted once."""
@@ -228,6 +258,7 @@ class LTIPlant(EnvBase):
         self.register_buffer("_c_t", c.T.contiguous())
         self.register_buffer("_d_t", d.T.contiguous())
         self.n_x, self.n_u, self.n_y = a.shape[0], b.shape[1], c.shape[0]
+        self._bounded = not plant.is_stable
         self._schedule = torch.zeros(*self.batch_size, horizon + 1, self.n_y)
         self._make_spec()
         self.set_seed(torch.seed() % 2**32 if seed is None else seed)
@@ -299,6 +330,8 @@ class LTIPlant(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         u = tensordict["action"].clamp(self.plant.u_min, self.plant.u_max)
         x = tensordict["x"] @ self._a_t + u @ self._b_t
+        if self._bounded:
+            x = x.clamp(-STATE_LIMIT, STATE_LIMIT)
         t = tensordict["t"] + 1
         y, y_true = self._output(x, u, t)
         tracking_error = (tensordict["setpoint"] - y_true).abs().sum(-1, keepdim=True)

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import hydra
@@ -23,17 +24,25 @@ from tqdm import tqdm
 
 from procrl.agents import dims_from_env, make_actor, make_critic, noise_module
 from procrl.baselines import tune_pi
+from procrl.checkpoint import (
+    CHECKPOINT_FILE,
+    CONFIG_FILE,
+    Progress,
+    load_checkpoint,
+    read_progress,
+    resume_config,
+    save_checkpoint,
+)
 from procrl.comparison import RL, Protocol, compare, tuning_setpoints, write_report
-from procrl.controller import BEST_FILE, FINAL_FILE, Controller, save_atomic
+from procrl.controller import BEST_FILE, FINAL_FILE, Controller
 from procrl.data import make_collector, make_replay_buffer, transitions
 from procrl.envs import TEST_SETPOINTS, VALIDATION_SETPOINTS, make_env, make_eval_env
 from procrl.evaluation import FIGURE_EPISODES, Evaluator
+from procrl.files import CONF_DIR, write_text_atomic
 from procrl.logs import RunLogger
 from procrl.losses import Objective, Optimizers, make_optimizers
+from procrl.validation import validate, warn_unreachable_setpoints
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-CHECKPOINT_FILE = "checkpoint.pt"
-CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
 
 
@@ -69,11 +78,17 @@ class Setup:
     d_a: int
 
 
-def setup(cfg: DictConfig) -> Setup:
-    """Validate the config and build env, networks, loss, collector and buffer from it."""
+def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
+    """Validate the config and build env, networks, loss, collector and buffer from it.
+
+    ``start_frames``: frames already done (on resume); the collector runs the rest.
+    """
     try:
+        validate(cfg)
         plant = _build(cfg.plant)
         setpoints = _build(cfg.setpoint)
+        if hasattr(setpoints, "low"):
+            warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
         spec = _build(cfg.network)
         windows = dict(d_y=cfg.state.d_y, d_a=cfg.state.d_a)
         noise = dict(
@@ -99,21 +114,17 @@ def setup(cfg: DictConfig) -> Setup:
             env,
             policy,
             frames_per_batch=cfg.algo.frames_per_batch,
-            total_frames=cfg.train.total_frames,
-            init_random_frames=cfg.algo.init_random_frames,
+            total_frames=cfg.train.total_frames - start_frames,
+            init_random_frames=max(cfg.algo.init_random_frames - start_frames, 0),
         )
         buffer = make_replay_buffer(size=cfg.algo.buffer_size, batch_size=cfg.algo.batch_size)
         evaluator = Evaluator(
             validation=make_eval_env(plant, VALIDATION_SETPOINTS, **windows, **noise),
-            test=make_eval_env(plant, TEST_SETPOINTS, **windows, **noise),
+            test=make_eval_env(plant, TEST_SETPOINTS, **windows),  # the public, noise-free one
             spec=spec,
             dims=dims,
             dt=plant.period,
         )
-        if not cfg.algo.updates_per_frame >= 0:
-            raise ValueError(
-                f"algo.updates_per_frame must be >= 0, got {cfg.algo.updates_per_frame}"
-            )
         optimizers = make_optimizers(
             objective,
             lr_actor=cfg.algo.lr_actor,
@@ -161,31 +172,36 @@ def update(s: Setup, grad_clip: float, index: int) -> dict[str, float]:
     return out
 
 
-@dataclass
-class Progress:
-    """Counters of a run (what a checkpoint records besides the weights)."""
-
-    frames: int = 0
-    updates: int = 0
-    update_credit: float = 0.0  # fractional updates carried to the next batch
-    next_eval: int = 0
-    next_checkpoint: int = 0
-    best_validation_return: float = -float("inf")
-    latest_validation_return: float = float("nan")
-    episode_return: float = float("nan")
+class TrainingDiverged(RuntimeError):
+    """A loss or a parameter stopped being finite; the last good files are kept."""
 
 
-def save_checkpoint(s: Setup, progress: Progress) -> None:
-    save_atomic(
-        {
-            "progress": asdict(progress),
-            "loss": s.objective.loss.state_dict(),
-            "optim_actor": s.optimizers.actor.state_dict(),
-            "optim_critic": s.optimizers.critic.state_dict(),
-            "exploration": noise_module(s.policy).state_dict(),
-        },
-        s.run_dir / CHECKPOINT_FILE,
-    )
+def check_finite(s: Setup, progress: Progress, losses: dict[str, float]) -> None:
+    """Stop at the first non-finite loss or parameter, naming the update and frame."""
+    bad = [name for name, value in losses.items() if not math.isfinite(value)]
+    if not bad:
+        parameters = [*s.objective.actor_parameters(), *s.objective.critic_parameters()]
+        if not all(torch.isfinite(p).all() for p in parameters):
+            bad = ["a network parameter"]
+    if bad:
+        raise TrainingDiverged(
+            f"{', '.join(bad)} became non-finite at update {progress.updates} (frame "
+            f"{progress.frames}); the last good checkpoint ({CHECKPOINT_FILE}) and controller "
+            f"({BEST_FILE}) in {s.run_dir} are kept. Lower algo.lr_critic/algo.lr_actor or "
+            "algo.reward_scale, or check the plant's scaling"
+        )
+
+
+def checkpoint_modules(s: Setup) -> dict[str, object]:
+    """Everything a checkpoint saves and a resume restores, by name."""
+    return {
+        "loss": s.objective.loss,
+        "optim_actor": s.optimizers.actor,
+        "optim_critic": s.optimizers.critic,
+        "schedule_actor": s.optimizers.schedules[0],
+        "schedule_critic": s.optimizers.schedules[1],
+        "exploration": noise_module(s.policy),
+    }
 
 
 def learn(s: Setup, cfg: DictConfig, batch, progress: Progress) -> dict[str, float]:
@@ -198,12 +214,17 @@ def learn(s: Setup, cfg: DictConfig, batch, progress: Progress) -> dict[str, flo
     if done.any():
         progress.episode_return = batch["next", "episode_reward"][done].mean().item()
     scalars = {"train/episode_return": progress.episode_return, "train/sigma": float(noise.sigma)}
-    if progress.frames >= cfg.algo.init_random_frames and len(s.buffer) >= cfg.algo.batch_size:
+    # A fresh buffer (also after a resume) first holds init_random_frames transitions.
+    if len(s.buffer) >= max(cfg.algo.init_random_frames, cfg.algo.batch_size):
         progress.update_credit += batch.numel() * cfg.algo.updates_per_frame
         for _ in range(int(progress.update_credit)):
-            scalars.update(update(s, cfg.algo.grad_clip, progress.updates))
+            losses = update(s, cfg.algo.grad_clip, progress.updates)
             progress.updates += 1
+            if not all(math.isfinite(v) for v in losses.values()):
+                check_finite(s, progress, losses)
+            scalars.update(losses)
         progress.update_credit -= int(progress.update_credit)
+        check_finite(s, progress, {})
     return scalars
 
 
@@ -217,63 +238,91 @@ def evaluate_and_keep_best(s: Setup, progress: Progress, logger: RunLogger) -> d
     return report
 
 
+def start(cfg: DictConfig) -> tuple[Setup, Progress, RunLogger]:
+    """Build the run, fresh or (``cfg.resume``) from its last checkpoint."""
+    run_dir = Path(cfg.run_dir)
+    resuming = bool(cfg.get("resume"))
+    progress = Progress(next_checkpoint=cfg.train.checkpoint_every_frames)
+    if resuming:  # the counters first: the collector is sized by what is left
+        progress = read_progress(run_dir)
+    s = setup(cfg, start_frames=progress.frames)
+    if resuming:
+        progress = load_checkpoint(run_dir, checkpoint_modules(s))
+    s.run_dir.mkdir(parents=True, exist_ok=True)
+    logger = RunLogger(
+        s.run_dir,
+        enabled=cfg.logger.tensorboard,
+        purge_step=progress.frames + 1 if resuming else None,
+    )
+    if not resuming:
+        config_text = OmegaConf.to_yaml(cfg, resolve=True)
+        write_text_atomic(s.run_dir / CONFIG_FILE, config_text)  # what resume/evaluate read
+        logger.text("config", f"```\n{config_text}\n```")
+    return s, progress, logger
+
+
 def train(cfg: DictConfig) -> dict:
     """Train on ``cfg`` into ``cfg.run_dir``; return the metrics also written to metrics.json."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)
+    try:
+        validate(cfg)  # before anything else reads the config
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.train.num_threads)
-    s = setup(cfg)
-    s.run_dir.mkdir(parents=True, exist_ok=True)
-    logger = RunLogger(s.run_dir, enabled=cfg.logger.tensorboard)
-    config_text = OmegaConf.to_yaml(cfg, resolve=True)
-    (s.run_dir / CONFIG_FILE).write_text(config_text)  # what procrl.evaluate reads back
-    logger.text("config", f"```\n{config_text}\n```")
+    s, progress, logger = start(cfg)
     total, started = cfg.train.total_frames, time.perf_counter()
-    progress = Progress(next_checkpoint=cfg.train.checkpoint_every_frames)
-    report: dict = {}
-    bar = tqdm(total=total, disable=not cfg.train.progress, unit="frame", dynamic_ncols=True)
-    for batch in s.collector:
-        scalars = learn(s, cfg, batch, progress)
-        elapsed = time.perf_counter() - started
-        scalars["time/fps"] = progress.frames / elapsed
-        scalars["time/updates_per_s"] = progress.updates / elapsed
-        if progress.frames >= progress.next_eval or progress.frames >= total:
-            progress.next_eval += cfg.train.eval_every_frames
-            report = evaluate_and_keep_best(s, progress, logger)
-        if progress.frames >= progress.next_checkpoint:
-            progress.next_checkpoint += cfg.train.checkpoint_every_frames
-            save_checkpoint(s, progress)
-        logger.scalars(scalars, progress.frames)
-        bar.update(batch.numel())
-        bar.set_postfix(
-            episode_return=f"{progress.episode_return:.1f}",
-            eval_return=f"{progress.latest_validation_return:.2f}",
-        )
-    bar.close()
-    s.collector.shutdown()
-    save_checkpoint(s, progress)
-    # the last batch is always evaluated: its report is the final controller's
+    first_frames, report = progress.frames, {}
+    bar = tqdm(total=total, initial=progress.frames, disable=not cfg.train.progress, unit="frame")
+    try:
+        for batch in s.collector if progress.frames < total else ():
+            scalars = learn(s, cfg, batch, progress)
+            elapsed = time.perf_counter() - started
+            scalars["time/fps"] = (progress.frames - first_frames) / elapsed
+            scalars["time/updates_per_s"] = progress.updates / elapsed
+            if progress.frames >= progress.next_eval or progress.frames >= total:
+                progress.next_eval += cfg.train.eval_every_frames
+                report = evaluate_and_keep_best(s, progress, logger)
+            logger.scalars(scalars, progress.frames)
+            if progress.frames >= progress.next_checkpoint:
+                progress.next_checkpoint += cfg.train.checkpoint_every_frames
+                logger.flush()  # what a resume keeps must be on disk before the checkpoint
+                save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, checkpoint_modules(s))
+            bar.update(batch.numel())
+            bar.set_postfix(
+                episode_return=f"{progress.episode_return:.1f}",
+                eval_return=f"{progress.latest_validation_return:.2f}",
+            )
+    finally:
+        bar.close()
+        s.collector.shutdown()
+        logger.flush()
+    if not report:  # resumed a run that had already finished its frames
+        report = s.evaluator.run(s.policy, logger, progress.frames, figure=False)
+    save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, checkpoint_modules(s))
     s.evaluator.controller(s.actor, progress.frames, report).save(s.run_dir / FINAL_FILE)
+    metrics = finish(cfg, s, progress, report, time.perf_counter() - started)
+    logger.hparams(
+        OmegaConf.to_container(cfg, resolve=True),
+        {f"{label}_return": metrics["best"][label]["return"] for label in ("validation", "test")},
+    )
+    logger.close()
+    return metrics
+
+
+def finish(cfg: DictConfig, s: Setup, progress: Progress, report: dict, wall: float) -> dict:
+    """The run's figures: final and best controllers, and the baselines; metrics.json."""
     metrics = {
         "frames": progress.frames,
         "updates": progress.updates,
-        "wall_time_s": time.perf_counter() - started,
+        "wall_time_s": wall,
         "final": report,
         "best": s.evaluator.report(Controller.load(s.run_dir / BEST_FILE)),
         "run_dir": str(s.run_dir),
     }
     if cfg.train.baselines:
         metrics["comparison"] = compare_with_baselines(cfg, s.run_dir)
-    (s.run_dir / METRICS_FILE).write_text(json.dumps(metrics, indent=2))
-    best = metrics["best"]
-    logger.hparams(
-        OmegaConf.to_container(cfg, resolve=True),
-        {
-            "best_validation_return": best["validation"]["return"],
-            "best_test_return": best["test"]["return"],
-        },
-    )
-    logger.close()
+    write_text_atomic(s.run_dir / METRICS_FILE, json.dumps(metrics, indent=2))
     return metrics
 
 
@@ -325,14 +374,22 @@ def summary(metrics: dict) -> str:
     return "\n".join(rows)
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="config")
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation return (what a sweeper maximises)."""
     try:
+        if cfg.get("resume"):
+            cfg = resume_config(cfg.resume)
         metrics = train(cfg)
     except (ConfigError, OmegaConfBaseException) as error:
         print(f"procrl.train: invalid configuration: {error}", file=sys.stderr)
         sys.exit(2)
+    except ValueError as error:  # a resume that cannot be done
+        print(f"procrl.train: {error}", file=sys.stderr)
+        sys.exit(2)
+    except TrainingDiverged as error:
+        print(f"procrl.train: training diverged: {error}", file=sys.stderr)
+        sys.exit(3)
     print(summary(metrics))
     return metrics["best"]["validation"]["return"]
 

@@ -62,8 +62,10 @@ def test_plant_override_builds_that_plant(tmp_path):
 
 
 def test_train_runs_in_process_with_the_smoke_budget(tmp_path):
-    metrics = train(config(tmp_path, "debug=smoke", "logger=none"))
-    assert metrics["frames"] == 400 and metrics["updates"] == 100  # 0.25 per frame
+    cfg = config(tmp_path, "debug=smoke", "logger=none")
+    metrics = train(cfg)
+    assert metrics["frames"] == 400
+    assert metrics["updates"] == 400 * cfg.algo.updates_per_frame  # from the first batch on
     for name in (METRICS_FILE, CHECKPOINT_FILE, "controller.pt", "controller_final.pt"):
         assert (tmp_path / name).is_file()
     written = json.loads((tmp_path / METRICS_FILE).read_text())

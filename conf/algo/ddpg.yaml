@@ -6,8 +6,8 @@ final_lr_fraction: 1.0      # learning rates follow a half cosine to this fracti
 grad_clip: 10.0              # max gradient norm per network
 frames_per_batch: 200        # collected per iteration, all plant copies together
 init_random_frames: 2000     # uniform random inputs before the policy takes over
-updates_per_frame: 0.25      # gradient updates per collected frame
-batch_size: 128              # transitions per update
+updates_per_frame: 0.5       # gradient updates per collected frame
+batch_size: 64               # transitions per update
 buffer_size: 100000          # replay capacity [transitions]
 reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
 loss:

@@ -6,8 +6,8 @@ final_lr_fraction: 1.0      # learning rates follow a half cosine to this fracti
 grad_clip: 10.0
 frames_per_batch: 200
 init_random_frames: 2000
-updates_per_frame: 0.25
-batch_size: 128
+updates_per_frame: 0.5
+batch_size: 64
 buffer_size: 100000
 reward_scale: 0.1
 loss:

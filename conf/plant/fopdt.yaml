@@ -8,3 +8,4 @@ sample_time: 1.0
 delay: 3
 u_min: -10.0
 u_max: 30.0
+allow_unstable: false  # poles outside the unit circle only with true (state then bounded)

@@ -8,3 +8,4 @@ sample_time: null       # zero-order-hold sampling period when dt is null
 delay: 0                # extra input delay [samples]
 u_min: -10.0            # actuator limits [input unit]
 u_max: 30.0
+allow_unstable: false  # poles outside the unit circle only with true (state then bounded)

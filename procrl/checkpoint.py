@@ -1,0 +1,95 @@
+"""Checkpoints of a run and resuming from them after a crash or a kill.
+
+A checkpoint holds the networks and their targets (the loss module's state), both
+optimisers and their learning-rate schedules, the exploration noise's annealing state
+and the run's counters (:class:`Progress`). It does **not** hold the replay buffer, the
+plants' states or the random generators: a resumed run refills its buffer from fresh
+episodes and is not bit-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from procrl.controller import BEST_FILE, Controller
+from procrl.files import save_atomic
+
+CHECKPOINT_FILE = "checkpoint.pt"
+CONFIG_FILE = "config.yaml"
+
+
+@dataclass
+class Progress:
+    """Counters of a run (what a checkpoint records besides the weights)."""
+
+    frames: int = 0
+    updates: int = 0
+    update_credit: float = 0.0  # fractional updates carried to the next batch
+    next_eval: int = 0
+    next_checkpoint: int = 0
+    best_validation_return: float = -math.inf
+    latest_validation_return: float = math.nan
+    episode_return: float = math.nan
+
+
+def save_checkpoint(path: Path, progress: Progress, modules: dict[str, object]) -> None:
+    """Write ``progress`` and the ``state_dict()`` of each of ``modules`` atomically."""
+    state = {name: module.state_dict() for name, module in modules.items()}
+    save_atomic({"format": "procrl.checkpoint", "progress": asdict(progress), **state}, path)
+
+
+def _read(run_dir: Path) -> dict:
+    path = run_dir / CHECKPOINT_FILE
+    if not path.is_file():
+        raise ValueError(
+            f"resume={run_dir}: no {CHECKPOINT_FILE} there (the run was killed before its "
+            "first checkpoint, or this is not a procrl run dir): start it anew"
+        )
+    try:
+        content = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        raise ValueError(f"{path} cannot be read ({type(error).__name__}): start anew") from None
+    if not isinstance(content, dict) or content.get("format") != "procrl.checkpoint":
+        raise ValueError(f"{path} is not a procrl checkpoint")
+    return content
+
+
+def read_progress(run_dir: Path) -> Progress:
+    """The counters of the run's checkpoint (to size what is left before building)."""
+    return Progress(**_read(run_dir)["progress"])
+
+
+def load_checkpoint(run_dir: Path, modules: dict[str, object]) -> Progress:
+    """Restore ``modules`` from the run's checkpoint; return its counters.
+
+    The best validation return is the larger of the checkpoint's and that of the best
+    controller on disk (which may have been saved after the last checkpoint).
+    """
+    content = _read(run_dir)
+    for name, module in modules.items():
+        module.load_state_dict(content[name])
+    progress = Progress(**content["progress"])
+    best_file = run_dir / BEST_FILE
+    if best_file.is_file():
+        saved = Controller.load(best_file).metadata.get("validation_return", -math.inf)
+        progress.best_validation_return = max(progress.best_validation_return, saved)
+    return progress
+
+
+def resume_config(run_dir: str | Path) -> DictConfig:
+    """The config a run was started with (its ``config.yaml``), to continue it unchanged."""
+    run_dir = Path(run_dir)
+    path = run_dir / CONFIG_FILE
+    if not path.is_file():
+        raise ValueError(
+            f"resume={run_dir}: no {CONFIG_FILE} there; give the directory of a procrl.train run"
+        )
+    cfg = OmegaConf.load(path)
+    cfg.run_dir = str(run_dir)
+    cfg.resume = str(run_dir)
+    return cfg

@@ -1,0 +1,209 @@
+"""Hardening: bad configs and files, kill and resume, numerical guards, determinism."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import procrl.train as train_module
+from procrl import Controller
+from procrl.checkpoint import CHECKPOINT_FILE
+from procrl.evaluate import main as evaluate_main
+from procrl.train import CONF_DIR, TrainingDiverged, train
+from procrl.train import main as train_main
+
+BAD_CONFIGS = [
+    (["no_such_key=1"], "no_such_key"),
+    (["network.hidden_size=0"], "network.hidden_size"),
+    (["network.hidden_size=abc"], "network.hidden_size"),
+    (["network.num_layers=0"], "network.num_layers"),
+    (["network.cell=rnn"], "network.cell"),
+    (["network.activation=swish9"], "network.activation"),
+    (["algo=nope"], "algo"),
+    (["plant.den=[0,1,-0.5]"], "plant.den"),
+    (["plant.num=[]"], "plant.num"),
+    (["plant.num=[1,2,3,4,5]"], "improper"),
+    (["plant.u_min=40"], "plant.u_min"),
+    (["plant.delay=-1"], "plant.delay"),
+    (["plant.dt=null"], "plant.dt"),
+    (["plant.den=[1,-1.5]"], "plant.allow_unstable"),
+    (["reward.alpha=[0.001,0.01]"], "reward.alpha"),
+    (["reward.alpha=[-0.01]"], "reward.alpha"),
+    (["state.d_y=-1"], "state.d_y"),
+    (["state.d_a=1.5"], "state.d_a"),
+    (["env.num_envs=0"], "env.num_envs"),
+    (["env.max_steps=0"], "env.max_steps"),
+    (["env.noise_std=-0.1"], "env.noise_std"),
+    (["algo.lr_actor=0"], "algo.lr_actor"),
+    (["algo.lr_critic=-1"], "algo.lr_critic"),
+    (["algo.batch_size=0"], "algo.batch_size"),
+    (["algo.buffer_size=10"], "algo.buffer_size"),
+    (["algo.frames_per_batch=101"], "algo.frames_per_batch"),
+    (["algo.loss.gamma=1.5"], "algo.loss.gamma"),
+    (["algo.loss.tau=0"], "algo.loss.tau"),
+    (["algo.reward_scale=0"], "algo.reward_scale"),
+    (["train.total_frames=0"], "train.total_frames"),
+    (["train.eval_every_frames=-5"], "train.eval_every_frames"),
+    (["train.num_threads=0"], "train.num_threads"),
+    (["seed=-1"], "seed"),
+    (["setpoint.low=4", "setpoint.high=1"], "setpoint.low"),
+    (["exploration.sigma_init=-1"], "sigma"),
+]
+
+
+def run_main(entry, argv: list[str], monkeypatch, capsys) -> tuple[int, str]:
+    monkeypatch.setattr(sys, "argv", ["procrl", *argv])
+    with pytest.raises(SystemExit) as stopped:
+        entry()
+    captured = capsys.readouterr()
+    return stopped.value.code, captured.out + captured.err
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"), BAD_CONFIGS, ids=[" ".join(o[0]) for o in BAD_CONFIGS]
+)
+def test_bad_config_ends_the_run_at_once_naming_the_field(
+    tmp_path, monkeypatch, capsys, overrides, field
+):
+    argv = [f"hydra.run.dir={tmp_path}", "debug=smoke", *overrides]
+    code, output = run_main(train_main, argv, monkeypatch, capsys)
+    assert code != 0
+    assert field in output
+    assert "Traceback" not in output
+    assert not (tmp_path / CHECKPOINT_FILE).exists()
+
+
+def smoke_run(directory: Path) -> Path:
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=[f"run_dir={directory}", "debug=smoke", "logger=none"])
+    train(cfg)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory) -> Path:
+    return smoke_run(tmp_path_factory.mktemp("finished"))
+
+
+def corrupt(directory: Path, name: str) -> None:
+    data = (directory / name).read_bytes()
+    (directory / name).write_bytes(data[: len(data) // 3])
+
+
+BAD_FILES = [
+    "resume-missing",
+    "resume-no-checkpoint",
+    "resume-torn-checkpoint",
+    "evaluate-torn-controller",
+    "evaluate-foreign-controller",
+]
+
+
+@pytest.mark.parametrize("case", BAD_FILES)
+def test_bad_files_end_with_a_clear_message(finished_run, tmp_path, monkeypatch, capsys, case):
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for item in finished_run.iterdir():
+        if item.is_file():
+            (copy / item.name).write_bytes(item.read_bytes())
+    if case == "resume-missing":
+        entry, argv, expected = train_main, [f"resume={tmp_path / 'nowhere'}"], "config.yaml"
+    elif case == "resume-no-checkpoint":
+        (copy / CHECKPOINT_FILE).unlink()
+        entry, argv, expected = train_main, [f"resume={copy}"], "no checkpoint.pt"
+    elif case == "resume-torn-checkpoint":
+        corrupt(copy, CHECKPOINT_FILE)
+        entry, argv, expected = train_main, [f"resume={copy}"], "cannot be read"
+    elif case == "evaluate-torn-controller":
+        corrupt(copy, "controller.pt")
+        entry, argv, expected = evaluate_main, [f"run={copy}"], "not a readable procrl controller"
+    else:
+        torch.save({"weights": torch.ones(2)}, copy / "controller.pt")
+        entry, argv, expected = evaluate_main, [f"run={copy}"], "not a procrl controller"
+    code, output = run_main(entry, [*argv, f"hydra.run.dir={tmp_path}"], monkeypatch, capsys)
+    assert code != 0
+    assert expected in output
+    assert "Traceback" not in output
+
+
+def test_nan_in_a_parameter_stops_the_run_and_keeps_the_last_good_files(tmp_path, monkeypatch):
+    real_update, calls = train_module.update, {"n": 0}
+
+    def poisoned_update(s, grad_clip, index):
+        calls["n"] += 1
+        if calls["n"] == 150:  # after the first checkpoint (frame 200 = update 100)
+            with torch.no_grad():
+                s.objective.critic_parameters()[0].fill_(math.nan)
+        return real_update(s, grad_clip, index)
+
+    monkeypatch.setattr(train_module, "update", poisoned_update)
+    with pytest.raises(TrainingDiverged, match=r"non-finite at update \d+ \(frame \d+\)"):
+        smoke_run(tmp_path)
+    checkpoint = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)
+    assert all(torch.isfinite(v).all() for v in checkpoint["loss"].values())
+    assert math.isfinite(Controller.load(tmp_path).step(y=0.0, setpoint=2.0))
+
+
+def test_same_seed_gives_identical_metrics_and_controller(tmp_path):
+    first, second = smoke_run(tmp_path / "a"), smoke_run(tmp_path / "b")
+    metrics = [json.loads((d / "metrics.json").read_text()) for d in (first, second)]
+    assert metrics[0]["final"] == metrics[1]["final"]
+    assert metrics[0]["best"] == metrics[1]["best"]
+    controllers = [Controller.load(d) for d in (first, second)]
+    for y in (0.0, 0.4, 1.3):
+        assert controllers[0].step(y=y, setpoint=3.0) == controllers[1].step(y=y, setpoint=3.0)
+
+
+@pytest.mark.slow
+def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "procrl.train",
+        "debug=smoke",
+        f"hydra.run.dir={tmp_path}",
+        "train.total_frames=3000",
+        "train.checkpoint_every_frames=500",
+    ]
+    process = subprocess.Popen(
+        command, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.time() + 240
+    while not (tmp_path / CHECKPOINT_FILE).exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)  # die somewhere after the first checkpoint
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    killed_at = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
+    assert 0 < killed_at < 3000
+    resumed = subprocess.run(
+        [sys.executable, "-m", "procrl.train", f"resume={tmp_path}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads((tmp_path / "metrics.json").read_text())["frames"] == 3000
+    events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
+    for tag, interval in (("train/episode_return", 100), ("eval/return", 200)):
+        steps = [e.step for e in events.Scalars(tag)]
+        assert steps[-1] == 3000
+        gaps = [b - a for a, b in itertools.pairwise(steps)]
+        assert all(0 < gap <= interval for gap in gaps), (tag, steps)
+    assert (
+        Controller.load(tmp_path).metadata["validation_return"]
+        >= max(e.value for e in events.Scalars("eval/return")) - 1e-4
+    )
