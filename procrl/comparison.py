@@ -20,6 +20,7 @@ from procrl.baselines import (
 )
 from procrl.controller import Controller
 from procrl.envs import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, make_eval_env
+from procrl.evaluation import FIGURE_EPISODES
 from procrl.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
@@ -138,3 +139,19 @@ def write_report(
     figure = tracking_figure(rollouts, episodes, dt=dt, title=f"protocol '{name}'")
     figure.savefig(figure_path, dpi=120)
     return [metrics, table, figure_path]
+
+
+def compare_run(controller_file: Path, plant: PlantSpec, pi: PIController, directory: Path) -> dict:
+    """A saved controller against ``pi`` and the optimum on the public test.
+
+    Writes ``metrics.json``, ``table.md`` and ``tracking.png`` in ``directory`` and
+    returns the mean figures and the gaps.
+    """
+    report, rollouts = compare(Controller.load(controller_file), plant, Protocol(), pi=pi)
+    write_report(report, rollouts, directory, episodes=FIGURE_EPISODES, dt=plant.period)
+    return {
+        "mean": {label: c["mean"] for label, c in report["controllers"].items()},
+        "gap_to_optimum_pct": report["gap_to_optimum_pct"],
+        "gap_to_pi_pct": report["gap_to_pi_pct"],
+        "pi_gains": {"kp": pi.kp, "ki": pi.ki},
+    }

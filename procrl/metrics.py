@@ -22,7 +22,8 @@ def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
 
     ``iae = Σ_{t=1..T} |sp - y_t|``, ``tv = Σ_{t=0..T-1} |u_t - u_{t-1}|`` (``u_{-1} = 0``),
     ``overshoot = max(y - sp, 0) / |sp|`` (absolute for ``sp = 0``), ``settling_time``:
-    first sample after which ``y`` stays in the band (nan if it never does),
+    first sample after which ``y`` stays in the band (nan if it never does); both nan
+    for an episode whose set-point changes,
     ``return = Σ r_t``. The true output is used, not the noisy measurement.
     """
     setpoint = rollout["setpoint"].flatten(-2)  # sp_t, aligned with y_{t+1}
@@ -39,6 +40,11 @@ def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
     steps = torch.arange(1, y.shape[-1] + 1, dtype=torch.float32)
     last_outside = torch.where(outside, steps, torch.zeros_like(steps)).amax(-1)
     settling = torch.where(outside[..., -1], torch.full_like(last_outside, torch.nan), last_outside)
+    # overshoot and settling time are step-response figures: undefined (nan) for an
+    # episode whose set-point changes
+    changing = (setpoint != setpoint[..., :1]).any(-1)
+    overshoot = torch.where(changing, torch.nan, overshoot)
+    settling = torch.where(changing, torch.nan, settling)
     return {
         "return": rollout["next", "reward"].flatten(-2).sum(-1),
         "iae": error.sum(-1),

@@ -21,7 +21,7 @@ def tracking_figure(
     every controller is drawn on the same axes, one colour per episode, one line style
     per controller.
     """
-    figure = Figure(figsize=(11, 4), layout="constrained")
+    figure = Figure(figsize=(11, 5), layout="constrained")
     ax_y, ax_u = figure.subplots(1, 2, sharex=True)
     styles = ["-", "--", ":", "-."]
     colours = [f"C{i}" for i in range(10)]
@@ -40,9 +40,11 @@ def tracking_figure(
             ax_u.step(time[:-1], u, style, where="post", color=colour)
             if k == 0:
                 ax_y.step(time[:-1], setpoint, where="post", color=colour, lw=0.8, alpha=0.5)
-    ax_y.set(xlabel="time [samples × dt]", ylabel="output y", title="tracking (thin: set-point)")
-    ax_u.set(xlabel="time [samples × dt]", ylabel="input u", title="input")
-    ax_y.legend(fontsize=7, ncol=2)
+    xlabel = f"time (sampling period dt = {dt:g})"
+    ax_y.set(xlabel=xlabel, ylabel="output y", title="tracking (thin lines: set-point)")
+    ax_u.set(xlabel=xlabel, ylabel="input u", title="input")
+    handles, labels = ax_y.get_legend_handles_labels()
+    figure.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
     for ax in (ax_y, ax_u):
         ax.grid(alpha=0.3)
     if title:

@@ -84,35 +84,6 @@ class PiecewiseConstantSetpoints(SetpointSchedule):
         return values.gather(-2, segment.expand(*batch, length, n_y))
 
 
-class FixedSetpoints(SetpointSchedule):
-    """Copy ``i`` of the batch tracks ``values[i]`` for the whole episode (evaluation).
-
-    Parameters
-    ----------
-    values : list of float
-        One set-point per plant copy [y unit]; the env's batch must be ``[len(values)]``.
-    """
-
-    def __init__(self, values: Sequence[float]) -> None:
-        if len(values) == 0:
-            raise ValueError("FixedSetpoints needs at least one set-point value")
-        self.values = torch.tensor([float(v) for v in values])
-
-    @property
-    def magnitude(self) -> float:
-        return float(self.values.abs().max())
-
-    def sample(
-        self, batch: torch.Size, length: int, n_y: int, generator: torch.Generator
-    ) -> torch.Tensor:
-        if tuple(batch) != (len(self.values),):
-            raise ValueError(
-                f"FixedSetpoints holds {len(self.values)} set-points but the env batch is "
-                f"{tuple(batch)}: build the env with num_envs={len(self.values)}"
-            )
-        return self.values.reshape(-1, 1, 1).expand(len(self.values), length, n_y).clone()
-
-
 class SetpointSequences(SetpointSchedule):
     """Copy ``i`` tracks the sequence ``sequences[i]``, each value held ``hold`` samples.
 
@@ -130,7 +101,7 @@ class SetpointSequences(SetpointSchedule):
 
     def __init__(self, sequences: Sequence[Sequence[float]], hold: int = 50) -> None:
         if not sequences or any(len(seq) == 0 for seq in sequences):
-            raise ValueError("SetpointSequences needs at least one non-empty sequence per copy")
+            raise ValueError(f"{type(self).__name__} needs at least one set-point per plant copy")
         if hold < 1:
             raise ValueError(f"setpoint hold must be >= 1 [samples], got {hold}")
         width = max(len(seq) for seq in sequences)
@@ -150,8 +121,21 @@ class SetpointSequences(SetpointSchedule):
         copies = self.values.shape[0]
         if tuple(batch) != (copies,):
             raise ValueError(
-                f"SetpointSequences holds {copies} sequences but the env batch is "
+                f"{type(self).__name__} holds {copies} set-point schedules but the env batch is "
                 f"{tuple(batch)}: build the env with num_envs={copies}"
             )
         segment = (torch.arange(length) // self.hold).clamp(max=self.values.shape[1] - 1)
         return self.values[:, segment].unsqueeze(-1).expand(copies, length, n_y).clone()
+
+
+class FixedSetpoints(SetpointSequences):
+    """Copy ``i`` of the batch tracks ``values[i]`` for the whole episode (evaluation).
+
+    Parameters
+    ----------
+    values : list of float
+        One set-point per plant copy [y unit]; the env's batch must be ``[len(values)]``.
+    """
+
+    def __init__(self, values: Sequence[float]) -> None:
+        super().__init__([[v] for v in values], hold=1)

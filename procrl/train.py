@@ -33,11 +33,11 @@ from procrl.checkpoint import (
     resume_config,
     save_checkpoint,
 )
-from procrl.comparison import RL, Protocol, compare, tuning_setpoints, write_report
+from procrl.comparison import RL, compare_run, tuning_setpoints
 from procrl.controller import BEST_FILE, FINAL_FILE, Controller
 from procrl.data import make_collector, make_replay_buffer, transitions
 from procrl.envs import TEST_SETPOINTS, VALIDATION_SETPOINTS, make_env, make_eval_env
-from procrl.evaluation import FIGURE_EPISODES, Evaluator
+from procrl.evaluation import Evaluator
 from procrl.files import CONF_DIR, write_text_atomic
 from procrl.logs import RunLogger
 from procrl.losses import Objective, Optimizers, make_optimizers
@@ -321,29 +321,13 @@ def finish(cfg: DictConfig, s: Setup, progress: Progress, report: dict, wall: fl
         "run_dir": str(s.run_dir),
     }
     if cfg.train.baselines:
-        metrics["comparison"] = compare_with_baselines(cfg, s.run_dir)
+        plant = _build(cfg.plant)
+        pi = tune_pi(plant, tuning_setpoints(cfg))
+        metrics["comparison"] = compare_run(
+            s.run_dir / BEST_FILE, plant, pi, s.run_dir / "comparison"
+        )
     write_text_atomic(s.run_dir / METRICS_FILE, json.dumps(metrics, indent=2))
     return metrics
-
-
-def compare_with_baselines(cfg: DictConfig, run_dir: Path) -> dict:
-    """The best controller against the tuned PI and the optimum on the public test.
-
-    Writes ``comparison/`` (metrics.json, table.md, tracking.png) in the run dir and
-    returns the mean figures and the gaps.
-    """
-    plant = _build(cfg.plant)
-    pi = tune_pi(plant, tuning_setpoints(cfg))
-    report, rollouts = compare(Controller.load(run_dir / BEST_FILE), plant, Protocol(), pi=pi)
-    write_report(
-        report, rollouts, run_dir / "comparison", episodes=FIGURE_EPISODES, dt=plant.period
-    )
-    return {
-        "mean": {label: c["mean"] for label, c in report["controllers"].items()},
-        "gap_to_optimum_pct": report["gap_to_optimum_pct"],
-        "gap_to_pi_pct": report["gap_to_pi_pct"],
-        "pi_gains": {"kp": pi.kp, "ki": pi.ki},
-    }
 
 
 def summary(metrics: dict) -> str:
