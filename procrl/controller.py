@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from pathlib import Path
 
@@ -50,6 +51,10 @@ class Controller:
 
     def step(self, *, y: float, setpoint: float) -> float:
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
+        if not (math.isfinite(y) and math.isfinite(setpoint)):
+            raise ValueError(
+                f"Controller.step needs finite numbers, got y={y}, setpoint={setpoint}"
+            )
         sample = [float(y), float(setpoint) - float(y)]
         if not self._window:  # as CatFrames(padding="same"): the first sample repeats
             self._window.extend([sample] * self.dims.window)

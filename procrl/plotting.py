@@ -7,6 +7,8 @@ from collections.abc import Mapping, Sequence
 from matplotlib.figure import Figure
 from tensordict import TensorDictBase
 
+ZOOM = 40  # samples shown for constant set-points
+
 
 def tracking_figure(
     rollouts: Mapping[str, TensorDictBase],
@@ -47,6 +49,12 @@ def tracking_figure(
     figure.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
     for ax in (ax_y, ax_u):
         ax.grid(alpha=0.3)
+    first = next(iter(rollouts.values()))["setpoint"]
+    if bool((first == first[:, :1]).all()) and first.shape[1] > ZOOM:
+        # constant set-points: everything happens in the transient; show it
+        for ax in (ax_y, ax_u):
+            ax.set_xlim(0, dt * ZOOM)
+        title = f"{title} (first {ZOOM} samples; steady afterwards)".strip()
     if title:
         figure.suptitle(title)
     return figure

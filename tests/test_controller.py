@@ -69,3 +69,9 @@ def test_missing_truncated_and_foreign_files_give_clear_errors(tmp_path):
 def test_no_temporary_file_is_left_beside_a_saved_controller(tmp_path):
     Controller(SPEC.make_actor(DIMS), SPEC, DIMS).save(tmp_path / "c.pt")
     assert [p.name for p in tmp_path.iterdir()] == ["c.pt"]
+
+
+def test_step_refuses_non_finite_measurements():
+    ctrl = Controller(SPEC.make_actor(DIMS), SPEC, DIMS)
+    with pytest.raises(ValueError, match="finite"):
+        ctrl.step(y=float("nan"), setpoint=1.0)

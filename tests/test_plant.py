@@ -137,3 +137,14 @@ def test_continuous_plant_is_sampled_at_sample_time():
     assert spec.period == 0.5
     assert spec.steady_state_gain == pytest.approx(1.0)
     assert spec.is_stable
+
+
+def test_unstable_plant_needs_the_flag_and_then_stays_finite():
+    with pytest.raises(ValueError, match=r"plant\.allow_unstable"):
+        PlantSpec(num=[1.0], den=[1, -1.5])
+    with pytest.warns(UserWarning, match="unstable"):
+        spec = PlantSpec(num=[1.0], den=[1, -1.5], allow_unstable=True, u_min=-1, u_max=1)
+    plant = LTIPlant(spec, SETPOINTS, horizon=400, seed=0)
+    steps = rollout_with_inputs(plant, torch.ones(400, 1))
+    y = torch.stack([td["next", "y_true"] for td in steps])
+    assert torch.isfinite(y).all() and y.abs().max() <= 1e6
