@@ -1,0 +1,209 @@
+"""Tables of a sweep: ``python -m procrl.report <multirun dir> [--out DIR]``.
+
+Reads every run under the directory (its ``config.yaml``, ``metrics.json`` and
+``.hydra/overrides.yaml``), groups the runs by the overrides that differ except the
+seed, and writes ``report.md``, ``report.csv`` and ``learning_curves.png``: the mean and
+95 % confidence interval over seeds of the best controller's public-test return, IAE,
+TV and gap to the optimum, and the learning curves (mean with a band). It reports what
+has finished in a sweep still running, and lists the runs that have not (yet).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from matplotlib.figure import Figure
+from omegaconf import OmegaConf
+from scipy import stats
+
+from procrl.checkpoint import CONFIG_FILE
+
+METRICS = ("return", "iae", "tv", "gap_to_optimum_pct")
+STALE_AFTER_S = 600  # an unfinished run untouched this long is reported as failed
+
+
+@dataclass
+class Run:
+    directory: Path
+    group: str
+    seed: int
+    metrics: dict | None  # None: not finished
+    curve: list[tuple[int, float]] = field(default_factory=list)
+
+
+def _overrides(directory: Path) -> list[str]:
+    path = directory / ".hydra" / "overrides.yaml"
+    return [str(o) for o in OmegaConf.load(path)] if path.is_file() else []
+
+
+def _figures(metrics: dict) -> dict[str, float]:
+    best = metrics["best"]["test"]
+    gaps = metrics.get("comparison", {}).get("gap_to_optimum_pct", {})
+    return {
+        "return": best["return"],
+        "iae": best["iae"],
+        "tv": best["tv"],
+        "gap_to_optimum_pct": gaps.get("procrl", math.nan),
+    }
+
+
+def _curve(directory: Path) -> list[tuple[int, float]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events_dir = directory / "tensorboard"
+    if not events_dir.is_dir():
+        return []
+    accumulator = EventAccumulator(str(events_dir)).Reload()
+    if "eval/test_return" not in accumulator.Tags()["scalars"]:
+        return []
+    return [(e.step, e.value) for e in accumulator.Scalars("eval/test_return")]
+
+
+def find_runs(root: Path) -> list[Run]:
+    """Every procrl run below ``root`` (a directory holding its config.yaml), grouped by
+    the overrides that differ between runs, the seed aside."""
+    found = []
+    for config in sorted(root.rglob(CONFIG_FILE)):
+        directory = config.parent
+        if directory.name == ".hydra" or "evaluation" in directory.relative_to(root).parts:
+            continue
+        seed = int(OmegaConf.load(config).get("seed", 0))
+        kept = {o for o in _overrides(directory) if not o.startswith("seed=")}
+        metrics_file = directory / "metrics.json"
+        metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else None
+        found.append((directory, kept, seed, metrics))
+    common = set.intersection(*(kept for _, kept, _, _ in found)) if found else set()
+    return [
+        Run(directory, " ".join(sorted(kept - common)) or "(all alike)", seed, metrics)
+        for directory, kept, seed, metrics in found
+    ]
+
+
+def interval(values: list[float]) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % confidence interval (Student t; nan for n < 2)."""
+    finite = [v for v in values if math.isfinite(v)]
+    if not finite:
+        return math.nan, math.nan
+    mean = statistics.fmean(finite)
+    if len(finite) < 2:
+        return mean, math.nan
+    half = stats.t.ppf(0.975, len(finite) - 1) * statistics.stdev(finite) / math.sqrt(len(finite))
+    return mean, half
+
+
+def summarize_groups(runs: list[Run]) -> list[dict]:
+    rows = []
+    for group in sorted({r.group for r in runs}):
+        done = [r for r in runs if r.group == group and r.metrics is not None]
+        row: dict = {"group": group, "seeds": len(done)}
+        for name in METRICS:
+            mean, half = interval([_figures(r.metrics)[name] for r in done])
+            row[name], row[f"{name}_ci95"] = mean, half
+        rows.append(row)
+    return rows
+
+
+def unfinished(runs: list[Run], now: float) -> list[str]:
+    lines = []
+    for r in runs:
+        if r.metrics is None:
+            age = now - max(p.stat().st_mtime for p in r.directory.rglob("*") if p.is_file())
+            state = "failed (no output for 10 min)" if age > STALE_AFTER_S else "running"
+            lines.append(f"- {r.directory} (seed {r.seed}, {r.group}): {state}")
+    return lines
+
+
+def markdown(rows: list[dict], missing: list[str]) -> str:
+    header = "| overrides | seeds | test return | IAE | TV | gap to optimum [%] |"
+    lines = [header, "|---|---|---|---|---|---|"]
+    for row in rows:
+        cells = [f"{row[m]:.2f} ± {row[m + '_ci95']:.2f}" for m in METRICS]
+        lines.append(f"| {row['group']} | {row['seeds']} | " + " | ".join(cells) + " |")
+    lines.append(
+        "\nmean ± half-width of the 95 % confidence interval over seeds (Student t); "
+        "best controller by validation return, scored on the public test with "
+        "alpha = (0.01, 0.005) whatever reward it was trained with."
+    )
+    if missing:
+        lines += ["\nNot finished:", *missing]
+    return "\n".join(lines) + "\n"
+
+
+def curves_figure(runs: list[Run]) -> Figure:
+    figure = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = figure.subplots()
+    for k, group in enumerate(sorted({r.group for r in runs})):
+        curves = [r.curve for r in runs if r.group == group and r.curve]
+        if not curves:
+            continue
+        steps = sorted(set.intersection(*(set(s for s, _ in c) for c in curves)))
+        values = [[dict(c)[s] for c in curves] for s in steps]
+        mean = [statistics.fmean(v) for v in values]
+        spread = [statistics.stdev(v) if len(v) > 1 else 0.0 for v in values]
+        ax.plot(steps, mean, color=f"C{k}", label=f"{group} (n={len(curves)})")
+        ax.fill_between(
+            steps,
+            [m - s for m, s in zip(mean, spread, strict=True)],
+            [m + s for m, s in zip(mean, spread, strict=True)],
+            color=f"C{k}",
+            alpha=0.2,
+        )
+    ax.set(
+        xlabel="collected frames",
+        ylabel="public-test return (greedy)",
+        title="learning curves: mean ± 1 std over seeds",
+    )
+    ax.set_ylim(bottom=max(ax.get_ylim()[0], -60))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return figure
+
+
+def report(root: Path, out: Path | None = None) -> Path:
+    """Write the sweep's tables and learning curves; return the markdown file."""
+    if not root.is_dir():
+        raise ValueError(f"{root} is not a directory: give a hydra multirun dir")
+    runs = find_runs(root)
+    if not runs:
+        raise ValueError(f"no procrl runs under {root} (no {CONFIG_FILE} found)")
+    for r in runs:
+        r.curve = _curve(r.directory)
+    out = out or root
+    out.mkdir(parents=True, exist_ok=True)
+    rows = summarize_groups(runs)
+    path = out / "report.md"
+    path.write_text(markdown(rows, unfinished(runs, time.time())))
+    with (out / "report.csv").open("w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    curves_figure(runs).savefig(out / "learning_curves.png", dpi=110)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m procrl.report", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("root", type=Path, help="a multirun directory (or any folder of runs)")
+    parser.add_argument("--out", type=Path, default=None, help="where to write (default: root)")
+    args = parser.parse_args(argv)
+    try:
+        path = report(args.root, args.out)
+    except ValueError as error:
+        print(f"procrl.report: {error}", file=sys.stderr)
+        sys.exit(2)
+    print(path.read_text())
+    print(f"written: {path}, {path.with_suffix('.csv')}, {path.parent / 'learning_curves.png'}")
+
+
+if __name__ == "__main__":
+    main()
