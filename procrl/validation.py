@@ -79,17 +79,9 @@ def validate(cfg: DictConfig) -> None:
         value = _get(cfg, path)
         if not check(value):
             raise ValueError(f"{path} must be {expected}, got {value!r}")
-    frames_per_batch, num_envs = cfg.algo.frames_per_batch, cfg.env.num_envs
-    if frames_per_batch % num_envs:
-        raise ValueError(
-            f"algo.frames_per_batch = {frames_per_batch} must be a multiple of env.num_envs = "
-            f"{num_envs} (every collector batch steps each plant copy equally often)"
-        )
-    if cfg.algo.buffer_size < cfg.algo.batch_size:
-        raise ValueError(
-            f"algo.buffer_size = {cfg.algo.buffer_size} must be at least algo.batch_size = "
-            f"{cfg.algo.batch_size}"
-        )
+    # frames_per_batch vs num_envs and buffer_size vs batch_size are checked by their
+    # builders (make_collector, make_replay_buffer), which setup() runs before any work.
+    frames_per_batch = cfg.algo.frames_per_batch
     if cfg.train.total_frames < frames_per_batch:
         raise ValueError(
             f"train.total_frames = {cfg.train.total_frames} is less than one collector batch "

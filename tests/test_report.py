@@ -12,18 +12,12 @@ import pytest
 from procrl.report import interval, main
 
 
-def sweep(tmp_path: Path, *overrides: str) -> Path:
+def sweep(tmp_path: Path, *overrides: str, multirun: bool = True) -> Path:
     directory = tmp_path / "sweep"
+    flags = ["-m"] if multirun else []
+    command = [sys.executable, "-m", "procrl.train", *flags, "debug=smoke"]
     result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "procrl.train",
-            "-m",
-            "debug=smoke",
-            f"hydra.sweep.dir={directory}",
-            *overrides,
-        ],
+        [*command, f"hydra.sweep.dir={directory}", *overrides],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -70,23 +64,8 @@ def test_report_says_which_runs_have_not_finished(tmp_path):
 
 @pytest.mark.slow
 def test_optuna_search_of_two_trials(tmp_path):
-    directory = tmp_path / "optuna"
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "procrl.train",
-            "debug=smoke",
-            "hparams_search=optuna",
-            "hydra.sweeper.n_trials=2",
-            f"hydra.sweep.dir={directory}",
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
+    # hparams_search=optuna sets hydra.mode=MULTIRUN itself
+    directory = sweep(tmp_path, "hparams_search=optuna", "hydra.sweeper.n_trials=2", multirun=False)
     results = (directory / "optimization_results.yaml").read_text()
     assert "best_params" in results and "algo.lr_actor" in results
     assert len([p for p in directory.iterdir() if p.is_dir() and p.name.isdigit()]) == 2
