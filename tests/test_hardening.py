@@ -207,3 +207,15 @@ def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_
         Controller.load(tmp_path).metadata["validation_return"]
         >= max(e.value for e in events.Scalars("eval/return")) - 1e-4
     )
+
+
+def test_unreachable_setpoints_give_a_warning(paper_plant):
+    from procrl.validation import warn_unreachable_setpoints
+
+    with pytest.warns(UserWarning, match="cannot be tracked"):
+        warn_unreachable_setpoints(paper_plant, 0.0, 20.0)  # u_max 30 holds y <= 10.7
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warn_unreachable_setpoints(paper_plant, 0.0, 5.0)
