@@ -32,6 +32,11 @@ def dims_from_env(env: EnvBase, y_scale: float = 1.0) -> Dims:
     )
 
 
+def actuator_span(spec) -> float:
+    """``u_max - u_min`` of an action spec [u unit] (the largest, for several inputs)."""
+    return float((spec.space.high - spec.space.low).max())
+
+
 def make_actor(spec: NetworkSpec, dims: Dims, env: EnvBase) -> Actor:
     """The deterministic policy ``u_t = mu(s_t)`` reading the state keys of ``env``."""
     return Actor(
@@ -61,7 +66,7 @@ def make_gaussian_exploration(
     ``ExplorationType.DETERMINISTIC``.
     """
     spec = env.action_spec_unbatched
-    span = float((spec.space.high - spec.space.low).max())
+    span = actuator_span(spec)
     _check_sigma(sigma_init, sigma_end, annealing_frames)
     noise = AdditiveGaussianModule(
         spec,
@@ -87,7 +92,7 @@ def make_ou_exploration(
     The process restarts at every episode start (``is_init`` from ``InitTracker``).
     """
     spec = env.action_spec_unbatched
-    span = float((spec.space.high - spec.space.low).max())
+    span = actuator_span(spec)
     _check_sigma(sigma, 0.0, annealing_frames)
     noise = OrnsteinUhlenbeckProcessModule(
         spec,

@@ -10,7 +10,6 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
 
 from procrl.baselines import (
     TRAINING_SETPOINTS,
@@ -20,11 +19,10 @@ from procrl.baselines import (
 )
 from procrl.controller import Controller
 from procrl.envs import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, make_eval_env
-from procrl.evaluation import FIGURE_EPISODES
+from procrl.evaluation import FIGURE_EPISODES, controller_policy
 from procrl.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
-from procrl.transforms import policy_keys
 
 RL, PI, OPTIMUM = "procrl", "PI (tuned)", "optimum (knows the plant)"
 COLUMNS = ("return", "iae", "tv", "overshoot", "settling_time")
@@ -84,10 +82,7 @@ def compare(
         disturbance_time=protocol.disturbance_time,
     )
     episodes = len(protocol.setpoints)
-    policy = TensorDictModule(
-        controller.actor, in_keys=policy_keys(controller.d_a), out_keys=["action"]
-    )
-    rollouts = {RL: evaluate_policy(env, policy, protocol.steps)}
+    rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}
     if pi is not None:
         rollouts[PI] = rollout_controllers(env, [copy.deepcopy(pi) for _ in range(episodes)])
     if optimum_horizon:

@@ -53,7 +53,7 @@ def load_run(run: str) -> tuple[Path, DictConfig | None]:
     return run_dir, OmegaConf.load(config) if config.is_file() else None
 
 
-def check_window(cfg: DictConfig, controller: Controller) -> None:
+def check_controller_window(cfg: DictConfig, controller: Controller) -> None:
     for name, have in (("d_y", controller.d_y), ("d_a", controller.d_a)):
         asked = cfg.state[name]
         if asked is not None and asked != have:
@@ -82,7 +82,7 @@ def evaluate(cfg: DictConfig) -> dict:
         controller = Controller.load(run_dir / cfg.controller)
     except (FileNotFoundError, ValueError) as error:
         raise EvaluationError(str(error)) from None
-    check_window(cfg, controller)
+    check_controller_window(cfg, controller)
     training_plant = _plant(run_cfg.plant) if run_cfg is not None else _plant(cfg.plant)
     plant = _plant(cfg.plant) if user_overrode("plant") or run_cfg is None else training_plant
     if (plant.u_min, plant.u_max) != (controller.dims.u_min, controller.dims.u_max):

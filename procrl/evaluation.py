@@ -69,7 +69,11 @@ class Evaluator:
 
     def report(self, controller: Controller) -> dict:
         """The report of a saved controller, run through the same envs."""
-        policy = TensorDictModule(
-            controller.actor, in_keys=policy_keys(controller.d_a), out_keys=["action"]
-        )
-        return self.evaluate(policy)[0]
+        return self.evaluate(controller_policy(controller))[0]
+
+
+def controller_policy(controller: Controller) -> TensorDictModule:
+    """A saved controller's actor reading the env's state keys, for ``env.rollout``."""
+    return TensorDictModule(
+        controller.actor, in_keys=policy_keys(controller.d_a), out_keys=["action"]
+    )

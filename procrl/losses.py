@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from tensordict.nn import TensorDictModule
 from torchrl.data import TensorSpec
 from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueEstimators
+
+from procrl.agents import actuator_span
 
 
 @dataclass
@@ -20,15 +22,22 @@ class Objective:
     critic_loss_key: str
     policy_delay: int = 1  # actor (and targets) updated every policy_delay critic updates
     actor_loss_key: str = "loss_actor"
+    _actor: list = field(init=False, repr=False)
+    _critic: list = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # Collected once: the update clips and checks these lists at every step.
+        critic = getattr(self.loss, "value_network_params", None)
+        if critic is None:
+            critic = self.loss.qvalue_network_params
+        self._actor = list(self.loss.actor_network_params.flatten_keys().values())
+        self._critic = list(critic.flatten_keys().values())
 
     def actor_parameters(self) -> list:
-        return list(self.loss.actor_network_params.flatten_keys().values())
+        return self._actor
 
     def critic_parameters(self) -> list:
-        params = getattr(self.loss, "value_network_params", None)
-        if params is None:
-            params = self.loss.qvalue_network_params
-        return list(params.flatten_keys().values())
+        return self._critic
 
 
 def _check(gamma: float, tau: float) -> None:
@@ -77,7 +86,7 @@ def make_td3_loss(
     _check(gamma, tau)
     if policy_delay < 1:
         raise ValueError(f"algo.loss.policy_delay must be >= 1, got {policy_delay}")
-    span = float((action_spec.space.high - action_spec.space.low).max())
+    span = actuator_span(action_spec)
     loss = TD3Loss(
         actor,
         critic,

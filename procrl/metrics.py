@@ -8,7 +8,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-SETTLING_BAND = 0.05  # |sp - y| within 5 % of |sp| (or 0.05 y units for sp = 0)
+SETTLING_BAND = 0.05  # |sp - y| within 5 % of max(|sp|, 1) [y unit]
 
 
 def evaluate_policy(env: EnvBase, policy: TensorDictModuleBase, steps: int) -> TensorDictBase:

@@ -23,6 +23,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 from omegaconf import OmegaConf
 from scipy import stats
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from procrl.checkpoint import CONFIG_FILE
 
@@ -56,8 +57,6 @@ def _figures(metrics: dict) -> dict[str, float]:
 
 
 def _curve(directory: Path) -> list[tuple[int, float]]:
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
     events_dir = directory / "tensorboard"
     if not events_dir.is_dir():
         return []

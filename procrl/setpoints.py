@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -51,7 +52,7 @@ class PiecewiseConstantSetpoints(SetpointSchedule):
     ) -> None:
         if not low <= high:
             raise ValueError(f"setpoint.low = {low} must not exceed setpoint.high = {high}")
-        if integer and int(torch.tensor(high).floor()) < int(torch.tensor(low).ceil()):
+        if integer and math.floor(high) < math.ceil(low):
             raise ValueError(f"setpoint range [{low}, {high}] holds no integer")
         if changes < 0:
             raise ValueError(f"setpoint.changes must be >= 0, got {changes}")
@@ -66,7 +67,7 @@ class PiecewiseConstantSetpoints(SetpointSchedule):
 
     def _values(self, shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
         if self.integer:
-            low, high = int(torch.tensor(self.low).ceil()), int(torch.tensor(self.high).floor())
+            low, high = math.ceil(self.low), math.floor(self.high)
             return torch.randint(low, high + 1, shape, generator=generator).float()
         return self.low + (self.high - self.low) * torch.rand(shape, generator=generator)
 
