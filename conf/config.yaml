@@ -10,6 +10,7 @@ defaults:
   - exploration: gaussian
   - logger: tensorboard
   - _self_
+  - variant: null          # an arm of the paper's claims (conf/experiment/claim_*.yaml)
   - experiment: null
   - hparams_search: null
   - debug: null

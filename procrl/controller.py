@@ -114,5 +114,7 @@ class Controller:
             )
         spec, dims = NetworkSpec(**content["network"]), Dims(**content["dims"])
         actor = spec.make_actor(dims)
-        actor.load_state_dict(content["state_dict"])
+        # files written before the scaling constants left the state dict hold them there
+        state = {k: v for k, v in content["state_dict"].items() if ".scaling." not in f".{k}"}
+        actor.load_state_dict(state)
         return cls(actor, spec, dims, content.get("metadata"))

@@ -6,6 +6,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.postprocs import MultiStep
 from torchrl.data.replay_buffers import RandomSampler
 from torchrl.envs import EnvBase
 
@@ -13,6 +14,7 @@ from procrl.transforms import policy_keys
 
 _STEP_KEYS = ("action",)
 _NEXT_KEYS = ("reward", "done", "terminated", "truncated")
+_STEPS_KEY = "steps_to_next_obs"  # written by MultiStep, read by the TD(0) estimator
 
 
 def make_collector(
@@ -59,6 +61,17 @@ def make_replay_buffer(*, size: int, batch_size: int) -> TensorDictReplayBuffer:
     )
 
 
+def make_multistep(n_steps: int, gamma: float) -> MultiStep | None:
+    """``n``-step returns: each stored transition carries the discounted sum of the next
+    ``n`` rewards and the state ``n`` steps on (fewer at an episode's or a batch's end);
+    TorchRL's TD(0) estimator then discounts the bootstrap by ``gamma ** n``. ``n = 1``
+    is plain TD(0) (None: nothing to do). ``MultiStep`` leaves ``terminated`` unshifted;
+    procrl's episodes are only ever truncated (bootstrapped), so that is exact here."""
+    if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
+        raise ValueError(f"algo.n_steps must be an integer >= 1, got {n_steps!r}")
+    return MultiStep(gamma=gamma, n_steps=n_steps) if n_steps > 1 else None
+
+
 def transitions(batch: TensorDictBase, d_a: int, reward_scale: float = 1.0) -> TensorDictBase:
     """The entries of a collected batch that the losses read, flattened to transitions.
 
@@ -66,7 +79,8 @@ def transitions(batch: TensorDictBase, d_a: int, reward_scale: float = 1.0) -> T
     smaller units; the ordering of policies is unchanged).
     """
     keys = policy_keys(d_a)
-    selected = batch.select(*keys, *_STEP_KEYS, *(("next", k) for k in (*keys, *_NEXT_KEYS)))
+    step_keys = (*_STEP_KEYS, _STEPS_KEY) if _STEPS_KEY in batch.keys() else _STEP_KEYS
+    selected = batch.select(*keys, *step_keys, *(("next", k) for k in (*keys, *_NEXT_KEYS)))
     if reward_scale != 1.0:
         selected["next", "reward"] = selected["next", "reward"] * reward_scale
     return selected.reshape(-1)

@@ -13,6 +13,29 @@ from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueE
 from procrl.agents import actuator_span
 
 
+class FusedSoftUpdate(SoftUpdate):
+    """TorchRL's ``SoftUpdate`` (same targets, same state dict) with one fused step.
+
+    ``SoftUpdate.step`` looks every target up by key in a TensorDict and lerps it alone:
+    about 9 % of an LSTM-64 update here (``benchmarks/update_throughput.py``). The pairs
+    never change after ``init_``, so they are collected once and moved by a single
+    ``torch._foreach_lerp_``.
+    """
+
+    _pairs: tuple[list, list] | None = None
+
+    def step(self) -> None:
+        if self._pairs is None:
+            sources = self._sources.flatten_keys()
+            targets = self._targets.flatten_keys()
+            keys = list(sources.keys())
+            self._pairs = (
+                [sources[k].data for k in keys],
+                [targets["target_" + k].data for k in keys],
+            )
+        torch._foreach_lerp_(self._pairs[1], self._pairs[0], 1 - self.eps)
+
+
 @dataclass
 class Objective:
     """A loss module, its target-network updater and how the training loop reads it."""
@@ -63,7 +86,7 @@ def make_ddpg_loss(
     _check(gamma, tau)
     loss = DDPGLoss(actor, critic, loss_function=loss_function, delay_actor=True, delay_value=True)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
-    return Objective(loss, SoftUpdate(loss, tau=tau), critic_loss_key="loss_value")
+    return Objective(loss, FusedSoftUpdate(loss, tau=tau), critic_loss_key="loss_value")
 
 
 def make_td3_loss(
@@ -99,7 +122,7 @@ def make_td3_loss(
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
     return Objective(
-        loss, SoftUpdate(loss, tau=tau), critic_loss_key="loss_qvalue", policy_delay=policy_delay
+        loss, FusedSoftUpdate(loss, tau=tau), critic_loss_key="loss_qvalue", policy_delay=policy_delay
     )
 
 
@@ -140,7 +163,9 @@ def make_optimizers(
             1 + math.cos(math.pi * progress)
         )
 
-    actor = torch.optim.Adam(objective.actor_parameters(), lr=lr_actor)
-    critic = torch.optim.Adam(objective.critic_parameters(), lr=lr_critic)
+    # foreach: one fused kernel per step for all tensors (torch's default on CPU is a
+    # per-tensor loop)
+    actor = torch.optim.Adam(objective.actor_parameters(), lr=lr_actor, foreach=True)
+    critic = torch.optim.Adam(objective.critic_parameters(), lr=lr_critic, foreach=True)
     schedules = [torch.optim.lr_scheduler.LambdaLR(o, factor) for o in (actor, critic)]
     return Optimizers(actor, critic, schedules)

@@ -93,9 +93,11 @@ class _Scaling(nn.Module):
 
     def __init__(self, dims: Dims) -> None:
         super().__init__()
-        self.register_buffer("u_mid", torch.tensor((dims.u_max + dims.u_min) / 2))
-        self.register_buffer("u_half", torch.tensor((dims.u_max - dims.u_min) / 2))
-        self.register_buffer("y_scale", torch.tensor(dims.y_scale))
+        # Plain floats, not buffers: the losses swap every tensor of a module in and out
+        # at each call, and these are fixed by ``dims`` (saved with a controller).
+        self.u_mid = (dims.u_max + dims.u_min) / 2
+        self.u_half = (dims.u_max - dims.u_min) / 2
+        self.y_scale = dims.y_scale
 
     def u_to_unit(self, u: torch.Tensor) -> torch.Tensor:
         return (u - self.u_mid) / self.u_half

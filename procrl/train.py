@@ -35,7 +35,7 @@ from procrl.checkpoint import (
 )
 from procrl.comparison import RL, compare_run, tuning_setpoints
 from procrl.controller import BEST_FILE, FINAL_FILE, Controller
-from procrl.data import make_collector, make_replay_buffer, transitions
+from procrl.data import make_collector, make_multistep, make_replay_buffer, transitions
 from procrl.envs import TEST_SETPOINTS, VALIDATION_SETPOINTS, make_env, make_eval_env
 from procrl.evaluation import Evaluator
 from procrl.files import CONF_DIR, write_text_atomic
@@ -76,6 +76,7 @@ class Setup:
     actor: torch.nn.Module
     evaluator: Evaluator
     d_a: int
+    multistep: object = None  # n-step returns applied to each batch before storing
 
 
 def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
@@ -118,6 +119,7 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
             init_random_frames=max(cfg.algo.init_random_frames - start_frames, 0),
         )
         buffer = make_replay_buffer(size=cfg.algo.buffer_size, batch_size=cfg.algo.batch_size)
+        multistep = make_multistep(cfg.algo.get("n_steps", 1), cfg.algo.loss.gamma)
         evaluator = Evaluator(
             validation=make_eval_env(plant, VALIDATION_SETPOINTS, **windows, **noise),
             test=make_eval_env(plant, TEST_SETPOINTS, **windows),  # the public, noise-free one
@@ -140,6 +142,7 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
         optimizers=optimizers,
         collector=collector,
         buffer=buffer,
+        multistep=multistep,
         policy=policy,
         actor=actor.module,
         evaluator=evaluator,
@@ -207,12 +210,13 @@ def checkpoint_modules(s: Setup) -> dict[str, object]:
 def learn(s: Setup, cfg: DictConfig, batch, progress: Progress) -> dict[str, float]:
     """Store a collected batch, anneal the noise, and run the updates it pays for."""
     progress.frames += batch.numel()
-    s.buffer.extend(transitions(batch, s.d_a, cfg.algo.reward_scale))
+    done = batch["next", "done"]
+    if done.any():  # read before n-step returns shift the "next" entries
+        progress.episode_return = batch["next", "episode_reward"][done].mean().item()
+    stored = s.multistep(batch) if s.multistep is not None else batch
+    s.buffer.extend(transitions(stored, s.d_a, cfg.algo.reward_scale))
     noise = noise_module(s.policy)
     noise.step(batch.numel())
-    done = batch["next", "done"]
-    if done.any():
-        progress.episode_return = batch["next", "episode_reward"][done].mean().item()
     scalars = {"train/episode_return": progress.episode_return, "train/sigma": float(noise.sigma)}
     # A fresh buffer (also after a resume) first holds init_random_frames transitions.
     if len(s.buffer) >= max(cfg.algo.init_random_frames, cfg.algo.batch_size):

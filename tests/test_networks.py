@@ -36,6 +36,7 @@ def test_actor_and_critic_shapes(spec, d_a, batch):
 
 @pytest.mark.parametrize("spec", SPECS, ids=["lstm", "gru2", "mlp"])
 def test_actor_output_stays_within_the_actuator_limits_for_extreme_inputs(spec):
+    torch.manual_seed(0)  # unseeded, a rare draw saturated every output at one end
     actor = spec.make_actor(dims(2))
     with torch.no_grad():
         for layer in actor.modules():  # large weights drive tanh into saturation

@@ -9,6 +9,7 @@ init_random_frames: 2000     # uniform random inputs before the policy takes ove
 updates_per_frame: 0.5       # gradient updates per collected frame
 batch_size: 64               # transitions per update
 buffer_size: 100000          # replay capacity [transitions]
+n_steps: 1                   # n-step returns (1: TD(0), the paper's one-step target)
 reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
 loss:
   _target_: procrl.losses.make_ddpg_loss

@@ -9,6 +9,7 @@ init_random_frames: 2000
 updates_per_frame: 0.5
 batch_size: 64
 buffer_size: 100000
+n_steps: 1                   # n-step returns (1: TD(0))
 reward_scale: 0.1
 loss:
   _target_: procrl.losses.make_td3_loss

@@ -1,0 +1,14 @@
+# @package _global_
+# Claim (c): the window length, d_y = d_a in {0, 2, 5}. 3 arms × 5 seeds:
+#   python -m procrl.train -m experiment=claim_window [hydra/launcher=joblib]
+# The claims budget: every arm, LSTM or MLP, 64 units wide, 30 000 frames (150
+# episodes): 25 runs fit in about 40 minutes on two cores with hydra/launcher=joblib.
+network:
+  hidden_size: 64
+train:
+  total_frames: 30000
+hydra:
+  sweeper:
+    params:
+      variant: memoryless,baseline,window5
+      seed: range(5)

@@ -1,0 +1,69 @@
+"""The paper's claims as sweeps: each arm configures what it claims, on one protocol."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from procrl.envs import EVAL_ALPHA
+from procrl.train import setup
+from procrl.transforms import InputIncrementPenalty
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+# arm -> (network kind, d_y, d_a, reward alpha)
+ARMS = {
+    "baseline": ("recurrent", 2, 2, [0.01, 0.005]),
+    "no_penalty": ("recurrent", 2, 2, []),
+    "mlp": ("mlp", 2, 2, [0.01, 0.005]),
+    "memoryless": ("recurrent", 0, 0, [0.01, 0.005]),
+    "window5": ("recurrent", 5, 5, [0.01, 0.005]),
+}
+CLAIMS = {
+    "claim_penalty": ["baseline", "no_penalty"],
+    "claim_network": ["baseline", "mlp", "memoryless"],
+    "claim_window": ["memoryless", "baseline", "window5"],
+    "claims": ["baseline", "no_penalty", "mlp", "memoryless", "window5"],
+}
+
+
+def compose_config(*overrides: str, hydra: bool = False):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(
+            "config", overrides=["run_dir=/tmp/unused", *overrides], return_hydra_config=hydra
+        )
+
+
+@pytest.mark.parametrize("arm", sorted(ARMS))
+def test_each_arm_sets_what_its_claim_varies_and_nothing_else(arm):
+    cfg = compose_config(f"variant={arm}")
+    kind, d_y, d_a, alpha = ARMS[arm]
+    assert (cfg.network.kind, cfg.state.d_y, cfg.state.d_a) == (kind, d_y, d_a)
+    assert list(cfg.reward.alpha) == alpha
+    # the budget, plant and algorithm are the defaults for every arm
+    default = compose_config()
+    for key in ("train", "plant", "algo", "exploration", "setpoint"):
+        assert cfg[key] == default[key], key
+
+
+@pytest.mark.parametrize("claim", sorted(CLAIMS))
+def test_each_claim_sweeps_its_arms_over_five_seeds(claim):
+    params = compose_config(f"experiment={claim}", hydra=True).hydra.sweeper.params
+    assert params.variant.split(",") == CLAIMS[claim]
+    assert params.seed == "range(5)"
+
+
+def penalty_alpha(env) -> list[float]:
+    found = [t for t in env.transform if isinstance(t, InputIncrementPenalty)]
+    return found[0].alpha.flatten().tolist() if found else []
+
+
+@pytest.mark.parametrize("arm", ["baseline", "no_penalty"])
+def test_arms_train_on_their_reward_and_are_scored_with_the_fixed_alpha(tmp_path, arm):
+    s = setup(compose_config(f"variant={arm}", "debug=smoke", f"run_dir={tmp_path}"))
+    assert penalty_alpha(s.collector.env) == pytest.approx(ARMS[arm][3])
+    for name, env in s.evaluator.envs.items():
+        assert penalty_alpha(env) == pytest.approx(list(EVAL_ALPHA)), name
+    s.collector.shutdown()
