@@ -77,16 +77,21 @@ def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005):
     return step
 
 
-def rate(step, updates: int, repeats: int = 3) -> float:
+def rates(ours, plain, updates: int, repeats: int = 5) -> tuple[float, float, float]:
+    """Median updates/s of each, and the median of the per-round ratios: the two run in
+    alternating blocks, so a change of machine speed (another process, clock) hits both."""
     for _ in range(10):
-        step()
-    rates = []
+        ours()
+        plain()
+    ours_rates, plain_rates = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(updates):
-            step()
-        rates.append(updates / (time.perf_counter() - start))
-    return statistics.median(rates)
+        for step, out in ((ours, ours_rates), (plain, plain_rates)):
+            start = time.perf_counter()
+            for _ in range(updates):
+                step()
+            out.append(updates / (time.perf_counter() - start))
+    ratios = [o / p for o, p in zip(ours_rates, plain_rates, strict=True)]
+    return statistics.median(ours_rates), statistics.median(plain_rates), statistics.median(ratios)
 
 
 def main() -> None:
@@ -98,14 +103,18 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"updates per second, torch threads {args.threads}, median of 3 × {args.updates}")
+    print(
+        f"updates per second, torch threads {args.threads}, median of 5 alternating blocks "
+        f"of {args.updates}"
+    )
     print(f"{'hidden':>6} {'batch':>5} {'procrl/s':>9} {'plain/s':>8} {'ratio':>6}")
     for hidden in args.hidden:
         for batch in args.batch:
             s = procrl_setup(hidden, batch, args.cell)
-            ours = rate(lambda s=s: update(s, 10.0, 0), args.updates)
-            plain = rate(plain_step_factory(s), args.updates)
-            print(f"{hidden:>6} {batch:>5} {ours:>9.1f} {plain:>8.1f} {ours / plain:>6.2f}")
+            ours, plain, ratio = rates(
+                lambda s=s: update(s, 10.0, 0), plain_step_factory(s), args.updates
+            )
+            print(f"{hidden:>6} {batch:>5} {ours:>9.1f} {plain:>8.1f} {ratio:>6.2f}")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {peak:.0f} MiB")
 

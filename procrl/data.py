@@ -79,7 +79,8 @@ def transitions(batch: TensorDictBase, d_a: int, reward_scale: float = 1.0) -> T
     smaller units; the ordering of policies is unchanged).
     """
     keys = policy_keys(d_a)
-    step_keys = (*_STEP_KEYS, _STEPS_KEY) if _STEPS_KEY in batch.keys() else _STEP_KEYS
+    n_step = _STEPS_KEY in batch.keys()  # noqa: SIM118 (a TensorDict, not a dict)
+    step_keys = (*_STEP_KEYS, _STEPS_KEY) if n_step else _STEP_KEYS
     selected = batch.select(*keys, *step_keys, *(("next", k) for k in (*keys, *_NEXT_KEYS)))
     if reward_scale != 1.0:
         selected["next", "reward"] = selected["next", "reward"] * reward_scale

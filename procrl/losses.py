@@ -122,7 +122,10 @@ def make_td3_loss(
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
     return Objective(
-        loss, FusedSoftUpdate(loss, tau=tau), critic_loss_key="loss_qvalue", policy_delay=policy_delay
+        loss,
+        FusedSoftUpdate(loss, tau=tau),
+        critic_loss_key="loss_qvalue",
+        policy_delay=policy_delay,
     )
 
 

@@ -50,6 +50,19 @@ def test_save_and_load_give_the_same_controller(tmp_path):
         assert loaded.step(y=y, setpoint=2.5) == ctrl.step(y=y, setpoint=2.5)
 
 
+def test_a_file_that_holds_the_old_scaling_buffers_still_loads(tmp_path):
+    # files written before the scaling constants became plain floats carry them
+    ctrl = Controller(SPEC.make_actor(DIMS), SPEC, DIMS)
+    ctrl.save(tmp_path / "c.pt")
+    content = torch.load(tmp_path / "c.pt", weights_only=True)
+    for name, value in (("u_mid", 10.0), ("u_half", 20.0), ("y_scale", 5.0)):
+        content["state_dict"][f"scaling.{name}"] = torch.tensor(value)
+    torch.save(content, tmp_path / "old.pt")
+    loaded = Controller.load(tmp_path / "old.pt")
+    for y in (0.0, 0.7, 1.9):
+        assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
+
+
 def test_missing_truncated_and_foreign_files_give_clear_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="no controller file"):
         Controller.load(tmp_path)

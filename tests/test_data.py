@@ -43,7 +43,8 @@ def test_three_step_returns_stop_at_the_episode_end_and_the_batch_end():
 
 def test_one_step_is_plain_td0_and_bad_n_is_refused():
     assert make_multistep(1, 0.95) is None
-    assert "steps_to_next_obs" not in transitions(batch([1.0, 2.0], 1), d_a=0).keys()
+    stored = transitions(batch([1.0, 2.0], 1), d_a=0)
+    assert "steps_to_next_obs" not in stored.keys()  # noqa: SIM118 (TensorDict)
     for bad in (0, -2, 1.5, True):
-        with pytest.raises(ValueError, match="algo.n_steps"):
+        with pytest.raises(ValueError, match=r"algo\.n_steps"):
             make_multistep(bad, 0.95)
