@@ -169,7 +169,8 @@ def markdown(rows: list[dict], missing: list[str], root: Path | None = None, spa
     lines.append(
         "\nmean ± half-width of the 95 % confidence interval over seeds (Student t); "
         "best controller by validation return, scored on the public test with "
-        "alpha = (0.01, 0.005) whatever reward it was trained with."
+        "alpha = (0.01, 0.005) whatever reward it was trained with; wall: mean wall time "
+        "of a run as it ran (with the sweep's other jobs alongside)."
     )
     if missing:
         lines += ["\nNot finished:", *missing]

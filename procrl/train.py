@@ -20,6 +20,8 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
 from procrl.agents import dims_from_env, make_actor, make_critic, noise_module
@@ -41,6 +43,7 @@ from procrl.evaluation import Evaluator
 from procrl.files import CONF_DIR, write_text_atomic
 from procrl.logs import RunLogger
 from procrl.losses import Objective, Optimizers, make_optimizers
+from procrl.transforms import policy_keys
 from procrl.validation import validate, warn_unreachable_setpoints
 
 METRICS_FILE = "metrics.json"
@@ -77,6 +80,21 @@ class Setup:
     evaluator: Evaluator
     d_a: int
     multistep: object = None  # n-step returns applied to each batch before storing
+    average: AveragedModel | None = None  # EMA of the actor: what is evaluated and shipped
+
+    @property
+    def shipped(self) -> torch.nn.Module:
+        """The network evaluated, kept as the controller and saved: the actor, or its
+        exponential moving average when ``algo.policy_average > 0``."""
+        return self.average.module if self.average is not None else self.actor
+
+    @property
+    def greedy_policy(self) -> TensorDictModuleBase:
+        if self.average is None:
+            return self.policy  # its noise is off under the evaluator's deterministic mode
+        return TensorDictModule(
+            self.average.module, in_keys=policy_keys(self.d_a), out_keys=["action"]
+        )
 
 
 def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
@@ -120,6 +138,7 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
         )
         buffer = make_replay_buffer(size=cfg.algo.buffer_size, batch_size=cfg.algo.batch_size)
         multistep = make_multistep(cfg.algo.get("n_steps", 1), cfg.algo.loss.gamma)
+        average = make_policy_average(actor.module, cfg.algo.get("policy_average", 0.0))
         evaluator = Evaluator(
             validation=make_eval_env(plant, VALIDATION_SETPOINTS, **windows, **noise),
             test=make_eval_env(plant, TEST_SETPOINTS, **windows),  # the public, noise-free one
@@ -143,11 +162,24 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
         collector=collector,
         buffer=buffer,
         multistep=multistep,
+        average=average,
         policy=policy,
         actor=actor.module,
         evaluator=evaluator,
         d_a=cfg.state.d_a,
     )
+
+
+def make_policy_average(actor: torch.nn.Module, decay: float) -> AveragedModel | None:
+    """An exponential moving average of the actor's weights, updated after each actor step
+    (torch's ``AveragedModel``); ``decay`` 0 means none. DDPG's greedy policy moves a lot
+    from one evaluation to the next (public-test return ±2 between evaluations 1000 frames
+    apart); averaging the weights over the last ~``1 / (1 - decay)`` updates smooths that."""
+    if isinstance(decay, bool) or not isinstance(decay, int | float) or not 0 <= decay < 1:
+        raise ValueError(f"algo.policy_average must be a number in [0, 1), got {decay!r}")
+    if decay == 0:
+        return None
+    return AveragedModel(actor, multi_avg_fn=get_ema_multi_avg_fn(decay))
 
 
 def update(s: Setup, grad_clip: float, index: int) -> dict[str, float]:
@@ -170,6 +202,8 @@ def update(s: Setup, grad_clip: float, index: int) -> dict[str, float]:
         torch.nn.utils.clip_grad_norm_(objective.actor_parameters(), grad_clip)
         optim.actor.step()
         objective.target_updater.step()
+        if s.average is not None:
+            s.average.update_parameters(s.actor)
         out["loss/actor"] = losses[objective.actor_loss_key].item()
     optim.step_schedules()
     return out
@@ -204,6 +238,7 @@ def checkpoint_modules(s: Setup) -> dict[str, object]:
         "schedule_actor": s.optimizers.schedules[0],
         "schedule_critic": s.optimizers.schedules[1],
         "exploration": noise_module(s.policy),
+        **({"policy_average": s.average} if s.average is not None else {}),
     }
 
 
@@ -234,11 +269,11 @@ def learn(s: Setup, cfg: DictConfig, batch, progress: Progress) -> dict[str, flo
 
 def evaluate_and_keep_best(s: Setup, progress: Progress, logger: RunLogger) -> dict:
     """Greedy evaluation; the controller file is replaced when validation improves."""
-    report = s.evaluator.run(s.policy, logger, progress.frames)
+    report = s.evaluator.run(s.greedy_policy, logger, progress.frames)
     progress.latest_validation_return = report["validation"]["return"]
     if progress.latest_validation_return > progress.best_validation_return:
         progress.best_validation_return = progress.latest_validation_return
-        s.evaluator.controller(s.actor, progress.frames, report).save(s.run_dir / BEST_FILE)
+        s.evaluator.controller(s.shipped, progress.frames, report).save(s.run_dir / BEST_FILE)
     return report
 
 
@@ -302,9 +337,9 @@ def train(cfg: DictConfig) -> dict:
         s.collector.shutdown()
         logger.flush()
     if not report:  # resumed a run that had already finished its frames
-        report = s.evaluator.run(s.policy, logger, progress.frames, figure=False)
+        report = s.evaluator.run(s.greedy_policy, logger, progress.frames, figure=False)
     save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, checkpoint_modules(s))
-    s.evaluator.controller(s.actor, progress.frames, report).save(s.run_dir / FINAL_FILE)
+    s.evaluator.controller(s.shipped, progress.frames, report).save(s.run_dir / FINAL_FILE)
     metrics = finish(cfg, s, progress, report, time.perf_counter() - started)
     logger.hparams(
         OmegaConf.to_container(cfg, resolve=True),

@@ -15,7 +15,7 @@ from tensordict.nn import TensorDictModule
 
 from procrl import Controller
 from procrl.envs import make_eval_env
-from procrl.train import CHECKPOINT_FILE, METRICS_FILE, setup, train
+from procrl.train import CHECKPOINT_FILE, METRICS_FILE, make_policy_average, setup, train
 from procrl.transforms import policy_keys
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -73,6 +73,33 @@ def test_train_runs_in_process_with_the_smoke_budget(tmp_path):
     assert len(written["final"]["test_episodes"]["iae"]) == 8
     # the best controller is the one with the highest validation return seen
     assert metrics["best"]["validation"]["return"] >= metrics["final"]["validation"]["return"]
+
+
+def test_policy_average_is_the_ema_of_the_actor_weights():
+    actor = torch.nn.Linear(2, 1)
+    average = make_policy_average(actor, 0.9)
+    for step in range(3):
+        with torch.no_grad():
+            actor.weight.fill_(float(step + 1))
+        average.update_parameters(actor)
+    # the first update copies, then avg <- 0.9 avg + 0.1 new: 1, 1.1, 1.29
+    assert average.module.weight[0, 0].item() == pytest.approx(1.29)
+    assert make_policy_average(actor, 0.0) is None
+    for bad in (1.0, -0.1, True, "0.9"):
+        with pytest.raises(ValueError, match="policy_average"):
+            make_policy_average(actor, bad)
+
+
+def test_with_a_policy_average_the_average_is_what_is_evaluated_and_saved(tmp_path):
+    train(config(tmp_path, "debug=smoke", "logger=none", "algo.policy_average=0.99"))
+    saved = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["policy_average"]
+    final = Controller.load(tmp_path / "controller_final.pt").actor.state_dict()
+    assert final.keys() and all(
+        torch.equal(value, saved[f"module.{name}"]) for name, value in final.items()
+    )
+    actor = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["loss"]
+    weight = "actor_network_params.module.head.weight"
+    assert not torch.equal(actor[weight], saved["module.head.weight"])  # not the raw actor
 
 
 def test_controller_returns_exactly_what_the_trained_actor_returns(tmp_path):

@@ -10,7 +10,8 @@ updates_per_frame: 0.5       # gradient updates per collected frame
 batch_size: 64               # transitions per update
 buffer_size: 100000          # replay capacity [transitions]
 n_steps: 1                   # n-step returns (1: TD(0), the paper's one-step target)
-reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
+reward_scale: 0.1
+policy_average: 0.0          # EMA decay of the evaluated and shipped actor (0: the actor itself)            # rewards are stored multiplied by this (Q in smaller units)
 loss:
   _target_: procrl.losses.make_ddpg_loss
   _partial_: true

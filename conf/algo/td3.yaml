@@ -11,6 +11,7 @@ batch_size: 64
 buffer_size: 100000
 n_steps: 1                   # n-step returns (1: TD(0))
 reward_scale: 0.1
+policy_average: 0.0          # EMA decay of the evaluated and shipped actor (0: the actor itself)
 loss:
   _target_: procrl.losses.make_td3_loss
   _partial_: true
