@@ -75,6 +75,29 @@ def test_train_runs_in_process_with_the_smoke_budget(tmp_path):
     assert metrics["best"]["validation"]["return"] >= metrics["final"]["validation"]["return"]
 
 
+def test_target_networks_move_by_tau_toward_the_trained_ones(tmp_path):
+    s = setup(config(tmp_path, "debug=smoke"))
+    loss, tau = s.objective.loss, 0.005
+    sources = {n: getattr(loss, n) for n in ("actor_network_params", "value_network_params")}
+    with torch.no_grad():
+        for params in sources.values():
+            for p in params.values(True, True):
+                if p.requires_grad:
+                    p.add_(1.0)
+    before = {n: getattr(loss, f"target_{n}").clone() for n in sources}
+    s.objective.target_updater.step()
+    moved = 0
+    for name, params in sources.items():
+        target = getattr(loss, f"target_{name}")
+        for key in params.keys(True, True):
+            if params[key].requires_grad:
+                expected = before[name][key].lerp(params[key].data, tau)
+                assert torch.allclose(target[key], expected), (name, key)
+                moved += 1
+    assert moved == len(s.objective.actor_parameters()) + len(s.objective.critic_parameters())
+    s.collector.shutdown()
+
+
 def test_policy_average_is_the_ema_of_the_actor_weights():
     actor = torch.nn.Linear(2, 1)
     average = make_policy_average(actor, 0.9)
