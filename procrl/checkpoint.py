@@ -21,6 +21,7 @@ from procrl.files import save_atomic
 
 CHECKPOINT_FILE = "checkpoint.pt"
 CONFIG_FILE = "config.yaml"
+METRICS_FILE = "metrics.json"  # written by train at the end, read by report
 
 
 @dataclass

@@ -22,18 +22,16 @@ class FusedSoftUpdate(SoftUpdate):
     ``torch._foreach_lerp_``.
     """
 
-    _pairs: tuple[list, list] | None = None
+    def init_(self) -> None:
+        super().init_()  # pairs each trained tensor with its target (SoftUpdate's filter)
+        sources = self._sources.flatten_keys()
+        targets = self._targets.flatten_keys()
+        keys = list(sources.keys())
+        self._source_data = [sources[k].data for k in keys]
+        self._target_data = [targets["target_" + k].data for k in keys]
 
     def step(self) -> None:
-        if self._pairs is None:
-            sources = self._sources.flatten_keys()
-            targets = self._targets.flatten_keys()
-            keys = list(sources.keys())
-            self._pairs = (
-                [sources[k].data for k in keys],
-                [targets["target_" + k].data for k in keys],
-            )
-        torch._foreach_lerp_(self._pairs[1], self._pairs[0], 1 - self.eps)
+        torch._foreach_lerp_(self._target_data, self._source_data, 1 - self.eps)
 
 
 @dataclass

@@ -23,14 +23,16 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
+import torch
 from matplotlib.figure import Figure
 from omegaconf import OmegaConf
 from scipy import stats
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from procrl.checkpoint import CONFIG_FILE
+from procrl.checkpoint import CONFIG_FILE, METRICS_FILE
 
-METRICS = ("return", "iae", "tv", "gap_to_optimum_pct", "wall_time_s")
+INTERVALS = ("return", "iae", "tv", "gap_to_optimum_pct")  # shown as mean ± 95 % CI
+METRICS = (*INTERVALS, "wall_time_s")
 STALE_AFTER_S = 600  # an unfinished run untouched this long is reported as failed
 
 
@@ -80,7 +82,7 @@ def find_runs(root: Path) -> list[Run]:
             continue
         seed = int(OmegaConf.load(config).get("seed", 0))
         kept = {o for o in _overrides(directory) if not o.startswith("seed=")}
-        metrics_file = directory / "metrics.json"
+        metrics_file = directory / METRICS_FILE
         metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else None
         found.append((directory, kept, seed, metrics))
     common = set.intersection(*(kept for _, kept, _, _ in found)) if found else set()
@@ -126,8 +128,6 @@ def unfinished(runs: list[Run], now: float) -> list[str]:
 
 def machine() -> str:
     """What the report (and, run here, the sweep) ran on: CPU model, cores, OS, torch."""
-    import torch  # deferred: the report itself needs no torch
-
     model = platform.processor() or platform.machine()
     cpuinfo = Path("/proc/cpuinfo")
     if cpuinfo.is_file():
@@ -150,7 +150,7 @@ def _utc(seconds: float) -> str:
 def sweep_span(runs: list[Run]) -> str:
     """When the sweep ran: first run started (its config written) to last run finished."""
     started = [(r.directory / CONFIG_FILE).stat().st_mtime for r in runs]
-    finished = [(r.directory / "metrics.json").stat().st_mtime for r in runs if r.metrics]
+    finished = [(r.directory / METRICS_FILE).stat().st_mtime for r in runs if r.metrics]
     end = _utc(max(finished)) if finished else "(none finished)"
     return f"runs from {_utc(min(started))} to {end}"
 
@@ -163,7 +163,7 @@ def markdown(rows: list[dict], missing: list[str], root: Path | None = None, spa
         "|---|---|---|---|---|---|---|",
     ]
     for row in rows:
-        cells = [f"{row[m]:.2f} ± {row[m + '_ci95']:.2f}" for m in METRICS[:-1]]
+        cells = [f"{row[m]:.2f} ± {row[m + '_ci95']:.2f}" for m in INTERVALS]
         cells.append(f"{row['wall_time_s']:.0f}")
         lines.append(f"| {row['group']} | {row['seeds']} | " + " | ".join(cells) + " |")
     lines.append(
@@ -209,13 +209,13 @@ def curves_figure(runs: list[Run]) -> Figure:
         ylabel="public-test return (greedy)",
         title="learning curves: mean ± 1 std over seeds",
     )
-    highest = max([v for r in runs for _, v in r.curve] + [max(v) for v in references.values()])
-    # zoom on the band near the best return (arms and early evaluations far below it are
-    # in the table)
-    ax.set_ylim(
-        bottom=max(ax.get_ylim()[0], highest - 1.5 * abs(highest) - 1),
-        top=highest + 0.1 * abs(highest) + 0.5,
-    )
+    shown = [v for r in runs for _, v in r.curve] + [max(v) for v in references.values()]
+    if shown:  # zoom on the band near the best return (far worse arms are in the table)
+        highest = max(shown)
+        ax.set_ylim(
+            bottom=max(ax.get_ylim()[0], highest - 1.5 * abs(highest) - 1),
+            top=highest + 0.1 * abs(highest) + 0.5,
+        )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     return figure

@@ -29,6 +29,7 @@ from procrl.baselines import tune_pi
 from procrl.checkpoint import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
+    METRICS_FILE,
     Progress,
     load_checkpoint,
     read_progress,
@@ -45,8 +46,6 @@ from procrl.logs import RunLogger
 from procrl.losses import Objective, Optimizers, make_optimizers
 from procrl.transforms import policy_keys
 from procrl.validation import validate, warn_unreachable_setpoints
-
-METRICS_FILE = "metrics.json"
 
 
 class ConfigError(ValueError):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from procrl.report import interval, main
+from procrl.report import Run, curves_figure, interval, main
 
 
 def sweep(tmp_path: Path, *overrides: str, multirun: bool = True) -> Path:
@@ -89,3 +89,9 @@ def test_report_on_a_missing_directory_exits_with_a_message(tmp_path, capsys):
         main([str(tmp_path / "nowhere")])
     assert stopped.value.code == 2
     assert "not a directory" in capsys.readouterr().err
+
+
+def test_learning_curves_figure_needs_neither_curves_nor_baselines(tmp_path):
+    # a sweep run with logger=none and train.baselines=false has neither
+    figure = curves_figure([Run(tmp_path, "(all alike)", 0, None)])
+    assert figure.axes[0].get_xlabel() == "collected frames"
