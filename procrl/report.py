@@ -217,7 +217,8 @@ def curves_figure(runs: list[Run]) -> Figure:
             top=highest + 0.1 * abs(highest) + 0.5,
         )
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
     return figure
 
 
