@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.postprocs import MultiStep
-from torchrl.data.replay_buffers import RandomSampler
+from torchrl.data.replay_buffers import RandomSampler, Sampler
 from torchrl.envs import EnvBase
 
 from procrl.transforms import policy_keys
@@ -48,16 +51,93 @@ def make_collector(
     )
 
 
-def make_replay_buffer(*, size: int, batch_size: int) -> TensorDictReplayBuffer:
-    """Uniform replay of single transitions, kept in preallocated CPU tensors."""
+class PrioritizedSampler(Sampler):
+    """Proportional prioritized replay (Schaul et al. 2016) over a plain priority tensor.
+
+    TorchRL's own ``PrioritizedSampler`` keeps its sum tree in a C++ extension that the
+    torchrl 0.15 wheel builds against another torch ABI: with torch 2.13 it cannot be
+    constructed (``SumSegmentTreeFp32 is not available``). This one draws with
+    ``torch.multinomial`` over all stored priorities, O(N) per batch instead of
+    O(log N): at procrl's 60 000-transition runs that is well under a millisecond.
+
+    Transition ``i`` is drawn with probability ``P(i) ∝ p_i`` with ``p_i = (|δ_i| + eps) **
+    alpha`` and weighted by ``(N P(i)) ** -beta / max``; new transitions get the largest
+    priority seen so far.
+    """
+
+    def __init__(self, max_capacity: int, alpha: float, beta: float, eps: float = 1e-6):
+        self._priority = torch.zeros(max_capacity)
+        self._alpha, self._beta, self._eps = alpha, beta, eps
+        self._max_priority = 1.0
+
+    def extend(self, index: torch.Tensor) -> None:
+        self._priority[torch.as_tensor(index)] = self._max_priority
+
+    def add(self, index: int) -> None:
+        self._priority[index] = self._max_priority
+
+    def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        priority = self._priority[: len(storage)]
+        index = torch.multinomial(priority, batch_size, replacement=True)
+        probability = priority[index] / priority.sum()
+        weight = (len(storage) * probability) ** -self._beta
+        return index, {"priority_weight": weight / weight.max()}
+
+    def update_priority(self, index, priority, *, storage=None) -> None:
+        value = (priority.detach().abs().reshape(-1) + self._eps) ** self._alpha
+        self._priority[index] = value
+        self._max_priority = max(self._max_priority, float(value.max()))
+
+    def state_dict(self) -> dict:
+        return {"priority": self._priority.clone(), "max_priority": self._max_priority}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        self._priority.copy_(state_dict["priority"])
+        self._max_priority = float(state_dict["max_priority"])
+
+    def _empty(self) -> None:
+        self._priority.zero_()
+        self._max_priority = 1.0
+
+    def dumps(self, path) -> None:
+        torch.save(self.state_dict(), Path(path) / "prioritized_sampler.pt")
+
+    def loads(self, path) -> None:
+        self.load_state_dict(torch.load(Path(path) / "prioritized_sampler.pt"))
+
+
+def make_replay_buffer(
+    *, size: int, batch_size: int, priority_alpha: float = 0.0, priority_beta: float = 0.4
+) -> TensorDictReplayBuffer:
+    """Replay of single transitions, kept in preallocated CPU tensors.
+
+    ``priority_alpha`` 0 samples uniformly. Above 0, :class:`PrioritizedSampler`
+    draws transition ``i`` with probability ``∝ p_i ** alpha``, ``p_i`` its last squared
+    TD error (the losses write it to ``"td_error"``; the update hands it back with
+    ``update_priority``), and the losses weight it by ``(N P(i)) ** -beta``.
+    The set-point transient is the first ~10 of 200 samples of an episode, and its TD
+    errors are the largest: prioritising replays it more often.
+    """
     if size < batch_size:
         raise ValueError(
             f"algo.buffer_size = {size} must be at least algo.batch_size = {batch_size}"
         )
     if batch_size < 1:
         raise ValueError(f"algo.batch_size must be >= 1, got {batch_size}")
+    if not 0 <= priority_alpha <= 1:
+        raise ValueError(f"algo.priority_alpha must be in [0, 1], got {priority_alpha}")
+    if not 0 <= priority_beta <= 1:
+        raise ValueError(f"algo.priority_beta must be in [0, 1], got {priority_beta}")
+    sampler = (
+        PrioritizedSampler(size, alpha=priority_alpha, beta=priority_beta)
+        if priority_alpha > 0
+        else RandomSampler()
+    )
     return TensorDictReplayBuffer(
-        storage=LazyTensorStorage(size), sampler=RandomSampler(), batch_size=batch_size
+        storage=LazyTensorStorage(size),
+        sampler=sampler,
+        priority_key="td_error",  # what TorchRL's DDPG/TD3 losses write
+        batch_size=batch_size,
     )
 
 

@@ -9,6 +9,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.data import TensorSpec
 from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueEstimators
+from torchrl.objectives.utils import distance_loss
 
 from procrl.agents import actuator_span
 
@@ -32,6 +33,54 @@ class FusedSoftUpdate(SoftUpdate):
 
     def step(self) -> None:
         torch._foreach_lerp_(self._target_data, self._source_data, 1 - self.eps)
+
+
+class DirectDDPGLoss(DDPGLoss):
+    """TorchRL's ``DDPGLoss`` (same targets, losses, keys and state dict) calling the
+    trained networks directly instead of through a parameter swap.
+
+    ``DDPGLoss`` calls every network functionally: each call swaps a parameter set into
+    the module and back (``TensorDictParams.to_module``). For the trained parameters the
+    modules already hold exactly those tensors (checked at construction), so those swaps
+    are pure overhead: with the one swapping the detached critic weights into the actor
+    loss, ~9 % of an LSTM-150 update here (``benchmarks/update_throughput.py``). Only the
+    target networks are still swapped in, by TorchRL's value estimator.
+
+    The actor loss therefore reaches the critic's weights through the graph (TorchRL's
+    uses a detached copy): its backward pass must be restricted to the actor's
+    parameters, as ``procrl.train.update`` does (``inputs=``).
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        for name in ("actor_network", "value_network"):
+            held = {id(p) for p in getattr(self, name).parameters()}
+            params = getattr(self, name + "_params").flatten_keys().values()
+            if not all(id(p) in held for p in params):  # a torchrl that no longer shares them
+                raise RuntimeError(f"DDPGLoss.{name} does not hold its own parameters")
+
+    def loss_value(self, tensordict):
+        weights = self._maybe_get_priority_weight(tensordict)
+        td_copy = tensordict.select(*self.value_network.in_keys, strict=False).detach()
+        self.value_network(td_copy)
+        pred_val = td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
+        target_value = self.value_estimator.value_estimate(
+            tensordict, target_params=self._cached_target_params
+        ).squeeze(-1)
+        loss_value = distance_loss(pred_val, target_value, loss_function=self.loss_function)
+        td_error = (pred_val - target_value).pow(2).detach()
+        tensordict.set(self.tensor_keys.priority, td_error, inplace=True)
+        metadata = {"td_error": td_error}
+        return self._reduce_loss(loss_value, tensordict=tensordict, weights=weights), metadata
+
+    def loss_actor(self, tensordict):
+        weights = self._maybe_get_priority_weight(tensordict)
+        td_copy = tensordict.select(
+            *self.actor_in_keys, *self.value_exclusive_keys, strict=False
+        ).detach()
+        td_copy = self.value_network(self.actor_network(td_copy))
+        loss_actor = -td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
+        return self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights), {}
 
 
 @dataclass
@@ -82,7 +131,9 @@ def make_ddpg_loss(
     ``tau`` is the Polyak rate of the targets: ``theta' <- (1 - tau) theta' + tau theta``.
     """
     _check(gamma, tau)
-    loss = DDPGLoss(actor, critic, loss_function=loss_function, delay_actor=True, delay_value=True)
+    loss = DirectDDPGLoss(
+        actor, critic, loss_function=loss_function, delay_actor=True, delay_value=True
+    )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
     return Objective(loss, FusedSoftUpdate(loss, tau=tau), critic_loss_key="loss_value")
 

@@ -80,6 +80,7 @@ class Setup:
     d_a: int
     multistep: object = None  # n-step returns applied to each batch before storing
     average: AveragedModel | None = None  # EMA of the actor: what is evaluated and shipped
+    prioritized: bool = False  # the buffer samples by TD error (algo.priority_alpha > 0)
 
     @property
     def shipped(self) -> torch.nn.Module:
@@ -135,7 +136,12 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
             total_frames=cfg.train.total_frames - start_frames,
             init_random_frames=max(cfg.algo.init_random_frames - start_frames, 0),
         )
-        buffer = make_replay_buffer(size=cfg.algo.buffer_size, batch_size=cfg.algo.batch_size)
+        buffer = make_replay_buffer(
+            size=cfg.algo.buffer_size,
+            batch_size=cfg.algo.batch_size,
+            priority_alpha=cfg.algo.get("priority_alpha", 0.0),
+            priority_beta=cfg.algo.get("priority_beta", 0.4),
+        )
         multistep = make_multistep(cfg.algo.get("n_steps", 1), cfg.algo.loss.gamma)
         average = make_policy_average(actor.module, cfg.algo.get("policy_average", 0.0))
         evaluator = Evaluator(
@@ -162,6 +168,7 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
         buffer=buffer,
         multistep=multistep,
         average=average,
+        prioritized=cfg.algo.get("priority_alpha", 0.0) > 0,
         policy=policy,
         actor=actor.module,
         evaluator=evaluator,
@@ -184,16 +191,20 @@ def make_policy_average(actor: torch.nn.Module, decay: float) -> AveragedModel |
 def update(s: Setup, grad_clip: float, index: int) -> dict[str, float]:
     """One gradient step of the critic, and of the actor and targets every ``policy_delay``."""
     objective = s.objective
-    losses = objective.loss(s.buffer.sample())
+    sample = s.buffer.sample()
+    losses = objective.loss(sample)
+    if s.prioritized:
+        s.buffer.update_priority(sample["index"], sample[objective.loss.tensor_keys.priority])
     update_actor = index % objective.policy_delay == 0
     optim = s.optimizers
     optim.critic.zero_grad(set_to_none=True)
     optim.actor.zero_grad(set_to_none=True)
-    # Both backward passes before any step: the actor loss reads (detached views of) the
-    # critic's weights, which an optimizer step would modify in place.
+    # Both backward passes before any step: the actor loss reads the critic's weights,
+    # which an optimizer step would modify in place. The actor's gradient stops at its
+    # own parameters (DirectDDPGLoss's actor loss runs through the live critic).
     losses[objective.critic_loss_key].backward()
     if update_actor:
-        losses[objective.actor_loss_key].backward()
+        losses[objective.actor_loss_key].backward(inputs=objective.actor_parameters())
     torch.nn.utils.clip_grad_norm_(objective.critic_parameters(), grad_clip)
     optim.critic.step()
     out = {"loss/critic": losses[objective.critic_loss_key].item()}

@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from procrl.data import make_multistep, transitions
+from procrl.data import make_multistep, make_replay_buffer, transitions
 
 
 def batch(rewards: list[float], done_at: int) -> TensorDict:
@@ -48,3 +48,39 @@ def test_one_step_is_plain_td0_and_bad_n_is_refused():
     for bad in (0, -2, 1.5, True):
         with pytest.raises(ValueError, match=r"algo\.n_steps"):
             make_multistep(bad, 0.95)
+
+
+@pytest.mark.filterwarnings("ignore:Got conflicting batch_sizes")  # sample(20_000) on purpose
+def test_prioritized_replay_draws_in_proportion_to_priority_and_weights_by_it():
+    torch.manual_seed(0)
+    buffer = make_replay_buffer(size=10, batch_size=4, priority_alpha=1.0, priority_beta=1.0)
+    buffer.extend(TensorDict({"x": torch.arange(4.0)}, [4]))
+    # new transitions all start at the same (largest) priority: uniform at first
+    first = buffer.sample(20_000)
+    assert torch.bincount(first["index"], minlength=4).float().div(20_000).sub(0.25).abs().max() < 0.02
+    buffer.update_priority(torch.arange(4), torch.tensor([1.0, 1.0, 2.0, 4.0]))
+    sample = buffer.sample(20_000)
+    share = torch.bincount(sample["index"], minlength=4).float() / 20_000
+    assert torch.allclose(share, torch.tensor([1, 1, 2, 4]) / 8.0, atol=0.02)
+    # importance weights (N P(i)) ** -beta, normalised by the largest: 1 / p_i here
+    expected = torch.tensor([1.0, 1.0, 0.5, 0.25])[sample["index"]]
+    assert torch.allclose(sample["priority_weight"], expected, rtol=1e-4)
+    # a transition stored later enters with the largest priority seen so far (4)
+    buffer.extend(TensorDict({"x": torch.tensor([9.0])}, [1]))
+    share = torch.bincount(buffer.sample(20_000)["index"], minlength=5).float() / 20_000
+    assert share[4] == pytest.approx(4 / 12, abs=0.02)
+
+
+def test_prioritized_replay_state_survives_a_state_dict_round_trip():
+    buffer = make_replay_buffer(size=8, batch_size=4, priority_alpha=0.6)
+    buffer.extend(TensorDict({"x": torch.arange(8.0)}, [8]))
+    buffer.update_priority(torch.arange(8), torch.arange(1.0, 9.0))
+    restored = make_replay_buffer(size=8, batch_size=4, priority_alpha=0.6)
+    restored.load_state_dict(buffer.state_dict())
+    assert torch.equal(restored._sampler._priority, buffer._sampler._priority)
+
+
+@pytest.mark.parametrize(("alpha", "beta"), [(-0.1, 0.4), (1.5, 0.4), (0.6, 2.0)])
+def test_prioritized_replay_refuses_exponents_outside_0_1(alpha, beta):
+    with pytest.raises(ValueError, match=r"algo\.priority_(alpha|beta)"):
+        make_replay_buffer(size=8, batch_size=4, priority_alpha=alpha, priority_beta=beta)

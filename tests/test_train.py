@@ -15,7 +15,15 @@ from tensordict.nn import TensorDictModule
 
 from procrl import Controller
 from procrl.envs import make_eval_env
-from procrl.train import CHECKPOINT_FILE, METRICS_FILE, make_policy_average, setup, train
+from procrl.checkpoint import Progress
+from procrl.train import (
+    CHECKPOINT_FILE,
+    METRICS_FILE,
+    learn,
+    make_policy_average,
+    setup,
+    train,
+)
 from procrl.transforms import policy_keys
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -96,6 +104,21 @@ def test_target_networks_move_by_tau_toward_the_trained_ones(tmp_path):
                 moved += 1
     assert moved == len(s.objective.actor_parameters()) + len(s.objective.critic_parameters())
     s.collector.shutdown()
+
+
+def test_with_prioritized_replay_each_update_hands_its_td_errors_back(tmp_path):
+    cfg = config(tmp_path, "debug=smoke", "algo.priority_alpha=1.0")
+    s = setup(cfg)
+    assert s.prioritized
+    batch = next(iter(s.collector))
+    s.collector.shutdown()
+    priority = s.buffer._sampler._priority
+    progress = Progress()
+    learn(s, cfg, batch, progress)  # stores 100 transitions, then 50 updates of 32
+    assert progress.updates == 50
+    stored = priority[: len(s.buffer)]
+    # replayed transitions now carry |td error| (+ eps), the rest still the initial 1
+    assert (stored != 1.0).sum() > 50 and stored.max() > stored.min() > 0
 
 
 def test_policy_average_is_the_ema_of_the_actor_weights():

@@ -9,9 +9,11 @@ init_random_frames: 2000     # uniform random inputs before the policy takes ove
 updates_per_frame: 0.5       # gradient updates per collected frame
 batch_size: 64               # transitions per update
 buffer_size: 100000          # replay capacity [transitions]
+priority_alpha: 0.0          # prioritized replay exponent (0: uniform)
+priority_beta: 0.4           # its importance-weight exponent
 n_steps: 1                   # n-step returns (1: TD(0), the paper's one-step target)
-reward_scale: 0.1
-policy_average: 0.0          # EMA decay of the evaluated and shipped actor (0: the actor itself)            # rewards are stored multiplied by this (Q in smaller units)
+reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
+policy_average: 0.0          # EMA decay of the evaluated and shipped actor (0: the actor itself)
 loss:
   _target_: procrl.losses.make_ddpg_loss
   _partial_: true

@@ -9,8 +9,10 @@ init_random_frames: 2000
 updates_per_frame: 0.5
 batch_size: 64
 buffer_size: 100000
+priority_alpha: 0.0          # prioritized replay exponent (0: uniform)
+priority_beta: 0.4           # its importance-weight exponent
 n_steps: 1                   # n-step returns (1: TD(0))
-reward_scale: 0.1
+reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
 policy_average: 0.0          # EMA decay of the evaluated and shipped actor (0: the actor itself)
 loss:
   _target_: procrl.losses.make_td3_loss

@@ -1,0 +1,82 @@
+"""The losses: procrl's swap-free DDPG loss against TorchRL's own, to the gradient."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
+
+from procrl.data import transitions
+from procrl.losses import DirectDDPGLoss
+from procrl.train import setup
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+@pytest.fixture
+def trained_setup(tmp_path):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("config", overrides=[f"run_dir={tmp_path}", "debug=smoke"])
+    s = setup(cfg)
+    s.buffer.extend(transitions(next(iter(s.collector)), s.d_a, cfg.algo.reward_scale))
+    s.collector.shutdown()
+    with torch.no_grad():  # targets apart from the trained networks, as after training
+        for p in s.objective.loss.target_value_network_params.values(True, True):
+            p.add_(0.01 * torch.randn_like(p))
+    return s
+
+
+def reference_loss(direct: DirectDDPGLoss, gamma: float) -> DDPGLoss:
+    """TorchRL's DDPGLoss on the same networks, with the same target weights."""
+    ref = DDPGLoss(direct.actor_network, direct.value_network, delay_actor=True, delay_value=True)
+    ref.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+    SoftUpdate(ref, tau=0.005)  # never stepped here; TorchRL warns about targets without one
+    for name in ("target_actor_network_params", "target_value_network_params"):
+        getattr(ref, name).data.update_(getattr(direct, name).data)
+    return ref
+
+
+def gradients(params: list[torch.Tensor]) -> list[torch.Tensor]:
+    return [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in params]
+
+
+def test_direct_ddpg_loss_matches_torchrls_losses_and_gradients(trained_setup):
+    s = trained_setup
+    direct = s.objective.loss
+    assert isinstance(direct, DirectDDPGLoss)
+    ref = reference_loss(direct, gamma=0.95)
+    sample = s.buffer.sample()
+    sample["priority_weight"] = torch.rand(sample.shape)  # as prioritized replay writes
+    actor, critic = s.objective.actor_parameters(), s.objective.critic_parameters()
+
+    results = {}
+    for name, loss in (("direct", direct), ("torchrl", ref)):
+        for p in (*actor, *critic):
+            p.grad = None
+        out = loss(sample.clone())
+        out["loss_value"].backward()
+        critic_grad = gradients(critic)
+        # what procrl.train.update does: the actor's backward stops at its parameters
+        out["loss_actor"].backward(inputs=actor)
+        assert all(torch.equal(g, p.grad) for g, p in zip(critic_grad, critic, strict=True))
+        results[name] = (out["loss_value"], out["loss_actor"], critic_grad, gradients(actor))
+
+    (dv, da, dc, dg), (rv, ra, rc, rg) = results["direct"], results["torchrl"]
+    assert dv.item() == pytest.approx(rv.item(), rel=1e-6) and dv.item() > 0
+    assert da.item() == pytest.approx(ra.item(), rel=1e-6)
+    for mine, theirs in ((dc, rc), (dg, rg)):
+        assert any(g.abs().sum() > 0 for g in theirs)
+        for g, h in zip(mine, theirs, strict=True):
+            torch.testing.assert_close(g, h, rtol=1e-5, atol=1e-7)
+
+
+def test_direct_ddpg_loss_writes_the_td_error_that_prioritized_replay_reads(trained_setup):
+    s = trained_setup
+    sample = s.buffer.sample()
+    out = s.objective.loss(sample)
+    td_error = sample["td_error"]
+    assert td_error.shape == sample.shape and not td_error.requires_grad
+    assert td_error.mean().item() == pytest.approx(out["loss_value"].item(), rel=1e-5)
