@@ -57,7 +57,8 @@ def test_prioritized_replay_draws_in_proportion_to_priority_and_weights_by_it():
     buffer.extend(TensorDict({"x": torch.arange(4.0)}, [4]))
     # new transitions all start at the same (largest) priority: uniform at first
     first = buffer.sample(20_000)
-    assert torch.bincount(first["index"], minlength=4).float().div(20_000).sub(0.25).abs().max() < 0.02
+    share = torch.bincount(first["index"], minlength=4).float() / 20_000
+    assert torch.allclose(share, torch.full((4,), 0.25), atol=0.02)
     buffer.update_priority(torch.arange(4), torch.tensor([1.0, 1.0, 2.0, 4.0]))
     sample = buffer.sample(20_000)
     share = torch.bincount(sample["index"], minlength=4).float() / 20_000

@@ -14,8 +14,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from tensordict.nn import TensorDictModule
 
 from procrl import Controller
-from procrl.envs import make_eval_env
 from procrl.checkpoint import Progress
+from procrl.envs import make_eval_env
 from procrl.train import (
     CHECKPOINT_FILE,
     METRICS_FILE,
