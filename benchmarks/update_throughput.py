@@ -1,9 +1,10 @@
 """Gradient updates per second of procrl's full update step against plain torch.
 
-procrl's step (``procrl.train.update``): replay sample, TorchRL ``DDPGLoss`` (critic
-TD(0) loss through the target actor and critic, actor loss through the critic), both
-backward passes, gradient clipping, two Adam steps, the soft target update and the
-learning-rate schedule. The plain torch step does the same arithmetic by hand on the
+procrl's step (``procrl.train.update``): replay sample, procrl's ``DirectDDPGLoss``
+(TorchRL's ``DDPGLoss`` without the redundant parameter swaps: critic TD(0) loss through
+the target actor and critic, actor loss through the critic), both backward passes,
+gradient clipping, two Adam steps, the soft target update, the actor's moving average
+(``algo.policy_average``, on by default) and the learning-rate schedule. The plain torch step does the same arithmetic by hand on the
 same networks and the same batch: the floor any framework overhead is measured against.
 
 Run: ``python benchmarks/update_throughput.py [--hidden 150] [--batch 128] [--threads 1]``
@@ -41,12 +42,14 @@ def procrl_setup(hidden: int, batch: int, cell: str):
     return s
 
 
-def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005):
+def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005, decay: float = 0.999):
     """The DDPG update written directly in torch on copies of procrl's networks."""
     loss = s.objective.loss
     actor = copy.deepcopy(s.actor)
     critic = copy.deepcopy(loss.value_network.module)
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
+    # the shipped actor's moving average, when procrl keeps one (algo.policy_average)
+    average = copy.deepcopy(actor) if s.average is not None else None
     optim_actor = torch.optim.Adam(actor.parameters(), lr=1e-4)
     optim_critic = torch.optim.Adam(critic.parameters(), lr=1e-3)
     sample = s.buffer.sample()
@@ -73,6 +76,9 @@ def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005):
             for net, target in ((actor, actor_target), (critic, critic_target)):
                 for p, p_target in zip(net.parameters(), target.parameters(), strict=True):
                     p_target.lerp_(p, tau)
+            if average is not None:
+                for p, p_average in zip(actor.parameters(), average.parameters(), strict=True):
+                    p_average.lerp_(p, 1 - decay)
 
     return step
 

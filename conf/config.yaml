@@ -1,6 +1,6 @@
 # procrl training configuration. The defaults are the paper's setup: plant eq. 15,
-# integer set-points 0…5, 300 episodes × 200 steps, LSTM with 150 units,
-# d_y = d_a = 2, alpha = [0.01, 0.005].
+# integer set-points 0…5, LSTM with 150 units, d_y = d_a = 2, alpha = [0.01, 0.005];
+# the budget is 200 episodes × 200 steps (experiment=paper: the paper's 300).
 defaults:
   - plant: paper
   - setpoint: paper
@@ -33,8 +33,8 @@ env:
   disturbance_time: 100  # sample at which the disturbance steps in
 
 train:
-  total_frames: 60000            # 300 episodes × 200 steps
-  eval_every_frames: 5000        # greedy evaluation on validation and test protocols
+  total_frames: 40000            # 200 episodes × 200 steps (the paper: 300, experiment=paper)
+  eval_every_frames: 2000        # greedy evaluation on validation and test protocols
   checkpoint_every_frames: 20000
   num_threads: 1                 # torch threads; the LSTM update is fastest on one here
   progress: true                 # tqdm progress bar

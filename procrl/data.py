@@ -58,7 +58,7 @@ class PrioritizedSampler(Sampler):
     torchrl 0.15 wheel builds against another torch ABI: with torch 2.13 it cannot be
     constructed (``SumSegmentTreeFp32 is not available``). This one draws with
     ``torch.multinomial`` over all stored priorities, O(N) per batch instead of
-    O(log N): at procrl's 60 000-transition runs that is well under a millisecond.
+    O(log N): over the 40 000–60 000 transitions of a procrl run, well under a millisecond.
 
     Transition ``i`` is drawn with probability ``P(i) ∝ p_i`` with ``p_i = (|δ_i| + eps) **
     alpha`` and weighted by ``(N P(i)) ** -beta / max``; new transitions get the largest

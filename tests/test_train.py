@@ -44,14 +44,17 @@ def options() -> list[tuple[str, str]]:
     ]
 
 
-def test_default_config_is_the_papers_setup(tmp_path):
-    cfg = config(tmp_path)
+@pytest.mark.parametrize("overrides", [(), ("experiment=paper",)])
+def test_default_config_is_the_papers_setup(tmp_path, overrides):
+    cfg = config(tmp_path, *overrides)
     assert list(cfg.plant.num) == [0.05] and list(cfg.plant.den) == [1, -0.86, 0, 0]
     assert (cfg.setpoint.low, cfg.setpoint.high, cfg.setpoint.integer) == (0, 5, True)
-    assert cfg.train.total_frames == 300 * cfg.env.max_steps == 60_000
     assert cfg.network.hidden_size == 150 and cfg.network.cell == "lstm"
     assert (cfg.state.d_y, cfg.state.d_a) == (2, 2)
     assert list(cfg.reward.alpha) == [0.01, 0.005]
+    # the default budget is 200 episodes, the paper's (experiment=paper) 300
+    episodes = 300 if overrides else 200
+    assert cfg.train.total_frames == episodes * cfg.env.max_steps
 
 
 @pytest.mark.parametrize(("group", "option"), options())

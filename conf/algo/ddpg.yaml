@@ -1,6 +1,6 @@
 # DDPG: TorchRL's DDPGLoss, TD(0) targets, soft target updates.
 name: ddpg
-lr_actor: 1.0e-4
+lr_actor: 2.0e-4             # with the actor average below; 1e-4 without it
 lr_critic: 1.0e-3
 final_lr_fraction: 1.0      # learning rates follow a half cosine to this fraction (1: constant)
 grad_clip: 10.0              # max gradient norm per network
@@ -13,7 +13,7 @@ priority_alpha: 0.0          # prioritized replay exponent (0: uniform)
 priority_beta: 0.4           # its importance-weight exponent
 n_steps: 1                   # n-step returns (1: TD(0), the paper's one-step target)
 reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
-policy_average: 0.0          # EMA decay of the evaluated and shipped actor (0: the actor itself)
+policy_average: 0.999        # EMA decay of the evaluated and shipped actor (0: the actor itself)
 loss:
   _target_: procrl.losses.make_ddpg_loss
   _partial_: true

@@ -8,6 +8,11 @@ network:
   hidden_size: 64
 train:
   total_frames: 30000
+# The learning rate and (no) actor average the README claims table was measured with,
+# before algo.lr_actor = 2e-4 and algo.policy_average = 0.999 became the defaults.
+algo:
+  lr_actor: 1.0e-4
+  policy_average: 0.0
 hydra:
   sweeper:
     params:
