@@ -4,8 +4,9 @@ procrl's step (``procrl.train.update``): replay sample, procrl's ``DirectDDPGLos
 (TorchRL's ``DDPGLoss`` without the redundant parameter swaps: critic TD(0) loss through
 the target actor and critic, actor loss through the critic), both backward passes,
 gradient clipping, two Adam steps, the soft target update, the actor's moving average
-(``algo.policy_average``, on by default) and the learning-rate schedule. The plain torch step does the same arithmetic by hand on the
-same networks and the same batch: the floor any framework overhead is measured against.
+(``algo.policy_average``, on by default) and the learning-rate schedule. The plain
+torch step does the same arithmetic by hand on the same networks and the same batch:
+the floor any framework overhead is measured against.
 
 Run: ``python benchmarks/update_throughput.py [--hidden 150] [--batch 128] [--threads 1]``
 """
