@@ -60,9 +60,10 @@ class PrioritizedSampler(Sampler):
     ``torch.multinomial`` over all stored priorities, O(N) per batch instead of
     O(log N): over the 40 000–60 000 transitions of a procrl run, well under a millisecond.
 
-    Transition ``i`` is drawn with probability ``P(i) ∝ p_i`` with ``p_i = (|δ_i| + eps) **
-    alpha`` and weighted by ``(N P(i)) ** -beta / max``; new transitions get the largest
-    priority seen so far.
+    Transition ``i`` is drawn with probability ``P(i) ∝ p_i``, ``p_i = (|δ_i| + eps) **
+    alpha`` with ``δ_i`` the ``td_error`` its last replay wrote (the squared TD error, for
+    TorchRL's DDPG and TD3 losses), and weighted by ``(N P(i)) ** -beta / max``; new
+    transitions get the largest priority seen so far.
     """
 
     def __init__(self, max_capacity: int, alpha: float, beta: float, eps: float = 1e-6):

@@ -42,9 +42,11 @@ class DirectDDPGLoss(DDPGLoss):
     ``DDPGLoss`` calls every network functionally: each call swaps a parameter set into
     the module and back (``TensorDictParams.to_module``). For the trained parameters the
     modules already hold exactly those tensors (checked at construction), so those swaps
-    are pure overhead: with the one swapping the detached critic weights into the actor
-    loss, ~9 % of an LSTM-150 update here (``benchmarks/update_throughput.py``). Only the
-    target networks are still swapped in, by TorchRL's value estimator.
+    are pure overhead. Swaps were 11 % of an LSTM-150 update here (cProfile); without
+    these three (trained critic, trained actor, detached critic in the actor loss) they
+    are ~5 %, and procrl's update went from 0.77 to 0.88 of plain torch's rate
+    (``benchmarks/update_throughput.py``). Only the target networks are still swapped in,
+    by TorchRL's value estimator.
 
     The actor loss therefore reaches the critic's weights through the graph (TorchRL's
     uses a detached copy): its backward pass must be restricted to the actor's
