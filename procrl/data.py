@@ -100,7 +100,8 @@ class PrioritizedSampler(Sampler):
         self._priority.zero_()
         self._max_priority = 1.0
 
-    def dumps(self, path) -> None:
+    def dumps(self, path) -> None:  # ReplayBuffer.dumps hands it <path>/sampler, not created
+        Path(path).mkdir(parents=True, exist_ok=True)
         torch.save(self.state_dict(), Path(path) / "prioritized_sampler.pt")
 
     def loads(self, path) -> None:

@@ -38,7 +38,13 @@ from procrl.checkpoint import (
 )
 from procrl.comparison import RL, compare_run, tuning_setpoints
 from procrl.controller import BEST_FILE, FINAL_FILE, Controller
-from procrl.data import make_collector, make_multistep, make_replay_buffer, transitions
+from procrl.data import (
+    PrioritizedSampler,
+    make_collector,
+    make_multistep,
+    make_replay_buffer,
+    transitions,
+)
 from procrl.envs import TEST_SETPOINTS, VALIDATION_SETPOINTS, make_env, make_eval_env
 from procrl.evaluation import Evaluator
 from procrl.files import CONF_DIR, write_text_atomic
@@ -80,7 +86,6 @@ class Setup:
     d_a: int
     multistep: object = None  # n-step returns applied to each batch before storing
     average: AveragedModel | None = None  # EMA of the actor: what is evaluated and shipped
-    prioritized: bool = False  # the buffer samples by TD error (algo.priority_alpha > 0)
 
     @property
     def shipped(self) -> torch.nn.Module:
@@ -168,7 +173,6 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
         buffer=buffer,
         multistep=multistep,
         average=average,
-        prioritized=cfg.algo.get("priority_alpha", 0.0) > 0,
         policy=policy,
         actor=actor.module,
         evaluator=evaluator,
@@ -193,7 +197,7 @@ def update(s: Setup, grad_clip: float, index: int) -> dict[str, float]:
     objective = s.objective
     sample = s.buffer.sample()
     losses = objective.loss(sample)
-    if s.prioritized:
+    if isinstance(s.buffer.sampler, PrioritizedSampler):  # hand the TD errors back
         s.buffer.update_priority(sample["index"], sample[objective.loss.tensor_keys.priority])
     update_actor = index % objective.policy_delay == 0
     optim = s.optimizers

@@ -72,13 +72,21 @@ def test_prioritized_replay_draws_in_proportion_to_priority_and_weights_by_it():
     assert share[4] == pytest.approx(4 / 12, abs=0.02)
 
 
-def test_prioritized_replay_state_survives_a_state_dict_round_trip():
+def test_prioritized_replay_state_survives_state_dict_and_dumps_round_trips(tmp_path):
     buffer = make_replay_buffer(size=8, batch_size=4, priority_alpha=0.6)
     buffer.extend(TensorDict({"x": torch.arange(8.0)}, [8]))
     buffer.update_priority(torch.arange(8), torch.arange(1.0, 9.0))
     restored = make_replay_buffer(size=8, batch_size=4, priority_alpha=0.6)
     restored.load_state_dict(buffer.state_dict())
-    assert torch.equal(restored._sampler._priority, buffer._sampler._priority)
+    assert torch.equal(restored.sampler._priority, buffer.sampler._priority)
+    buffer.dumps(tmp_path)  # TorchRL's on-disk format: storage, sampler and writer
+    loaded = make_replay_buffer(size=8, batch_size=4, priority_alpha=0.6)
+    loaded.loads(tmp_path)
+    assert torch.equal(loaded.sampler._priority, buffer.sampler._priority)
+    assert loaded.sampler._max_priority == buffer.sampler._max_priority > 1
+    buffer.empty()  # back to no priorities and the initial maximum
+    assert len(buffer) == 0 and buffer.sampler._priority.sum() == 0
+    assert buffer.sampler._max_priority == 1.0
 
 
 @pytest.mark.parametrize(("alpha", "beta"), [(-0.1, 0.4), (1.5, 0.4), (0.6, 2.0)])

@@ -50,9 +50,16 @@ def test_each_arm_sets_what_its_claim_varies_and_nothing_else(arm):
 
 @pytest.mark.parametrize("claim", sorted(CLAIMS))
 def test_each_claim_sweeps_its_arms_over_five_seeds(claim):
-    params = compose_config(f"experiment={claim}", hydra=True).hydra.sweeper.params
+    cfg = compose_config(f"experiment={claim}", hydra=True)
+    params = cfg.hydra.sweeper.params
     assert params.variant.split(",") == CLAIMS[claim]
     assert params.seed == "range(5)"
+    # the shared claims budget (conf/experiment/claims_budget.yaml), and the algorithm
+    # README's table was measured with; command-line overrides still win over it
+    assert (cfg.network.hidden_size, cfg.train.total_frames) == (64, 30_000)
+    assert (cfg.algo.lr_actor, cfg.algo.policy_average) == (1e-4, 0.0)
+    bigger = compose_config(f"experiment={claim}", "network.hidden_size=150")
+    assert bigger.network.hidden_size == 150 and bigger.train.total_frames == 30_000
 
 
 def penalty_alpha(env) -> list[float]:

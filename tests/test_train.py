@@ -15,6 +15,7 @@ from tensordict.nn import TensorDictModule
 
 from procrl import Controller
 from procrl.checkpoint import Progress
+from procrl.data import PrioritizedSampler
 from procrl.envs import make_eval_env
 from procrl.train import (
     CHECKPOINT_FILE,
@@ -112,7 +113,7 @@ def test_target_networks_move_by_tau_toward_the_trained_ones(tmp_path):
 def test_with_prioritized_replay_each_update_hands_its_td_errors_back(tmp_path):
     cfg = config(tmp_path, "debug=smoke", "algo.priority_alpha=1.0")
     s = setup(cfg)
-    assert s.prioritized
+    assert isinstance(s.buffer.sampler, PrioritizedSampler)
     batch = next(iter(s.collector))
     s.collector.shutdown()
     priority = s.buffer._sampler._priority

@@ -3,17 +3,9 @@
 # cost in tracking (IAE). 2 arms × 5 seeds:
 #   python -m procrl.train -m experiment=claim_penalty [hydra/launcher=joblib]
 #   python -m procrl.report outputs/multirun/<date>/<time>
-# The claims budget: every arm, LSTM or MLP, 64 units wide, 30 000 frames (150
-# episodes): 25 runs fit in about 40 minutes on two cores with hydra/launcher=joblib.
-network:
-  hidden_size: 64
-train:
-  total_frames: 30000
-# The learning rate and (no) actor average the README claims table was measured with,
-# before algo.lr_actor = 2e-4 and algo.policy_average = 0.999 became the defaults.
-algo:
-  lr_actor: 1.0e-4
-  policy_average: 0.0
+defaults:
+  - claims_budget   # 64 wide, 30 000 frames, the table's algorithm
+  - _self_
 hydra:
   sweeper:
     params:
