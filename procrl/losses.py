@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from copy import deepcopy
 from dataclasses import dataclass, field
 
 import torch
 from tensordict.nn import TensorDictModule
 from torchrl.data import TensorSpec
+from torchrl.envs.utils import step_mdp
 from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueEstimators
 from torchrl.objectives.utils import distance_loss
 
@@ -45,8 +47,14 @@ class DirectDDPGLoss(DDPGLoss):
     are pure overhead. Swaps were 11 % of an LSTM-150 update here (cProfile); without
     these three (trained critic, trained actor, detached critic in the actor loss) they
     are ~5 %, and procrl's update went from 0.77 to 0.88 of plain torch's rate
-    (``benchmarks/update_throughput.py``). Only the target networks are still swapped in,
-    by TorchRL's value estimator.
+    (``benchmarks/update_throughput.py``).
+
+    The target networks are swapped in by TorchRL's value estimator at every update
+    (another ~5 % of the step). Here they are a private copy of the actor-critic whose
+    parameters share storage with the loss's target parameters, tied once: the soft
+    update's in-place lerp and ``load_state_dict`` (which copies in place) move both.
+    Its next-state value goes to TorchRL's TD(0) estimator as ``next_value``, so the
+    target formula stays TorchRL's.
 
     The actor loss therefore reaches the critic's weights through the graph (TorchRL's
     uses a detached copy): its backward pass must be restricted to the actor's
@@ -60,6 +68,20 @@ class DirectDDPGLoss(DDPGLoss):
             params = getattr(self, name + "_params").flatten_keys().values()
             if not all(id(p) in held for p in params):  # a torchrl that no longer shares them
                 raise RuntimeError(f"DDPGLoss.{name} does not hold its own parameters")
+        target = deepcopy(self.actor_critic).requires_grad_(False)
+        held = dict(target.named_parameters()) | dict(target.named_buffers())
+        for key, tensor in self._cached_target_params.flatten_keys(".").items():
+            if key not in held:  # a torchrl whose target layout no longer matches the module
+                raise RuntimeError(f"DDPGLoss target parameter {key!r} has no module slot")
+            held[key].data = tensor.data
+        self.__dict__["_target_actor_critic"] = target  # not a submodule: no state-dict keys
+
+    def target_next_value(self, tensordict) -> torch.Tensor:
+        """Q'(s', mu'(s')) from the tied target copy (what the estimator would swap in)."""
+        next_td = step_mdp(tensordict.select("next", strict=False), keep_other=False)
+        with torch.no_grad():
+            self._target_actor_critic(next_td)
+        return next_td.get(self.tensor_keys.state_action_value)
 
     def loss_value(self, tensordict):
         weights = self._maybe_get_priority_weight(tensordict)
@@ -67,7 +89,7 @@ class DirectDDPGLoss(DDPGLoss):
         self.value_network(td_copy)
         pred_val = td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
         target_value = self.value_estimator.value_estimate(
-            tensordict, target_params=self._cached_target_params
+            tensordict, next_value=self.target_next_value(tensordict)
         ).squeeze(-1)
         loss_value = distance_loss(pred_val, target_value, loss_function=self.loss_function)
         td_error = (pred_val - target_value).pow(2).detach()

@@ -80,3 +80,39 @@ def test_direct_ddpg_loss_writes_the_td_error_that_prioritized_replay_reads(trai
     td_error = sample["td_error"]
     assert td_error.shape == sample.shape and not td_error.requires_grad
     assert td_error.mean().item() == pytest.approx(out["loss_value"].item(), rel=1e-5)
+
+
+def td0_target(loss, sample, gamma: float) -> torch.Tensor:
+    """r + gamma (1 - terminated) Q'(s', mu'(s')) with TorchRL's own target swap."""
+    return loss.value_estimator.value_estimate(
+        sample.clone(), target_params=loss._cached_target_params
+    ).squeeze(-1)
+
+
+def test_direct_targets_follow_soft_updates_and_checkpoint_loads(trained_setup):
+    s = trained_setup
+    loss, gamma = s.objective.loss, 0.95
+    sample = s.buffer.sample()
+
+    def direct_target() -> torch.Tensor:
+        return loss.value_estimator.value_estimate(
+            sample.clone(), next_value=loss.target_next_value(sample.clone())
+        ).squeeze(-1)
+
+    before = direct_target()
+    torch.testing.assert_close(before, td0_target(loss, sample, gamma))
+    with torch.no_grad():  # the trained critic moves, then the targets follow it
+        for p in s.objective.critic_parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    s.objective.target_updater.step()
+    stepped = direct_target()
+    assert not torch.allclose(stepped, before)
+    torch.testing.assert_close(stepped, td0_target(loss, sample, gamma))
+
+    state = {k: v.clone() for k, v in loss.state_dict().items()}
+    with torch.no_grad():  # a resume: the checkpoint's targets replace the current ones
+        for p in loss.target_value_network_params.values(True, True):
+            p.add_(0.1 * torch.randn_like(p))
+    assert not torch.allclose(direct_target(), stepped)
+    loss.load_state_dict(state)
+    torch.testing.assert_close(direct_target(), stepped)

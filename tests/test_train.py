@@ -12,6 +12,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from tensordict.nn import TensorDictModule
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from procrl import Controller
 from procrl.checkpoint import Progress
@@ -138,6 +139,31 @@ def test_policy_average_is_the_ema_of_the_actor_weights():
     for bad in (1.0, -0.1, True, "0.9"):
         with pytest.raises(ValueError, match="policy_average"):
             make_policy_average(actor, bad)
+
+
+def test_fused_policy_average_matches_torchs_averaged_model_through_a_resume():
+    torch.manual_seed(0)
+    actor = torch.nn.LSTM(2, 8)
+    actor.register_buffer("scale", torch.ones(2))
+    ours = make_policy_average(actor, 0.95)
+    theirs = AveragedModel(actor, multi_avg_fn=get_ema_multi_avg_fn(0.95))
+    for step in range(6):
+        with torch.no_grad():
+            for p in actor.parameters():
+                p.add_(torch.randn_like(p))
+            actor.scale.fill_(step)
+        ours.update_parameters(actor)
+        theirs.update_parameters(actor)
+        if step == 2:  # a resume: a fresh average loaded from the checkpoint's state
+            state = ours.state_dict()
+            ours = make_policy_average(actor, 0.95)
+            ours.load_state_dict(state)
+    assert ours.n_averaged.item() == theirs.n_averaged.item() == 6
+    mine, reference = ours.state_dict(), theirs.state_dict()
+    assert list(mine) == list(reference)
+    for key, value in mine.items():
+        torch.testing.assert_close(value, reference[key], rtol=1e-6, atol=1e-7)
+    assert ours.module.scale[0].item() == 5.0
 
 
 def test_with_a_policy_average_the_average_is_what_is_evaluated_and_saved(tmp_path):
