@@ -215,7 +215,7 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         "plant.den=[1,-1.2,0.35]",
         "seed=3",
         "network.hidden_size=8",
-        "algo.lr_actor=3e-4",
+        "algo.lr_actor=5e-4",
     )
     assert result.returncode == 0, result.stderr
     assert "Controller.load" in result.stdout and "tensorboard --logdir" in result.stdout

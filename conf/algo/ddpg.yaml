@@ -1,6 +1,6 @@
 # DDPG: TorchRL's DDPGLoss, TD(0) targets, soft target updates.
 name: ddpg
-lr_actor: 2.0e-4             # with the actor average below; 1e-4 without it
+lr_actor: 3.0e-4             # with the actor average below (1e-4 without it)
 lr_critic: 1.0e-3
 final_lr_fraction: 1.0      # learning rates follow a half cosine to this fraction (1: constant)
 grad_clip: 10.0              # max gradient norm per network

@@ -3,7 +3,7 @@
 # every arm, LSTM or MLP, 64 units wide, 30 000 frames (150 episodes), so that 25 runs
 # fit in about 40 minutes on two cores with hydra/launcher=joblib. The actor learning
 # rate and (no) actor average are those README's claims table was measured with, before
-# algo.lr_actor = 2e-4 and algo.policy_average = 0.999 became the defaults.
+# algo.policy_average = 0.999 and a larger algo.lr_actor became the defaults.
 network:
   hidden_size: 64
 train:
