@@ -52,7 +52,8 @@ class DirectDDPGLoss(DDPGLoss):
     The target networks are swapped in by TorchRL's value estimator at every update
     (another ~5 % of the step). Here they are a private copy of the actor-critic whose
     parameters share storage with the loss's target parameters, tied once: the soft
-    update's in-place lerp and ``load_state_dict`` (which copies in place) move both.
+    update's in-place lerp and ``load_state_dict`` (which copies in place) move both; a
+    ``.to(device)`` of the loss would not (procrl trains on the CPU and never moves it).
     Its next-state value goes to TorchRL's TD(0) estimator as ``next_value``, so the
     target formula stays TorchRL's.
 

@@ -148,7 +148,11 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
             priority_beta=cfg.algo.get("priority_beta", 0.4),
         )
         multistep = make_multistep(cfg.algo.get("n_steps", 1), cfg.algo.loss.gamma)
-        average = make_policy_average(actor.module, cfg.algo.get("policy_average", 0.0))
+        average = make_policy_average(
+            actor.module,
+            cfg.algo.get("policy_average", 0.0),
+            cfg.algo.get("policy_average_warmup", False),
+        )
         evaluator = Evaluator(
             validation=make_eval_env(plant, VALIDATION_SETPOINTS, **windows, **noise),
             test=make_eval_env(plant, TEST_SETPOINTS, **windows),  # the public, noise-free one
@@ -180,48 +184,62 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
     )
 
 
-def make_policy_average(actor: torch.nn.Module, decay: float) -> PolicyAverage | None:
+def make_policy_average(
+    actor: torch.nn.Module, decay: float, warmup: bool = False
+) -> PolicyAverage | None:
     """An exponential moving average of the actor's weights, updated after each actor step
     (torch's ``AveragedModel``); ``decay`` 0 means none. DDPG's greedy policy moves a lot
     from one evaluation to the next (public-test return ±2 between evaluations 1000 frames
-    apart); averaging the weights over the last ~``1 / (1 - decay)`` updates smooths that."""
+    apart); averaging the weights over the last ~``1 / (1 - decay)`` updates smooths that.
+    With ``warmup`` the decay after ``n`` updates is ``min(decay, (1 + n) / (10 + n))``, so
+    the early average does not drag the first, poor actors along."""
     if isinstance(decay, bool) or not isinstance(decay, int | float) or not 0 <= decay < 1:
         raise ValueError(f"algo.policy_average must be a number in [0, 1), got {decay!r}")
+    if not isinstance(warmup, bool):
+        raise ValueError(f"algo.policy_average_warmup must be true or false, got {warmup!r}")
     if decay == 0:
         return None
-    return PolicyAverage(actor, decay)
+    return PolicyAverage(actor, decay, warmup)
 
 
 class PolicyAverage(AveragedModel):
     """torch's ``AveragedModel`` with the EMA (same arithmetic, same state dict) whose
-    steady update is one ``torch._foreach_lerp_`` over tensor lists collected once.
+    steady update is one ``torch._foreach_lerp_`` over tensor lists collected once,
+    and, optionally, the decay warm-up of TensorFlow's ``ExponentialMovingAverage``.
 
     ``AveragedModel.update_parameters`` rebuilds its tensor lists, groups them by device
     and checks its counter at every call: 0.44 ms an update here, 3 % of an LSTM-150
-    update (cProfile); the fused step is 0.07 ms.
+    update (cProfile); the fused step is about 0.08 ms.
     """
 
-    def __init__(self, actor: torch.nn.Module, decay: float) -> None:
+    def __init__(self, actor: torch.nn.Module, decay: float, warmup: bool = False) -> None:
         super().__init__(actor, multi_avg_fn=get_ema_multi_avg_fn(decay))
         self.decay = decay
+        self.warmup = warmup
         self._pairs: tuple | None = None  # source model; averaged, source params; buffers
 
+    def decay_after(self, updates: int) -> float:
+        """The decay applied at the update that follows ``updates`` averaged ones."""
+        return min(self.decay, (1 + updates) / (10 + updates)) if self.warmup else self.decay
+
     def update_parameters(self, model: torch.nn.Module) -> None:
+        updates = int(self.n_averaged)
         if self._pairs is None or self._pairs[0] is not model:
-            super().update_parameters(model)  # the first call copies (n_averaged 0)
-            averaged = [*self.module.parameters(), *self.module.buffers()]
-            source = [*model.parameters(), *model.buffers()]
             n_params = len(list(self.module.parameters()))
+            averaged = [t.detach() for t in (*self.module.parameters(), *self.module.buffers())]
+            source = [t.detach() for t in (*model.parameters(), *model.buffers())]
             self._pairs = (
                 model,
-                [t.detach() for t in averaged[:n_params]],
-                [t.detach() for t in source[:n_params]],
-                [t.detach() for t in averaged[n_params:]],
-                [t.detach() for t in source[n_params:]],
+                averaged[:n_params],
+                source[:n_params],
+                averaged[n_params:],
+                source[n_params:],
             )
-            return
+            if updates == 0:
+                super().update_parameters(model)  # the first call copies
+                return
         _, averaged, source, averaged_buffers, source_buffers = self._pairs
-        torch._foreach_lerp_(averaged, source, 1 - self.decay)
+        torch._foreach_lerp_(averaged, source, 1 - self.decay_after(updates))
         if averaged_buffers:  # as AveragedModel without use_buffers: kept in sync
             torch._foreach_copy_(averaged_buffers, source_buffers)
         self.n_averaged += 1

@@ -56,6 +56,7 @@ BAD_CONFIGS = [
     (["algo.reward_scale=0"], "algo.reward_scale"),
     (["algo.n_steps=0"], "algo.n_steps"),
     (["algo.policy_average=1.5"], "algo.policy_average"),
+    (["algo.policy_average_warmup=maybe"], "algo.policy_average_warmup"),
     (["algo.priority_alpha=1.5"], "algo.priority_alpha"),
     (["algo.priority_beta=-1"], "algo.priority_beta"),
     (["train.total_frames=0"], "train.total_frames"),

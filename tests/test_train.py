@@ -166,6 +166,32 @@ def test_fused_policy_average_matches_torchs_averaged_model_through_a_resume():
     assert ours.module.scale[0].item() == 5.0
 
 
+def test_policy_average_warmup_follows_the_early_actor_then_reaches_the_decay():
+    actor = torch.nn.Linear(1, 1, bias=False)
+    average = make_policy_average(actor, 0.99, warmup=True)
+    assert [round(average.decay_after(n), 4) for n in (1, 10, 100, 1000)] == [
+        round(2 / 11, 4),
+        round(11 / 20, 4),
+        round(101 / 110, 4),
+        0.99,
+    ]
+    expected = 0.0
+    for step in range(5):
+        with torch.no_grad():
+            actor.weight.fill_(float(step))
+        if step == 0:
+            expected = 0.0  # the first update copies
+        else:  # after n updates: avg <- d avg + (1 - d) new, d = (1 + n) / (10 + n)
+            d = (1 + step) / (10 + step)
+            expected = d * expected + (1 - d) * step
+        average.update_parameters(actor)
+    assert average.module.weight.item() == pytest.approx(expected, rel=1e-6)
+    plain = make_policy_average(actor, 0.99)
+    assert plain.decay_after(1) == 0.99
+    with pytest.raises(ValueError, match="policy_average_warmup"):
+        make_policy_average(actor, 0.99, warmup="yes")
+
+
 def test_with_a_policy_average_the_average_is_what_is_evaluated_and_saved(tmp_path):
     train(config(tmp_path, "debug=smoke", "logger=none", "algo.policy_average=0.99"))
     saved = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["policy_average"]
