@@ -70,11 +70,11 @@ class DirectDDPGLoss(DDPGLoss):
             if not all(id(p) in held for p in params):  # a torchrl that no longer shares them
                 raise RuntimeError(f"DDPGLoss.{name} does not hold its own parameters")
         target = deepcopy(self.actor_critic).requires_grad_(False)
-        held = dict(target.named_parameters()) | dict(target.named_buffers())
+        slots = dict(target.named_parameters()) | dict(target.named_buffers())
         for key, tensor in self._cached_target_params.flatten_keys(".").items():
-            if key not in held:  # a torchrl whose target layout no longer matches the module
+            if key not in slots:  # a torchrl whose target layout no longer matches the module
                 raise RuntimeError(f"DDPGLoss target parameter {key!r} has no module slot")
-            held[key].data = tensor.data
+            slots[key].data = tensor.data
         self.__dict__["_target_actor_critic"] = target  # not a submodule: no state-dict keys
 
     def target_next_value(self, tensordict) -> torch.Tensor:

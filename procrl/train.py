@@ -21,7 +21,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+from torch.optim.swa_utils import AveragedModel
 from tqdm import tqdm
 
 from procrl.agents import dims_from_env, make_actor, make_critic, noise_module
@@ -203,45 +203,45 @@ def make_policy_average(
 
 
 class PolicyAverage(AveragedModel):
-    """torch's ``AveragedModel`` with the EMA (same arithmetic, same state dict) whose
-    steady update is one ``torch._foreach_lerp_`` over tensor lists collected once,
-    and, optionally, the decay warm-up of TensorFlow's ``ExponentialMovingAverage``.
+    """torch's ``AveragedModel`` (same state dict: the averaged module and ``n_averaged``)
+    as an EMA whose update is one ``torch._foreach_lerp_`` over tensor lists collected
+    once, with, optionally, the decay warm-up of TensorFlow's ``ExponentialMovingAverage``.
 
     ``AveragedModel.update_parameters`` rebuilds its tensor lists, groups them by device
-    and checks its counter at every call: 0.44 ms an update here, 3 % of an LSTM-150
-    update (cProfile); the fused step is about 0.08 ms.
+    and checks its counter at every call: 0.146 ms against this one's 0.039 ms for the
+    LSTM-150 actor, timed alone on 5000 calls (about 1 % of a ~10 ms update).
     """
 
     def __init__(self, actor: torch.nn.Module, decay: float, warmup: bool = False) -> None:
-        super().__init__(actor, multi_avg_fn=get_ema_multi_avg_fn(decay))
+        super().__init__(actor)
         self.decay = decay
         self.warmup = warmup
-        self._pairs: tuple | None = None  # source model; averaged, source params; buffers
+        self.__dict__["_source"] = None  # the model the lists below belong to (no submodule)
+        self._param_lists: tuple[list, list] = ([], [])  # (averaged, source) parameters
+        self._buffer_lists: tuple[list, list] = ([], [])  # (averaged, source) buffers
 
     def decay_after(self, updates: int) -> float:
         """The decay applied at the update that follows ``updates`` averaged ones."""
         return min(self.decay, (1 + updates) / (10 + updates)) if self.warmup else self.decay
 
     def update_parameters(self, model: torch.nn.Module) -> None:
-        updates = int(self.n_averaged)
-        if self._pairs is None or self._pairs[0] is not model:
-            n_params = len(list(self.module.parameters()))
-            averaged = [t.detach() for t in (*self.module.parameters(), *self.module.buffers())]
-            source = [t.detach() for t in (*model.parameters(), *model.buffers())]
-            self._pairs = (
-                model,
-                averaged[:n_params],
-                source[:n_params],
-                averaged[n_params:],
-                source[n_params:],
+        if model is not self._source:
+            self.__dict__["_source"] = model
+            self._param_lists = (
+                [p.detach() for p in self.module.parameters()],
+                [p.detach() for p in model.parameters()],
             )
-            if updates == 0:
-                super().update_parameters(model)  # the first call copies
-                return
-        _, averaged, source, averaged_buffers, source_buffers = self._pairs
-        torch._foreach_lerp_(averaged, source, 1 - self.decay_after(updates))
-        if averaged_buffers:  # as AveragedModel without use_buffers: kept in sync
-            torch._foreach_copy_(averaged_buffers, source_buffers)
+            self._buffer_lists = (
+                [b.detach() for b in self.module.buffers()],
+                [b.detach() for b in model.buffers()],
+            )
+        updates = int(self.n_averaged)
+        if updates == 0:  # the first update copies, as AveragedModel's does
+            torch._foreach_copy_(*self._param_lists)
+        else:
+            torch._foreach_lerp_(*self._param_lists, 1 - self.decay_after(updates))
+        if self._buffer_lists[0]:  # as AveragedModel without use_buffers: kept in sync
+            torch._foreach_copy_(*self._buffer_lists)
         self.n_averaged += 1
 
 

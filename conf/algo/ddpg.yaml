@@ -14,7 +14,7 @@ priority_beta: 0.4           # its importance-weight exponent
 n_steps: 1                   # n-step returns (1: TD(0), the paper's one-step target)
 reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
 policy_average: 0.999        # EMA decay of the evaluated and shipped actor (0: the actor itself)
-policy_average_warmup: true  # decay min(0.999, (1 + n) / (10 + n)) after n updates
+policy_average_warmup: true  # decay min(policy_average, (1 + n) / (10 + n)) after n updates
 loss:
   _target_: procrl.losses.make_ddpg_loss
   _partial_: true
