@@ -2,7 +2,8 @@
 
 procrl's step (``procrl.train.update``): replay sample, procrl's ``DirectDDPGLoss``
 (TorchRL's ``DDPGLoss`` without the redundant parameter swaps: critic TD(0) loss through
-the target actor and critic, actor loss through the critic), both backward passes,
+the target actor and critic, actor loss through the critic's value head on the critic
+loss's state encoding), both backward passes,
 gradient clipping, two Adam steps, the soft target update, the actor's moving average
 (``algo.policy_average``, on by default) and the learning-rate schedule. The plain
 torch step does the same arithmetic by hand on the same networks and the same batch:
@@ -47,7 +48,8 @@ def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005, decay: float 
     """The DDPG update written directly in torch on copies of procrl's networks."""
     loss = s.objective.loss
     actor = copy.deepcopy(s.actor)
-    critic = copy.deepcopy(loss.value_network.module)
+    # the critic's two stages (procrl.agents.make_critic): state encoder, value head
+    critic = torch.nn.ModuleList([copy.deepcopy(m.module) for m in loss.value_network.module])
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
     # the shipped actor's moving average, when procrl keeps one (algo.policy_average)
     average = copy.deepcopy(actor) if s.average is not None else None
@@ -61,10 +63,14 @@ def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005, decay: float 
 
     def step() -> None:
         with torch.no_grad():
-            next_q = critic_target(actor_target(*next_state), *next_state)
+            encoder_target, head_target = critic_target
+            next_encoding = encoder_target(next_state[0])
+            next_q = head_target(actor_target(*next_state), next_encoding, *next_state[1:])
             target_q = reward + gamma * not_terminated * next_q
-        critic_loss = (critic(action, *state) - target_q).square().mean()
-        actor_loss = -critic(actor(*state), *state).mean()
+        encoder, head = critic
+        encoding = encoder(state[0])  # once for both losses, as procrl's loss does
+        critic_loss = (head(action, encoding, *state[1:]) - target_q).square().mean()
+        actor_loss = -head(actor(*state), encoding.detach(), *state[1:]).mean()
         optim_critic.zero_grad()
         optim_actor.zero_grad()
         critic_loss.backward(inputs=list(critic.parameters()))
@@ -80,6 +86,21 @@ def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005, decay: float 
             if average is not None:
                 for p, p_average in zip(actor.parameters(), average.parameters(), strict=True):
                     p_average.lerp_(p, 1 - decay)
+
+    return step
+
+
+def without_hand_on(s):
+    """procrl's step with the actor's loss encoding the states again (the step before
+    ``DirectDDPGLoss`` handed the critic loss's encoding on)."""
+    loss = s.objective.loss
+
+    def step() -> None:
+        key, loss._state_key = loss._state_key, None
+        try:
+            update(s, 10.0, 0)
+        finally:
+            loss._state_key = key
 
     return step
 
@@ -108,6 +129,12 @@ def main() -> None:
     parser.add_argument("--cell", default="lstm")
     parser.add_argument("--updates", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--hand-on",
+        action="store_true",
+        help="also time procrl's step without handing the critic's state encoding from "
+        "its loss to the actor's (procrl.losses.DirectDDPGLoss), against the step with it",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(
@@ -122,6 +149,14 @@ def main() -> None:
                 lambda s=s: update(s, 10.0, 0), plain_step_factory(s), args.updates
             )
             print(f"{hidden:>6} {batch:>5} {ours:>9.1f} {plain:>8.1f} {ratio:>6.2f}")
+            if args.hand_on:
+                with_it, without, gain = rates(
+                    lambda s=s: update(s, 10.0, 0), without_hand_on(s), args.updates
+                )
+                print(
+                    f"{'':>12} hand-on of the critic's state encoding: {with_it:.1f} against "
+                    f"{without:.1f} updates/s without it, {gain:.2f}x"
+                )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {peak:.0f} MiB")
 

@@ -14,6 +14,8 @@ from torchrl.modules import (
 from procrl.networks import Dims, NetworkSpec
 from procrl.transforms import U_HISTORY_KEY, WINDOW_KEY, policy_keys
 
+CRITIC_STATE_KEY = "critic_state"  # the critic's encoding of s_t (see make_critic)
+
 
 def dims_from_env(env: EnvBase, y_scale: float = 1.0) -> Dims:
     """Window length, feature and input sizes and actuator bounds, read from the env's specs."""
@@ -46,9 +48,21 @@ def make_actor(spec: NetworkSpec, dims: Dims, env: EnvBase) -> Actor:
     )
 
 
-def make_critic(spec: NetworkSpec, dims: Dims) -> ValueOperator:
-    """``Q(s_t, u_t)`` written to ``state_action_value``."""
-    return ValueOperator(spec.make_critic(dims), in_keys=["action", *policy_keys(dims.d_a)])
+def make_critic(spec: NetworkSpec, dims: Dims) -> TensorDictSequential:
+    """``Q(s_t, u_t)`` written to ``state_action_value``, in two stages.
+
+    The critic's state encoding (its RNN over the window, a function of ``s_t`` alone)
+    is written to ``critic_state`` and read by the value head with ``u_t`` and the past
+    inputs. ``procrl.losses.DirectDDPGLoss`` encodes a batch once and hands the encoding
+    on from the critic's loss to the actor's, where ``Q(s_t, mu(s_t))`` needs only the
+    head: one RNN pass fewer per update (~9 % of an LSTM-150 step here).
+    """
+    critic = spec.make_critic(dims)
+    history = [U_HISTORY_KEY] if dims.d_a > 0 else []
+    return TensorDictSequential(
+        TensorDictModule(critic.state_encoder, in_keys=[WINDOW_KEY], out_keys=[CRITIC_STATE_KEY]),
+        ValueOperator(critic.value_head, in_keys=["action", CRITIC_STATE_KEY, *history]),
+    )
 
 
 def make_gaussian_exploration(

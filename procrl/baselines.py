@@ -12,9 +12,8 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-import cvxpy as cp
 import numpy as np
 import torch
 from scipy.optimize import least_squares, minimize
@@ -25,6 +24,9 @@ from procrl.envs import EVAL_ALPHA, make_eval_env
 from procrl.metrics import episode_metrics
 from procrl.plant import PlantSpec
 from procrl.transforms import check_alpha
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 TRAINING_SETPOINTS: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 _GRID_POINTS = 31  # per gain axis of the coarse tuning grid
@@ -351,6 +353,14 @@ def _prediction_matrices(
     return free, forced
 
 
+def _cvxpy():
+    """cvxpy, imported on first use: the import takes ~1.5 s, a quarter of the start-up of
+    ``python -m procrl.train``, and only the optimum (the run's final comparison) needs it."""
+    import cvxpy
+
+    return cvxpy
+
+
 class OptimalController:
     """The model-based optimum: the reference that knows the plant (not learnable from data).
 
@@ -389,6 +399,7 @@ class OptimalController:
         self.reset()
 
     def _build(self, free: np.ndarray, forced: np.ndarray) -> tuple[cp.Problem, cp.Variable]:
+        cp = _cvxpy()
         lags = self.weights.size
         self._state = cp.Parameter(free.shape[1], name="x")
         self._setpoint = cp.Parameter(name="setpoint")
@@ -426,6 +437,7 @@ class OptimalController:
         self._offset.value = offset
         if self._past is not None:
             self._past.value = self._past_inputs
+        cp = _cvxpy()
         self._problem.solve(solver=cp.CLARABEL, **_CLARABEL_SETTINGS)
         if self._problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             raise RuntimeError(f"optimum SOCP at set-point {setpoint}: {self._problem.status}")

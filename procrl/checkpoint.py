@@ -32,6 +32,7 @@ class Progress:
     updates: int = 0
     update_credit: float = 0.0  # fractional updates carried to the next batch
     next_eval: int = 0
+    next_figure: int = 0
     next_checkpoint: int = 0
     best_validation_return: float = -math.inf
     latest_validation_return: float = math.nan

@@ -6,13 +6,13 @@ import copy
 
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
-from torchrl.envs import EnvBase
 
 from procrl.controller import Controller
-from procrl.envs import EVAL_STEPS
+from procrl.envs import EVAL_STEPS, TEST_SETPOINTS, VALIDATION_SETPOINTS, make_eval_env
 from procrl.logs import RunLogger
 from procrl.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.networks import Dims, NetworkSpec
+from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.transforms import policy_keys
 
@@ -23,22 +23,53 @@ class Evaluator:
     """Scores a policy on the validation protocol (model selection) and the public test.
 
     Validation uses the training distribution (integer set-points 1…5) so that picking
-    the best controller never looks at the test's non-integer set-points.
+    the best controller never looks at the test's non-integer set-points. It sees the
+    training's measurement noise and output disturbance; the public test never does.
+    Without either, the two protocols differ only in their set-points and run as one
+    batched rollout of 13 plant copies: an evaluation costs one rollout's Python
+    overhead instead of two (0.35 of 0.7 s here; 21 evaluations per default run).
     """
 
     def __init__(
-        self, *, validation: EnvBase, test: EnvBase, spec: NetworkSpec, dims: Dims, dt: float
+        self,
+        plant: PlantSpec,
+        *,
+        d_y: int,
+        d_a: int,
+        noise_std: float = 0.0,
+        disturbance_size: float = 0.0,
+        disturbance_time: int = 0,
+        spec: NetworkSpec,
+        dims: Dims,
+        dt: float,
     ) -> None:
-        self.envs = {"validation": validation, "test": test}
+        windows = dict(d_y=d_y, d_a=d_a)
+        if noise_std == 0 and disturbance_size == 0:
+            both = make_eval_env(plant, VALIDATION_SETPOINTS + TEST_SETPOINTS, **windows)
+            n = len(VALIDATION_SETPOINTS)
+            self.batches = [(both, {"validation": slice(0, n), "test": slice(n, None)})]
+        else:
+            noise = dict(
+                noise_std=noise_std,
+                disturbance_size=disturbance_size,
+                disturbance_time=disturbance_time,
+            )
+            validation = make_eval_env(plant, VALIDATION_SETPOINTS, **windows, **noise)
+            test = make_eval_env(plant, TEST_SETPOINTS, **windows)
+            self.batches = [
+                (validation, {"validation": slice(None)}),
+                (test, {"test": slice(None)}),
+            ]
         self.spec, self.dims, self.dt = spec, dims, dt
 
     def evaluate(self, policy: TensorDictModuleBase) -> tuple[dict, dict]:
         """``({"validation": means, "test": means, "test_episodes": lists}, rollouts)``."""
-        rollouts = {
-            name: evaluate_policy(env, policy, EVAL_STEPS) for name, env in self.envs.items()
-        }
+        rollouts = {}
+        for env, protocols in self.batches:
+            rollout = evaluate_policy(env, policy, EVAL_STEPS)
+            rollouts.update({name: rollout[rows] for name, rows in protocols.items()})
         per_episode = {name: episode_metrics(r) for name, r in rollouts.items()}
-        report = {name: summarize(values) for name, values in per_episode.items()}
+        report = {name: summarize(per_episode[name]) for name in ("validation", "test")}
         report["test_episodes"] = {k: v.tolist() for k, v in per_episode["test"].items()}
         return report, rollouts
 

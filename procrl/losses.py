@@ -7,7 +7,7 @@ from copy import deepcopy
 from dataclasses import dataclass, field
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueEstimators
@@ -60,6 +60,12 @@ class DirectDDPGLoss(DDPGLoss):
     The actor loss therefore reaches the critic's weights through the graph (TorchRL's
     uses a detached copy): its backward pass must be restricted to the actor's
     parameters, as ``procrl.train.update`` does (``inputs=``).
+
+    With a two-stage critic (``procrl.agents.make_critic``: a state stage that does not
+    read the action, then the value head) the critic's loss hands its state encoding,
+    detached, to the actor's loss, which runs only the head on ``(s_t, mu(s_t))``: the
+    encoding does not depend on the actor, so its gradient is unchanged, and the
+    update makes one RNN pass fewer.
     """
 
     def __init__(self, *args, **kwargs) -> None:
@@ -76,6 +82,16 @@ class DirectDDPGLoss(DDPGLoss):
                 raise RuntimeError(f"DDPGLoss target parameter {key!r} has no module slot")
             slots[key].data = tensor.data
         self.__dict__["_target_actor_critic"] = target  # not a submodule: no state-dict keys
+        stages = list(getattr(self.value_network, "module", ()))
+        two_stage = (
+            isinstance(self.value_network, TensorDictSequential)
+            and len(stages) == 2
+            and not set(self.actor_network.out_keys) & set(stages[0].in_keys)
+            and len(stages[0].out_keys) == 1
+        )
+        # not submodules either: they are value_network's own
+        self.__dict__["_value_head"] = stages[1] if two_stage else None
+        self._state_key = stages[0].out_keys[0] if two_stage else None
 
     def target_next_value(self, tensordict) -> torch.Tensor:
         """Q'(s', mu'(s')) from the tied target copy (what the estimator would swap in)."""
@@ -88,6 +104,8 @@ class DirectDDPGLoss(DDPGLoss):
         weights = self._maybe_get_priority_weight(tensordict)
         td_copy = tensordict.select(*self.value_network.in_keys, strict=False).detach()
         self.value_network(td_copy)
+        if self._state_key is not None:  # for loss_actor, which consumes it
+            tensordict.set(self._state_key, td_copy.get(self._state_key).detach())
         pred_val = td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
         target_value = self.value_estimator.value_estimate(
             tensordict, next_value=self.target_next_value(tensordict)
@@ -103,7 +121,12 @@ class DirectDDPGLoss(DDPGLoss):
         td_copy = tensordict.select(
             *self.actor_in_keys, *self.value_exclusive_keys, strict=False
         ).detach()
-        td_copy = self.value_network(self.actor_network(td_copy))
+        state = None if self._state_key is None else tensordict.pop(self._state_key, None)
+        td_copy = self.actor_network(td_copy)
+        if state is None:
+            td_copy = self.value_network(td_copy)
+        else:  # the critic loss's encoding of the same states
+            td_copy = self._value_head(td_copy.set(self._state_key, state))
         loss_actor = -td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
         return self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights), {}
 

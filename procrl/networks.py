@@ -116,18 +116,31 @@ def _flat_inputs(scaling: _Scaling, u_history: torch.Tensor | None) -> list[torc
 
 
 class _RecurrentEncoder(nn.Module):
-    """Runs the RNN over the window and returns its final hidden state ``[*, hidden]``."""
+    """Runs the RNN over the scaled window; returns its final hidden state ``[*, hidden]``."""
 
     def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
         super().__init__()
+        self.scaling = _Scaling(dims)
         self.rnn = CELLS[spec.cell](
             dims.n_features, spec.hidden_size, spec.num_layers, batch_first=True
         )
 
     def forward(self, window: torch.Tensor) -> torch.Tensor:
         batch = window.shape[:-2]
+        window = self.scaling.window(window)
         output, _ = self.rnn(window.reshape(-1, *window.shape[-2:]))
         return output[:, -1].reshape(*batch, -1)
+
+
+class _FlatWindow(nn.Module):
+    """The MLP critic's state stage: the scaled window, flattened ``[*, window * features]``."""
+
+    def __init__(self, dims: Dims) -> None:
+        super().__init__()
+        self.scaling = _Scaling(dims)
+
+    def forward(self, window: torch.Tensor) -> torch.Tensor:
+        return self.scaling.window(window).flatten(-2)
 
 
 class RecurrentActor(nn.Module):
@@ -140,31 +153,49 @@ class RecurrentActor(nn.Module):
         self.head = nn.Linear(spec.hidden_size + dims.d_a * dims.n_u, dims.n_u)
 
     def forward(self, window: torch.Tensor, u_history: torch.Tensor | None = None) -> torch.Tensor:
-        hidden = self.encoder(self.scaling.window(window))
+        hidden = self.encoder(window)
         features = torch.cat([hidden, *_flat_inputs(self.scaling, u_history)], dim=-1)
         return self.scaling.unit_to_u(torch.tanh(self.head(features)))
 
 
+class _ValueHead(nn.Module):
+    """The critic's last stage: ``[state encoding, scaled u_t, scaled past inputs]`` → ``Q``."""
+
+    def __init__(self, dims: Dims, layers: list[nn.Module]) -> None:
+        super().__init__()
+        self.scaling = _Scaling(dims)
+        self.net = nn.Sequential(*layers)
+
+    def forward(
+        self, action: torch.Tensor, state: torch.Tensor, u_history: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        features = [state, self.scaling.u_to_unit(action), *_flat_inputs(self.scaling, u_history)]
+        return self.net(torch.cat(features, dim=-1))
+
+
 class RecurrentCritic(nn.Module):
-    """The paper's critic: RNN final hidden state with the scaled action → one layer → ``Q``."""
+    """The paper's critic: RNN final hidden state with the scaled action → one layer → ``Q``.
+
+    Two stages, ``state_encoder`` (the RNN over the window: a function of the state
+    alone) and ``value_head``: the training step encodes a batch once for both the
+    critic's and the actor's loss (``procrl.agents.make_critic``).
+    """
 
     def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
         super().__init__()
-        self.scaling = _Scaling(dims)
-        self.encoder = _RecurrentEncoder(dims, spec)
+        self.state_encoder = _RecurrentEncoder(dims, spec)
         inputs = spec.hidden_size + (dims.d_a + 1) * dims.n_u
-        self.head = nn.Sequential(
+        layers = [
             nn.Linear(inputs, spec.hidden_size),
             ACTIVATIONS[spec.activation](),
             nn.Linear(spec.hidden_size, 1),
-        )
+        ]
+        self.value_head = _ValueHead(dims, layers)
 
     def forward(
         self, action: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None = None
     ) -> torch.Tensor:
-        hidden = self.encoder(self.scaling.window(window))
-        features = [hidden, self.scaling.u_to_unit(action), *_flat_inputs(self.scaling, u_history)]
-        return self.head(torch.cat(features, dim=-1))
+        return self.value_head(action, self.state_encoder(window), u_history)
 
 
 def _mlp(inputs: int, outputs: int, spec: NetworkSpec) -> nn.Sequential:
@@ -189,22 +220,20 @@ class MLPActor(nn.Module):
 
 
 class MLPCritic(nn.Module):
-    """Feed-forward critic on the flattened window, past inputs and the scaled action."""
+    """Feed-forward critic on the flattened window, past inputs and the scaled action
+    (the same two stages as :class:`RecurrentCritic`; the state stage has no weights)."""
 
     def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
         super().__init__()
-        self.scaling = _Scaling(dims)
-        self.net = _mlp(dims.window * dims.n_features + (dims.d_a + 1) * dims.n_u, 1, spec)
+        self.state_encoder = _FlatWindow(dims)
+        state_size = dims.window * dims.n_features
+        layers = list(_mlp(state_size + (dims.d_a + 1) * dims.n_u, 1, spec))
+        self.value_head = _ValueHead(dims, layers)
 
     def forward(
         self, action: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None = None
     ) -> torch.Tensor:
-        features = [
-            self.scaling.window(window).flatten(-2),
-            self.scaling.u_to_unit(action),
-            *_flat_inputs(self.scaling, u_history),
-        ]
-        return self.net(torch.cat(features, dim=-1))
+        return self.value_head(action, self.state_encoder(window), u_history)
 
 
 NETWORKS: dict[str, tuple[type[nn.Module], type[nn.Module]]] = {

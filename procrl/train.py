@@ -45,7 +45,7 @@ from procrl.data import (
     make_replay_buffer,
     transitions,
 )
-from procrl.envs import TEST_SETPOINTS, VALIDATION_SETPOINTS, make_env, make_eval_env
+from procrl.envs import make_env
 from procrl.evaluation import Evaluator
 from procrl.files import CONF_DIR, write_text_atomic
 from procrl.logs import RunLogger
@@ -153,13 +153,7 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
             cfg.algo.get("policy_average", 0.0),
             cfg.algo.get("policy_average_warmup", False),
         )
-        evaluator = Evaluator(
-            validation=make_eval_env(plant, VALIDATION_SETPOINTS, **windows, **noise),
-            test=make_eval_env(plant, TEST_SETPOINTS, **windows),  # the public, noise-free one
-            spec=spec,
-            dims=dims,
-            dt=plant.period,
-        )
+        evaluator = Evaluator(plant, **windows, **noise, spec=spec, dims=dims, dt=plant.period)
         optimizers = make_optimizers(
             objective,
             lr_actor=cfg.algo.lr_actor,
@@ -334,9 +328,14 @@ def learn(s: Setup, cfg: DictConfig, batch, progress: Progress) -> dict[str, flo
     return scalars
 
 
-def evaluate_and_keep_best(s: Setup, progress: Progress, logger: RunLogger) -> dict:
-    """Greedy evaluation; the controller file is replaced when validation improves."""
-    report = s.evaluator.run(s.greedy_policy, logger, progress.frames)
+def evaluate_and_keep_best(
+    s: Setup, progress: Progress, logger: RunLogger, *, figure: bool = True
+) -> dict:
+    """Greedy evaluation; the controller file is replaced when validation improves.
+
+    ``figure``: also log the tracking figure (its rendering costs ~0.3 s, about as much
+    as the evaluation's rollouts, hence ``train.figure_every_frames``)."""
+    report = s.evaluator.run(s.greedy_policy, logger, progress.frames, figure=figure)
     progress.latest_validation_return = report["validation"]["return"]
     if progress.latest_validation_return > progress.best_validation_return:
         progress.best_validation_return = progress.latest_validation_return
@@ -388,7 +387,10 @@ def train(cfg: DictConfig) -> dict:
             scalars["time/updates_per_s"] = progress.updates / elapsed
             if progress.frames >= progress.next_eval or progress.frames >= total:
                 progress.next_eval += cfg.train.eval_every_frames
-                report = evaluate_and_keep_best(s, progress, logger)
+                figure = progress.frames >= progress.next_figure or progress.frames >= total
+                if figure:
+                    progress.next_figure += cfg.train.figure_every_frames
+                report = evaluate_and_keep_best(s, progress, logger, figure=figure)
             logger.scalars(scalars, progress.frames)
             if progress.frames >= progress.next_checkpoint:
                 progress.next_checkpoint += cfg.train.checkpoint_every_frames

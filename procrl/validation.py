@@ -42,6 +42,7 @@ RULES: dict[str, tuple[Callable[[object], bool], str]] = {
     "seed": _integer(0),
     "train.total_frames": _integer(1),
     "train.eval_every_frames": _integer(1),
+    "train.figure_every_frames": _integer(1),
     "train.checkpoint_every_frames": _integer(1),
     "train.num_threads": _integer(1),
     "train.progress": _boolean(),

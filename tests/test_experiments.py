@@ -71,6 +71,6 @@ def penalty_alpha(env) -> list[float]:
 def test_arms_train_on_their_reward_and_are_scored_with_the_fixed_alpha(tmp_path, arm):
     s = setup(compose_config(f"variant={arm}", "debug=smoke", f"run_dir={tmp_path}"))
     assert penalty_alpha(s.collector.env) == pytest.approx(ARMS[arm][3])
-    for name, env in s.evaluator.envs.items():
-        assert penalty_alpha(env) == pytest.approx(list(EVAL_ALPHA)), name
+    for env, protocols in s.evaluator.batches:
+        assert penalty_alpha(env) == pytest.approx(list(EVAL_ALPHA)), protocols
     s.collector.shutdown()

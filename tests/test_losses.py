@@ -73,6 +73,25 @@ def test_direct_ddpg_loss_matches_torchrls_losses_and_gradients(trained_setup):
             torch.testing.assert_close(g, h, rtol=1e-5, atol=1e-7)
 
 
+def test_the_critic_encodes_a_batch_once_for_both_losses(trained_setup):
+    """The actor's loss reuses the critic loss's state encoding (one RNN pass fewer),
+    and consumes it: a later actor loss alone encodes afresh, to the same value."""
+    loss = trained_setup.objective.loss
+    encoder = loss.value_network.module[0].module
+    calls = []
+    hook = encoder.register_forward_hook(lambda *_: calls.append(1))
+    sample = trained_setup.buffer.sample()
+    try:
+        out = loss(sample)
+        assert len(calls) == 1
+        assert "critic_state" not in sample  # consumed by the actor's loss
+        alone, _ = loss.loss_actor(sample)  # without a handed-on encoding
+        assert len(calls) == 2
+    finally:
+        hook.remove()
+    assert alone.item() == pytest.approx(out["loss_actor"].item(), rel=1e-6)
+
+
 def test_direct_ddpg_loss_writes_the_td_error_that_prioritized_replay_reads(trained_setup):
     s = trained_setup
     sample = s.buffer.sample()

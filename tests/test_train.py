@@ -68,7 +68,7 @@ def test_every_option_of_every_group_builds(tmp_path, group, option):
 
 def test_plant_override_builds_that_plant(tmp_path):
     s = setup(config(tmp_path, "plant.num=[0.1]", "plant.den=[1,-1.2,0.35]", "debug=smoke"))
-    plant = s.evaluator.envs["test"].base_env.plant
+    plant = s.evaluator.batches[0][0].base_env.plant
     assert plant.num == (0.1,) and plant.den == (1.0, -1.2, 0.35)
     assert plant.steady_state_gain == pytest.approx(0.1 / 0.15)
     s.collector.shutdown()
@@ -242,6 +242,7 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         "seed=3",
         "network.hidden_size=8",
         "algo.lr_actor=5e-4",
+        "train.figure_every_frames=300",
     )
     assert result.returncode == 0, result.stderr
     assert "Controller.load" in result.stdout and "tensorboard --logdir" in result.stdout
@@ -263,7 +264,8 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         200,
         400,
     ]  # first batch, every 200, last
-    assert "eval/tracking" in events.Tags()["images"]
+    # the figure at the first evaluation, every 300 frames after it, and the last
+    assert [e.step for e in events.Images("eval/tracking")] == [100, 400]
     assert (tmp_path / CHECKPOINT_FILE).is_file()
     ctrl = Controller.load(tmp_path / "controller.pt")
     assert ctrl.spec.hidden_size == 8
