@@ -74,7 +74,16 @@ def load_checkpoint(run_dir: Path, modules: dict[str, object]) -> Progress:
     """
     content = _read(run_dir)
     for name, module in modules.items():
-        module.load_state_dict(content[name])
+        try:
+            module.load_state_dict(content[name])
+        except (KeyError, RuntimeError, ValueError) as error:  # another layout or version
+            reason = str(error).strip().splitlines()[0][:200]
+            raise ValueError(
+                f"{run_dir / CHECKPOINT_FILE}: its {name!r} state does not fit this procrl's "
+                f"modules ({type(error).__name__}: {reason}). It was written by another "
+                "procrl version; its controller.pt still loads, but the run cannot be "
+                "resumed: start it anew"
+            ) from None
     progress = Progress(**content["progress"])
     best_file = run_dir / BEST_FILE
     if best_file.is_file():

@@ -138,7 +138,8 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
             env,
             policy,
             frames_per_batch=cfg.algo.frames_per_batch,
-            total_frames=cfg.train.total_frames - start_frames,
+            # a finished run resumed has no frames left; its collector is never iterated
+            total_frames=max(cfg.train.total_frames - start_frames, cfg.algo.frames_per_batch),
             init_random_frames=max(cfg.algo.init_random_frames - start_frames, 0),
         )
         buffer = make_replay_buffer(

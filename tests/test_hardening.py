@@ -19,7 +19,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 import procrl.train as train_module
 from procrl import Controller
-from procrl.checkpoint import CHECKPOINT_FILE
+from procrl.checkpoint import CHECKPOINT_FILE, METRICS_FILE
 from procrl.evaluate import main as evaluate_main
 from procrl.train import CONF_DIR, TrainingDiverged, train
 from procrl.train import main as train_main
@@ -111,6 +111,7 @@ BAD_FILES = [
     "resume-missing",
     "resume-no-checkpoint",
     "resume-torn-checkpoint",
+    "resume-foreign-checkpoint",
     "evaluate-torn-controller",
     "evaluate-foreign-controller",
 ]
@@ -131,6 +132,16 @@ def test_bad_files_end_with_a_clear_message(finished_run, tmp_path, monkeypatch,
     elif case == "resume-torn-checkpoint":
         corrupt(copy, CHECKPOINT_FILE)
         entry, argv, expected = train_main, [f"resume={copy}"], "cannot be read"
+    elif case == "resume-foreign-checkpoint":  # a critic saved under an older layout
+        content = torch.load(copy / CHECKPOINT_FILE, weights_only=True)
+        content["loss"] = {
+            k.replace(
+                "value_network_params.module.0.module.", "value_network_params.module.encoder."
+            ): v
+            for k, v in content["loss"].items()
+        }
+        torch.save(content, copy / CHECKPOINT_FILE)
+        entry, argv, expected = train_main, [f"resume={copy}"], "another procrl version"
     elif case == "evaluate-torn-controller":
         corrupt(copy, "controller.pt")
         entry, argv, expected = evaluate_main, [f"run={copy}"], "not a readable procrl controller"
@@ -141,6 +152,23 @@ def test_bad_files_end_with_a_clear_message(finished_run, tmp_path, monkeypatch,
     assert code != 0
     assert expected in output
     assert "Traceback" not in output
+
+
+def test_resuming_a_finished_run_reevaluates_it_without_training(
+    finished_run, tmp_path, monkeypatch, capsys
+):
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for item in finished_run.iterdir():
+        if item.is_file():
+            (copy / item.name).write_bytes(item.read_bytes())
+    before = json.loads((copy / METRICS_FILE).read_text())
+    monkeypatch.setattr(sys, "argv", ["procrl", f"resume={copy}", f"hydra.run.dir={tmp_path}"])
+    train_main()  # returns: no SystemExit
+    assert "procrl: trained" in capsys.readouterr().out
+    after = json.loads((copy / METRICS_FILE).read_text())
+    assert (after["frames"], after["updates"]) == (before["frames"], before["updates"])
+    assert after["best"]["test"]["return"] == pytest.approx(before["best"]["test"]["return"])
 
 
 def test_nan_in_a_parameter_stops_the_run_and_keeps_the_last_good_files(tmp_path, monkeypatch):
