@@ -96,11 +96,11 @@ def without_hand_on(s):
     loss = s.objective.loss
 
     def step() -> None:
-        key, loss._state_key = loss._state_key, None
+        loss.hand_on = False
         try:
             update(s, 10.0, 0)
         finally:
-            loss._state_key = key
+            loss.hand_on = True
 
     return step
 

@@ -14,7 +14,7 @@ from torchrl.modules import (
 from procrl.networks import Dims, NetworkSpec
 from procrl.transforms import U_HISTORY_KEY, WINDOW_KEY, policy_keys
 
-CRITIC_STATE_KEY = "critic_state"  # the critic's encoding of s_t (see make_critic)
+STATE_ENCODING_KEY = "state_encoding"  # the critic's encoding of s_t (see make_critic)
 
 
 def dims_from_env(env: EnvBase, y_scale: float = 1.0) -> Dims:
@@ -52,16 +52,17 @@ def make_critic(spec: NetworkSpec, dims: Dims) -> TensorDictSequential:
     """``Q(s_t, u_t)`` written to ``state_action_value``, in two stages.
 
     The critic's state encoding (its RNN over the window, a function of ``s_t`` alone)
-    is written to ``critic_state`` and read by the value head with ``u_t`` and the past
+    is written to ``state_encoding`` and read by the value head with ``u_t`` and the past
     inputs. ``procrl.losses.DirectDDPGLoss`` encodes a batch once and hands the encoding
     on from the critic's loss to the actor's, where ``Q(s_t, mu(s_t))`` needs only the
-    head: one RNN pass fewer per update (~9 % of an LSTM-150 step here).
+    head: one RNN pass fewer per update (a median 9 % more LSTM-150 updates/s here,
+    ``benchmarks/update_throughput.py --hand-on``).
     """
     critic = spec.make_critic(dims)
     history = [U_HISTORY_KEY] if dims.d_a > 0 else []
     return TensorDictSequential(
-        TensorDictModule(critic.state_encoder, in_keys=[WINDOW_KEY], out_keys=[CRITIC_STATE_KEY]),
-        ValueOperator(critic.value_head, in_keys=["action", CRITIC_STATE_KEY, *history]),
+        TensorDictModule(critic.state_encoder, in_keys=[WINDOW_KEY], out_keys=[STATE_ENCODING_KEY]),
+        ValueOperator(critic.value_head, in_keys=["action", STATE_ENCODING_KEY, *history]),
     )
 
 

@@ -66,6 +66,28 @@ def read_progress(run_dir: Path) -> Progress:
     return Progress(**_read(run_dir)["progress"])
 
 
+def _mismatch(error: Exception) -> str:
+    """The first missing and unexpected names of a failed ``load_state_dict``."""
+    text = str(error)
+    found = [
+        f"{label} {names.split(',')[0].strip()}"
+        for label, marker in (("missing", "Missing key(s)"), ("unexpected", "Unexpected key(s)"))
+        for names in [text.split(marker + " in state_dict:", 1)[-1]]
+        if marker in text
+    ]
+    return ", ".join(found) or f"{type(error).__name__}: {text.strip().splitlines()[0][:200]}"
+
+
+def _controllers_note(run_dir: Path) -> str:
+    """Whether the run's controller still loads without its checkpoint."""
+    best = run_dir / BEST_FILE
+    try:
+        Controller.load(best)
+    except (OSError, ValueError):  # missing or unreadable: say nothing about it
+        return ""
+    return f" ({best} still loads: procrl.evaluate run={run_dir})"
+
+
 def load_checkpoint(run_dir: Path, modules: dict[str, object]) -> Progress:
     """Restore ``modules`` from the run's checkpoint; return its counters.
 
@@ -77,12 +99,11 @@ def load_checkpoint(run_dir: Path, modules: dict[str, object]) -> Progress:
         try:
             module.load_state_dict(content[name])
         except (KeyError, RuntimeError, ValueError) as error:  # another layout or version
-            reason = str(error).strip().splitlines()[0][:200]
             raise ValueError(
-                f"{run_dir / CHECKPOINT_FILE}: its {name!r} state does not fit this procrl's "
-                f"modules ({type(error).__name__}: {reason}). It was written by another "
-                "procrl version; its controller.pt still loads, but the run cannot be "
-                "resumed: start it anew"
+                f"{run_dir / CHECKPOINT_FILE}: its {name!r} state does not fit the modules "
+                f"this config builds ({_mismatch(error)}): it was written by another procrl "
+                "version, or config.yaml was edited since. The run cannot be resumed: start "
+                f"it anew{_controllers_note(run_dir)}"
             ) from None
     progress = Progress(**content["progress"])
     best_file = run_dir / BEST_FILE

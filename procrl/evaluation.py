@@ -26,16 +26,14 @@ class Evaluator:
     the best controller never looks at the test's non-integer set-points. It sees the
     training's measurement noise and output disturbance; the public test never does.
     Without either, the two protocols differ only in their set-points and run as one
-    batched rollout of 13 plant copies: an evaluation costs one rollout's Python
-    overhead instead of two (0.35 of 0.7 s here; 21 evaluations per default run).
+    batched rollout of 13 plant copies: one rollout's Python overhead instead of two
+    (0.42 s against 0.69 s an evaluation here; a default run makes 21).
     """
 
     def __init__(
         self,
         plant: PlantSpec,
         *,
-        d_y: int,
-        d_a: int,
         noise_std: float = 0.0,
         disturbance_size: float = 0.0,
         disturbance_time: int = 0,
@@ -43,11 +41,11 @@ class Evaluator:
         dims: Dims,
         dt: float,
     ) -> None:
-        windows = dict(d_y=d_y, d_a=d_a)
+        windows = dict(d_y=dims.window - 1, d_a=dims.d_a)
         if noise_std == 0 and disturbance_size == 0:
             both = make_eval_env(plant, VALIDATION_SETPOINTS + TEST_SETPOINTS, **windows)
             n = len(VALIDATION_SETPOINTS)
-            self.batches = [(both, {"validation": slice(0, n), "test": slice(n, None)})]
+            self.protocol_envs = [(both, {"validation": slice(0, n), "test": slice(n, None)})]
         else:
             noise = dict(
                 noise_std=noise_std,
@@ -56,7 +54,7 @@ class Evaluator:
             )
             validation = make_eval_env(plant, VALIDATION_SETPOINTS, **windows, **noise)
             test = make_eval_env(plant, TEST_SETPOINTS, **windows)
-            self.batches = [
+            self.protocol_envs = [
                 (validation, {"validation": slice(None)}),
                 (test, {"test": slice(None)}),
             ]
@@ -65,7 +63,7 @@ class Evaluator:
     def evaluate(self, policy: TensorDictModuleBase) -> tuple[dict, dict]:
         """``({"validation": means, "test": means, "test_episodes": lists}, rollouts)``."""
         rollouts = {}
-        for env, protocols in self.batches:
+        for env, protocols in self.protocol_envs:
             rollout = evaluate_policy(env, policy, EVAL_STEPS)
             rollouts.update({name: rollout[rows] for name, rows in protocols.items()})
         per_episode = {name: episode_metrics(r) for name, r in rollouts.items()}

@@ -62,13 +62,15 @@ class DirectDDPGLoss(DDPGLoss):
     parameters, as ``procrl.train.update`` does (``inputs=``).
 
     With a two-stage critic (``procrl.agents.make_critic``: a state stage that does not
-    read the action, then the value head) the critic's loss hands its state encoding,
-    detached, to the actor's loss, which runs only the head on ``(s_t, mu(s_t))``: the
-    encoding does not depend on the actor, so its gradient is unchanged, and the
-    update makes one RNN pass fewer.
+    read the action, then the value head) ``forward`` hands the critic loss's state
+    encoding, detached, to the actor loss, which runs only the head on
+    ``(s_t, mu(s_t))``: the encoding does not depend on the actor, so its gradient is
+    unchanged, and the update makes one RNN pass fewer. The hand-on lives only inside
+    one ``forward`` call (both losses, same weights); ``loss_value`` and ``loss_actor``
+    called on their own encode for themselves.
     """
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(self, *args, hand_on: bool = True, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         for name in ("actor_network", "value_network"):
             held = {id(p) for p in getattr(self, name).parameters()}
@@ -82,16 +84,31 @@ class DirectDDPGLoss(DDPGLoss):
                 raise RuntimeError(f"DDPGLoss target parameter {key!r} has no module slot")
             slots[key].data = tensor.data
         self.__dict__["_target_actor_critic"] = target  # not a submodule: no state-dict keys
-        stages = list(getattr(self.value_network, "module", ()))
+        stages = (
+            list(self.value_network.module)
+            if isinstance(self.value_network, TensorDictSequential)
+            else []
+        )
         two_stage = (
-            isinstance(self.value_network, TensorDictSequential)
-            and len(stages) == 2
+            len(stages) == 2
             and not set(self.actor_network.out_keys) & set(stages[0].in_keys)
             and len(stages[0].out_keys) == 1
         )
-        # not submodules either: they are value_network's own
+        # ``hand_on``: whether forward() hands the encoding on (off: the step before, for
+        # benchmarks/update_throughput.py); the head is value_network's own, not a submodule
+        self.hand_on = hand_on and two_stage
         self.__dict__["_value_head"] = stages[1] if two_stage else None
-        self._state_key = stages[0].out_keys[0] if two_stage else None
+        self._encoding_key = stages[0].out_keys[0] if two_stage else None
+        self._encoding = None  # set and cleared within one forward() call
+
+    def forward(self, tensordict):
+        """TorchRL's ``DDPGLoss.forward`` (critic loss, then actor loss, on one batch),
+        the critic loss's state encoding handed to the actor loss within this call only."""
+        self._encoding = {} if self.hand_on else None
+        try:
+            return super().forward(tensordict)
+        finally:
+            self._encoding = None
 
     def target_next_value(self, tensordict) -> torch.Tensor:
         """Q'(s', mu'(s')) from the tied target copy (what the estimator would swap in)."""
@@ -104,8 +121,8 @@ class DirectDDPGLoss(DDPGLoss):
         weights = self._maybe_get_priority_weight(tensordict)
         td_copy = tensordict.select(*self.value_network.in_keys, strict=False).detach()
         self.value_network(td_copy)
-        if self._state_key is not None:  # for loss_actor, which consumes it
-            tensordict.set(self._state_key, td_copy.get(self._state_key).detach())
+        if self._encoding is not None:  # inside forward(): for the actor loss that follows
+            self._encoding[id(tensordict)] = td_copy.get(self._encoding_key).detach()
         pred_val = td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
         target_value = self.value_estimator.value_estimate(
             tensordict, next_value=self.target_next_value(tensordict)
@@ -121,12 +138,12 @@ class DirectDDPGLoss(DDPGLoss):
         td_copy = tensordict.select(
             *self.actor_in_keys, *self.value_exclusive_keys, strict=False
         ).detach()
-        state = None if self._state_key is None else tensordict.pop(self._state_key, None)
+        handed = None if self._encoding is None else self._encoding.pop(id(tensordict), None)
         td_copy = self.actor_network(td_copy)
-        if state is None:
+        if handed is None:
             td_copy = self.value_network(td_copy)
-        else:  # the critic loss's encoding of the same states
-            td_copy = self._value_head(td_copy.set(self._state_key, state))
+        else:  # the critic loss's encoding of the same states, with the same weights
+            td_copy = self._value_head(td_copy.set(self._encoding_key, handed))
         loss_actor = -td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
         return self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights), {}
 

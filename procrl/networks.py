@@ -133,7 +133,8 @@ class _RecurrentEncoder(nn.Module):
 
 
 class _FlatWindow(nn.Module):
-    """The MLP critic's state stage: the scaled window, flattened ``[*, window * features]``."""
+    """The MLP's view of the window: scaled and flattened ``[*, window * features]`` (the
+    MLP critic's state stage)."""
 
     def __init__(self, dims: Dims) -> None:
         super().__init__()
@@ -161,16 +162,16 @@ class RecurrentActor(nn.Module):
 class _ValueHead(nn.Module):
     """The critic's last stage: ``[state encoding, scaled u_t, scaled past inputs]`` → ``Q``."""
 
-    def __init__(self, dims: Dims, layers: list[nn.Module]) -> None:
+    def __init__(self, dims: Dims, net: nn.Sequential) -> None:
         super().__init__()
         self.scaling = _Scaling(dims)
-        self.net = nn.Sequential(*layers)
+        self.net = net
 
     def forward(
-        self, action: torch.Tensor, state: torch.Tensor, u_history: torch.Tensor | None = None
+        self, action: torch.Tensor, encoding: torch.Tensor, u_history: torch.Tensor | None = None
     ) -> torch.Tensor:
-        features = [state, self.scaling.u_to_unit(action), *_flat_inputs(self.scaling, u_history)]
-        return self.net(torch.cat(features, dim=-1))
+        u = [self.scaling.u_to_unit(action), *_flat_inputs(self.scaling, u_history)]
+        return self.net(torch.cat([encoding, *u], dim=-1))
 
 
 class RecurrentCritic(nn.Module):
@@ -185,12 +186,12 @@ class RecurrentCritic(nn.Module):
         super().__init__()
         self.state_encoder = _RecurrentEncoder(dims, spec)
         inputs = spec.hidden_size + (dims.d_a + 1) * dims.n_u
-        layers = [
+        net = nn.Sequential(
             nn.Linear(inputs, spec.hidden_size),
             ACTIVATIONS[spec.activation](),
             nn.Linear(spec.hidden_size, 1),
-        ]
-        self.value_head = _ValueHead(dims, layers)
+        )
+        self.value_head = _ValueHead(dims, net)
 
     def forward(
         self, action: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None = None
@@ -212,10 +213,11 @@ class MLPActor(nn.Module):
     def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
         super().__init__()
         self.scaling = _Scaling(dims)
+        self.window = _FlatWindow(dims)  # no weights: the saved keys are net.*
         self.net = _mlp(dims.window * dims.n_features + dims.d_a * dims.n_u, dims.n_u, spec)
 
     def forward(self, window: torch.Tensor, u_history: torch.Tensor | None = None) -> torch.Tensor:
-        features = [self.scaling.window(window).flatten(-2), *_flat_inputs(self.scaling, u_history)]
+        features = [self.window(window), *_flat_inputs(self.scaling, u_history)]
         return self.scaling.unit_to_u(torch.tanh(self.net(torch.cat(features, dim=-1))))
 
 
@@ -227,8 +229,8 @@ class MLPCritic(nn.Module):
         super().__init__()
         self.state_encoder = _FlatWindow(dims)
         state_size = dims.window * dims.n_features
-        layers = list(_mlp(state_size + (dims.d_a + 1) * dims.n_u, 1, spec))
-        self.value_head = _ValueHead(dims, layers)
+        net = _mlp(state_size + (dims.d_a + 1) * dims.n_u, 1, spec)
+        self.value_head = _ValueHead(dims, net)
 
     def forward(
         self, action: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None = None

@@ -154,7 +154,7 @@ def setup(cfg: DictConfig, start_frames: int = 0) -> Setup:
             cfg.algo.get("policy_average", 0.0),
             cfg.algo.get("policy_average_warmup", False),
         )
-        evaluator = Evaluator(plant, **windows, **noise, spec=spec, dims=dims, dt=plant.period)
+        evaluator = Evaluator(plant, **noise, spec=spec, dims=dims, dt=plant.period)
         optimizers = make_optimizers(
             objective,
             lr_actor=cfg.algo.lr_actor,
@@ -334,8 +334,8 @@ def evaluate_and_keep_best(
 ) -> dict:
     """Greedy evaluation; the controller file is replaced when validation improves.
 
-    ``figure``: also log the tracking figure (its rendering costs ~0.3 s, about as much
-    as the evaluation's rollouts, hence ``train.figure_every_frames``)."""
+    ``figure``: also log the tracking figure (rendering it into TensorBoard costs ~0.3 s,
+    the rollouts 0.42 s; hence ``train.figure_every_frames``)."""
     report = s.evaluator.run(s.greedy_policy, logger, progress.frames, figure=figure)
     progress.latest_validation_return = report["validation"]["return"]
     if progress.latest_validation_return > progress.best_validation_return:
@@ -389,8 +389,8 @@ def train(cfg: DictConfig) -> dict:
             if progress.frames >= progress.next_eval or progress.frames >= total:
                 progress.next_eval += cfg.train.eval_every_frames
                 figure = progress.frames >= progress.next_figure or progress.frames >= total
-                if figure:
-                    progress.next_figure += cfg.train.figure_every_frames
+                if figure:  # (a run written before train.figure_every_frames: every 10 000)
+                    progress.next_figure += cfg.train.get("figure_every_frames", 10_000)
                 report = evaluate_and_keep_best(s, progress, logger, figure=figure)
             logger.scalars(scalars, progress.frames)
             if progress.frames >= progress.next_checkpoint:
@@ -406,8 +406,8 @@ def train(cfg: DictConfig) -> dict:
         bar.close()
         s.collector.shutdown()
         logger.flush()
-    if not report:  # resumed a run that had already finished its frames
-        report = s.evaluator.run(s.greedy_policy, logger, progress.frames, figure=False)
+    if not report:  # resumed a run that had already finished its frames: logged already
+        report = s.evaluator.evaluate(s.greedy_policy)[0]
     save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, checkpoint_modules(s))
     s.evaluator.controller(s.shipped, progress.frames, report).save(s.run_dir / FINAL_FILE)
     metrics = finish(cfg, s, progress, report, time.perf_counter() - started)

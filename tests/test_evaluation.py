@@ -29,12 +29,12 @@ def alone(setpoints, **noise) -> list[float]:
 
 
 def evaluator(**noise) -> Evaluator:
-    return Evaluator(PLANT, d_y=2, d_a=2, **noise, spec=SPEC, dims=DIMS, dt=1.0)
+    return Evaluator(PLANT, **noise, spec=SPEC, dims=DIMS, dt=1.0)
 
 
 def test_without_noise_both_protocols_are_one_rollout_with_each_ones_figures():
     ev = evaluator()
-    assert len(ev.batches) == 1
+    assert len(ev.protocol_envs) == 1
     report, rollouts = ev.evaluate(policy())
     assert rollouts["validation"].shape[0] == len(VALIDATION_SETPOINTS)
     assert rollouts["test"].shape[0] == len(TEST_SETPOINTS)
@@ -46,7 +46,7 @@ def test_without_noise_both_protocols_are_one_rollout_with_each_ones_figures():
 
 def test_with_measurement_noise_only_validation_is_noisy():
     ev = evaluator(noise_std=0.05)
-    assert len(ev.batches) == 2
+    assert len(ev.protocol_envs) == 2
     report, rollouts = ev.evaluate(policy())
     assert report["test_episodes"]["return"] == pytest.approx(alone(TEST_SETPOINTS), rel=1e-5)
     noisy = alone(VALIDATION_SETPOINTS, noise_std=0.05)

@@ -71,6 +71,6 @@ def penalty_alpha(env) -> list[float]:
 def test_arms_train_on_their_reward_and_are_scored_with_the_fixed_alpha(tmp_path, arm):
     s = setup(compose_config(f"variant={arm}", "debug=smoke", f"run_dir={tmp_path}"))
     assert penalty_alpha(s.collector.env) == pytest.approx(ARMS[arm][3])
-    for env, protocols in s.evaluator.batches:
+    for env, protocols in s.evaluator.protocol_envs:
         assert penalty_alpha(env) == pytest.approx(list(EVAL_ALPHA)), protocols
     s.collector.shutdown()

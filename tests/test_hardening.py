@@ -132,16 +132,20 @@ def test_bad_files_end_with_a_clear_message(finished_run, tmp_path, monkeypatch,
     elif case == "resume-torn-checkpoint":
         corrupt(copy, CHECKPOINT_FILE)
         entry, argv, expected = train_main, [f"resume={copy}"], "cannot be read"
-    elif case == "resume-foreign-checkpoint":  # a critic saved under an older layout
+    elif case == "resume-foreign-checkpoint":  # a run of b2f0a34, before the two-stage critic
         content = torch.load(copy / CHECKPOINT_FILE, weights_only=True)
         content["loss"] = {
-            k.replace(
-                "value_network_params.module.0.module.", "value_network_params.module.encoder."
+            k.replace(".module.0.module.", ".module.encoder.").replace(
+                ".module.1.module.net.", ".module.head."
             ): v
             for k, v in content["loss"].items()
         }
         torch.save(content, copy / CHECKPOINT_FILE)
-        entry, argv, expected = train_main, [f"resume={copy}"], "another procrl version"
+        config = (copy / "config.yaml").read_text()  # and without the options added since
+        (copy / "config.yaml").write_text(config.replace("  figure_every_frames: 10000\n", ""))
+        assert "figure_every_frames" not in (copy / "config.yaml").read_text()
+        entry, argv = train_main, [f"resume={copy}"]
+        expected = "written by another procrl version"
     elif case == "evaluate-torn-controller":
         corrupt(copy, "controller.pt")
         entry, argv, expected = evaluate_main, [f"run={copy}"], "not a readable procrl controller"

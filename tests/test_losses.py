@@ -7,11 +7,13 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
 from procrl.data import transitions
 from procrl.losses import DirectDDPGLoss
 from procrl.train import setup
+from procrl.transforms import policy_keys
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -73,23 +75,54 @@ def test_direct_ddpg_loss_matches_torchrls_losses_and_gradients(trained_setup):
             torch.testing.assert_close(g, h, rtol=1e-5, atol=1e-7)
 
 
-def test_the_critic_encodes_a_batch_once_for_both_losses(trained_setup):
-    """The actor's loss reuses the critic loss's state encoding (one RNN pass fewer),
-    and consumes it: a later actor loss alone encodes afresh, to the same value."""
-    loss = trained_setup.objective.loss
+def encoder_calls(loss: DirectDDPGLoss) -> tuple[list, object]:
+    calls: list = []
     encoder = loss.value_network.module[0].module
-    calls = []
-    hook = encoder.register_forward_hook(lambda *_: calls.append(1))
+    return calls, encoder.register_forward_hook(lambda *_: calls.append(1))
+
+
+def test_the_critic_encodes_a_batch_once_for_both_losses(trained_setup):
+    """forward() hands the critic loss's state encoding to the actor loss (one RNN pass
+    fewer); the sample is left as it was, and the losses alone encode for themselves."""
+    loss = trained_setup.objective.loss
     sample = trained_setup.buffer.sample()
+    keys = set(sample.keys(True, True))
+    calls, hook = encoder_calls(loss)
     try:
         out = loss(sample)
         assert len(calls) == 1
-        assert "critic_state" not in sample  # consumed by the actor's loss
-        alone, _ = loss.loss_actor(sample)  # without a handed-on encoding
+        assert set(sample.keys(True, True)) - keys == {"td_error"}  # no encoding left behind
+        alone, _ = loss.loss_actor(sample)
         assert len(calls) == 2
+        loss.hand_on = False
+        off = loss(sample)
+        assert len(calls) == 4
     finally:
         hook.remove()
-    assert alone.item() == pytest.approx(out["loss_actor"].item(), rel=1e-6)
+        loss.hand_on = True
+    for value in (alone, off["loss_actor"]):
+        assert value.item() == pytest.approx(out["loss_actor"].item(), rel=1e-6)
+    assert off["loss_value"].item() == pytest.approx(out["loss_value"].item(), rel=1e-6)
+
+
+def test_direct_ddpg_loss_takes_a_one_stage_critic_too(trained_setup):
+    """Any TorchRL critic works (without the hand-on): the same losses as DDPGLoss."""
+    s = trained_setup
+    two_stage = s.objective.loss.value_network
+    critic = s.evaluator.spec.make_critic(s.evaluator.dims)  # the wrapper's own forward
+    critic.state_encoder.load_state_dict(two_stage.module[0].module.state_dict())
+    critic.value_head.load_state_dict(two_stage.module[1].module.state_dict())
+    one_stage = ValueOperator(critic, in_keys=["action", *policy_keys(s.d_a)])
+    sample = s.buffer.sample()
+    q = [net(sample.clone())["state_action_value"] for net in (one_stage, two_stage)]
+    torch.testing.assert_close(q[0], q[1])
+    actor = s.objective.loss.actor_network
+    direct = DirectDDPGLoss(actor, one_stage, delay_actor=True, delay_value=True)
+    direct.make_value_estimator(ValueEstimators.TD0, gamma=0.95)
+    assert not direct.hand_on
+    ref = reference_loss(s.objective.loss, gamma=0.95)
+    mine, theirs = direct(sample.clone()), ref(sample.clone())
+    assert mine["loss_actor"].item() == pytest.approx(theirs["loss_actor"].item(), rel=1e-6)
 
 
 def test_direct_ddpg_loss_writes_the_td_error_that_prioritized_replay_reads(trained_setup):

@@ -68,7 +68,7 @@ def test_every_option_of_every_group_builds(tmp_path, group, option):
 
 def test_plant_override_builds_that_plant(tmp_path):
     s = setup(config(tmp_path, "plant.num=[0.1]", "plant.den=[1,-1.2,0.35]", "debug=smoke"))
-    plant = s.evaluator.batches[0][0].base_env.plant
+    plant = s.evaluator.protocol_envs[0][0].base_env.plant
     assert plant.num == (0.1,) and plant.den == (1.0, -1.2, 0.35)
     assert plant.steady_state_gain == pytest.approx(0.1 / 0.15)
     s.collector.shutdown()
@@ -242,7 +242,8 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         "seed=3",
         "network.hidden_size=8",
         "algo.lr_actor=5e-4",
-        "train.figure_every_frames=300",
+        "train.eval_every_frames=100",
+        "train.figure_every_frames=200",
     )
     assert result.returncode == 0, result.stderr
     assert "Controller.load" in result.stdout and "tensorboard --logdir" in result.stdout
@@ -259,13 +260,10 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         "train/episode_return",
     ):
         assert tag in tags, tag
-    assert [e.step for e in events.Scalars("eval/return")] == [
-        100,
-        200,
-        400,
-    ]  # first batch, every 200, last
-    # the figure at the first evaluation, every 300 frames after it, and the last
-    assert [e.step for e in events.Images("eval/tracking")] == [100, 400]
+    # every 100 frames (each batch); the figure at the first evaluation, then at the
+    # first evaluation past each multiple of 200 frames, and at the last
+    assert [e.step for e in events.Scalars("eval/return")] == [100, 200, 300, 400]
+    assert [e.step for e in events.Images("eval/tracking")] == [100, 200, 400]
     assert (tmp_path / CHECKPOINT_FILE).is_file()
     ctrl = Controller.load(tmp_path / "controller.pt")
     assert ctrl.spec.hidden_size == 8
