@@ -353,14 +353,6 @@ def _prediction_matrices(
     return free, forced
 
 
-def _cvxpy():
-    """cvxpy, imported on first use: the import takes ~1.5 s, a quarter of the start-up of
-    ``python -m procrl.train``, and only the optimum (the run's final comparison) needs it."""
-    import cvxpy
-
-    return cvxpy
-
-
 class OptimalController:
     """The model-based optimum: the reference that knows the plant (not learnable from data).
 
@@ -399,7 +391,10 @@ class OptimalController:
         self.reset()
 
     def _build(self, free: np.ndarray, forced: np.ndarray) -> tuple[cp.Problem, cp.Variable]:
-        cp = _cvxpy()
+        # imported here: cvxpy takes 1.2–1.6 s to import, a quarter of the start-up of
+        # python -m procrl.train, and only the optimum (the final comparison) needs it
+        import cvxpy as cp
+
         lags = self.weights.size
         self._state = cp.Parameter(free.shape[1], name="x")
         self._setpoint = cp.Parameter(name="setpoint")
@@ -437,7 +432,8 @@ class OptimalController:
         self._offset.value = offset
         if self._past is not None:
             self._past.value = self._past_inputs
-        cp = _cvxpy()
+        import cvxpy as cp  # loaded by _build already
+
         self._problem.solve(solver=cp.CLARABEL, **_CLARABEL_SETTINGS)
         if self._problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             raise RuntimeError(f"optimum SOCP at set-point {setpoint}: {self._problem.status}")

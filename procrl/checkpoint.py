@@ -17,7 +17,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from procrl.controller import BEST_FILE, Controller
-from procrl.files import save_atomic
+from procrl.files import CONF_DIR, save_atomic
 
 CHECKPOINT_FILE = "checkpoint.pt"
 CONFIG_FILE = "config.yaml"
@@ -66,16 +66,18 @@ def read_progress(run_dir: Path) -> Progress:
     return Progress(**_read(run_dir)["progress"])
 
 
-def _mismatch(error: Exception) -> str:
-    """The first missing and unexpected names of a failed ``load_state_dict``."""
-    text = str(error)
-    found = [
-        f"{label} {names.split(',')[0].strip()}"
-        for label, marker in (("missing", "Missing key(s)"), ("unexpected", "Unexpected key(s)"))
-        for names in [text.split(marker + " in state_dict:", 1)[-1]]
-        if marker in text
-    ]
-    return ", ".join(found) or f"{type(error).__name__}: {text.strip().splitlines()[0][:200]}"
+def _mismatch(module: object, state: object, error: Exception) -> str:
+    """The first missing and unexpected names of a state that ``module`` refuses."""
+    if isinstance(module, torch.nn.Module) and isinstance(state, dict):
+        own, saved = set(module.state_dict()), set(state)
+        found = [
+            f"{label} {sorted(names)[0]!r}"
+            for label, names in (("missing", own - saved), ("unexpected", saved - own))
+            if names
+        ]
+        if found:
+            return ", ".join(found)
+    return f"{type(error).__name__}: {str(error).strip().splitlines()[0][:200]}"
 
 
 def _controllers_note(run_dir: Path) -> str:
@@ -101,9 +103,9 @@ def load_checkpoint(run_dir: Path, modules: dict[str, object]) -> Progress:
         except (KeyError, RuntimeError, ValueError) as error:  # another layout or version
             raise ValueError(
                 f"{run_dir / CHECKPOINT_FILE}: its {name!r} state does not fit the modules "
-                f"this config builds ({_mismatch(error)}): it was written by another procrl "
-                "version, or config.yaml was edited since. The run cannot be resumed: start "
-                f"it anew{_controllers_note(run_dir)}"
+                f"this config builds ({_mismatch(module, content.get(name), error)}): it was "
+                "written by another procrl version, or config.yaml was edited since. The run "
+                f"cannot be resumed: start it anew{_controllers_note(run_dir)}"
             ) from None
     progress = Progress(**content["progress"])
     best_file = run_dir / BEST_FILE
@@ -122,6 +124,9 @@ def resume_config(run_dir: str | Path) -> DictConfig:
             f"resume={run_dir}: no {CONFIG_FILE} there; give the directory of a procrl.train run"
         )
     cfg = OmegaConf.load(path)
+    # train.* fields added to conf/config.yaml after the run was written take today's
+    # defaults (the train section holds plain values only)
+    cfg.train = OmegaConf.merge(OmegaConf.load(CONF_DIR / "config.yaml").train, cfg.train)
     cfg.run_dir = str(run_dir)
     cfg.resume = str(run_dir)
     return cfg

@@ -99,16 +99,16 @@ class DirectDDPGLoss(DDPGLoss):
         self.hand_on = hand_on and two_stage
         self.__dict__["_value_head"] = stages[1] if two_stage else None
         self._encoding_key = stages[0].out_keys[0] if two_stage else None
-        self._encoding = None  # set and cleared within one forward() call
+        self._handed: list | None = None  # [] within one forward() call, else None
 
     def forward(self, tensordict):
         """TorchRL's ``DDPGLoss.forward`` (critic loss, then actor loss, on one batch),
         the critic loss's state encoding handed to the actor loss within this call only."""
-        self._encoding = {} if self.hand_on else None
+        self._handed = [] if self.hand_on else None
         try:
             return super().forward(tensordict)
         finally:
-            self._encoding = None
+            self._handed = None
 
     def target_next_value(self, tensordict) -> torch.Tensor:
         """Q'(s', mu'(s')) from the tied target copy (what the estimator would swap in)."""
@@ -121,8 +121,8 @@ class DirectDDPGLoss(DDPGLoss):
         weights = self._maybe_get_priority_weight(tensordict)
         td_copy = tensordict.select(*self.value_network.in_keys, strict=False).detach()
         self.value_network(td_copy)
-        if self._encoding is not None:  # inside forward(): for the actor loss that follows
-            self._encoding[id(tensordict)] = td_copy.get(self._encoding_key).detach()
+        if self._handed is not None:  # inside forward(): for the actor loss that follows
+            self._handed.append(td_copy.get(self._encoding_key).detach())
         pred_val = td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
         target_value = self.value_estimator.value_estimate(
             tensordict, next_value=self.target_next_value(tensordict)
@@ -138,7 +138,7 @@ class DirectDDPGLoss(DDPGLoss):
         td_copy = tensordict.select(
             *self.actor_in_keys, *self.value_exclusive_keys, strict=False
         ).detach()
-        handed = None if self._encoding is None else self._encoding.pop(id(tensordict), None)
+        handed = self._handed.pop() if self._handed else None
         td_copy = self.actor_network(td_copy)
         if handed is None:
             td_copy = self.value_network(td_copy)

@@ -335,7 +335,7 @@ def evaluate_and_keep_best(
     """Greedy evaluation; the controller file is replaced when validation improves.
 
     ``figure``: also log the tracking figure (rendering it into TensorBoard costs ~0.3 s,
-    the rollouts 0.42 s; hence ``train.figure_every_frames``)."""
+    the rollouts ~0.3 s; hence ``train.figure_every_frames``)."""
     report = s.evaluator.run(s.greedy_policy, logger, progress.frames, figure=figure)
     progress.latest_validation_return = report["validation"]["return"]
     if progress.latest_validation_return > progress.best_validation_return:
@@ -389,8 +389,8 @@ def train(cfg: DictConfig) -> dict:
             if progress.frames >= progress.next_eval or progress.frames >= total:
                 progress.next_eval += cfg.train.eval_every_frames
                 figure = progress.frames >= progress.next_figure or progress.frames >= total
-                if figure:  # (a run written before train.figure_every_frames: every 10 000)
-                    progress.next_figure += cfg.train.get("figure_every_frames", 10_000)
+                if figure:
+                    progress.next_figure += cfg.train.figure_every_frames
                 report = evaluate_and_keep_best(s, progress, logger, figure=figure)
             logger.scalars(scalars, progress.frames)
             if progress.frames >= progress.next_checkpoint:

@@ -12,7 +12,7 @@ import math
 import warnings
 from collections.abc import Callable
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from procrl.plant import PlantSpec
 
@@ -67,11 +67,6 @@ RULES: dict[str, tuple[Callable[[object], bool], str]] = {
 }
 
 
-# Fields added after runs were first written: a resumed older run's config.yaml lacks
-# them, so they are checked only when present and their readers fall back to a default.
-ADDED_LATER = {"train.figure_every_frames"}
-
-
 def _get(cfg: DictConfig, path: str) -> object:
     node: object = cfg
     for part in path.split("."):
@@ -82,8 +77,6 @@ def _get(cfg: DictConfig, path: str) -> object:
 def validate(cfg: DictConfig) -> None:
     """Raise ``ValueError`` on the first field that cannot work; warn on doubtful ones."""
     for path, (check, expected) in RULES.items():
-        if path in ADDED_LATER and OmegaConf.select(cfg, path) is None:
-            continue
         value = _get(cfg, path)
         if not check(value):
             raise ValueError(f"{path} must be {expected}, got {value!r}")

@@ -1,0 +1,73 @@
+"""Seconds per greedy evaluation, and per 10 000 collected frames, of the default run.
+
+- Evaluation: procrl's ``Evaluator`` (validation and public test as one batched rollout
+  of 13 plant copies) against the two separate rollouts it replaced, in alternating
+  blocks in one process (the machine's speed drifts; both see the same spell).
+- Collection: the default ``Collector`` alone (8 plant copies, the untrained actor with
+  its exploration noise, the first ``algo.init_random_frames`` uniformly random), no
+  updates.
+
+Run: ``python benchmarks/evaluation_cost.py``
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from procrl.envs import EVAL_STEPS, TEST_SETPOINTS, VALIDATION_SETPOINTS, make_eval_env
+from procrl.metrics import evaluate_policy
+from procrl.train import CONF_DIR, setup
+
+
+def seconds_per_call(step, calls: int = 4) -> float:
+    start = time.perf_counter()
+    for _ in range(calls):
+        step()
+    return (time.perf_counter() - start) / calls
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["run_dir=/tmp/procrl-evaluation-benchmark"])
+    s = setup(cfg)
+    policy, evaluator = s.greedy_policy, s.evaluator
+    plant = evaluator.protocol_envs[0][0].base_env.plant
+    separate = [make_eval_env(plant, VALIDATION_SETPOINTS), make_eval_env(plant, TEST_SETPOINTS)]
+
+    def batched() -> None:
+        evaluator.evaluate(policy)
+
+    def two_rollouts() -> None:
+        for env in separate:
+            evaluate_policy(env, policy, EVAL_STEPS)
+
+    batched(), two_rollouts()  # warm-up
+    ours, theirs = [], []
+    for _ in range(5):  # alternating blocks
+        ours.append(seconds_per_call(batched))
+        theirs.append(seconds_per_call(two_rollouts))
+    print(
+        f"evaluation: batched {statistics.median(ours):.3f} s, two rollouts "
+        f"{statistics.median(theirs):.3f} s (median of 5 blocks of 4)"
+    )
+    start, frames = time.perf_counter(), 0
+    for batch in s.collector:
+        frames += batch.numel()
+        if frames >= 10_000:
+            break
+    elapsed = time.perf_counter() - start
+    steps = frames / cfg.env.num_envs
+    print(
+        f"collection: {elapsed:.1f} s per {frames} frames "
+        f"({1000 * elapsed / steps:.2f} ms per step of {cfg.env.num_envs} plant copies)"
+    )
+    s.collector.shutdown()
+
+
+if __name__ == "__main__":
+    main()
