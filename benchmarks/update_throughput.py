@@ -9,7 +9,11 @@ gradient clipping, two Adam steps, the soft target update, the actor's moving av
 torch step does the same arithmetic by hand on the same networks and the same batch:
 the floor any framework overhead is measured against.
 
-Run: ``python benchmarks/update_throughput.py [--hidden 150] [--batch 128] [--threads 1]``
+Both sides use torch's fused Adam; ``--stock-adam`` also times the plain step with
+torch's CPU default Adam, what a plain torch script gets without asking.
+
+Run: ``python benchmarks/update_throughput.py [--hidden 150] [--batch 128] [--threads 1]
+[--hand-on] [--stock-adam]``
 """
 
 from __future__ import annotations
@@ -44,8 +48,11 @@ def procrl_setup(hidden: int, batch: int, cell: str):
     return s
 
 
-def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005, decay: float = 0.999):
-    """The DDPG update written directly in torch on copies of procrl's networks."""
+def plain_step_factory(
+    s, gamma: float = 0.95, tau: float = 0.005, decay: float = 0.999, fused: bool = True
+):
+    """The DDPG update written directly in torch on copies of procrl's networks, with the
+    fused Adam procrl uses or (``fused=False``) torch's CPU default, a per-tensor loop."""
     loss = s.objective.loss
     actor = copy.deepcopy(s.actor)
     # the critic's two stages (procrl.agents.make_critic): state encoder, value head
@@ -53,8 +60,9 @@ def plain_step_factory(s, gamma: float = 0.95, tau: float = 0.005, decay: float 
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
     # the shipped actor's moving average, when procrl keeps one (algo.policy_average)
     average = copy.deepcopy(actor) if s.average is not None else None
-    optim_actor = torch.optim.Adam(actor.parameters(), lr=1e-4)
-    optim_critic = torch.optim.Adam(critic.parameters(), lr=1e-3)
+    adam = {"fused": True} if fused else {}
+    optim_actor = torch.optim.Adam(actor.parameters(), lr=1e-4, **adam)
+    optim_critic = torch.optim.Adam(critic.parameters(), lr=1e-3, **adam)
     sample = s.buffer.sample()
     state = (sample["window"], sample["u_history"])
     next_state = (sample["next", "window"], sample["next", "u_history"])
@@ -135,6 +143,12 @@ def main() -> None:
         help="also time procrl's step without handing the critic's state encoding from "
         "its loss to the actor's (procrl.losses.DirectDDPGLoss), against the step with it",
     )
+    parser.add_argument(
+        "--stock-adam",
+        action="store_true",
+        help="also time the plain step with torch's default CPU Adam (a per-tensor loop) "
+        "instead of the fused Adam procrl uses",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(
@@ -149,6 +163,16 @@ def main() -> None:
                 lambda s=s: update(s, 10.0, 0), plain_step_factory(s), args.updates
             )
             print(f"{hidden:>6} {batch:>5} {ours:>9.1f} {plain:>8.1f} {ratio:>6.2f}")
+            if args.stock_adam:
+                ours, plain, ratio = rates(
+                    lambda s=s: update(s, 10.0, 0),
+                    plain_step_factory(s, fused=False),
+                    args.updates,
+                )
+                print(
+                    f"{'':>12} against the plain step with torch's default (per-tensor) "
+                    f"Adam: {ours:.1f} against {plain:.1f} updates/s, ratio {ratio:.2f}"
+                )
             if args.hand_on:
                 with_it, without, gain = rates(
                     lambda s=s: update(s, 10.0, 0), without_hand_on(s), args.updates

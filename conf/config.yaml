@@ -34,7 +34,7 @@ env:
 
 train:
   total_frames: 40000            # 200 episodes × 200 steps (the paper: 300, experiment=paper)
-  eval_every_frames: 2000        # greedy evaluation on validation and test protocols
+  eval_every_frames: 1000        # greedy evaluation on validation and test protocols
   figure_every_frames: 10000     # ... with the tracking figure in TensorBoard (and the last)
   checkpoint_every_frames: 20000
   num_threads: 1                 # torch threads; the LSTM update is fastest on one here

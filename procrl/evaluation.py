@@ -28,7 +28,7 @@ class Evaluator:
     Without either, the two protocols differ only in their set-points and run as one
     batched rollout of 13 plant copies: one rollout's Python overhead instead of two
     (0.26–0.33 s against 0.47–0.63 s an evaluation here, ``benchmarks/evaluation_cost.py``;
-    a default run makes 21).
+    a default run makes 41).
     """
 
     def __init__(

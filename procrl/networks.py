@@ -39,7 +39,11 @@ class NetworkSpec:
     num_layers : int > 0
         Stacked RNN layers (or MLP hidden layers).
     activation : {"relu", "tanh", "elu", "silu"}
-        Non-linearity of the critic's feed-forward layer and of the MLP layers.
+        Non-linearity of the critic's feed-forward layers and of the MLP layers.
+    critic_layers : int > 0
+        Feed-forward layers (``hidden_size`` units each) between the recurrent critic's
+        final hidden state with the scaled action and ``Q``: the paper has one
+        (``kind: recurrent`` only; the MLP critic has ``num_layers``).
     """
 
     kind: str = "recurrent"
@@ -47,6 +51,7 @@ class NetworkSpec:
     hidden_size: int = 150
     num_layers: int = 1
     activation: str = "relu"
+    critic_layers: int = 1
 
     def __post_init__(self) -> None:
         if self.kind not in NETWORKS:
@@ -57,10 +62,16 @@ class NetworkSpec:
             raise ValueError(
                 f"network.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}"
             )
-        for name in ("hidden_size", "num_layers"):
+        for name in ("hidden_size", "num_layers", "critic_layers"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise ValueError(f"network.{name} must be an integer > 0, got {value!r}")
+        if self.kind != "recurrent" and self.critic_layers != 1:
+            raise ValueError(
+                f"network.critic_layers applies to kind: recurrent, got {self.critic_layers} "
+                f"with kind: {self.kind}: choose the MLP with network=mlp (its depth is "
+                f"network.num_layers) or set network.critic_layers=1"
+            )
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -175,7 +186,8 @@ class _ValueHead(nn.Module):
 
 
 class RecurrentCritic(nn.Module):
-    """The paper's critic: RNN final hidden state with the scaled action → one layer → ``Q``.
+    """The paper's critic: RNN final hidden state with the scaled action → one layer → ``Q``
+    (``spec.critic_layers`` layers; procrl's default has two, ``conf/network/lstm.yaml``).
 
     Two stages, ``state_encoder`` (the RNN over the window: a function of the state
     alone) and ``value_head``: the training step encodes a batch once for both the
@@ -186,12 +198,7 @@ class RecurrentCritic(nn.Module):
         super().__init__()
         self.state_encoder = _RecurrentEncoder(dims, spec)
         inputs = spec.hidden_size + (dims.d_a + 1) * dims.n_u
-        net = nn.Sequential(
-            nn.Linear(inputs, spec.hidden_size),
-            ACTIVATIONS[spec.activation](),
-            nn.Linear(spec.hidden_size, 1),
-        )
-        self.value_head = _ValueHead(dims, net)
+        self.value_head = _ValueHead(dims, _mlp(inputs, 1, spec, spec.critic_layers))
 
     def forward(
         self, action: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None = None
@@ -199,9 +206,9 @@ class RecurrentCritic(nn.Module):
         return self.value_head(action, self.state_encoder(window), u_history)
 
 
-def _mlp(inputs: int, outputs: int, spec: NetworkSpec) -> nn.Sequential:
+def _mlp(inputs: int, outputs: int, spec: NetworkSpec, hidden_layers: int) -> nn.Sequential:
     layers: list[nn.Module] = []
-    for _ in range(spec.num_layers):
+    for _ in range(hidden_layers):
         layers += [nn.Linear(inputs, spec.hidden_size), ACTIVATIONS[spec.activation]()]
         inputs = spec.hidden_size
     return nn.Sequential(*layers, nn.Linear(inputs, outputs))
@@ -214,7 +221,9 @@ class MLPActor(nn.Module):
         super().__init__()
         self.scaling = _Scaling(dims)
         self.window = _FlatWindow(dims)  # no weights: the saved keys are net.*
-        self.net = _mlp(dims.window * dims.n_features + dims.d_a * dims.n_u, dims.n_u, spec)
+        self.net = _mlp(
+            dims.window * dims.n_features + dims.d_a * dims.n_u, dims.n_u, spec, spec.num_layers
+        )
 
     def forward(self, window: torch.Tensor, u_history: torch.Tensor | None = None) -> torch.Tensor:
         features = [self.window(window), *_flat_inputs(self.scaling, u_history)]
@@ -229,7 +238,7 @@ class MLPCritic(nn.Module):
         super().__init__()
         self.state_encoder = _FlatWindow(dims)
         state_size = dims.window * dims.n_features
-        net = _mlp(state_size + (dims.d_a + 1) * dims.n_u, 1, spec)
+        net = _mlp(state_size + (dims.d_a + 1) * dims.n_u, 1, spec, spec.num_layers)
         self.value_head = _ValueHead(dims, net)
 
     def forward(

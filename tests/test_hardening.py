@@ -31,6 +31,8 @@ BAD_CONFIGS = [
     (["network.num_layers=0"], "network.num_layers"),
     (["network.cell=rnn"], "network.cell"),
     (["network.activation=swish9"], "network.activation"),
+    (["network.critic_layers=0"], "network.critic_layers"),
+    (["network.kind=mlp", "network.critic_layers=2"], "network=mlp"),
     (["algo=nope"], "algo"),
     (["plant.den=[0,1,-0.5]"], "plant.den"),
     (["plant.num=[]"], "plant.num"),
