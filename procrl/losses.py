@@ -282,7 +282,7 @@ def make_optimizers(
 
     # fused: one kernel per step for all tensors. torch's default on the CPU is a
     # per-tensor loop: 1.85 ms a step for both LSTM-150 networks here, foreach 1.65 ms,
-    # fused 0.6 ms, about a tenth of the update (a 500-step timing loop).
+    # fused 0.6 ms (a 500-step timing loop): the update runs 1.17× as fast as with foreach.
     actor = torch.optim.Adam(objective.actor_parameters(), lr=lr_actor, fused=True)
     critic = torch.optim.Adam(objective.critic_parameters(), lr=lr_critic, fused=True)
     schedules = [torch.optim.lr_scheduler.LambdaLR(o, factor) for o in (actor, critic)]

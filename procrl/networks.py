@@ -187,7 +187,7 @@ class _ValueHead(nn.Module):
 
 class RecurrentCritic(nn.Module):
     """The paper's critic: RNN final hidden state with the scaled action → one layer → ``Q``
-    (``spec.critic_layers`` layers; procrl's default has two, ``conf/network/lstm.yaml``).
+    (``spec.critic_layers`` layers; one, as in the paper, by default).
 
     Two stages, ``state_encoder`` (the RNN over the window: a function of the state
     alone) and ``value_head``: the training step encodes a batch once for both the
