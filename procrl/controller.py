@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from pathlib import Path
@@ -112,6 +113,14 @@ class Controller:
                 f"{path} has controller format version {content.get('version')}; this procrl "
                 f"reads version {VERSION}"
             )
+        for name, fields in (("network", NetworkSpec), ("dims", Dims)):
+            unknown = sorted(set(content[name]) - {f.name for f in dataclasses.fields(fields)})
+            if unknown:
+                raise ValueError(
+                    f"{path} was saved by a procrl with {name} fields this one does not "
+                    f"know ({', '.join(unknown)}): load it with the procrl that trained it, "
+                    f"or a newer one"
+                )
         spec, dims = NetworkSpec(**content["network"]), Dims(**content["dims"])
         actor = spec.make_actor(dims)
         # files written before the scaling constants left the state dict hold them there

@@ -77,6 +77,13 @@ def test_missing_truncated_and_foreign_files_give_clear_errors(tmp_path):
     (tmp_path / "text.pt").write_text("hello")
     with pytest.raises(ValueError, match="not a readable procrl controller"):
         Controller.load(tmp_path / "text.pt")
+    content = torch.load(tmp_path / "c.pt", weights_only=True)
+    content["network"]["attention_heads"] = 4  # a field only a newer procrl would write
+    torch.save(content, tmp_path / "newer.pt")
+    with pytest.raises(
+        ValueError, match=r"network fields this one does not know \(attention_heads"
+    ):
+        Controller.load(tmp_path / "newer.pt")
 
 
 def test_no_temporary_file_is_left_beside_a_saved_controller(tmp_path):
