@@ -12,22 +12,15 @@ Run: ``python benchmarks/evaluation_cost.py``
 
 from __future__ import annotations
 
-import statistics
 import time
 
 import torch
 from hydra import compose, initialize_config_dir
+from update_throughput import rates  # this folder's: alternating blocks, medians
 
 from procrl.envs import EVAL_STEPS, TEST_SETPOINTS, VALIDATION_SETPOINTS, make_eval_env
 from procrl.metrics import evaluate_policy
 from procrl.train import CONF_DIR, setup
-
-
-def seconds_per_call(step, calls: int = 4) -> float:
-    start = time.perf_counter()
-    for _ in range(calls):
-        step()
-    return (time.perf_counter() - start) / calls
 
 
 def main() -> None:
@@ -46,14 +39,10 @@ def main() -> None:
         for env in separate:
             evaluate_policy(env, policy, EVAL_STEPS)
 
-    batched(), two_rollouts()  # warm-up
-    ours, theirs = [], []
-    for _ in range(5):  # alternating blocks
-        ours.append(seconds_per_call(batched))
-        theirs.append(seconds_per_call(two_rollouts))
+    ours, theirs, _ = rates(batched, two_rollouts, 4)  # calls per second
     print(
-        f"evaluation: batched {statistics.median(ours):.3f} s, two rollouts "
-        f"{statistics.median(theirs):.3f} s (median of 5 blocks of 4)"
+        f"evaluation: batched {1 / ours:.3f} s, two rollouts {1 / theirs:.3f} s "
+        "(median of 5 alternating blocks of 4)"
     )
     start, frames = time.perf_counter(), 0
     for batch in s.collector:

@@ -120,9 +120,10 @@ def test_direct_ddpg_loss_takes_a_one_stage_critic_too(trained_setup):
     direct = DirectDDPGLoss(actor, one_stage, delay_actor=True, delay_value=True)
     direct.make_value_estimator(ValueEstimators.TD0, gamma=0.95)
     assert not direct.hand_on
-    ref = reference_loss(s.objective.loss, gamma=0.95)
+    ref = reference_loss(direct, gamma=0.95)  # DDPGLoss on the one-stage critic and targets
     mine, theirs = direct(sample.clone()), ref(sample.clone())
-    assert mine["loss_actor"].item() == pytest.approx(theirs["loss_actor"].item(), rel=1e-6)
+    for key in ("loss_actor", "loss_value"):
+        assert mine[key].item() == pytest.approx(theirs[key].item(), rel=1e-6), key
 
 
 def test_direct_ddpg_loss_writes_the_td_error_that_prioritized_replay_reads(trained_setup):
