@@ -1,10 +1,11 @@
 """Gradient updates per second of procrl's full update step against plain torch.
 
-procrl's step (``procrl.train.update``): replay sample, procrl's ``DirectDDPGLoss``
-(TorchRL's ``DDPGLoss`` without the redundant parameter swaps: critic TD(0) loss through
-the target actor and critic, actor loss through the critic's value head on the critic
-loss's state encoding), both backward passes,
-gradient clipping, two Adam steps, the soft target update, the actor's moving average
+procrl's step (``procrl.train.update``, as the training loop runs it): replay sample
+(one draw for a collected batch's updates, ``procrl.data.update_samples``), procrl's
+``DirectDDPGLoss`` (TorchRL's ``DDPGLoss`` without the redundant parameter swaps:
+critic TD(0) loss through the target actor and critic, actor loss through the critic's
+value head on the critic loss's state encoding), both backward passes, gradient
+clipping, two Adam steps, the soft target update, the actor's moving average
 (``algo.policy_average``, on by default) and the learning-rate schedule. The plain
 torch step does the same arithmetic by hand on the same networks and the same batch:
 the floor any framework overhead is measured against.
@@ -27,7 +28,7 @@ import time
 import torch
 from hydra import compose, initialize_config_dir
 
-from procrl.data import transitions
+from procrl.data import transitions, update_samples
 from procrl.train import CONF_DIR, setup, update
 
 
@@ -37,15 +38,32 @@ def procrl_setup(hidden: int, batch: int, cell: str):
         f"network.hidden_size={hidden}",
         f"network.cell={cell}",
         f"algo.batch_size={batch}",
-        "algo.init_random_frames=2000",
-        "algo.frames_per_batch=2000",
     ]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        s = setup(compose("config", overrides=overrides))
-    collected = next(iter(s.collector))
+        cfg = compose("config", overrides=overrides)
+        # a training run's updates per collected batch (the samples they draw at once)
+        s = setup(compose("config", overrides=[*overrides, "algo.frames_per_batch=2000"]))
+    s.updates_per_batch = int(cfg.algo.frames_per_batch * cfg.algo.updates_per_frame)
+    collected = next(iter(s.collector))  # 2000 frames of random inputs
     s.buffer.extend(transitions(collected, s.d_a, 0.1))
     s.collector.shutdown()
     return s
+
+
+def training_step(s):
+    """procrl's update as its training loop runs it: the replay samples of one collected
+    batch's updates drawn together (``procrl.data.update_samples``), then one per call."""
+    pending = iter(())
+
+    def step() -> None:
+        nonlocal pending
+        sample = next(pending, None)
+        if sample is None:
+            pending = update_samples(s.buffer, s.updates_per_batch)
+            sample = next(pending)
+        update(s, 10.0, 0, sample)
+
+    return step
 
 
 def plain_step_factory(
@@ -101,12 +119,12 @@ def plain_step_factory(
 def without_hand_on(s):
     """procrl's step with the actor's loss encoding the states again (the step before
     ``DirectDDPGLoss`` handed the critic loss's encoding on)."""
-    loss = s.objective.loss
+    loss, ours = s.objective.loss, training_step(s)
 
     def step() -> None:
         loss.hand_on = False
         try:
-            update(s, 10.0, 0)
+            ours()
         finally:
             loss.hand_on = True
 
@@ -159,13 +177,11 @@ def main() -> None:
     for hidden in args.hidden:
         for batch in args.batch:
             s = procrl_setup(hidden, batch, args.cell)
-            ours, plain, ratio = rates(
-                lambda s=s: update(s, 10.0, 0), plain_step_factory(s), args.updates
-            )
+            ours, plain, ratio = rates(training_step(s), plain_step_factory(s), args.updates)
             print(f"{hidden:>6} {batch:>5} {ours:>9.1f} {plain:>8.1f} {ratio:>6.2f}")
             if args.stock_adam:
                 ours, plain, ratio = rates(
-                    lambda s=s: update(s, 10.0, 0),
+                    training_step(s),
                     plain_step_factory(s, fused=False),
                     args.updates,
                 )
@@ -174,9 +190,7 @@ def main() -> None:
                     f"Adam: {ours:.1f} against {plain:.1f} updates/s, ratio {ratio:.2f}"
                 )
             if args.hand_on:
-                with_it, without, gain = rates(
-                    lambda s=s: update(s, 10.0, 0), without_hand_on(s), args.updates
-                )
+                with_it, without, gain = rates(training_step(s), without_hand_on(s), args.updates)
                 print(
                     f"{'':>12} hand-on of the critic's state encoding: {with_it:.1f} against "
                     f"{without:.1f} updates/s without it, {gain:.2f}x"

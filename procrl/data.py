@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import torch
@@ -141,6 +143,27 @@ def make_replay_buffer(
         priority_key="td_error",  # what TorchRL's DDPG/TD3 losses write
         batch_size=batch_size,
     )
+
+
+def update_samples(buffer: TensorDictReplayBuffer, count: int) -> Iterator[TensorDictBase]:
+    """The replay samples of ``count`` updates on a buffer that does not change meanwhile.
+
+    Uniform replay draws them as one sample of ``count × batch_size`` transitions, split
+    in order: the same indices as ``count`` calls of ``buffer.sample()`` (TorchRL's
+    ``RandomSampler`` calls ``torch.randint``, which draws serially from the generator;
+    tested), with one gather from the storage instead of ``count``. That saves ~0.13 ms
+    of a ~10 ms update here (``benchmarks/update_throughput.py``). A prioritized
+    sampler's priorities change at every update, so its samples are drawn one at a time.
+    """
+    if isinstance(buffer.sampler, PrioritizedSampler) or count <= 1:
+        for _ in range(count):
+            yield buffer.sample()
+        return
+    batch_size = buffer.batch_size
+    with warnings.catch_warnings():  # "conflicting batch_sizes": one draw on purpose
+        warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
+        drawn = buffer.sample(count * batch_size)
+    yield from drawn.split(batch_size)
 
 
 def make_multistep(n_steps: int, gamma: float) -> MultiStep | None:

@@ -20,6 +20,7 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch.optim.swa_utils import AveragedModel
 from tqdm import tqdm
@@ -44,6 +45,7 @@ from procrl.data import (
     make_multistep,
     make_replay_buffer,
     transitions,
+    update_samples,
 )
 from procrl.envs import make_env
 from procrl.evaluation import Evaluator
@@ -240,10 +242,14 @@ class PolicyAverage(AveragedModel):
         self.n_averaged += 1
 
 
-def update(s: Setup, grad_clip: float, index: int) -> dict[str, float]:
-    """One gradient step of the critic, and of the actor and targets every ``policy_delay``."""
+def update(
+    s: Setup, grad_clip: float, index: int, sample: TensorDictBase | None = None
+) -> dict[str, float]:
+    """One gradient step of the critic, and of the actor and targets every ``policy_delay``,
+    on ``sample`` (None: a fresh replay sample)."""
     objective = s.objective
-    sample = s.buffer.sample()
+    if sample is None:
+        sample = s.buffer.sample()
     losses = objective.loss(sample)
     if isinstance(s.buffer.sampler, PrioritizedSampler):  # hand the TD errors back
         s.buffer.update_priority(sample["index"], sample[objective.loss.tensor_keys.priority])
@@ -318,8 +324,8 @@ def learn(s: Setup, cfg: DictConfig, batch, progress: Progress) -> dict[str, flo
     # A fresh buffer (also after a resume) first holds init_random_frames transitions.
     if len(s.buffer) >= max(cfg.algo.init_random_frames, cfg.algo.batch_size):
         progress.update_credit += batch.numel() * cfg.algo.updates_per_frame
-        for _ in range(int(progress.update_credit)):
-            losses = update(s, cfg.algo.grad_clip, progress.updates)
+        for sample in update_samples(s.buffer, int(progress.update_credit)):
+            losses = update(s, cfg.algo.grad_clip, progress.updates, sample)
             progress.updates += 1
             if not all(math.isfinite(v) for v in losses.values()):
                 check_finite(s, progress, losses)

@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from procrl.data import make_multistep, make_replay_buffer, transitions
+from procrl.data import make_multistep, make_replay_buffer, transitions, update_samples
 
 
 def batch(rewards: list[float], done_at: int) -> TensorDict:
@@ -93,3 +93,31 @@ def test_prioritized_replay_state_survives_state_dict_and_dumps_round_trips(tmp_
 def test_prioritized_replay_refuses_exponents_outside_0_1(alpha, beta):
     with pytest.raises(ValueError, match=r"algo\.priority_(alpha|beta)"):
         make_replay_buffer(size=8, batch_size=4, priority_alpha=alpha, priority_beta=beta)
+
+
+def test_update_samples_draws_the_indices_of_separate_samples_in_one_go():
+    buffer = make_replay_buffer(size=100, batch_size=8)
+    buffer.extend(TensorDict({"x": torch.arange(50.0)}, [50]))
+    torch.manual_seed(3)
+    separate = [buffer.sample() for _ in range(5)]
+    torch.manual_seed(3)
+    together = list(update_samples(buffer, 5))
+    assert len(together) == 5
+    for one, other in zip(separate, together, strict=True):
+        assert one.batch_size == other.batch_size == torch.Size([8])
+        assert torch.equal(one["index"], other["index"])
+        assert torch.equal(one["x"], other["x"])
+    assert len({tuple(s["index"].tolist()) for s in together}) == 5  # not one batch 5 times
+    assert list(update_samples(buffer, 0)) == []
+
+
+def test_update_samples_draws_one_at_a_time_from_a_prioritized_buffer():
+    torch.manual_seed(0)
+    buffer = make_replay_buffer(size=10, batch_size=4, priority_alpha=1.0)
+    buffer.extend(TensorDict({"x": torch.arange(4.0)}, [4]))
+    samples = update_samples(buffer, 2)
+    first = next(samples)
+    buffer.update_priority(torch.arange(4), torch.tensor([0.0, 0.0, 0.0, 1.0]))
+    second = next(samples)  # drawn after the update: the new priorities hold
+    assert first.batch_size == second.batch_size == torch.Size([4])
+    assert second["index"].tolist() == [3, 3, 3, 3]
