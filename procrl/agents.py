@@ -135,3 +135,13 @@ def _check_sigma(sigma_init: float, sigma_end: float, annealing_frames: int) -> 
 def noise_module(policy: TensorDictSequential):
     """The exploration module of a policy built above (to anneal it by collected frames)."""
     return next(m for m in policy.module if hasattr(m, "step"))
+
+
+def noise_sigma(noise) -> float:
+    """The exploration noise's current scale in input units, as logged (``train/sigma``):
+    the Gaussian's standard deviation, or the Ornstein-Uhlenbeck process's driving
+    ``sigma`` times its annealing factor (its stationary std is larger by
+    ``1 / sqrt(2 theta)``)."""
+    if isinstance(noise, OrnsteinUhlenbeckProcessModule):
+        return float(noise.eps) * float(noise.ou.sigma)
+    return float(noise.sigma)

@@ -25,7 +25,7 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch.optim.swa_utils import AveragedModel
 from tqdm import tqdm
 
-from procrl.agents import dims_from_env, make_actor, make_critic, noise_module
+from procrl.agents import dims_from_env, make_actor, make_critic, noise_module, noise_sigma
 from procrl.baselines import tune_pi
 from procrl.checkpoint import (
     CHECKPOINT_FILE,
@@ -320,7 +320,7 @@ def learn(s: Setup, cfg: DictConfig, batch, progress: Progress) -> dict[str, flo
     s.buffer.extend(transitions(stored, s.d_a, cfg.algo.reward_scale))
     noise = noise_module(s.policy)
     noise.step(batch.numel())
-    scalars = {"train/episode_return": progress.episode_return, "train/sigma": float(noise.sigma)}
+    scalars = {"train/episode_return": progress.episode_return, "train/sigma": noise_sigma(noise)}
     # A fresh buffer (also after a resume) first holds init_random_frames transitions.
     if len(s.buffer) >= max(cfg.algo.init_random_frames, cfg.algo.batch_size):
         progress.update_credit += batch.numel() * cfg.algo.updates_per_frame

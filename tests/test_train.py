@@ -126,6 +126,24 @@ def test_with_prioritized_replay_each_update_hands_its_td_errors_back(tmp_path):
     assert (stored != 1.0).sum() > 50 and stored.max() > stored.min() > 0
 
 
+@pytest.mark.parametrize(
+    ("exploration", "scale"),
+    # after the first 100 of 400 frames (annealing over the run), actuator range 40:
+    # Gaussian std 0.05 → 0.005 of the range; OU: sigma 0.1 of the range × eps, 1 → 0.1
+    [("gaussian", 40 * (0.05 - 0.045 * 0.25)), ("ou", 40 * 0.1 * (1 - 0.9 * 0.25))],
+)
+def test_each_exploration_noise_trains_and_logs_its_annealed_scale(tmp_path, exploration, scale):
+    cfg = config(tmp_path, "debug=smoke", f"exploration={exploration}")
+    s = setup(cfg)
+    batch = next(iter(s.collector))
+    s.collector.shutdown()
+    progress = Progress()
+    scalars = learn(s, cfg, batch, progress)
+    assert progress.updates == 50
+    assert scalars["train/sigma"] == pytest.approx(scale, rel=1e-5)
+    assert torch.isfinite(torch.tensor(scalars["loss/critic"]))
+
+
 def test_policy_average_is_the_ema_of_the_actor_weights():
     actor = torch.nn.Linear(2, 1)
     average = make_policy_average(actor, 0.9)
