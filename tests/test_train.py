@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -60,10 +61,17 @@ def test_default_config_is_the_papers_setup(tmp_path, overrides):
 
 
 @pytest.mark.parametrize(("group", "option"), options())
-def test_every_option_of_every_group_builds(tmp_path, group, option):
-    s = setup(config(tmp_path, f"{group}={option}", "debug=smoke"))
-    assert s.buffer is not None and s.collector is not None
+def test_every_option_of_every_group_builds_and_learns(tmp_path, group, option):
+    cfg = config(tmp_path, f"{group}={option}", "debug=smoke")
+    s = setup(cfg)
+    batch = next(iter(s.collector))  # one collected batch, then its updates
     s.collector.shutdown()
+    progress = Progress()
+    scalars = learn(s, cfg, batch, progress)
+    assert progress.frames == batch.numel() > 0
+    assert progress.updates == int(batch.numel() * cfg.algo.updates_per_frame) > 0
+    losses = {k: v for k, v in scalars.items() if k.startswith("loss/")}
+    assert "loss/critic" in losses and all(map(math.isfinite, losses.values())), scalars
 
 
 def test_plant_override_builds_that_plant(tmp_path):
