@@ -42,7 +42,8 @@ def procrl_setup(hidden: int, batch: int, cell: str):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=overrides)
         # a training run's updates per collected batch (the samples they draw at once)
-        s = setup(compose("config", overrides=[*overrides, "algo.frames_per_batch=2000"]))
+        fill = ["algo.init_random_frames=2000", "algo.frames_per_batch=2000"]
+        s = setup(compose("config", overrides=[*overrides, *fill]))
     s.updates_per_batch = int(cfg.algo.frames_per_batch * cfg.algo.updates_per_frame)
     collected = next(iter(s.collector))  # 2000 frames of random inputs
     s.buffer.extend(transitions(collected, s.d_a, 0.1))

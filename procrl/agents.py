@@ -140,8 +140,8 @@ def noise_module(policy: TensorDictSequential):
 def noise_sigma(noise) -> float:
     """The exploration noise's current scale in input units, as logged (``train/sigma``):
     the Gaussian's standard deviation, or the Ornstein-Uhlenbeck process's driving
-    ``sigma`` times its annealing factor (its stationary std is larger by
-    ``1 / sqrt(2 theta)``)."""
+    ``sigma`` times its annealing factor (with ``dt = 1`` its stationary std is larger
+    by ``1 / sqrt(theta (2 - theta))``, 1.9 at ``theta = 0.15``)."""
     if isinstance(noise, OrnsteinUhlenbeckProcessModule):
         return float(noise.eps) * float(noise.ou.sigma)
     return float(noise.sigma)

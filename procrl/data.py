@@ -149,11 +149,14 @@ def update_samples(buffer: TensorDictReplayBuffer, count: int) -> Iterator[Tenso
     """The replay samples of ``count`` updates on a buffer that does not change meanwhile.
 
     Uniform replay draws them as one sample of ``count × batch_size`` transitions, split
-    in order: the same indices as ``count`` calls of ``buffer.sample()`` (TorchRL's
-    ``RandomSampler`` calls ``torch.randint``, which draws serially from the generator;
-    tested), with one gather from the storage instead of ``count``. That saves ~0.13 ms
-    of a ~10 ms update here (``benchmarks/update_throughput.py``). A prioritized
-    sampler's priorities change at every update, so its samples are drawn one at a time.
+    in order, with one gather from the storage instead of ``count``: 0.03 against 0.17 ms
+    an update here. TorchRL's ``RandomSampler`` calls ``torch.randint``, which draws
+    serially from the generator, so these are the indices of ``count`` calls of
+    ``buffer.sample()`` in a row (tested). DDPG's updates draw no random numbers, so its
+    training is bit for bit what sampling per update gives; TD3's target smoothing
+    draws noise at each update, so there the indices and the noise come from other
+    places of the same stream (the same distribution). A prioritized sampler's
+    priorities change at every update, so its samples are drawn one at a time.
     """
     if isinstance(buffer.sampler, PrioritizedSampler) or count <= 1:
         for _ in range(count):

@@ -17,7 +17,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from procrl import Controller
 from procrl.checkpoint import Progress
-from procrl.data import PrioritizedSampler
+from procrl.data import PrioritizedSampler, update_samples
 from procrl.envs import make_eval_env
 from procrl.train import (
     CHECKPOINT_FILE,
@@ -150,6 +150,29 @@ def test_each_exploration_noise_trains_and_logs_its_annealed_scale(tmp_path, exp
     assert progress.updates == 50
     assert scalars["train/sigma"] == pytest.approx(scale, rel=1e-5)
     assert torch.isfinite(torch.tensor(scalars["loss/critic"]))
+
+
+def test_learning_from_one_draw_per_batch_equals_a_replay_sample_per_update(tmp_path, monkeypatch):
+    cfg = config(tmp_path, "debug=smoke")
+
+    def learned(draws) -> dict[str, torch.Tensor]:
+        monkeypatch.setattr("procrl.train.update_samples", draws)
+        torch.manual_seed(0)
+        s = setup(cfg)
+        batch = next(iter(s.collector))
+        s.collector.shutdown()
+        learn(s, cfg, batch, Progress())  # 50 updates
+        return {k: v.clone() for k, v in s.objective.loss.state_dict().items()}
+
+    together = learned(update_samples)
+    separate = learned(lambda buffer, count: (buffer.sample() for _ in range(count)))
+    assert together.keys() == separate.keys()
+    for key, value in together.items():  # actor, critic and their targets, exactly
+        assert torch.equal(value, separate[key]), key
+    changed = learned(
+        lambda buffer, count: (buffer.sample(2 * buffer.batch_size)[::2] for _ in range(count))
+    )
+    assert not all(torch.equal(v, changed[k]) for k, v in together.items())  # can tell
 
 
 def test_policy_average_is_the_ema_of_the_actor_weights():
