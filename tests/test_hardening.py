@@ -180,12 +180,12 @@ def test_resuming_a_finished_run_reevaluates_it_without_training(
 def test_nan_in_a_parameter_stops_the_run_and_keeps_the_last_good_files(tmp_path, monkeypatch):
     real_update, calls = train_module.update, {"n": 0}
 
-    def poisoned_update(s, grad_clip, index):
+    def poisoned_update(s, grad_clip, index, sample=None):
         calls["n"] += 1
         if calls["n"] == 150:  # after the first checkpoint (frame 200 = update 100)
             with torch.no_grad():
                 s.objective.critic_parameters()[0].fill_(math.nan)
-        return real_update(s, grad_clip, index)
+        return real_update(s, grad_clip, index, sample)
 
     monkeypatch.setattr(train_module, "update", poisoned_update)
     with pytest.raises(TrainingDiverged, match=r"non-finite at update \d+ \(frame \d+\)"):
