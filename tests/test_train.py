@@ -152,6 +152,7 @@ def test_each_exploration_noise_trains_and_logs_its_annealed_scale(tmp_path, exp
     assert torch.isfinite(torch.tensor(scalars["loss/critic"]))
 
 
+@pytest.mark.filterwarnings("ignore:Got conflicting batch_sizes")  # the third draw rule
 def test_learning_from_one_draw_per_batch_equals_a_replay_sample_per_update(tmp_path, monkeypatch):
     cfg = config(tmp_path, "debug=smoke")
 
