@@ -33,6 +33,8 @@ from procrl.train import CONF_DIR, setup, update
 
 
 def procrl_setup(hidden: int, batch: int, cell: str):
+    """procrl's training setup with 2000 random frames in its buffer, and how many updates
+    a training run makes per collected batch (their samples are drawn at once)."""
     overrides = [
         "run_dir=/tmp/procrl-update-benchmark",
         f"network.hidden_size={hidden}",
@@ -41,17 +43,15 @@ def procrl_setup(hidden: int, batch: int, cell: str):
     ]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=overrides)
-        # a training run's updates per collected batch (the samples they draw at once)
         fill = ["algo.init_random_frames=2000", "algo.frames_per_batch=2000"]
         s = setup(compose("config", overrides=[*overrides, *fill]))
-    s.updates_per_batch = int(cfg.algo.frames_per_batch * cfg.algo.updates_per_frame)
     collected = next(iter(s.collector))  # 2000 frames of random inputs
     s.buffer.extend(transitions(collected, s.d_a, 0.1))
     s.collector.shutdown()
-    return s
+    return s, int(cfg.algo.frames_per_batch * cfg.algo.updates_per_frame)
 
 
-def training_step(s):
+def training_step(s, updates_per_batch: int):
     """procrl's update as its training loop runs it: the replay samples of one collected
     batch's updates drawn together (``procrl.data.update_samples``), then one per call."""
     pending = iter(())
@@ -60,7 +60,7 @@ def training_step(s):
         nonlocal pending
         sample = next(pending, None)
         if sample is None:
-            pending = update_samples(s.buffer, s.updates_per_batch)
+            pending = update_samples(s.buffer, updates_per_batch)
             sample = next(pending)
         update(s, 10.0, 0, sample)
 
@@ -117,10 +117,10 @@ def plain_step_factory(
     return step
 
 
-def without_hand_on(s):
+def without_hand_on(s, updates_per_batch: int):
     """procrl's step with the actor's loss encoding the states again (the step before
     ``DirectDDPGLoss`` handed the critic loss's encoding on)."""
-    loss, ours = s.objective.loss, training_step(s)
+    loss, ours = s.objective.loss, training_step(s, updates_per_batch)
 
     def step() -> None:
         loss.hand_on = False
@@ -177,12 +177,14 @@ def main() -> None:
     print(f"{'hidden':>6} {'batch':>5} {'procrl/s':>9} {'plain/s':>8} {'ratio':>6}")
     for hidden in args.hidden:
         for batch in args.batch:
-            s = procrl_setup(hidden, batch, args.cell)
-            ours, plain, ratio = rates(training_step(s), plain_step_factory(s), args.updates)
+            s, per_batch = procrl_setup(hidden, batch, args.cell)
+            ours, plain, ratio = rates(
+                training_step(s, per_batch), plain_step_factory(s), args.updates
+            )
             print(f"{hidden:>6} {batch:>5} {ours:>9.1f} {plain:>8.1f} {ratio:>6.2f}")
             if args.stock_adam:
                 ours, plain, ratio = rates(
-                    training_step(s),
+                    training_step(s, per_batch),
                     plain_step_factory(s, fused=False),
                     args.updates,
                 )
@@ -191,7 +193,9 @@ def main() -> None:
                     f"Adam: {ours:.1f} against {plain:.1f} updates/s, ratio {ratio:.2f}"
                 )
             if args.hand_on:
-                with_it, without, gain = rates(training_step(s), without_hand_on(s), args.updates)
+                with_it, without, gain = rates(
+                    training_step(s, per_batch), without_hand_on(s, per_batch), args.updates
+                )
                 print(
                     f"{'':>12} hand-on of the critic's state encoding: {with_it:.1f} against "
                     f"{without:.1f} updates/s without it, {gain:.2f}x"

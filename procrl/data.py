@@ -158,15 +158,14 @@ def update_samples(buffer: TensorDictReplayBuffer, count: int) -> Iterator[Tenso
     places of the same stream (the same distribution). A prioritized sampler's
     priorities change at every update, so its samples are drawn one at a time.
     """
-    if isinstance(buffer.sampler, PrioritizedSampler) or count <= 1:
+    if isinstance(buffer.sampler, PrioritizedSampler):
         for _ in range(count):
             yield buffer.sample()
-        return
-    batch_size = buffer.batch_size
-    with warnings.catch_warnings():  # "conflicting batch_sizes": one draw on purpose
-        warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
-        drawn = buffer.sample(count * batch_size)
-    yield from drawn.split(batch_size)
+    elif count > 0:
+        with warnings.catch_warnings():  # "conflicting batch_sizes": one draw on purpose
+            warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
+            drawn = buffer.sample(count * buffer.batch_size)
+        yield from drawn.split(buffer.batch_size)
 
 
 def make_multistep(n_steps: int, gamma: float) -> MultiStep | None:

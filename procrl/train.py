@@ -242,14 +242,10 @@ class PolicyAverage(AveragedModel):
         self.n_averaged += 1
 
 
-def update(
-    s: Setup, grad_clip: float, index: int, sample: TensorDictBase | None = None
-) -> dict[str, float]:
+def update(s: Setup, grad_clip: float, index: int, sample: TensorDictBase) -> dict[str, float]:
     """One gradient step of the critic, and of the actor and targets every ``policy_delay``,
-    on ``sample`` (None: a fresh replay sample)."""
+    on a replay ``sample`` (``procrl.data.update_samples``)."""
     objective = s.objective
-    if sample is None:
-        sample = s.buffer.sample()
     losses = objective.loss(sample)
     if isinstance(s.buffer.sampler, PrioritizedSampler):  # hand the TD errors back
         s.buffer.update_priority(sample["index"], sample[objective.loss.tensor_keys.priority])

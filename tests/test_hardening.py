@@ -180,7 +180,7 @@ def test_resuming_a_finished_run_reevaluates_it_without_training(
 def test_nan_in_a_parameter_stops_the_run_and_keeps_the_last_good_files(tmp_path, monkeypatch):
     real_update, calls = train_module.update, {"n": 0}
 
-    def poisoned_update(s, grad_clip, index, sample=None):
+    def poisoned_update(s, grad_clip, index, sample):
         calls["n"] += 1
         if calls["n"] == 150:  # after the first checkpoint (frame 200 = update 100)
             with torch.no_grad():
