@@ -1,5 +1,5 @@
 """``python -m procrl`` runs training, as ``python -m procrl.train`` does."""
 
-from procrl.train import main
+from procrl.train import cli
 
-main()
+cli()

@@ -2,7 +2,7 @@
 
 Every baseline has the :class:`procrl.Controller` interface (``reset()``, then
 ``step(y=…, setpoint=…) -> u``) and runs through the very env, reward and metrics of the
-RL controller with :func:`rollout_controllers`. Time convention (DESIGN.md): at step
+RL controller with :func:`rollout_controllers`. Time convention: at step
 ``t`` the controller sees ``y_t`` and ``sp_t`` and chooses ``u_t``; the reward
 ``r_t = -(|sp_t - y_{t+1}| + ||Δu_t||_Q)`` scores the output after the move.
 """
@@ -20,15 +20,15 @@ from scipy.optimize import least_squares, minimize
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, StepCounter
 
-from procrl.envs import EVAL_ALPHA, make_eval_env
+from procrl.envs import make_eval_env
 from procrl.metrics import episode_metrics
 from procrl.plant import PlantSpec
+from procrl.protocol import EVAL_ALPHA, TUNING_SETPOINTS
 from procrl.transforms import check_alpha
 
 if TYPE_CHECKING:
     import cvxpy as cp
 
-TRAINING_SETPOINTS: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 _GRID_POINTS = 31  # per gain axis of the coarse tuning grid
 # Near steady state the optimal cost is ~0 and Clarabel's default 1e-8 duality-gap
 # tolerances sit at the float32 noise of the measured y; 1e-7 [y unit] is still exact.
@@ -188,7 +188,7 @@ def simulate_pi_returns(
 
 def tune_pi(
     plant: PlantSpec,
-    setpoints: Sequence[float] = TRAINING_SETPOINTS,
+    setpoints: Sequence[float] = TUNING_SETPOINTS,
     *,
     alpha: Sequence[float] = EVAL_ALPHA,
     steps: int = 200,

@@ -16,12 +16,12 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from procrl.controller import BEST_FILE, Controller
-from procrl.files import CONF_DIR, save_atomic
+from procrl.controller import Controller
+from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, save_atomic
 
-CHECKPOINT_FILE = "checkpoint.pt"
-CONFIG_FILE = "config.yaml"
-METRICS_FILE = "metrics.json"  # written by train at the end, read by report
+
+class ResumeError(ValueError):
+    """A run that cannot be resumed (no checkpoint, another layout, no config)."""
 
 
 @dataclass
@@ -48,16 +48,16 @@ def save_checkpoint(path: Path, progress: Progress, modules: dict[str, object]) 
 def _read(run_dir: Path) -> dict:
     path = run_dir / CHECKPOINT_FILE
     if not path.is_file():
-        raise ValueError(
+        raise ResumeError(
             f"resume={run_dir}: no {CHECKPOINT_FILE} there (the run was killed before its "
             "first checkpoint, or this is not a procrl run dir): start it anew"
         )
     try:
         content = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:
-        raise ValueError(f"{path} cannot be read ({type(error).__name__}): start anew") from None
+        raise ResumeError(f"{path} cannot be read ({type(error).__name__}): start anew") from None
     if not isinstance(content, dict) or content.get("format") != "procrl.checkpoint":
-        raise ValueError(f"{path} is not a procrl checkpoint")
+        raise ResumeError(f"{path} is not a procrl checkpoint")
     return content
 
 
@@ -101,7 +101,7 @@ def load_checkpoint(run_dir: Path, modules: dict[str, object]) -> Progress:
         try:
             module.load_state_dict(content[name])
         except (KeyError, RuntimeError, ValueError) as error:  # another layout or version
-            raise ValueError(
+            raise ResumeError(
                 f"{run_dir / CHECKPOINT_FILE}: its {name!r} state does not fit the modules "
                 f"this config builds ({_mismatch(module, content.get(name), error)}): it was "
                 "written by another procrl version, or config.yaml was edited since. The run "
@@ -120,13 +120,10 @@ def resume_config(run_dir: str | Path) -> DictConfig:
     run_dir = Path(run_dir)
     path = run_dir / CONFIG_FILE
     if not path.is_file():
-        raise ValueError(
+        raise ResumeError(
             f"resume={run_dir}: no {CONFIG_FILE} there; give the directory of a procrl.train run"
         )
     cfg = OmegaConf.load(path)
-    # train.* fields added to conf/config.yaml after the run was written take today's
-    # defaults (the train section holds plain values only)
-    cfg.train = OmegaConf.merge(OmegaConf.load(CONF_DIR / "config.yaml").train, cfg.train)
     cfg.run_dir = str(run_dir)
     cfg.resume = str(run_dir)
     return cfg

@@ -4,51 +4,23 @@ from __future__ import annotations
 
 import copy
 import json
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
-from omegaconf import DictConfig
 from tensordict import TensorDictBase
 
-from procrl.baselines import (
-    TRAINING_SETPOINTS,
-    OptimalController,
-    PIController,
-    rollout_controllers,
-)
+from procrl.baselines import OptimalController, PIController, rollout_controllers
 from procrl.controller import Controller
-from procrl.envs import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, make_eval_env
-from procrl.evaluation import FIGURE_EPISODES, controller_policy
+from procrl.envs import make_protocol_env
+from procrl.evaluation import controller_policy
+from procrl.files import REPORT_FIGURE_FILE, REPORT_METRICS_FILE, REPORT_TABLE_FILE
 from procrl.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
+from procrl.protocol import TEST, Protocol
 
 RL, PI, OPTIMUM = "procrl", "PI (tuned)", "optimum (knows the plant)"
 COLUMNS = ("return", "iae", "tv", "overshoot", "settling_time")
-
-
-@dataclass
-class Protocol:
-    """What the controllers are run on: set-points (or schedules), length, cost, noise."""
-
-    name: str = "test"
-    setpoints: Sequence = field(default_factory=lambda: list(TEST_SETPOINTS))
-    hold: int = 50  # samples per value when the set-points are schedules
-    steps: int = EVAL_STEPS
-    alpha: Sequence[float] = field(default_factory=lambda: list(EVAL_ALPHA))
-    noise_std: float = 0.0
-    disturbance_size: float = 0.0
-    disturbance_time: int = 100
-
-
-def tuning_setpoints(run_cfg: DictConfig | None) -> tuple[float, ...]:
-    """The set-points the PI is tuned on: the training range's integers (0…5 for the paper)."""
-    if run_cfg is None or "setpoint" not in run_cfg:
-        return TRAINING_SETPOINTS
-    low, high = float(run_cfg.setpoint.low), float(run_cfg.setpoint.high)
-    values = tuple(float(v) for v in range(int(-(-low // 1)), int(high // 1) + 1))
-    return values or (low, high)
 
 
 def gap_percent(value: float, reference: float) -> float:
@@ -69,18 +41,7 @@ def compare(
     Returns the report (per-episode and mean figures per controller, gaps to the optimum
     and to the PI in percent of their returns) and the rollouts by controller label.
     """
-    env = make_eval_env(
-        plant,
-        protocol.setpoints,
-        hold=protocol.hold,
-        d_y=controller.d_y,
-        d_a=controller.d_a,
-        alpha=protocol.alpha,
-        max_steps=protocol.steps,
-        noise_std=protocol.noise_std,
-        disturbance_size=protocol.disturbance_size,
-        disturbance_time=protocol.disturbance_time,
-    )
+    env = make_protocol_env(plant, protocol, d_y=controller.d_y, d_a=controller.d_a)
     episodes = len(protocol.setpoints)
     rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}
     if pi is not None:
@@ -120,14 +81,14 @@ def markdown_table(report: dict) -> str:
     return "\n".join(rows)
 
 
-def write_report(
-    report: dict, rollouts: dict, directory: Path, *, episodes, dt: float
-) -> list[Path]:
-    """``metrics.json``, ``table.md`` and ``tracking.png`` in ``directory``; returns the paths."""
+def write_report(report: dict, rollouts: dict, directory: Path, *, dt: float) -> list[Path]:
+    """The report's figures, table and tracking figure (its protocol's figure episodes)
+    in ``directory``; returns the paths."""
     directory.mkdir(parents=True, exist_ok=True)
     metrics, table, figure_path = (
-        directory / n for n in ("metrics.json", "table.md", "tracking.png")
+        directory / n for n in (REPORT_METRICS_FILE, REPORT_TABLE_FILE, REPORT_FIGURE_FILE)
     )
+    episodes = report["protocol"]["figure_episodes"]
     metrics.write_text(json.dumps(report, indent=2))
     table.write_text(markdown_table(report) + "\n")
     name = report["protocol"]["name"]
@@ -139,11 +100,11 @@ def write_report(
 def compare_run(controller_file: Path, plant: PlantSpec, pi: PIController, directory: Path) -> dict:
     """A saved controller against ``pi`` and the optimum on the public test.
 
-    Writes ``metrics.json``, ``table.md`` and ``tracking.png`` in ``directory`` and
+    Writes the report (:func:`write_report`) in ``directory`` and
     returns the mean figures and the gaps.
     """
-    report, rollouts = compare(Controller.load(controller_file), plant, Protocol(), pi=pi)
-    write_report(report, rollouts, directory, episodes=FIGURE_EPISODES, dt=plant.period)
+    report, rollouts = compare(Controller.load(controller_file), plant, TEST, pi=pi)
+    write_report(report, rollouts, directory, dt=plant.period)
     return {
         "mean": {label: c["mean"] for label, c in report["controllers"].items()},
         "gap_to_optimum_pct": report["gap_to_optimum_pct"],

@@ -10,13 +10,11 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from procrl.files import save_atomic
+from procrl.files import BEST_FILE, save_atomic
 from procrl.networks import Dims, NetworkSpec
 
 FORMAT = "procrl.controller"
 VERSION = 1
-BEST_FILE = "controller.pt"
-FINAL_FILE = "controller_final.pt"
 
 
 class Controller:

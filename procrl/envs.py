@@ -7,15 +7,9 @@ from collections.abc import Sequence
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 
 from procrl.plant import LTIPlant, PlantSpec
+from procrl.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
 from procrl.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
 from procrl.transforms import make_state_transforms
-
-# The public evaluation protocol (DESIGN.md): fixed set-points, one 200-step episode
-# each from rest, and a fixed reward so that runs trained on other rewards compare.
-TEST_SETPOINTS: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0, 0.5, 2.5, 4.5)
-VALIDATION_SETPOINTS: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0)
-EVAL_ALPHA: tuple[float, ...] = (0.01, 0.005)
-EVAL_STEPS = 200
 
 
 def make_env(
@@ -55,10 +49,8 @@ def make_env(
     seed : int or None
         Seed of the env's generator (set-points, noise).
     """
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"env.num_envs must be an integer >= 1, got {num_envs!r}")
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise ValueError(f"env.max_steps must be an integer >= 1 [samples], got {max_steps!r}")
+    # num_envs, max_steps and the noise are checked where the config is read
+    # (procrl.settings.EnvSettings), the window and alpha by make_state_transforms.
     state = make_state_transforms(d_y, d_a, alpha)  # validates before the plant is built
     base = LTIPlant(
         plant,
@@ -110,5 +102,24 @@ def make_eval_env(
         noise_std=noise_std,
         disturbance_size=disturbance_size,
         disturbance_time=disturbance_time,
+        seed=seed,
+    )
+
+
+def make_protocol_env(
+    plant: PlantSpec, protocol: Protocol, *, d_y: int, d_a: int, seed: int = 0
+) -> TransformedEnv:
+    """:func:`make_eval_env` for a :class:`procrl.protocol.Protocol`: one copy per episode."""
+    return make_eval_env(
+        plant,
+        protocol.setpoints,
+        hold=protocol.hold,
+        d_y=d_y,
+        d_a=d_a,
+        alpha=protocol.alpha,
+        max_steps=protocol.steps,
+        noise_std=protocol.noise_std,
+        disturbance_size=protocol.disturbance_size,
+        disturbance_time=protocol.disturbance_time,
         seed=seed,
     )

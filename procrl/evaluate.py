@@ -1,78 +1,81 @@
 """Judge a trained run: ``python -m procrl.evaluate run=<run dir> [overrides]``.
 
 Runs the run's controller, the PI tuned on the training plant and the model-based
-optimum on a protocol (the public test by default), and writes ``metrics.json``,
-``table.md`` and ``tracking.png`` under ``<run>/evaluation/…``, and the same figure and
-table to the run's TensorBoard.
+optimum on a protocol (the public test by default, ``procrl.protocol``), and writes the
+report (metrics, table, tracking figure) under ``<run>/evaluation/<protocol>-<time>/``,
+and the same figure and table to the run's TensorBoard.
+
+The plant is the run's own. ``plant.<field>=…`` overrides change those fields of it
+(e.g. ``plant.num=[0.0625]``: the run's plant with its gain 25 % higher);
+``plant=<option>`` evaluates on that config option instead. The PI keeps the gains
+tuned on the training plant; the optimum always knows the plant it controls.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from hydra.errors import InstantiationException
-from hydra.utils import instantiate
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from procrl.baselines import tune_pi
-from procrl.comparison import Protocol, compare, markdown_table, tuning_setpoints, write_report
+from procrl.cli import check_overrides
+from procrl.comparison import compare, markdown_table, write_report
 from procrl.controller import Controller
-from procrl.files import CONF_DIR
+from procrl.files import CONFIG_FILE, EVALUATION_DIR, TENSORBOARD_DIR
 from procrl.logs import RunLogger
+from procrl.pipeline import ConfigError, make_plant
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
+from procrl.protocol import Protocol, register_configs, tuning_setpoints
 
-RUN_CONFIG = "config.yaml"  # written by procrl.train into the run dir
+register_configs()  # the protocol group, before hydra composes evaluate.yaml
 
 
 class EvaluationError(ValueError):
-    """An evaluation request that cannot be carried out (bad run dir, window, plant)."""
-
-
-def _plant(node: DictConfig) -> PlantSpec:
-    try:
-        return instantiate(node, _convert_="all")
-    except InstantiationException as error:
-        raise EvaluationError(str(error.__cause__ or error)) from None
+    """An evaluation request that cannot be carried out (bad run dir, plant, protocol)."""
 
 
 def load_run(run: str) -> tuple[Path, DictConfig | None]:
-    """The run directory and its training config (None if it was not saved by hydra)."""
+    """The run directory and its training config (None if there is none)."""
     run_dir = Path(run)
     if not run_dir.is_dir():
         raise EvaluationError(
             f"run={run!r} is not a directory: give the output directory of a procrl.train run "
             "(e.g. run=outputs/2026-12-14/02-30-00)"
         )
-    config = run_dir / RUN_CONFIG
+    config = run_dir / CONFIG_FILE
     return run_dir, OmegaConf.load(config) if config.is_file() else None
 
 
-def check_controller_window(cfg: DictConfig, controller: Controller) -> None:
-    for name, have in (("d_y", controller.d_y), ("d_a", controller.d_a)):
-        asked = cfg.state[name]
-        if asked is not None and asked != have:
-            raise EvaluationError(
-                f"state.{name}={asked} but the controller was trained with {name}={have}: its "
-                f"networks read a window of that length; drop the override or use "
-                f"state.{name}={have}"
-            )
+def plant_node(cfg: DictConfig, run_cfg: DictConfig | None, overrides: Sequence[str]) -> DictConfig:
+    """The plant to evaluate on: the run's own with the ``plant.<field>`` overrides
+    applied, or the ``plant=<option>`` chosen (the composed ``cfg.plant``)."""
+    keys, chosen = [], run_cfg is None
+    for override in OverridesParser.create().parse_overrides(list(overrides)):
+        key = override.key_or_group
+        chosen |= key == "plant"
+        if key.startswith("plant."):
+            keys.append(key)
+    if chosen:
+        return cfg.plant
+    node = run_cfg.plant.copy()
+    for key in keys:
+        OmegaConf.update(node, key.removeprefix("plant."), OmegaConf.select(cfg, key))
+    return node
 
 
-def user_overrode(prefix: str) -> bool:
-    """Whether a command-line override touches ``prefix`` (e.g. the plant)."""
-    if not HydraConfig.initialized():
-        return False
-    return any(o.lstrip("+~").startswith(prefix) for o in HydraConfig.get().overrides.task)
+def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
+    """Compare the run's controller with the PI and the optimum; write the report.
 
-
-def evaluate(cfg: DictConfig) -> dict:
-    """Compare the run's controller with the PI and the optimum; write the report."""
+    ``overrides``: the command line's overrides (they say which ``plant`` fields change).
+    """
     if OmegaConf.is_missing(cfg, "run"):
         raise EvaluationError(
             "run=<run dir> is required: python -m procrl.evaluate run=outputs/<date>/<time>"
@@ -80,34 +83,31 @@ def evaluate(cfg: DictConfig) -> dict:
     run_dir, run_cfg = load_run(cfg.run)
     try:
         controller = Controller.load(run_dir / cfg.controller)
+        protocol = Protocol(**OmegaConf.to_container(cfg.protocol, resolve=True))
+        training_plant = make_plant(run_cfg.plant) if run_cfg is not None else None
+        plant = make_plant(plant_node(cfg, run_cfg, overrides))
     except (FileNotFoundError, ValueError) as error:
         raise EvaluationError(str(error)) from None
-    check_controller_window(cfg, controller)
-    training_plant = _plant(run_cfg.plant) if run_cfg is not None else _plant(cfg.plant)
-    plant = _plant(cfg.plant) if user_overrode("plant") or run_cfg is None else training_plant
-    if (plant.u_min, plant.u_max) != (controller.dims.u_min, controller.dims.u_max):
-        print(
-            f"procrl.evaluate: note: the controller was trained for inputs in "
-            f"[{controller.dims.u_min}, {controller.dims.u_max}], the plant allows "
-            f"[{plant.u_min}, {plant.u_max}]",
-            file=sys.stderr,
-        )
-    protocol = Protocol(**OmegaConf.to_container(cfg.protocol, resolve=True))
-    pi = tune_pi(training_plant, tuning_setpoints(run_cfg)) if cfg.baselines.pi else None
+    _note_bounds(controller, plant)
+    pi = None
+    if cfg.baselines.pi:
+        setpoints = run_cfg.setpoint if run_cfg is not None else {}
+        low_high = (setpoints.get("low"), setpoints.get("high"))
+        pi = tune_pi(training_plant or plant, tuning_setpoints(*low_high))
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     report, rollouts = compare(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
     report["run"] = str(run_dir)
     report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
     if pi is not None:
         report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
-    output_dir = run_dir / "evaluation" / f"{protocol.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    episodes = list(cfg.figure_episodes)
-    paths = write_report(report, rollouts, output_dir, episodes=episodes, dt=plant.period)
-    (output_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
-    if (run_dir / "tensorboard").is_dir():
+    output_dir = run_dir / EVALUATION_DIR / f"{protocol.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    paths = write_report(report, rollouts, output_dir, dt=plant.period)
+    (output_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
+    if (run_dir / TENSORBOARD_DIR).is_dir():
         logger = RunLogger(run_dir)
         step = int(controller.metadata.get("frames", 0))
         logger.text(f"evaluate/{protocol.name}", markdown_table(report))
+        episodes = protocol.figure_episodes
         figure = tracking_figure(rollouts, episodes, dt=plant.period, title=protocol.name)
         logger.figure(f"evaluate/{protocol.name}", figure, step)
         logger.close()
@@ -115,17 +115,33 @@ def evaluate(cfg: DictConfig) -> dict:
     return report
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="evaluate")
+def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
+    if (plant.u_min, plant.u_max) != (controller.dims.u_min, controller.dims.u_max):
+        print(
+            f"procrl.evaluate: note: the controller was trained for inputs in "
+            f"[{controller.dims.u_min}, {controller.dims.u_max}], the plant allows "
+            f"[{plant.u_min}, {plant.u_max}]",
+            file=sys.stderr,
+        )
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point of the evaluation."""
     try:
-        report = evaluate(cfg)
-    except (ValueError, OmegaConfBaseException) as error:
+        report = evaluate(cfg, HydraConfig.get().overrides.task)
+    except (EvaluationError, ConfigError, OmegaConfBaseException) as error:
         print(f"procrl.evaluate: {error}", file=sys.stderr)
         sys.exit(2)
     print(markdown_table(report))
     print(f"\nwritten: {', '.join(report['files'])}")
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """``python -m procrl.evaluate``: procrl's own message for a mistyped key, then hydra."""
+    check_overrides("procrl.evaluate", "evaluate", sys.argv[1:])
     main()
+
+
+if __name__ == "__main__":
+    cli()

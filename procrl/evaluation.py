@@ -3,20 +3,20 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
 from procrl.controller import Controller
-from procrl.envs import EVAL_STEPS, TEST_SETPOINTS, VALIDATION_SETPOINTS, make_eval_env
+from procrl.envs import make_protocol_env
 from procrl.logs import RunLogger
 from procrl.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.networks import Dims, NetworkSpec
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
+from procrl.protocol import TEST, VALIDATION
 from procrl.transforms import policy_keys
-
-FIGURE_EPISODES = (0, 2, 4, 6)  # set-points 1, 3, 5, 2.5 of the test protocol
 
 
 class Evaluator:
@@ -43,21 +43,25 @@ class Evaluator:
         dt: float,
     ) -> None:
         windows = dict(d_y=dims.window - 1, d_a=dims.d_a)
+        noise = dict(
+            noise_std=noise_std,
+            disturbance_size=disturbance_size,
+            disturbance_time=disturbance_time,
+        )
+        validation = replace(VALIDATION, **noise)
         if noise_std == 0 and disturbance_size == 0:
-            both = make_eval_env(plant, VALIDATION_SETPOINTS + TEST_SETPOINTS, **windows)
-            n = len(VALIDATION_SETPOINTS)
-            self.protocol_envs = [(both, {"validation": slice(0, n), "test": slice(n, None)})]
-        else:
-            noise = dict(
-                noise_std=noise_std,
-                disturbance_size=disturbance_size,
-                disturbance_time=disturbance_time,
-            )
-            validation = make_eval_env(plant, VALIDATION_SETPOINTS, **windows, **noise)
-            test = make_eval_env(plant, TEST_SETPOINTS, **windows)
+            n = len(VALIDATION.setpoints)
+            both = replace(TEST, setpoints=[*VALIDATION.setpoints, *TEST.setpoints])
             self.protocol_envs = [
-                (validation, {"validation": slice(None)}),
-                (test, {"test": slice(None)}),
+                (
+                    make_protocol_env(plant, both, **windows),
+                    {"validation": slice(0, n), "test": slice(n, None)},
+                )
+            ]
+        else:
+            self.protocol_envs = [
+                (make_protocol_env(plant, validation, **windows), {"validation": slice(None)}),
+                (make_protocol_env(plant, TEST, **windows), {"test": slice(None)}),
             ]
         self.spec, self.dims, self.dt = spec, dims, dt
 
@@ -65,7 +69,7 @@ class Evaluator:
         """``({"validation": means, "test": means, "test_episodes": lists}, rollouts)``."""
         rollouts = {}
         for env, protocols in self.protocol_envs:
-            rollout = evaluate_policy(env, policy, EVAL_STEPS)
+            rollout = evaluate_policy(env, policy, TEST.steps)
             rollouts.update({name: rollout[rows] for name, rows in protocols.items()})
         per_episode = {name: episode_metrics(r) for name, r in rollouts.items()}
         report = {name: summarize(per_episode[name]) for name in ("validation", "test")}
@@ -83,7 +87,7 @@ class Evaluator:
         if figure:
             title = f"greedy policy after {frames} frames (test set-points)"
             plot = tracking_figure(
-                {"procrl": rollouts["test"]}, FIGURE_EPISODES, dt=self.dt, title=title
+                {"procrl": rollouts["test"]}, TEST.figure_episodes, dt=self.dt, title=title
             )
             logger.figure("eval/tracking", plot, frames)
         return report

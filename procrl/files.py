@@ -1,4 +1,9 @@
-"""Atomic file writes: a temporary file beside the target, then a rename."""
+"""Where procrl's files live: its packaged configs, the layout of a run directory, and
+atomic writes (a temporary file beside the target, then a rename).
+
+Every name of a file that procrl writes into, or reads from, a run directory is
+defined here and imported everywhere else.
+"""
 
 from __future__ import annotations
 
@@ -10,9 +15,25 @@ from typing import BinaryIO
 
 import torch
 
-# The hydra configs live beside the package (the design card's top level); an editable
-# install (pip install -e .) keeps them there.
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+# The hydra configs ship inside the package (package data), so an installed procrl
+# finds them from any working directory.
+CONF_DIR = Path(__file__).resolve().parent / "conf"
+
+# A run directory (hydra's run dir, or run_dir=…), as procrl.train writes it.
+CONFIG_FILE = "config.yaml"  # the resolved training config: read by resume and evaluate
+METRICS_FILE = "metrics.json"  # the run's final figures: read by procrl.report
+CHECKPOINT_FILE = "checkpoint.pt"  # networks, optimisers, counters: read by resume
+BEST_FILE = "controller.pt"  # the shipped controller (best validation return)
+FINAL_FILE = "controller_final.pt"  # the controller after the last update
+LOG_FILE = "train.log"  # hydra's job log of procrl.train
+TENSORBOARD_DIR = "tensorboard"
+COMPARISON_DIR = "comparison"  # the shipped controller against the PI and the optimum
+EVALUATION_DIR = "evaluation"  # procrl.evaluate's reports, one folder per call
+HYDRA_DIR = ".hydra"
+# What a comparison folder holds (procrl.comparison.write_report).
+REPORT_METRICS_FILE = "metrics.json"
+REPORT_TABLE_FILE = "table.md"
+REPORT_FIGURE_FILE = "tracking.png"
 
 
 def _atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> None:

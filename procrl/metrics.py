@@ -18,7 +18,7 @@ def evaluate_policy(env: EnvBase, policy: TensorDictModuleBase, steps: int) -> T
 
 
 def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
-    """Per-episode figures of a ``[episodes, T]`` rollout (DESIGN.md's test protocol).
+    """Per-episode figures of a ``[episodes, T]`` rollout (the protocols of ``procrl.protocol``).
 
     ``iae = Σ_{t=1..T} |sp - y_t|``, ``tv = Σ_{t=0..T-1} |u_t - u_{t-1}|`` (``u_{-1} = 0``),
     ``overshoot = max(y - sp, 0) / |sp|`` (absolute for ``sp = 0``), ``settling_time``:

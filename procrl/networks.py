@@ -40,10 +40,6 @@ class NetworkSpec:
         Stacked RNN layers (or MLP hidden layers).
     activation : {"relu", "tanh", "elu", "silu"}
         Non-linearity of the critic's feed-forward layers and of the MLP layers.
-    critic_layers : int > 0
-        Feed-forward layers (``hidden_size`` units each) between the recurrent critic's
-        final hidden state with the scaled action and ``Q``: the paper has one
-        (``kind: recurrent`` only; the MLP critic has ``num_layers``).
     """
 
     kind: str = "recurrent"
@@ -51,7 +47,6 @@ class NetworkSpec:
     hidden_size: int = 150
     num_layers: int = 1
     activation: str = "relu"
-    critic_layers: int = 1
 
     def __post_init__(self) -> None:
         if self.kind not in NETWORKS:
@@ -62,16 +57,10 @@ class NetworkSpec:
             raise ValueError(
                 f"network.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}"
             )
-        for name in ("hidden_size", "num_layers", "critic_layers"):
+        for name in ("hidden_size", "num_layers"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise ValueError(f"network.{name} must be an integer > 0, got {value!r}")
-        if self.kind != "recurrent" and self.critic_layers != 1:
-            raise ValueError(
-                f"network.critic_layers applies to kind: recurrent, got {self.critic_layers} "
-                f"with kind: {self.kind}: choose the MLP with network=mlp (its depth is "
-                f"network.num_layers) or set network.critic_layers=1"
-            )
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -186,8 +175,7 @@ class _ValueHead(nn.Module):
 
 
 class RecurrentCritic(nn.Module):
-    """The paper's critic: RNN final hidden state with the scaled action → one layer → ``Q``
-    (``spec.critic_layers`` layers; one, as in the paper, by default).
+    """The paper's critic: RNN final hidden state with the scaled action → one layer → ``Q``.
 
     Two stages, ``state_encoder`` (the RNN over the window: a function of the state
     alone) and ``value_head``: the training step encodes a batch once for both the
@@ -198,7 +186,7 @@ class RecurrentCritic(nn.Module):
         super().__init__()
         self.state_encoder = _RecurrentEncoder(dims, spec)
         inputs = spec.hidden_size + (dims.d_a + 1) * dims.n_u
-        self.value_head = _ValueHead(dims, _mlp(inputs, 1, spec, spec.critic_layers))
+        self.value_head = _ValueHead(dims, _mlp(inputs, 1, spec, hidden_layers=1))
 
     def forward(
         self, action: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None = None

@@ -238,12 +238,8 @@ class LTIPlant(EnvBase):
         disturbance_time: int = 0,
         seed: int | None = None,
     ) -> None:
-        if noise_std < 0:
-            raise ValueError(f"env.noise_std must be >= 0 [y unit], got {noise_std}")
-        if disturbance_time < 0:
-            raise ValueError(f"env.disturbance_time must be >= 0 [samples], got {disturbance_time}")
-        if horizon < 1:
-            raise ValueError(f"env.max_steps must be >= 1, got {horizon}")
+        # horizon, noise and disturbance come checked from procrl.settings.EnvSettings
+        # or procrl.protocol.Protocol
         super().__init__(batch_size=torch.Size(batch_size))
         self.plant = plant
         self.setpoints = setpoints

@@ -29,7 +29,9 @@ from omegaconf import OmegaConf
 from scipy import stats
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from procrl.checkpoint import CONFIG_FILE, METRICS_FILE
+from procrl.comparison import RL
+from procrl.files import CONFIG_FILE, HYDRA_DIR, METRICS_FILE, TENSORBOARD_DIR
+from procrl.protocol import EVAL_ALPHA, TEST
 
 INTERVALS = ("return", "iae", "tv", "gap_to_optimum_pct")  # shown as mean ± 95 % CI
 METRICS = (*INTERVALS, "wall_time_s")
@@ -46,7 +48,7 @@ class Run:
 
 
 def _overrides(directory: Path) -> list[str]:
-    path = directory / ".hydra" / "overrides.yaml"
+    path = directory / HYDRA_DIR / "overrides.yaml"
     return [str(o) for o in OmegaConf.load(path)] if path.is_file() else []
 
 
@@ -57,13 +59,13 @@ def _figures(metrics: dict) -> dict[str, float]:
         "return": best["return"],
         "iae": best["iae"],
         "tv": best["tv"],
-        "gap_to_optimum_pct": gaps.get("procrl", math.nan),
+        "gap_to_optimum_pct": gaps.get(RL, math.nan),
         "wall_time_s": metrics.get("wall_time_s", math.nan),
     }
 
 
 def _curve(directory: Path) -> list[tuple[int, float]]:
-    events_dir = directory / "tensorboard"
+    events_dir = directory / TENSORBOARD_DIR
     if not events_dir.is_dir():
         return []
     accumulator = EventAccumulator(str(events_dir)).Reload()
@@ -78,7 +80,7 @@ def find_runs(root: Path) -> list[Run]:
     found = []
     for config in sorted(root.rglob(CONFIG_FILE)):
         directory = config.parent
-        if directory.name == ".hydra" or "evaluation" in directory.relative_to(root).parts:
+        if directory.name == HYDRA_DIR or "evaluation" in directory.relative_to(root).parts:
             continue
         seed = int(OmegaConf.load(config).get("seed", 0))
         kept = {o for o in _overrides(directory) if not o.startswith("seed=")}
@@ -109,6 +111,7 @@ def summarize_groups(runs: list[Run]) -> list[dict]:
     for group in sorted({r.group for r in runs}):
         done = [r for r in runs if r.group == group and r.metrics is not None]
         row: dict = {"group": group, "seeds": len(done)}
+        row["no_baselines"] = any("comparison" not in r.metrics for r in done)
         for name in METRICS:
             mean, half = interval([_figures(r.metrics)[name] for r in done])
             row[name], row[f"{name}_ci95"] = mean, half
@@ -166,12 +169,20 @@ def markdown(rows: list[dict], missing: list[str], root: Path | None = None, spa
         cells = [f"{row[m]:.2f} ± {row[m + '_ci95']:.2f}" for m in INTERVALS]
         cells.append(f"{row['wall_time_s']:.0f}")
         lines.append(f"| {row['group']} | {row['seeds']} | " + " | ".join(cells) + " |")
+    alpha = ", ".join(f"{a:g}" for a in EVAL_ALPHA)
     lines.append(
         "\nmean ± half-width of the 95 % confidence interval over seeds (Student t); "
-        "best controller by validation return, scored on the public test with "
-        "alpha = (0.01, 0.005) whatever reward it was trained with; wall: mean wall time "
-        "of a run as it ran (with the sweep's other jobs alongside)."
+        f"best controller by validation return, scored on the public test ({len(TEST.setpoints)} "
+        f"set-points, {TEST.steps} steps, alpha = ({alpha})) whatever reward it was trained "
+        "with; wall: mean wall time of a run as it ran (with the sweep's other jobs alongside)."
     )
+    without = sorted({row["group"] for row in rows if row.get("no_baselines")})
+    if without:
+        lines.append(
+            "\ngap to optimum not computed (nan) for runs trained with train.baselines=false "
+            f"(debug=smoke sets it): {', '.join(without)}. `python -m procrl.evaluate "
+            "run=<run dir>` computes it for one run."
+        )
     if missing:
         lines += ["\nNot finished:", *missing]
     return "\n".join(lines) + "\n"

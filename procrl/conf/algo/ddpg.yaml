@@ -1,17 +1,12 @@
 # DDPG: TorchRL's DDPGLoss, TD(0) targets, soft target updates.
-name: ddpg
-lr_actor: 3.0e-4             # with the actor average below (1e-4 without it)
+lr_actor: 3.0e-4             # with the actor average below
 lr_critic: 1.0e-3
-final_lr_fraction: 1.0      # learning rates follow a half cosine to this fraction (1: constant)
 grad_clip: 10.0              # max gradient norm per network
 frames_per_batch: 200        # collected per iteration, all plant copies together
 init_random_frames: 2000     # uniform random inputs before the policy takes over
 updates_per_frame: 0.5       # gradient updates per collected frame
 batch_size: 64               # transitions per update
 buffer_size: 100000          # replay capacity [transitions]
-priority_alpha: 0.0          # prioritized replay exponent (0: uniform)
-priority_beta: 0.4           # its importance-weight exponent
-n_steps: 1                   # n-step returns (1: TD(0), the paper's one-step target)
 reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
 policy_average: 0.999        # EMA decay of the evaluated and shipped actor (0: the actor itself)
 policy_average_warmup: true  # decay min(policy_average, (1 + n) / (10 + n)) after n updates

@@ -5,4 +5,3 @@ cell: lstm
 hidden_size: 150
 num_layers: 1
 activation: relu
-critic_layers: 1          # feed-forward layers after the critic's RNN (the paper: 1)

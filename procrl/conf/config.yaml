@@ -1,6 +1,7 @@
 # procrl training configuration. The defaults are the paper's setup: plant eq. 15,
 # integer set-points 0…5, LSTM with 150 units, d_y = d_a = 2, alpha = [0.01, 0.005];
 # the budget is 200 episodes × 200 steps (experiment=paper: the paper's 300).
+# train, env and algo are checked by procrl.settings before any work starts.
 defaults:
   - plant: paper
   - setpoint: paper
@@ -14,6 +15,7 @@ defaults:
   - experiment: null
   - hparams_search: null
   - debug: null
+  - override hydra/job_logging: procrl
 
 seed: 0
 # Continue a killed run from its last checkpoint: resume=<run dir> (its own config is used).

@@ -1,0 +1,106 @@
+"""Command-line checks shared by procrl's hydra entry points.
+
+Hydra reports an override of a key the config does not have with its advice to append
+it with ``+``, which for a typo (``netwrk.hidden_size=64``) is the wrong advice. Hydra
+has no hook for that message, so the entry points check the override keys against the
+composed config first and name the closest key that exists.
+"""
+
+from __future__ import annotations
+
+import difflib
+import sys
+from collections.abc import Iterator, Sequence
+
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Override, OverrideType, ValueType
+from hydra.errors import HydraException
+from omegaconf import DictConfig, ListConfig
+
+from procrl.files import CONF_DIR
+
+
+def _keys(node: DictConfig | ListConfig, prefix: str = "") -> Iterator[str]:
+    """Every dotted key of a config (without resolving interpolations)."""
+    if isinstance(node, DictConfig):
+        for key in node:
+            name = f"{prefix}{key}"
+            yield name
+            child = node._get_node(key)
+            if isinstance(child, DictConfig):
+                yield from _keys(child, f"{name}.")
+
+
+def _exists(cfg: DictConfig, key: str) -> bool:
+    node: object = cfg
+    for part in key.split("."):
+        if isinstance(node, DictConfig) and part in node:
+            node = node._get_node(part)
+        elif isinstance(node, ListConfig) and part.isdigit():
+            return int(part) < len(node)
+        else:
+            return False
+    return True
+
+
+def _groups() -> set[str]:
+    return {p.relative_to(CONF_DIR).as_posix() for p in CONF_DIR.rglob("*") if p.is_dir()}
+
+
+def _first_value(override: Override) -> str:
+    if override.value_type == ValueType.SIMPLE_CHOICE_SWEEP:
+        return next(iter(override.sweep_string_iterator()))
+    return override.get_value_element_as_str()
+
+
+def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
+    """The first override in ``args`` that changes a key the config does not have, with
+    the closest key that exists; None when every key exists (or hydra will object to
+    something else first)."""
+    try:
+        overrides = OverridesParser.create().parse_overrides(
+            [a for a in args if "=" in a and not a.startswith("-")]
+        )
+    except HydraException:
+        return None  # hydra reports the syntax error itself
+    groups = _groups() | {"protocol"}
+    choices, changes = [], []
+    for override in overrides:
+        key = override.key_or_group
+        if key.startswith("hydra") or override.type != OverrideType.CHANGE:
+            continue  # hydra's own settings, appends (+), deletions (~)
+        if key in groups:
+            if override.value_type in (ValueType.ELEMENT, ValueType.SIMPLE_CHOICE_SWEEP):
+                choices.append(f"{key}={_first_value(override)}")
+        else:
+            changes.append(key)
+    if not changes:
+        return None
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(config_name, overrides=choices)
+    except HydraException:
+        return None  # e.g. an unknown option of a group: hydra lists the options
+    finally:
+        GlobalHydra.instance().clear()
+    for key in changes:
+        if not _exists(cfg, key):
+            known = [*_keys(cfg), *sorted(groups)]
+            close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            return (
+                f"{key!r} is not a key of the config{hint} (a key that is new to the "
+                f"config needs a leading '+', e.g. +{key}=…)"
+            )
+    return None
+
+
+def check_overrides(prog: str, config_name: str, args: Sequence[str]) -> None:
+    """Exit 2 with procrl's message when an override names a key the config lacks."""
+    message = unknown_key(config_name, args)
+    if message is not None:
+        print(f"{prog}: {message}", file=sys.stderr)
+        sys.exit(2)

@@ -1,0 +1,192 @@
+"""Builders of a training run: env, networks, loss, optimisers, collector, replay buffer,
+evaluator and the shipped actor's weight average, wired from the config.
+
+Only this module and the entry points (``procrl.train``, ``procrl.evaluate``) read the
+config tree; every builder they call takes typed arguments.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+from torchrl.collectors import Collector
+from torchrl.data import TensorDictReplayBuffer
+
+from procrl.agents import dims_from_env, make_actor, make_critic, noise_module
+from procrl.data import make_collector, make_replay_buffer
+from procrl.envs import make_env
+from procrl.evaluation import Evaluator
+from procrl.losses import Objective, Optimizers, make_optimizers
+from procrl.plant import PlantSpec
+from procrl.settings import Settings
+from procrl.transforms import policy_keys
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot work; raised before any training starts."""
+
+
+def build(node: DictConfig, *args: object) -> object:
+    """``hydra.utils.instantiate`` of a config node (called with ``args`` when it is
+    partial) that reports the builder's own ``ValueError`` as a :class:`ConfigError`."""
+    try:
+        built = instantiate(node, _convert_="all")
+        return built(*args) if args else built
+    except InstantiationException as error:
+        raise ConfigError(str(error.__cause__ or error)) from None
+    except ValueError as error:  # raised by the partial's call
+        raise ConfigError(str(error)) from None
+
+
+def make_plant(node: DictConfig) -> PlantSpec:
+    """The plant of a ``plant`` config node."""
+    return build(node)
+
+
+@dataclass
+class Setup:
+    """Everything the training loop needs, built from the config."""
+
+    run_dir: Path
+    settings: Settings
+    objective: Objective
+    optimizers: Optimizers
+    collector: Collector
+    buffer: TensorDictReplayBuffer
+    policy: TensorDictSequential  # the actor and its exploration noise
+    actor: torch.nn.Module
+    evaluator: Evaluator
+    d_a: int
+    average: AveragedModel | None = None  # EMA of the actor: what is evaluated and shipped
+
+    @property
+    def shipped(self) -> torch.nn.Module:
+        """The network evaluated, kept as the controller and saved: the actor, or its
+        exponential moving average when ``algo.policy_average > 0``."""
+        return self.average.module if self.average is not None else self.actor
+
+    @property
+    def greedy_policy(self) -> TensorDictModuleBase:
+        if self.average is None:
+            return self.policy  # its noise is off under the evaluator's deterministic mode
+        return TensorDictModule(
+            self.average.module, in_keys=policy_keys(self.d_a), out_keys=["action"]
+        )
+
+    def checkpoint_modules(self) -> dict[str, object]:
+        """Everything a checkpoint saves and a resume restores, by name."""
+        return {
+            "loss": self.objective.loss,
+            "optim_actor": self.optimizers.actor,
+            "optim_critic": self.optimizers.critic,
+            "exploration": noise_module(self.policy),
+            **({"policy_average": self.average} if self.average is not None else {}),
+        }
+
+
+def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
+    """Build env, networks, loss, collector and buffer from the checked config.
+
+    ``start_frames``: frames already done (on resume); the collector runs the rest.
+    Raises :class:`ConfigError` for a value a builder refuses.
+    """
+    train, env_settings, algo = settings.train, settings.env, settings.algo
+    plant = make_plant(cfg.plant)
+    setpoints = build(cfg.setpoint)
+    if hasattr(setpoints, "low"):
+        warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
+    spec = build(cfg.network)
+    noise = dict(
+        noise_std=env_settings.noise_std,
+        disturbance_size=env_settings.disturbance_size,
+        disturbance_time=env_settings.disturbance_time,
+    )
+    try:
+        env = make_env(
+            plant,
+            setpoints,
+            num_envs=env_settings.num_envs,
+            d_y=cfg.state.d_y,
+            d_a=cfg.state.d_a,
+            alpha=list(cfg.reward.alpha),
+            max_steps=env_settings.max_steps,
+            seed=settings.seed,
+            **noise,
+        )
+    except ValueError as error:  # the window or alpha
+        raise ConfigError(str(error)) from None
+    dims = dims_from_env(env, y_scale=max(setpoints.magnitude, 1.0))
+    actor, critic = make_actor(spec, dims, env), make_critic(spec, dims)
+    policy = build(cfg.exploration, actor, env)
+    objective = build(cfg.algo.loss, actor, critic, env.action_spec_unbatched)
+    collector = make_collector(
+        env,
+        policy,
+        frames_per_batch=algo.frames_per_batch,
+        # a finished run resumed has no frames left; its collector is never iterated
+        total_frames=max(train.total_frames - start_frames, algo.frames_per_batch),
+        init_random_frames=max(algo.init_random_frames - start_frames, 0),
+    )
+    return Setup(
+        run_dir=Path(cfg.run_dir),
+        settings=settings,
+        objective=objective,
+        optimizers=make_optimizers(objective, lr_actor=algo.lr_actor, lr_critic=algo.lr_critic),
+        collector=collector,
+        buffer=make_replay_buffer(size=algo.buffer_size, batch_size=algo.batch_size),
+        policy=policy,
+        actor=actor.module,
+        evaluator=Evaluator(plant, **noise, spec=spec, dims=dims, dt=plant.period),
+        d_a=cfg.state.d_a,
+        average=make_policy_average(
+            actor.module, algo.policy_average, warmup=algo.policy_average_warmup
+        ),
+    )
+
+
+def make_policy_average(
+    actor: torch.nn.Module, decay: float, *, warmup: bool = False
+) -> AveragedModel | None:
+    """An exponential moving average of the actor's weights (torch's ``AveragedModel``),
+    updated after each actor step; ``decay`` 0 means none.
+
+    DDPG's greedy policy moves a lot from one evaluation to the next (public-test return
+    ±2 between evaluations 1000 frames apart); averaging the weights over the last
+    ~``1 / (1 - decay)`` updates smooths that. With ``warmup`` the decay after ``n``
+    updates is ``min(decay, (1 + n) / (10 + n))`` (as TensorFlow's
+    ``ExponentialMovingAverage``), so the early average does not drag the first, poor
+    actors along.
+    """
+    if decay == 0:
+        return None
+
+    def average(averaged: list, current: list, updates: torch.Tensor) -> None:
+        n = int(updates)
+        step_decay = min(decay, (1 + n) / (10 + n)) if warmup else decay
+        get_ema_multi_avg_fn(step_decay)(averaged, current, updates)
+
+    return AveragedModel(actor, multi_avg_fn=average)
+
+
+def warn_unreachable_setpoints(plant: PlantSpec, low: float, high: float) -> None:
+    """Warn when a set-point needs a steady-state input beyond the actuator limits."""
+    gain = plant.steady_state_gain
+    if not math.isfinite(gain) or gain == 0:
+        return
+    reachable = sorted((gain * plant.u_min, gain * plant.u_max))
+    if low < reachable[0] - 1e-9 or high > reachable[1] + 1e-9:
+        warnings.warn(
+            f"set-points in [{low}, {high}] but at steady state the plant reaches only "
+            f"[{reachable[0]:.3g}, {reachable[1]:.3g}] with u in [{plant.u_min}, {plant.u_max}] "
+            f"(gain {gain:.3g}): those set-points cannot be tracked without offset",
+            stacklevel=2,
+        )

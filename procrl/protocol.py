@@ -1,0 +1,111 @@
+"""The evaluation protocols, defined once: the public test, validation, PI tuning.
+
+Every place that scores a controller (training's evaluations, ``procrl.evaluate``, the
+comparison with the baselines, ``procrl.report``, the benchmarks and the tests) reads
+these definitions.
+
+- **Public test** (:data:`TEST`): set-points 1, 2, 3, 4, 5, 0.5, 2.5, 4.5; one 200-step
+  episode each from rest; the deterministic policy; scored with the fixed input-increment
+  weights ``alpha = (0.01, 0.005)`` whatever reward a controller was trained with, so
+  runs trained on other rewards stay comparable. Figures per episode: ``IAE = Σ_{t=1..T}
+  |sp − y_t|``, ``TV = Σ_{t=0..T−1} |u_t − u_{t−1}|``, overshoot, settling time and the
+  return ``Σ r_t``.
+- **Validation** (:data:`VALIDATION`): the training distribution's integer set-points
+  1…5, otherwise as the test. Training keeps the controller with the best validation
+  return, so picking it never looks at the test's non-integer set-points.
+- **PI tuning** (:data:`TUNING_SETPOINTS`): the tuned PI baseline minimises the summed
+  episode cost over the training range's integers (0…5 for the paper's set-points).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+
+TEST_SETPOINTS: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0, 0.5, 2.5, 4.5)
+VALIDATION_SETPOINTS: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0)
+TUNING_SETPOINTS: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
+EVAL_ALPHA: tuple[float, ...] = (0.01, 0.005)
+EVAL_STEPS = 200
+FIGURE_EPISODES: tuple[int, ...] = (0, 2, 4, 6)  # set-points 1, 3, 5 and 2.5 of the test
+
+
+@dataclass
+class Protocol:
+    """What controllers are scored on: set-points (or schedules), length, cost, noise.
+
+    Also the ``protocol`` config group of ``procrl.evaluate`` (``protocol=test``), so
+    every field is an override there, e.g. ``protocol.noise_std=0.05``.
+
+    Parameters
+    ----------
+    name : str
+        Label of the protocol in reports and folder names.
+    setpoints : list of float, or list of lists of float
+        One constant set-point per episode, or one schedule per episode (each value
+        held ``hold`` samples) [y unit].
+    hold : int >= 1
+        Samples per value of a schedule.
+    steps : int >= 1
+        Episode length ``T`` [samples].
+    alpha : list of float
+        Diagonal of ``Q`` of the scoring reward.
+    noise_std : float >= 0
+        Std of Gaussian noise on the measured ``y`` [y unit] (the score uses the true y).
+    disturbance_size : float
+        Step output disturbance [y unit] from sample ``disturbance_time`` on.
+    disturbance_time : int >= 0
+        Sample at which the disturbance steps in.
+    figure_episodes : list of int
+        The episodes drawn in the tracking figure.
+    """
+
+    name: str = "test"
+    setpoints: list[Any] = field(default_factory=lambda: list(TEST_SETPOINTS))
+    hold: int = 50
+    steps: int = EVAL_STEPS
+    alpha: list[float] = field(default_factory=lambda: list(EVAL_ALPHA))
+    noise_std: float = 0.0
+    disturbance_size: float = 0.0
+    disturbance_time: int = 100
+    figure_episodes: list[int] = field(default_factory=lambda: list(FIGURE_EPISODES))
+
+    def __post_init__(self) -> None:
+        if not self.setpoints:
+            raise ValueError("protocol.setpoints must hold at least one set-point or schedule")
+        for name in ("hold", "steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"protocol.{name} must be an integer >= 1, got {value!r}")
+        if not self.noise_std >= 0:
+            raise ValueError(f"protocol.noise_std must be >= 0, got {self.noise_std!r}")
+        bad = [e for e in self.figure_episodes if not 0 <= e < len(self.setpoints)]
+        if bad:
+            raise ValueError(
+                f"protocol.figure_episodes {bad} are not episodes of the protocol's "
+                f"{len(self.setpoints)} set-points (0 … {len(self.setpoints) - 1})"
+            )
+
+
+TEST = Protocol()
+VALIDATION = Protocol(
+    name="validation",
+    setpoints=list(VALIDATION_SETPOINTS),
+    figure_episodes=[0, 2, 4],
+)
+
+
+def tuning_setpoints(low: float | None, high: float | None) -> tuple[float, ...]:
+    """The set-points the PI is tuned on: the integers of the training range ``[low,
+    high]`` (0…5 for the paper's set-points; :data:`TUNING_SETPOINTS` when unknown)."""
+    if low is None or high is None:
+        return TUNING_SETPOINTS
+    values = tuple(float(v) for v in range(int(-(-low // 1)), int(high // 1) + 1))
+    return values or (float(low), float(high))
+
+
+def register_configs() -> None:
+    """Make the protocols hydra config options (``protocol=test``) for procrl.evaluate."""
+    ConfigStore.instance().store(group="protocol", name="test", node=Protocol)
