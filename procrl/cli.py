@@ -16,7 +16,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override, OverrideType, ValueType
-from hydra.errors import HydraException
+from hydra.errors import HydraException, MissingConfigException
 from omegaconf import DictConfig, ListConfig
 
 from procrl.files import CONF_DIR
@@ -36,7 +36,8 @@ def _keys(node: DictConfig | ListConfig, prefix: str = "") -> Iterator[str]:
 def _exists(cfg: DictConfig, key: str) -> bool:
     node: object = cfg
     for part in key.split("."):
-        if isinstance(node, DictConfig) and part in node:
+        # keys(), not "in": a DictConfig says a mandatory ??? key is not in it
+        if isinstance(node, DictConfig) and part in node.keys():  # noqa: SIM118
             node = node._get_node(part)
         elif isinstance(node, ListConfig) and part.isdigit():
             return int(part) < len(node)
@@ -56,9 +57,9 @@ def _first_value(override: Override) -> str:
 
 
 def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
-    """The first override in ``args`` that changes a key the config does not have, with
-    the closest key that exists; None when every key exists (or hydra will object to
-    something else first)."""
+    """What is wrong with the first override in ``args`` that names a key the config
+    does not have (with the closest key that exists) or an option a group does not have;
+    None when every key exists or hydra will object to something else first."""
     try:
         overrides = OverridesParser.create().parse_overrides(
             [a for a in args if "=" in a and not a.startswith("-")]
@@ -76,14 +77,14 @@ def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
                 choices.append(f"{key}={_first_value(override)}")
         else:
             changes.append(key)
-    if not changes:
-        return None
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             cfg = compose(config_name, overrides=choices)
+    except MissingConfigException as error:  # an unknown option of a group: name the options
+        return str(error).split("\nConfig search path")[0].strip()
     except HydraException:
-        return None  # e.g. an unknown option of a group: hydra lists the options
+        return None  # hydra reports it itself
     finally:
         GlobalHydra.instance().clear()
     for key in changes:

@@ -111,6 +111,8 @@ class Controller:
                 f"{path} has controller format version {content.get('version')}; this procrl "
                 f"reads version {VERSION}"
             )
+        # critic_layers (files of procrl 0.1.0) shaped only the critic, not the saved actor
+        content["network"].pop("critic_layers", None)
         for name, fields in (("network", NetworkSpec), ("dims", Dims)):
             unknown = sorted(set(content[name]) - {f.name for f in dataclasses.fields(fields)})
             if unknown:

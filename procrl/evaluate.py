@@ -28,7 +28,7 @@ from procrl.baselines import tune_pi
 from procrl.cli import check_overrides
 from procrl.comparison import compare, markdown_table, write_report
 from procrl.controller import Controller
-from procrl.files import CONFIG_FILE, EVALUATION_DIR, TENSORBOARD_DIR
+from procrl.files import CONF_DIR, CONFIG_FILE, EVALUATION_DIR, TENSORBOARD_DIR
 from procrl.logs import RunLogger
 from procrl.pipeline import ConfigError, make_plant
 from procrl.plant import PlantSpec
@@ -125,7 +125,7 @@ def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
         )
 
 
-@hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="evaluate")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point of the evaluation."""
     try:

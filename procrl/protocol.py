@@ -59,7 +59,8 @@ class Protocol:
     disturbance_time : int >= 0
         Sample at which the disturbance steps in.
     figure_episodes : list of int
-        The episodes drawn in the tracking figure.
+        The episodes drawn in the tracking figure (those the protocol has; the first
+        four when it has none of them).
     """
 
     name: str = "test"
@@ -81,13 +82,10 @@ class Protocol:
                 raise ValueError(f"protocol.{name} must be an integer >= 1, got {value!r}")
         if not self.noise_std >= 0:
             raise ValueError(f"protocol.noise_std must be >= 0, got {self.noise_std!r}")
-        bad = [e for e in self.figure_episodes if not 0 <= e < len(self.setpoints)]
-        if bad:
-            raise ValueError(
-                f"protocol.figure_episodes {bad} are not episodes of the protocol's "
-                f"{len(self.setpoints)} set-points (0 … {len(self.setpoints) - 1})"
-            )
-
+        # with other set-points the default episodes may not exist: draw those that do
+        count = len(self.setpoints)
+        shown = [e for e in self.figure_episodes if 0 <= e < count]
+        self.figure_episodes = shown or list(range(min(4, count)))
 
 TEST = Protocol()
 VALIDATION = Protocol(

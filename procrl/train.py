@@ -41,6 +41,7 @@ from procrl.files import (
     BEST_FILE,
     CHECKPOINT_FILE,
     COMPARISON_DIR,
+    CONF_DIR,
     CONFIG_FILE,
     FINAL_FILE,
     HYDRA_DIR,
@@ -352,7 +353,7 @@ def _remove_unused_hydra_dir(keep: Path | None) -> None:
         shutil.rmtree(output_dir, ignore_errors=True)
 
 
-@hydra.main(version_base="1.3", config_path="conf", config_name="config")
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation return (what a sweeper maximises)."""
     try:

@@ -28,3 +28,13 @@ def rollout_with_inputs(env: EnvBase, u: torch.Tensor) -> list[TensorDictBase]:
         steps.append(td.clone())
         td = step_mdp(td)
     return steps
+
+
+def compose_config(run_dir, *overrides: str, config_name: str = "config"):
+    """The packaged training config composed with ``overrides``, writing into ``run_dir``."""
+    from hydra import compose, initialize_config_dir
+
+    from procrl.files import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name, overrides=[f"run_dir={run_dir}", *overrides])

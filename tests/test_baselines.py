@@ -18,9 +18,10 @@ from procrl.baselines import (
     simulate_pi_returns,
     tune_pi,
 )
-from procrl.envs import TEST_SETPOINTS, make_eval_env
+from procrl.envs import make_eval_env
 from procrl.metrics import episode_metrics, summarize
 from procrl.plant import PlantSpec
+from procrl.protocol import TEST_SETPOINTS, TUNING_SETPOINTS, tuning_setpoints
 
 PAPER_ALPHA = (0.01, 0.005)
 
@@ -124,10 +125,28 @@ def test_tuned_pi_beats_the_reference_gains_on_the_tuning_cost(
 def test_one_start_tuning_finds_the_reference_gains_and_figures(paper: PlantSpec) -> None:
     controller = tune_pi(paper, starts=1)  # refine the best coarse-grid point only
     assert (controller.kp, controller.ki) == pytest.approx((3.74, 0.58), abs=0.01)
+    # by default on the paper's training range's integers, 0 … 5
+    assert TUNING_SETPOINTS == tuning_setpoints(0.0, 5.0) == (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
+    explicit = tune_pi(paper, tuning_setpoints(0.0, 5.0), starts=1)
+    assert (explicit.kp, explicit.ki) == (controller.kp, controller.ki)
     means = public_test(paper, pi_like(controller))
     assert means["return"] == pytest.approx(-15.38, abs=0.05)
     assert means["iae"] == pytest.approx(11.95, abs=0.05)
     assert means["tv"] == pytest.approx(24.0, abs=0.1)
+
+
+@pytest.mark.parametrize(
+    ("low", "high", "expected"),
+    [
+        (0.0, 5.0, (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)),
+        (0.5, 4.5, (1.0, 2.0, 3.0, 4.0)),  # the integers inside the range
+        (-1.5, 0.0, (-1.0, 0.0)),
+        (0.2, 0.8, (0.2, 0.8)),  # no integer inside: the range's ends
+        (None, None, TUNING_SETPOINTS),  # range unknown
+    ],
+)
+def test_pi_is_tuned_on_the_integers_of_the_training_range(low, high, expected) -> None:
+    assert tuning_setpoints(low, high) == expected
 
 
 def test_pi_simulation_agrees_with_the_env_also_when_saturated(paper: PlantSpec) -> None:

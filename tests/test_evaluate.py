@@ -8,8 +8,19 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import compose_config
 
 from procrl.comparison import OPTIMUM, PI, RL, gap_percent, markdown_table
+from procrl.evaluate import evaluate as evaluate_run
+from procrl.files import (
+    CONF_DIR,
+    EVALUATION_DIR,
+    REPORT_FIGURE_FILE,
+    REPORT_METRICS_FILE,
+    REPORT_TABLE_FILE,
+)
+from procrl.pipeline import make_plant
+from procrl.train import train
 
 NO_BASELINES = ("baselines.pi=false", "baselines.optimum=false")
 
@@ -39,8 +50,8 @@ def evaluate(*overrides: str) -> subprocess.CompletedProcess:
 
 
 def latest_report(run_dir: Path, name: str) -> tuple[dict, Path]:
-    directory = sorted((run_dir / "evaluation").glob(f"{name}-*"))[-1]
-    return json.loads((directory / "metrics.json").read_text()), directory
+    directory = sorted((run_dir / EVALUATION_DIR).glob(f"{name}-*"))[-1]
+    return json.loads((directory / REPORT_METRICS_FILE).read_text()), directory
 
 
 def test_gap_is_the_shortfall_in_percent_of_the_reference():
@@ -64,8 +75,8 @@ def test_evaluate_compares_the_run_with_the_pi_and_the_optimum(run_dir):
     assert report["gap_to_pi_pct"][RL] == pytest.approx(
         gap_percent(controllers[RL]["mean"]["return"], controllers[PI]["mean"]["return"])
     )
-    assert (directory / "tracking.png").stat().st_size > 10_000
-    assert (directory / "table.md").read_text().strip() == markdown_table(report)
+    assert (directory / REPORT_FIGURE_FILE).stat().st_size > 10_000
+    assert (directory / REPORT_TABLE_FILE).read_text().strip() == markdown_table(report)
     assert "| optimum (knows the plant) |" in result.stdout
 
 
@@ -90,11 +101,21 @@ def test_evaluate_runs_a_setpoint_schedule_and_a_drifted_plant(run_dir):
     [
         (lambda run, tmp: [f"run={tmp / 'nowhere'}"], "is not a directory"),
         (lambda run, tmp: [f"run={tmp}"], "no controller file"),
-        (lambda run, tmp: [f"run={run}", "state.d_y=5"], "state.d_y=5"),
+        (lambda run, tmp: [f"run={run}", "state.d_y=5"], "'state.d_y' is not a key"),
+        (lambda run, tmp: [f"run={run}", "protocol.steps=0"], "protocol.steps"),
+        (lambda run, tmp: [f"run={run}", "protocol=nope"], "Available options in 'protocol'"),
         (lambda run, tmp: [f"run={run}", "plant.den=[0,1]"], "leading zero"),
         (lambda run, tmp: [], "run"),
     ],
-    ids=["missing-dir", "no-controller", "window-mismatch", "bad-plant", "no-run"],
+    ids=[
+        "missing-dir",
+        "no-controller",
+        "no-such-key",
+        "bad-protocol",
+        "no-such-protocol",
+        "bad-plant",
+        "no-run",
+    ],
 )
 def test_bad_evaluation_requests_end_with_a_message(run_dir, tmp_path, make_overrides, message):
     result = evaluate(*make_overrides(run_dir, tmp_path), *NO_BASELINES)
@@ -102,3 +123,23 @@ def test_bad_evaluation_requests_end_with_a_message(run_dir, tmp_path, make_over
     assert message in result.stderr
     assert "Traceback" not in result.stderr
     assert not (tmp_path / "nowhere").exists()
+
+
+def test_plant_overrides_change_the_runs_own_plant_not_the_default_one(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    run = tmp_path / "run"
+    train(compose_config(run, "debug=smoke", "logger=none", "plant=fopdt"))
+    overrides = [f"run={run}", "plant.num=[0.6]", *NO_BASELINES]
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=overrides)
+    report = evaluate_run(cfg, overrides)
+    fopdt = compose_config(run, "plant=fopdt", "plant.num=[0.6]").plant
+    expected = make_plant(fopdt)  # the run's first order plus dead time, its gain changed
+    assert report["plant"] == {
+        "num": list(expected.num),
+        "den": list(expected.den),
+        "delay": expected.delay,
+    }
+    assert report["plant"]["delay"] == 3  # fopdt's dead time, not the paper plant's 0
+    assert expected.steady_state_gain == pytest.approx(0.6)

@@ -6,11 +6,12 @@ import pytest
 import torch
 
 from procrl.agents import make_actor
-from procrl.envs import TEST_SETPOINTS, VALIDATION_SETPOINTS, make_eval_env
+from procrl.envs import make_eval_env
 from procrl.evaluation import Evaluator
 from procrl.metrics import episode_metrics, evaluate_policy
 from procrl.networks import Dims, NetworkSpec
 from procrl.plant import PlantSpec
+from procrl.protocol import TEST_SETPOINTS, VALIDATION_SETPOINTS
 
 PLANT = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 SPEC = NetworkSpec(hidden_size=16)
@@ -54,3 +55,13 @@ def test_with_measurement_noise_only_validation_is_noisy():
     measured = {name: r["next", "y"] - r["next", "y_true"] for name, r in rollouts.items()}
     assert measured["validation"].std() == pytest.approx(0.05, rel=0.1)
     assert measured["test"].abs().max() == 0
+
+
+def test_a_step_disturbance_reaches_validation_only():
+    ev = evaluator(disturbance_size=0.5, disturbance_time=100)
+    assert len(ev.protocol_envs) == 2
+    report, _ = ev.evaluate(policy())
+    disturbed = alone(VALIDATION_SETPOINTS, disturbance_size=0.5, disturbance_time=100)
+    assert report["validation"]["return"] == pytest.approx(sum(disturbed) / 5, rel=1e-5)
+    assert sum(disturbed) != pytest.approx(sum(alone(VALIDATION_SETPOINTS)), rel=1e-3)
+    assert report["test_episodes"]["return"] == pytest.approx(alone(TEST_SETPOINTS), rel=1e-5)

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
-from procrl.envs import EVAL_ALPHA
-from procrl.train import setup
+from procrl.files import CONF_DIR
+from procrl.pipeline import setup
+from procrl.protocol import EVAL_ALPHA
+from procrl.settings import Settings
 from procrl.transforms import InputIncrementPenalty
-
-CONF = Path(__file__).resolve().parents[1] / "conf"
 
 # arm -> (network kind, d_y, d_a, reward alpha)
 ARMS = {
@@ -30,7 +29,7 @@ CLAIMS = {
 
 
 def compose_config(*overrides: str, hydra: bool = False):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return compose(
             "config", overrides=["run_dir=/tmp/unused", *overrides], return_hydra_config=hydra
         )
@@ -69,8 +68,35 @@ def penalty_alpha(env) -> list[float]:
 
 @pytest.mark.parametrize("arm", ["baseline", "no_penalty"])
 def test_arms_train_on_their_reward_and_are_scored_with_the_fixed_alpha(tmp_path, arm):
-    s = setup(compose_config(f"variant={arm}", "debug=smoke", f"run_dir={tmp_path}"))
+    cfg = compose_config(f"variant={arm}", "debug=smoke", f"run_dir={tmp_path}")
+    s = setup(cfg, Settings.from_config(cfg))
     assert penalty_alpha(s.collector.env) == pytest.approx(ARMS[arm][3])
     for env, protocols in s.evaluator.protocol_envs:
         assert penalty_alpha(env) == pytest.approx(list(EVAL_ALPHA)), protocols
     s.collector.shutdown()
+
+
+def test_td3_inherits_ddpgs_algo_settings_and_overrides_only_its_own():
+    ddpg = OmegaConf.to_container(compose_config().algo)
+    td3 = OmegaConf.to_container(compose_config("algo=td3").algo)
+    overridden = {"lr_actor", "policy_average", "policy_average_warmup", "loss"}
+    assert set(td3) == set(ddpg)
+    assert {k: td3[k] for k in set(td3) - overridden} == {
+        k: ddpg[k] for k in set(ddpg) - overridden
+    }
+    assert (td3["lr_actor"], td3["policy_average"], td3["policy_average_warmup"]) == (
+        1e-4,
+        0.0,
+        False,
+    )
+    loss = td3["loss"]
+    assert loss["_target_"] == "procrl.losses.make_td3_loss"
+    assert loss["policy_delay"] == 2
+    for key in ("_partial_", "gamma", "tau", "loss_function"):  # DDPG's, inherited
+        assert loss[key] == ddpg["loss"][key], key
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_each_packaged_algo_config_passes_the_settings_check(algo):
+    settings = Settings.from_config(compose_config(f"algo={algo}"))
+    assert settings.algo.batch_size == 64 and settings.algo.lr_critic == 1e-3

@@ -14,14 +14,15 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from conftest import compose_config
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import procrl.train as train_module
 from procrl import Controller
-from procrl.checkpoint import CHECKPOINT_FILE, METRICS_FILE
 from procrl.evaluate import main as evaluate_main
-from procrl.train import CONF_DIR, TrainingDiverged, train
+from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, METRICS_FILE
+from procrl.pipeline import warn_unreachable_setpoints
+from procrl.train import TrainingDiverged, train
 from procrl.train import main as train_main
 
 BAD_CONFIGS = [
@@ -31,8 +32,6 @@ BAD_CONFIGS = [
     (["network.num_layers=0"], "network.num_layers"),
     (["network.cell=rnn"], "network.cell"),
     (["network.activation=swish9"], "network.activation"),
-    (["network.critic_layers=0"], "network.critic_layers"),
-    (["network.kind=mlp", "network.critic_layers=2"], "network=mlp"),
     (["algo=nope"], "algo"),
     (["plant.den=[0,1,-0.5]"], "plant.den"),
     (["plant.num=[]"], "plant.num"),
@@ -54,13 +53,14 @@ BAD_CONFIGS = [
     (["algo.buffer_size=10"], "algo.buffer_size"),
     (["algo.frames_per_batch=101"], "algo.frames_per_batch"),
     (["algo.loss.gamma=1.5"], "algo.loss.gamma"),
+    (["algo.loss.gamma=1"], "algo.loss.gamma"),
+    (["algo.grad_clip=0"], "algo.grad_clip"),
+    (["env.disturbance_time=-1"], "env.disturbance_time"),
+    (["train.progress=maybe"], "train.progress"),
     (["algo.loss.tau=0"], "algo.loss.tau"),
     (["algo.reward_scale=0"], "algo.reward_scale"),
-    (["algo.n_steps=0"], "algo.n_steps"),
     (["algo.policy_average=1.5"], "algo.policy_average"),
     (["algo.policy_average_warmup=maybe"], "algo.policy_average_warmup"),
-    (["algo.priority_alpha=1.5"], "algo.priority_alpha"),
-    (["algo.priority_beta=-1"], "algo.priority_beta"),
     (["train.total_frames=0"], "train.total_frames"),
     (["train.eval_every_frames=-5"], "train.eval_every_frames"),
     (["train.num_threads=0"], "train.num_threads"),
@@ -93,9 +93,7 @@ def test_bad_config_ends_the_run_at_once_naming_the_field(
 
 
 def smoke_run(directory: Path) -> Path:
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=[f"run_dir={directory}", "debug=smoke", "logger=none"])
-    train(cfg)
+    train(compose_config(directory, "debug=smoke", "logger=none"))
     return directory
 
 
@@ -114,6 +112,7 @@ BAD_FILES = [
     "resume-no-checkpoint",
     "resume-torn-checkpoint",
     "resume-foreign-checkpoint",
+    "resume-config-of-another-version",
     "evaluate-torn-controller",
     "evaluate-foreign-controller",
 ]
@@ -143,16 +142,18 @@ def test_bad_files_end_with_a_clear_message(finished_run, tmp_path, monkeypatch,
             for k, v in content["loss"].items()
         }
         torch.save(content, copy / CHECKPOINT_FILE)
-        config = (copy / "config.yaml").read_text()  # and without the options added since
-        (copy / "config.yaml").write_text(config.replace("  figure_every_frames: 10000\n", ""))
-        assert "figure_every_frames" not in (copy / "config.yaml").read_text()
         entry, argv = train_main, [f"resume={copy}"]
         expected = "written by another procrl version"
+    elif case == "resume-config-of-another-version":  # an option this procrl does not have
+        config = (copy / CONFIG_FILE).read_text()
+        (copy / CONFIG_FILE).write_text(config.replace("algo:\n", "algo:\n  n_steps: 1\n"))
+        entry, argv = train_main, [f"resume={copy}"]
+        expected = "algo.n_steps is not a setting of procrl"
     elif case == "evaluate-torn-controller":
-        corrupt(copy, "controller.pt")
+        corrupt(copy, BEST_FILE)
         entry, argv, expected = evaluate_main, [f"run={copy}"], "not a readable procrl controller"
     else:
-        torch.save({"weights": torch.ones(2)}, copy / "controller.pt")
+        torch.save({"weights": torch.ones(2)}, copy / BEST_FILE)
         entry, argv, expected = evaluate_main, [f"run={copy}"], "not a procrl controller"
     code, output = run_main(entry, [*argv, f"hydra.run.dir={tmp_path}"], monkeypatch, capsys)
     assert code != 0
@@ -180,12 +181,12 @@ def test_resuming_a_finished_run_reevaluates_it_without_training(
 def test_nan_in_a_parameter_stops_the_run_and_keeps_the_last_good_files(tmp_path, monkeypatch):
     real_update, calls = train_module.update, {"n": 0}
 
-    def poisoned_update(s, grad_clip, index, sample):
+    def poisoned_update(s, sample, update_actor):
         calls["n"] += 1
         if calls["n"] == 150:  # after the first checkpoint (frame 200 = update 100)
             with torch.no_grad():
                 s.objective.critic_parameters()[0].fill_(math.nan)
-        return real_update(s, grad_clip, index, sample)
+        return real_update(s, sample, update_actor)
 
     monkeypatch.setattr(train_module, "update", poisoned_update)
     with pytest.raises(TrainingDiverged, match=r"non-finite at update \d+ \(frame \d+\)"):
@@ -197,7 +198,7 @@ def test_nan_in_a_parameter_stops_the_run_and_keeps_the_last_good_files(tmp_path
 
 def test_same_seed_gives_identical_metrics_and_controller(tmp_path):
     first, second = smoke_run(tmp_path / "a"), smoke_run(tmp_path / "b")
-    metrics = [json.loads((d / "metrics.json").read_text()) for d in (first, second)]
+    metrics = [json.loads((d / METRICS_FILE).read_text()) for d in (first, second)]
     assert metrics[0]["final"] == metrics[1]["final"]
     assert metrics[0]["best"] == metrics[1]["best"]
     controllers = [Controller.load(d) for d in (first, second)]
@@ -235,9 +236,9 @@ def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_
         timeout=300,
     )
     assert resumed.returncode == 0, resumed.stderr
-    assert json.loads((tmp_path / "metrics.json").read_text())["frames"] == 3000
+    assert json.loads((tmp_path / METRICS_FILE).read_text())["frames"] == 3000
     events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
-    for tag, interval in (("train/episode_return", 100), ("eval/return", 200)):
+    for tag, interval in (("train/step_reward", 100), ("eval/return", 200)):
         steps = [e.step for e in events.Scalars(tag)]
         assert steps[-1] == 3000
         gaps = [b - a for a, b in itertools.pairwise(steps)]
@@ -249,8 +250,6 @@ def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_
 
 
 def test_unreachable_setpoints_give_a_warning(paper_plant):
-    from procrl.validation import warn_unreachable_setpoints
-
     with pytest.warns(UserWarning, match="cannot be tracked"):
         warn_unreachable_setpoints(paper_plant, 0.0, 20.0)  # u_max 30 holds y <= 10.7
     import warnings
@@ -258,3 +257,11 @@ def test_unreachable_setpoints_give_a_warning(paper_plant):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warn_unreachable_setpoints(paper_plant, 0.0, 5.0)
+
+
+def test_a_controller_file_with_the_critic_layers_field_still_loads(finished_run, tmp_path):
+    content = torch.load(finished_run / BEST_FILE, weights_only=True)
+    content["network"]["critic_layers"] = 1  # files of procrl 0.1.0 carry it
+    torch.save(content, tmp_path / BEST_FILE)
+    loaded, original = Controller.load(tmp_path), Controller.load(finished_run)
+    assert loaded.step(y=0.5, setpoint=2.0) == original.step(y=0.5, setpoint=2.0)

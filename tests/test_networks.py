@@ -15,7 +15,6 @@ SPECS = [
         hidden_size=12,
         num_layers=2,
         activation="tanh",
-        critic_layers=2,
     ),
     NetworkSpec(kind="mlp", hidden_size=12, num_layers=2, activation="elu"),
 ]
@@ -73,8 +72,7 @@ def test_past_inputs_reach_the_actor_and_the_critic():
         (dict(cell="rnn"), "network.cell"),
         (dict(kind="transformer"), "network.kind"),
         (dict(activation="gelu2"), "network.activation"),
-        (dict(critic_layers=0), "network.critic_layers"),
-        (dict(kind="mlp", critic_layers=2), "network=mlp"),
+        (dict(num_layers=True), "network.num_layers"),
     ],
 )
 def test_bad_network_spec_is_refused(kwargs, message):
@@ -82,15 +80,15 @@ def test_bad_network_spec_is_refused(kwargs, message):
         NetworkSpec(**kwargs)
 
 
-def test_critic_layers_stack_feed_forward_layers_between_the_rnn_state_and_q():
-    """The paper's critic has one layer (``net.0`` … ``net.2``); each more adds one of
-    ``hidden_size`` units with the activation, and a one-layer file keeps its keys."""
+def test_the_recurrent_critic_has_one_feed_forward_layer_between_the_rnn_state_and_q():
+    """As in the paper: the RNN's final state with the scaled action and past inputs
+    (``hidden_size + (d_a + 1) n_u``) → ``hidden_size`` units with the activation → ``Q``,
+    whatever the number of stacked RNN layers."""
     linear = torch.nn.Linear
-    for layers in (1, 2, 3):
-        critic = NetworkSpec(hidden_size=12, critic_layers=layers).make_critic(dims(2))
-        net = critic.value_head.net
+    for num_layers, activation, act in ((1, "relu", torch.nn.ReLU), (2, "tanh", torch.nn.Tanh)):
+        spec = NetworkSpec(hidden_size=12, num_layers=num_layers, activation=activation)
+        net = spec.make_critic(dims(2)).value_head.net
         sizes = [(m.in_features, m.out_features) for m in net if isinstance(m, linear)]
-        assert sizes == [(12 + 3, 12)] + [(12, 12)] * (layers - 1) + [(12, 1)]
-        assert sum(isinstance(m, torch.nn.ReLU) for m in net) == layers
-    one = NetworkSpec(hidden_size=12).make_critic(dims(2)).value_head.state_dict()
-    assert sorted(one) == ["net.0.bias", "net.0.weight", "net.2.bias", "net.2.weight"]
+        assert sizes == [(12 + 3, 12), (12, 1)]
+        assert sum(isinstance(m, act) for m in net) == 1
+        assert sorted(net.state_dict()) == ["0.bias", "0.weight", "2.bias", "2.weight"]

@@ -10,39 +10,34 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from conftest import PAPER, compose_config
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from tensordict.nn import TensorDictModule
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from procrl import Controller
 from procrl.checkpoint import Progress
-from procrl.data import PrioritizedSampler, update_samples
 from procrl.envs import make_eval_env
-from procrl.train import (
-    CHECKPOINT_FILE,
-    METRICS_FILE,
-    learn,
-    make_policy_average,
-    setup,
-    train,
-)
+from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONF_DIR, FINAL_FILE, LOG_FILE, METRICS_FILE
+from procrl.pipeline import make_policy_average
+from procrl.pipeline import setup as build_setup
+from procrl.plant import PlantSpec
+from procrl.settings import Settings
+from procrl.train import learn, train
 from procrl.transforms import policy_keys
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
-ROOT = CONF.parent
+config = compose_config
 
 
-def config(tmp_path: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose("config", overrides=[f"run_dir={tmp_path}", *overrides])
+def setup(cfg):
+    return build_setup(cfg, Settings.from_config(cfg))
 
 
 def options() -> list[tuple[str, str]]:
     return [
         (group.name, option.stem)
-        for group in sorted(CONF.iterdir())
-        if group.is_dir()
+        for group in sorted(CONF_DIR.iterdir())
+        if group.is_dir() and group.name != "hydra"
         for option in sorted(group.glob("*.yaml"))
     ]
 
@@ -67,7 +62,7 @@ def test_every_option_of_every_group_builds_and_learns(tmp_path, group, option):
     batch = next(iter(s.collector))  # one collected batch, then its updates
     s.collector.shutdown()
     progress = Progress()
-    scalars = learn(s, cfg, batch, progress)
+    scalars = learn(s, batch, progress)
     assert progress.frames == batch.numel() > 0
     assert progress.updates == int(batch.numel() * cfg.algo.updates_per_frame) > 0
     losses = {k: v for k, v in scalars.items() if k.startswith("loss/")}
@@ -87,8 +82,10 @@ def test_train_runs_in_process_with_the_smoke_budget(tmp_path):
     metrics = train(cfg)
     assert metrics["frames"] == 400
     assert metrics["updates"] == 400 * cfg.algo.updates_per_frame  # from the first batch on
-    for name in (METRICS_FILE, CHECKPOINT_FILE, "controller.pt", "controller_final.pt"):
+    for name in (METRICS_FILE, CHECKPOINT_FILE, BEST_FILE, FINAL_FILE, LOG_FILE):
         assert (tmp_path / name).is_file()
+    log = (tmp_path / LOG_FILE).read_text()
+    assert "frames 400: validation return" in log and "procrl: trained 400 frames" in log
     written = json.loads((tmp_path / METRICS_FILE).read_text())
     assert written["best"]["test"]["return"] == pytest.approx(metrics["best"]["test"]["return"])
     assert len(written["final"]["test_episodes"]["iae"]) == 8
@@ -119,21 +116,6 @@ def test_target_networks_move_by_tau_toward_the_trained_ones(tmp_path):
     s.collector.shutdown()
 
 
-def test_with_prioritized_replay_each_update_hands_its_td_errors_back(tmp_path):
-    cfg = config(tmp_path, "debug=smoke", "algo.priority_alpha=1.0")
-    s = setup(cfg)
-    assert isinstance(s.buffer.sampler, PrioritizedSampler)
-    batch = next(iter(s.collector))
-    s.collector.shutdown()
-    priority = s.buffer._sampler._priority
-    progress = Progress()
-    learn(s, cfg, batch, progress)  # stores 100 transitions, then 50 updates of 32
-    assert progress.updates == 50
-    stored = priority[: len(s.buffer)]
-    # replayed transitions now carry |td error| (+ eps), the rest still the initial 1
-    assert (stored != 1.0).sum() > 50 and stored.max() > stored.min() > 0
-
-
 @pytest.mark.parametrize(
     ("exploration", "scale"),
     # after the first 100 of 400 frames (annealing over the run), actuator range 40:
@@ -146,39 +128,29 @@ def test_each_exploration_noise_trains_and_logs_its_annealed_scale(tmp_path, exp
     batch = next(iter(s.collector))
     s.collector.shutdown()
     progress = Progress()
-    scalars = learn(s, cfg, batch, progress)
+    scalars = learn(s, batch, progress)
     assert progress.updates == 50
     assert scalars["train/sigma"] == pytest.approx(scale, rel=1e-5)
     assert torch.isfinite(torch.tensor(scalars["loss/critic"]))
 
 
-@pytest.mark.filterwarnings("ignore:Got conflicting batch_sizes")  # the third draw rule
-def test_learning_from_one_draw_per_batch_equals_a_replay_sample_per_update(tmp_path, monkeypatch):
+def test_q_diagnostics_and_step_reward_are_logged_from_the_first_batch(tmp_path):
     cfg = config(tmp_path, "debug=smoke")
-
-    def learned(draws) -> dict[str, torch.Tensor]:
-        monkeypatch.setattr("procrl.train.update_samples", draws)
-        torch.manual_seed(0)
-        s = setup(cfg)
-        batch = next(iter(s.collector))
-        s.collector.shutdown()
-        learn(s, cfg, batch, Progress())  # 50 updates
-        return {k: v.clone() for k, v in s.objective.loss.state_dict().items()}
-
-    together = learned(update_samples)
-    separate = learned(lambda buffer, count: (buffer.sample() for _ in range(count)))
-    assert together.keys() == separate.keys()
-    for key, value in together.items():  # actor, critic and their targets, exactly
-        assert torch.equal(value, separate[key]), key
-    changed = learned(
-        lambda buffer, count: (buffer.sample(2 * buffer.batch_size)[::2] for _ in range(count))
-    )
-    assert not all(torch.equal(v, changed[k]) for k, v in together.items())  # can tell
+    s = setup(cfg)
+    batch = next(iter(s.collector))
+    s.collector.shutdown()
+    scalars = learn(s, batch, Progress())
+    # Q of the stored (scaled) reward: negative, the target near the prediction's scale
+    assert scalars["loss/q_pred"] < 0.5 and math.isfinite(scalars["loss/q_target"])
+    expected = batch["next", "reward"].mean().item()
+    assert scalars["train/step_reward"] == pytest.approx(expected)
+    assert "train/episode_return" not in scalars  # no episode has ended after 25 steps
 
 
-def test_policy_average_is_the_ema_of_the_actor_weights():
+def test_policy_average_is_torchs_ema_of_the_actor_weights():
     actor = torch.nn.Linear(2, 1)
     average = make_policy_average(actor, 0.9)
+    assert isinstance(average, AveragedModel)
     for step in range(3):
         with torch.no_grad():
             actor.weight.fill_(float(step + 1))
@@ -186,66 +158,29 @@ def test_policy_average_is_the_ema_of_the_actor_weights():
     # the first update copies, then avg <- 0.9 avg + 0.1 new: 1, 1.1, 1.29
     assert average.module.weight[0, 0].item() == pytest.approx(1.29)
     assert make_policy_average(actor, 0.0) is None
-    for bad in (1.0, -0.1, True, "0.9"):
-        with pytest.raises(ValueError, match="policy_average"):
-            make_policy_average(actor, bad)
-
-
-def test_fused_policy_average_matches_torchs_averaged_model_through_a_resume():
-    torch.manual_seed(0)
-    actor = torch.nn.LSTM(2, 8)
-    actor.register_buffer("scale", torch.ones(2))
-    ours = make_policy_average(actor, 0.95)
-    theirs = AveragedModel(actor, multi_avg_fn=get_ema_multi_avg_fn(0.95))
-    for step in range(6):
-        with torch.no_grad():
-            for p in actor.parameters():
-                p.add_(torch.randn_like(p))
-            actor.scale.fill_(step)
-        ours.update_parameters(actor)
-        theirs.update_parameters(actor)
-        if step == 2:  # a resume: a fresh average loaded from the checkpoint's state
-            state = ours.state_dict()
-            ours = make_policy_average(actor, 0.95)
-            ours.load_state_dict(state)
-    assert ours.n_averaged.item() == theirs.n_averaged.item() == 6
-    mine, reference = ours.state_dict(), theirs.state_dict()
-    assert list(mine) == list(reference)
-    for key, value in mine.items():
-        torch.testing.assert_close(value, reference[key], rtol=1e-6, atol=1e-7)
-    assert ours.module.scale[0].item() == 5.0
+    reference = AveragedModel(actor, multi_avg_fn=get_ema_multi_avg_fn(0.9))
+    assert list(average.state_dict()) == list(reference.state_dict())  # checkpoint layout
 
 
 def test_policy_average_warmup_follows_the_early_actor_then_reaches_the_decay():
     actor = torch.nn.Linear(1, 1, bias=False)
-    average = make_policy_average(actor, 0.99, warmup=True)
-    assert [round(average.decay_after(n), 4) for n in (1, 10, 100, 1000)] == [
-        round(2 / 11, 4),
-        round(11 / 20, 4),
-        round(101 / 110, 4),
-        0.99,
-    ]
+    average = make_policy_average(actor, 0.5, warmup=True)
     expected = 0.0
-    for step in range(5):
+    for step in range(8):
         with torch.no_grad():
             actor.weight.fill_(float(step))
-        if step == 0:
-            expected = 0.0  # the first update copies
-        else:  # after n updates: avg <- d avg + (1 - d) new, d = (1 + n) / (10 + n)
-            d = (1 + step) / (10 + step)
+        if step > 0:  # after n updates: avg <- d avg + (1 - d) new, d = min(0.5, (1+n)/(10+n))
+            d = min(0.5, (1 + step) / (10 + step))
             expected = d * expected + (1 - d) * step
         average.update_parameters(actor)
-    assert average.module.weight.item() == pytest.approx(expected, rel=1e-6)
-    plain = make_policy_average(actor, 0.99)
-    assert plain.decay_after(1) == 0.99
-    with pytest.raises(ValueError, match="policy_average_warmup"):
-        make_policy_average(actor, 0.99, warmup="yes")
+        assert average.module.weight.item() == pytest.approx(expected, rel=1e-6), step
+    assert (1 + 7) / (10 + 7) < 0.5 < (1 + 9) / (10 + 9)  # the decay was reached at n = 8
 
 
 def test_with_a_policy_average_the_average_is_what_is_evaluated_and_saved(tmp_path):
     train(config(tmp_path, "debug=smoke", "logger=none", "algo.policy_average=0.99"))
     saved = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["policy_average"]
-    final = Controller.load(tmp_path / "controller_final.pt").actor.state_dict()
+    final = Controller.load(tmp_path / FINAL_FILE).actor.state_dict()
     assert final.keys() and all(
         torch.equal(value, saved[f"module.{name}"]) for name, value in final.items()
     )
@@ -267,9 +202,7 @@ def test_controller_returns_exactly_what_the_trained_actor_returns(tmp_path):
 
 
 def ctrl_plant():
-    from procrl.plant import PlantSpec
-
-    return PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
+    return PlantSpec(**PAPER)
 
 
 def run_cli(tmp_path: Path, *overrides: str, timeout: int = 300) -> subprocess.CompletedProcess:
@@ -297,6 +230,7 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
     )
     assert result.returncode == 0, result.stderr
     assert "Controller.load" in result.stdout and "tensorboard --logdir" in result.stdout
+    assert "Warning" not in result.stderr, result.stderr  # a normal run warns of nothing
     events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
     tags = events.Tags()["scalars"]
     for tag in (
@@ -306,8 +240,10 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         "eval/test_return",
         "loss/critic",
         "loss/actor",
+        "loss/q_pred",
+        "loss/q_target",
+        "train/step_reward",
         "time/fps",
-        "train/episode_return",
     ):
         assert tag in tags, tag
     # every 100 frames (each batch); the figure at the first evaluation, then at the
@@ -315,7 +251,7 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
     assert [e.step for e in events.Scalars("eval/return")] == [100, 200, 300, 400]
     assert [e.step for e in events.Images("eval/tracking")] == [100, 200, 400]
     assert (tmp_path / CHECKPOINT_FILE).is_file()
-    ctrl = Controller.load(tmp_path / "controller.pt")
+    ctrl = Controller.load(tmp_path / BEST_FILE)
     assert ctrl.spec.hidden_size == 8
     assert isinstance(ctrl.step(y=0.0, setpoint=2.0), float)
 
@@ -324,17 +260,43 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        (["no_such_key=1"], "no_such_key"),
+        (["netwrk.hidden_size=64"], "did you mean 'network.hidden_size'"),
+        (["algo.lr_actr=1e-3"], "did you mean 'algo.lr_actor'"),
         (["network.hidden_size=0"], "network.hidden_size"),
         (["algo=nope"], "algo"),
         (["plant.den=[0,1,-0.5]"], "leading zero"),
         (["reward.alpha=[0.001,0.01]"], "reward.alpha"),
         (["state.d_y=-1"], "state.d_y"),
+        (["env.num_envs=3"], "algo.frames_per_batch = 100 must be a multiple of env.num_envs"),
+        (["train.total_frames=abc"], "train.total_frames"),
     ],
 )
 def test_bad_input_ends_the_run_before_training_with_a_message(tmp_path, overrides, message):
-    result = run_cli(tmp_path, "debug=smoke", *overrides, timeout=120)
-    assert result.returncode != 0
+    run_dir = tmp_path / "run"
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "procrl.train",
+            f"hydra.run.dir={run_dir}",
+            "debug=smoke",
+            *overrides,
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert "Traceback" not in result.stderr + result.stdout
-    assert not (tmp_path / CHECKPOINT_FILE).exists()
+    assert not run_dir.exists()  # a rejected config leaves no run folder behind
+
+
+def test_a_bug_inside_training_raises_with_its_traceback(tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise ValueError("a bug, not a configuration error")
+
+    monkeypatch.setattr("procrl.train.update", broken)
+    with pytest.raises(ValueError, match="a bug"):
+        train(config(tmp_path, "debug=smoke", "logger=none"))
