@@ -18,26 +18,29 @@ import torch
 from hydra import compose, initialize_config_dir
 from update_throughput import rates  # this folder's: alternating blocks, medians
 
-from procrl.envs import EVAL_STEPS, TEST_SETPOINTS, VALIDATION_SETPOINTS, make_eval_env
+from procrl.envs import make_protocol_env
+from procrl.files import CONF_DIR
 from procrl.metrics import evaluate_policy
-from procrl.train import CONF_DIR, setup
+from procrl.pipeline import setup
+from procrl.protocol import TEST, VALIDATION
+from procrl.settings import Settings
 
 
 def main() -> None:
     torch.set_num_threads(1)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=["run_dir=/tmp/procrl-evaluation-benchmark"])
-    s = setup(cfg)
+    s = setup(cfg, Settings.from_config(cfg))
     policy, evaluator = s.greedy_policy, s.evaluator
     plant = evaluator.protocol_envs[0][0].base_env.plant
-    separate = [make_eval_env(plant, VALIDATION_SETPOINTS), make_eval_env(plant, TEST_SETPOINTS)]
+    separate = [make_protocol_env(plant, p, d_y=2, d_a=2) for p in (VALIDATION, TEST)]
 
     def batched() -> None:
         evaluator.evaluate(policy)
 
     def two_rollouts() -> None:
         for env in separate:
-            evaluate_policy(env, policy, EVAL_STEPS)
+            evaluate_policy(env, policy, TEST.steps)
 
     ours, theirs, _ = rates(batched, two_rollouts, 4)  # calls per second
     print(

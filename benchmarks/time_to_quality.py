@@ -21,9 +21,10 @@ from pathlib import Path
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from procrl.baselines import OptimalController, rollout_controllers
-from procrl.envs import TEST_SETPOINTS, make_eval_env
+from procrl.envs import make_eval_env
 from procrl.metrics import episode_metrics, summarize
 from procrl.plant import PlantSpec
+from procrl.protocol import TEST_SETPOINTS
 
 PAPER_PLANT = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 

@@ -1,20 +1,19 @@
 """Gradient updates per second of procrl's full update step against plain torch.
 
-procrl's step (``procrl.train.update``, as the training loop runs it): replay sample
-(one draw for a collected batch's updates, ``procrl.data.update_samples``), procrl's
-``DirectDDPGLoss`` (TorchRL's ``DDPGLoss`` without the redundant parameter swaps:
-critic TD(0) loss through the target actor and critic, actor loss through the critic's
-value head on the critic loss's state encoding), both backward passes, gradient
-clipping, two Adam steps, the soft target update, the actor's moving average
-(``algo.policy_average``, on by default) and the learning-rate schedule. The plain
-torch step does the same arithmetic by hand on the same networks and the same batch:
-the floor any framework overhead is measured against.
+procrl's step (``procrl.train.update``, as the training loop runs it): a replay sample
+(``buffer.sample()``), procrl's ``DirectDDPGLoss`` (TorchRL's ``DDPGLoss`` without the
+redundant parameter swaps: critic TD(0) loss through the target actor and critic, actor
+loss through the critic's value head on the critic loss's state encoding), one backward
+pass of the summed losses, gradient clipping, two Adam steps, TorchRL's soft target
+update and the actor's moving average (torch's ``AveragedModel``; ``algo.policy_average``
+is on by default). The plain torch step does the same arithmetic by hand on the same
+networks and the same batch: the floor any framework overhead is measured against.
 
 Both sides use torch's fused Adam; ``--stock-adam`` also times the plain step with
 torch's CPU default Adam, what a plain torch script gets without asking.
 
 Run: ``python benchmarks/update_throughput.py [--hidden 150] [--batch 128] [--threads 1]
-[--hand-on] [--stock-adam]``
+[--stock-adam]``
 """
 
 from __future__ import annotations
@@ -28,41 +27,36 @@ import time
 import torch
 from hydra import compose, initialize_config_dir
 
-from procrl.data import transitions, update_samples
-from procrl.train import CONF_DIR, setup, update
+from procrl.data import transitions
+from procrl.files import CONF_DIR
+from procrl.pipeline import setup
+from procrl.settings import Settings
+from procrl.train import update
 
 
 def procrl_setup(hidden: int, batch: int, cell: str):
-    """procrl's training setup with 2000 random frames in its buffer, and how many updates
-    a training run makes per collected batch (their samples are drawn at once)."""
+    """procrl's training setup with 2000 random frames in its buffer."""
     overrides = [
         "run_dir=/tmp/procrl-update-benchmark",
         f"network.hidden_size={hidden}",
         f"network.cell={cell}",
         f"algo.batch_size={batch}",
     ]
+    fill = ["algo.init_random_frames=2000", "algo.frames_per_batch=2000"]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=overrides)
-        fill = ["algo.init_random_frames=2000", "algo.frames_per_batch=2000"]
-        s = setup(compose("config", overrides=[*overrides, *fill]))
+        cfg = compose("config", overrides=[*overrides, *fill])
+    s = setup(cfg, Settings.from_config(cfg))
     collected = next(iter(s.collector))  # 2000 frames of random inputs
     s.buffer.extend(transitions(collected, s.d_a, 0.1))
     s.collector.shutdown()
-    return s, int(cfg.algo.frames_per_batch * cfg.algo.updates_per_frame)
+    return s
 
 
-def training_step(s, updates_per_batch: int):
-    """procrl's update as its training loop runs it: the replay samples of one collected
-    batch's updates drawn together (``procrl.data.update_samples``), then one per call."""
-    pending = iter(())
+def training_step(s):
+    """procrl's update as its training loop runs it: a replay sample, then one step."""
 
     def step() -> None:
-        nonlocal pending
-        sample = next(pending, None)
-        if sample is None:
-            pending = update_samples(s.buffer, updates_per_batch)
-            sample = next(pending)
-        update(s, 10.0, 0, sample)
+        update(s, s.buffer.sample(), True)
 
     return step
 
@@ -117,21 +111,6 @@ def plain_step_factory(
     return step
 
 
-def without_hand_on(s, updates_per_batch: int):
-    """procrl's step with the actor's loss encoding the states again (the step before
-    ``DirectDDPGLoss`` handed the critic loss's encoding on)."""
-    loss, ours = s.objective.loss, training_step(s, updates_per_batch)
-
-    def step() -> None:
-        loss.hand_on = False
-        try:
-            ours()
-        finally:
-            loss.hand_on = True
-
-    return step
-
-
 def rates(ours, plain, updates: int, repeats: int = 5) -> tuple[float, float, float]:
     """Median updates/s of each, and the median of the per-round ratios: the two run in
     alternating blocks, so a change of machine speed (another process, clock) hits both."""
@@ -157,12 +136,6 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument(
-        "--hand-on",
-        action="store_true",
-        help="also time procrl's step without handing the critic's state encoding from "
-        "its loss to the actor's (procrl.losses.DirectDDPGLoss), against the step with it",
-    )
-    parser.add_argument(
         "--stock-adam",
         action="store_true",
         help="also time the plain step with torch's default CPU Adam (a per-tensor loop) "
@@ -177,28 +150,18 @@ def main() -> None:
     print(f"{'hidden':>6} {'batch':>5} {'procrl/s':>9} {'plain/s':>8} {'ratio':>6}")
     for hidden in args.hidden:
         for batch in args.batch:
-            s, per_batch = procrl_setup(hidden, batch, args.cell)
-            ours, plain, ratio = rates(
-                training_step(s, per_batch), plain_step_factory(s), args.updates
-            )
+            s = procrl_setup(hidden, batch, args.cell)
+            ours, plain, ratio = rates(training_step(s), plain_step_factory(s), args.updates)
             print(f"{hidden:>6} {batch:>5} {ours:>9.1f} {plain:>8.1f} {ratio:>6.2f}")
             if args.stock_adam:
                 ours, plain, ratio = rates(
-                    training_step(s, per_batch),
+                    training_step(s),
                     plain_step_factory(s, fused=False),
                     args.updates,
                 )
                 print(
                     f"{'':>12} against the plain step with torch's default (per-tensor) "
                     f"Adam: {ours:.1f} against {plain:.1f} updates/s, ratio {ratio:.2f}"
-                )
-            if args.hand_on:
-                with_it, without, gain = rates(
-                    training_step(s, per_batch), without_hand_on(s, per_batch), args.updates
-                )
-                print(
-                    f"{'':>12} hand-on of the critic's state encoding: {with_it:.1f} against "
-                    f"{without:.1f} updates/s without it, {gain:.2f}x"
                 )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {peak:.0f} MiB")

@@ -100,15 +100,15 @@ def test_one_backward_of_the_summed_losses_gives_each_network_torchrls_own_gradi
 def test_the_actor_loss_alone_leaves_the_critic_without_gradient(trained_setup):
     s = trained_setup
     actor, critic = s.objective.actor_parameters(), s.objective.critic_parameters()
-    for handed_on in (True, False):  # within forward(), and loss_actor called on its own
+    loss = s.objective.loss
+    sample = s.buffer.sample()
+    within_forward = loss(sample.clone())["loss_actor"]  # on the handed-on encoding
+    on_its_own, _ = loss.loss_actor(sample.clone())  # encodes for itself
+    for name, actor_loss in (("forward", within_forward), ("loss_actor", on_its_own)):
         clear([*actor, *critic])
-        sample = s.buffer.sample()
-        loss = s.objective.loss(sample)["loss_actor"] if handed_on else None
-        if loss is None:
-            loss, _ = s.objective.loss.loss_actor(sample)
-        loss.backward()
-        assert all(p.grad is None for p in critic), handed_on
-        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in actor), handed_on
+        actor_loss.backward()
+        assert all(p.grad is None for p in critic), name
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in actor), name
 
 
 def test_direct_ddpg_loss_reports_torchrls_critic_diagnostics(trained_setup):
