@@ -1,0 +1,46 @@
+"""procrl's own message for an override of a key the config does not have."""
+
+from __future__ import annotations
+
+import pytest
+
+from procrl.cli import unknown_key
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["netwrk.hidden_size=64"], "did you mean 'network.hidden_size'?"),
+        (["seed=1", "algo.lr_actr=1e-3"], "did you mean 'algo.lr_actor'?"),
+        (["-m", "seed=0,1", "trian.total_frames=5"], "did you mean 'train.total_frames'?"),
+        (["algo=td3", "algo.loss.policy_dely=3"], "did you mean 'algo.loss.policy_delay'?"),
+        (["network=lstmm"], "Available options in 'network'"),
+    ],
+)
+def test_a_mistyped_key_or_option_is_named_with_the_closest_one(args, message):
+    found = unknown_key("config", args)
+    assert found is not None and message in found
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        [],
+        ["seed=3", "network.hidden_size=64", "plant.num=[0.1]"],
+        ["algo=td3", "algo.loss.policy_delay=3"],  # a key of the chosen group option
+        ["+algo.extra=1", "~train.progress", "hydra.run.dir=/tmp/x", "hydra/launcher=joblib"],
+        ["-m", "seed=0,1,2", "'reward.alpha=[0.01,0.005],[]'".strip("'")],
+        ["hparams_search=optuna", "hydra.sweeper.n_trials=3"],
+        ["experiment=paper", "reward.alpha=[]"],
+    ],
+)
+def test_overrides_of_existing_keys_pass(args):
+    assert unknown_key("config", args) is None
+
+
+def test_the_evaluation_config_is_checked_too():
+    import procrl.evaluate  # noqa: F401  (registers the protocol group)
+
+    assert unknown_key("evaluate", ["run=x", "protocol.noise_std=0.1"]) is None
+    found = unknown_key("evaluate", ["run=x", "protocol.nois_std=0.1"])
+    assert found is not None and "did you mean 'protocol.noise_std'?" in found

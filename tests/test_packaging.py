@@ -1,0 +1,78 @@
+"""The package as users install it: a wheel that holds every config, and an installed
+(not editable) procrl that trains from any working directory."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import venv
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from procrl.files import CONF_DIR, CONFIG_FILE, METRICS_FILE
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_top_level_conf_folder_is_the_packages_configs():
+    assert (ROOT / "conf").resolve() == CONF_DIR.resolve()
+    assert CONF_DIR.parent.name == "procrl" and (CONF_DIR / "config.yaml").is_file()
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    command = [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation"]
+    subprocess.run([*command, "-q", "-w", str(out)], check=True, timeout=300)
+    (built,) = out.glob("procrl-*.whl")
+    return built
+
+
+@pytest.mark.slow
+def test_the_wheel_holds_every_config(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    configs = {
+        f"procrl/conf/{p.relative_to(CONF_DIR).as_posix()}" for p in CONF_DIR.rglob("*.yaml")
+    }
+    assert len(configs) > 25 and configs <= names, sorted(configs - names)
+
+
+@pytest.mark.slow
+def test_an_installed_procrl_trains_and_evaluates_from_any_directory(wheel, tmp_path):
+    # a fresh environment that sees the installed dependencies but gets its own procrl
+    env_dir = tmp_path / "venv"
+    venv.create(env_dir, system_site_packages=True, with_pip=True)
+    python = env_dir / "bin" / "python"
+    install = [str(python), "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall"]
+    subprocess.run([*install, str(wheel)], check=True, timeout=300)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    where = subprocess.run(
+        [str(python), "-c", "import procrl.files as f; print(f.CONF_DIR)"],
+        cwd=elsewhere,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    assert where.startswith(str(env_dir)), where  # the installed copy, not the checkout
+    run_dir = elsewhere / "run"
+    trained = subprocess.run(
+        [str(python), "-m", "procrl.train", "debug=smoke", f"hydra.run.dir={run_dir}"],
+        cwd=elsewhere,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert trained.returncode == 0, trained.stderr
+    assert (run_dir / METRICS_FILE).is_file() and (run_dir / CONFIG_FILE).is_file()
+    evaluated = subprocess.run(
+        [str(python), "-m", "procrl.evaluate", f"run={run_dir}", "baselines.optimum=false"],
+        cwd=elsewhere,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert "| procrl |" in evaluated.stdout
