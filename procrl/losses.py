@@ -53,10 +53,10 @@ class DirectDDPGLoss(DDPGLoss):
             params = getattr(self, name + "_params").flatten_keys().values()
             if not all(id(p) in held for p in params):  # a torchrl that no longer shares them
                 raise RuntimeError(f"DDPGLoss.{name} does not hold its own parameters")
-        stages = list(self.value_network.module)
+        sequential = isinstance(self.value_network, TensorDictSequential)
+        stages = list(self.value_network.module) if sequential else []
         if (
-            not isinstance(self.value_network, TensorDictSequential)
-            or len(stages) != 2
+            len(stages) != 2
             or set(self.actor_network.out_keys) & set(stages[0].in_keys)
             or len(stages[0].out_keys) != 1
         ):

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from procrl import Controller
+from procrl.files import BEST_FILE
 from procrl.networks import Dims, NetworkSpec
 
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
@@ -61,6 +62,28 @@ def test_a_file_that_holds_the_old_scaling_buffers_still_loads(tmp_path):
     loaded = Controller.load(tmp_path / "old.pt")
     for y in (0.0, 0.7, 1.9):
         assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
+
+
+@pytest.mark.parametrize("layers", [1, 2])
+def test_a_file_that_names_the_removed_critic_layers_still_loads(tmp_path, layers):
+    # procrl 0.1.0 saved network.critic_layers; it shaped the critic only, not the actor
+    ctrl = Controller(SPEC.make_actor(DIMS), SPEC, DIMS)
+    ctrl.save(tmp_path / "c.pt")
+    content = torch.load(tmp_path / "c.pt", weights_only=True)
+    content["network"]["critic_layers"] = layers
+    torch.save(content, tmp_path / "old.pt")
+    loaded = Controller.load(tmp_path / "old.pt")
+    assert loaded.spec == SPEC
+    for y in (0.0, 0.7, 1.9):
+        assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
+
+
+def test_a_run_directory_loads_its_best_controller_file(tmp_path):
+    ctrl = Controller(SPEC.make_actor(DIMS), SPEC, DIMS, {"frames": 7})
+    ctrl.save(tmp_path / BEST_FILE)
+    loaded = Controller.load(tmp_path)
+    assert loaded.metadata == {"frames": 7}
+    assert loaded.step(y=0.4, setpoint=1.0) == ctrl.step(y=0.4, setpoint=1.0)
 
 
 def test_missing_truncated_and_foreign_files_give_clear_errors(tmp_path):
