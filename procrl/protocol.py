@@ -87,6 +87,7 @@ class Protocol:
         shown = [e for e in self.figure_episodes if 0 <= e < count]
         self.figure_episodes = shown or list(range(min(4, count)))
 
+
 TEST = Protocol()
 VALIDATION = Protocol(
     name="validation",

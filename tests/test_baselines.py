@@ -6,9 +6,9 @@ import math
 
 import pytest
 import torch
-from conftest import PAPER
 from tensordict.nn import TensorDictModule
 
+from conftest import PAPER
 from procrl.baselines import (
     OptimalController,
     PIController,

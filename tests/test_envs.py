@@ -6,9 +6,9 @@ from dataclasses import replace
 
 import pytest
 import torch
-from conftest import rollout_with_inputs
 from torchrl.envs.utils import check_env_specs
 
+from conftest import rollout_with_inputs
 from procrl.envs import make_env, make_eval_env, make_protocol_env
 from procrl.protocol import EVAL_STEPS, TEST, TEST_SETPOINTS, VALIDATION, Protocol
 from procrl.setpoints import PiecewiseConstantSetpoints

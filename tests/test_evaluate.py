@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import compose_config
 
+from conftest import compose_config
 from procrl.comparison import OPTIMUM, PI, RL, gap_percent, markdown_table
 from procrl.evaluate import evaluate as evaluate_run
 from procrl.files import (

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import compose_config
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import procrl.train as train_module
+from conftest import compose_config
 from procrl import Controller
 from procrl.evaluate import main as evaluate_main
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, METRICS_FILE

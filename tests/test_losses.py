@@ -6,10 +6,10 @@ import warnings
 
 import pytest
 import torch
-from conftest import compose_config
 from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
+from conftest import compose_config
 from procrl.agents import make_critic
 from procrl.data import transitions
 from procrl.losses import DirectDDPGLoss, make_ddpg_loss, make_optimizers, make_td3_loss

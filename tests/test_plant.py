@@ -6,9 +6,9 @@ import control
 import numpy as np
 import pytest
 import torch
-from conftest import PAPER, rollout_with_inputs
 from torchrl.envs.utils import check_env_specs, step_mdp
 
+from conftest import PAPER, rollout_with_inputs
 from procrl.plant import LTIPlant, PlantSpec
 from procrl.setpoints import PiecewiseConstantSetpoints
 

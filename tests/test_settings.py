@@ -5,9 +5,9 @@ from __future__ import annotations
 import re
 
 import pytest
-from conftest import compose_config
 from omegaconf import OmegaConf
 
+from conftest import compose_config
 from procrl.settings import AlgoSettings, EnvSettings, Settings, TrainSettings
 
 

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import PAPER, compose_config
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from tensordict.nn import TensorDictModule
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
+from conftest import PAPER, compose_config
 from procrl import Controller
 from procrl.checkpoint import Progress
 from procrl.envs import make_eval_env

@@ -6,8 +6,8 @@ import math
 
 import pytest
 import torch
-from conftest import rollout_with_inputs
 
+from conftest import rollout_with_inputs
 from procrl.envs import make_env
 from procrl.setpoints import FixedSetpoints
 from procrl.transforms import make_state_transforms
