@@ -191,7 +191,6 @@ def make_ddpg_loss(
     *,
     gamma: float = 0.95,
     tau: float = 0.005,
-    loss_function: str = "l2",
 ) -> Objective:
     """DDPG (the paper's deterministic actor-critic) with target actor and critic.
 
@@ -199,7 +198,7 @@ def make_ddpg_loss(
     """
     _check(gamma, tau)
     loss = DirectDDPGLoss(
-        actor, critic, loss_function=loss_function, delay_actor=True, delay_value=True
+        actor, critic, loss_function="l2", delay_actor=True, delay_value=True
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
     return Objective(loss, SoftUpdate(loss, tau=tau), critic_loss_key="loss_value")
@@ -215,7 +214,6 @@ def make_td3_loss(
     policy_noise: float = 0.05,
     noise_clip: float = 0.125,
     policy_delay: int = 2,
-    loss_function: str = "l2",
 ) -> Objective:
     """TD3: twin critics, target policy smoothing, delayed actor updates.
 
@@ -233,7 +231,7 @@ def make_td3_loss(
         num_qvalue_nets=2,
         policy_noise=policy_noise * span,
         noise_clip=noise_clip * span,
-        loss_function=loss_function,
+        loss_function="l2",
         deactivate_vmap=True,  # nn.LSTM does not support vmap over the Q ensemble
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)

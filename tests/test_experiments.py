@@ -92,7 +92,7 @@ def test_td3_inherits_ddpgs_algo_settings_and_overrides_only_its_own():
     loss = td3["loss"]
     assert loss["_target_"] == "procrl.losses.make_td3_loss"
     assert loss["policy_delay"] == 2
-    for key in ("_partial_", "gamma", "tau", "loss_function"):  # DDPG's, inherited
+    for key in ("_partial_", "gamma", "tau"):  # DDPG's, inherited
         assert loss[key] == ddpg["loss"][key], key
 
 

@@ -15,4 +15,3 @@ loss:
   _partial_: true
   gamma: 0.95
   tau: 0.005
-  loss_function: l2
