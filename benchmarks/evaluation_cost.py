@@ -2,7 +2,7 @@
 
 - Evaluation: procrl's ``Evaluator`` (validation and public test as one batched rollout
   of 13 plant copies) against the two separate rollouts it replaced, in alternating
-  blocks in one process (the machine's speed drifts; both see the same spell).
+  blocks in one process (the machine's speed drifts; both see the same conditions).
 - Collection: the default ``Collector`` alone (8 plant copies, the untrained actor with
   its exploration noise, the first ``algo.init_random_frames`` uniformly random), no
   updates.
