@@ -33,7 +33,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import procrl
 from procrl.comparison import RL
 from procrl.files import CONFIG_FILE, HYDRA_DIR, METRICS_FILE, TENSORBOARD_DIR
-from procrl.protocol import EVAL_ALPHA, TEST
+from procrl.protocol import EVAL_ALPHA
 
 INTERVALS = ("return", "iae", "tv", "gap_to_optimum_pct", "gap_to_pi_pct")  # mean ± 95 % CI
 METRICS = (*INTERVALS, "wall_time_s")
@@ -197,12 +197,10 @@ def markdown(rows: list[dict], missing: list[str], root: Path | None = None, spa
         lines.append(f"| {row['group']} | {row['seeds']} | " + " | ".join(cells) + " |")
     alpha = ", ".join(f"{a:g}" for a in EVAL_ALPHA)
     lines.append(
-        "\nmean ± half-width of the 95 % confidence interval over seeds (Student t); "
-        f"best controller by validation return, scored on the public test ({len(TEST.setpoints)} "
-        f"set-points, {TEST.steps} steps, alpha = ({alpha})) whatever reward it was trained "
-        "with; gaps: how much worse the return is than the optimum's and the tuned PI's, in "
-        "percent of theirs (negative: better); wall: mean wall time of a run as it ran "
-        "(with the sweep's other jobs alongside)."
+        "\nmean ± 95 % confidence half-width over seeds (Student t) of the controller "
+        f"kept by validation, on the public test (alpha = ({alpha})); gaps: % worse than "
+        "the optimum's and the tuned PI's return (negative: better); wall: mean run time "
+        "as run, beside the sweep's other jobs."
     )
     without = sorted({row["group"] for row in rows if row.get("no_baselines")})
     if without:

@@ -23,7 +23,7 @@ from procrl.pipeline import make_policy_average
 from procrl.pipeline import setup as build_setup
 from procrl.plant import PlantSpec
 from procrl.settings import Settings
-from procrl.train import learn, train
+from procrl.train import _progress_fields, learn, train
 from procrl.transforms import policy_keys
 
 config = compose_config
@@ -300,3 +300,12 @@ def test_a_bug_inside_training_raises_with_its_traceback(tmp_path, monkeypatch):
     monkeypatch.setattr("procrl.train.update", broken)
     with pytest.raises(ValueError, match="a bug"):
         train(config(tmp_path, "debug=smoke", "logger=none"))
+
+
+def test_the_progress_bar_shows_numbers_from_the_first_batch():
+    progress = Progress()
+    fields = _progress_fields({"train/step_reward": -3.21}, progress)
+    assert fields == {"reward/step": "-3.210"}  # no nan before the first episode ends
+    progress.episode_return, progress.latest_validation_return = -250.0, -200.5
+    fields = _progress_fields({"train/step_reward": -1.0}, progress)
+    assert fields == {"reward/step": "-1.000", "episode_return": "-250.0", "eval_return": "-200.50"}
