@@ -20,9 +20,10 @@ from pathlib import Path
 
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from procrl.baselines import OptimalController, rollout_controllers
+from procrl.baselines import rollout_controllers
 from procrl.envs import make_eval_env
 from procrl.metrics import episode_metrics, summarize
+from procrl.optimum import OptimalController
 from procrl.plant import PlantSpec
 from procrl.protocol import TEST_SETPOINTS
 

@@ -9,12 +9,14 @@ from pathlib import Path
 
 from tensordict import TensorDictBase
 
-from procrl.baselines import OptimalController, PIController, rollout_controllers
+from procrl.baselines import rollout_controllers
 from procrl.controller import Controller
 from procrl.envs import make_protocol_env
 from procrl.evaluation import controller_policy
 from procrl.files import REPORT_FIGURE_FILE, REPORT_METRICS_FILE, REPORT_TABLE_FILE
 from procrl.metrics import episode_metrics, evaluate_policy, summarize
+from procrl.optimum import OptimalController
+from procrl.pi import PIController
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.protocol import TEST, Protocol

@@ -24,12 +24,12 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from procrl.baselines import tune_pi
 from procrl.cli import check_overrides
 from procrl.comparison import compare, markdown_table, write_report
 from procrl.controller import Controller
 from procrl.files import CONF_DIR, CONFIG_FILE, EVALUATION_DIR, TENSORBOARD_DIR
 from procrl.logs import RunLogger
+from procrl.pi import tune_pi
 from procrl.pipeline import ConfigError, make_plant
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure

@@ -197,9 +197,7 @@ def make_ddpg_loss(
     ``tau`` is the Polyak rate of the targets: ``theta' <- (1 - tau) theta' + tau theta``.
     """
     _check(gamma, tau)
-    loss = DirectDDPGLoss(
-        actor, critic, loss_function="l2", delay_actor=True, delay_value=True
-    )
+    loss = DirectDDPGLoss(actor, critic, loss_function="l2", delay_actor=True, delay_value=True)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
     return Objective(loss, SoftUpdate(loss, tau=tau), critic_loss_key="loss_value")
 

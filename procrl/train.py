@@ -24,7 +24,6 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 
 from procrl.agents import noise_module, noise_sigma
-from procrl.baselines import tune_pi
 from procrl.checkpoint import (
     Progress,
     ResumeError,
@@ -52,6 +51,7 @@ from procrl.files import (
     write_text_atomic,
 )
 from procrl.logs import RunLogger
+from procrl.pi import tune_pi
 from procrl.pipeline import ConfigError, Setup, make_plant, setup
 from procrl.protocol import tuning_setpoints
 from procrl.settings import Settings

@@ -9,17 +9,11 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from conftest import PAPER
-from procrl.baselines import (
-    OptimalController,
-    PIController,
-    fit_fopdt,
-    rollout_controllers,
-    simc_pi,
-    simulate_pi_returns,
-    tune_pi,
-)
+from procrl.baselines import rollout_controllers
 from procrl.envs import make_eval_env
 from procrl.metrics import episode_metrics, summarize
+from procrl.optimum import OptimalController
+from procrl.pi import PIController, fit_fopdt, simc_pi, simulate_pi_returns, tune_pi
 from procrl.plant import PlantSpec
 from procrl.protocol import TEST_SETPOINTS, TUNING_SETPOINTS, tuning_setpoints
 

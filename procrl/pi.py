@@ -1,0 +1,264 @@
+"""PI baselines: the velocity-form PI, tuned by simulation on the training plant's cost,
+and the SIMC rule on a first-order-plus-dead-time fit."""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from scipy.optimize import least_squares, minimize
+
+from procrl.baselines import rollout_controllers
+from procrl.envs import make_eval_env
+from procrl.metrics import episode_metrics
+from procrl.plant import PlantSpec
+from procrl.protocol import EVAL_ALPHA, TUNING_SETPOINTS
+from procrl.transforms import check_alpha
+
+_GRID_POINTS = 31  # per gain axis of the coarse tuning grid
+
+
+def _check_gain(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+        raise ValueError(f"PI gain {name} must be a number >= 0, got {value!r}")
+    return float(value)
+
+
+class PIController:
+    """Discrete PI in velocity form, saturated without windup.
+
+    ``u_t = clip(u_{t-1} + kp (e_t - e_{t-1}) + ki e_t, u_min, u_max)``, ``e = sp - y``,
+    from ``u_{-1} = 0`` and ``e_{-1} = 0`` (so ``u_0 = (kp + ki) e_0``: the proportional
+    kick on the first error, as a positional PI ``kp e_t + ki Σ e`` would give). The
+    integrator is the clipped ``u_{t-1}`` itself, hence no windup.
+
+    Parameters
+    ----------
+    kp : float >= 0
+        Proportional gain [u unit / y unit].
+    ki : float >= 0
+        Integral gain per sample [u unit / (y unit · sample)].
+    u_min, u_max : float, u_min < u_max
+        Actuator limits [u unit].
+    """
+
+    def __init__(self, kp: float, ki: float, u_min: float, u_max: float) -> None:
+        self.kp, self.ki = _check_gain("kp", kp), _check_gain("ki", ki)
+        if not u_min < u_max:
+            raise ValueError(f"PI u_min = {u_min} must be below u_max = {u_max}")
+        self.u_min, self.u_max = float(u_min), float(u_max)
+        self.reset()
+
+    def __repr__(self) -> str:
+        return f"PIController(kp={self.kp:.4g}, ki={self.ki:.4g})"
+
+    def reset(self) -> None:
+        """Plant at rest: ``u_{-1} = 0``, ``e_{-1} = 0``."""
+        self._u_last, self._error_last = 0.0, 0.0
+
+    def step(self, *, y: float, setpoint: float) -> float:
+        """The input ``u_t`` [u unit] for the measured ``y_t`` and set-point ``sp_t``."""
+        error = float(setpoint) - float(y)
+        u = self._u_last + self.kp * (error - self._error_last) + self.ki * error
+        self._u_last = min(max(u, self.u_min), self.u_max)
+        self._error_last = error
+        return self._u_last
+
+
+def simulate_pi_returns(
+    plant: PlantSpec,
+    kp: np.ndarray,
+    ki: np.ndarray,
+    setpoints: Sequence[float],
+    *,
+    alpha: Sequence[float] = EVAL_ALPHA,
+    steps: int = 200,
+) -> np.ndarray:
+    """Episode returns of PIs on the state-space plant, vectorised over gains and set-points.
+
+    The same plant, time convention and reward as ``make_eval_env`` (in float64).
+
+    Parameters
+    ----------
+    kp, ki : array of shape ``[G]``
+        Gain pairs to simulate (see :class:`PIController`).
+    setpoints : sequence of float, length ``S``
+        One episode from rest per set-point [y unit].
+
+    Returns
+    -------
+    ndarray of shape ``[G, S]``
+        ``Σ_t r_t`` per gain pair and set-point.
+    """
+    a, b, c, d = plant.state_space()
+    weights = np.asarray(check_alpha(alpha))
+    kp, ki = np.reshape(kp, (-1, 1)), np.reshape(ki, (-1, 1))
+    setpoint = np.asarray(setpoints, dtype=np.float64).reshape(1, -1)
+    shape = np.broadcast_shapes(kp.shape, setpoint.shape)
+    x, a_t, b_row, c_col = np.zeros((*shape, a.shape[0])), a.T.copy(), b[:, 0], c[0]
+    y, error_last, total = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    inputs = np.zeros((*shape, weights.size + 1))  # u_t, u_{t-1} … u_{t-L}
+    for _ in range(steps):
+        error = setpoint - y
+        u = inputs[..., 0] + kp * (error - error_last) + ki * error
+        inputs[..., 1:] = inputs[..., :-1]
+        inputs[..., 0] = np.clip(u, plant.u_min, plant.u_max)
+        x = x @ a_t + inputs[..., :1] * b_row
+        y = x @ c_col + d[0, 0] * inputs[..., 0]
+        penalty = np.sqrt(np.square(inputs[..., :-1] - inputs[..., 1:]) @ weights)
+        total -= np.abs(setpoint - y) + penalty
+        error_last = error
+    return total
+
+
+def tune_pi(
+    plant: PlantSpec,
+    setpoints: Sequence[float] = TUNING_SETPOINTS,
+    *,
+    alpha: Sequence[float] = EVAL_ALPHA,
+    steps: int = 200,
+    starts: int = 4,
+) -> PIController:
+    """The PI that maximises the mean episode return of the RL reward on ``setpoints``.
+
+    A coarse grid (scaled by the plant gain), then Nelder-Mead from the ``starts`` best
+    grid points, keeping the best. The cost is piecewise smooth (``|e|`` kinks) with a
+    flat valley that holds several local minima, so one start may stop in a worse one.
+    The winner is re-scored through the real env with :func:`rollout_controllers`.
+
+    Parameters
+    ----------
+    plant : PlantSpec
+        The process; its steady-state gain must be positive (direct acting).
+    setpoints : sequence of float
+        Set-points of the tuning episodes [y unit], each one episode from rest.
+    alpha : list of float
+        Diagonal of ``Q`` of the input-increment penalty.
+    steps : int >= 1
+        Episode length [samples].
+    starts : int >= 1
+        Grid points refined locally.
+    """
+    if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
+        raise ValueError(f"tune_pi starts must be an integer >= 1, got {starts!r}")
+    if not setpoints:
+        raise ValueError("tune_pi setpoints must hold at least one set-point, got none")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"tune_pi steps must be an integer >= 1 [samples], got {steps!r}")
+    gain = plant.steady_state_gain
+    if not gain > 0:
+        raise ValueError(f"tune_pi needs a direct-acting plant (gain > 0), got gain {gain}")
+    scale = 1.0 if math.isinf(gain) else 1.0 / gain
+
+    def cost(gains: np.ndarray) -> np.ndarray:
+        gains = np.atleast_2d(gains)
+        if np.any(gains < 0):
+            return np.full(len(gains), np.inf)
+        returns = simulate_pi_returns(
+            plant, gains[:, 0], gains[:, 1], setpoints, alpha=alpha, steps=steps
+        )
+        return -returns.mean(-1)
+
+    best = _grid_then_refine(cost, scale, starts)
+    controller = PIController(*best, plant.u_min, plant.u_max)
+    _verify_in_env(plant, controller, setpoints, alpha, steps, -float(cost(best)[0]))
+    return controller
+
+
+def _grid_then_refine(
+    cost: Callable[[np.ndarray], np.ndarray], scale: float, starts: int
+) -> np.ndarray:
+    """``(kp, ki)`` minimising ``cost``: a grid ``kp ∈ [0, 4/K]``, ``ki ∈ (0, 1/K]``, then
+    Nelder-Mead from its ``starts`` best points, keeping the best result."""
+    kp_grid = scale * np.linspace(0.0, 4.0, _GRID_POINTS)
+    ki_grid = scale * np.linspace(1.0 / (_GRID_POINTS - 1), 1.0, _GRID_POINTS)
+    grid = np.stack(np.meshgrid(kp_grid, ki_grid, indexing="ij"), -1).reshape(-1, 2)
+    best_points = grid[np.argsort(cost(grid))[:starts]]
+    options = {"xatol": 1e-4 * scale, "fatol": 1e-6}
+    refined = [
+        minimize(lambda g: float(cost(g)[0]), start, method="Nelder-Mead", options=options)
+        for start in best_points
+    ]
+    return min(refined, key=lambda result: result.fun).x
+
+
+def _verify_in_env(
+    plant: PlantSpec,
+    controller: PIController,
+    setpoints: Sequence[float],
+    alpha: Sequence[float],
+    steps: int,
+    simulated: float,
+) -> None:
+    """Raise unless the env's mean return of ``controller`` matches the fast simulation."""
+    env = make_eval_env(plant, tuple(setpoints), alpha=alpha, max_steps=steps)
+    copies = [copy.copy(controller) for _ in setpoints]  # one state per plant copy
+    rollout = rollout_controllers(env, copies)
+    measured = float(episode_metrics(rollout)["return"].mean())
+    if not math.isclose(measured, simulated, rel_tol=1e-3, abs_tol=1e-3):
+        raise RuntimeError(
+            f"tuned {controller}: env mean return {measured:.5f} differs from the "
+            f"simulated {simulated:.5f}; the tuning simulation disagrees with the env"
+        )
+
+
+def _step_response(plant: PlantSpec, samples: int) -> np.ndarray:
+    """``y_0 … y_{samples-1}`` for ``u_t = 1`` from rest [y unit per u unit]."""
+    a, b, c, d = plant.state_space()
+    x, response = np.zeros(a.shape[0]), np.zeros(samples)
+    for k in range(1, samples):
+        x = a @ x + b[:, 0]
+        response[k] = c[0] @ x + d[0, 0]
+    return response
+
+
+def fit_fopdt(plant: PlantSpec, samples: int = 500) -> tuple[float, float, float]:
+    """``(gain, dead_time, time_constant)`` of ``K e^{-θs} / (τ s + 1)`` fitting the step.
+
+    Gain is the steady-state gain; ``θ`` [time unit] and ``τ`` [time unit] are a
+    least-squares fit to the sampled step response, started from the 63 % rise method.
+    """
+    gain = plant.steady_state_gain
+    if not (math.isfinite(gain) and gain != 0 and plant.is_stable):
+        raise ValueError(f"FOPDT fit needs a stable plant with finite non-zero gain, got {gain}")
+    dt = plant.period
+    time = dt * np.arange(samples)
+    response = _step_response(plant, samples) / gain
+    dead_time = dt * max(int(np.argmax(np.abs(response) > 1e-3)) - 1, 0)
+    rise = dt * int(np.argmax(response >= 1.0 - math.exp(-1.0)))
+    start = (dead_time, max(rise - dead_time, dt))
+
+    def residual(theta_tau: np.ndarray) -> np.ndarray:
+        shifted = np.maximum(time - theta_tau[0], 0.0)
+        return 1.0 - np.exp(-shifted / theta_tau[1]) - response
+
+    fit = least_squares(residual, start, bounds=([0.0, 1e-6 * dt], [np.inf, np.inf]))
+    return gain, float(fit.x[0]), float(fit.x[1])
+
+
+def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
+    """Skogestad's SIMC PI from an FOPDT fit, as discrete velocity-form gains.
+
+    ``Kc = τ / (K (τc + θ))``, ``τI = min(τ, 4 (τc + θ))``; at period ``Δ`` the velocity
+    form has ``kp = Kc`` and ``ki = Kc Δ / τI``.
+
+    Parameters
+    ----------
+    plant : PlantSpec
+        A stable, direct-acting process.
+    tau_c : float > 0 or None
+        Desired closed-loop time constant [time unit]; default the fitted dead time
+        (at least one sampling period).
+    """
+    gain, dead_time, time_constant = fit_fopdt(plant)
+    if gain < 0:
+        raise ValueError(f"simc_pi needs a direct-acting plant (gain > 0), got gain {gain}")
+    if tau_c is None:
+        tau_c = max(dead_time, plant.period)
+    if not tau_c > 0:
+        raise ValueError(f"simc_pi tau_c must be > 0 [time unit], got {tau_c}")
+    kc = time_constant / (gain * (tau_c + dead_time))
+    tau_i = min(time_constant, 4.0 * (tau_c + dead_time))
+    return PIController(kc, kc * plant.period / tau_i, plant.u_min, plant.u_max)
