@@ -123,7 +123,7 @@ class Controller:
                 )
         spec, dims = NetworkSpec(**content["network"]), Dims(**content["dims"])
         actor = spec.make_actor(dims)
-        # files written before the scaling constants left the state dict hold them there
+        # some procrl 0.1.0 files hold the scaling constants in the state dict: not weights
         state = {k: v for k, v in content["state_dict"].items() if ".scaling." not in f".{k}"}
         actor.load_state_dict(state)
         return cls(actor, spec, dims, content.get("metadata"))

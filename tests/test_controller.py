@@ -51,28 +51,28 @@ def test_save_and_load_give_the_same_controller(tmp_path):
         assert loaded.step(y=y, setpoint=2.5) == ctrl.step(y=y, setpoint=2.5)
 
 
-def test_a_file_that_holds_the_old_scaling_buffers_still_loads(tmp_path):
-    # files written before the scaling constants became plain floats carry them
+def test_a_file_that_holds_the_scaling_buffers_in_its_state_still_loads(tmp_path):
+    # some procrl 0.1.0 files carry the scaling constants in the state dict
     ctrl = Controller(SPEC.make_actor(DIMS), SPEC, DIMS)
     ctrl.save(tmp_path / "c.pt")
     content = torch.load(tmp_path / "c.pt", weights_only=True)
     for name, value in (("u_mid", 10.0), ("u_half", 20.0), ("y_scale", 5.0)):
         content["state_dict"][f"scaling.{name}"] = torch.tensor(value)
-    torch.save(content, tmp_path / "old.pt")
-    loaded = Controller.load(tmp_path / "old.pt")
+    torch.save(content, tmp_path / "saved.pt")
+    loaded = Controller.load(tmp_path / "saved.pt")
     for y in (0.0, 0.7, 1.9):
         assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
 
 
 @pytest.mark.parametrize("layers", [1, 2])
-def test_a_file_that_names_the_removed_critic_layers_still_loads(tmp_path, layers):
+def test_a_file_that_names_critic_layers_still_loads(tmp_path, layers):
     # procrl 0.1.0 saved network.critic_layers; it shaped the critic only, not the actor
     ctrl = Controller(SPEC.make_actor(DIMS), SPEC, DIMS)
     ctrl.save(tmp_path / "c.pt")
     content = torch.load(tmp_path / "c.pt", weights_only=True)
     content["network"]["critic_layers"] = layers
-    torch.save(content, tmp_path / "old.pt")
-    loaded = Controller.load(tmp_path / "old.pt")
+    torch.save(content, tmp_path / "saved.pt")
+    loaded = Controller.load(tmp_path / "saved.pt")
     assert loaded.spec == SPEC
     for y in (0.0, 0.7, 1.9):
         assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
