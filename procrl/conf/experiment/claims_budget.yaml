@@ -1,7 +1,7 @@
 # @package _global_
 # The claims budget, shared by the claim_* and claims experiments (their defaults list):
 # every arm, LSTM or MLP, 64 units wide, 30 000 frames (150 episodes), so that 25 runs
-# fit in about 40 minutes on two cores with hydra/launcher=joblib; the actor learns at
+# fit in about 25 minutes on two cores with hydra/launcher=joblib; the actor learns at
 # 1e-4 and is shipped without the weight average.
 network:
   hidden_size: 64
