@@ -22,7 +22,7 @@ from procrl.plotting import tracking_figure
 from procrl.protocol import TEST, Protocol
 
 RL, PI, OPTIMUM = "procrl", "PI (tuned)", "optimum (knows the plant)"
-COLUMNS = ("return", "iae", "tv", "overshoot", "settling_time")
+COLUMNS = ("return", "iae", "tv", "ss_err", "overshoot", "settling_time")
 
 
 def gap_percent(value: float, reference: float) -> float:
@@ -69,7 +69,7 @@ def compare(
 
 def markdown_table(report: dict) -> str:
     """The mean figures of every controller, with the gaps, as a markdown table."""
-    header = ["controller", "return", "IAE", "TV", "overshoot", "settling [samples]"]
+    header = ["controller", "return", "IAE", "TV", "ss err", "overshoot", "settling [samples]"]
     gaps = [k for k in ("gap_to_optimum_pct", "gap_to_pi_pct") if k in report]
     header += [
         {"gap_to_optimum_pct": "gap to optimum", "gap_to_pi_pct": "gap to PI"}[k] for k in gaps

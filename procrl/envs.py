@@ -24,6 +24,8 @@ def make_env(
     noise_std: float = 0.0,
     disturbance_size: float = 0.0,
     disturbance_time: int = 0,
+    input_disturbance_size: float = 0.0,
+    input_disturbance_time: int = 0,
     seed: int | None = None,
 ) -> TransformedEnv:
     """The plant of batch ``[num_envs]`` with the eq. 9 state, the eq. 13 reward and a time limit.
@@ -46,6 +48,9 @@ def make_env(
         Std of Gaussian noise on the measured ``y`` [y unit].
     disturbance_size : float
         Step output disturbance [y unit], added from sample ``disturbance_time`` on.
+    input_disturbance_size : float
+        Unmeasured step added to the applied input [u unit] from the move of sample
+        ``input_disturbance_time`` on.
     seed : int or None
         Seed of the env's generator (set-points, noise).
     """
@@ -60,6 +65,8 @@ def make_env(
         noise_std=noise_std,
         disturbance_size=disturbance_size,
         disturbance_time=disturbance_time,
+        input_disturbance_size=input_disturbance_size,
+        input_disturbance_time=input_disturbance_time,
         seed=seed,
     )
     return TransformedEnv(
@@ -80,6 +87,8 @@ def make_eval_env(
     noise_std: float = 0.0,
     disturbance_size: float = 0.0,
     disturbance_time: int = 0,
+    input_disturbance_size: float = 0.0,
+    input_disturbance_time: int = 0,
     seed: int = 0,
 ) -> TransformedEnv:
     """One plant copy per set-point, from rest, scored with the protocol's fixed ``alpha``.
@@ -102,6 +111,8 @@ def make_eval_env(
         noise_std=noise_std,
         disturbance_size=disturbance_size,
         disturbance_time=disturbance_time,
+        input_disturbance_size=input_disturbance_size,
+        input_disturbance_time=input_disturbance_time,
         seed=seed,
     )
 
@@ -121,5 +132,7 @@ def make_protocol_env(
         noise_std=protocol.noise_std,
         disturbance_size=protocol.disturbance_size,
         disturbance_time=protocol.disturbance_time,
+        input_disturbance_size=protocol.input_disturbance_size,
+        input_disturbance_time=protocol.input_disturbance_time,
         seed=seed,
     )

@@ -34,8 +34,12 @@ from procrl.pipeline import ConfigError, make_plant
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.protocol import Protocol, register_configs, tuning_setpoints
+from procrl.robustness import RobustnessGrid, register_config, run_grid
+from procrl.robustness import markdown as robustness_markdown
+from procrl.robustness import write as write_robustness
 
 register_configs()  # the protocol group, before hydra composes evaluate.yaml
+register_config()  # and its robustness option
 
 
 class EvaluationError(ValueError):
@@ -81,9 +85,11 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
             "run=<run dir> is required: python -m procrl.evaluate run=outputs/<date>/<time>"
         )
     run_dir, run_cfg = load_run(cfg.run)
+    grid = "gains" in cfg.protocol
     try:
         controller = Controller.load(run_dir / cfg.controller)
-        protocol = Protocol(**OmegaConf.to_container(cfg.protocol, resolve=True))
+        fields = OmegaConf.to_container(cfg.protocol, resolve=True)
+        protocol = RobustnessGrid(**fields) if grid else Protocol(**fields)
         training_plant = make_plant(run_cfg.plant) if run_cfg is not None else None
         plant = make_plant(plant_node(cfg, run_cfg, overrides))
     except (FileNotFoundError, ValueError) as error:
@@ -95,12 +101,18 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
         low_high = (setpoints.get("low"), setpoints.get("high"))
         pi = tune_pi(training_plant or plant, tuning_setpoints(*low_high))
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
+    output_dir = run_dir / EVALUATION_DIR / f"{protocol.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if grid:
+        result = run_grid(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+        result["run"] = str(run_dir)
+        paths = write_robustness(result, output_dir)
+        (output_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
+        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
     report, rollouts = compare(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
     report["run"] = str(run_dir)
     report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
     if pi is not None:
         report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
-    output_dir = run_dir / EVALUATION_DIR / f"{protocol.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     paths = write_report(report, rollouts, output_dir, dt=plant.period)
     (output_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
     if (run_dir / TENSORBOARD_DIR).is_dir():
@@ -133,7 +145,7 @@ def main(cfg: DictConfig) -> None:
     except (EvaluationError, ConfigError, OmegaConfBaseException) as error:
         print(f"procrl.evaluate: {error}", file=sys.stderr)
         sys.exit(2)
-    print(markdown_table(report))
+    print(report["table"] if "table" in report else markdown_table(report))
     print(f"\nwritten: {', '.join(report['files'])}")
 
 

@@ -34,6 +34,7 @@ HYDRA_DIR = ".hydra"
 REPORT_METRICS_FILE = "metrics.json"
 REPORT_TABLE_FILE = "table.md"
 REPORT_FIGURE_FILE = "tracking.png"
+ROBUSTNESS_STEM = "robustness"  # robustness.json, .md and .png of protocol=robustness
 
 
 def _atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> None:

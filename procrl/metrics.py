@@ -8,6 +8,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from procrl.protocol import SS_SAMPLES
+
 SETTLING_BAND = 0.05  # |sp - y| within 5 % of max(|sp|, 1) [y unit]
 
 
@@ -21,6 +23,8 @@ def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
     """Per-episode figures of a ``[episodes, T]`` rollout (the protocols of ``procrl.protocol``).
 
     ``iae = Σ_{t=1..T} |sp - y_t|``, ``tv = Σ_{t=0..T-1} |u_t - u_{t-1}|`` (``u_{-1} = 0``),
+    ``ss_err``: mean ``|sp - y_t|`` over the last ``SS_SAMPLES`` samples (an offset that
+    the controller leaves at rest),
     ``overshoot = max(y - sp, 0) / |sp|`` (absolute for ``sp = 0``), ``settling_time``:
     first sample after which ``y`` stays in the band (nan if it never does); both nan
     for an episode whose set-point changes,
@@ -49,6 +53,7 @@ def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
         "return": rollout["next", "reward"].flatten(-2).sum(-1),
         "iae": error.sum(-1),
         "tv": (u - u_prev).abs().sum(-1),
+        "ss_err": error[..., -SS_SAMPLES:].mean(-1),
         "overshoot": overshoot,
         "settling_time": settling,
     }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -117,7 +118,9 @@ class OptimalController:
             self._past.value = self._past_inputs
         import cvxpy as cp  # loaded by _build already
 
-        self._problem.solve(solver=cp.CLARABEL, **_CLARABEL_SETTINGS)
+        with warnings.catch_warnings():  # OPTIMAL_INACCURATE is accepted just below
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            self._problem.solve(solver=cp.CLARABEL, **_CLARABEL_SETTINGS)
         if self._problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             raise RuntimeError(f"optimum SOCP at set-point {setpoint}: {self._problem.status}")
         u = float(np.clip(self._u.value[0], self.plant.u_min, self.plant.u_max))

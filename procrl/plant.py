@@ -169,6 +169,65 @@ class PlantSpec:
         poles = self._system.poles()
         return float(np.max(np.abs(poles))) if poles.size else 0.0
 
+    def perturbed(
+        self, *, gain: float = 1.0, time_constant: float = 1.0, delay: int = 0
+    ) -> PlantSpec:
+        """This plant as a drifting process would change it, as a discrete plant in ``z``.
+
+        Parameters
+        ----------
+        gain : float > 0
+            Factor on the static gain.
+        time_constant : float > 0
+            Factor on every pole's time constant at the same static gain: a pole ``p``
+            moves to ``p ** (1 / time_constant)``, the discrete image of the continuous
+            ``s -> s / time_constant`` (zero poles, the pure delays, stay).
+        delay : int
+            Samples of dead time added (negative: removed; the plant must have that many
+            pure delays).
+
+        Examples
+        --------
+        >>> paper = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0)
+        >>> slower = paper.perturbed(time_constant=1.3)
+        >>> round(slower.steady_state_gain, 3), round(-slower.den[1], 4)
+        (0.357, 0.8905)
+        """
+        if not (isinstance(gain, int | float) and math.isfinite(gain) and gain > 0):
+            raise ValueError(f"a plant's gain factor must be a number > 0, got {gain!r}")
+        if not (isinstance(time_constant, int | float) and time_constant > 0):
+            raise ValueError(f"a time-constant factor must be a number > 0, got {time_constant!r}")
+        if isinstance(delay, bool) or not isinstance(delay, int):
+            raise ValueError(f"a dead-time change must be an integer [samples], got {delay!r}")
+        num_z, den_z = (np.asarray(c, dtype=float).ravel() for c in control.tfdata(self._system))
+        num_z = np.trim_zeros(num_z, "f")
+        roots = np.roots(den_z)
+        moving = np.abs(roots) > 1e-12
+        roots = roots.astype(complex)
+        roots[moving] = roots[moving] ** (1.0 / time_constant)
+        den_new = np.real(np.poly(roots)) * den_z[0]
+        at_one_old, at_one_new = np.polyval(den_z, 1.0), np.polyval(den_new, 1.0)
+        scale = at_one_new / at_one_old if abs(at_one_old) > 1e-12 else 1.0
+        num_new = num_z * scale * gain
+        if delay > 0:
+            den_new = np.concatenate([den_new, np.zeros(delay)])
+        elif delay < 0:
+            pure = len(den_new) - len(np.trim_zeros(np.round(den_new, 15), "b"))
+            if pure < -delay or len(num_new) > len(den_new) + delay:
+                raise ValueError(
+                    f"cannot remove {-delay} sample(s) of dead time: the plant has {pure} "
+                    "pure delay(s) beyond its relative degree"
+                )
+            den_new = den_new[:delay]
+        return PlantSpec(
+            num=[float(c) for c in num_new],
+            den=[float(c) for c in den_new],
+            dt=self.period,
+            u_min=self.u_min,
+            u_max=self.u_max,
+            allow_unstable=self.allow_unstable,
+        )
+
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``A, B, C, D`` of a realisation of :attr:`system`, converted once."""
         ss = control.tf2ss(self._system)
@@ -221,7 +280,10 @@ class LTIPlant(EnvBase):
         ``horizon`` (steps of set-point schedule to draw), ``batch_size``,
         ``noise_std`` (std of Gaussian noise on ``y`` [y unit], 0 = off),
         ``disturbance_size``/``disturbance_time`` (step of that size added to the output
-        from sample ``disturbance_time`` on; 0 = off), ``seed``.
+        from sample ``disturbance_time`` on; 0 = off),
+        ``input_disturbance_size``/``input_disturbance_time`` (an unmeasured step added
+        to the applied input from the move of sample ``input_disturbance_time`` on; the
+        observed ``u_last`` stays the actuator's; 0 = off), ``seed``.
     """
 
     batch_locked = True
@@ -236,6 +298,8 @@ class LTIPlant(EnvBase):
         noise_std: float = 0.0,
         disturbance_size: float = 0.0,
         disturbance_time: int = 0,
+        input_disturbance_size: float = 0.0,
+        input_disturbance_time: int = 0,
         seed: int | None = None,
     ) -> None:
         # horizon, noise and disturbance come checked from procrl.settings.EnvSettings
@@ -247,6 +311,8 @@ class LTIPlant(EnvBase):
         self.noise_std = float(noise_std)
         self.disturbance_size = float(disturbance_size)
         self.disturbance_time = int(disturbance_time)
+        self.input_disturbance_size = float(input_disturbance_size)
+        self.input_disturbance_time = int(input_disturbance_time)
         a, b, c, d = (torch.as_tensor(m, dtype=torch.float32) for m in plant.state_space())
         # Transposed once so that a batch of row vectors steps as x @ A^T + u @ B^T.
         self.register_buffer("_a_t", a.T.contiguous())
@@ -325,11 +391,15 @@ class LTIPlant(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         u = tensordict["action"].clamp(self.plant.u_min, self.plant.u_max)
-        x = tensordict["x"] @ self._a_t + u @ self._b_t
+        u_plant = u
+        if self.input_disturbance_size:  # a load on the process input, not measured
+            started = tensordict["t"] >= self.input_disturbance_time
+            u_plant = u + self.input_disturbance_size * started
+        x = tensordict["x"] @ self._a_t + u_plant @ self._b_t
         if self._bounded:
             x = x.clamp(-STATE_LIMIT, STATE_LIMIT)
         t = tensordict["t"] + 1
-        y, y_true = self._output(x, u, t)
+        y, y_true = self._output(x, u_plant, t)
         tracking_error = (tensordict["setpoint"] - y_true).abs().sum(-1, keepdim=True)
         done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
         return TensorDict(

@@ -8,8 +8,9 @@ these definitions.
   episode each from rest; the deterministic policy; scored with the fixed input-increment
   weights ``alpha = (0.01, 0.005)`` whatever reward a controller was trained with, so
   runs trained on other rewards stay comparable. Figures per episode: ``IAE = Σ_{t=1..T}
-  |sp − y_t|``, ``TV = Σ_{t=0..T−1} |u_t − u_{t−1}|``, overshoot, settling time and the
-  return ``Σ r_t``.
+  |sp − y_t|``, ``TV = Σ_{t=0..T−1} |u_t − u_{t−1}|``, the steady-state error (mean
+  ``|sp − y|`` over the last 30 samples), overshoot, settling time and the return
+  ``Σ r_t``.
 - **Validation** (:data:`VALIDATION`): the training distribution's integer set-points
   1…5, otherwise as the test. Training keeps the controller with the best validation
   return, so picking it never looks at the test's non-integer set-points.
@@ -30,6 +31,7 @@ TUNING_SETPOINTS: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 EVAL_ALPHA: tuple[float, ...] = (0.01, 0.005)
 EVAL_STEPS = 200
 FIGURE_EPISODES: tuple[int, ...] = (0, 2, 4, 6)  # set-points 1, 3, 5 and 2.5 of the test
+SS_SAMPLES = 30  # the steady-state error is the mean |sp - y| over an episode's last 30
 
 
 @dataclass
@@ -58,6 +60,11 @@ class Protocol:
         Step output disturbance [y unit] from sample ``disturbance_time`` on.
     disturbance_time : int >= 0
         Sample at which the disturbance steps in.
+    input_disturbance_size : float
+        Unmeasured step on the applied input [u unit] from the move of sample
+        ``input_disturbance_time`` on.
+    input_disturbance_time : int >= 0
+        Sample at which it steps in.
     figure_episodes : list of int
         The episodes drawn in the tracking figure (those the protocol has; the first
         four when it has none of them).
@@ -71,6 +78,8 @@ class Protocol:
     noise_std: float = 0.0
     disturbance_size: float = 0.0
     disturbance_time: int = 100
+    input_disturbance_size: float = 0.0
+    input_disturbance_time: int = 100
     figure_episodes: list[int] = field(default_factory=lambda: list(FIGURE_EPISODES))
 
     def __post_init__(self) -> None:

@@ -143,3 +143,20 @@ def test_plant_overrides_change_the_runs_own_plant_not_the_default_one(tmp_path)
     }
     assert report["plant"]["delay"] == 3  # fopdt's dead time, not the paper plant's 0
     assert expected.steady_state_gain == pytest.approx(0.6)
+
+
+@pytest.mark.slow
+def test_the_robustness_protocol_writes_its_table_and_heat_map(run_dir):
+    small = ("protocol.gains=[0.75,1.25]", "protocol.time_constants=[1.0]", "protocol.delays=[0]")
+    result = evaluate(f"run={run_dir}", "protocol=robustness", *small, "baselines.optimum=false")
+    assert result.returncode == 0, result.stderr
+    directory = sorted((run_dir / EVALUATION_DIR).glob("robustness-*"))[-1]
+    report = json.loads((directory / "robustness.json").read_text())
+    assert [row["cell"] for row in report["cells"]] == [
+        "gain ×0.75, time constant ×1, dead time +0",
+        "gain ×1.25, time constant ×1, dead time +0",
+        "output step +0.5",
+        "input step +1.4",
+    ]
+    assert (directory / "robustness.png").stat().st_size > 10_000
+    assert "| output step +0.5 |" in result.stdout and "ss err" in result.stdout

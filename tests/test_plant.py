@@ -108,6 +108,47 @@ def test_step_output_disturbance_starts_at_its_time(paper_plant):
     assert y == pytest.approx([0.0, 0.0, 0.5, 0.5, 0.5])
 
 
+def test_step_input_disturbance_loads_the_process_input_not_the_observed_one(paper_plant):
+    plant = LTIPlant(
+        paper_plant, SETPOINTS, input_disturbance_size=2.0, input_disturbance_time=1, seed=0
+    )
+    steps = rollout_with_inputs(plant, torch.zeros(6, 1))
+    y = [td["next", "y_true"].item() for td in steps]
+    # the load enters with the move of sample 1 and reaches y three samples later
+    assert y == pytest.approx([0.0, 0.0, 0.0, 0.1, 0.186, 0.25996])
+    assert all(td["next", "u_last"].item() == 0.0 for td in steps)  # the actuator's u
+
+
+def test_a_perturbed_plant_scales_the_gain_moves_the_poles_and_shifts_the_dead_time(paper_plant):
+    gain = paper_plant.perturbed(gain=1.25)
+    assert gain.num == pytest.approx((0.0625,)) and gain.den == paper_plant.den
+    slower = paper_plant.perturbed(time_constant=1.3)
+    # tau = -1 / ln(p): the pole's time constant 1.3 times longer, the static gain kept
+    assert -1 / np.log(-slower.den[1]) == pytest.approx(1.3 * -1 / np.log(0.86))
+    assert slower.steady_state_gain == pytest.approx(paper_plant.steady_state_gain)
+    longer, shorter = paper_plant.perturbed(delay=1), paper_plant.perturbed(delay=-1)
+    assert longer.den == (1.0, -0.86, 0.0, 0.0, 0.0) and shorter.den == (1.0, -0.86, 0.0)
+    for plant in (longer, shorter):
+        assert plant.steady_state_gain == pytest.approx(paper_plant.steady_state_gain)
+    u = torch.ones(8, 1)
+    first = [td["next", "y_true"].item() for td in rollout_with_inputs(make(shorter), u)]
+    assert first[:2] == pytest.approx([0.0, 0.05])  # y_2 answers u_0, a sample sooner
+
+
+def make(spec: PlantSpec) -> LTIPlant:
+    return LTIPlant(spec, SETPOINTS, seed=0)
+
+
+def test_dead_time_the_plant_does_not_have_is_refused(paper_plant):
+    with pytest.raises(ValueError, match="cannot remove 3 sample"):
+        paper_plant.perturbed(delay=-3)
+    with pytest.raises(ValueError, match="gain factor"):
+        paper_plant.perturbed(gain=0)
+    second_order = PlantSpec(num=[0.1], den=[1, -1.2, 0.35])
+    with pytest.raises(ValueError, match="cannot remove 1 sample"):
+        second_order.perturbed(delay=-1)
+
+
 @pytest.mark.parametrize(
     ("fields", "message"),
     [

@@ -1,0 +1,210 @@
+"""The robustness protocol: a controller on drifted plants and under unmeasured steps.
+
+``python -m procrl.evaluate run=<run dir> protocol=robustness`` scores the run's
+controller on a grid of plants around its own (static gain × pole time constant × dead
+time), each cell run like the public test, and under an unmeasured output step and an
+input step at the nominal plant. Every cell is scored against the PI tuned on the
+*nominal* plant (as it would stay in service) and against the optimum recomputed for
+that cell's plant (it always knows the plant). The steady-state error shows whether a
+controller settles on the set-point.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from hydra.core.config_store import ConfigStore
+from matplotlib.figure import Figure
+
+from procrl.comparison import OPTIMUM, PI, RL, compare
+from procrl.controller import Controller
+from procrl.files import ROBUSTNESS_STEM
+from procrl.pi import PIController
+from procrl.plant import PlantSpec
+from procrl.protocol import TEST, Protocol
+
+COLUMNS = ("return", "iae", "tv", "ss_err")
+
+
+@dataclass
+class RobustnessGrid:
+    """The drift grid and the step disturbances (``protocol=robustness`` in
+    ``procrl.evaluate``; every field is an override, e.g. ``protocol.gains=[0.8,1.2]``).
+
+    Parameters
+    ----------
+    gains : list of float > 0
+        Factors on the plant's static gain.
+    time_constants : list of float > 0
+        Factors on every pole's time constant, at the same static gain
+        (:meth:`procrl.plant.PlantSpec.perturbed`).
+    delays : list of int
+        Samples of dead time added (negative: removed).
+    output_step, input_step : float
+        Sizes of the unmeasured steps on the output [y unit] and on the applied input
+        [u unit] (0: not run), from sample ``step_time`` on, at set-point
+        ``step_setpoint``, on the nominal plant.
+    """
+
+    name: str = "robustness"
+    gains: list[float] = field(default_factory=lambda: [0.75, 1.0, 1.25])
+    time_constants: list[float] = field(default_factory=lambda: [0.7, 1.0, 1.3])
+    delays: list[int] = field(default_factory=lambda: [-1, 0, 1])
+    output_step: float = 0.5
+    input_step: float = 1.4  # 0.5 at the output of the paper plant at steady state
+    step_setpoint: float = 3.0
+    step_time: int = 150
+
+    def __post_init__(self) -> None:
+        for name in ("gains", "time_constants"):
+            values = getattr(self, name)
+            if not values or not all(isinstance(v, int | float) and v > 0 for v in values):
+                raise ValueError(f"protocol.{name} must be a non-empty list of numbers > 0")
+        if not self.delays or not all(isinstance(v, int) for v in self.delays):
+            raise ValueError("protocol.delays must be a non-empty list of integers [samples]")
+        if isinstance(self.step_time, bool) or not 0 <= self.step_time < TEST.steps:
+            raise ValueError(
+                f"protocol.step_time must be a sample of the {TEST.steps}-sample episode, "
+                f"got {self.step_time!r}"
+            )
+
+    def cells(self) -> list[tuple[float, float, int]]:
+        return [(g, f, k) for k in self.delays for g in self.gains for f in self.time_constants]
+
+    def steps(self) -> list[Protocol]:
+        """The step-disturbance protocols (one episode each)."""
+        base = replace(TEST, setpoints=[self.step_setpoint], figure_episodes=[0])
+        found = []
+        if self.output_step:
+            found.append(
+                replace(
+                    base,
+                    name=f"output step {self.output_step:+g}",
+                    disturbance_size=self.output_step,
+                    disturbance_time=self.step_time,
+                )
+            )
+        if self.input_step:
+            found.append(
+                replace(
+                    base,
+                    name=f"input step {self.input_step:+g}",
+                    input_disturbance_size=self.input_step,
+                    input_disturbance_time=self.step_time,
+                )
+            )
+        return found
+
+
+def cell_name(gain: float, time_constant: float, delay: int) -> str:
+    return f"gain ×{gain:g}, time constant ×{time_constant:g}, dead time {delay:+d}"
+
+
+def run_grid(
+    controller: Controller,
+    plant: PlantSpec,
+    grid: RobustnessGrid,
+    *,
+    pi: PIController | None,
+    optimum_horizon: int | None = 30,
+) -> dict:
+    """Every cell of ``grid`` and its step disturbances: the mean figures per controller
+    and the cell's plant; cells whose dead time cannot be removed are listed apart."""
+    rows, skipped = [], []
+    for gain, time_constant, delay in grid.cells():
+        name = cell_name(gain, time_constant, delay)
+        try:
+            cell = plant.perturbed(gain=gain, time_constant=time_constant, delay=delay)
+        except ValueError as error:
+            skipped.append(f"{name}: {error}")
+            continue
+        report, _ = compare(controller, cell, TEST, pi=pi, optimum_horizon=optimum_horizon)
+        rows.append(_row(name, report, cell, gain=gain, time_constant=time_constant, delay=delay))
+    for protocol in grid.steps():
+        report, _ = compare(controller, plant, protocol, pi=pi, optimum_horizon=optimum_horizon)
+        rows.append(_row(protocol.name, report, plant))
+    return {"grid": asdict(grid), "cells": rows, "skipped": skipped}
+
+
+def _row(name: str, report: dict, plant: PlantSpec, **where: float) -> dict:
+    means = {
+        label: {k: c["mean"][k] for k in COLUMNS} for label, c in report["controllers"].items()
+    }
+    return {
+        "cell": name,
+        **where,
+        "plant": {"num": list(plant.num), "den": list(plant.den)},
+        "controllers": means,
+        "gap_to_pi_pct": report.get("gap_to_pi_pct", {}).get(RL),
+        "gap_to_optimum_pct": report.get("gap_to_optimum_pct", {}).get(RL),
+    }
+
+
+def markdown(result: dict) -> str:
+    """One row per cell: each controller's return and steady-state error."""
+    labels = [c for c in (RL, PI, OPTIMUM) if c in result["cells"][0]["controllers"]]
+    header = ["cell", *(f"{c} return" for c in labels), *(f"{c} ss err" for c in labels[:2])]
+    header.append("procrl vs PI [%]")
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in result["cells"]:
+        figures = row["controllers"]
+        cells = [row["cell"], *(f"{figures[c]['return']:.2f}" for c in labels)]
+        cells += [f"{figures[c]['ss_err']:.3f}" for c in labels[:2]]
+        gap = row["gap_to_pi_pct"]
+        cells.append("" if gap is None else f"{gap:+.1f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += [f"\nnot run: {s}" for s in result["skipped"]]
+    return "\n".join(lines)
+
+
+def heat_map(result: dict) -> Figure:
+    """procrl's return against the nominal-tuned PI's, in percent, over gain × time
+    constant, one panel per dead-time change (blue: better than the PI)."""
+    grid = result["grid"]
+    delays, gains, factors = grid["delays"], grid["gains"], grid["time_constants"]
+    figure = Figure(figsize=(4.2 * len(delays), 3.8), layout="constrained")
+    axes = figure.subplots(1, len(delays), squeeze=False)[0]
+    by_cell = {
+        (r["gain"], r["time_constant"], r["delay"]): r for r in result["cells"] if "gain" in r
+    }
+    image = None
+    for ax, delay in zip(axes, delays, strict=True):
+        values = [[_gap(by_cell.get((g, f, delay))) for f in factors] for g in reversed(gains)]
+        image = ax.imshow(values, cmap="RdBu_r", vmin=-50, vmax=50, aspect="auto")
+        for i, line in enumerate(values):
+            for j, value in enumerate(line):
+                text = "n/a" if value != value else f"{value:+.0f}"
+                colour = "white" if abs(value) > 30 else "black"  # legible on dark cells
+                ax.text(j, i, text, ha="center", va="center", fontsize=9, color=colour)
+        ax.set_xticks(range(len(factors)), [f"×{f:g}" for f in factors])
+        ax.set_yticks(range(len(gains)), [f"×{g:g}" for g in reversed(gains)])
+        ax.set(xlabel="time constant", ylabel="static gain", title=f"dead time {delay:+d}")
+    if image is not None:
+        figure.colorbar(image, ax=list(axes), label="procrl vs nominal PI [% of PI return]")
+    figure.suptitle("return against the PI tuned on the nominal plant (+: worse)")
+    return figure
+
+
+def _gap(row: dict | None) -> float:
+    if row is None or row["gap_to_pi_pct"] is None:
+        return float("nan")
+    return float(row["gap_to_pi_pct"])
+
+
+def write(result: dict, directory: Path) -> list[Path]:
+    """``robustness.json``, ``robustness.md`` and ``robustness.png`` in ``directory``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = [directory / f"{ROBUSTNESS_STEM}.{ext}" for ext in ("json", "md", "png")]
+    paths[0].write_text(json.dumps(result, indent=2))
+    paths[1].write_text(markdown(result) + "\n")
+    if result["grid"] and any("gain" in r for r in result["cells"]):
+        heat_map(result).savefig(paths[2], dpi=110)
+        return paths
+    return paths[:2]
+
+
+def register_config() -> None:
+    """Make the grid the ``protocol=robustness`` option of procrl.evaluate."""
+    ConfigStore.instance().store(group="protocol", name="robustness", node=RobustnessGrid)

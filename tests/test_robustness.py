@@ -1,0 +1,107 @@
+"""The robustness protocol: drifted plants and unmeasured steps, against the nominal PI
+and the optimum recomputed per cell."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import PAPER
+from procrl.baselines import rollout_controllers
+from procrl.comparison import OPTIMUM, PI, RL
+from procrl.controller import Controller
+from procrl.envs import make_eval_env
+from procrl.metrics import episode_metrics, summarize
+from procrl.networks import Dims, NetworkSpec
+from procrl.optimum import OptimalController
+from procrl.pi import PIController
+from procrl.plant import PlantSpec
+from procrl.protocol import EVAL_ALPHA, TEST_SETPOINTS
+from procrl.robustness import RobustnessGrid, heat_map, markdown, run_grid
+
+NOMINAL_PI = PIController(kp=3.515, ki=0.542, u_min=-10.0, u_max=30.0)
+
+
+def untrained_controller() -> Controller:
+    torch.manual_seed(0)
+    dims = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
+    spec = NetworkSpec(hidden_size=8)
+    return Controller(spec.make_actor(dims), spec, dims)
+
+
+def pi_return_by_hand(b: float, a: float, kp: float, ki: float, setpoint: float) -> float:
+    """The velocity PI on y_{t+1} = a y_t + b u_{t-2}, scored as the public test does."""
+    y, u, error_last, total = [0.0], [0.0, 0.0, 0.0], 0.0, 0.0  # u_{-3}, u_{-2}, u_{-1}
+    alpha1, alpha2 = EVAL_ALPHA
+    for _ in range(200):
+        error = setpoint - y[-1]
+        move = min(max(u[-1] + kp * (error - error_last) + ki * error, -10.0), 30.0)
+        error_last = error
+        u.append(move)
+        y.append(a * y[-1] + b * u[-3])
+        increments = alpha1 * (u[-1] - u[-2]) ** 2 + alpha2 * (u[-2] - u[-3]) ** 2
+        total -= abs(setpoint - y[-1]) + math.sqrt(increments)
+    return total
+
+
+@pytest.mark.slow
+def test_a_drifted_cell_scores_the_nominal_pi_and_the_optimum_of_that_plant():
+    grid = RobustnessGrid(
+        gains=[1.25], time_constants=[1.0], delays=[0], output_step=0.0, input_step=0.0
+    )
+    result = run_grid(untrained_controller(), PlantSpec(**PAPER), grid, pi=NOMINAL_PI)
+    (cell,) = result["cells"]
+    assert cell["cell"] == "gain ×1.25, time constant ×1, dead time +0"
+    expected_pi = np.mean(
+        [pi_return_by_hand(0.0625, 0.86, 3.515, 0.542, sp) for sp in TEST_SETPOINTS]
+    )
+    assert cell["controllers"][PI]["return"] == pytest.approx(expected_pi, abs=2e-3)
+    drifted = PlantSpec(num=[0.0625], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
+    env = make_eval_env(drifted, TEST_SETPOINTS)
+    optima = [OptimalController(drifted) for _ in TEST_SETPOINTS]
+    optimum = summarize(episode_metrics(rollout_controllers(env, optima)))
+    assert cell["controllers"][OPTIMUM]["return"] == pytest.approx(optimum["return"], abs=1e-4)
+    assert cell["controllers"][OPTIMUM]["return"] > -13.73  # more gain, less effort
+    # the PI's integral action removes the offset on the drifted plant
+    assert cell["controllers"][PI]["ss_err"] < 1e-3
+
+
+def test_the_grid_runs_every_cell_and_the_steps_and_lists_what_cannot_run():
+    grid = RobustnessGrid(gains=[0.75, 1.25], time_constants=[1.3], delays=[-3, 1])
+    result = run_grid(
+        untrained_controller(), PlantSpec(**PAPER), grid, pi=NOMINAL_PI, optimum_horizon=None
+    )
+    names = [row["cell"] for row in result["cells"]]
+    assert names == [
+        "gain ×0.75, time constant ×1.3, dead time +1",
+        "gain ×1.25, time constant ×1.3, dead time +1",
+        "output step +0.5",
+        "input step +1.4",
+    ]
+    assert len(result["skipped"]) == 2 and "cannot remove 3" in result["skipped"][0]
+    for row in result["cells"]:
+        assert set(row["controllers"]) == {RL, PI}
+        assert math.isfinite(row["gap_to_pi_pct"])
+    step = result["cells"][2]["controllers"][PI]
+    assert step["ss_err"] < 0.01  # the PI rejects the unmeasured output step
+    table = markdown(result)
+    assert table.count("\n| ") == 4 and "not run: gain ×0.75" in table
+    figure = heat_map(result)
+    assert len(figure.axes) == 3  # two dead-time panels and the colour bar
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"gains": []}, "protocol.gains"),
+        ({"time_constants": [0]}, "protocol.time_constants"),
+        ({"delays": [0.5]}, "protocol.delays"),
+        ({"step_time": 200}, "protocol.step_time"),
+    ],
+)
+def test_a_bad_grid_is_refused(fields, message):
+    with pytest.raises(ValueError, match=message):
+        RobustnessGrid(**fields)
