@@ -77,7 +77,7 @@ def markdown_table(report: dict) -> str:
     rows = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for label, figures in report["controllers"].items():
         mean = figures["mean"]
-        cells = [label, *(f"{mean[c]:.2f}" for c in COLUMNS)]
+        cells = [label, *(f"{mean[c]:.{3 if c == 'ss_err' else 2}f}" for c in COLUMNS)]
         cells += [f"{report[k][label]:+.1f} %" for k in gaps]
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
