@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 
-from procrl.plant import LTIPlant, PlantSpec
+from procrl.plant import LTIPlant, PlantRandomization, PlantSpec
 from procrl.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
 from procrl.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
 from procrl.transforms import make_state_transforms
@@ -26,6 +26,7 @@ def make_env(
     disturbance_time: int = 0,
     input_disturbance_size: float = 0.0,
     input_disturbance_time: int = 0,
+    randomize: PlantRandomization | None = None,
     seed: int | None = None,
 ) -> TransformedEnv:
     """The plant of batch ``[num_envs]`` with the eq. 9 state, the eq. 13 reward and a time limit.
@@ -51,8 +52,10 @@ def make_env(
     input_disturbance_size : float
         Unmeasured step added to the applied input [u unit] from the move of sample
         ``input_disturbance_time`` on.
+    randomize : PlantRandomization or None
+        A family of plants around ``plant``, one drawn per copy at every reset.
     seed : int or None
-        Seed of the env's generator (set-points, noise).
+        Seed of the env's generator (set-points, noise, drawn plants).
     """
     # num_envs, max_steps and the noise are checked where the config is read
     # (procrl.settings.EnvSettings), the window and alpha by make_state_transforms.
@@ -67,6 +70,7 @@ def make_env(
         disturbance_time=disturbance_time,
         input_disturbance_size=input_disturbance_size,
         input_disturbance_time=input_disturbance_time,
+        randomize=randomize,
         seed=seed,
     )
     return TransformedEnv(

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf, open_dict
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
@@ -26,7 +26,7 @@ from procrl.data import make_collector, make_replay_buffer
 from procrl.envs import make_env
 from procrl.evaluation import Evaluator
 from procrl.losses import Objective, Optimizers, make_optimizers
-from procrl.plant import PlantSpec
+from procrl.plant import PlantRandomization, PlantSpec
 from procrl.settings import Settings
 from procrl.transforms import policy_keys
 
@@ -48,8 +48,26 @@ def build(node: DictConfig, *args: object) -> object:
 
 
 def make_plant(node: DictConfig) -> PlantSpec:
-    """The plant of a ``plant`` config node."""
-    return build(node)
+    """The nominal plant of a ``plant`` config node (its ``randomize`` ranges aside)."""
+    return build(_without_family(node))
+
+
+def make_randomization(node: DictConfig, plant: PlantSpec) -> PlantRandomization | None:
+    """The family of ``plant.randomize`` around ``plant`` (None: the nominal plant only)."""
+    ranges = OmegaConf.to_container(node, resolve=True).get("randomize")
+    try:
+        return PlantRandomization.from_config(ranges, plant)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+
+
+def _without_family(node: DictConfig) -> DictConfig:
+    if "randomize" not in node:
+        return node
+    copy = node.copy()
+    with open_dict(copy):
+        del copy["randomize"]
+    return copy
 
 
 @dataclass
@@ -120,6 +138,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             alpha=list(cfg.reward.alpha),
             max_steps=env_settings.max_steps,
             seed=settings.seed,
+            randomize=make_randomization(cfg.plant, plant),
             **noise,
         )
     except ValueError as error:  # the window or alpha

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 from collections.abc import Sequence
@@ -236,6 +237,125 @@ class PlantSpec:
         )
 
 
+RANDOMIZED = ("gain", "time_constant", "delay")
+
+
+@dataclass(frozen=True)
+class PlantRandomization:
+    """A family of plants around a nominal one (``plant.randomize``), drawn per plant copy
+    at every reset of the training env; evaluation always runs the nominal plant.
+
+    Parameters
+    ----------
+    gain : [low, high] of float > 0, or None
+        Range of the factor on the static gain (uniform).
+    time_constant : [low, high] of float > 0, or None
+        Range of the factor on every pole's time constant at the same static gain.
+    delay : [low, high] of int, or None
+        Range of samples of dead time added (negative: removed).
+
+    See :meth:`PlantSpec.perturbed` for what each factor does.
+    """
+
+    gain: tuple[float, float] | None = None
+    time_constant: tuple[float, float] | None = None
+    delay: tuple[int, int] | None = None
+
+    @classmethod
+    def from_config(cls, ranges: dict | None, plant: PlantSpec) -> PlantRandomization | None:
+        """The ranges of ``plant.randomize`` (empty: None, the nominal plant), refused when
+        one of them can give a plant that is unstable or improper."""
+        ranges = {k: v for k, v in (ranges or {}).items() if v is not None}
+        if not ranges:
+            return None
+        unknown = sorted(set(ranges) - set(RANDOMIZED))
+        if unknown:
+            raise ValueError(
+                f"plant.randomize.{unknown[0]} is not a range procrl draws: give any of "
+                f"{', '.join(RANDOMIZED)}"
+            )
+        parsed = {name: _range(name, value) for name, value in ranges.items()}
+        family = cls(**parsed)
+        family.check(plant)
+        return family
+
+    def corners(self) -> list[dict]:
+        """The extreme plants of the family, as :meth:`PlantSpec.perturbed` arguments."""
+        axes = [
+            [(name, v) for v in getattr(self, name)]
+            for name in RANDOMIZED
+            if getattr(self, name) is not None
+        ]
+        return [dict(combo) for combo in itertools.product(*axes)]
+
+    def check(self, plant: PlantSpec) -> None:
+        for corner in self.corners():
+            try:
+                plant.perturbed(**corner)
+            except ValueError as error:
+                raise ValueError(
+                    f"plant.randomize can draw a plant that procrl cannot simulate "
+                    f"({', '.join(f'{k}={v}' for k, v in corner.items())}): {error}"
+                ) from None
+
+    def sample(self, plant: PlantSpec, count: int, rng: torch.Generator) -> list[PlantSpec]:
+        """``count`` plants of the family, drawn with ``rng``."""
+        draws = {}
+        for name in ("gain", "time_constant"):
+            bounds = getattr(self, name)
+            if bounds is not None:
+                low, high = bounds
+                draws[name] = (low + (high - low) * torch.rand(count, generator=rng)).tolist()
+        if self.delay is not None:
+            low, high = self.delay
+            draws["delay"] = torch.randint(low, high + 1, (count,), generator=rng).tolist()
+        return [plant.perturbed(**{k: v[i] for k, v in draws.items()}) for i in range(count)]
+
+    @property
+    def most_delay(self) -> int:
+        return 0 if self.delay is None else max(self.delay[1], 0)
+
+
+def _range(name: str, value: object) -> tuple:
+    kind, expected = (int, "integers") if name == "delay" else (float, "numbers > 0")
+    ok = isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2
+    ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    if ok and kind is int:
+        ok = all(float(v).is_integer() for v in value)
+    if ok and kind is float:
+        ok = all(v > 0 for v in value)
+    if not ok or value[0] > value[1]:
+        raise ValueError(
+            f"plant.randomize.{name} must be [low, high] with low <= high, {expected}, "
+            f"got {value!r}"
+        )
+    return tuple(kind(v) for v in value)
+
+
+def companion(plant: PlantSpec, order: int) -> tuple[np.ndarray, ...]:
+    """``A, B, C, D`` of ``plant`` in controllable canonical form with ``order`` states
+    (padded with states the output never sees): every plant of a family steps in one
+    batched product with the same state size."""
+    num, den = (np.asarray(c, dtype=float).ravel() for c in control.tfdata(plant.system))
+    num = np.trim_zeros(num, "f")
+    extra = order - (len(den) - 1)
+    if extra < 0:
+        raise ValueError(f"a plant of order {len(den) - 1} has no {order}-state realisation")
+    # N z^k / D z^k: the same transfer function with `order` poles (k of them at 0)
+    lead = den[0]
+    den = np.concatenate([den, np.zeros(extra)]) / lead
+    num = np.concatenate([num, np.zeros(extra)]) / lead
+    num = np.concatenate([np.zeros(order + 1 - len(num)), num])
+    a = np.zeros((order, order))
+    a[0] = -den[1:]
+    a[1:, :-1] = np.eye(order - 1)
+    b = np.zeros((order, 1))
+    b[0, 0] = 1.0
+    c = (num[1:] - num[0] * den[1:]).reshape(1, order)
+    d = np.array([[num[0]]])
+    return a, b, c, d
+
+
 class LTIPlant(EnvBase):
     """``N`` copies of a discrete LTI plant stepped in one batched matrix product.
 
@@ -300,10 +420,11 @@ class LTIPlant(EnvBase):
         disturbance_time: int = 0,
         input_disturbance_size: float = 0.0,
         input_disturbance_time: int = 0,
+        randomize: PlantRandomization | None = None,
         seed: int | None = None,
     ) -> None:
         # horizon, noise and disturbance come checked from procrl.settings.EnvSettings
-        # or procrl.protocol.Protocol
+        # or procrl.protocol.Protocol, randomize from PlantRandomization.from_config
         super().__init__(batch_size=torch.Size(batch_size))
         self.plant = plant
         self.setpoints = setpoints
@@ -313,12 +434,18 @@ class LTIPlant(EnvBase):
         self.disturbance_time = int(disturbance_time)
         self.input_disturbance_size = float(input_disturbance_size)
         self.input_disturbance_time = int(input_disturbance_time)
-        a, b, c, d = (torch.as_tensor(m, dtype=torch.float32) for m in plant.state_space())
-        # Transposed once so that a batch of row vectors steps as x @ A^T + u @ B^T.
-        self.register_buffer("_a_t", a.T.contiguous())
-        self.register_buffer("_b_t", b.T.contiguous())
-        self.register_buffer("_c_t", c.T.contiguous())
-        self.register_buffer("_d_t", d.T.contiguous())
+        self.randomize = randomize
+        if randomize is None:
+            matrices = plant.state_space()
+        else:  # one state size for the whole family: the largest order it can draw
+            self._order = max(len(plant.perturbed(**c).den) - 1 for c in randomize.corners())
+            matrices = companion(plant, self._order)
+        a, b, c, d = (torch.as_tensor(m, dtype=torch.float32) for m in matrices)
+        # Transposed once so that a batch of row vectors steps as x @ A^T + u @ B^T;
+        # with a family, one matrix per copy ([*B, rows, columns]), drawn at each reset.
+        batch = self.batch_size if randomize is not None else ()
+        for name, m in (("_a_t", a), ("_b_t", b), ("_c_t", c), ("_d_t", d)):
+            self.register_buffer(name, m.T.contiguous().expand(*batch, *m.T.shape).clone())
         self.n_x, self.n_u, self.n_y = a.shape[0], b.shape[1], c.shape[0]
         self._bounded = not plant.is_stable
         self._schedule = torch.zeros(*self.batch_size, horizon + 1, self.n_y)
@@ -350,7 +477,7 @@ class LTIPlant(EnvBase):
         self.rng = torch.Generator().manual_seed(int(seed))
 
     def _output(self, x: torch.Tensor, u: torch.Tensor, t: torch.Tensor):
-        y_true = x @ self._c_t + u @ self._d_t
+        y_true = _times(x, self._c_t) + _times(u, self._d_t)
         if self.disturbance_size:
             y_true = y_true + self.disturbance_size * (t >= self.disturbance_time)
         y = y_true
@@ -359,6 +486,15 @@ class LTIPlant(EnvBase):
                 y_true.shape, generator=self.rng, dtype=y_true.dtype
             )
         return y, y_true
+
+    def _draw_plants(self, copies: list[int]) -> None:
+        """New plants of the family for ``copies`` (flat indices of the batch)."""
+        drawn = self.randomize.sample(self.plant, len(copies), self.rng)
+        for copy, plant in zip(copies, drawn, strict=True):
+            matrices = companion(plant, self._order)
+            for name, m in zip(("_a_t", "_b_t", "_c_t", "_d_t"), matrices, strict=True):
+                per_copy = getattr(self, name).view(-1, *m.T.shape)
+                per_copy[copy] = torch.as_tensor(m.T, dtype=torch.float32)
 
     def _setpoint_at(self, t: torch.Tensor) -> torch.Tensor:
         index = t.clamp(max=self.horizon).unsqueeze(-1).expand(*t.shape[:-1], 1, self.n_y)
@@ -372,6 +508,9 @@ class LTIPlant(EnvBase):
             self._schedule = fresh
         else:  # partial reset: only the chosen copies get a new schedule
             self._schedule = torch.where(reset.reshape(*batch, 1, 1), fresh, self._schedule)
+        if self.randomize is not None:
+            chosen = torch.ones(batch, dtype=torch.bool) if reset is None else reset.reshape(batch)
+            self._draw_plants(chosen.nonzero().flatten().tolist())
         x = torch.zeros(*batch, self.n_x)
         u = torch.zeros(*batch, self.n_u)
         t = torch.zeros(*batch, 1, dtype=torch.int64)
@@ -395,7 +534,7 @@ class LTIPlant(EnvBase):
         if self.input_disturbance_size:  # a load on the process input, not measured
             started = tensordict["t"] >= self.input_disturbance_time
             u_plant = u + self.input_disturbance_size * started
-        x = tensordict["x"] @ self._a_t + u_plant @ self._b_t
+        x = _times(tensordict["x"], self._a_t) + _times(u_plant, self._b_t)
         if self._bounded:
             x = x.clamp(-STATE_LIMIT, STATE_LIMIT)
         t = tensordict["t"] + 1
@@ -414,3 +553,10 @@ class LTIPlant(EnvBase):
             terminated=done.clone(),
             batch_size=self.batch_size,
         )
+
+
+def _times(rows: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """``rows @ matrix`` for one matrix shared by the batch, or one matrix per copy."""
+    if matrix.dim() == 2:
+        return rows @ matrix
+    return (rows.unsqueeze(-2) @ matrix).squeeze(-2)

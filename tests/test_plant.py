@@ -6,10 +6,11 @@ import control
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from conftest import PAPER, rollout_with_inputs
-from procrl.plant import LTIPlant, PlantSpec
+from procrl.plant import LTIPlant, PlantRandomization, PlantSpec, companion
 from procrl.setpoints import PiecewiseConstantSetpoints
 
 SETPOINTS = PiecewiseConstantSetpoints(0, 5, integer=True)
@@ -189,3 +190,63 @@ def test_unstable_plant_needs_the_flag_and_then_stays_finite():
     steps = rollout_with_inputs(plant, torch.ones(400, 1))
     y = torch.stack([td["next", "y_true"] for td in steps])
     assert torch.isfinite(y).all() and y.abs().max() <= 1e6
+
+
+FAMILY = {"gain": [0.75, 1.25], "time_constant": [0.7, 1.3], "delay": [-1, 1]}
+
+
+def test_each_copy_runs_a_plant_of_the_family_drawn_at_reset(paper_plant):
+    family = PlantRandomization.from_config(FAMILY, paper_plant)
+    plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(64,), randomize=family, seed=0)
+    check_env_specs(plant)
+    u = torch.ones(64, 300, 1)
+    settled = rollout_with_inputs(plant, u)[-1]["next", "y_true"].squeeze(-1)
+    gains = settled / paper_plant.steady_state_gain  # a unit input settles at the gain
+    assert gains.min() >= 0.75 - 1e-4 and gains.max() <= 1.25 + 1e-4
+    assert gains.std() > 0.1  # uniform on [0.75, 1.25]: std 0.144
+    first = [td["next", "y_true"] for td in rollout_with_inputs(plant, u[:, :4])]
+    delays = [next(k for k, y in enumerate(first) if y[i] != 0) for i in range(64)]
+    assert set(delays) == {1, 2, 3}  # dead time 3 - 1, 3, 3 + 1 (y_{t+1} answers u_{t-d+1})
+    before = plant._a_t.clone()
+    plant.reset()
+    assert not torch.equal(before, plant._a_t)  # a new draw at every reset
+
+
+def test_a_partial_reset_draws_new_plants_only_for_the_reset_copies(paper_plant):
+    family = PlantRandomization.from_config({"gain": [0.5, 1.5]}, paper_plant)
+    plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(4,), randomize=family, seed=0)
+    plant.reset()
+    before = plant._c_t.clone()
+    chosen = torch.tensor([[True], [False], [True], [False]])
+    plant.reset(TensorDict({"_reset": chosen}, batch_size=[4]))
+    changed = (plant._c_t != before).flatten(1).any(-1)
+    assert changed.tolist() == [True, False, True, False]
+
+
+def test_no_ranges_is_the_nominal_plant(paper_plant):
+    assert PlantRandomization.from_config({"gain": None, "delay": None}, paper_plant) is None
+    nominal = LTIPlant(paper_plant, SETPOINTS, seed=0)
+    assert nominal._a_t.dim() == 2  # one shared realisation, as without the option
+
+
+@pytest.mark.parametrize(
+    ("ranges", "message"),
+    [
+        ({"delay": [-3, 0]}, "cannot remove 3 sample"),
+        ({"gain": [1.2, 0.8]}, "low <= high"),
+        ({"gain": [0.0, 1.0]}, "numbers > 0"),
+        ({"delay": [0.5, 1]}, "integers"),
+        ({"pole": [0.9, 1.1]}, "plant.randomize.pole is not a range"),
+    ],
+)
+def test_ranges_that_cannot_be_simulated_are_refused_up_front(paper_plant, ranges, message):
+    with pytest.raises(ValueError, match=message):
+        PlantRandomization.from_config(ranges, paper_plant)
+
+
+@pytest.mark.parametrize("order", [3, 5])
+def test_the_companion_realisation_has_the_plants_response(paper_plant, order):
+    a, b, c, d = companion(paper_plant, order)
+    response = control.step_response(control.ss(a, b, c, d, 1.0), 30)[1]
+    reference = control.step_response(paper_plant.system, 30)[1]
+    np.testing.assert_allclose(np.ravel(response), np.ravel(reference), atol=1e-12)

@@ -309,3 +309,16 @@ def test_the_progress_bar_shows_numbers_from_the_first_batch():
     progress.episode_return, progress.latest_validation_return = -250.0, -200.5
     fields = _progress_fields({"train/step_reward": -1.0}, progress)
     assert fields == {"reward/step": "-1.000", "episode_return": "-250.0", "eval_return": "-200.50"}
+
+
+def test_a_plant_family_trains_and_evaluation_keeps_the_nominal_plant(tmp_path):
+    cfg = config(tmp_path, "debug=smoke", "plant.randomize.gain=[0.8,1.2]")
+    s = setup(cfg)
+    assert s.collector.env.base_env.randomize.gain == (0.8, 1.2)  # trained on the family
+    batch = next(iter(s.collector))
+    s.collector.shutdown()
+    progress = Progress()
+    scalars = learn(s, batch, progress)
+    assert progress.updates == 50 and math.isfinite(scalars["loss/critic"])
+    for env, _ in s.evaluator.protocol_envs:
+        assert env.base_env.randomize is None  # scored on the nominal plant

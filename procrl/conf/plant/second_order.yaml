@@ -9,3 +9,7 @@ delay: 0
 u_min: -10.0
 u_max: 30.0
 allow_unstable: false  # poles outside the unit circle only with true (state then bounded)
+randomize:              # a family around this plant, drawn per copy at each training reset
+  gain: null            # [low, high] factor on the static gain, e.g. [0.75, 1.25]
+  time_constant: null   # [low, high] factor on the pole time constants, e.g. [0.7, 1.3]
+  delay: null           # [low, high] samples of dead time added, e.g. [-1, 1]
