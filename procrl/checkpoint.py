@@ -49,7 +49,7 @@ def _read(run_dir: Path) -> dict:
     path = run_dir / CHECKPOINT_FILE
     if not path.is_file():
         raise ResumeError(
-            f"resume={run_dir}: no {CHECKPOINT_FILE} there (the run was killed before its "
+            f"{run_dir}: no {CHECKPOINT_FILE} there (the run was killed before its "
             "first checkpoint, or this is not a procrl run dir): start it anew"
         )
     try:
@@ -127,3 +127,31 @@ def resume_config(run_dir: str | Path) -> DictConfig:
     cfg.run_dir = str(run_dir)
     cfg.resume = str(run_dir)
     return cfg
+
+
+def load_networks(run_dir: Path, loss: torch.nn.Module, network: dict, state: dict) -> None:
+    """Start ``loss`` from the actor, critic and targets of the run in ``run_dir``
+    (``init=``). ``network`` and ``state``: this config's sections, which must equal the
+    run's (the weights have their shapes)."""
+    path = run_dir / CONFIG_FILE
+    if not path.is_file():
+        raise ResumeError(f"init={run_dir}: no {CONFIG_FILE} there; give a procrl.train run dir")
+    trained = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    for section, here in (("network", network), ("state", state)):
+        there = trained.get(section, {})
+        differ = sorted(k for k in set(here) | set(there) if here.get(k) != there.get(k))
+        if differ:
+            key = differ[0]
+            raise ResumeError(
+                f"init={run_dir} was trained with {section}.{key}={there.get(key)!r}, this "
+                f"config has {section}.{key}={here.get(key)!r}: its networks do not fit; "
+                f"set {section}.{key}={there.get(key)!r} to fine-tune it"
+            )
+    content = _read(run_dir)
+    try:
+        loss.load_state_dict(content["loss"])
+    except (KeyError, RuntimeError) as error:
+        raise ResumeError(
+            f"init={run_dir}: its networks do not fit this config's "
+            f"({_mismatch(loss, content.get('loss'), error)})"
+        ) from None

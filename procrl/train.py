@@ -28,6 +28,7 @@ from procrl.checkpoint import (
     Progress,
     ResumeError,
     load_checkpoint,
+    load_networks,
     read_progress,
     resume_config,
     save_checkpoint,
@@ -176,6 +177,9 @@ def start(cfg: DictConfig, settings: Settings) -> tuple[Setup, Progress, RunLogg
         raise ConfigError(str(error)) from None
     if resuming:
         progress = load_checkpoint(run_dir, s.checkpoint_modules())
+    elif cfg.get("init"):  # fine-tuning: the trained networks, everything else anew
+        sections = [OmegaConf.to_container(cfg[k], resolve=True) for k in ("network", "state")]
+        load_networks(Path(cfg.init), s.objective.loss, *sections)
     s.run_dir.mkdir(parents=True, exist_ok=True)
     logger = RunLogger(
         s.run_dir,
@@ -212,12 +216,13 @@ def train(cfg: DictConfig) -> dict:
     file_log = _log_to_file(s.run_dir / LOG_FILE)
     try:
         log.info(
-            "%s %s: %d frames from frame %d (seed %d)",
+            "%s %s: %d frames from frame %d (seed %d)%s",
             "resuming" if cfg.get("resume") else "training",
             s.run_dir,
             settings.train.total_frames,
             progress.frames,
             settings.seed,
+            f", from the networks of {cfg.init}" if cfg.get("init") else "",
         )
         metrics = _loop(cfg, s, progress, logger)
         log.info("%s", summary(metrics))

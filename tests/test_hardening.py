@@ -265,3 +265,30 @@ def test_a_controller_file_with_the_critic_layers_field_still_loads(finished_run
     torch.save(content, tmp_path / BEST_FILE)
     loaded, original = Controller.load(tmp_path), Controller.load(finished_run)
     assert loaded.step(y=0.5, setpoint=2.0) == original.step(y=0.5, setpoint=2.0)
+
+
+def test_init_starts_from_the_trained_runs_networks_on_a_changed_plant(finished_run, tmp_path):
+    from procrl.settings import Settings
+    from procrl.train import start
+
+    cfg = compose_config(tmp_path, "debug=smoke", "logger=none", f"init={finished_run}")
+    cfg.plant.num = [0.0625]  # the trained run's plant with its gain 25 % higher
+    s, progress, _ = start(cfg, Settings.from_config(cfg))
+    s.collector.shutdown()
+    trained = torch.load(finished_run / CHECKPOINT_FILE, weights_only=True)["loss"]
+    mine = s.objective.loss.state_dict()
+    assert mine.keys() == trained.keys()
+    assert all(torch.equal(mine[k], trained[k]) for k in trained)  # actor, critic, targets
+    assert progress.frames == 0  # a new run: its own budget, counters and buffer
+
+
+def test_init_from_a_run_of_another_network_size_is_refused(
+    finished_run, tmp_path, monkeypatch, capsys
+):
+    argv = [f"hydra.run.dir={tmp_path / 'run'}", "debug=smoke", f"init={finished_run}"]
+    code, output = run_main(
+        train_main, [*argv, "network.hidden_size=32"], pytest.MonkeyPatch(), capsys
+    )
+    assert code == 2
+    assert "was trained with network.hidden_size=16" in output and "Traceback" not in output
+    assert not (tmp_path / "run").exists()

@@ -20,6 +20,9 @@ defaults:
 seed: 0
 # Continue a killed run from its last checkpoint: resume=<run dir> (its own config is used).
 resume: null
+# Fine-tune a trained run on this config (e.g. a changed plant): init=<run dir> starts
+# from that run's actor and critic (and their targets); everything else starts anew.
+init: null
 # Where the run writes everything (hydra's run/sweep dir unless overridden).
 run_dir: ${hydra:runtime.output_dir}
 
