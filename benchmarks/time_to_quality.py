@@ -18,21 +18,26 @@ import tempfile
 import time
 from pathlib import Path
 
+from hydra import compose, initialize_config_dir
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from procrl.baselines import rollout_controllers
 from procrl.envs import make_eval_env
+from procrl.files import CONF_DIR
 from procrl.metrics import episode_metrics, summarize
 from procrl.optimum import OptimalController
-from procrl.plant import PlantSpec
+from procrl.pipeline import make_plant
 from procrl.protocol import TEST_SETPOINTS
 
-PAPER_PLANT = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 
-
-def optimum_return() -> float:
-    env = make_eval_env(PAPER_PLANT, TEST_SETPOINTS)
-    rollout = rollout_controllers(env, [OptimalController(PAPER_PLANT) for _ in TEST_SETPOINTS])
+def optimum_return(overrides: list[str]) -> float:
+    """The optimum's public-test return on the plant the overrides give (the paper's by
+    default: -13.73)."""
+    plant_overrides = [o for o in overrides if o.startswith("plant")]
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        plant = make_plant(compose("config", overrides=plant_overrides).plant)
+    env = make_eval_env(plant, TEST_SETPOINTS)
+    rollout = rollout_controllers(env, [OptimalController(plant) for _ in TEST_SETPOINTS])
     return summarize(episode_metrics(rollout))["return"]
 
 
@@ -61,7 +66,7 @@ def main() -> None:
     parser.add_argument("--within", type=float, default=0.05, help="fraction of the optimum")
     parser.add_argument("overrides", nargs="*", help="hydra overrides passed to procrl.train")
     args = parser.parse_args()
-    optimum = optimum_return()
+    optimum = optimum_return(args.overrides)
     threshold = optimum * (1 + args.within)
     print(f"optimum {optimum:.3f}; target return >= {threshold:.3f}; overrides {args.overrides}")
     rows = [run_seed(seed, args.overrides, threshold) for seed in args.seeds]

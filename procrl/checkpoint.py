@@ -1,8 +1,9 @@
-"""Checkpoints of a run and resuming from them after a crash or a kill.
+"""Checkpoints of a run, resuming from them after a crash or a kill, and starting a new
+run from a trained one's networks (``init=``).
 
 A checkpoint holds the networks and their targets (the loss module's state), both
-optimisers and their learning-rate schedules, the exploration noise's annealing state
-and the run's counters (:class:`Progress`). It does **not** hold the replay buffer, the
+optimisers, the exploration noise's annealing state, the actor's average and the run's
+counters (:class:`Progress`). It does **not** hold the replay buffer, the
 plants' states or the random generators: a resumed run refills its buffer from fresh
 episodes and is not bit-identical to an uninterrupted one.
 """

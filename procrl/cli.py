@@ -21,6 +21,9 @@ from omegaconf import DictConfig, ListConfig
 
 from procrl.files import CONF_DIR
 
+# hydra's flags that choose another config: its keys are not procrl's to check
+CONFIG_FLAGS = {"--config-name", "-cn", "--config-path", "-cp", "--config-dir", "-cd"}
+
 
 def _keys(node: DictConfig | ListConfig, prefix: str = "") -> Iterator[str]:
     """Every dotted key of a config (without resolving interpolations)."""
@@ -60,6 +63,8 @@ def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
     """What is wrong with the first override in ``args`` that names a key the config
     does not have (with the closest key that exists) or an option a group does not have;
     None when every key exists or hydra will object to something else first."""
+    if any(a.split("=")[0] in CONFIG_FLAGS for a in args):
+        return None  # another config than procrl's: hydra checks it
     try:
         overrides = OverridesParser.create().parse_overrides(
             [a for a in args if "=" in a and not a.startswith("-")]

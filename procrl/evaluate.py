@@ -101,7 +101,7 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
         low_high = (setpoints.get("low"), setpoints.get("high"))
         pi = tune_pi(training_plant or plant, tuning_setpoints(*low_high))
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
-    output_dir = run_dir / EVALUATION_DIR / f"{protocol.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    output_dir = _new_folder(run_dir / EVALUATION_DIR, protocol.name)
     if grid:
         result = run_grid(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
         result["run"] = str(run_dir)
@@ -125,6 +125,21 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
         logger.close()
     report["files"] = [str(p) for p in paths]
     return report
+
+
+def _new_folder(parent: Path, name: str) -> Path:
+    """``<parent>/<name>-<time>``, with a counter when another evaluation of the same second
+    (a sweep of evaluations) took that name."""
+    stamp = f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    parent.mkdir(parents=True, exist_ok=True)
+    for count in range(1000):
+        folder = parent / (stamp if count == 0 else f"{stamp}-{count}")
+        try:
+            folder.mkdir()
+            return folder
+        except FileExistsError:
+            continue
+    raise EvaluationError(f"{parent} holds 1000 evaluations named {stamp}: clean it up")
 
 
 def _note_bounds(controller: Controller, plant: PlantSpec) -> None:

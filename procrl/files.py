@@ -8,6 +8,7 @@ defined here and imported everywhere else.
 from __future__ import annotations
 
 import os
+import subprocess
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -25,7 +26,7 @@ METRICS_FILE = "metrics.json"  # the run's final figures: read by procrl.report
 CHECKPOINT_FILE = "checkpoint.pt"  # networks, optimisers, counters: read by resume
 BEST_FILE = "controller.pt"  # the shipped controller (best validation return)
 FINAL_FILE = "controller_final.pt"  # the controller after the last update
-LOG_FILE = "train.log"  # hydra's job log of procrl.train
+LOG_FILE = "train.log"  # procrl.train's log of the run
 TENSORBOARD_DIR = "tensorboard"
 COMPARISON_DIR = "comparison"  # the shipped controller against the PI and the optimum
 EVALUATION_DIR = "evaluation"  # procrl.evaluate's reports, one folder per call
@@ -61,3 +62,22 @@ def save_atomic(obj: object, path: str | Path) -> None:
 def write_text_atomic(path: str | Path, text: str) -> None:
     """``Path.write_text`` that never leaves a torn file."""
     _atomic(path, lambda stream: stream.write(text.encode()))
+
+
+def source_commit() -> str:
+    """The git commit of this procrl's source, ``-dirty`` with uncommitted changes
+    ("commit unknown" outside a checkout): the provenance written with a run's figures."""
+    if not (CONF_DIR.parents[1] / ".git").exists():  # an installed copy, not a checkout
+        return "commit unknown"
+    try:
+        found = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--abbrev=7"],
+            cwd=CONF_DIR.parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "commit unknown"
+    described = found.stdout.strip()
+    return f"commit {described}" if found.returncode == 0 and described else "commit unknown"

@@ -24,8 +24,9 @@ class DirectDDPGLoss(DDPGLoss):
     ``DDPGLoss`` calls every network functionally: each call swaps a parameter set into
     the module and back (``TensorDictParams.to_module``). For the trained parameters the
     modules already hold exactly those tensors (checked at construction), so those swaps
-    are pure overhead: without them procrl's update runs at 0.88 instead of 0.77 of
-    plain torch's rate at LSTM 150 (``benchmarks/update_throughput.py``).
+    are pure overhead: without them procrl's update ran at 0.88 instead of 0.77 of
+    plain torch's rate at LSTM 150 (``benchmarks/update_throughput.py`` at 7dfe839 and
+    523a0b5; ``docs/experiments.md``).
 
     The target networks, which TorchRL's value estimator swaps in at every update, are
     a private copy of the actor-critic whose parameters share storage with the loss's

@@ -204,6 +204,12 @@ class PlantSpec:
         num_z = np.trim_zeros(num_z, "f")
         roots = np.roots(den_z)
         moving = np.abs(roots) > 1e-12
+        negative = moving & (np.abs(roots.imag) < 1e-12) & (roots.real < 0)
+        if time_constant != 1 and negative.any():
+            raise ValueError(
+                f"a pole at {roots[negative][0].real:.4g} (negative real: it alternates "
+                "every sample) has no time constant to scale; keep time_constant=1"
+            )
         roots = roots.astype(complex)
         roots[moving] = roots[moving] ** (1.0 / time_constant)
         den_new = np.real(np.poly(roots)) * den_z[0]

@@ -18,11 +18,13 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from tensordict import TensorDictBase
 from tqdm import tqdm
 
+import procrl
 from procrl.agents import noise_module, noise_sigma
 from procrl.checkpoint import (
     Progress,
@@ -49,6 +51,7 @@ from procrl.files import (
     METRICS_FILE,
     REPORT_TABLE_FILE,
     TENSORBOARD_DIR,
+    source_commit,
     write_text_atomic,
 )
 from procrl.logs import RunLogger
@@ -224,7 +227,11 @@ def train(cfg: DictConfig) -> dict:
             settings.seed,
             f", from the networks of {cfg.init}" if cfg.get("init") else "",
         )
-        metrics = _loop(cfg, s, progress, logger)
+        try:
+            metrics = _loop(cfg, s, progress, logger)
+        except TrainingDiverged as error:
+            log.error("training diverged: %s", error)
+            raise
         log.info("%s", summary(metrics))
     finally:
         logging.getLogger("procrl").removeHandler(file_log)
@@ -304,6 +311,7 @@ def finish(cfg: DictConfig, s: Setup, progress: Progress, report: dict, wall: fl
         "final": report,
         "best": s.evaluator.report(Controller.load(s.run_dir / BEST_FILE)),
         "run_dir": str(s.run_dir),
+        "procrl": {"version": procrl.__version__, "commit": source_commit()},
     }
     if s.settings.train.baselines:
         plant = make_plant(cfg.plant)
@@ -356,6 +364,9 @@ def _remove_unused_hydra_dir(keep: Path | None) -> None:
         return
     if output_dir.is_dir() and {p.name for p in output_dir.iterdir()} <= {HYDRA_DIR, LOG_FILE}:
         shutil.rmtree(output_dir, ignore_errors=True)
+        parent = output_dir.parent  # outputs/<date>/, when this run was its only one
+        if parent.is_dir() and not any(parent.iterdir()):
+            parent.rmdir()
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
@@ -363,22 +374,43 @@ def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation return (what a sweeper maximises)."""
     try:
         if cfg.get("resume"):
+            _note_ignored_overrides()
             cfg = resume_config(cfg.resume)
         metrics = train(cfg)
     except ConfigError as error:
         _remove_unused_hydra_dir(None)
-        print(f"procrl.train: invalid configuration: {error}", file=sys.stderr)
-        sys.exit(2)
+        _fail(f"invalid configuration: {error}", 2, error)
     except ResumeError as error:
         _remove_unused_hydra_dir(None)
-        print(f"procrl.train: {error}", file=sys.stderr)
-        sys.exit(2)
+        _fail(str(error), 2, error)
     except TrainingDiverged as error:
-        print(f"procrl.train: training diverged: {error}", file=sys.stderr)
-        sys.exit(3)
+        _fail(f"training diverged: {error}", 3, error)
     _remove_unused_hydra_dir(Path(metrics["run_dir"]))
     print(summary(metrics))
     return metrics["best"]["validation"]["return"]
+
+
+def _fail(message: str, code: int, error: Exception) -> None:
+    """Report a user error: exit ``code``, or, in a sweep, fail this job only (hydra's
+    launchers and the Optuna sweeper record a raised error and run the other jobs)."""
+    print(f"procrl.train: {message}", file=sys.stderr)
+    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+        raise error
+    sys.exit(code)
+
+
+def _note_ignored_overrides() -> None:
+    """A resumed run continues with its own config: say so if others were given."""
+    if not HydraConfig.initialized():
+        return
+    ignored = [
+        o for o in HydraConfig.get().overrides.task if not o.startswith(("resume=", "hydra"))
+    ]
+    if ignored:
+        print(
+            f"procrl.train: resume uses the run's own config.yaml; ignored: {' '.join(ignored)}",
+            file=sys.stderr,
+        )
 
 
 def cli() -> None:

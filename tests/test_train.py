@@ -322,3 +322,20 @@ def test_a_plant_family_trains_and_evaluation_keeps_the_nominal_plant(tmp_path):
     assert progress.updates == 50 and math.isfinite(scalars["loss/critic"])
     for env, _ in s.evaluator.protocol_envs:
         assert env.base_env.randomize is None  # scored on the nominal plant
+
+
+def test_td3_steps_the_actor_and_the_targets_every_second_update(tmp_path):
+    cfg = config(tmp_path, "debug=smoke", "algo=td3")
+    s = setup(cfg)
+    batch = next(iter(s.collector))
+    s.collector.shutdown()
+    targets_before = s.objective.loss.target_actor_network_params.clone()
+    learn(s, batch, Progress())  # 50 updates
+    actor_steps = {int(v["step"]) for v in s.optimizers.actor.state.values()}
+    critic_steps = {int(v["step"]) for v in s.optimizers.critic.state.values()}
+    assert actor_steps == {25} and critic_steps == {50}
+    moved = s.objective.loss.target_actor_network_params
+    assert not all(
+        torch.equal(a, b)
+        for a, b in zip(moved.values(True, True), targets_before.values(True, True), strict=True)
+    )

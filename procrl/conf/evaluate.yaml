@@ -19,7 +19,8 @@ baselines:
   optimum_horizon: 30          # receding horizon of the optimum [samples]
 
 # Results go to <run>/evaluation/<protocol.name>-<time>/ (written by procrl.evaluate once
-# the run is validated); hydra itself writes nothing.
+# the run is validated); hydra itself writes nothing for one evaluation (a -m sweep of
+# evaluations writes hydra's multirun.yaml under multirun/).
 hydra:
   run:
     dir: .
