@@ -379,23 +379,23 @@ def main(cfg: DictConfig) -> float:
         metrics = train(cfg)
     except ConfigError as error:
         _remove_unused_hydra_dir(None)
-        _fail(f"invalid configuration: {error}", 2, error)
+        return _fail(f"invalid configuration: {error}", 2)
     except ResumeError as error:
         _remove_unused_hydra_dir(None)
-        _fail(str(error), 2, error)
+        return _fail(str(error), 2)
     except TrainingDiverged as error:
-        _fail(f"training diverged: {error}", 3, error)
+        return _fail(f"training diverged: {error}", 3)
     _remove_unused_hydra_dir(Path(metrics["run_dir"]))
     print(summary(metrics))
     return metrics["best"]["validation"]["return"]
 
 
-def _fail(message: str, code: int, error: Exception) -> None:
-    """Report a user error: exit ``code``, or, in a sweep, fail this job only (hydra's
-    launchers and the Optuna sweeper record a raised error and run the other jobs)."""
+def _fail(message: str, code: int) -> float:
+    """Report a user error: exit ``code``; in a sweep, end this job only and return nan
+    (hydra's launchers run the other jobs, and the Optuna sweeper marks the trial failed)."""
     print(f"procrl.train: {message}", file=sys.stderr)
     if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
-        raise error
+        return math.nan
     sys.exit(code)
 
 

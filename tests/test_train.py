@@ -339,3 +339,19 @@ def test_td3_steps_the_actor_and_the_targets_every_second_update(tmp_path):
         torch.equal(a, b)
         for a, b in zip(moved.values(True, True), targets_before.values(True, True), strict=True)
     )
+
+
+@pytest.mark.slow
+def test_in_a_sweep_a_rejected_job_fails_alone_and_the_others_run(tmp_path):
+    sweep = tmp_path / "sweep"
+    result = subprocess.run(
+        [sys.executable, "-m", "procrl.train", "-m", "debug=smoke", "algo.batch_size=0,32"]
+        + [f"hydra.sweep.dir={sweep}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert "algo.batch_size must be an integer >= 1, got 0" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (sweep / "0").exists() and (sweep / "1" / METRICS_FILE).is_file()
