@@ -345,8 +345,10 @@ def test_td3_steps_the_actor_and_the_targets_every_second_update(tmp_path):
 def test_in_a_sweep_a_rejected_job_fails_alone_and_the_others_run(tmp_path):
     sweep = tmp_path / "sweep"
     result = subprocess.run(
-        [sys.executable, "-m", "procrl.train", "-m", "debug=smoke", "algo.batch_size=0,32"]
-        + [f"hydra.sweep.dir={sweep}"],
+        [
+            *(sys.executable, "-m", "procrl.train", "-m", "debug=smoke"),
+            *("algo.batch_size=0,32", f"hydra.sweep.dir={sweep}"),
+        ],
         cwd=tmp_path,
         capture_output=True,
         text=True,
