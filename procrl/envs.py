@@ -26,6 +26,8 @@ def make_env(
     disturbance_time: int = 0,
     input_disturbance_size: float = 0.0,
     input_disturbance_time: int = 0,
+    random_output_step: float = 0.0,
+    random_input_step: float = 0.0,
     randomize: PlantRandomization | None = None,
     seed: int | None = None,
 ) -> TransformedEnv:
@@ -52,6 +54,9 @@ def make_env(
     input_disturbance_size : float
         Unmeasured step added to the applied input [u unit] from the move of sample
         ``input_disturbance_time`` on.
+    random_output_step, random_input_step : float >= 0
+        Per copy and episode, an unmeasured step of a size drawn in ``[-s, s]`` at a
+        random sample, on the output [y unit] or on the applied input [u unit].
     randomize : PlantRandomization or None
         A family of plants around ``plant``, one drawn per copy at every reset.
     seed : int or None
@@ -70,6 +75,8 @@ def make_env(
         disturbance_time=disturbance_time,
         input_disturbance_size=input_disturbance_size,
         input_disturbance_time=input_disturbance_time,
+        random_output_step=random_output_step,
+        random_input_step=random_input_step,
         randomize=randomize,
         seed=seed,
     )

@@ -138,6 +138,8 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             alpha=list(cfg.reward.alpha),
             max_steps=env_settings.max_steps,
             seed=settings.seed,
+            random_output_step=env_settings.random_output_step,
+            random_input_step=env_settings.random_input_step,
             randomize=make_randomization(cfg.plant, plant),
             **noise,
         )

@@ -409,7 +409,10 @@ class LTIPlant(EnvBase):
         from sample ``disturbance_time`` on; 0 = off),
         ``input_disturbance_size``/``input_disturbance_time`` (an unmeasured step added
         to the applied input from the move of sample ``input_disturbance_time`` on; the
-        observed ``u_last`` stays the actuator's; 0 = off), ``seed``.
+        observed ``u_last`` stays the actuator's; 0 = off),
+        ``random_output_step``/``random_input_step`` (per copy and episode, a step of a
+        size drawn uniformly in ``[-s, s]`` at a sample drawn uniformly in the episode,
+        on the output [y unit] or the applied input [u unit]; 0 = off), ``seed``.
     """
 
     batch_locked = True
@@ -426,6 +429,8 @@ class LTIPlant(EnvBase):
         disturbance_time: int = 0,
         input_disturbance_size: float = 0.0,
         input_disturbance_time: int = 0,
+        random_output_step: float = 0.0,
+        random_input_step: float = 0.0,
         randomize: PlantRandomization | None = None,
         seed: int | None = None,
     ) -> None:
@@ -440,6 +445,9 @@ class LTIPlant(EnvBase):
         self.disturbance_time = int(disturbance_time)
         self.input_disturbance_size = float(input_disturbance_size)
         self.input_disturbance_time = int(input_disturbance_time)
+        self.random_steps = (float(random_output_step), float(random_input_step))
+        # per copy: output step size and sample, input step size and sample
+        self._steps = torch.zeros(*self.batch_size, 4)
         self.randomize = randomize
         if randomize is None:
             matrices = plant.state_space()
@@ -486,12 +494,24 @@ class LTIPlant(EnvBase):
         y_true = _times(x, self._c_t) + _times(u, self._d_t)
         if self.disturbance_size:
             y_true = y_true + self.disturbance_size * (t >= self.disturbance_time)
+        if self.random_steps[0]:
+            y_true = y_true + self._steps[..., 0:1] * (t >= self._steps[..., 1:2])
         y = y_true
         if self.noise_std:
             y = y_true + self.noise_std * torch.randn(
                 y_true.shape, generator=self.rng, dtype=y_true.dtype
             )
         return y, y_true
+
+    def _draw_steps(self, chosen: torch.Tensor) -> None:
+        """New random step disturbances (sizes and samples) for the ``chosen`` copies."""
+        shape = (*self.batch_size, 1)
+        drawn = []
+        for size in self.random_steps:
+            magnitude = size * (2 * torch.rand(shape, generator=self.rng) - 1)
+            start = torch.randint(0, self.horizon, shape, generator=self.rng).float()
+            drawn += [magnitude, start]
+        self._steps = torch.where(chosen.unsqueeze(-1), torch.cat(drawn, -1), self._steps)
 
     def _draw_plants(self, copies: list[int]) -> None:
         """New plants of the family for ``copies`` (flat indices of the batch)."""
@@ -514,9 +534,11 @@ class LTIPlant(EnvBase):
             self._schedule = fresh
         else:  # partial reset: only the chosen copies get a new schedule
             self._schedule = torch.where(reset.reshape(*batch, 1, 1), fresh, self._schedule)
+        chosen = torch.ones(batch, dtype=torch.bool) if reset is None else reset.reshape(batch)
         if self.randomize is not None:
-            chosen = torch.ones(batch, dtype=torch.bool) if reset is None else reset.reshape(batch)
             self._draw_plants(chosen.nonzero().flatten().tolist())
+        if any(self.random_steps):
+            self._draw_steps(chosen)
         x = torch.zeros(*batch, self.n_x)
         u = torch.zeros(*batch, self.n_u)
         t = torch.zeros(*batch, 1, dtype=torch.int64)
@@ -540,6 +562,8 @@ class LTIPlant(EnvBase):
         if self.input_disturbance_size:  # a load on the process input, not measured
             started = tensordict["t"] >= self.input_disturbance_time
             u_plant = u + self.input_disturbance_size * started
+        if self.random_steps[1]:
+            u_plant = u_plant + self._steps[..., 2:3] * (tensordict["t"] >= self._steps[..., 3:4])
         x = _times(tensordict["x"], self._a_t) + _times(u_plant, self._b_t)
         if self._bounded:
             x = x.clamp(-STATE_LIMIT, STATE_LIMIT)

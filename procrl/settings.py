@@ -87,6 +87,8 @@ class EnvSettings:
     noise_std: float  # Gaussian noise on the measured y [y unit]
     disturbance_size: float  # step output disturbance [y unit]
     disturbance_time: int  # sample at which it steps in
+    random_output_step: float  # per episode, a step in [-s, s] at a random sample [y unit]
+    random_input_step: float  # the same on the applied input [u unit]
 
     def __post_init__(self) -> None:
         _check("env", "num_envs", self.num_envs, int, 1)
@@ -94,6 +96,8 @@ class EnvSettings:
         _check("env", "noise_std", self.noise_std, float, 0.0)
         _check("env", "disturbance_size", self.disturbance_size, float, -math.inf)
         _check("env", "disturbance_time", self.disturbance_time, int, 0)
+        _check("env", "random_output_step", self.random_output_step, float, 0.0)
+        _check("env", "random_input_step", self.random_input_step, float, 0.0)
 
 
 @dataclass(frozen=True)

@@ -250,3 +250,28 @@ def test_the_companion_realisation_has_the_plants_response(paper_plant, order):
     response = control.step_response(control.ss(a, b, c, d, 1.0), 30)[1]
     reference = control.step_response(paper_plant.system, 30)[1]
     np.testing.assert_allclose(np.ravel(response), np.ravel(reference), atol=1e-12)
+
+
+def test_random_steps_have_sizes_and_samples_in_their_ranges(paper_plant):
+    def plant(**steps) -> LTIPlant:
+        return LTIPlant(paper_plant, SETPOINTS, horizon=50, batch_size=(256,), seed=0, **steps)
+
+    output = plant(random_output_step=0.5)
+    steps = rollout_with_inputs(output, torch.zeros(256, 50, 1))
+    size, start = output._steps[:, 0], output._steps[:, 1]
+    assert size.abs().max() <= 0.5 and size.std() > 0.2  # uniform on [-0.5, 0.5]
+    assert start.min() >= 0 and start.max() <= 49
+    y = torch.stack([td["next", "y_true"][:, 0] for td in steps], -1)  # y_1 … y_50
+    samples = torch.arange(1, 51)
+    expected = size.unsqueeze(-1) * (samples >= start.unsqueeze(-1))
+    torch.testing.assert_close(y, expected)  # u = 0: the output step alone
+    load = plant(random_input_step=2.0)
+    steps = rollout_with_inputs(load, torch.zeros(256, 50, 1))
+    size, start = load._steps[:, 2], load._steps[:, 3].long()
+    assert size.abs().max() <= 2.0 and size.std() > 0.8
+    y = torch.stack([td["next", "y_true"][:, 0] for td in steps], -1)
+    first = y.gather(-1, (start + 2).clamp(max=49).unsqueeze(-1)).squeeze(-1)
+    reached = start + 2 <= 49
+    # the load enters with the move of its sample and reaches y three samples later
+    torch.testing.assert_close(first[reached], 0.05 * size[reached])
+    assert (y.gather(-1, (start + 1).clamp(max=49).unsqueeze(-1)).squeeze(-1)[reached] == 0).all()

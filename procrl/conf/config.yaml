@@ -36,6 +36,8 @@ env:
   noise_std: 0.0         # Gaussian noise on the measured y [y unit]; 0 = off
   disturbance_size: 0.0  # step output disturbance [y unit]; 0 = off
   disturbance_time: 100  # sample at which the disturbance steps in
+  random_output_step: 0.0  # per episode, an unmeasured output step in [-s, s] at a random sample
+  random_input_step: 0.0   # the same on the applied input [u unit]; 0 = off
 
 train:
   total_frames: 40000            # 200 episodes × 200 steps (the paper: 300, experiment=paper)
