@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from procrl.controller import Controller
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, save_atomic
+from procrl.networks import Dims
 
 
 class ResumeError(ValueError):
@@ -130,10 +131,14 @@ def resume_config(run_dir: str | Path) -> DictConfig:
     return cfg
 
 
-def load_networks(run_dir: Path, loss: torch.nn.Module, network: dict, state: dict) -> None:
+def load_networks(
+    run_dir: Path, loss: torch.nn.Module, network: dict, state: dict, *, dims: Dims
+) -> None:
     """Start ``loss`` from the actor, critic and targets of the run in ``run_dir``
-    (``init=``). ``network`` and ``state``: this config's sections, which must equal the
-    run's (the weights have their shapes)."""
+    (``init=``; the trained actor itself, not its average). ``network`` and ``state``:
+    this config's sections, which must equal the run's (the weights have their shapes);
+    ``dims``: this config's scaling, which must equal the run's controller's (the
+    networks read their inputs and write ``u`` in those units)."""
     path = run_dir / CONFIG_FILE
     if not path.is_file():
         raise ResumeError(f"init={run_dir}: no {CONFIG_FILE} there; give a procrl.train run dir")
@@ -147,6 +152,18 @@ def load_networks(run_dir: Path, loss: torch.nn.Module, network: dict, state: di
                 f"init={run_dir} was trained with {section}.{key}={there.get(key)!r}, this "
                 f"config has {section}.{key}={here.get(key)!r}: its networks do not fit; "
                 f"set {section}.{key}={there.get(key)!r} to fine-tune it"
+            )
+    trained_dims = Controller.load(run_dir / BEST_FILE).dims
+    for name, hint in (
+        ("u_min", "plant.u_min"),
+        ("u_max", "plant.u_max"),
+        ("y_scale", "the set-point range (setpoint.low, setpoint.high)"),
+    ):
+        there, here = getattr(trained_dims, name), getattr(dims, name)
+        if there != here:
+            raise ResumeError(
+                f"init={run_dir} scales its networks with {name}={there:g}, this config "
+                f"with {name}={here:g}: keep {hint} as that run had it to fine-tune it"
             )
     content = _read(run_dir)
     try:

@@ -103,7 +103,10 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir = _new_folder(run_dir / EVALUATION_DIR, protocol.name)
     if grid:
-        result = run_grid(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+        try:
+            result = run_grid(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+        except ValueError as error:
+            raise EvaluationError(str(error)) from None
         result["run"] = str(run_dir)
         paths = write_robustness(result, output_dir)
         (output_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))

@@ -181,8 +181,8 @@ class PlantSpec:
             Factor on the static gain.
         time_constant : float > 0
             Factor on every pole's time constant at the same static gain: a pole ``p``
-            moves to ``p ** (1 / time_constant)``, the discrete image of the continuous
-            ``s -> s / time_constant`` (zero poles, the pure delays, stay).
+            moves to ``p ** (1 / time_constant)``, where the continuous poles' ``s ->
+            s / time_constant`` takes it (zero poles, the pure delays, and the zeros stay).
         delay : int
             Samples of dead time added (negative: removed; the plant must have that many
             pure delays).
@@ -536,7 +536,7 @@ class LTIPlant(EnvBase):
             self._schedule = torch.where(reset.reshape(*batch, 1, 1), fresh, self._schedule)
         chosen = torch.ones(batch, dtype=torch.bool) if reset is None else reset.reshape(batch)
         if self.randomize is not None:
-            self._draw_plants(chosen.nonzero().flatten().tolist())
+            self._draw_plants(chosen.reshape(-1).nonzero().flatten().tolist())
         if any(self.random_steps):
             self._draw_steps(chosen)
         x = torch.zeros(*batch, self.n_x)

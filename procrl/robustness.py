@@ -15,6 +15,8 @@ import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import control
+import numpy as np
 from hydra.core.config_store import ConfigStore
 from matplotlib.figure import Figure
 
@@ -62,7 +64,9 @@ class RobustnessGrid:
             values = getattr(self, name)
             if not values or not all(isinstance(v, int | float) and v > 0 for v in values):
                 raise ValueError(f"protocol.{name} must be a non-empty list of numbers > 0")
-        if not self.delays or not all(isinstance(v, int) for v in self.delays):
+        if not self.delays or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in self.delays
+        ):
             raise ValueError("protocol.delays must be a non-empty list of integers [samples]")
         if isinstance(self.step_time, bool) or not 0 <= self.step_time < TEST.steps:
             raise ValueError(
@@ -125,6 +129,11 @@ def run_grid(
     for protocol in grid.steps():
         report, _ = compare(controller, plant, protocol, pi=pi, optimum_horizon=optimum_horizon)
         rows.append(_row(protocol.name, report, plant))
+    if not rows:
+        raise ValueError(
+            "protocol=robustness has nothing to run: no cell of the grid can be simulated "
+            f"({'; '.join(skipped)}) and both steps are 0"
+        )
     return {"grid": asdict(grid), "cells": rows, "skipped": skipped}
 
 
@@ -135,11 +144,19 @@ def _row(name: str, report: dict, plant: PlantSpec, **where: float) -> dict:
     return {
         "cell": name,
         **where,
-        "plant": {"num": list(plant.num), "den": list(plant.den)},
+        "plant": dict(zip(("num", "den"), _in_z(plant), strict=True)),
         "controllers": means,
         "gap_to_pi_pct": report.get("gap_to_pi_pct", {}).get(RL),
         "gap_to_optimum_pct": report.get("gap_to_optimum_pct", {}).get(RL),
     }
+
+
+def _in_z(plant: PlantSpec) -> tuple[list[float], list[float]]:
+    """The discrete transfer function's coefficients (delay and sampling included)."""
+    return tuple(
+        [float(c) for c in np.asarray(part, dtype=float).ravel()]
+        for part in control.tfdata(plant.system)
+    )
 
 
 def markdown(result: dict) -> str:
@@ -199,7 +216,8 @@ def write(result: dict, directory: Path) -> list[Path]:
     paths = [directory / f"{ROBUSTNESS_STEM}.{ext}" for ext in ("json", "md", "png")]
     paths[0].write_text(json.dumps(result, indent=2))
     paths[1].write_text(markdown(result) + "\n")
-    if result["grid"] and any("gain" in r for r in result["cells"]):
+    with_pi = any(r["gap_to_pi_pct"] is not None for r in result["cells"])
+    if with_pi and any("gain" in r for r in result["cells"]):  # the map shows the PI gap
         heat_map(result).savefig(paths[2], dpi=110)
         return paths
     return paths[:2]

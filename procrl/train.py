@@ -182,7 +182,7 @@ def start(cfg: DictConfig, settings: Settings) -> tuple[Setup, Progress, RunLogg
         progress = load_checkpoint(run_dir, s.checkpoint_modules())
     elif cfg.get("init"):  # fine-tuning: the trained networks, everything else anew
         sections = [OmegaConf.to_container(cfg[k], resolve=True) for k in ("network", "state")]
-        load_networks(Path(cfg.init), s.objective.loss, *sections)
+        load_networks(Path(cfg.init), s.objective.loss, *sections, dims=s.evaluator.dims)
     s.run_dir.mkdir(parents=True, exist_ok=True)
     logger = RunLogger(
         s.run_dir,
@@ -217,6 +217,7 @@ def train(cfg: DictConfig) -> dict:
     torch.set_num_threads(settings.train.num_threads)
     s, progress, logger = start(cfg, settings)
     file_log = _log_to_file(s.run_dir / LOG_FILE)
+    fine_tuning = bool(cfg.get("init")) and not cfg.get("resume")
     try:
         log.info(
             "%s %s: %d frames from frame %d (seed %d)%s",
@@ -225,7 +226,7 @@ def train(cfg: DictConfig) -> dict:
             settings.train.total_frames,
             progress.frames,
             settings.seed,
-            f", from the networks of {cfg.init}" if cfg.get("init") else "",
+            f", from the networks of {cfg.init}" if fine_tuning else "",
         )
         try:
             metrics = _loop(cfg, s, progress, logger)

@@ -292,3 +292,10 @@ def test_init_from_a_run_of_another_network_size_is_refused(
     assert code == 2
     assert "was trained with network.hidden_size=16" in output and "Traceback" not in output
     assert not (tmp_path / "run").exists()
+
+
+def test_init_with_other_actuator_limits_is_refused(finished_run, tmp_path, monkeypatch, capsys):
+    argv = [f"hydra.run.dir={tmp_path / 'run'}", "debug=smoke", f"init={finished_run}"]
+    code, output = run_main(train_main, [*argv, "plant.u_max=40"], monkeypatch, capsys)
+    assert code == 2
+    assert "scales its networks with u_max=30" in output and "plant.u_max" in output

@@ -105,3 +105,11 @@ def test_the_grid_runs_every_cell_and_the_steps_and_lists_what_cannot_run():
 def test_a_bad_grid_is_refused(fields, message):
     with pytest.raises(ValueError, match=message):
         RobustnessGrid(**fields)
+
+
+def test_a_grid_with_nothing_to_run_is_refused():
+    grid = RobustnessGrid(delays=[-5], output_step=0.0, input_step=0.0)
+    with pytest.raises(ValueError, match="nothing to run"):
+        run_grid(untrained_controller(), PlantSpec(**PAPER), grid, pi=None, optimum_horizon=None)
+    with pytest.raises(ValueError, match=r"protocol\.delays"):
+        RobustnessGrid(delays=[True])
