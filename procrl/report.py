@@ -34,7 +34,7 @@ from procrl.comparison import RL
 from procrl.files import CONFIG_FILE, HYDRA_DIR, METRICS_FILE, TENSORBOARD_DIR, source_commit
 from procrl.protocol import EVAL_ALPHA
 
-INTERVALS = ("return", "iae", "tv", "gap_to_optimum_pct", "gap_to_pi_pct")  # mean ± 95 % CI
+INTERVALS = ("return", "iae", "tv", "ss_err", "gap_to_optimum_pct", "gap_to_pi_pct")  # ± 95 % CI
 METRICS = (*INTERVALS, "wall_time_s")
 STALE_AFTER_S = 600  # an unfinished run untouched this long is reported as failed
 
@@ -60,6 +60,7 @@ def _figures(metrics: dict) -> dict[str, float]:
         "return": best["return"],
         "iae": best["iae"],
         "tv": best["tv"],
+        "ss_err": best.get("ss_err", math.nan),
         "gap_to_optimum_pct": comparison.get("gap_to_optimum_pct", {}).get(RL, math.nan),
         "gap_to_pi_pct": comparison.get("gap_to_pi_pct", {}).get(RL, math.nan),
         "wall_time_s": metrics.get("wall_time_s", math.nan),
@@ -189,12 +190,13 @@ def markdown(
         f"{'; ' + span if span else ''}; trained by {trained_by(runs)}; report by procrl "
         f"{procrl.__version__} at {source_commit()}; "
         f"machine: {machine()}.\n",
-        "| overrides | seeds | test return | IAE | TV | gap to optimum [%] | gap to PI [%] "
-        "| wall [s] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| overrides | seeds | test return | IAE | TV | ss err | gap to optimum [%] "
+        "| gap to PI [%] | wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
-        cells = [f"{row[m]:.2f} ± {row[m + '_ci95']:.2f}" for m in INTERVALS]
+        digits = {m: 3 if m == "ss_err" else 2 for m in INTERVALS}  # offsets are small
+        cells = [f"{row[m]:.{digits[m]}f} ± {row[m + '_ci95']:.{digits[m]}f}" for m in INTERVALS]
         cells.append(f"{row['wall_time_s']:.0f}")
         lines.append(f"| {row['group']} | {row['seeds']} | " + " | ".join(cells) + " |")
     alpha = ", ".join(f"{a:g}" for a in EVAL_ALPHA)
