@@ -6,7 +6,8 @@ from collections.abc import Sequence
 
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 
-from procrl.plant import LTIPlant, PlantRandomization, PlantSpec
+from procrl.family import PlantRandomization
+from procrl.plant import LTIPlant, PlantSpec
 from procrl.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
 from procrl.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
 from procrl.transforms import make_state_transforms

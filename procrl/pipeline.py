@@ -25,8 +25,9 @@ from procrl.agents import dims_from_env, make_actor, make_critic, noise_module
 from procrl.data import make_collector, make_replay_buffer
 from procrl.envs import make_env
 from procrl.evaluation import Evaluator
+from procrl.family import PlantRandomization
 from procrl.losses import Objective, Optimizers, make_optimizers
-from procrl.plant import PlantRandomization, PlantSpec
+from procrl.plant import PlantSpec
 from procrl.settings import Settings
 from procrl.transforms import policy_keys
 

@@ -10,7 +10,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from conftest import PAPER, rollout_with_inputs
-from procrl.plant import LTIPlant, PlantRandomization, PlantSpec, companion
+from procrl.family import PlantRandomization, companion
+from procrl.plant import LTIPlant, PlantSpec
 from procrl.setpoints import PiecewiseConstantSetpoints
 
 SETPOINTS = PiecewiseConstantSetpoints(0, 5, integer=True)

@@ -1,0 +1,135 @@
+"""Families of plants around a nominal one: the ranges of ``plant.randomize``, and the
+common-size realisation that lets a batch of different plants step together."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import control
+import numpy as np
+import torch
+
+if TYPE_CHECKING:
+    from procrl.plant import PlantSpec
+
+
+RANDOMIZED = ("gain", "time_constant", "delay")
+
+
+@dataclass(frozen=True)
+class PlantRandomization:
+    """A family of plants around a nominal one (``plant.randomize``), drawn per plant copy
+    at every reset of the training env; evaluation always runs the nominal plant.
+
+    Parameters
+    ----------
+    gain : [low, high] of float > 0, or None
+        Range of the factor on the static gain (uniform).
+    time_constant : [low, high] of float > 0, or None
+        Range of the factor on every pole's time constant at the same static gain.
+    delay : [low, high] of int, or None
+        Range of samples of dead time added (negative: removed).
+
+    See :meth:`PlantSpec.perturbed` for what each factor does.
+    """
+
+    gain: tuple[float, float] | None = None
+    time_constant: tuple[float, float] | None = None
+    delay: tuple[int, int] | None = None
+
+    @classmethod
+    def from_config(cls, ranges: dict | None, plant: PlantSpec) -> PlantRandomization | None:
+        """The ranges of ``plant.randomize`` (empty: None, the nominal plant), refused when
+        one of them can give a plant that is unstable or improper."""
+        ranges = {k: v for k, v in (ranges or {}).items() if v is not None}
+        if not ranges:
+            return None
+        unknown = sorted(set(ranges) - set(RANDOMIZED))
+        if unknown:
+            raise ValueError(
+                f"plant.randomize.{unknown[0]} is not a range procrl draws: give any of "
+                f"{', '.join(RANDOMIZED)}"
+            )
+        parsed = {name: _range(name, value) for name, value in ranges.items()}
+        family = cls(**parsed)
+        family.check(plant)
+        return family
+
+    def corners(self) -> list[dict]:
+        """The extreme plants of the family, as :meth:`PlantSpec.perturbed` arguments."""
+        axes = [
+            [(name, v) for v in getattr(self, name)]
+            for name in RANDOMIZED
+            if getattr(self, name) is not None
+        ]
+        return [dict(combo) for combo in itertools.product(*axes)]
+
+    def check(self, plant: PlantSpec) -> None:
+        for corner in self.corners():
+            try:
+                plant.perturbed(**corner)
+            except ValueError as error:
+                raise ValueError(
+                    f"plant.randomize can draw a plant that procrl cannot simulate "
+                    f"({', '.join(f'{k}={v}' for k, v in corner.items())}): {error}"
+                ) from None
+
+    def sample(self, plant: PlantSpec, count: int, rng: torch.Generator) -> list[PlantSpec]:
+        """``count`` plants of the family, drawn with ``rng``."""
+        draws = {}
+        for name in ("gain", "time_constant"):
+            bounds = getattr(self, name)
+            if bounds is not None:
+                low, high = bounds
+                draws[name] = (low + (high - low) * torch.rand(count, generator=rng)).tolist()
+        if self.delay is not None:
+            low, high = self.delay
+            draws["delay"] = torch.randint(low, high + 1, (count,), generator=rng).tolist()
+        return [plant.perturbed(**{k: v[i] for k, v in draws.items()}) for i in range(count)]
+
+    @property
+    def most_delay(self) -> int:
+        return 0 if self.delay is None else max(self.delay[1], 0)
+
+
+def _range(name: str, value: object) -> tuple:
+    kind, expected = (int, "integers") if name == "delay" else (float, "numbers > 0")
+    ok = isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2
+    ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    if ok and kind is int:
+        ok = all(float(v).is_integer() for v in value)
+    if ok and kind is float:
+        ok = all(v > 0 for v in value)
+    if not ok or value[0] > value[1]:
+        raise ValueError(
+            f"plant.randomize.{name} must be [low, high] with low <= high, {expected}, "
+            f"got {value!r}"
+        )
+    return tuple(kind(v) for v in value)
+
+
+def companion(plant: PlantSpec, order: int) -> tuple[np.ndarray, ...]:
+    """``A, B, C, D`` of ``plant`` in controllable canonical form with ``order`` states
+    (padded with states the output never sees): every plant of a family steps in one
+    batched product with the same state size."""
+    num, den = (np.asarray(c, dtype=float).ravel() for c in control.tfdata(plant.system))
+    num = np.trim_zeros(num, "f")
+    extra = order - (len(den) - 1)
+    if extra < 0:
+        raise ValueError(f"a plant of order {len(den) - 1} has no {order}-state realisation")
+    # N z^k / D z^k: the same transfer function with `order` poles (k of them at 0)
+    lead = den[0]
+    den = np.concatenate([den, np.zeros(extra)]) / lead
+    num = np.concatenate([num, np.zeros(extra)]) / lead
+    num = np.concatenate([np.zeros(order + 1 - len(num)), num])
+    a = np.zeros((order, order))
+    a[0] = -den[1:]
+    a[1:, :-1] = np.eye(order - 1)
+    b = np.zeros((order, 1))
+    b[0, 0] = 1.0
+    c = (num[1:] - num[0] * den[1:]).reshape(1, order)
+    d = np.array([[num[0]]])
+    return a, b, c, d
