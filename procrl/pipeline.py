@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -26,6 +26,7 @@ from procrl.data import make_collector, make_replay_buffer
 from procrl.envs import make_env
 from procrl.evaluation import Evaluator
 from procrl.family import PlantRandomization
+from procrl.files import source_commit
 from procrl.losses import Objective, Optimizers, make_optimizers
 from procrl.plant import PlantSpec
 from procrl.settings import Settings
@@ -86,6 +87,7 @@ class Setup:
     evaluator: Evaluator
     d_a: int
     average: AveragedModel | None = None  # EMA of the actor: what is evaluated and shipped
+    commit: str = field(default_factory=source_commit)  # the source that builds and trains
 
     @property
     def shipped(self) -> torch.nn.Module:

@@ -51,7 +51,6 @@ from procrl.files import (
     METRICS_FILE,
     REPORT_TABLE_FILE,
     TENSORBOARD_DIR,
-    source_commit,
     write_text_atomic,
 )
 from procrl.logs import RunLogger
@@ -312,7 +311,7 @@ def finish(cfg: DictConfig, s: Setup, progress: Progress, report: dict, wall: fl
         "final": report,
         "best": s.evaluator.report(Controller.load(s.run_dir / BEST_FILE)),
         "run_dir": str(s.run_dir),
-        "procrl": {"version": procrl.__version__, "commit": source_commit()},
+        "procrl": {"version": procrl.__version__, "commit": s.commit},
     }
     if s.settings.train.baselines:
         plant = make_plant(cfg.plant)
