@@ -80,26 +80,18 @@ class RobustnessGrid:
     def steps(self) -> list[Protocol]:
         """The step-disturbance protocols (one episode each)."""
         base = replace(TEST, setpoints=[self.step_setpoint], figure_episodes=[0])
-        found = []
-        if self.output_step:
-            found.append(
-                replace(
-                    base,
-                    name=f"output step {self.output_step:+g}",
-                    disturbance_size=self.output_step,
-                    disturbance_time=self.step_time,
-                )
+        return [
+            replace(
+                base,
+                name=f"{where} step {size:+g}",
+                **{f"{prefix}disturbance_size": size, f"{prefix}disturbance_time": self.step_time},
             )
-        if self.input_step:
-            found.append(
-                replace(
-                    base,
-                    name=f"input step {self.input_step:+g}",
-                    input_disturbance_size=self.input_step,
-                    input_disturbance_time=self.step_time,
-                )
+            for where, prefix, size in (
+                ("output", "", self.output_step),
+                ("input", "input_", self.input_step),
             )
-        return found
+            if size
+        ]
 
 
 def cell_name(gain: float, time_constant: float, delay: int) -> str:

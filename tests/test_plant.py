@@ -224,10 +224,18 @@ def test_a_partial_reset_draws_new_plants_only_for_the_reset_copies(paper_plant)
     assert changed.tolist() == [True, False, True, False]
 
 
-def test_no_ranges_is_the_nominal_plant(paper_plant):
+def test_no_ranges_is_the_nominal_plant_and_draws_nothing_more(paper_plant):
     assert PlantRandomization.from_config({"gain": None, "delay": None}, paper_plant) is None
-    nominal = LTIPlant(paper_plant, SETPOINTS, seed=0)
-    assert nominal._a_t.dim() == 2  # one shared realisation, as without the option
+
+    def after_reset(**options) -> torch.Tensor:
+        plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(4,), seed=0, **options)
+        plant.reset()
+        return plant.rng.get_state()
+
+    reference = torch.Generator().manual_seed(0)
+    SETPOINTS.sample(torch.Size([4]), 201, 1, reference)  # the set-points: all a reset draws
+    assert torch.equal(after_reset(), reference.get_state())  # the nominal run is unchanged
+    assert not torch.equal(after_reset(random_output_step=0.5), reference.get_state())
 
 
 @pytest.mark.parametrize(
