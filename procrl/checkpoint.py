@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from procrl.controller import Controller
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, save_atomic
-from procrl.networks import Dims
+from procrl.networks import ACTOR_UNNAMED, Dims
 
 
 class ResumeError(ValueError):
@@ -128,6 +128,8 @@ def resume_config(run_dir: str | Path) -> DictConfig:
     cfg = OmegaConf.load(path)
     cfg.run_dir = str(run_dir)
     cfg.resume = str(run_dir)
+    if "network" in cfg and "actor" not in cfg.network:
+        cfg.network.actor = ACTOR_UNNAMED
     return cfg
 
 
@@ -143,6 +145,7 @@ def load_networks(
     if not path.is_file():
         raise ResumeError(f"init={run_dir}: no {CONFIG_FILE} there; give a procrl.train run dir")
     trained = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    trained.setdefault("network", {}).setdefault("actor", ACTOR_UNNAMED)
     for section, here in (("network", network), ("state", state)):
         there = trained.get(section, {})
         differ = sorted(k for k in set(here) | set(there) if here.get(k) != there.get(k))

@@ -43,7 +43,14 @@ def compare(
     Returns the report (per-episode and mean figures per controller, gaps to the optimum
     and to the PI in percent of their returns) and the rollouts by controller label.
     """
-    env = make_protocol_env(plant, protocol, d_y=controller.d_y, d_a=controller.d_a)
+    env = make_protocol_env(
+        plant,
+        protocol,
+        d_y=controller.d_y,
+        d_a=controller.d_a,
+        padding=controller.spec.window_padding,
+        integral=controller.dims.integral(),
+    )
     episodes = len(protocol.setpoints)
     rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}
     if pi is not None:

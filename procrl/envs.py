@@ -31,6 +31,8 @@ def make_env(
     random_input_step: float = 0.0,
     randomize: PlantRandomization | None = None,
     seed: int | None = None,
+    padding: str = "same",
+    integral: tuple[float, float, float] | None = None,
 ) -> TransformedEnv:
     """The plant of batch ``[num_envs]`` with the eq. 9 state, the eq. 13 reward and a time limit.
 
@@ -62,10 +64,16 @@ def make_env(
         A family of plants around ``plant``, one drawn per copy at every reset.
     seed : int or None
         Seed of the env's generator (set-points, noise, drawn plants).
+    padding : {"same", "rest"}
+        The window before the start (``NetworkSpec.window_padding`` of the controller).
+    integral : (gain, u_min, u_max) or None
+        The window's integral channel (``Dims.integral()`` of the controller).
     """
     # num_envs, max_steps and the noise are checked where the config is read
     # (procrl.settings.EnvSettings), the window and alpha by make_state_transforms.
-    state = make_state_transforms(d_y, d_a, alpha)  # validates before the plant is built
+    state = make_state_transforms(
+        d_y, d_a, alpha, padding, integral
+    )  # validates before the plant is built
     base = LTIPlant(
         plant,
         setpoints,
@@ -102,6 +110,8 @@ def make_eval_env(
     input_disturbance_size: float = 0.0,
     input_disturbance_time: int = 0,
     seed: int = 0,
+    padding: str = "same",
+    integral: tuple[float, float, float] | None = None,
 ) -> TransformedEnv:
     """One plant copy per set-point, from rest, scored with the protocol's fixed ``alpha``.
 
@@ -126,11 +136,20 @@ def make_eval_env(
         input_disturbance_size=input_disturbance_size,
         input_disturbance_time=input_disturbance_time,
         seed=seed,
+        padding=padding,
+        integral=integral,
     )
 
 
 def make_protocol_env(
-    plant: PlantSpec, protocol: Protocol, *, d_y: int, d_a: int, seed: int = 0
+    plant: PlantSpec,
+    protocol: Protocol,
+    *,
+    d_y: int,
+    d_a: int,
+    seed: int = 0,
+    padding: str = "same",
+    integral: tuple[float, float, float] | None = None,
 ) -> TransformedEnv:
     """:func:`make_eval_env` for a :class:`procrl.protocol.Protocol`: one copy per episode."""
     return make_eval_env(
@@ -147,4 +166,6 @@ def make_protocol_env(
         input_disturbance_size=protocol.input_disturbance_size,
         input_disturbance_time=protocol.input_disturbance_time,
         seed=seed,
+        padding=padding,
+        integral=integral,
     )

@@ -11,16 +11,35 @@ state: in the actor just before the affine output layer, in the critic beside th
 scaled action before its feed-forward layer. For the paper plant the state
 ``(y_t, u_{t-1}, u_{t-2})`` is exactly Markov, so without them the policy could not
 know the inputs already on their way through the 3-sample delay.
+
+What the actor's last layer means (``network.actor``):
+
+- ``absolute`` (the paper's): ``u_t = tanh(affine(features))`` scaled to the actuator
+  range. A rest point of the loop is wherever ``mu(s) = u``: nothing forces the error
+  there to zero, so a plant whose steady input differs from the trained one settles off
+  its set-point.
+- ``velocity`` (the default): a gain-scheduled PI in velocity form,
+  ``u_t = clip(u_{t-1} + k_i(s_t) e_t + k_p(s_t) (e_t - e_{t-1}), u_min, u_max)``, with
+  ``k_i > 0`` and ``k_p`` produced by the network from the same features. At any rest
+  point with ``u`` inside its bounds ``u_t = u_{t-1}`` and ``e_t = e_{t-1}``, so
+  ``k_i(s) e = 0`` and, ``k_i`` being positive, ``e = 0``: offset-free by construction,
+  whatever the plant and the weights. The integrator is the applied ``u_{t-1}`` itself,
+  so the clip is the anti-windup (the input leaves a bound as soon as the increment
+  turns). Whenever ``e_t != e_{t-1}`` any increment is reachable through ``k_p``, and
+  with ``e_t != 0`` through ``k_i``, so the transient is as free as the absolute form's.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
 
 CELLS = {"lstm": nn.LSTM, "gru": nn.GRU}
+# A saved network section (run config, controller file) without ``actor`` holds this one.
+ACTOR_UNNAMED = "absolute"
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 
 
@@ -40,6 +59,9 @@ class NetworkSpec:
         Stacked RNN layers (or MLP hidden layers).
     activation : {"relu", "tanh", "elu", "silu"}
         Non-linearity of the critic's feed-forward layers and of the MLP layers.
+    actor : {"velocity", "absolute"}
+        What the actor's last layer produces: the gains of a velocity-form PI step
+        (offset-free; needs ``state.d_a >= 1``) or the input itself (the paper's).
     """
 
     kind: str = "recurrent"
@@ -47,6 +69,7 @@ class NetworkSpec:
     hidden_size: int = 150
     num_layers: int = 1
     activation: str = "relu"
+    actor: str = "velocity"
 
     def __post_init__(self) -> None:
         if self.kind not in NETWORKS:
@@ -57,6 +80,10 @@ class NetworkSpec:
             raise ValueError(
                 f"network.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}"
             )
+        if self.actor not in ACTOR_OUTPUTS:
+            raise ValueError(
+                f"network.actor must be one of {sorted(ACTOR_OUTPUTS)}, got {self.actor!r}"
+            )
         for name in ("hidden_size", "num_layers"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
@@ -64,6 +91,14 @@ class NetworkSpec:
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
+
+    @property
+    def window_padding(self) -> str:
+        """What the window holds before the episode start (``procrl.transforms``):
+        ``"rest"``, the loop at rest at zero (``y = 0``, ``e = 0``, as the PI's
+        ``e_{-1} = 0``), for the velocity actor, whose first proportional move is
+        ``k_p (e_0 - e_{-1})``; ``"same"``, the first sample repeated, for the paper's."""
+        return "same" if self.actor == "absolute" else "rest"
 
     def make_actor(self, dims: Dims) -> nn.Module:
         return NETWORKS[self.kind][0](dims, self)
@@ -83,6 +118,15 @@ class Dims:
     u_min: float
     u_max: float
     y_scale: float = 1.0  # typical |y| [y unit], divides the window
+    integral_gain: float = 0.0  # k of the window's integral channel [u / (y sample)]; 0: none
+
+    @property
+    def n_y(self) -> int:
+        return self.n_features // (3 if self.integral_gain else 2)
+
+    def integral(self) -> tuple[float, float, float] | None:
+        """What ``procrl.transforms.ErrorIntegral`` needs, or None without the channel."""
+        return (self.integral_gain, self.u_min, self.u_max) if self.integral_gain else None
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -98,6 +142,7 @@ class _Scaling(nn.Module):
         self.u_mid = (dims.u_max + dims.u_min) / 2
         self.u_half = (dims.u_max - dims.u_min) / 2
         self.y_scale = dims.y_scale
+        self.n_measured = 2 * dims.n_y  # (y, e); an integral channel [u unit] follows
 
     def u_to_unit(self, u: torch.Tensor) -> torch.Tensor:
         return (u - self.u_mid) / self.u_half
@@ -106,7 +151,210 @@ class _Scaling(nn.Module):
         return self.u_mid + self.u_half * unit
 
     def window(self, window: torch.Tensor) -> torch.Tensor:
-        return window / self.y_scale
+        if window.shape[-1] == self.n_measured:
+            return window / self.y_scale
+        measured, integral = window.split([self.n_measured, window.shape[-1] - self.n_measured], -1)
+        return torch.cat([measured / self.y_scale, integral / self.u_half], dim=-1)
+
+
+class _AbsoluteOutput(nn.Module):
+    """The paper's output: ``u_t = tanh(raw)`` mapped onto ``[u_min, u_max]``."""
+
+    def __init__(self, dims: Dims) -> None:
+        super().__init__()
+        self.scaling = _Scaling(dims)
+        self.raw_size = dims.n_u
+
+    def forward(
+        self, raw: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None
+    ) -> torch.Tensor:
+        return self.scaling.unit_to_u(torch.tanh(raw))
+
+    def init_layer(self, layer: nn.Linear, gains: tuple[float, float] | None = None) -> None:
+        """Leave torch's initialisation of the last layer as it is."""
+        if gains is not None:
+            raise ValueError("initial PI gains need network.actor=velocity")
+
+
+class _VelocityOutput(nn.Module):
+    """The velocity form (see the module docstring): ``u_t = clip(u_{t-1} + du_t)`` with
+
+    ``du_t = k_i(s) e_t + sum_j c_j(s) d_j``,
+
+    ``d_j`` every first difference the state holds: of ``e`` and of ``y`` along the
+    window (``d_y`` each; ``e_t - e_{t-1}`` with ``c = k_p`` is the PI's proportional
+    term) and of the past inputs (``d_a - 1``). All vanish at rest, so a rest point
+    inside the bounds has ``k_i(s) e = 0``. With them the transient is free even while
+    the error cannot yet move (inside a dead time ``u_{t-1} - u_{t-2}`` lets the input
+    come back from a first kick).
+
+    ``raw`` holds ``k_i`` and the ``c_j`` before their squashing, per input. Gains on
+    ``y``-differences are in ``[u unit / y unit]``, in proportion to ``span``, one
+    actuator range per set-point scale (``(u_max - u_min) / y_scale``), and bounded by
+    ``k_max = 10 span``: a full-range move on a tenth of the set-point range in one
+    sample. ``k_i = k_max sigmoid(raw)`` (floored at ``1e-4 k_max``, never zero) and
+    ``c = 0.1 span sinh(raw)`` (on input differences ``0.1 sinh(raw)``, bounded by 10):
+    exponential in ``raw`` over most of their range, so an update moves a gain by a
+    relative step whatever its size.
+    """
+
+    KI_FLOOR = 1e-4
+    # Gains at initialisation, in actuator spans per set-point scale: a slow integral
+    # action (a full-scale error moves u by 5 % of its range a sample) and a moderate
+    # proportional one, so the first policy is a stable, sluggish PI on any plant whose
+    # gain is of the order of the set-point range over the actuator range.
+    KI_INIT, KP_INIT = 0.05, 0.25
+
+    def __init__(self, dims: Dims) -> None:
+        super().__init__()
+        if dims.d_a < 1:
+            raise ValueError(
+                "network.actor=velocity adds its increment to the last input u_{t-1}, which "
+                "needs it in the state: set state.d_a >= 1, or use network.actor=absolute"
+            )
+        if dims.n_features != 2 * dims.n_u:
+            raise ValueError(
+                f"network.actor=velocity pairs each input with one output's error, but the "
+                f"plant has {dims.n_features // 2} outputs and {dims.n_u} inputs: use "
+                "network.actor=absolute"
+            )
+        self.n_u = dims.n_u
+        self.window_terms, self.input_terms = 2 * (dims.window - 1), dims.d_a - 1
+        self.raw_size = dims.n_u * (1 + self.window_terms + self.input_terms)
+        self.u_min, self.u_max = dims.u_min, dims.u_max
+        self.span = (dims.u_max - dims.u_min) / dims.y_scale
+        self.k_max = 10.0 * self.span
+        units = [0.1 * self.span] * self.window_terms + [0.1] * self.input_terms
+        self.units = units  # plain floats, as _Scaling's
+        self.raw_max = math.asinh(100.0)  # |c| <= 100 units: k_max, or 10 on inputs
+
+    def gains(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(k_i, c)`` for the network's raw output: ``[*, n_u]`` and ``[*, n_u, terms]``,
+        the terms ordered as :meth:`differences` returns them."""
+        raw = raw.unflatten(-1, (self.n_u, -1))
+        k_i = self.k_max * (self.KI_FLOOR + (1 - self.KI_FLOOR) * torch.sigmoid(raw[..., 0]))
+        units = raw.new_tensor(self.units)
+        return k_i, units * torch.sinh(raw[..., 1:].clamp(-self.raw_max, self.raw_max))
+
+    @staticmethod
+    def differences(window: torch.Tensor, u_history: torch.Tensor) -> torch.Tensor:
+        """``[*, n_u, terms]``: ``e_t - e_{t-1}``, …, then ``y_t - y_{t-1}``, …, then
+        ``u_{t-1} - u_{t-2}``, … (newest first), the same for every input."""
+        n_y = window.shape[-1] // 2
+        steps = window.flip(-2).diff(dim=-2).neg()  # newest first: x_t - x_{t-1}, …
+        errors, outputs = steps[..., n_y:], steps[..., :n_y]
+        inputs = u_history.flip(-2).diff(dim=-2).neg()
+        terms = torch.cat([errors, outputs, inputs], dim=-2)  # [*, terms, n]
+        return terms.transpose(-1, -2)
+
+    def raw_for(self, k_i: float, k_p: float) -> list[float]:
+        """The raw outputs (per input) for a plain PI: ``k_i``, ``k_p`` on
+        ``e_t - e_{t-1}``, every other term zero."""
+        share = (k_i / self.k_max - self.KI_FLOOR) / (1 - self.KI_FLOOR)
+        if not 0 < share < 1 or not abs(k_p) < self.k_max or not self.window_terms:
+            raise ValueError(
+                f"gains k_i={k_i}, k_p={k_p} outside the velocity actor's range "
+                f"(0, {self.k_max:.4g}) and (-{self.k_max:.4g}, {self.k_max:.4g}), or no "
+                "error difference in the state (state.d_y = 0)"
+            )
+        raw = [math.log(share / (1 - share))] + [0.0] * (self.window_terms + self.input_terms)
+        raw[1] = math.asinh(k_p / self.units[0])
+        return raw
+
+    def init_layer(self, layer: nn.Linear, gains: tuple[float, float] | None = None) -> None:
+        """Biases of the last layer set so the first policy is the PI ``(k_p, k_i)``
+        [u unit / y unit] (about: the weights add a little), by default the gains above."""
+        k_p, k_i = gains or (self.KP_INIT * self.span, self.KI_INIT * self.span)
+        if not self.window_terms:
+            k_p = 0.0
+            raw = [math.log(self.KI_INIT / (10 - self.KI_INIT))] + [0.0] * self.input_terms
+        else:
+            raw = self.raw_for(k_i, k_p)
+        with torch.no_grad():
+            layer.bias.copy_(torch.tensor(raw * self.n_u, dtype=layer.bias.dtype))
+
+    def forward(
+        self, raw: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None
+    ) -> torch.Tensor:
+        k_i, c = self.gains(raw)
+        error = window[..., -1, window.shape[-1] // 2 :]
+        moves = (c * self.differences(window, u_history)).sum(-1)
+        u = u_history[..., -1, :] + k_i * error + moves
+        # The clip is the anti-windup; its gradient is zero beyond the bounds, as a
+        # saturated tanh's is for the absolute actor.
+        return u.clamp(self.u_min, self.u_max)
+
+
+class _GatedOutput(_VelocityOutput):
+    """The velocity form with the paper's output inside: ``u_t = clip(u_{t-1} + du_t)``,
+
+    ``du_t = k_i(s) e_t + m_t g(s) (mu(s) - u_{t-1})``,
+
+    ``mu(s)`` the absolute actor's input, ``g(s)`` in ``(0, 1)`` and ``m_t =
+    tanh(|d_t| / 0.01)`` the size of every first difference the state holds (``y`` and
+    ``e`` over ``y_scale``, inputs over half the actuator range). In motion ``m`` is 1 and
+    the input moves towards ``mu`` as fast as ``g`` says; at rest ``m = 0`` and
+    ``k_i(s) e = 0``, so ``e = 0``.
+    """
+
+    GATE = 0.01
+
+    def __init__(self, dims: Dims) -> None:
+        super().__init__(dims)
+        self.raw_size = 3 * dims.n_u
+        self.scaling = _Scaling(dims)
+
+    def motion(self, window: torch.Tensor, u_history: torch.Tensor) -> torch.Tensor:
+        steps = self.differences(self.scaling.window(window), self.scaling.u_to_unit(u_history))
+        return torch.tanh(steps.square().sum(-1).sqrt() / self.GATE)
+
+    def init_layer(self, layer: nn.Linear, gains: tuple[float, float] | None = None) -> None:
+        """torch's initialisation, with the integral gain's bias set to the default."""
+        share = self.KI_INIT / 10.0
+        with torch.no_grad():
+            layer.bias.view(3, -1)[0].fill_(math.log(share / (1 - share)))
+
+    def forward(
+        self, raw: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None
+    ) -> torch.Tensor:
+        raw_i, raw_g, raw_mu = raw.chunk(3, dim=-1)
+        k_i = self.k_max * (self.KI_FLOOR + (1 - self.KI_FLOOR) * torch.sigmoid(raw_i))
+        target = self.scaling.unit_to_u(torch.tanh(raw_mu))
+        last = u_history[..., -1, :]
+        error = window[..., -1, window.shape[-1] // 2 :]
+        move = self.motion(window, u_history) * torch.sigmoid(raw_g) * (target - last)
+        return (last + k_i * error + move).clamp(self.u_min, self.u_max)
+
+
+class _IntegralOutput(_AbsoluteOutput):
+    """The paper's output plus the window's integral channel: ``u_t = clip(mu(s_t) + z_t)``,
+    ``z_t = z_{t-1} + k e_t`` (``procrl.transforms.ErrorIntegral``, anti-windup there).
+    ``z`` integrates whenever the input is inside its bounds, so at a rest point ``z`` is
+    constant only with ``e = 0``, whatever ``mu``."""
+
+    def __init__(self, dims: Dims) -> None:
+        super().__init__(dims)
+        if not dims.integral_gain > 0:
+            raise ValueError(
+                "network.actor=integral adds the state's integral channel: it needs "
+                f"state.integral_gain > 0, got {dims.integral_gain}"
+            )
+        self.n_measured = 2 * dims.n_y
+        self.u_min, self.u_max = dims.u_min, dims.u_max
+
+    def forward(
+        self, raw: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None
+    ) -> torch.Tensor:
+        integral = window[..., -1, self.n_measured :]
+        return (super().forward(raw, window, u_history) + integral).clamp(self.u_min, self.u_max)
+
+
+ACTOR_OUTPUTS: dict[str, type[nn.Module]] = {
+    "absolute": _AbsoluteOutput,
+    "velocity": _VelocityOutput,
+    "gated": _GatedOutput,
+    "integral": _IntegralOutput,
+}
 
 
 def _flat_inputs(scaling: _Scaling, u_history: torch.Tensor | None) -> list[torch.Tensor]:
@@ -116,18 +364,22 @@ def _flat_inputs(scaling: _Scaling, u_history: torch.Tensor | None) -> list[torc
 
 
 class _RecurrentEncoder(nn.Module):
-    """Runs the RNN over the scaled window; returns its final hidden state ``[*, hidden]``."""
+    """Runs the RNN over the scaled window; returns its final hidden state ``[*, hidden]``.
 
-    def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
+    ``features``: how many of the window's features it reads (the first ones; the
+    integral actor's encoder leaves the integral channel out)."""
+
+    def __init__(self, dims: Dims, spec: NetworkSpec, features: int | None = None) -> None:
         super().__init__()
         self.scaling = _Scaling(dims)
+        self.features = features or dims.n_features
         self.rnn = CELLS[spec.cell](
-            dims.n_features, spec.hidden_size, spec.num_layers, batch_first=True
+            self.features, spec.hidden_size, spec.num_layers, batch_first=True
         )
 
     def forward(self, window: torch.Tensor) -> torch.Tensor:
         batch = window.shape[:-2]
-        window = self.scaling.window(window)
+        window = self.scaling.window(window)[..., : self.features]
         output, _ = self.rnn(window.reshape(-1, *window.shape[-2:]))
         return output[:, -1].reshape(*batch, -1)
 
@@ -145,18 +397,25 @@ class _FlatWindow(nn.Module):
 
 
 class RecurrentActor(nn.Module):
-    """The paper's actor: RNN over the window, final hidden state → affine → ``u`` in bounds."""
+    """The paper's actor: RNN over the window, final hidden state → affine → output stage
+    (``network.actor``: the input itself, or the gains of a velocity-form PI step)."""
 
     def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
         super().__init__()
         self.scaling = _Scaling(dims)
-        self.encoder = _RecurrentEncoder(dims, spec)
-        self.head = nn.Linear(spec.hidden_size + dims.d_a * dims.n_u, dims.n_u)
+        self.output = ACTOR_OUTPUTS[spec.actor](dims)
+        self.encoder = _RecurrentEncoder(dims, spec, getattr(self.output, "features", None))
+        self.head = nn.Linear(spec.hidden_size + dims.d_a * dims.n_u, self.output.raw_size)
+        self.output.init_layer(self.head)
+
+    def start_from_pi(self, k_p: float, k_i: float) -> None:
+        """Start the velocity actor at the PI gains ``k_p``, ``k_i`` (``warm_start=pi``)."""
+        self.output.init_layer(self.head, (k_p, k_i))
 
     def forward(self, window: torch.Tensor, u_history: torch.Tensor | None = None) -> torch.Tensor:
         hidden = self.encoder(window)
         features = torch.cat([hidden, *_flat_inputs(self.scaling, u_history)], dim=-1)
-        return self.scaling.unit_to_u(torch.tanh(self.head(features)))
+        return self.output(self.head(features), window, u_history)
 
 
 class _ValueHead(nn.Module):
@@ -209,13 +468,22 @@ class MLPActor(nn.Module):
         super().__init__()
         self.scaling = _Scaling(dims)
         self.window = _FlatWindow(dims)  # no weights: the saved keys are net.*
+        self.output = ACTOR_OUTPUTS[spec.actor](dims)
         self.net = _mlp(
-            dims.window * dims.n_features + dims.d_a * dims.n_u, dims.n_u, spec, spec.num_layers
+            dims.window * dims.n_features + dims.d_a * dims.n_u,
+            self.output.raw_size,
+            spec,
+            spec.num_layers,
         )
+        self.output.init_layer(self.net[-1])
+
+    def start_from_pi(self, k_p: float, k_i: float) -> None:
+        """Start the velocity actor at the PI gains ``k_p``, ``k_i`` (``warm_start=pi``)."""
+        self.output.init_layer(self.net[-1], (k_p, k_i))
 
     def forward(self, window: torch.Tensor, u_history: torch.Tensor | None = None) -> torch.Tensor:
         features = [self.window(window), *_flat_inputs(self.scaling, u_history)]
-        return self.scaling.unit_to_u(torch.tanh(self.net(torch.cat(features, dim=-1))))
+        return self.output(self.net(torch.cat(features, dim=-1)), window, u_history)
 
 
 class MLPCritic(nn.Module):

@@ -7,9 +7,10 @@ config tree; every builder they call takes typed arguments.
 
 from __future__ import annotations
 
+import logging
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -28,9 +29,14 @@ from procrl.evaluation import Evaluator
 from procrl.family import PlantRandomization
 from procrl.files import source_commit
 from procrl.losses import Objective, Optimizers, make_optimizers
+from procrl.networks import NetworkSpec
+from procrl.pi import tune_pi
 from procrl.plant import PlantSpec
+from procrl.protocol import tuning_setpoints
 from procrl.settings import Settings
 from procrl.transforms import policy_keys
+
+log = logging.getLogger(__name__)
 
 
 class ConfigError(ValueError):
@@ -126,6 +132,8 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     if hasattr(setpoints, "low"):
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)
+    y_scale = max(setpoints.magnitude, 1.0)
+    gain = integral_gain(spec, cfg.state.get("integral_gain"), plant, y_scale)
     noise = dict(
         noise_std=env_settings.noise_std,
         disturbance_size=env_settings.disturbance_size,
@@ -144,12 +152,20 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             random_output_step=env_settings.random_output_step,
             random_input_step=env_settings.random_input_step,
             randomize=make_randomization(cfg.plant, plant),
+            padding=spec.window_padding,
+            integral=(gain, plant.u_min, plant.u_max) if gain else None,
             **noise,
         )
     except ValueError as error:  # the window or alpha
         raise ConfigError(str(error)) from None
-    dims = dims_from_env(env, y_scale=max(setpoints.magnitude, 1.0))
-    actor, critic = make_actor(spec, dims, env), make_critic(spec, dims)
+    dims = replace(dims_from_env(env, y_scale=y_scale), integral_gain=gain)
+    check_actor_direction(spec, plant)
+    try:
+        actor, critic = make_actor(spec, dims, env), make_critic(spec, dims)
+    except ValueError as error:  # an actor output the state or plant cannot feed
+        raise ConfigError(str(error)) from None
+    if cfg.get("warm_start") == "pi" and not cfg.get("init") and not start_frames:
+        start_from_tuned_pi(actor.module, plant, setpoints, spec)
     policy = build(cfg.exploration, actor, env)
     objective = build(cfg.algo.loss, actor, critic, env.action_spec_unbatched)
     collector = make_collector(
@@ -199,6 +215,44 @@ def make_policy_average(
         get_ema_multi_avg_fn(step_decay)(averaged, current, updates)
 
     return AveragedModel(actor, multi_avg_fn=average)
+
+
+def integral_gain(spec: NetworkSpec, value: object, plant: PlantSpec, y_scale: float) -> float:
+    """``k`` of the integral channel [u unit / (y unit · sample)] for the ``integral``
+    actor (0 for the others): ``state.integral_gain``, or with null a twentieth of the
+    actuator range per set-point scale (0.4 on the paper plant, whose tuned PI has 0.54)."""
+    if spec.actor != "integral":
+        return 0.0
+    if value is None:
+        return 0.05 * (plant.u_max - plant.u_min) / y_scale
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise ConfigError(
+            f"state.integral_gain must be a number > 0 [u unit per y unit and sample] or "
+            f"null (automatic), got {value!r}"
+        )
+    return float(value)
+
+
+def start_from_tuned_pi(actor, plant: PlantSpec, setpoints, spec: NetworkSpec) -> None:
+    """Set the velocity actor's first gains to the PI tuned on the training plant's model
+    (``warm_start=pi``): the first policy is that PI, and training improves on it."""
+    if spec.actor != "velocity":
+        raise ConfigError("warm_start=pi starts a velocity actor: set network.actor=velocity")
+    low, high = getattr(setpoints, "low", None), getattr(setpoints, "high", None)
+    pi = tune_pi(plant, tuning_setpoints(low, high))
+    actor.start_from_pi(pi.kp, pi.ki)
+    log.info("warm start: the actor starts at the tuned PI (kp %.4g, ki %.4g)", pi.kp, pi.ki)
+
+
+def check_actor_direction(spec: NetworkSpec, plant: PlantSpec) -> None:
+    """The velocity actor's integral gain is positive: the plant must be direct acting."""
+    gain = plant.steady_state_gain
+    if spec.actor == "velocity" and not gain > 0:
+        raise ConfigError(
+            f"network.actor=velocity integrates e = sp - y with a positive gain, so it needs "
+            f"a plant whose steady-state gain is positive (direct acting); plant.num/den "
+            f"give {gain:.4g}: use network.actor=absolute for this plant"
+        )
 
 
 def warn_unreachable_setpoints(plant: PlantSpec, low: float, high: float) -> None:

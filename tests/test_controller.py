@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
+from tensordict.nn import TensorDictModule
 
+from conftest import PAPER
 from procrl import Controller
+from procrl.envs import make_eval_env
 from procrl.files import BEST_FILE
 from procrl.networks import Dims, NetworkSpec
+from procrl.pi import PIController
+from procrl.plant import PlantSpec
+from procrl.transforms import policy_keys
 
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
-SPEC = NetworkSpec(hidden_size=8)
+SPEC = NetworkSpec(hidden_size=8)  # the default actor: velocity
+ABSOLUTE = dataclasses.replace(SPEC, actor="absolute")  # the paper's
+ACTORS = {"velocity": SPEC, "absolute": ABSOLUTE}
 
 
 class Recorder(torch.nn.Module):
@@ -25,21 +35,66 @@ class Recorder(torch.nn.Module):
         return torch.full((1, 1), 10.0 * len(self.calls))  # 10, 20, 30 (then clipped), …
 
 
-def test_step_builds_the_window_and_the_input_history_as_the_env_does():
-    actor = Recorder()
-    ctrl = Controller(actor, SPEC, DIMS)
+# what the window holds before the episode start: the loop at rest at zero (velocity,
+# whose first proportional move is k_p (e_0 - e_{-1}) with e_{-1} = 0), or the first
+# sample repeated (the paper's actor, as CatFrames(padding="same"))
+BEFORE_START = {
+    "velocity": lambda sample: [0.0, 0.0],
+    "absolute": lambda sample: sample,
+}
+
+
+@pytest.mark.parametrize("actor_name", sorted(ACTORS))
+def test_step_builds_the_window_and_the_input_history_as_the_env_does(actor_name):
+    actor, before = Recorder(), BEFORE_START[actor_name]
+    ctrl = Controller(actor, ACTORS[actor_name], DIMS)
     u = [ctrl.step(y=y, setpoint=2.0) for y in (0.0, 0.5, 1.0, 1.5)]
     assert u == [10.0, 20.0, 30.0, 30.0]  # the fourth (40) is clipped to u_max
     window, history = actor.calls[0]
-    assert window.tolist() == [[[0.0, 2.0]] * 3]  # first sample repeated
+    assert window.tolist() == [[before([0.0, 2.0])] * 2 + [[0.0, 2.0]]]
     assert history.tolist() == [[[0.0], [0.0]]]  # u_{<0} = 0
+    window, _ = actor.calls[1]
+    assert window.tolist() == [[before([0.0, 2.0]), [0.0, 2.0], [0.5, 1.5]]]
     window, history = actor.calls[3]
     assert window.tolist() == [[[0.5, 1.5], [1.0, 1.0], [1.5, 0.5]]]  # oldest first
     assert history.tolist() == [[[20.0], [30.0]]]  # u_{t-2}, u_{t-1}, applied (clipped)
     ctrl.reset()
     ctrl.step(y=4.0, setpoint=4.0)
-    assert actor.calls[-1][0].tolist() == [[[4.0, 0.0]] * 3]
+    assert actor.calls[-1][0].tolist() == [[before([4.0, 0.0])] * 2 + [[4.0, 0.0]]]
     assert actor.calls[-1][1].tolist() == [[[0.0], [0.0]]]
+
+
+@pytest.mark.parametrize("actor_name", sorted(ACTORS))
+def test_step_returns_what_the_actor_returns_in_the_envs_rollout(actor_name):
+    """The controller's window and history are the env's (its padding is the spec's),
+    so stepping it on the rollout's measurements gives the rollout's inputs exactly."""
+    spec = ACTORS[actor_name]
+    torch.manual_seed(0)
+    ctrl = Controller(spec.make_actor(DIMS), spec, DIMS)
+    env = make_eval_env(PlantSpec(**PAPER), [3.0], d_y=2, d_a=2, padding=spec.window_padding)
+    policy = TensorDictModule(ctrl.actor, in_keys=policy_keys(2), out_keys=["action"])
+    with torch.no_grad():
+        rollout = env.rollout(40, policy, break_when_any_done=False)
+    first = rollout["window"][0, 0].tolist()
+    assert first == [BEFORE_START[actor_name]([0.0, 3.0])] * 2 + [[0.0, 3.0]]
+    stepped = [ctrl.step(y=y, setpoint=3.0) for y in rollout["y"][0, :, 0].tolist()]
+    assert stepped == rollout["action"][0, :, 0].tolist()
+
+
+def test_the_velocity_actor_started_at_pi_gains_steps_as_that_pi():
+    """With its last layer's weights at zero the velocity actor is the velocity-form PI of
+    the gains it was started at (warm_start=pi), clip and first proportional kick too."""
+    torch.manual_seed(0)
+    ctrl = Controller(SPEC.make_actor(DIMS), SPEC, DIMS)
+    ctrl.actor.start_from_pi(3.5, 0.55)  # (k_p, k_i)
+    with torch.no_grad():
+        ctrl.actor.head.weight.zero_()
+    pi = PIController(3.5, 0.55, DIMS.u_min, DIMS.u_max)
+    measured = [0.0, 0.0, 0.1, 0.6, 1.5, 2.4, 3.1, 3.3, 3.2, 2.9, -4.0, -3.0, 9.0, 9.5, 3.0]
+    for y in measured:  # the last ones saturate at both ends and come off again
+        assert ctrl.step(y=y, setpoint=3.0) == pytest.approx(
+            pi.step(y=y, setpoint=3.0), rel=1e-5, abs=1e-4
+        )
 
 
 def test_save_and_load_give_the_same_controller(tmp_path):
@@ -76,6 +131,28 @@ def test_a_file_that_names_critic_layers_still_loads(tmp_path, layers):
     assert loaded.spec == SPEC
     for y in (0.0, 0.7, 1.9):
         assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
+
+
+def test_a_file_without_the_actor_field_loads_as_the_papers_absolute_actor(tmp_path):
+    # files written before network.actor existed hold the paper's actor, u = tanh(...)
+    ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS)
+    ctrl.save(tmp_path / "c.pt")
+    content = torch.load(tmp_path / "c.pt", weights_only=True)
+    del content["network"]["actor"]
+    torch.save(content, tmp_path / "saved.pt")
+    loaded = Controller.load(tmp_path / "saved.pt")
+    assert loaded.spec == ABSOLUTE and loaded.spec.actor == "absolute"
+    assert loaded.spec.window_padding == "same"
+    for y in (0.0, 0.7, 1.9):
+        assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
+
+
+@pytest.mark.parametrize("actor_name", sorted(ACTORS))
+def test_a_saved_controller_keeps_its_actor(tmp_path, actor_name):
+    spec = ACTORS[actor_name]
+    Controller(spec.make_actor(DIMS), spec, DIMS).save(tmp_path / "c.pt")
+    assert torch.load(tmp_path / "c.pt", weights_only=True)["network"]["actor"] == actor_name
+    assert Controller.load(tmp_path / "c.pt").spec.actor == actor_name
 
 
 def test_a_run_directory_loads_its_best_controller_file(tmp_path):

@@ -57,6 +57,10 @@ def test_each_claim_sweeps_its_arms_over_five_seeds(claim):
     # README's table was measured with; command-line overrides still win over it
     assert (cfg.network.hidden_size, cfg.train.total_frames) == (64, 30_000)
     assert (cfg.algo.lr_actor, cfg.algo.policy_average) == (1e-4, 0.0)
+    # the claims are the paper's: its actor (u itself, which the memoryless arm's d_a = 0
+    # can feed) on the nominal plant
+    assert cfg.network.actor == "absolute"
+    assert all(v is None for v in cfg.plant.randomize.values())
     bigger = compose_config(f"experiment={claim}", "network.hidden_size=150")
     assert bigger.network.hidden_size == 150 and bigger.train.total_frames == 30_000
 

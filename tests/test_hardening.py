@@ -44,6 +44,10 @@ BAD_CONFIGS = [
     (["reward.alpha=[-0.01]"], "reward.alpha"),
     (["state.d_y=-1"], "state.d_y"),
     (["state.d_a=1.5"], "state.d_a"),
+    # the default (velocity) actor adds its increment to u_{t-1}, and integrates with k_i > 0
+    (["state.d_a=0"], "state.d_a >= 1"),
+    (["plant.num=[-0.05]", "setpoint.high=3"], "network.actor=absolute"),
+    (["network.actor=incremental"], "network.actor"),
     (["env.num_envs=0"], "env.num_envs"),
     (["env.max_steps=0"], "env.max_steps"),
     (["env.noise_std=-0.1"], "env.noise_std"),
@@ -265,6 +269,16 @@ def test_a_controller_file_with_the_critic_layers_field_still_loads(finished_run
     torch.save(content, tmp_path / BEST_FILE)
     loaded, original = Controller.load(tmp_path), Controller.load(finished_run)
     assert loaded.step(y=0.5, setpoint=2.0) == original.step(y=0.5, setpoint=2.0)
+
+
+def test_a_run_config_without_the_actor_field_resumes_with_the_papers_actor(finished_run, tmp_path):
+    from procrl.checkpoint import resume_config
+
+    config = (finished_run / CONFIG_FILE).read_text()
+    assert "\n  actor: velocity\n" in config  # a run of this procrl names its actor
+    (tmp_path / CONFIG_FILE).write_text(config.replace("\n  actor: velocity\n", "\n"))
+    assert resume_config(finished_run).network.actor == "velocity"
+    assert resume_config(tmp_path).network.actor == "absolute"  # runs from before it
 
 
 def test_init_starts_from_the_trained_runs_networks_on_a_changed_plant(finished_run, tmp_path):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -20,6 +22,13 @@ SPECS = [
 ]
 
 
+ACTORS = ["absolute", "velocity"]
+
+
+def with_actor(spec: NetworkSpec, actor: str) -> NetworkSpec:
+    return dataclasses.replace(spec, actor=actor)
+
+
 def dims(d_a: int) -> Dims:
     return Dims(window=3, n_features=2, d_a=d_a, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
 
@@ -30,9 +39,11 @@ def inputs(batch: tuple[int, ...], d_a: int, scale: float = 1.0) -> list[torch.T
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=["lstm", "gru2", "mlp"])
-@pytest.mark.parametrize("d_a", [0, 2])
+# the velocity actor needs u_{t-1} in the state (d_a >= 1); the paper's works without it
+@pytest.mark.parametrize(("actor", "d_a"), [("absolute", 0), ("absolute", 2), ("velocity", 2)])
 @pytest.mark.parametrize("batch", [(7,), (4, 5)])
-def test_actor_and_critic_shapes(spec, d_a, batch):
+def test_actor_and_critic_shapes(spec, actor, d_a, batch):
+    spec = with_actor(spec, actor)
     actor, critic = spec.make_actor(dims(d_a)), spec.make_critic(dims(d_a))
     x = inputs(batch, d_a)
     u = actor(*x)
@@ -41,11 +52,14 @@ def test_actor_and_critic_shapes(spec, d_a, batch):
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=["lstm", "gru2", "mlp"])
-def test_actor_output_stays_within_the_actuator_limits_for_extreme_inputs(spec):
+@pytest.mark.parametrize("actor", ACTORS)
+def test_actor_output_stays_within_the_actuator_limits_for_extreme_inputs(spec, actor):
     torch.manual_seed(0)  # unseeded, a rare draw saturated every output at one end
-    actor = spec.make_actor(dims(2))
+    actor = with_actor(spec, actor).make_actor(dims(2))
     with torch.no_grad():
-        for layer in actor.modules():  # large weights drive tanh into saturation
+        # large weights drive tanh (absolute) or the gains (velocity, the sum then
+        # clipped) into saturation
+        for layer in actor.modules():
             if isinstance(layer, torch.nn.Linear):
                 layer.weight.mul_(50)
         u = actor(*inputs((500,), 2, scale=100.0))
@@ -53,8 +67,9 @@ def test_actor_output_stays_within_the_actuator_limits_for_extreme_inputs(spec):
     assert u.min() < -9.0 and u.max() > 29.0  # both ends are reachable
 
 
-def test_past_inputs_reach_the_actor_and_the_critic():
-    spec = SPECS[0]
+@pytest.mark.parametrize("actor", ACTORS)
+def test_past_inputs_reach_the_actor_and_the_critic(actor):
+    spec = with_actor(SPECS[0], actor)
     actor, critic = spec.make_actor(dims(2)), spec.make_critic(dims(2))
     window, history = inputs((3,), 2)
     other = history + 5.0
@@ -73,6 +88,7 @@ def test_past_inputs_reach_the_actor_and_the_critic():
         (dict(kind="transformer"), "network.kind"),
         (dict(activation="gelu2"), "network.activation"),
         (dict(num_layers=True), "network.num_layers"),
+        (dict(actor="incremental"), "network.actor"),
     ],
 )
 def test_bad_network_spec_is_refused(kwargs, message):
@@ -92,3 +108,30 @@ def test_the_recurrent_critic_has_one_feed_forward_layer_between_the_rnn_state_a
         assert sizes == [(12 + 3, 12), (12, 1)]
         assert sum(isinstance(m, act) for m in net) == 1
         assert sorted(net.state_dict()) == ["0.bias", "0.weight", "2.bias", "2.weight"]
+
+
+def test_the_default_actor_is_the_velocity_form_and_its_window_starts_at_rest():
+    assert NetworkSpec().actor == "velocity" and NetworkSpec().window_padding == "rest"
+    assert NetworkSpec(actor="absolute").window_padding == "same"  # the paper's
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=["lstm", "gru2", "mlp"])
+def test_a_fresh_velocity_actor_is_a_pi_step_with_the_initial_gains(spec):
+    """u_t = u_{t-1} + k_i e_t + k_p (e_t - e_{t-1}), k_i = 0.05 and k_p = 0.25 actuator
+    spans per set-point scale (here 40 / 5 = 8) once the last layer's weights are zero;
+    start_from_pi moves both gains to the ones given."""
+    net = spec.make_actor(dims(2))
+    last = [m for m in net.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+    window = torch.tensor([[[1.0, 0.5], [1.5, 0.25], [1.8, -0.25]]])  # (y, e), e_t = -0.25
+    history = torch.tensor([[[4.0], [6.0]]])  # u_{t-2}, u_{t-1}
+    e, de = -0.25, -0.5
+
+    def expected(k_p: float, k_i: float) -> float:
+        return 6.0 + k_i * e + k_p * de
+
+    with torch.no_grad():
+        assert net(window, history).item() == pytest.approx(expected(0.25 * 8, 0.05 * 8), rel=1e-5)
+        net.start_from_pi(3.5, 0.55)  # (k_p, k_i)
+        assert net(window, history).item() == pytest.approx(expected(3.5, 0.55), rel=1e-5)

@@ -50,14 +50,26 @@ def test_default_config_is_the_papers_setup(tmp_path, overrides):
     assert cfg.network.hidden_size == 150 and cfg.network.cell == "lstm"
     assert (cfg.state.d_y, cfg.state.d_a) == (2, 2)
     assert list(cfg.reward.alpha) == [0.01, 0.005]
+    # procrl's default actor is the offset-free velocity form, started at the tuned PI;
+    # experiment=paper is the paper's method: its actor outputs u itself
+    assert cfg.network.actor == ("absolute" if overrides else "velocity")
+    if not overrides:
+        assert cfg.warm_start == "pi"
+    assert all(v is None for v in cfg.plant.randomize.values())  # the nominal plant
     # the default budget is 200 episodes, the paper's (experiment=paper) 300
     episodes = 300 if overrides else 200
     assert cfg.train.total_frames == episodes * cfg.env.max_steps
 
 
+# options that cannot work with the default (velocity) actor: the memoryless state has no
+# u_{t-1} to add the increment to (see test_the_velocity_actor_needs_the_last_input_*)
+WITH_PAPERS_ACTOR = {("variant", "memoryless"): ("network.actor=absolute", "warm_start=null")}
+
+
 @pytest.mark.parametrize(("group", "option"), options())
 def test_every_option_of_every_group_builds_and_learns(tmp_path, group, option):
-    cfg = config(tmp_path, f"{group}={option}", "debug=smoke")
+    extra = WITH_PAPERS_ACTOR.get((group, option), ())
+    cfg = config(tmp_path, f"{group}={option}", "debug=smoke", *extra)
     s = setup(cfg)
     batch = next(iter(s.collector))  # one collected batch, then its updates
     s.collector.shutdown()
@@ -189,10 +201,18 @@ def test_with_a_policy_average_the_average_is_what_is_evaluated_and_saved(tmp_pa
     assert not torch.equal(actor[weight], saved["module.head.weight"])  # not the raw actor
 
 
-def test_controller_returns_exactly_what_the_trained_actor_returns(tmp_path):
-    train(config(tmp_path, "debug=smoke", "logger=none"))
+@pytest.mark.parametrize(
+    "overrides",
+    [(), ("network.actor=absolute", "warm_start=null")],
+    ids=["velocity", "absolute"],
+)
+def test_controller_returns_exactly_what_the_trained_actor_returns(tmp_path, overrides):
+    train(config(tmp_path, "debug=smoke", "logger=none", *overrides))
     ctrl = Controller.load(tmp_path)
-    env = make_eval_env(ctrl_plant(), [3.0], d_y=ctrl.d_y, d_a=ctrl.d_a)
+    assert ctrl.spec.actor == ("absolute" if overrides else "velocity")
+    env = make_eval_env(
+        ctrl_plant(), [3.0], d_y=ctrl.d_y, d_a=ctrl.d_a, padding=ctrl.spec.window_padding
+    )
     actor = TensorDictModule(ctrl.actor, in_keys=policy_keys(ctrl.d_a), out_keys=["action"])
     with torch.no_grad():
         rollout = env.rollout(60, actor, break_when_any_done=False)
@@ -291,6 +311,50 @@ def test_bad_input_ends_the_run_before_training_with_a_message(tmp_path, overrid
     assert message in result.stderr
     assert "Traceback" not in result.stderr + result.stdout
     assert not run_dir.exists()  # a rejected config leaves no run folder behind
+
+
+@pytest.mark.slow
+def test_the_velocity_actor_needs_the_last_input_in_the_state(tmp_path):
+    # state.d_a=0 with the default actor: refused before training, naming both ways out
+    run_dir = tmp_path / "run"
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "procrl.train",
+            f"hydra.run.dir={run_dir}",
+            "debug=smoke",
+            "state.d_a=0",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2, result.stderr
+    assert "state.d_a >= 1" in result.stderr and "network.actor=absolute" in result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+    assert not run_dir.exists()  # a rejected config leaves no run folder behind
+
+
+def test_warm_start_pi_starts_the_velocity_actor_at_the_tuned_pi(tmp_path):
+    """With its last layer's weights at zero, the first actor is the PI step
+    ``u_{t-1} + k_i e_t + k_p (e_t - e_{t-1})`` of the tuned PI (warm_start=pi), or of
+    the fixed sluggish gains 0.25 and 0.05 actuator spans per set-point scale (null)."""
+    from procrl.pi import tune_pi
+    from procrl.protocol import tuning_setpoints
+
+    pi = tune_pi(ctrl_plant(), tuning_setpoints(0, 5))
+    window = torch.tensor([[[1.0, 2.0], [1.5, 1.5], [1.8, 1.2]]])  # (y, e): e_t = 1.2
+    history = torch.tensor([[[4.0], [6.0]]])  # u_{t-2}, u_{t-1}
+    for warm_start, (k_p, k_i) in (("pi", (pi.kp, pi.ki)), ("null", (0.25 * 8, 0.05 * 8))):
+        s = setup(config(tmp_path, "debug=smoke", f"warm_start={warm_start}"))
+        s.collector.shutdown()
+        last = [m for m in s.actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+        with torch.no_grad():
+            last.weight.zero_()
+            u = s.actor(window, history).item()
+        assert u == pytest.approx(6.0 + k_i * 1.2 + k_p * (1.2 - 1.5), rel=1e-5), warm_start
 
 
 def test_a_bug_inside_training_raises_with_its_traceback(tmp_path, monkeypatch):

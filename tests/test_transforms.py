@@ -24,18 +24,34 @@ def hand_outputs(inputs: list[float]) -> list[float]:
     return y
 
 
-def test_window_history_and_reward_equal_the_formulas(paper_plant):
+@pytest.mark.parametrize("padding", ["same", "rest"])
+def test_window_history_and_reward_equal_the_formulas(paper_plant, padding):
     d_y, d_a, alpha = 2, 3, (0.01, 0.005)
-    env = make_env(paper_plant, FixedSetpoints([SETPOINT]), d_y=d_y, d_a=d_a, alpha=alpha, seed=0)
+    env = make_env(
+        paper_plant,
+        FixedSetpoints([SETPOINT]),
+        d_y=d_y,
+        d_a=d_a,
+        alpha=alpha,
+        seed=0,
+        padding=padding,
+    )
     steps = rollout_with_inputs(env, torch.tensor(INPUTS).reshape(1, -1, 1))
     y = hand_outputs(INPUTS)
 
     def u(k: int) -> float:
         return INPUTS[k] if k >= 0 else 0.0
 
+    def sample(k: int) -> list[float]:
+        # before 0: the first sample repeated ("same", the paper's actor), or the loop at
+        # rest at zero, y = 0 and e = 0 ("rest", the velocity actor's)
+        if k < 0 and padding == "rest":
+            return [0.0, 0.0]
+        return [y[max(k, 0)], SETPOINT - y[max(k, 0)]]
+
     for t, td in enumerate(steps):
-        # window at t: (y, sp - y) for t-2 … t, oldest first; before 0 the first sample repeats
-        expected = [[y[max(k, 0)], SETPOINT - y[max(k, 0)]] for k in range(t - d_y, t + 1)]
+        # window at t: (y, sp - y) for t-2 … t, oldest first
+        expected = [sample(k) for k in range(t - d_y, t + 1)]
         torch.testing.assert_close(td["window"][0], torch.tensor(expected), atol=1e-6, rtol=0)
         assert td["u_history"][0, :, 0].tolist() == pytest.approx(
             [u(k) for k in range(t - d_a, t)], abs=1e-6
@@ -79,13 +95,19 @@ def test_memoryless_state_is_the_current_tuple_only(paper_plant):
         assert td["window"][0, 0].tolist() == pytest.approx([y[t], SETPOINT - y[t]], abs=1e-6)
 
 
-def test_window_starts_anew_after_a_partial_reset(paper_plant):
-    env = make_env(paper_plant, FixedSetpoints([1.0, 3.0]), num_envs=2, seed=0)
+@pytest.mark.parametrize(
+    ("padding", "errors"),
+    [("same", [[1.0] * 3, [3.0] * 3]), ("rest", [[0.0, 0.0, 1.0], [0.0, 0.0, 3.0]])],
+)
+def test_window_starts_anew_after_a_partial_reset(paper_plant, padding, errors):
+    env = make_env(paper_plant, FixedSetpoints([1.0, 3.0]), num_envs=2, seed=0, padding=padding)
     data = env.rollout(210, break_when_any_done=False)  # truncation at 200 resets both
     after = data[:, 200]
     assert after["step_count"].squeeze(-1).tolist() == [0, 0]
     assert torch.all(after["u_history"] == 0)
-    assert after["window"][:, :, 1].tolist() == [[1.0] * 3, [3.0] * 3]
+    assert after["window"][:, :, 1].tolist() == errors
+    if padding == "rest":  # nothing of the last episode is left in the window
+        assert torch.all(after["window"][:, :2, 0] == 0)
     assert data["next", "truncated"][:, 199].all() and not data["next", "terminated"].any()
 
 
@@ -98,6 +120,7 @@ def test_window_starts_anew_after_a_partial_reset(paper_plant):
         (dict(d_y=2, d_a=2, alpha=[0.01, -0.005]), "negative"),
         (dict(d_y=2, d_a=2, alpha=[0.005, 0.01]), "increases"),
         (dict(d_y=2, d_a=2, alpha="0.01"), "reward.alpha"),
+        (dict(d_y=2, d_a=2, alpha=[0.01], padding="zeros"), "window padding"),
     ],
 )
 def test_bad_state_or_reward_is_refused(kwargs, message):

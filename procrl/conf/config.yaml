@@ -23,12 +23,16 @@ resume: null
 # Fine-tune a trained run on this config (e.g. a changed plant): init=<run dir> starts
 # from that run's actor and critic (and their targets); everything else starts anew.
 init: null
+# Start the velocity actor at the PI tuned on the plant's model (pi), or at fixed, sluggish
+# PI gains (null). Ignored with init= and resume=.
+warm_start: pi
 # Where the run writes everything (hydra's run/sweep dir unless overridden).
 run_dir: ${hydra:runtime.output_dir}
 
 state:  # eq. 9: (y, sp - y) at t-d_y … t, and u_{t-1} … u_{t-d_a}
   d_y: 2
   d_a: 2
+  integral_gain: null  # k of z_t = z_{t-1} + k e_t (network.actor=integral); null: automatic
 
 env:
   num_envs: 8            # plant copies stepped together by the collector
