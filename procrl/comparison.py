@@ -49,7 +49,6 @@ def compare(
         d_y=controller.d_y,
         d_a=controller.d_a,
         padding=controller.spec.window_padding,
-        integral=controller.dims.integral(),
     )
     episodes = len(protocol.setpoints)
     rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}

@@ -47,15 +47,6 @@ class Controller:
         """Plant at rest: history cleared, past inputs zero."""
         self._window: deque[list[float]] = deque(maxlen=self.dims.window)
         self._u_history: deque[float] = deque([0.0] * self.dims.d_a, maxlen=self.dims.d_a)
-        self._integral, self._u_last = 0.0, None
-
-    def _integrate(self, error: float) -> float:
-        d = self.dims
-        u = self._u_last
-        if u is not None and ((u >= d.u_max and error > 0) or (u <= d.u_min and error < 0)):
-            return self._integral
-        span = d.u_max - d.u_min
-        return min(max(self._integral + d.integral_gain * error, -span), span)
 
     def step(self, *, y: float, setpoint: float) -> float:
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
@@ -64,9 +55,6 @@ class Controller:
                 f"Controller.step needs finite numbers, got y={y}, setpoint={setpoint}"
             )
         sample = [float(y), float(setpoint) - float(y)]
-        if self.dims.integral_gain:  # as procrl.transforms.ErrorIntegral
-            self._integral = self._integrate(sample[1])
-            sample.append(self._integral)
         if not self._window:  # as the env's window before the start
             rest = [0.0] * len(sample) if self.spec.window_padding == "rest" else sample
             self._window.extend([rest] * (self.dims.window - 1) + [sample])
@@ -81,7 +69,6 @@ class Controller:
         with torch.no_grad():
             u = self.actor(*inputs).clamp(self.dims.u_min, self.dims.u_max)
         u_value = float(u.reshape(-1)[0])
-        self._u_last = u_value
         if self.dims.d_a:
             self._u_history.append(u_value)
         return u_value

@@ -32,7 +32,6 @@ def make_env(
     randomize: PlantRandomization | None = None,
     seed: int | None = None,
     padding: str = "same",
-    integral: tuple[float, float, float] | None = None,
 ) -> TransformedEnv:
     """The plant of batch ``[num_envs]`` with the eq. 9 state, the eq. 13 reward and a time limit.
 
@@ -66,14 +65,10 @@ def make_env(
         Seed of the env's generator (set-points, noise, drawn plants).
     padding : {"same", "rest"}
         The window before the start (``NetworkSpec.window_padding`` of the controller).
-    integral : (gain, u_min, u_max) or None
-        The window's integral channel (``Dims.integral()`` of the controller).
     """
     # num_envs, max_steps and the noise are checked where the config is read
     # (procrl.settings.EnvSettings), the window and alpha by make_state_transforms.
-    state = make_state_transforms(
-        d_y, d_a, alpha, padding, integral
-    )  # validates before the plant is built
+    state = make_state_transforms(d_y, d_a, alpha, padding)  # validates before the plant
     base = LTIPlant(
         plant,
         setpoints,
@@ -111,7 +106,6 @@ def make_eval_env(
     input_disturbance_time: int = 0,
     seed: int = 0,
     padding: str = "same",
-    integral: tuple[float, float, float] | None = None,
 ) -> TransformedEnv:
     """One plant copy per set-point, from rest, scored with the protocol's fixed ``alpha``.
 
@@ -137,7 +131,6 @@ def make_eval_env(
         input_disturbance_time=input_disturbance_time,
         seed=seed,
         padding=padding,
-        integral=integral,
     )
 
 
@@ -149,7 +142,6 @@ def make_protocol_env(
     d_a: int,
     seed: int = 0,
     padding: str = "same",
-    integral: tuple[float, float, float] | None = None,
 ) -> TransformedEnv:
     """:func:`make_eval_env` for a :class:`procrl.protocol.Protocol`: one copy per episode."""
     return make_eval_env(
@@ -167,5 +159,4 @@ def make_protocol_env(
         input_disturbance_time=protocol.input_disturbance_time,
         seed=seed,
         padding=padding,
-        integral=integral,
     )

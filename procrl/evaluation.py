@@ -42,12 +42,7 @@ class Evaluator:
         dims: Dims,
         dt: float,
     ) -> None:
-        windows = dict(
-            d_y=dims.window - 1,
-            d_a=dims.d_a,
-            padding=spec.window_padding,
-            integral=dims.integral(),
-        )
+        windows = dict(d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding)
         noise = dict(
             noise_std=noise_std,
             disturbance_size=disturbance_size,

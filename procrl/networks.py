@@ -118,15 +118,6 @@ class Dims:
     u_min: float
     u_max: float
     y_scale: float = 1.0  # typical |y| [y unit], divides the window
-    integral_gain: float = 0.0  # k of the window's integral channel [u / (y sample)]; 0: none
-
-    @property
-    def n_y(self) -> int:
-        return self.n_features // (3 if self.integral_gain else 2)
-
-    def integral(self) -> tuple[float, float, float] | None:
-        """What ``procrl.transforms.ErrorIntegral`` needs, or None without the channel."""
-        return (self.integral_gain, self.u_min, self.u_max) if self.integral_gain else None
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -142,7 +133,6 @@ class _Scaling(nn.Module):
         self.u_mid = (dims.u_max + dims.u_min) / 2
         self.u_half = (dims.u_max - dims.u_min) / 2
         self.y_scale = dims.y_scale
-        self.n_measured = 2 * dims.n_y  # (y, e); an integral channel [u unit] follows
 
     def u_to_unit(self, u: torch.Tensor) -> torch.Tensor:
         return (u - self.u_mid) / self.u_half
@@ -151,10 +141,7 @@ class _Scaling(nn.Module):
         return self.u_mid + self.u_half * unit
 
     def window(self, window: torch.Tensor) -> torch.Tensor:
-        if window.shape[-1] == self.n_measured:
-            return window / self.y_scale
-        measured, integral = window.split([self.n_measured, window.shape[-1] - self.n_measured], -1)
-        return torch.cat([measured / self.y_scale, integral / self.u_half], dim=-1)
+        return window / self.y_scale
 
 
 class _AbsoluteOutput(nn.Module):
@@ -285,75 +272,9 @@ class _VelocityOutput(nn.Module):
         return u.clamp(self.u_min, self.u_max)
 
 
-class _GatedOutput(_VelocityOutput):
-    """The velocity form with the paper's output inside: ``u_t = clip(u_{t-1} + du_t)``,
-
-    ``du_t = k_i(s) e_t + m_t g(s) (mu(s) - u_{t-1})``,
-
-    ``mu(s)`` the absolute actor's input, ``g(s)`` in ``(0, 1)`` and ``m_t =
-    tanh(|d_t| / 0.01)`` the size of every first difference the state holds (``y`` and
-    ``e`` over ``y_scale``, inputs over half the actuator range). In motion ``m`` is 1 and
-    the input moves towards ``mu`` as fast as ``g`` says; at rest ``m = 0`` and
-    ``k_i(s) e = 0``, so ``e = 0``.
-    """
-
-    GATE = 0.01
-
-    def __init__(self, dims: Dims) -> None:
-        super().__init__(dims)
-        self.raw_size = 3 * dims.n_u
-        self.scaling = _Scaling(dims)
-
-    def motion(self, window: torch.Tensor, u_history: torch.Tensor) -> torch.Tensor:
-        steps = self.differences(self.scaling.window(window), self.scaling.u_to_unit(u_history))
-        return torch.tanh(steps.square().sum(-1).sqrt() / self.GATE)
-
-    def init_layer(self, layer: nn.Linear, gains: tuple[float, float] | None = None) -> None:
-        """torch's initialisation, with the integral gain's bias set to the default."""
-        share = self.KI_INIT / 10.0
-        with torch.no_grad():
-            layer.bias.view(3, -1)[0].fill_(math.log(share / (1 - share)))
-
-    def forward(
-        self, raw: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None
-    ) -> torch.Tensor:
-        raw_i, raw_g, raw_mu = raw.chunk(3, dim=-1)
-        k_i = self.k_max * (self.KI_FLOOR + (1 - self.KI_FLOOR) * torch.sigmoid(raw_i))
-        target = self.scaling.unit_to_u(torch.tanh(raw_mu))
-        last = u_history[..., -1, :]
-        error = window[..., -1, window.shape[-1] // 2 :]
-        move = self.motion(window, u_history) * torch.sigmoid(raw_g) * (target - last)
-        return (last + k_i * error + move).clamp(self.u_min, self.u_max)
-
-
-class _IntegralOutput(_AbsoluteOutput):
-    """The paper's output plus the window's integral channel: ``u_t = clip(mu(s_t) + z_t)``,
-    ``z_t = z_{t-1} + k e_t`` (``procrl.transforms.ErrorIntegral``, anti-windup there).
-    ``z`` integrates whenever the input is inside its bounds, so at a rest point ``z`` is
-    constant only with ``e = 0``, whatever ``mu``."""
-
-    def __init__(self, dims: Dims) -> None:
-        super().__init__(dims)
-        if not dims.integral_gain > 0:
-            raise ValueError(
-                "network.actor=integral adds the state's integral channel: it needs "
-                f"state.integral_gain > 0, got {dims.integral_gain}"
-            )
-        self.n_measured = 2 * dims.n_y
-        self.u_min, self.u_max = dims.u_min, dims.u_max
-
-    def forward(
-        self, raw: torch.Tensor, window: torch.Tensor, u_history: torch.Tensor | None
-    ) -> torch.Tensor:
-        integral = window[..., -1, self.n_measured :]
-        return (super().forward(raw, window, u_history) + integral).clamp(self.u_min, self.u_max)
-
-
 ACTOR_OUTPUTS: dict[str, type[nn.Module]] = {
     "absolute": _AbsoluteOutput,
     "velocity": _VelocityOutput,
-    "gated": _GatedOutput,
-    "integral": _IntegralOutput,
 }
 
 
@@ -364,22 +285,18 @@ def _flat_inputs(scaling: _Scaling, u_history: torch.Tensor | None) -> list[torc
 
 
 class _RecurrentEncoder(nn.Module):
-    """Runs the RNN over the scaled window; returns its final hidden state ``[*, hidden]``.
+    """Runs the RNN over the scaled window; returns its final hidden state ``[*, hidden]``."""
 
-    ``features``: how many of the window's features it reads (the first ones; the
-    integral actor's encoder leaves the integral channel out)."""
-
-    def __init__(self, dims: Dims, spec: NetworkSpec, features: int | None = None) -> None:
+    def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
         super().__init__()
         self.scaling = _Scaling(dims)
-        self.features = features or dims.n_features
         self.rnn = CELLS[spec.cell](
-            self.features, spec.hidden_size, spec.num_layers, batch_first=True
+            dims.n_features, spec.hidden_size, spec.num_layers, batch_first=True
         )
 
     def forward(self, window: torch.Tensor) -> torch.Tensor:
         batch = window.shape[:-2]
-        window = self.scaling.window(window)[..., : self.features]
+        window = self.scaling.window(window)
         output, _ = self.rnn(window.reshape(-1, *window.shape[-2:]))
         return output[:, -1].reshape(*batch, -1)
 
@@ -404,7 +321,7 @@ class RecurrentActor(nn.Module):
         super().__init__()
         self.scaling = _Scaling(dims)
         self.output = ACTOR_OUTPUTS[spec.actor](dims)
-        self.encoder = _RecurrentEncoder(dims, spec, getattr(self.output, "features", None))
+        self.encoder = _RecurrentEncoder(dims, spec)
         self.head = nn.Linear(spec.hidden_size + dims.d_a * dims.n_u, self.output.raw_size)
         self.output.init_layer(self.head)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -132,8 +132,6 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     if hasattr(setpoints, "low"):
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)
-    y_scale = max(setpoints.magnitude, 1.0)
-    gain = integral_gain(spec, cfg.state.get("integral_gain"), plant, y_scale)
     noise = dict(
         noise_std=env_settings.noise_std,
         disturbance_size=env_settings.disturbance_size,
@@ -153,12 +151,11 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             random_input_step=env_settings.random_input_step,
             randomize=make_randomization(cfg.plant, plant),
             padding=spec.window_padding,
-            integral=(gain, plant.u_min, plant.u_max) if gain else None,
             **noise,
         )
     except ValueError as error:  # the window or alpha
         raise ConfigError(str(error)) from None
-    dims = replace(dims_from_env(env, y_scale=y_scale), integral_gain=gain)
+    dims = dims_from_env(env, y_scale=max(setpoints.magnitude, 1.0))
     check_actor_direction(spec, plant)
     try:
         actor, critic = make_actor(spec, dims, env), make_critic(spec, dims)
@@ -215,22 +212,6 @@ def make_policy_average(
         get_ema_multi_avg_fn(step_decay)(averaged, current, updates)
 
     return AveragedModel(actor, multi_avg_fn=average)
-
-
-def integral_gain(spec: NetworkSpec, value: object, plant: PlantSpec, y_scale: float) -> float:
-    """``k`` of the integral channel [u unit / (y unit · sample)] for the ``integral``
-    actor (0 for the others): ``state.integral_gain``, or with null a twentieth of the
-    actuator range per set-point scale (0.4 on the paper plant, whose tuned PI has 0.54)."""
-    if spec.actor != "integral":
-        return 0.0
-    if value is None:
-        return 0.05 * (plant.u_max - plant.u_min) / y_scale
-    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
-        raise ConfigError(
-            f"state.integral_gain must be a number > 0 [u unit per y unit and sample] or "
-            f"null (automatic), got {value!r}"
-        )
-    return float(value)
 
 
 def start_from_tuned_pi(actor, plant: PlantSpec, setpoints, spec: NetworkSpec) -> None:

@@ -109,7 +109,6 @@ class AlgoSettings:
     grad_clip: float  # max gradient norm per network
     frames_per_batch: int  # collected per iteration, all plant copies together
     init_random_frames: int  # uniform random inputs before the policy acts
-    actor_start_frames: int  # frames of critic-only updates before the actor learns
     updates_per_frame: float  # gradient updates per collected frame
     batch_size: int  # transitions per update
     buffer_size: int  # replay capacity [transitions]
@@ -123,7 +122,6 @@ class AlgoSettings:
         for name in ("frames_per_batch", "batch_size", "buffer_size"):
             _check("algo", name, getattr(self, name), int, 1)
         _check("algo", "init_random_frames", self.init_random_frames, int, 0)
-        _check("algo", "actor_start_frames", self.actor_start_frames, int, 0)
         _check("algo", "updates_per_frame", self.updates_per_frame, float, 0.0)
         _check("algo", "policy_average", self.policy_average, float, 0.0)
         if self.policy_average >= 1:

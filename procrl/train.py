@@ -132,10 +132,7 @@ def learn(s: Setup, batch: TensorDictBase, progress: Progress) -> dict[str, floa
     if len(s.buffer) >= max(algo.init_random_frames, algo.batch_size):
         progress.update_credit += batch.numel() * algo.updates_per_frame
         for _ in range(int(progress.update_credit)):
-            actor_step = (
-                progress.frames > algo.actor_start_frames
-                and progress.updates % s.objective.policy_delay == 0
-            )
+            actor_step = progress.updates % s.objective.policy_delay == 0
             losses = update(s, s.buffer.sample(), actor_step)
             progress.updates += 1
             if not all(math.isfinite(v) for v in losses.values()):

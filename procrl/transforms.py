@@ -89,58 +89,6 @@ class TrackingError(Transform):
         return observation_spec
 
 
-class ErrorIntegral(Transform):
-    """Appends the integral channel ``z_t = z_{t-1} + k e_t`` [u unit] to each ``(y, e)``
-    tuple of ``ye`` (``state.integral_gain = k > 0``), for the ``integral`` actor's
-    ``u_t = clip(mu(s_t) + z_t)``.
-
-    Anti-windup by conditional integration: ``z`` holds while the applied input is at a
-    bound and the error pushes it further, and stays within ``±(u_max - u_min)``, so at a
-    bound of ``z`` the input is saturated. At any rest point with the input inside its
-    bounds ``z`` integrates and is constant, hence ``e = 0``. No TorchRL transform keeps
-    a running sum gated by another key, hence this one.
-    """
-
-    def __init__(self, gain: float, u_min: float, u_max: float, *, key: str = "ye"):
-        super().__init__(in_keys=[key, "u_last"], out_keys=[key])
-        if not gain > 0:
-            raise ValueError(f"state.integral_gain must be > 0 here, got {gain!r}")
-        self.gain, self.u_min, self.u_max = float(gain), float(u_min), float(u_max)
-
-    def integrate(self, z: torch.Tensor, error: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """``z`` after one more sample of ``error`` with the applied input ``u``."""
-        held = ((u >= self.u_max) & (error > 0)) | ((u <= self.u_min) & (error < 0))
-        span = self.u_max - self.u_min
-        return torch.where(held, z, z + self.gain * error).clamp(-span, span)
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        key = self.in_keys[0]
-        ye = next_tensordict.get(key)
-        n_y = ye.shape[-1] // 2
-        z_last = tensordict.get(key)[..., -1:, 2 * n_y :]
-        u = next_tensordict.get("u_last").unsqueeze(-2)
-        z = self.integrate(z_last, ye[..., n_y:], u)
-        next_tensordict.set(key, torch.cat([ye, z], dim=-1))
-        return next_tensordict
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        ye = tensordict_reset.get(self.in_keys[0])
-        z = self.gain * ye[..., ye.shape[-1] // 2 :]
-        tensordict_reset.set(self.in_keys[0], torch.cat([ye, z], dim=-1))
-        return tensordict_reset
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return next_tensordict  # the integral needs the step (previous z); see _step
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        spec = observation_spec[self.in_keys[0]]
-        shape = (*spec.shape[:-1], spec.shape[-1] * 3 // 2)
-        observation_spec[self.in_keys[0]] = Unbounded(shape, dtype=spec.dtype)
-        return observation_spec
-
-
 class InputIncrementPenalty(Transform):
     """Subtracts ``||Δu_t||_Q = sqrt(Δu_tᵀ Q Δu_t)`` (eqs. 10-14) from the plant's reward.
 
@@ -176,7 +124,6 @@ def make_state_transforms(
     d_a: int,
     alpha: Sequence[float],
     padding: str = "same",
-    integral: tuple[float, float, float] | None = None,
 ) -> Compose:
     """Transforms that build the eq. 9 window and the eq. 13 reward from the plant keys.
 
@@ -191,8 +138,6 @@ def make_state_transforms(
         independently of ``d_a``. ``[]`` or all zeros: ``Q = 0``.
     padding : {"same", "rest"}
         The window before the episode start: the first sample repeated, or ``(0, 0)``.
-    integral : (gain, u_min, u_max) or None
-        Append the :class:`ErrorIntegral` channel to every window sample.
     """
     check_window(d_y, d_a)
     if padding not in WINDOW_PADDINGS:
@@ -202,7 +147,6 @@ def make_state_transforms(
     weights = check_alpha(alpha)
     transforms: list[Transform] = [
         TrackingError(),
-        *([ErrorIntegral(*integral)] if integral else []),
         CatFrames(
             N=d_y + 1, dim=-2, in_keys=["ye"], out_keys=[WINDOW_KEY], **WINDOW_PADDINGS[padding]
         ),

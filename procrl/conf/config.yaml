@@ -32,7 +32,6 @@ run_dir: ${hydra:runtime.output_dir}
 state:  # eq. 9: (y, sp - y) at t-d_y … t, and u_{t-1} … u_{t-d_a}
   d_y: 2
   d_a: 2
-  integral_gain: null  # k of z_t = z_{t-1} + k e_t (network.actor=integral); null: automatic
 
 env:
   num_envs: 8            # plant copies stepped together by the collector

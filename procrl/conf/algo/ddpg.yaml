@@ -4,7 +4,6 @@ lr_critic: 1.0e-3
 grad_clip: 10.0              # max gradient norm per network
 frames_per_batch: 200        # collected per iteration, all plant copies together
 init_random_frames: 2000     # uniform random inputs before the policy takes over
-actor_start_frames: 0        # critic-only updates until then (keeps a warm start's PI)
 updates_per_frame: 0.5       # gradient updates per collected frame
 batch_size: 64               # transitions per update
 buffer_size: 100000          # replay capacity [transitions]
