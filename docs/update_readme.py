@@ -3,9 +3,11 @@
 Each ``docs/results/<name>/report.md`` (written by ``python -m procrl.report <runs>
 --out docs/results/<name>``, or a run's ``comparison/table.md``) goes between README's
 ``<!-- <name>-report:start -->`` and ``<!-- <name>-report:end -->``, without the
-legend paragraph that README states once; ``docs/results/summary.txt`` (what a
-training run printed at its end) between ``<!-- summary:start -->`` and
-``<!-- summary:end -->``.
+legend paragraph that README states once (a report without a block in README stays in
+docs); ``docs/results/robustness/robustness_axes.md`` (written by
+``python -m procrl.robustness_report <roots> --out docs/results/robustness``) between
+``<!-- robustness-report:start -->`` and ``<!-- robustness-report:end -->``, without
+its legend and the runs left out.
 
 Run: ``python docs/update_readme.py``
 """
@@ -17,6 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 LEGEND = "mean ± 95 % confidence half-width"  # procrl.report's legend paragraph
+ROBUSTNESS_LEGEND = ("return: procrl's mean", "No robustness evaluation")
 
 
 def paste(readme: str, name: str, text: str) -> str:
@@ -33,10 +36,14 @@ def main() -> None:
     for report in sorted(RESULTS.glob("*/report.md")):
         paragraphs = report.read_text().strip().split("\n\n")
         kept = [p for p in paragraphs if not p.startswith(LEGEND)]
-        readme = paste(readme, f"{report.parent.name}-report", "\n\n".join(kept))
-    summary = RESULTS / "summary.txt"
-    if summary.is_file():
-        readme = paste(readme, "summary", f"```\n{summary.read_text().strip()}\n```")
+        name = f"{report.parent.name}-report"
+        if f"<!-- {name}:start -->" in readme:  # docs/results/claims stays in docs
+            readme = paste(readme, name, "\n\n".join(kept))
+    robustness = RESULTS / "robustness" / "robustness_axes.md"
+    if robustness.is_file():
+        paragraphs = robustness.read_text().strip().split("\n\n")
+        kept = [p for p in paragraphs if not p.startswith(ROBUSTNESS_LEGEND)]
+        readme = paste(readme, "robustness-report", "\n\n".join(kept))
     (ROOT / "README.md").write_text(readme)
 
 

@@ -2,8 +2,16 @@
 
 from __future__ import annotations
 
-__version__ = "0.2.0"
-
-from procrl.controller import Controller
+__version__ = "0.3.0"
 
 __all__ = ["Controller", "__version__"]
+
+
+def __getattr__(name: str):
+    # Controller needs torch; imported on first use, so ``procrl.runtime`` (numpy and
+    # onnxruntime only) can run where torch is not installed.
+    if name == "Controller":
+        from procrl.controller import Controller
+
+        return Controller
+    raise AttributeError(f"module 'procrl' has no attribute {name!r}")

@@ -127,5 +127,12 @@ class Controller:
         actor = spec.make_actor(dims)
         # some procrl 0.1.0 files hold the scaling constants in the state dict: not weights
         state = {k: v for k, v in content["state_dict"].items() if ".scaling." not in f".{k}"}
-        actor.load_state_dict(state)
+        try:
+            actor.load_state_dict(state)
+        except RuntimeError as error:  # weights of another architecture than the header's
+            raise ValueError(
+                f"{path}: its weights do not fit the actor its header describes "
+                f"({str(error).splitlines()[-1].strip()}): load it with the procrl that "
+                "trained it"
+            ) from None
         return cls(actor, spec, dims, content.get("metadata"))

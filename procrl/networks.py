@@ -19,14 +19,15 @@ What the actor's last layer means (``network.actor``):
   there to zero, so a plant whose steady input differs from the trained one settles off
   its set-point.
 - ``velocity`` (the default): a gain-scheduled PI in velocity form,
-  ``u_t = clip(u_{t-1} + k_i(s_t) e_t + k_p(s_t) (e_t - e_{t-1}), u_min, u_max)``, with
-  ``k_i > 0`` and ``k_p`` produced by the network from the same features. At any rest
-  point with ``u`` inside its bounds ``u_t = u_{t-1}`` and ``e_t = e_{t-1}``, so
+  ``u_t = clip(u_{t-1} + k_i(s_t) e_t + sum_j c_j(s_t) d_j, u_min, u_max)``, where the
+  ``d_j`` are the first differences the state holds (``e_t - e_{t-1}``, whose ``c`` is
+  the PI's ``k_p``, the other error and output differences, ``u_{t-1} - u_{t-2}``, …)
+  and ``k_i > 0`` and the ``c_j`` come from the network. At a rest point every
+  difference is zero, so with ``u`` inside its bounds ``u_t = u_{t-1}`` leaves
   ``k_i(s) e = 0`` and, ``k_i`` being positive, ``e = 0``: offset-free by construction,
   whatever the plant and the weights. The integrator is the applied ``u_{t-1}`` itself,
   so the clip is the anti-windup (the input leaves a bound as soon as the increment
-  turns). Whenever ``e_t != e_{t-1}`` any increment is reachable through ``k_p``, and
-  with ``e_t != 0`` through ``k_i``, so the transient is as free as the absolute form's.
+  turns). While anything moves, any increment is reachable through the ``c_j``.
 """
 
 from __future__ import annotations
@@ -234,27 +235,31 @@ class _VelocityOutput(nn.Module):
         terms = torch.cat([errors, outputs, inputs], dim=-2)  # [*, terms, n]
         return terms.transpose(-1, -2)
 
-    def raw_for(self, k_i: float, k_p: float) -> list[float]:
+    def raw_for(self, k_i: float, k_p: float, *, proportional: bool = True) -> list[float]:
         """The raw outputs (per input) for a plain PI: ``k_i``, ``k_p`` on
-        ``e_t - e_{t-1}``, every other term zero."""
+        ``e_t - e_{t-1}`` (unless not ``proportional``), every other term zero."""
         share = (k_i / self.k_max - self.KI_FLOOR) / (1 - self.KI_FLOOR)
-        if not 0 < share < 1 or not abs(k_p) < self.k_max or not self.window_terms:
+        if (
+            not 0 < share < 1
+            or not abs(k_p) < self.k_max
+            or (proportional and not self.window_terms)
+        ):
             raise ValueError(
                 f"gains k_i={k_i}, k_p={k_p} outside the velocity actor's range "
                 f"(0, {self.k_max:.4g}) and (-{self.k_max:.4g}, {self.k_max:.4g}), or no "
                 "error difference in the state (state.d_y = 0)"
             )
         raw = [math.log(share / (1 - share))] + [0.0] * (self.window_terms + self.input_terms)
-        raw[1] = math.asinh(k_p / self.units[0])
+        if proportional:
+            raw[1] = math.asinh(k_p / self.units[0])
         return raw
 
     def init_layer(self, layer: nn.Linear, gains: tuple[float, float] | None = None) -> None:
         """Biases of the last layer set so the first policy is the PI ``(k_p, k_i)``
         [u unit / y unit] (about: the weights add a little), by default the gains above."""
         k_p, k_i = gains or (self.KP_INIT * self.span, self.KI_INIT * self.span)
-        if not self.window_terms:
-            k_p = 0.0
-            raw = [math.log(self.KI_INIT / (10 - self.KI_INIT))] + [0.0] * self.input_terms
+        if not self.window_terms:  # no error difference (d_y = 0): the integral gain only
+            raw = self.raw_for(k_i, 0.0, proportional=False)
         else:
             raw = self.raw_for(k_i, k_p)
         with torch.no_grad():

@@ -13,6 +13,8 @@ does; runs of different roots are different groups), the latest ``robustness.jso
   the nominal plant; once per row the PI's and the optimum's returns (seed-independent);
   then per group the number of seeds, the cells where procrl beats the PI in every seed
   and its worst steady-state error;
+- ``robustness_axes.md``: the same with only the cells that change one factor (and the
+  steps);
 - ``robustness.json``: the same figures;
 - ``robustness_tracking.png``: the lowest-seed controller of each group and the PI on the
   plant with a 25 % higher static gain at set-point 3, and under the grid's output step.
@@ -56,6 +58,7 @@ from procrl.robustness import RobustnessGrid, _in_z, cell_name
 PROG = "python -m procrl.robustness_report"
 EVALUATE_COMMAND = "python -m procrl.evaluate run=<run dir> protocol=robustness"
 TABLE_FILE, SUMMARY_FILE = f"{ROBUSTNESS_STEM}.md", f"{ROBUSTNESS_STEM}.json"
+AXES_FILE = f"{ROBUSTNESS_STEM}_axes.md"  # the cells that change one factor, and the steps
 FIGURE_FILE = f"{ROBUSTNESS_STEM}_tracking.png"
 FIGURE_CELL = (1.25, 1.0, 0)  # gain factor, time-constant factor, dead time [samples] drawn
 FIGURE_SETPOINT = 3.0  # [y unit]
@@ -283,9 +286,20 @@ def _reference(figures: dict) -> str:
     return f"{figures['mean']:.2f}" + (" †" if figures["differs"] else "")
 
 
-def markdown(summary: dict) -> str:
-    """The provenance line, the table, a line per group, the footnotes and the runs left out."""
+def on_an_axis(cell: dict) -> bool:
+    """Whether a row is a step or a drift cell that changes at most one factor."""
+    if "gain" not in cell:
+        return True
+    return [cell["gain"] != 1, cell["time_constant"] != 1, cell["delay"] != 0].count(True) <= 1
+
+
+def markdown(summary: dict, *, axes: bool = False) -> str:
+    """The provenance line, the table, a line per group, the footnotes and the runs left
+    out; with ``axes`` only the rows of :func:`on_an_axis` (the group lines still count
+    every cell)."""
     groups, cells = summary["groups"], summary["cells"]
+    if axes:
+        cells = [c for c in cells if on_an_axis(c)]
     several = len(groups) > 1
     header = ["cell (gain, τ, dead time)", "PI", "optimum"]
     for g in groups:
@@ -570,12 +584,13 @@ def robustness_report(
     summary["notes"] = notes
     out = out or roots[0]
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / TABLE_FILE, out / SUMMARY_FILE]
+    paths = [out / TABLE_FILE, out / SUMMARY_FILE, out / AXES_FILE]
     paths[0].write_text(markdown(summary))
+    paths[2].write_text(markdown(summary, axes=True))
     paths[1].write_text(json.dumps(_json_safe(summary), indent=2, ensure_ascii=False) + "\n")
     if drawing is not None:
         paths.append(out / FIGURE_FILE)
-        drawing.savefig(paths[2], dpi=110)
+        drawing.savefig(paths[-1], dpi=110)
     return paths
 
 

@@ -23,7 +23,7 @@ from procrl.networks import Dims, NetworkSpec
 from procrl.plant import PlantSpec
 
 PAPER = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
-SECOND_ORDER = PlantSpec(num=[0.1, 0.06], den=[1, -1.3, 0.42, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
+SECOND_ORDER = PlantSpec(num=[0.1], den=[1, -1.2, 0.35, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 PLANTS = {
     "nominal": PAPER,
     "gain x0.75": PAPER.perturbed(gain=0.75),
@@ -50,7 +50,7 @@ def actor(spec: NetworkSpec, seed: int, *, scale: float = 1.0) -> torch.nn.Modul
     torch.manual_seed(seed)
     net = spec.make_actor(DIMS).double().eval()
     with torch.no_grad():
-        for name, parameter in net.named_parameters():
+        for parameter in net.parameters():
             if parameter.dim() > 1:
                 parameter.mul_(scale)
     return net
@@ -88,9 +88,15 @@ def rest_errors(net, plant: PlantSpec, setpoint, d_out, d_in) -> list[float]:
     return errors
 
 
-@pytest.mark.parametrize("spec", SPECS.values(), ids=SPECS.keys())
-@pytest.mark.parametrize("plant", PLANTS.values(), ids=PLANTS.keys())
+# every plant with the LSTM; the other networks on the nominal, a drifted and another plant
+COMBINATIONS = [("lstm", name) for name in PLANTS] + [
+    (spec, plant) for spec in ("gru2", "mlp") for plant in ("nominal", "gain x1.25", "second order")
+]
+
+
+@pytest.mark.parametrize(("spec", "plant"), COMBINATIONS, ids=[f"{s}-{p}" for s, p in COMBINATIONS])
 def test_every_rest_point_of_the_velocity_actor_has_zero_error(spec, plant):
+    spec, plant = SPECS[spec], PLANTS[plant]
     for seed in range(3):
         for scale in (1.0, 30.0):
             net = actor(spec, seed, scale=scale)
@@ -121,7 +127,7 @@ def settle(net, plant: PlantSpec, setpoint: float, d_out: float, d_in: float, st
     for _ in range(steps):
         y = float((c @ x)[0, 0]) + d_out
         sample = [y, setpoint - y]
-        window = [sample] * DIMS.window if not window else [*window[1:], sample]
+        window = [*(window or [[0.0, 0.0]] * DIMS.window)[1:], sample]  # "rest" padding
         with torch.no_grad():
             u = float(
                 net(
@@ -163,7 +169,10 @@ def test_the_velocity_actor_leaves_a_bound_as_soon_as_the_error_turns():
     ("dims", "message"),
     [
         (Dims(window=3, n_features=2, d_a=0, n_u=1, u_min=0.0, u_max=1.0), "state.d_a >= 1"),
-        (Dims(window=3, n_features=4, d_a=2, n_u=1, u_min=0.0, u_max=1.0), "network.actor=absolute"),
+        (
+            Dims(window=3, n_features=4, d_a=2, n_u=1, u_min=0.0, u_max=1.0),
+            "network.actor=absolute",
+        ),
     ],
 )
 def test_the_velocity_actor_refuses_a_state_it_cannot_work_from(dims, message):

@@ -262,3 +262,20 @@ def test_the_tracking_figure_draws_a_trained_controller(tmp_path):
         "input step +1.4",
     ]
     assert all(r[2] == "–" for r in rows[1:])  # baselines.optimum=false: no optimum
+
+
+def test_the_axes_table_keeps_the_cells_that_change_one_factor_and_the_steps(sweeps, tmp_path):
+    from procrl.robustness_report import on_an_axis
+
+    assert on_an_axis({"gain": 1.25, "time_constant": 1.0, "delay": 0})
+    assert on_an_axis({"gain": 1.0, "time_constant": 1.0, "delay": -1})
+    assert not on_an_axis({"gain": 1.25, "time_constant": 1.3, "delay": 0})
+    assert not on_an_axis({"gain": 0.75, "time_constant": 1.0, "delay": 1})
+    assert on_an_axis({"cell": "output step +0.5"})
+    a, b = sweeps
+    out = tmp_path / "report"
+    main([str(a), str(b), "--out", str(out), "--no-figure"])
+    # every cell of the fixture's grid is on an axis: both tables hold the same rows
+    assert table((out / "robustness_axes.md").read_text()) == table(
+        (out / "robustness.md").read_text()
+    )

@@ -1,5 +1,7 @@
 # @package _global_
 # A few hundred frames: a full train (collect, update, evaluate, checkpoint) in seconds.
+# No PI tuning for the warm start (seconds of its own): the actor starts at fixed gains.
+warm_start: null
 train:
   total_frames: 400
   eval_every_frames: 200

@@ -1,0 +1,225 @@
+"""Run an exported controller (``python -m procrl.export``) with onnxruntime, without torch.
+
+:class:`OnnxController` has the interface of :class:`procrl.controller.Controller`
+(``load``, ``reset``, ``step``) and rebuilds the same window and input history from the
+ONNX file's metadata, so it returns the same inputs (to float32 rounding) for the same
+measurements.
+
+This module imports only the standard library, numpy and (when a controller is loaded)
+onnxruntime, never torch nor another procrl module: copied alone onto a target, it runs
+there with ``pip install numpy onnxruntime``.
+
+Examples
+--------
+>>> ctrl = OnnxController.load("outputs/<run>")  # doctest: +SKIP
+>>> ctrl.reset()                                  # doctest: +SKIP
+>>> u = ctrl.step(y=0.0, setpoint=3.0)            # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# What procrl.export writes and this module reads (kept here: procrl.files imports torch).
+ONNX_FILE = "controller.onnx"  # the exported controller in a run directory
+FORMAT = "procrl.onnx_controller"
+VERSION = 1
+INPUT_WINDOW, INPUT_HISTORY, OUTPUT = "window", "u_history", "u"
+PADDINGS = ("rest", "same")
+# metadata_props of the ONNX model: every value a string (JSON where not plain text)
+META_FORMAT = "procrl.format"
+META_VERSION = "procrl.format_version"
+META_DIMS = "procrl.dims"  # procrl.networks.Dims as JSON
+META_PADDING = "procrl.window_padding"  # "rest" or "same"
+META_U_MIN, META_U_MAX = "procrl.u_min", "procrl.u_max"  # JSON numbers
+META_NETWORK = "procrl.network"  # procrl.networks.NetworkSpec as JSON (for the record)
+META_PROCRL = "procrl.version"  # the procrl that exported it
+META_RUN = "procrl.source_run"  # the run directory it came from
+META_CONTROLLER = "procrl.source_controller"  # the controller file's name in it
+META_SHA256 = "procrl.source_sha256"  # of that controller file
+META_TRAINING = "procrl.training"  # the controller file's metadata (frames, returns)
+INSTALL_HINT = "pip install 'procrl[deploy]' (or: pip install numpy onnxruntime)"
+
+
+class OnnxController:
+    """An exported actor with the window and input history that training built for it.
+
+    Use :meth:`load`; ``reset()`` before each episode, then one ``step`` per sample.
+
+    Parameters
+    ----------
+    session : onnxruntime.InferenceSession
+        The exported graph: ``window [1, d_y + 1, 2]`` (and ``u_history [1, d_a, 1]``
+        when ``d_a > 0``) → ``u [1, 1]``, all float32.
+    dims : mapping
+        The fields of ``procrl.networks.Dims`` (``window``, ``d_a``, ``u_min``, ``u_max``, …).
+    window_padding : {"rest", "same"}
+        What the window holds before the first sample: zeros, or that sample repeated.
+    metadata : mapping, optional
+        The file's metadata (every ``metadata_props`` entry), kept as :attr:`metadata`.
+    """
+
+    def __init__(
+        self,
+        session: Any,
+        dims: Mapping[str, Any],
+        window_padding: str,
+        metadata: Mapping[str, str] | None = None,
+    ) -> None:
+        if window_padding not in PADDINGS:
+            raise ValueError(f"window_padding must be one of {PADDINGS}, got {window_padding!r}")
+        self.session = session
+        self.dims = dict(dims)
+        self.window_padding = window_padding
+        self.metadata = dict(metadata or {})
+        self.u_min, self.u_max = float(dims["u_min"]), float(dims["u_max"])
+        self._window_size, self._d_a = int(dims["window"]), int(dims["d_a"])
+        # the torch controller clamps its float32 output with bounds cast to float32
+        self._bounds = np.float32(self.u_min), np.float32(self.u_max)
+        # The graph reads and writes these arrays in place (an I/O binding: no copies,
+        # no feed dict per call); step() shifts them as Controller.step's deques move.
+        self._window_array = np.zeros((1, self._window_size, 2), dtype=np.float32)
+        self._history_array = np.zeros((1, self._d_a, 1), dtype=np.float32)
+        self._u_array = np.zeros((1, 1), dtype=np.float32)
+        self._binding = _bind(session, self._window_array, self._history_array, self._u_array)
+        self.reset()
+
+    @property
+    def d_y(self) -> int:
+        return self._window_size - 1
+
+    @property
+    def d_a(self) -> int:
+        return self._d_a
+
+    def reset(self) -> None:
+        """Plant at rest: history cleared, past inputs zero."""
+        self._started = False
+        self._history_array.fill(0.0)
+
+    def step(self, *, y: float, setpoint: float) -> float:
+        """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
+        if not (math.isfinite(y) and math.isfinite(setpoint)):
+            raise ValueError(
+                f"OnnxController.step needs finite numbers, got y={y}, setpoint={setpoint}"
+            )
+        # the sample in float64, rounded to float32 on assignment, as torch.tensor does
+        sample = (float(y), float(setpoint) - float(y))
+        window = self._window_array[0]
+        if not self._started:  # as the env's window before the start
+            window[:] = (0.0, 0.0) if self.window_padding == "rest" else sample
+            self._started = True
+        else:
+            window[:-1] = window[1:]  # oldest first: drop the oldest sample
+        window[-1] = sample
+        self.session.run_with_iobinding(self._binding)
+        u_value = float(np.clip(self._u_array[0, 0], *self._bounds))
+        if self._d_a:
+            history = self._history_array[0, :, 0]
+            history[:-1] = history[1:]
+            history[-1] = u_value
+        return u_value
+
+    @classmethod
+    def load(cls, path: str | Path, *, threads: int = 1) -> OnnxController:
+        """Load ``controller.onnx`` from a run directory, or an exported file itself.
+
+        ``threads``: onnxruntime's intra-op threads; one is fastest for a graph this
+        small (a step is a few small matrix products), and leaves the other cores alone.
+        """
+        path = Path(path)
+        if path.is_dir():
+            path = path / ONNX_FILE
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"no exported controller at {path}: export the run first "
+                f"(python -m procrl.export run=<run dir>, which writes <run dir>/{ONNX_FILE}) "
+                "or give the path of a .onnx file it wrote"
+            )
+        try:
+            import onnxruntime
+        except ImportError:
+            raise ImportError(f"OnnxController needs onnxruntime: {INSTALL_HINT}") from None
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        options.execution_mode = onnxruntime.ExecutionMode.ORT_SEQUENTIAL
+        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.log_severity_level = 3  # errors only
+        try:
+            session = onnxruntime.InferenceSession(
+                str(path), sess_options=options, providers=["CPUExecutionProvider"]
+            )
+        except Exception as error:
+            first = str(error).splitlines()[0] if str(error) else ""
+            raise ValueError(
+                f"{path} is not a readable ONNX model (truncated or foreign?): "
+                f"{type(error).__name__}: {first}"
+            ) from None
+        metadata = dict(session.get_modelmeta().custom_metadata_map)
+        dims, padding = _check(path, metadata, session)
+        return cls(session, dims, padding, metadata)
+
+
+def _bind(session: Any, window: np.ndarray, history: np.ndarray, u: np.ndarray) -> Any:
+    """An I/O binding of the graph's inputs and output to these arrays' memory."""
+    from onnxruntime import OrtValue
+
+    binding = session.io_binding()
+    binding.bind_ortvalue_input(INPUT_WINDOW, OrtValue.ortvalue_from_numpy(window))
+    if history.size:
+        binding.bind_ortvalue_input(INPUT_HISTORY, OrtValue.ortvalue_from_numpy(history))
+    binding.bind_ortvalue_output(OUTPUT, OrtValue.ortvalue_from_numpy(u))
+    return binding
+
+
+def _check(path: Path, metadata: dict[str, str], session: Any) -> tuple[dict[str, Any], str]:
+    """The dims and padding the file's metadata gives, checked against its graph."""
+    if metadata.get(META_FORMAT) != FORMAT:
+        raise ValueError(
+            f"{path} is an ONNX model but not a procrl controller (no '{META_FORMAT}: "
+            f"{FORMAT}' metadata): export a run with python -m procrl.export run=<run dir>"
+        )
+    if metadata.get(META_VERSION) != str(VERSION):
+        raise ValueError(
+            f"{path} has procrl ONNX format version {metadata.get(META_VERSION)}; this "
+            f"procrl reads version {VERSION}: export the run again with this procrl"
+        )
+    try:
+        dims = json.loads(metadata[META_DIMS])
+        padding = metadata[META_PADDING]
+        window, d_a = int(dims["window"]), int(dims["d_a"])
+        u_min, u_max = float(dims["u_min"]), float(dims["u_max"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise ValueError(
+            f"{path} has broken procrl metadata ({type(error).__name__}: {error}): "
+            "export the run again"
+        ) from None
+    if padding not in PADDINGS:
+        raise ValueError(
+            f"{path} has {META_PADDING}={padding!r}; this procrl knows {', '.join(PADDINGS)}"
+        )
+    if dims.get("n_features", 2) != 2 or dims.get("n_u", 1) != 1 or window < 1 or d_a < 0:
+        raise ValueError(
+            f"{path} is not a single-input single-output controller with a window of at "
+            f"least one sample (dims {dims}): the runtime steps SISO controllers only"
+        )
+    if not u_min < u_max:
+        raise ValueError(f"{path} has input bounds u_min={u_min} >= u_max={u_max}")
+    expected = {INPUT_WINDOW: [1, window, 2]}
+    if d_a:
+        expected[INPUT_HISTORY] = [1, d_a, 1]
+    graph = {i.name: list(i.shape) for i in session.get_inputs()}
+    outputs = {o.name: list(o.shape) for o in session.get_outputs()}
+    if graph != expected or outputs != {OUTPUT: [1, 1]}:
+        raise ValueError(
+            f"{path}: the graph's inputs {graph} and outputs {outputs} are not what its "
+            f"metadata says ({expected} → {{'{OUTPUT}': [1, 1]}}): export the run again"
+        )
+    return dims, padding
