@@ -136,14 +136,14 @@ def _row(name: str, report: dict, plant: PlantSpec, **where: float) -> dict:
     return {
         "cell": name,
         **where,
-        "plant": dict(zip(("num", "den"), _in_z(plant), strict=True)),
+        "plant": dict(zip(("num", "den"), in_z(plant), strict=True)),
         "controllers": means,
         "gap_to_pi_pct": report.get("gap_to_pi_pct", {}).get(RL),
         "gap_to_optimum_pct": report.get("gap_to_optimum_pct", {}).get(RL),
     }
 
 
-def _in_z(plant: PlantSpec) -> tuple[list[float], list[float]]:
+def in_z(plant: PlantSpec) -> tuple[list[float], list[float]]:
     """The discrete transfer function's coefficients (delay and sampling included)."""
     return tuple(
         [float(c) for c in np.asarray(part, dtype=float).ravel()]

@@ -52,8 +52,8 @@ from procrl.pipeline import make_plant
 from procrl.plant import PlantSpec
 from procrl.plotting import ZOOM
 from procrl.protocol import TEST, Protocol, tuning_setpoints
-from procrl.report import Run, _utc, find_runs, interval, machine, sweep_span, trained_by
-from procrl.robustness import RobustnessGrid, _in_z, cell_name
+from procrl.report import Run, find_runs, interval, machine, sweep_span, trained_by, utc
+from procrl.robustness import RobustnessGrid, cell_name, in_z
 
 PROG = "python -m procrl.robustness_report"
 EVALUATE_COMMAND = "python -m procrl.evaluate run=<run dir> protocol=robustness"
@@ -432,7 +432,7 @@ def _evaluated_on_training_plant(result: dict, plant: PlantSpec) -> bool:
     ]
     if not nominal:
         return True
-    expected = _in_z(plant)
+    expected = in_z(plant)
     return all(
         len(got) == len(want) and np.allclose(got, want, rtol=0.0, atol=1e-9)
         for row in nominal
@@ -567,12 +567,12 @@ def robustness_report(
     written = [path.stat().st_mtime for group in groups for path in group.evaluations]
     summary = {
         "command": command,
-        "generated": _utc(time.time()),
+        "generated": utc(time.time()),
         "procrl": {"version": procrl.__version__, "commit": source_commit()},
         "machine": machine(),
         "trained_by": trained_by(evaluated),
         "runs_span": sweep_span(evaluated),
-        "evaluations_span": f"{_utc(min(written))} to {_utc(max(written))}",
+        "evaluations_span": f"{utc(min(written))} to {utc(max(written))}",
         **summarize(groups),
         "no_evaluation": missing,
     }

@@ -289,6 +289,8 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         (["state.d_y=-1"], "state.d_y"),
         (["env.num_envs=3"], "algo.frames_per_batch = 100 must be a multiple of env.num_envs"),
         (["train.total_frames=abc"], "train.total_frames"),
+        # the default (velocity) actor needs u_{t-1}: both ways out are named
+        (["state.d_a=0"], "set state.d_a >= 1, or use network.actor=absolute"),
     ],
 )
 def test_bad_input_ends_the_run_before_training_with_a_message(tmp_path, overrides, message):
@@ -309,30 +311,6 @@ def test_bad_input_ends_the_run_before_training_with_a_message(tmp_path, overrid
     )
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
-    assert "Traceback" not in result.stderr + result.stdout
-    assert not run_dir.exists()  # a rejected config leaves no run folder behind
-
-
-@pytest.mark.slow
-def test_the_velocity_actor_needs_the_last_input_in_the_state(tmp_path):
-    # state.d_a=0 with the default actor: refused before training, naming both ways out
-    run_dir = tmp_path / "run"
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "procrl.train",
-            f"hydra.run.dir={run_dir}",
-            "debug=smoke",
-            "state.d_a=0",
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert result.returncode == 2, result.stderr
-    assert "state.d_a >= 1" in result.stderr and "network.actor=absolute" in result.stderr
     assert "Traceback" not in result.stderr + result.stdout
     assert not run_dir.exists()  # a rejected config leaves no run folder behind
 
