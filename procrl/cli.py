@@ -88,7 +88,7 @@ def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
             cfg = compose(config_name, overrides=choices)
     except MissingConfigException as error:  # an unknown option of a group: name the options
         return str(error).split("\nConfig search path")[0].strip()
-    except HydraException:
+    except (HydraException, ValueError):  # e.g. a number given to a group: setpoint=3
         return None  # hydra reports it itself
     finally:
         GlobalHydra.instance().clear()

@@ -35,10 +35,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import torch
+from omegaconf import OmegaConf
 
 import procrl
 from procrl.controller import Controller
-from procrl.files import BEST_FILE
+from procrl.files import BEST_FILE, CONFIG_FILE, METRICS_FILE
 from procrl.runtime import (
     FORMAT,
     INPUT_HISTORY,
@@ -49,8 +50,11 @@ from procrl.runtime import (
     META_FORMAT,
     META_NETWORK,
     META_PADDING,
+    META_PI,
+    META_PLANT,
     META_PROCRL,
     META_RUN,
+    META_SETPOINT_RANGE,
     META_SHA256,
     META_TRAINING,
     META_U_MAX,
@@ -150,8 +154,14 @@ def _unwritable(target: Path, error: OSError) -> ExportError:
 
 
 def metadata(ctrl: Controller, source: Path) -> dict[str, str]:
-    """The ``metadata_props`` of the exported file (every value a string)."""
+    """The ``metadata_props`` of the exported file (every value a string).
+
+    From the run directory, when it has them: the training set-point range (its
+    ``config.yaml``), the PI tuned at the end of training (``metrics.json``)
+    and the plant, so that ``procrl.serve`` needs the ``.onnx`` file alone.
+    """
     return {
+        **_run_facts(source.parent),
         META_FORMAT: FORMAT,
         META_VERSION: str(VERSION),
         META_DIMS: json.dumps(ctrl.dims.as_dict()),
@@ -165,6 +175,25 @@ def metadata(ctrl: Controller, source: Path) -> dict[str, str]:
         META_SHA256: hashlib.sha256(source.read_bytes()).hexdigest(),
         META_TRAINING: json.dumps(ctrl.metadata, default=str),
     }
+
+
+def _run_facts(run_dir: Path) -> dict[str, str]:
+    facts: dict[str, str] = {}
+    config = run_dir / CONFIG_FILE
+    if config.is_file():
+        run_cfg = OmegaConf.load(config)
+        low = OmegaConf.select(run_cfg, "setpoint.low")
+        high = OmegaConf.select(run_cfg, "setpoint.high")
+        if low is not None and high is not None:
+            facts[META_SETPOINT_RANGE] = json.dumps([float(low), float(high)])
+        if "plant" in run_cfg:
+            facts[META_PLANT] = json.dumps(OmegaConf.to_container(run_cfg.plant, resolve=True))
+    metrics = run_dir / METRICS_FILE
+    if metrics.is_file():
+        gains = json.loads(metrics.read_text()).get("comparison", {}).get("pi_gains")
+        if gains:
+            facts[META_PI] = json.dumps({"kp": float(gains["kp"]), "ki": float(gains["ki"])})
+    return facts
 
 
 def example_inputs(ctrl: Controller) -> tuple[torch.Tensor, ...]:

@@ -14,8 +14,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-import torch
-
 # The hydra configs ship inside the package (package data), so an installed procrl
 # finds them from any working directory.
 CONF_DIR = Path(__file__).resolve().parent / "conf"
@@ -56,6 +54,8 @@ def _atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
 
 def save_atomic(obj: object, path: str | Path) -> None:
     """``torch.save`` that never leaves a torn file, even if the process is killed."""
+    import torch  # here: the deploy entry points read this module's names without torch
+
     _atomic(path, lambda stream: torch.save(obj, stream))
 
 

@@ -15,56 +15,10 @@ from procrl.envs import make_eval_env
 from procrl.metrics import episode_metrics
 from procrl.plant import PlantSpec
 from procrl.protocol import EVAL_ALPHA, TUNING_SETPOINTS
+from procrl.runtime import PIController
 from procrl.transforms import check_alpha
 
 _GRID_POINTS = 31  # per gain axis of the coarse tuning grid
-
-
-def _check_gain(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
-        raise ValueError(f"PI gain {name} must be a number >= 0, got {value!r}")
-    return float(value)
-
-
-class PIController:
-    """Discrete PI in velocity form, saturated without windup.
-
-    ``u_t = clip(u_{t-1} + kp (e_t - e_{t-1}) + ki e_t, u_min, u_max)``, ``e = sp - y``,
-    from ``u_{-1} = 0`` and ``e_{-1} = 0`` (so ``u_0 = (kp + ki) e_0``: the proportional
-    kick on the first error, as a positional PI ``kp e_t + ki Σ e`` would give). The
-    integrator is the clipped ``u_{t-1}`` itself, hence no windup.
-
-    Parameters
-    ----------
-    kp : float >= 0
-        Proportional gain [u unit / y unit].
-    ki : float >= 0
-        Integral gain per sample [u unit / (y unit · sample)].
-    u_min, u_max : float, u_min < u_max
-        Actuator limits [u unit].
-    """
-
-    def __init__(self, kp: float, ki: float, u_min: float, u_max: float) -> None:
-        self.kp, self.ki = _check_gain("kp", kp), _check_gain("ki", ki)
-        if not u_min < u_max:
-            raise ValueError(f"PI u_min = {u_min} must be below u_max = {u_max}")
-        self.u_min, self.u_max = float(u_min), float(u_max)
-        self.reset()
-
-    def __repr__(self) -> str:
-        return f"PIController(kp={self.kp:.4g}, ki={self.ki:.4g})"
-
-    def reset(self) -> None:
-        """Plant at rest: ``u_{-1} = 0``, ``e_{-1} = 0``."""
-        self._u_last, self._error_last = 0.0, 0.0
-
-    def step(self, *, y: float, setpoint: float) -> float:
-        """The input ``u_t`` [u unit] for the measured ``y_t`` and set-point ``sp_t``."""
-        error = float(setpoint) - float(y)
-        u = self._u_last + self.kp * (error - self._error_last) + self.ki * error
-        self._u_last = min(max(u, self.u_min), self.u_max)
-        self._error_last = error
-        return self._u_last
 
 
 def simulate_pi_returns(

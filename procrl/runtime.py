@@ -44,6 +44,9 @@ META_RUN = "procrl.source_run"  # the run directory it came from
 META_CONTROLLER = "procrl.source_controller"  # the controller file's name in it
 META_SHA256 = "procrl.source_sha256"  # of that controller file
 META_TRAINING = "procrl.training"  # the controller file's metadata (frames, returns)
+META_SETPOINT_RANGE = "procrl.setpoint_range"  # JSON [low, high] of the training set-points
+META_PI = "procrl.pi"  # JSON {"kp", "ki"}: the PI tuned on the training plant
+META_PLANT = "procrl.plant"  # JSON of the run's plant config (for the record)
 INSTALL_HINT = "pip install 'procrl[deploy]' (or: pip install numpy onnxruntime)"
 
 
@@ -103,12 +106,22 @@ class OnnxController:
         self._started = False
         self._history_array.fill(0.0)
 
+    def resume(self, *, y: float, setpoint: float, u: float) -> None:
+        """Take over a loop that holds ``y`` at input ``u`` (after a fault, a fallback or
+        manual mode): the window as if ``(y, setpoint - y)`` had held for all of it, the
+        past inputs all ``u``. The next :meth:`step` (with this sample) then moves from
+        ``u`` with no jump from stale history: the velocity actor's increment is
+        ``k_i e`` alone, as a PI's would be."""
+        self._check_finite("resume", y, setpoint)
+        if not math.isfinite(u):
+            raise ValueError(f"OnnxController.resume needs a finite u, got u={u}")
+        self._window_array[0][:] = (float(y), float(setpoint) - float(y))
+        self._started = True
+        self._history_array.fill(min(max(float(u), self.u_min), self.u_max))
+
     def step(self, *, y: float, setpoint: float) -> float:
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
-        if not (math.isfinite(y) and math.isfinite(setpoint)):
-            raise ValueError(
-                f"OnnxController.step needs finite numbers, got y={y}, setpoint={setpoint}"
-            )
+        self._check_finite("step", y, setpoint)
         # the sample in float64, rounded to float32 on assignment, as torch.tensor does
         sample = (float(y), float(setpoint) - float(y))
         window = self._window_array[0]
@@ -125,6 +138,32 @@ class OnnxController:
             history[:-1] = history[1:]
             history[-1] = u_value
         return u_value
+
+    @staticmethod
+    def _check_finite(method: str, y: float, setpoint: float) -> None:
+        if not (math.isfinite(y) and math.isfinite(setpoint)):
+            raise ValueError(
+                f"OnnxController.{method} needs finite numbers, got y={y}, setpoint={setpoint}"
+            )
+
+    @property
+    def setpoint_range(self) -> tuple[float, float] | None:
+        """The set-points ``(low, high)`` the controller was trained for (None if the
+        file does not say: exported without the run's config)."""
+        value = _json(self.metadata.get(META_SETPOINT_RANGE))
+        return None if value is None else (float(value[0]), float(value[1]))
+
+    @property
+    def pi_gains(self) -> tuple[float, float] | None:
+        """``(kp, ki)`` of the PI tuned on the training plant at the end of training
+        (None if the run has no comparison)."""
+        value = _json(self.metadata.get(META_PI))
+        return None if value is None else (float(value["kp"]), float(value["ki"]))
+
+    def tuned_pi(self) -> PIController | None:
+        """The PI that training tuned, with this controller's input bounds (or None)."""
+        gains = self.pi_gains
+        return None if gains is None else PIController(*gains, self.u_min, self.u_max)
 
     @classmethod
     def load(cls, path: str | Path, *, threads: int = 1) -> OnnxController:
@@ -165,6 +204,10 @@ class OnnxController:
         metadata = dict(session.get_modelmeta().custom_metadata_map)
         dims, padding = _check(path, metadata, session)
         return cls(session, dims, padding, metadata)
+
+
+def _json(text: str | None) -> Any:
+    return None if text is None else json.loads(text)
 
 
 def _bind(session: Any, window: np.ndarray, history: np.ndarray, u: np.ndarray) -> Any:
@@ -223,3 +266,56 @@ def _check(path: Path, metadata: dict[str, str], session: Any) -> tuple[dict[str
             f"metadata says ({expected} → {{'{OUTPUT}': [1, 1]}}): export the run again"
         )
     return dims, padding
+
+
+def _check_gain(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+        raise ValueError(f"PI gain {name} must be a number >= 0, got {value!r}")
+    return float(value)
+
+
+class PIController:
+    """Discrete PI in velocity form, saturated without windup.
+
+    ``u_t = clip(u_{t-1} + kp (e_t - e_{t-1}) + ki e_t, u_min, u_max)``, ``e = sp - y``,
+    from ``u_{-1} = 0`` and ``e_{-1} = 0`` (so ``u_0 = (kp + ki) e_0``: the proportional
+    kick on the first error, as a positional PI ``kp e_t + ki Σ e`` would give). The
+    integrator is the clipped ``u_{t-1}`` itself, hence no windup.
+
+    Parameters
+    ----------
+    kp : float >= 0
+        Proportional gain [u unit / y unit].
+    ki : float >= 0
+        Integral gain per sample [u unit / (y unit · sample)].
+    u_min, u_max : float, u_min < u_max
+        Actuator limits [u unit].
+    """
+
+    def __init__(self, kp: float, ki: float, u_min: float, u_max: float) -> None:
+        self.kp, self.ki = _check_gain("kp", kp), _check_gain("ki", ki)
+        if not u_min < u_max:
+            raise ValueError(f"PI u_min = {u_min} must be below u_max = {u_max}")
+        self.u_min, self.u_max = float(u_min), float(u_max)
+        self.reset()
+
+    def __repr__(self) -> str:
+        return f"PIController(kp={self.kp:.4g}, ki={self.ki:.4g})"
+
+    def reset(self) -> None:
+        """Plant at rest: ``u_{-1} = 0``, ``e_{-1} = 0``."""
+        self._u_last, self._error_last = 0.0, 0.0
+
+    def track(self, *, y: float, setpoint: float, u: float) -> None:
+        """Record a sample where another law applied ``u``: the next :meth:`step`
+        continues from that input and error, so taking over is bumpless."""
+        self._u_last = min(max(float(u), self.u_min), self.u_max)
+        self._error_last = float(setpoint) - float(y)
+
+    def step(self, *, y: float, setpoint: float) -> float:
+        """The input ``u_t`` [u unit] for the measured ``y_t`` and set-point ``sp_t``."""
+        error = float(setpoint) - float(y)
+        u = self._u_last + self.kp * (error - self._error_last) + self.ki * error
+        self._u_last = min(max(u, self.u_min), self.u_max)
+        self._error_last = error
+        return self._u_last

@@ -1,0 +1,32 @@
+# procrl.plant_server: python -m procrl.plant_server [plant overrides] endpoint=… period=…
+# A procrl plant served over OPC UA (ns=2;s=y, ns=2;s=setpoint, ns=2;s=u, ns=2;s=sample).
+defaults:
+  - plant: paper
+  - security: sign_encrypt     # security=sign, or security=none on a test bench
+  - override hydra/job_logging: procrl
+  - override hydra/hydra_logging: disabled
+  - _self_
+
+endpoint: opc.tcp://0.0.0.0:4840/procrl/
+period: 1.0                # wall seconds per plant sample; below the plant's dt runs faster
+initial_setpoint: 0.0      # the set-point node's value at start (clients may write it)
+noise_std: 0.0             # std of Gaussian noise on the measured y [y unit]
+disturbance:               # a step added to the output from sample `time` on
+  size: 0.0
+  time: 0
+input_disturbance:         # a step added to the applied input from sample `time` on
+  size: 0.0
+  time: 0
+# Faults to inject, e.g. '[{at: 60, samples: 3, y: .nan}, {at: 90, y: 1000}, {at: 120, stall: 2}]':
+# `y` is published instead of the output for `samples` samples; `stall` freezes the
+# server (no answers) for that many seconds.
+faults: []
+steps: null                # plant samples to serve; null: until SIGINT or SIGTERM
+seed: 0                    # of the measurement noise
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,31 @@
+# procrl.serve: python -m procrl.serve run=<run dir or .onnx> endpoint=… nodes.y=… …
+# Runs the exported controller (python -m procrl.export) against a plant over OPC UA.
+defaults:
+  - security: sign_encrypt     # security=sign, or security=none on a test bench
+  - override hydra/job_logging: procrl
+  - _self_
+
+run: ???                       # a run directory holding controller.onnx, or a .onnx file
+endpoint: opc.tcp://localhost:4840/procrl/
+nodes:                         # OPC UA node ids; a list per key for several outputs/inputs
+  y: ns=2;s=y                  # the measured output(s)
+  setpoint: ns=2;s=setpoint    # the set-point(s)
+  u: ns=2;s=u                  # the input(s) the loop writes
+period: 1.0                    # seconds between samples: the sample time it was trained at
+steps: null                    # samples to run; null: until SIGINT or SIGTERM
+start: bumpless                # bumpless: take over at the input the plant has; rest: as a
+                               #   training episode starts (past inputs 0)
+fallback: hold                 # on a fault: hold the last input, or pi: the tuned PI
+safe_u: null                   # input written when the loop ends; null: leave the last one
+y_range: null                  # [low, high] of plausible outputs; outside it is a fault.
+                               #   null: the trained set-point range widened by its width
+setpoint_range: null           # null: the range it was trained for (from the file)
+read_timeout: null             # seconds a read or write may take; null: half the period
+reconnect_max_delay: 10.0      # longest wait between reconnection attempts [s]
+report_every: 60.0             # seconds between progress lines on the console
+
+hydra:
+  run:
+    dir: outputs/serve/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,181 @@
+"""What a deployed control loop does with each sample: the learned controller when the
+measurements can be trusted, the held input or the tuned PI when they cannot.
+
+:class:`Supervisor` has no I/O: ``procrl.serve`` reads the plant, hands the reading to
+:meth:`Supervisor.decide`, writes the input it returns and reports with
+:meth:`Supervisor.applied` whether the write went through. Every rule lives here, so
+it is tested without a server. Imports no torch.
+
+The rules, per sample:
+
+- no value (a failed or timed-out read, a lost connection, a bad OPC UA status), a
+  non-finite output or set-point: hold the input the plant has; nothing is written
+  while nothing has been applied;
+- an output outside ``y_range``: hold, or with the PI fallback let the PI act;
+- a set-point outside ``setpoint_range`` (what the controller was trained for): clip it;
+- otherwise the learned controller; a non-finite input from it: hold, or the PI;
+- every input is clipped to the controller's bounds and is finite.
+
+After any sample where the learned controller did not act, or where its input did not
+reach the plant, its window and past inputs are stale: the next good sample restarts
+them from that sample and the input the plant has (:meth:`OnnxController.resume`), so
+it takes over without a bump. The PI starts from the input the plant has and the
+previous sample's error (:meth:`PIController.track`), so it takes over without a bump
+too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from procrl.runtime import OnnxController, PIController
+
+RL, PI, HOLD = "rl", "pi", "hold"  # who chose the input of a sample
+FALLBACKS = ("hold", "pi")
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One sample as read: values, or why there are none (``problem``)."""
+
+    y: float | None = None
+    setpoint: float | None = None
+    problem: str | None = None  # e.g. "read_timeout", "disconnected", "bad_status"
+
+
+@dataclass
+class Decision:
+    """The input to write (``u`` None: nothing to write) and what happened."""
+
+    u: float | None
+    source: str
+    setpoint: float | None = None  # the set-point used (clipped)
+    u_before: float | None = None  # the input the plant had before this sample
+    events: list[str] = field(default_factory=list)
+
+    @property
+    def status(self) -> str:
+        return ";".join(self.events) if self.events else "ok"
+
+
+class Supervisor:
+    """The per-sample rules (module docstring) around one exported controller.
+
+    Parameters
+    ----------
+    controller : OnnxController
+    y_range, setpoint_range : (low, high)
+        Plausible outputs, and the set-points the controller was trained for [y unit].
+    fallback : {"hold", "pi"}
+    pi : PIController, optional
+        Required with ``fallback="pi"``.
+    u_start : float, optional
+        The input the plant has when the loop starts (read from it); None if unknown.
+    start : {"bumpless", "rest"}
+        ``bumpless``: the first good sample restarts the controller at ``u_start``;
+        ``rest``: the controller starts as a training episode does (``u_{-1} = 0``).
+    """
+
+    def __init__(
+        self,
+        controller: OnnxController,
+        *,
+        y_range: tuple[float, float],
+        setpoint_range: tuple[float, float],
+        fallback: str = "hold",
+        pi: PIController | None = None,
+        u_start: float | None = None,
+        start: str = "bumpless",
+    ) -> None:
+        if fallback not in FALLBACKS:
+            raise ValueError(f"fallback={fallback!r} must be one of {', '.join(FALLBACKS)}")
+        if fallback == "pi" and pi is None:
+            raise ValueError("fallback=pi needs the tuned PI")
+        if start not in ("bumpless", "rest"):
+            raise ValueError(f"start={start!r} must be bumpless or rest")
+        for name, (low, high) in (("y_range", y_range), ("setpoint_range", setpoint_range)):
+            if not low <= high:
+                raise ValueError(f"{name}=[{low}, {high}]: low must not exceed high")
+        self.controller, self.pi, self.fallback = controller, pi, fallback
+        self.y_range, self.setpoint_range = y_range, setpoint_range
+        self.u_min, self.u_max = controller.u_min, controller.u_max
+        self.u_applied = None if u_start is None else self._clip(u_start)
+        controller.reset()
+        self._fresh = start == "rest"  # False: the next good sample resumes the controller
+        self._pending: Decision | None = None
+        self._previous: tuple[float, float] | None = None  # (y, setpoint) of the last sample
+
+    def decide(self, reading: Reading) -> Decision:
+        """The input for this sample (call :meth:`applied` after writing it)."""
+        decision = Decision(u=None, source=HOLD, u_before=self.u_applied)
+        self._pending = decision
+        previous, self._previous = self._previous, None
+        if reading.problem is not None:
+            return self._hold(decision, reading.problem)
+        y, setpoint = reading.y, reading.setpoint
+        if y is None or not math.isfinite(y):
+            return self._hold(decision, "y_nonfinite")
+        if setpoint is None or not math.isfinite(setpoint):
+            return self._hold(decision, "setpoint_nonfinite")
+        low, high = self.setpoint_range
+        if not low <= setpoint <= high:
+            decision.events.append("setpoint_clipped")
+            setpoint = min(max(setpoint, low), high)
+        decision.setpoint = setpoint
+        self._previous = (y, setpoint)
+        if not self.y_range[0] <= y <= self.y_range[1]:
+            decision.events.append("y_out_of_range")
+            return self._fall_back(decision, y, setpoint, previous)
+        if not self._fresh:
+            u_now = 0.0 if self.u_applied is None else self.u_applied
+            self.controller.resume(y=y, setpoint=setpoint, u=u_now)
+            decision.events.append("resumed")
+        u = self.controller.step(y=y, setpoint=setpoint)
+        if not math.isfinite(u):
+            decision.events.append("controller_nonfinite")
+            return self._fall_back(decision, y, setpoint, previous)
+        self._fresh = True
+        decision.u, decision.source = self._clip(u), RL
+        return decision
+
+    def applied(self, written: bool) -> None:
+        """Whether the input of the last :meth:`decide` reached the plant."""
+        decision, self._pending = self._pending, None
+        if decision is None or decision.u is None:
+            return
+        if written:
+            self.u_applied = decision.u
+        else:
+            decision.events.append("write_failed")
+            self._fresh = False  # its past inputs hold an input the plant never got
+
+    def _hold(self, decision: Decision, event: str) -> Decision:
+        decision.events.append(event)
+        self._fresh = False
+        decision.u = self.u_applied  # None: nothing applied yet, nothing to write
+        return decision
+
+    def _fall_back(
+        self,
+        decision: Decision,
+        y: float,
+        setpoint: float,
+        previous: tuple[float, float] | None,
+    ) -> Decision:
+        """Hold, or the PI continued from the input the plant has and the previous
+        sample's error (this one's after a gap: no proportional kick on taking over)."""
+        self._fresh = False
+        decision.u = self.u_applied
+        if self.fallback != "pi":
+            return decision
+        y_before, setpoint_before = previous or (y, setpoint)
+        u_now = 0.0 if self.u_applied is None else self.u_applied
+        self.pi.track(y=y_before, setpoint=setpoint_before, u=u_now)
+        u = self.pi.step(y=y, setpoint=setpoint)
+        if math.isfinite(u):
+            decision.u, decision.source = self._clip(u), PI
+        return decision
+
+    def _clip(self, u: float) -> float:
+        return min(max(float(u), self.u_min), self.u_max)
