@@ -87,8 +87,10 @@ class Fault:
                 f"{where} needs exactly one of y (a value to publish) or stall (seconds)"
             )
         if y is not None:
+            if isinstance(y, str):  # YAML's .nan, as hydra's override grammar passes it
+                y = y.lower().lstrip(".")
             try:
-                y = float(y)  # ".nan" and "nan" both allowed
+                y = float(y)
             except (TypeError, ValueError):
                 raise PlantServerError(f"{where}.y={y!r} must be a number or nan") from None
         if stall is not None and (
@@ -110,16 +112,6 @@ class SimulatedPlant:
 
         torch.set_num_threads(1)
         self.spec = make_plant(cfg.plant)
-        for name in ("noise_std", "disturbance.size", "input_disturbance.size"):
-            value = OmegaConf.select(cfg, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not math.isfinite(value)
-            ):
-                raise PlantServerError(f"{name}={value!r} must be a finite number")
-        if cfg.noise_std < 0:
-            raise PlantServerError(f"noise_std={cfg.noise_std} must be >= 0")
         self.env = LTIPlant(
             self.spec,
             PiecewiseConstantSetpoints(0.0, 0.0),  # the set-point is the OPC UA node's
@@ -151,22 +143,49 @@ class SimulatedPlant:
         return self.y
 
 
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise PlantServerError(f"{name}={value!r} must be a finite number")
+    return float(value)
+
+
+def _whole(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise PlantServerError(f"{name}={value!r} must be a whole number >= {low}")
+    return value
+
+
+def check(cfg: DictConfig) -> tuple[list[Fault], Security, tuple[str, str] | None]:
+    """Every setting but the plant's own (``procrl.pipeline.make_plant`` checks those),
+    before anything is built: the faults, the security and its credentials."""
+    faults = [Fault.from_config(i, f) for i, f in enumerate(OmegaConf.to_container(cfg.faults))]
+    if not _finite("period", cfg.period) > 0:
+        raise PlantServerError(f"period={cfg.period!r} must be > 0 [seconds]")
+    if not str(cfg.endpoint).startswith("opc.tcp://"):
+        raise PlantServerError(
+            f"endpoint={cfg.endpoint!r}: write endpoint=opc.tcp://HOST:PORT/PATH"
+        )
+    for name in ("initial_setpoint", "disturbance.size", "input_disturbance.size"):
+        _finite(name, OmegaConf.select(cfg, name))
+    if _finite("noise_std", cfg.noise_std) < 0:
+        raise PlantServerError(f"noise_std={cfg.noise_std} must be >= 0")
+    for name in ("disturbance.time", "input_disturbance.time", "seed"):
+        _whole(name, OmegaConf.select(cfg, name), 0)
+    if cfg.steps is not None:
+        _whole("steps", cfg.steps, 1)
+    if not isinstance(cfg.wait_for_client, bool):
+        raise PlantServerError(f"wait_for_client={cfg.wait_for_client!r} must be true or false")
+    security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
+    return faults, security, credentials(security)
+
+
 async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> None:
     """Serve the plant until ``cfg.steps`` samples or ``stop``."""
     from asyncua import Server, ua
 
     stop = stop or asyncio.Event()
+    faults, security, user = check(cfg)
     plant = SimulatedPlant(cfg)
-    faults = [Fault.from_config(i, f) for i, f in enumerate(OmegaConf.to_container(cfg.faults))]
-    period = cfg.period
-    if isinstance(period, bool) or not isinstance(period, int | float) or not period > 0:
-        raise PlantServerError(f"period={period!r} must be > 0 [seconds]")
-    if not str(cfg.endpoint).startswith("opc.tcp://"):
-        raise PlantServerError(
-            f"endpoint={cfg.endpoint!r}: write endpoint=opc.tcp://HOST:PORT/PATH"
-        )
-    security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
-    user = credentials(security)
     server = Server(user_manager=_OneUser(*user) if user else None)
     await server.init()
     server.set_endpoint(str(cfg.endpoint))
@@ -193,15 +212,36 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
         ) from None
     ids = " ".join(f"\"nodes.{n}='ns={index};s={n}'\"" for n in ("y", "setpoint", "u"))
     print(
-        f"{PROG}: serving {_describe(plant.spec)} at {cfg.endpoint} every {period:g} s "
+        f"{PROG}: serving {_describe(plant.spec)} at {cfg.endpoint} every {cfg.period:g} s "
         f"({security.policy}{'' if not security.secure else ' ' + security.mode}); "
         f"for procrl.serve: {ids}",
         flush=True,
     )
+    if cfg.wait_for_client:
+        await _first_input(server, nodes["u"], stop)
     try:
-        await _step_forever(cfg, plant, nodes, faults, period, stop)
+        await _step_forever(cfg, plant, nodes, faults, cfg.period, stop)
     finally:
         await server.stop()
+
+
+async def _first_input(server: Any, u_node: Any, stop: asyncio.Event) -> None:
+    """Wait until a client writes ``u`` (or ``stop``): the plant's clock starts then."""
+    from asyncua.common.callback import CallbackType
+
+    written = asyncio.Event()
+
+    async def on_write(event: Any, _dispatcher: Any) -> None:
+        if any(w.NodeId == u_node.nodeid for w in event.request_params.NodesToWrite):
+            written.set()
+
+    server.subscribe_server_callback(CallbackType.PostWrite, on_write)
+    print(f"{PROG}: waiting for the first write to u", flush=True)
+    waiters = [asyncio.ensure_future(e.wait()) for e in (written, stop)]
+    await asyncio.wait(waiters, return_when=asyncio.FIRST_COMPLETED)
+    for waiter in waiters:
+        waiter.cancel()
+    server.unsubscribe_server_callback(CallbackType.PostWrite, on_write)
 
 
 async def _step_forever(cfg, plant, nodes, faults, period, stop) -> None:
@@ -291,11 +331,15 @@ def _describe(spec: Any) -> str:
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="plant_server")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point of the plant server."""
-    from procrl.pipeline import ConfigError
-
     try:
-        asyncio.run(serve_plant(cfg))
-    except (PlantServerError, OpcUaSettingsError, ConfigError, OmegaConfBaseException) as error:
+        check(cfg)  # a bad setting is reported before torch is imported (seconds)
+        from procrl.pipeline import ConfigError
+
+        try:
+            asyncio.run(serve_plant(cfg))
+        except ConfigError as error:
+            raise PlantServerError(str(error)) from None
+    except (PlantServerError, OpcUaSettingsError, OmegaConfBaseException) as error:
         print(f"{PROG}: {error}", file=sys.stderr)
         sys.exit(2)
 

@@ -71,6 +71,7 @@ COLUMNS = (
     "status",  # ok, or the sample's events joined by ';'
 )
 CONNECT_TIMEOUT_S = 10.0
+UNREACHABLE = ("read_timeout", "read_failed", "disconnected")  # Reading.problem values
 log = logging.getLogger(PROG)
 
 
@@ -438,7 +439,7 @@ class SampleLog:
     def __init__(self, path: Path, report_every: float) -> None:
         self.path = path
         self._file = path.open("w", newline="", buffering=1)
-        self._writer = csv.writer(self._file)
+        self._writer = csv.writer(self._file, lineterminator="\n")
         self._writer.writerow(COLUMNS)
         self.report_every = report_every
         self._window: Counter[str] = Counter()
@@ -558,17 +559,19 @@ async def _run(
     stop: asyncio.Event,
 ) -> None:
     loop = asyncio.get_running_loop()
-    start = loop.time()
+    start = tick = loop.time()
     sample = 0
     while settings.steps is None or sample < settings.steps:
         reading = await plant.read()
         decision = supervisor.decide(reading)
-        if decision.u is not None:
+        # the held input is written again after a bad value (the plant may have lost
+        # it, e.g. a restarted server), not while the connection itself is in trouble
+        if decision.u is not None and reading.problem not in UNREACHABLE:
             supervisor.applied(await plant.write(decision.u))
         samples.write(sample, loop.time() - start, reading, decision)
         sample += 1
-        tick = start + sample * settings.period
-        if loop.time() > tick:  # overran: skip to the next tick, keep the clock
+        tick += settings.period
+        if loop.time() > tick:  # overran: the next sample at the next tick, on the clock
             skipped = math.ceil((loop.time() - tick) / settings.period)
             log.warning("sample %d overran the period: %d tick(s) skipped", sample - 1, skipped)
             tick += skipped * settings.period
@@ -591,6 +594,8 @@ def _setup_logging(run_dir: Path) -> None:
     library.addHandler(handler)
     library.setLevel(logging.WARNING)
     library.propagate = False
+    # a request that timed out here and is answered later: our timeout already counted it
+    logging.getLogger("asyncua.client.ua_client.UASocketProtocol").setLevel(logging.ERROR)
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="serve")

@@ -11,7 +11,9 @@ The rules, per sample:
 - no value (a failed or timed-out read, a lost connection, a bad OPC UA status), a
   non-finite output or set-point: hold the input the plant has; nothing is written
   while nothing has been applied;
-- an output outside ``y_range``: hold, or with the PI fallback let the PI act;
+- an output outside ``y_range`` (a sensor fault): hold;
+- with the PI fallback, an output outside the range the controller was trained at
+  (``trained_range``): the PI acts until the output is back;
 - a set-point outside ``setpoint_range`` (what the controller was trained for): clip it;
 - otherwise the learned controller; a non-finite input from it: hold, or the PI;
 - every input is clipped to the controller's bounds and is finite.
@@ -65,8 +67,13 @@ class Supervisor:
     Parameters
     ----------
     controller : OnnxController
-    y_range, setpoint_range : (low, high)
-        Plausible outputs, and the set-points the controller was trained for [y unit].
+    y_range : (low, high)
+        Plausible outputs [y unit]; outside them the measurement is taken for a fault.
+    setpoint_range : (low, high)
+        The set-points the controller was trained for [y unit].
+    trained_range : (low, high), optional
+        Outputs the controller is trusted at (default: ``setpoint_range`` widened by 10 %
+        of its width on each side); outside them the PI fallback acts.
     fallback : {"hold", "pi"}
     pi : PIController, optional
         Required with ``fallback="pi"``.
@@ -83,6 +90,7 @@ class Supervisor:
         *,
         y_range: tuple[float, float],
         setpoint_range: tuple[float, float],
+        trained_range: tuple[float, float] | None = None,
         fallback: str = "hold",
         pi: PIController | None = None,
         u_start: float | None = None,
@@ -94,9 +102,14 @@ class Supervisor:
             raise ValueError("fallback=pi needs the tuned PI")
         if start not in ("bumpless", "rest"):
             raise ValueError(f"start={start!r} must be bumpless or rest")
-        for name, (low, high) in (("y_range", y_range), ("setpoint_range", setpoint_range)):
+        if trained_range is None:
+            margin = 0.1 * (setpoint_range[1] - setpoint_range[0])
+            trained_range = (setpoint_range[0] - margin, setpoint_range[1] + margin)
+        ranges = (("y_range", y_range), ("setpoint_range", setpoint_range))
+        for name, (low, high) in (*ranges, ("trained_range", trained_range)):
             if not low <= high:
                 raise ValueError(f"{name}=[{low}, {high}]: low must not exceed high")
+        self.trained_range = trained_range
         self.controller, self.pi, self.fallback = controller, pi, fallback
         self.y_range, self.setpoint_range = y_range, setpoint_range
         self.u_min, self.u_max = controller.u_min, controller.u_max
@@ -124,8 +137,10 @@ class Supervisor:
             setpoint = min(max(setpoint, low), high)
         decision.setpoint = setpoint
         self._previous = (y, setpoint)
-        if not self.y_range[0] <= y <= self.y_range[1]:
-            decision.events.append("y_out_of_range")
+        if not self.y_range[0] <= y <= self.y_range[1]:  # a sensor fault: nobody acts on it
+            return self._hold(decision, "y_out_of_range")
+        if self.fallback == "pi" and not self.trained_range[0] <= y <= self.trained_range[1]:
+            decision.events.append("y_outside_training")
             return self._fall_back(decision, y, setpoint, previous)
         if not self._fresh:
             u_now = 0.0 if self.u_applied is None else self.u_applied

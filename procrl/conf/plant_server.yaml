@@ -21,6 +21,7 @@ input_disturbance:         # a step added to the applied input from sample `time
 # `y` is published instead of the output for `samples` samples; `stall` freezes the
 # server (no answers) for that many seconds.
 faults: []
+wait_for_client: false     # true: the plant's clock starts at the first write to u
 steps: null                # plant samples to serve; null: until SIGINT or SIGTERM
 seed: 0                    # of the measurement noise
 
