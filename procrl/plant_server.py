@@ -19,6 +19,7 @@ validation.
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import sys
 import time
@@ -248,10 +249,12 @@ async def _step_forever(cfg, plant, nodes, faults, period, stop) -> None:
     from asyncua import ua
 
     loop = asyncio.get_running_loop()
-    start, count = loop.time(), 0
+    tick, count = loop.time(), 0
     warned = False
     while cfg.steps is None or count < cfg.steps:
-        tick = start + (count + 1) * period
+        # one sample per period on the clock; after a stall (or an overloaded machine)
+        # the plant goes on from now instead of racing through the samples it missed
+        tick = max(tick + period, loop.time())
         try:
             await asyncio.wait_for(stop.wait(), max(0.0, tick - loop.time()))
             return
@@ -328,9 +331,19 @@ def _describe(spec: Any) -> str:
     return f"G(z) = {list(spec.num)} / {list(spec.den)} (dt {spec.period:g}, {bounds})"
 
 
+def _one_line(record: logging.LogRecord) -> bool:
+    """asyncua's console messages without their tracebacks (a refused client, a lost
+    connection are events of a demo server, not crashes)."""
+    if record.name.startswith("asyncua"):
+        record.exc_info, record.exc_text = None, None
+    return True
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="plant_server")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point of the plant server."""
+    for handler in logging.getLogger().handlers:  # hydra's console handler
+        handler.addFilter(_one_line)
     try:
         check(cfg)  # a bad setting is reported before torch is imported (seconds)
         from procrl.pipeline import ConfigError

@@ -113,7 +113,8 @@ class Supervisor:
         self.controller, self.pi, self.fallback = controller, pi, fallback
         self.y_range, self.setpoint_range = y_range, setpoint_range
         self.u_min, self.u_max = controller.u_min, controller.u_max
-        self.u_applied = None if u_start is None else self._clip(u_start)
+        known = u_start is not None and math.isfinite(u_start)  # else: unknown
+        self.u_applied = self._clip(u_start) if known else None
         controller.reset()
         self._fresh = start == "rest"  # False: the next good sample resumes the controller
         self._pending: Decision | None = None
@@ -136,9 +137,9 @@ class Supervisor:
             decision.events.append("setpoint_clipped")
             setpoint = min(max(setpoint, low), high)
         decision.setpoint = setpoint
-        self._previous = (y, setpoint)
         if not self.y_range[0] <= y <= self.y_range[1]:  # a sensor fault: nobody acts on it
             return self._hold(decision, "y_out_of_range")
+        self._previous = (y, setpoint)  # a measurement the PI may continue from
         if self.fallback == "pi" and not self.trained_range[0] <= y <= self.trained_range[1]:
             decision.events.append("y_outside_training")
             return self._fall_back(decision, y, setpoint, previous)

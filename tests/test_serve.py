@@ -1,0 +1,553 @@
+"""The OPC UA loop end to end: ``procrl.plant_server`` and ``procrl.serve`` as a user
+runs them, in separate processes on this machine at a 20 ms period.
+
+A smoke run (warm-started from the tuned PI, with its end-of-run comparison) is trained
+and exported once per module. The tests check that the loop settles the simulated
+plant, that its log replays exactly through :class:`OnnxController`, how it rides
+through each fault the issue names, and that bad settings end it at start with one
+line that names them.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import csv
+import math
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from procrl.opcua import PASSWORD_ENV, USER_ENV, make_certificate
+from procrl.runtime import ONNX_FILE, OnnxController, PIController
+from procrl.supervisor import HOLD, PI, RL
+
+pytestmark = pytest.mark.slow
+PERIOD = 0.02  # [s] 50 samples a second: the paper plant's dt = 1 runs 50 times faster
+SETPOINT = 3.0
+SETTLED = 0.01  # |y - setpoint| over the last samples: the velocity actor has no offset
+REPLAY_TOLERANCE = 1e-6  # |u_logged - u_replayed|
+STARTUP_S = 60.0  # a plant server imports torch: seconds on a busy machine
+
+
+# --- processes ---------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def endpoint(port: int) -> str:
+    return f"opc.tcp://127.0.0.1:{port}/procrl/"
+
+
+class PlantServer:
+    """``python -m procrl.plant_server`` in the background, ready once it says so."""
+
+    def __init__(self, port: int, *overrides: str, env: dict | None = None) -> None:
+        command = [
+            sys.executable,
+            "-m",
+            "procrl.plant_server",
+            f"endpoint={endpoint(port)}",
+            f"period={PERIOD}",
+            f"initial_setpoint={SETPOINT}",
+            *overrides,
+        ]
+        self.process = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, **(env or {})},
+        )
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.output: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+        deadline = time.monotonic() + STARTUP_S
+        while not any("serving" in line for line in self.output):
+            try:
+                self.output.append(self.lines.get(timeout=max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                self.stop()
+                pytest.fail(f"the plant server did not start: {''.join(self.output)}")
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self.lines.put(line)
+
+    def stop(self) -> int:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        return self.process.returncode
+
+
+@contextlib.contextmanager
+def plant_server(port: int, *overrides: str, env: dict | None = None):
+    server = PlantServer(port, *overrides, env=env)
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+def serve_command(run: Path, port: int, log_dir: Path, *overrides: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "procrl.serve",
+        f"run={run}",
+        f"endpoint={endpoint(port)}",
+        f"period={PERIOD}",
+        f"hydra.run.dir={log_dir}",
+        *overrides,
+    ]
+
+
+def serve(run: Path, port: int, log_dir: Path, *overrides: str, env: dict | None = None):
+    return subprocess.run(
+        serve_command(run, port, log_dir, *overrides),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, **(env or {})},
+    )
+
+
+def samples(log_dir: Path) -> list[dict]:
+    """The rows of samples.csv, numbers as floats (None where empty)."""
+    with (log_dir / "samples.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    for row in rows:
+        for key in ("y", "setpoint_read", "setpoint", "u_before", "u"):
+            row[key] = float(row[key]) if row[key] else None
+        row["events"] = [] if row["status"] == "ok" else row["status"].split(";")
+    return rows
+
+
+def replay(rows: list[dict], run: Path) -> float:
+    """Largest |u_logged - u| over the samples the controller chose, replayed through a
+    fresh OnnxController: reset at start, ``resume`` where the log says it resumed."""
+    ctrl = OnnxController.load(run)
+    ctrl.reset()
+    worst, replayed = 0.0, 0
+    for row in rows:
+        if row["source"] != RL:
+            continue
+        if "resumed" in row["events"]:
+            ctrl.resume(y=row["y"], setpoint=row["setpoint"], u=row["u_before"] or 0.0)
+        u = ctrl.step(y=row["y"], setpoint=row["setpoint"])
+        worst = max(worst, abs(u - row["u"]))
+        replayed += 1
+    assert replayed > 0
+    return worst
+
+
+def assert_every_write_is_safe(rows: list[dict], ctrl: OnnxController) -> None:
+    """No sample wrote a non-finite or out-of-bounds input; a hold wrote the held one."""
+    for row in rows:
+        if row["u"] is not None:
+            assert math.isfinite(row["u"]) and ctrl.u_min <= row["u"] <= ctrl.u_max, row
+        if row["source"] == HOLD:
+            assert row["u"] == row["u_before"], row
+
+
+def assert_settled(rows: list[dict], last: int = 20) -> None:
+    tail = [row["y"] for row in rows[-last:]]
+    assert all(y is not None and abs(y - SETPOINT) < SETTLED for y in tail), tail
+
+
+# --- fixtures ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory) -> Path:
+    """A smoke run from the tuned PI, with the end-of-run PI, exported to ONNX."""
+    run = tmp_path_factory.mktemp("run")
+    train = [sys.executable, "-m", "procrl.train", "debug=smoke", f"run_dir={run}"]
+    result = subprocess.run(
+        [*train, "warm_start=pi", "train.baselines=true"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=run,
+    )
+    assert result.returncode == 0, result.stderr
+    result = subprocess.run(
+        [sys.executable, "-m", "procrl.export", f"run={run}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    ctrl = OnnxController.load(run)
+    assert ctrl.pi_gains is not None and ctrl.setpoint_range == (0.0, 5.0)
+    return run
+
+
+@pytest.fixture(scope="module")
+def certificates(tmp_path_factory) -> dict[str, Path]:
+    folder = tmp_path_factory.mktemp("certificates")
+    paths = {}
+    for name, role in (("serve", "client"), ("plant", "server"), ("stranger", "client")):
+        paths[name], paths[f"{name}_key"] = make_certificate(folder / name, role=role, name=name)
+    trusted = folder / "trusted"
+    trusted.mkdir()
+    (trusted / "serve.der").write_bytes(paths["serve"].read_bytes())
+    paths["trusted"] = trusted
+    return paths
+
+
+def secure_settings(certificates: dict[str, Path], client: str = "serve") -> list[str]:
+    return [
+        f"security.certificate={certificates[client]}",
+        f"security.private_key={certificates[f'{client}_key']}",
+        f"security.server_certificate={certificates['plant']}",
+    ]
+
+
+CREDENTIALS = {USER_ENV: "operator", PASSWORD_ENV: "s3cret-for-tests"}
+
+
+@pytest.fixture(scope="module")
+def secure_server(certificates):
+    """A plant server with Basic256Sha256 SignAndEncrypt, trusting serve's certificate
+    only, admitting one user."""
+    port = free_port()
+    overrides = [
+        f"security.certificate={certificates['plant']}",
+        f"security.private_key={certificates['plant_key']}",
+        f"security.trusted={certificates['trusted']}",
+    ]
+    with plant_server(port, *overrides, env=CREDENTIALS) as server:
+        yield port, server
+
+
+# --- the loop ----------------------------------------------------------------------------
+
+
+def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certificates, tmp_path):
+    """Encrypted, both certificates checked, a user and password: set-point 3 settles,
+    and the logged inputs are the ONNX controller's on the logged outputs."""
+    port = free_port()
+    server_settings = [
+        f"security.certificate={certificates['plant']}",
+        f"security.private_key={certificates['plant_key']}",
+        f"security.trusted={certificates['trusted']}",
+        "wait_for_client=true",  # the plant's clock starts with serve's first input
+    ]
+    with plant_server(port, *server_settings, env=CREDENTIALS):
+        result = serve(
+            exported,
+            port,
+            tmp_path,
+            *secure_settings(certificates),
+            "start=rest",
+            "steps=200",
+            env=CREDENTIALS,
+        )
+    assert result.returncode == 0, result.stderr
+    assert "200 samples (rl 200, pi 0, hold 0, faulty 0)" in result.stdout
+    rows = samples(tmp_path)
+    assert [row["sample"] for row in rows] == [str(k) for k in range(200)]
+    assert all(row["status"] == "ok" and row["source"] == RL for row in rows)
+    assert_settled(rows)
+    worst = replay(rows, exported)
+    print(f"replay: max |u_logged - u_onnx| = {worst:.3g}")
+    assert worst <= REPLAY_TOLERANCE
+    log = (tmp_path / "serve.log").read_text()
+    assert CREDENTIALS[PASSWORD_ENV] not in log + result.stdout + result.stderr
+    assert "accepting the server's certificate" not in log  # it was pinned
+
+
+def test_bumpless_start_takes_over_at_the_input_the_plant_has(exported, tmp_path):
+    port = free_port()
+    with plant_server(port, "security=none"):
+        result = serve(exported, port, tmp_path, "security=none", "steps=5")
+    assert result.returncode == 0, result.stderr
+    assert "neither signed nor encrypted" in result.stderr  # security=none warns
+    rows = samples(tmp_path)
+    assert rows[0]["events"] == ["resumed"] and rows[0]["u_before"] == 0.0
+    assert all(row["status"] == "ok" for row in rows[1:])
+
+
+FAULTS = (
+    "faults=[{at: 40, samples: 3, y: .nan}, {at: 60, samples: 2, y: 1000}, {at: 80, stall: 1.0}]"
+)
+DISTURBANCE = ("disturbance.size=3", "disturbance.time=150")  # y truly leaves [0, 5]
+
+
+def about(count: int, samples: int) -> bool:
+    """Two unsynchronised clocks of one period: a plant sample is read 0 to 2 times."""
+    return samples - 1 <= count <= samples + 1
+
+
+def test_faults_hold_the_input_or_hand_over_to_the_pi_and_every_write_is_safe(exported, tmp_path):
+    """A NaN and an absurd y are held over, a frozen server times the reads out, and a
+    real disturbance that takes y out of the trained range hands over to the PI; each
+    is logged, every input stays finite and in bounds, and the controller comes back
+    without a bump."""
+    port = free_port()
+    settings = ("security=none", "wait_for_client=true", FAULTS, *DISTURBANCE)
+    with plant_server(port, *settings) as server:
+        result = serve(
+            exported, port, tmp_path, "security=none", "fallback=pi", "steps=400", "start=rest"
+        )
+    assert server.process.returncode == 0
+    assert result.returncode == 0, result.stderr
+    rows = samples(tmp_path)
+    ctrl = OnnxController.load(exported)
+    assert_every_write_is_safe(rows, ctrl)
+    by_event: dict[str, list[dict]] = {}
+    for row in rows:
+        for event in row["events"]:
+            by_event.setdefault(event, []).append(row)
+    assert about(len(by_event["y_nonfinite"]), 3)
+    assert about(len(by_event["y_out_of_range"]), 2)
+    held = by_event["y_nonfinite"] + by_event["y_out_of_range"] + by_event["read_timeout"]
+    assert all(r["source"] == HOLD for r in held)
+    assert len(by_event["read_timeout"]) >= 10  # a second frozen, at 50 samples a second
+    outside = by_event["y_outside_training"]
+    assert outside and all(r["source"] == PI and r["y"] > 5.5 for r in outside)
+    assert len(by_event["resumed"]) >= 4  # back after each fault
+    # the PI continued from the input the plant had and the previous sample's error
+    kp, ki = ctrl.pi_gains
+    index = {row["sample"]: k for k, row in enumerate(rows)}
+    for row in outside:
+        before = rows[index[row["sample"]] - 1]
+        error = row["setpoint"] - row["y"]
+        previous = before["setpoint"] - before["y"] if before["y"] is not None else error
+        pi = PIController(kp, ki, ctrl.u_min, ctrl.u_max)
+        pi.track(y=0.0, setpoint=previous, u=row["u_before"])
+        assert row["u"] == pytest.approx(pi.step(y=row["y"], setpoint=row["setpoint"]), abs=1e-9)
+    assert replay(rows, exported) <= REPLAY_TOLERANCE
+    assert_settled(rows)  # offset-free under the disturbance too
+    log = (tmp_path / "serve.log").read_text()
+    for event in ("y_nonfinite", "y_out_of_range", "read_timeout", "y_outside_training"):
+        assert f": {event} (" in log and f": {event} cleared" in log
+
+
+def read_u(port: int) -> float:
+    from asyncua import Client
+
+    async def read() -> float:
+        async with Client(endpoint(port)) as client:
+            return await client.get_node("ns=2;s=u").read_value()
+
+    return asyncio.run(read())
+
+
+def test_the_loop_rides_through_a_server_restart_and_a_signal_leaves_safe_u(exported, tmp_path):
+    """The plant server is stopped mid-run and started again: the loop holds, logs the
+    outage, reconnects by itself and resumes; SIGTERM then ends it with safe_u written."""
+    port = free_port()
+    command = serve_command(
+        exported, port, tmp_path, "security=none", "reconnect_max_delay=1", "safe_u=0.5"
+    )
+    first = PlantServer(port, "security=none")
+    loop = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: len(rows_so_far(tmp_path)) > 100, "the loop's first 100 samples")
+        first.stop()
+        time.sleep(1.0)
+        with plant_server(port, "security=none"):
+            wait_for(
+                lambda: sum("resumed" in r["events"] for r in rows_so_far(tmp_path)) >= 2,
+                "the loop to resume after the restart",
+            )
+            time.sleep(3.0)  # settle again
+            loop.send_signal(signal.SIGTERM)
+            _, stderr = loop.communicate(timeout=30)
+            u_left = read_u(port)
+    finally:
+        if loop.poll() is None:
+            loop.kill()
+        first.stop()
+    assert loop.returncode == 0, stderr
+    rows = samples(tmp_path)
+    ctrl = OnnxController.load(exported)
+    assert_every_write_is_safe(rows, ctrl)
+    lost = [k for k, row in enumerate(rows) if "disconnected" in row["events"]]
+    assert len(lost) >= 10
+    back = rows[lost[-1] + 1]
+    assert back["events"] == ["resumed"] and back["u_before"] == rows[lost[0]]["u_before"]
+    assert replay(rows, exported) <= REPLAY_TOLERANCE
+    assert_settled(rows)
+    assert u_left == 0.5
+    log = (tmp_path / "serve.log").read_text()
+    assert "stopped by a signal" in log and "safe_u = 0.5 written" in log
+    assert ": disconnected (" in log and ": disconnected cleared" in log
+
+
+def rows_so_far(log_dir: Path) -> list[dict]:
+    try:
+        return samples(log_dir)[:-1]  # the last line may be half written
+    except (FileNotFoundError, ValueError, TypeError):
+        return []
+
+
+def wait_for(condition, what: str, timeout: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out waiting for {what}")
+        time.sleep(0.1)
+
+
+# --- a bad start ends the loop with a message -------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("settings", "code", "message"),
+    [
+        (
+            ["nodes.y='ns=2;s=level'"],
+            2,
+            "nodes.y=ns=2;s=level: the server answers BadNodeIdUnknown",
+        ),
+        (["nodes.u='ns=2;s=y'"], 2, "nodes.u=ns=2;s=y is not writable"),
+        (["client=stranger"], 2, "rejected this client's certificate (BadCertificateUntrusted)"),
+        (["pin=stranger"], 2, "presents a certificate (SHA-256"),
+        (["password=wrong"], 2, "refused the session's identity"),
+        (["security=none"], 2, "offers no endpoint without security"),
+    ],
+)
+def test_a_bad_start_exits_with_one_line_naming_it(
+    exported, certificates, secure_server, tmp_path, settings, code, message
+):
+    port, _ = secure_server
+    client, pin, env, extra = "serve", "plant", dict(CREDENTIALS), []
+    for setting in settings:
+        if setting.startswith("client="):
+            client = setting.partition("=")[2]
+        elif setting.startswith("pin="):
+            pin = setting.partition("=")[2]
+        elif setting.startswith("password="):
+            env[PASSWORD_ENV] = setting.partition("=")[2]
+        else:
+            extra.append(setting)
+    security = (
+        []
+        if "security=none" in extra
+        else [
+            f"security.certificate={certificates[client]}",
+            f"security.private_key={certificates[f'{client}_key']}",
+            f"security.server_certificate={certificates[pin]}",
+        ]
+    )
+    result = serve(exported, port, tmp_path, *security, *extra, "steps=3", env=env)
+    assert result.returncode == code, result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("procrl.serve: ") and message in last, result.stderr
+    assert "Traceback" not in result.stderr
+    assert env[PASSWORD_ENV] not in result.stderr + result.stdout
+
+
+def test_an_unreachable_server_exits_1_naming_the_endpoint(exported, tmp_path):
+    port = free_port()
+    result = serve(exported, port, tmp_path, "security=none", "steps=3")
+    assert result.returncode == 1
+    assert f"cannot reach {endpoint(port)}" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["run=/nonexistent/run"], "no exported controller at /nonexistent/run"),
+        (["endpoint=http://localhost:4840"], "is not an OPC UA address"),
+        (["period=0"], "period=0.0 must be > 0"),
+        (["steps=0"], "steps=0 must be a whole number >= 1"),
+        (["fallback=pid"], "fallback='pid' must be one of hold, pi"),
+        (["safe_u=99"], "safe_u=99.0 is outside the controller's input range [-10.0, 30.0]"),
+        (["y_range=[5,1]"], "y_range=[5.0, 1.0]: low must be below high"),
+        (["nodes.y=ns=2;s=y"], "quote the node id for hydra"),
+        (["nodes.y=['ns=2;s=a','ns=2;s=b']"], "nodes.y lists 2 node ids; the controller has 1"),
+        (["nodes.u='ns=2;q=u'"], "is not an OPC UA node id"),
+        (["+security.password=x"], "never read from the command line"),
+        (["security=sign_encrypt"], "needs security.certificate=<file>"),
+        (["peroid=1"], "did you mean 'period'?"),
+    ],
+)
+def test_bad_serve_settings_exit_2_before_connecting(exported, tmp_path, overrides, message):
+    security = [] if any(o.startswith("security=") for o in overrides) else ["security=none"]
+    result = serve(exported, free_port(), tmp_path, *security, *overrides)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr, result.stderr
+    assert not (tmp_path / "samples.csv").exists()
+
+
+def test_a_run_without_its_onnx_file_names_the_export_command(tmp_path):
+    result = serve(tmp_path, free_port(), tmp_path / "log", "security=none")
+    assert result.returncode == 2
+    assert "python -m procrl.export run=<run dir>" in result.stderr
+
+
+def plant_server_run(*overrides: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "procrl.plant_server", "security=none", *overrides],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["period=0"], "period=0 must be > 0"),
+        (["endpoint=localhost:4840"], "write endpoint=opc.tcp://HOST:PORT/PATH"),
+        (["faults=[{at: 3}]"], "faults[0] needs exactly one of y"),
+        (["faults=[{at: -1, y: 2}]"], "faults[0].at=-1 must be a whole number >= 0"),
+        (["faults=[{at: 1, y: abc}]"], "faults[0].y='abc' must be a number or nan"),
+        (["noise_std=-1"], "noise_std=-1 must be >= 0"),
+        (["initial_setpoint=abc"], "initial_setpoint='abc' must be a finite number"),
+        (["+security.password=x"], "never read from the command line"),
+        (["plant.den=[1,-1.2]"], "unstable"),
+    ],
+)
+def test_bad_plant_server_settings_exit_2_with_one_line(overrides, message):
+    result = plant_server_run(*overrides)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+
+def test_a_taken_port_is_a_clear_error(secure_server):
+    port, _ = secure_server
+    result = plant_server_run(f"endpoint={endpoint(port)}")
+    assert result.returncode == 2
+    assert "cannot listen there" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_the_loop_imports_no_torch():
+    code = (
+        "import sys, procrl.serve, procrl.supervisor, procrl.opcua, procrl.certificate, "
+        "procrl.plant_server; print('torch' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.stdout.strip() == "False", result.stderr
+
+
+def test_onnx_file_alone_is_enough(exported, tmp_path):
+    """serve run=<file.onnx>: the set-point range and the PI travel in the file."""
+    alone = tmp_path / "alone.onnx"
+    alone.write_bytes((exported / ONNX_FILE).read_bytes())
+    port = free_port()
+    with plant_server(port, "security=none"):
+        result = serve(alone, port, tmp_path / "log", "security=none", "fallback=pi", "steps=3")
+    assert result.returncode == 0, result.stderr
