@@ -19,6 +19,7 @@ validation.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import sys
@@ -223,7 +224,10 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
     try:
         await _step_forever(cfg, plant, nodes, faults, cfg.period, stop)
     finally:
-        await server.stop()
+        # asyncua's stop waits for its clients' sessions to time out (seconds): the
+        # process ends anyway, which closes every connection at once
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(server.stop(), 1.0)
 
 
 async def _first_input(server: Any, u_node: Any, stop: asyncio.Event) -> None:

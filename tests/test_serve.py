@@ -385,7 +385,10 @@ def test_the_loop_rides_through_a_server_restart_and_a_signal_leaves_safe_u(expo
     lost = [k for k, row in enumerate(rows) if "disconnected" in row["events"]]
     assert len(lost) >= 10
     back = rows[lost[-1] + 1]
-    assert back["events"] == ["resumed"] and back["u_before"] == rows[lost[0]]["u_before"]
+    outage = rows[lost[0] : lost[-1] + 1]  # held through the outage: one input
+    assert {row["u_before"] for row in outage} == {back["u_before"]}
+    assert back["events"] == ["resumed"] and back["source"] == RL
+    print(f"restart: {len(outage)} samples held, then resumed from u = {back['u_before']:.4f}")
     assert replay(rows, exported) <= REPLAY_TOLERANCE
     assert_settled(rows)
     assert u_left == 0.5
