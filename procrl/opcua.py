@@ -17,7 +17,8 @@ import os
 import signal
 import socket
 import stat
-from collections.abc import Mapping, Sequence
+import sys
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -203,6 +204,24 @@ def refuse_secrets_on_command_line(prog: str, args: Sequence[str]) -> str | None
                 "password on line 2)"
             )
     return None
+
+
+def check_command_line(
+    prog: str,
+    config_name: str,
+    args: Sequence[str],
+    *checks: Callable[[Sequence[str]], str | None],
+) -> None:
+    """Exit 2 with one line for a user or password among the overrides, for what any of
+    ``checks`` objects to, or for a mistyped key (``procrl.cli.check_overrides``)."""
+    from procrl.cli import check_overrides
+
+    for check in (lambda a: refuse_secrets_on_command_line(prog, a), *checks):
+        message = check(args)
+        if message is not None:
+            print(f"{prog}: {message}", file=sys.stderr)
+            sys.exit(2)
+    check_overrides(prog, config_name, args)
 
 
 def load_certificate(path: str, setting: str) -> x509.Certificate:

@@ -32,7 +32,6 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from procrl.cli import check_overrides
 from procrl.files import CONF_DIR
 from procrl.opcua import (
     NAMESPACE,
@@ -40,9 +39,9 @@ from procrl.opcua import (
     OpcUaSettingsError,
     Security,
     certificate_uri,
+    check_command_line,
     credentials,
     load_certificate,
-    refuse_secrets_on_command_line,
     same_secret,
     stop_on_signals,
 )
@@ -363,12 +362,7 @@ def main(cfg: DictConfig) -> None:
 
 def cli(args: Sequence[str] | None = None) -> None:
     """``python -m procrl.plant_server``: refuses secrets and mistyped keys, then hydra."""
-    args = list(sys.argv[1:] if args is None else args)
-    message = refuse_secrets_on_command_line(PROG, args)
-    if message is not None:
-        print(f"{PROG}: {message}", file=sys.stderr)
-        sys.exit(2)
-    check_overrides(PROG, "plant_server", args)
+    check_command_line(PROG, "plant_server", list(sys.argv[1:] if args is None else args))
     main()
 
 

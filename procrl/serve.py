@@ -22,9 +22,11 @@ reached at start, 2 for bad input (a setting, a node id, a certificate, credenti
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import csv
 import logging
 import math
+import shutil
 import sys
 from collections import Counter
 from collections.abc import Sequence
@@ -37,8 +39,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from procrl.cli import check_overrides
-from procrl.files import CONF_DIR
+from procrl.files import CONF_DIR, HYDRA_DIR
 from procrl.opcua import (
     NONE_WARNING,
     PASSWORD_ENV,
@@ -46,10 +47,10 @@ from procrl.opcua import (
     OpcUaSettingsError,
     Security,
     certificate_der,
+    check_command_line,
     credentials,
     fingerprint,
     node_ids,
-    refuse_secrets_on_command_line,
     stop_on_signals,
 )
 from procrl.runtime import OnnxController
@@ -598,6 +599,14 @@ def _setup_logging(run_dir: Path) -> None:
     logging.getLogger("asyncua.client.ua_client.UASocketProtocol").setLevel(logging.ERROR)
 
 
+def _remove_unused_run_dir(run_dir: Path) -> None:
+    """Remove what hydra wrote for a loop that never started (its ``.hydra`` folder),
+    and the run folder if that leaves it empty; never anything else."""
+    shutil.rmtree(run_dir / HYDRA_DIR, ignore_errors=True)
+    with contextlib.suppress(OSError):
+        run_dir.rmdir()  # only if empty: a folder given with hydra.run.dir may hold more
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="serve")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point of the loop."""
@@ -612,9 +621,15 @@ def main(cfg: DictConfig) -> None:
             )
         controller = load_controller(str(cfg.run))
         settings = ServeSettings.from_config(cfg, controller)
-        _setup_logging(run_dir)
-        totals = asyncio.run(serve(settings, controller, run_dir))
     except (ServeError, OpcUaSettingsError, OmegaConfBaseException) as error:
+        _remove_unused_run_dir(run_dir)  # nothing happened: leave no folder behind
+        print(f"{PROG}: {error}", file=sys.stderr)
+        sys.exit(getattr(error, "code", 2))
+    _setup_logging(run_dir)
+    try:
+        totals = asyncio.run(serve(settings, controller, run_dir))
+    except (ServeError, OpcUaSettingsError) as error:
+        log.error("%s", error)  # serve.log keeps why the loop did not start
         print(f"{PROG}: {error}", file=sys.stderr)
         sys.exit(getattr(error, "code", 2))
     print(
@@ -640,11 +655,7 @@ def cli(args: Sequence[str] | None = None) -> None:
     """``python -m procrl.serve``: refuses secrets, unquoted node ids and mistyped keys,
     then hydra."""
     args = list(sys.argv[1:] if args is None else args)
-    message = refuse_secrets_on_command_line(PROG, args) or unquoted_node_id(args)
-    if message is not None:
-        print(f"{PROG}: {message}", file=sys.stderr)
-        sys.exit(2)
-    check_overrides(PROG, "serve", args)
+    check_command_line(PROG, "serve", args, unquoted_node_id)
     main()
 
 

@@ -1,6 +1,11 @@
-"""Shared helpers for the tests: plants of the paper and a known-input rollout."""
+"""Shared helpers for the tests: plants of the paper, a known-input rollout, configs,
+and a smoke run trained and exported once per session."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -38,3 +43,31 @@ def compose_config(run_dir, *overrides: str, config_name: str = "config"):
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return compose(config_name, overrides=[f"run_dir={run_dir}", *overrides])
+
+
+def train_and_export(run: Path, *overrides: str) -> Path:
+    """``python -m procrl.train debug=smoke <overrides>`` into ``run``, then
+    ``python -m procrl.export run=<run>``, both as a user runs them."""
+    command = [sys.executable, "-m", "procrl.train", "debug=smoke", f"run_dir={run}"]
+    result = subprocess.run(
+        [*command, *overrides], capture_output=True, text=True, timeout=600, cwd=run
+    )
+    assert result.returncode == 0, result.stderr
+    result = subprocess.run(
+        [sys.executable, "-m", "procrl.export", f"run={run}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith(f"written: {run / 'controller.onnx'}")
+    return run
+
+
+@pytest.fixture(scope="session")
+def smoke_pi_run(tmp_path_factory) -> Path:
+    """The default actor from the tuned PI, with the end-of-run comparison (so the
+    export carries the PI), trained and exported once for the session."""
+    return train_and_export(
+        tmp_path_factory.mktemp("smoke-pi"), "warm_start=pi", "train.baselines=true"
+    )

@@ -20,7 +20,7 @@ from onnx import TensorProto, helper
 
 import procrl
 import procrl.export
-from conftest import PAPER
+from conftest import PAPER, train_and_export
 from procrl.controller import Controller
 from procrl.export import export, main
 from procrl.files import BEST_FILE
@@ -358,7 +358,7 @@ def test_the_module_exits_2_without_a_traceback(tmp_path):
 # --- trained runs -----------------------------------------------------------------------
 
 TRAINED = {  # overrides of the smoke run, and the padding its actor has
-    "default": ([], "rest"),
+    "default": (None, "rest"),  # the session's smoke run (conftest.smoke_pi_run)
     "gru-dy4-da3": (["network=gru", "state.d_y=4", "state.d_a=3"], "rest"),
     "mlp-absolute": (["network=mlp", "network.actor=absolute", "warm_start=null"], "same"),
 }
@@ -368,21 +368,9 @@ TRAINED = {  # overrides of the smoke run, and the padding its actor has
 def trained(request, tmp_path_factory) -> tuple[Path, str]:
     """A smoke training run, exported with the command line."""
     overrides, padding = TRAINED[request.param]
-    run = tmp_path_factory.mktemp(request.param)
-    command = [sys.executable, "-m", "procrl.train", "debug=smoke", f"run_dir={run}"]
-    result = subprocess.run(
-        [*command, *overrides], capture_output=True, text=True, timeout=300, cwd=run
-    )
-    assert result.returncode == 0, result.stderr
-    result = subprocess.run(
-        [sys.executable, "-m", "procrl.export", f"run={run}"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith(f"written: {run / ONNX_FILE}")
-    return run, padding
+    if overrides is None:
+        return request.getfixturevalue("smoke_pi_run"), padding
+    return train_and_export(tmp_path_factory.mktemp(request.param), *overrides), padding
 
 
 @pytest.mark.slow

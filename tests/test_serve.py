@@ -16,6 +16,7 @@ import csv
 import math
 import os
 import queue
+import re
 import signal
 import socket
 import subprocess
@@ -170,34 +171,21 @@ def assert_every_write_is_safe(rows: list[dict], ctrl: OnnxController) -> None:
 def assert_settled(rows: list[dict], last: int = 20) -> None:
     tail = [row["y"] for row in rows[-last:]]
     assert all(y is not None and abs(y - SETPOINT) < SETTLED for y in tail), tail
+    print(
+        f"settled: max |y - {SETPOINT}| over the last {last} samples = "
+        f"{max(abs(y - SETPOINT) for y in tail):.2g}"
+    )
 
 
 # --- fixtures ----------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory) -> Path:
+def exported(smoke_pi_run) -> Path:
     """A smoke run from the tuned PI, with the end-of-run PI, exported to ONNX."""
-    run = tmp_path_factory.mktemp("run")
-    train = [sys.executable, "-m", "procrl.train", "debug=smoke", f"run_dir={run}"]
-    result = subprocess.run(
-        [*train, "warm_start=pi", "train.baselines=true"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=run,
-    )
-    assert result.returncode == 0, result.stderr
-    result = subprocess.run(
-        [sys.executable, "-m", "procrl.export", f"run={run}"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 0, result.stderr
-    ctrl = OnnxController.load(run)
+    ctrl = OnnxController.load(smoke_pi_run)
     assert ctrl.pi_gains is not None and ctrl.setpoint_range == (0.0, 5.0)
-    return run
+    return smoke_pi_run
 
 
 @pytest.fixture(scope="module")
@@ -275,13 +263,17 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
     assert "accepting the server's certificate" not in log  # it was pinned
 
 
-def test_bumpless_start_takes_over_at_the_input_the_plant_has(exported, tmp_path):
+def test_an_onnx_file_alone_starts_bumplessly_at_the_input_the_plant_has(exported, tmp_path):
+    """serve run=<file.onnx>: the set-point range and the PI travel in the file; the
+    loop takes over at the input the plant has (start=bumpless, the default)."""
+    alone = tmp_path / "alone.onnx"
+    alone.write_bytes((exported / ONNX_FILE).read_bytes())
     port = free_port()
     with plant_server(port, "security=none"):
-        result = serve(exported, port, tmp_path, "security=none", "steps=5")
+        result = serve(alone, port, tmp_path / "log", "security=none", "fallback=pi", "steps=5")
     assert result.returncode == 0, result.stderr
     assert "neither signed nor encrypted" in result.stderr  # security=none warns
-    rows = samples(tmp_path)
+    rows = samples(tmp_path / "log")
     assert rows[0]["events"] == ["resumed"] and rows[0]["u_before"] == 0.0
     assert all(row["status"] == "ok" for row in rows[1:])
 
@@ -317,6 +309,7 @@ def test_faults_hold_the_input_or_hand_over_to_the_pi_and_every_write_is_safe(ex
     for row in rows:
         for event in row["events"]:
             by_event.setdefault(event, []).append(row)
+    print("faults:", {event: len(rows) for event, rows in sorted(by_event.items())})
     assert about(len(by_event["y_nonfinite"]), 3)
     assert about(len(by_event["y_out_of_range"]), 2)
     held = by_event["y_nonfinite"] + by_event["y_out_of_range"] + by_event["read_timeout"]
@@ -385,8 +378,11 @@ def test_the_loop_rides_through_a_server_restart_and_a_signal_leaves_safe_u(expo
     lost = [k for k, row in enumerate(rows) if "disconnected" in row["events"]]
     assert len(lost) >= 10
     back = rows[lost[-1] + 1]
-    outage = rows[lost[0] : lost[-1] + 1]  # held through the outage: one input
-    assert {row["u_before"] for row in outage} == {back["u_before"]}
+    start = lost[-1]
+    while rows[start - 1]["source"] == HOLD:  # the outage: every sample held since
+        start -= 1
+    outage = rows[start : lost[-1] + 1]
+    assert {row["u_before"] for row in outage} == {back["u_before"]}  # held: one input
     assert back["events"] == ["resumed"] and back["source"] == RL
     print(f"restart: {len(outage)} samples held, then resumed from u = {back['u_before']:.4f}")
     assert replay(rows, exported) <= REPLAY_TOLERANCE
@@ -469,36 +465,92 @@ def test_an_unreachable_server_exits_1_naming_the_endpoint(exported, tmp_path):
     assert "Traceback" not in result.stderr
 
 
+def serve_config(*overrides: str):
+    from hydra import compose, initialize_config_dir
+
+    from procrl.files import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("serve", overrides=["run=unused", "security=none", *overrides])
+
+
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        (["run=/nonexistent/run"], "no exported controller at /nonexistent/run"),
         (["endpoint=http://localhost:4840"], "is not an OPC UA address"),
         (["period=0"], "period=0.0 must be > 0"),
         (["steps=0"], "steps=0 must be a whole number >= 1"),
         (["fallback=pid"], "fallback='pid' must be one of hold, pi"),
+        (["start=warm"], "start='warm' must be bumpless or rest"),
         (["safe_u=99"], "safe_u=99.0 is outside the controller's input range [-10.0, 30.0]"),
         (["y_range=[5,1]"], "y_range=[5.0, 1.0]: low must be below high"),
-        (["nodes.y=ns=2;s=y"], "quote the node id for hydra"),
+        (["read_timeout=-1"], "read_timeout=-1.0 must be > 0"),
         (["nodes.y=['ns=2;s=a','ns=2;s=b']"], "nodes.y lists 2 node ids; the controller has 1"),
         (["nodes.u='ns=2;q=u'"], "is not an OPC UA node id"),
-        (["+security.password=x"], "never read from the command line"),
         (["security=sign_encrypt"], "needs security.certificate=<file>"),
+    ],
+)
+def test_bad_serve_settings_are_named(exported, overrides, message):
+    from procrl.serve import ServeError, ServeSettings
+
+    with pytest.raises(ServeError, match=re.escape(message)) as error:
+        ServeSettings.from_config(serve_config(*overrides), OnnxController.load(exported))
+    assert error.value.code == 2
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["run=/nonexistent/run"], "no exported controller at /nonexistent/run"),
+        (["period=0"], "period=0.0 must be > 0"),
+        (["nodes.y=ns=2;s=y"], "quote the node id for hydra"),
+        (["+security.password=x"], "never read from the command line"),
         (["peroid=1"], "did you mean 'period'?"),
     ],
 )
 def test_bad_serve_settings_exit_2_before_connecting(exported, tmp_path, overrides, message):
-    security = [] if any(o.startswith("security=") for o in overrides) else ["security=none"]
-    result = serve(exported, free_port(), tmp_path, *security, *overrides)
+    log_dir = tmp_path / "serve"
+    result = serve(exported, free_port(), log_dir, "security=none", *overrides)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr, result.stderr
-    assert not (tmp_path / "samples.csv").exists()
+    assert not log_dir.exists()  # nothing started: no run folder left
 
 
 def test_a_run_without_its_onnx_file_names_the_export_command(tmp_path):
     result = serve(tmp_path, free_port(), tmp_path / "log", "security=none")
     assert result.returncode == 2
     assert "python -m procrl.export run=<run dir>" in result.stderr
+
+
+def plant_server_config(*overrides: str):
+    from hydra import compose, initialize_config_dir
+
+    from procrl.files import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("plant_server", overrides=["security=none", *overrides])
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["endpoint=localhost:4840"], "write endpoint=opc.tcp://HOST:PORT/PATH"),
+        (["faults=[{at: 3}]"], "faults[0] needs exactly one of y"),
+        (["faults=[{at: -1, y: 2}]"], "faults[0].at=-1 must be a whole number >= 0"),
+        (["faults=[{at: 1, y: abc}]"], "faults[0].y='abc' must be a number or nan"),
+        (["faults=[{at: 1, stall: 0}]"], "faults[0].stall=0 must be > 0"),
+        (["faults=[{at: 1, y: 2, when: 3}]"], "faults[0] has unknown keys ['when']"),
+        (["noise_std=-1"], "noise_std=-1 must be >= 0"),
+        (["initial_setpoint=abc"], "initial_setpoint='abc' must be a finite number"),
+        (["steps=0"], "steps=0 must be a whole number >= 1"),
+        (["disturbance.time=-2"], "disturbance.time=-2 must be a whole number >= 0"),
+    ],
+)
+def test_bad_plant_server_settings_are_named(overrides, message):
+    from procrl.plant_server import PlantServerError, check
+
+    with pytest.raises(PlantServerError, match=re.escape(message)):
+        check(plant_server_config(*overrides))
 
 
 def plant_server_run(*overrides: str) -> subprocess.CompletedProcess:
@@ -514,12 +566,6 @@ def plant_server_run(*overrides: str) -> subprocess.CompletedProcess:
     ("overrides", "message"),
     [
         (["period=0"], "period=0 must be > 0"),
-        (["endpoint=localhost:4840"], "write endpoint=opc.tcp://HOST:PORT/PATH"),
-        (["faults=[{at: 3}]"], "faults[0] needs exactly one of y"),
-        (["faults=[{at: -1, y: 2}]"], "faults[0].at=-1 must be a whole number >= 0"),
-        (["faults=[{at: 1, y: abc}]"], "faults[0].y='abc' must be a number or nan"),
-        (["noise_std=-1"], "noise_std=-1 must be >= 0"),
-        (["initial_setpoint=abc"], "initial_setpoint='abc' must be a finite number"),
         (["+security.password=x"], "never read from the command line"),
         (["plant.den=[1,-1.2]"], "unstable"),
     ],
@@ -544,13 +590,3 @@ def test_the_loop_imports_no_torch():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.stdout.strip() == "False", result.stderr
-
-
-def test_onnx_file_alone_is_enough(exported, tmp_path):
-    """serve run=<file.onnx>: the set-point range and the PI travel in the file."""
-    alone = tmp_path / "alone.onnx"
-    alone.write_bytes((exported / ONNX_FILE).read_bytes())
-    port = free_port()
-    with plant_server(port, "security=none"):
-        result = serve(alone, port, tmp_path / "log", "security=none", "fallback=pi", "steps=3")
-    assert result.returncode == 0, result.stderr

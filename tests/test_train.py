@@ -37,7 +37,8 @@ def options() -> list[tuple[str, str]]:
     return [
         (group.name, option.stem)
         for group in sorted(CONF_DIR.iterdir())
-        if group.is_dir() and group.name != "hydra"
+        # hydra's own groups, and security: procrl.serve's and procrl.plant_server's
+        if group.is_dir() and group.name not in ("hydra", "security")
         for option in sorted(group.glob("*.yaml"))
     ]
 
