@@ -22,11 +22,13 @@ import asyncio
 import contextlib
 import logging
 import math
+import socket
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
+from urllib.parse import urlparse
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
@@ -334,6 +336,18 @@ def _describe(spec: Any) -> str:
     return f"G(z) = {list(spec.num)} / {list(spec.den)} (dt {spec.period:g}, {bounds})"
 
 
+def _check_port(endpoint: str) -> None:
+    """A port another server holds, named before the plant is built."""
+    address = urlparse(endpoint)
+    try:
+        socket.create_server((address.hostname or "0.0.0.0", address.port or 4840)).close()
+    except OSError as error:
+        raise PlantServerError(
+            f"endpoint={endpoint}: cannot listen there ({error.strerror or error}): "
+            "is another server on that port?"
+        ) from None
+
+
 def _one_line(record: logging.LogRecord) -> bool:
     """asyncua's console messages without their tracebacks (a refused client, a lost
     connection are events of a demo server, not crashes)."""
@@ -349,6 +363,7 @@ def main(cfg: DictConfig) -> None:
         handler.addFilter(_one_line)
     try:
         check(cfg)  # a bad setting is reported before torch is imported (seconds)
+        _check_port(str(cfg.endpoint))
         from procrl.pipeline import ConfigError
 
         try:
