@@ -277,23 +277,44 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
     assert isinstance(ctrl.step(y=0.0, setpoint=2.0), float)
 
 
+BAD_INPUT = [
+    (["netwrk.hidden_size=64"], "did you mean 'network.hidden_size'"),
+    (["algo.lr_actr=1e-3"], "did you mean 'algo.lr_actor'"),
+    (["network.hidden_size=0"], "network.hidden_size"),
+    (["algo=nope"], "algo"),
+    (["plant.den=[0,1,-0.5]"], "leading zero"),
+    (["reward.alpha=[0.001,0.01]"], "reward.alpha"),
+    (["state.d_y=-1"], "state.d_y"),
+    (["env.num_envs=3"], "algo.frames_per_batch = 100 must be a multiple of env.num_envs"),
+    (["train.total_frames=abc"], "train.total_frames"),
+    # the default (velocity) actor needs u_{t-1}: both ways out are named
+    (["state.d_a=0"], "set state.d_a >= 1, or use network.actor=absolute"),
+]
+# the rows also run through the command line (exit code, no traceback, no run folder):
+# a mistyped key, a bad value, a bad group option and a refusal of the velocity actor
+ON_THE_COMMAND_LINE = (0, 2, 3, 9)
+
+
+@pytest.mark.parametrize(("overrides", "message"), BAD_INPUT)
+def test_bad_input_is_refused_before_any_work_with_a_message(tmp_path, overrides, message):
+    """What the command line prints (below): procrl's key check, then train's checks."""
+    from hydra.errors import MissingConfigException
+
+    from procrl.cli import unknown_key
+    from procrl.pipeline import ConfigError
+
+    run_dir = tmp_path / "run"
+    problem = unknown_key("config", overrides)
+    if problem is None:
+        with pytest.raises((ConfigError, MissingConfigException)) as error:
+            train(config(run_dir, "debug=smoke", *overrides))
+        problem = str(error.value)
+    assert message in problem
+    assert not run_dir.exists()  # nothing written
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    ("overrides", "message"),
-    [
-        (["netwrk.hidden_size=64"], "did you mean 'network.hidden_size'"),
-        (["algo.lr_actr=1e-3"], "did you mean 'algo.lr_actor'"),
-        (["network.hidden_size=0"], "network.hidden_size"),
-        (["algo=nope"], "algo"),
-        (["plant.den=[0,1,-0.5]"], "leading zero"),
-        (["reward.alpha=[0.001,0.01]"], "reward.alpha"),
-        (["state.d_y=-1"], "state.d_y"),
-        (["env.num_envs=3"], "algo.frames_per_batch = 100 must be a multiple of env.num_envs"),
-        (["train.total_frames=abc"], "train.total_frames"),
-        # the default (velocity) actor needs u_{t-1}: both ways out are named
-        (["state.d_a=0"], "set state.d_a >= 1, or use network.actor=absolute"),
-    ],
-)
+@pytest.mark.parametrize(("overrides", "message"), [BAD_INPUT[k] for k in ON_THE_COMMAND_LINE])
 def test_bad_input_ends_the_run_before_training_with_a_message(tmp_path, overrides, message):
     run_dir = tmp_path / "run"
     result = subprocess.run(
