@@ -19,7 +19,7 @@ import socket
 import stat
 import sys
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ USER_ENV = "PROCRL_OPCUA_USER"  # user name for the session (serve) or the one u
 PASSWORD_ENV = "PROCRL_OPCUA_PASSWORD"
 POLICIES = ("none", "Basic256Sha256")
 MODES = ("Sign", "SignAndEncrypt")
+ANY_SERVER = "any"  # security.server_certificate=any: accept what the endpoint presents
 NAMESPACE = "urn:procrl:plant"  # the simulated plant's namespace (index 2 on its server)
 NONE_WARNING = (
     "security=none: the connection is neither signed nor encrypted, and anyone on the "
@@ -39,6 +40,21 @@ NONE_WARNING = (
 
 class OpcUaSettingsError(ValueError):
     """An OPC UA setting that cannot work (a node id, a security file, credentials)."""
+
+
+def check_endpoint(endpoint: str) -> tuple[str, int]:
+    """``opc.tcp://HOST:PORT/PATH`` parsed into its host and port (4840 if none)."""
+    from urllib.parse import urlparse
+
+    hint = "write endpoint=opc.tcp://HOST:PORT/PATH"
+    address = urlparse(endpoint)
+    try:
+        port = address.port or 4840
+    except ValueError:
+        raise OpcUaSettingsError(f"endpoint={endpoint!r} has no valid port: {hint}") from None
+    if address.scheme != "opc.tcp" or not address.hostname:
+        raise OpcUaSettingsError(f"endpoint={endpoint!r} is not an OPC UA address: {hint}")
+    return address.hostname, port
 
 
 def stop_on_signals(stop: asyncio.Event) -> None:
@@ -84,10 +100,11 @@ class Security:
     certificate, private_key : path or None
         This application's certificate (DER or PEM) and its private key (PEM); required
         unless ``policy`` is ``none``. ``python -m procrl.certificate`` writes a pair.
-    server_certificate : path or None
-        For ``procrl.serve``: the server certificate to accept (the connection is refused
-        if the server presents another); None takes the one the server's endpoint
-        presents, and prints its SHA-256 fingerprint.
+    server_certificate : path, "any" or None
+        For ``procrl.serve`` (required there with a secure policy): the server
+        certificate to accept (the connection is refused if the server presents
+        another); ``any`` accepts the one the server's endpoint presents, and prints its
+        SHA-256 fingerprint.
     trusted : path or None
         For ``procrl.plant_server``: a folder of client certificates (or one file) it
         accepts; None accepts any well-formed, unexpired client certificate.
@@ -107,6 +124,12 @@ class Security:
 
     @classmethod
     def from_config(cls, node: Mapping[str, Any]) -> Security:
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(set(node) - set(known))
+        if unknown:
+            raise OpcUaSettingsError(
+                f"security.{unknown[0]} is not a security setting: they are {', '.join(known)}"
+            )
         settings = cls(**{k: (None if v is None else str(v)) for k, v in dict(node).items()})
         settings.check()
         return settings
@@ -141,7 +164,7 @@ class Security:
                 f"security.certificate={self.certificate}: give the key the certificate "
                 "was made with"
             )
-        if self.server_certificate is not None:
+        if self.server_certificate not in (None, ANY_SERVER):
             load_certificate(self.server_certificate, "security.server_certificate")
         if self.trusted is not None and not Path(self.trusted).exists():
             raise OpcUaSettingsError(

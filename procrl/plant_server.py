@@ -28,7 +28,6 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
-from urllib.parse import urlparse
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
@@ -42,6 +41,7 @@ from procrl.opcua import (
     Security,
     certificate_uri,
     check_command_line,
+    check_endpoint,
     credentials,
     load_certificate,
     same_secret,
@@ -161,13 +161,15 @@ def _whole(name: str, value: Any, low: int) -> int:
 def check(cfg: DictConfig) -> tuple[list[Fault], Security, tuple[str, str] | None]:
     """Every setting but the plant's own (``procrl.pipeline.make_plant`` checks those),
     before anything is built: the faults, the security and its credentials."""
-    faults = [Fault.from_config(i, f) for i, f in enumerate(OmegaConf.to_container(cfg.faults))]
+    listed = OmegaConf.to_container(cfg.faults) if OmegaConf.is_list(cfg.faults) else None
+    if listed is None:
+        raise PlantServerError(
+            f"faults={cfg.faults!r} must be a list, e.g. '[{{at: 60, y: .nan}}]'"
+        )
+    faults = [Fault.from_config(i, f) for i, f in enumerate(listed)]
     if not _finite("period", cfg.period) > 0:
         raise PlantServerError(f"period={cfg.period!r} must be > 0 [seconds]")
-    if not str(cfg.endpoint).startswith("opc.tcp://"):
-        raise PlantServerError(
-            f"endpoint={cfg.endpoint!r}: write endpoint=opc.tcp://HOST:PORT/PATH"
-        )
+    check_endpoint(str(cfg.endpoint))
     for name in ("initial_setpoint", "disturbance.size", "input_disturbance.size"):
         _finite(name, OmegaConf.select(cfg, name))
     if _finite("noise_std", cfg.noise_std) < 0:
@@ -338,9 +340,8 @@ def _describe(spec: Any) -> str:
 
 def _check_port(endpoint: str) -> None:
     """A port another server holds, named before the plant is built."""
-    address = urlparse(endpoint)
     try:
-        socket.create_server((address.hostname or "0.0.0.0", address.port or 4840)).close()
+        socket.create_server(check_endpoint(endpoint)).close()
     except OSError as error:
         raise PlantServerError(
             f"endpoint={endpoint}: cannot listen there ({error.strerror or error}): "

@@ -27,6 +27,7 @@ import csv
 import logging
 import math
 import shutil
+import signal
 import sys
 from collections import Counter
 from collections.abc import Sequence
@@ -41,6 +42,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from procrl.files import CONF_DIR, HYDRA_DIR
 from procrl.opcua import (
+    ANY_SERVER,
     NONE_WARNING,
     PASSWORD_ENV,
     USER_ENV,
@@ -48,6 +50,7 @@ from procrl.opcua import (
     Security,
     certificate_der,
     check_command_line,
+    check_endpoint,
     credentials,
     fingerprint,
     node_ids,
@@ -67,12 +70,14 @@ COLUMNS = (
     "setpoint_read",  # the set-point read
     "setpoint",  # the set-point used (clipped to the trained range)
     "u_before",  # the input the plant had before this sample
-    "u",  # the input chosen (empty: nothing written)
+    "u",  # the input chosen: the controller's, the PI's or the one held (empty: none yet)
+    "written",  # 1 if u was written to the plant in this sample, else 0
     "source",  # rl, pi or hold
     "status",  # ok, or the sample's events joined by ';'
 )
 CONNECT_TIMEOUT_S = 10.0
 UNREACHABLE = ("read_timeout", "read_failed", "disconnected")  # Reading.problem values
+SAFE_U_TRIES_S = 5.0  # how long the end of the loop tries to write safe_u
 log = logging.getLogger(PROG)
 
 
@@ -99,6 +104,7 @@ class ServeSettings:
     safe_u: float | None
     y_range: tuple[float, float]
     setpoint_range: tuple[float, float]
+    trained_range: tuple[float, float]
     read_timeout: float
     reconnect_max_delay: float
     report_every: float
@@ -106,17 +112,28 @@ class ServeSettings:
 
     @classmethod
     def from_config(cls, cfg: DictConfig, controller: OnnxController) -> ServeSettings:
-        if not str(cfg.endpoint).startswith("opc.tcp://"):
+        try:
+            check_endpoint(str(cfg.endpoint))
+        except OpcUaSettingsError as error:
+            raise ServeError(str(error)) from None
+        nodes = cfg.get("nodes")
+        nodes = OmegaConf.to_container(nodes, resolve=True) if OmegaConf.is_dict(nodes) else nodes
+        if not isinstance(nodes, dict) or not {"y", "setpoint", "u"} <= set(nodes):
             raise ServeError(
-                f"endpoint={cfg.endpoint!r} is not an OPC UA address: "
-                "write endpoint=opc.tcp://HOST:PORT/PATH"
+                f"nodes={nodes!r}: give nodes.y, nodes.setpoint and nodes.u (node ids)"
             )
-        nodes = OmegaConf.to_container(cfg.nodes, resolve=True)
         try:
             y, sp, u = (node_ids(k, nodes[k]) for k in ("y", "setpoint", "u"))
             security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
         except OpcUaSettingsError as error:
             raise ServeError(str(error)) from None
+        if security.secure and security.server_certificate is None:
+            raise ServeError(
+                "security.server_certificate=<file> is required: the server's certificate "
+                "(python -m procrl.plant_server's is the .der given to it), or "
+                f"security.server_certificate={ANY_SERVER} to accept whichever the server "
+                "presents (its fingerprint is printed)"
+            )
         n_y, n_u = 1, 1  # what the runtime steps (procrl.runtime: SISO controllers)
         for name, ids, size in (("y", y, n_y), ("setpoint", sp, n_y), ("u", u, n_u)):
             if len(ids) != size:
@@ -150,13 +167,23 @@ class ServeSettings:
                     f"safe_u={safe_u} is outside the controller's input range "
                     f"[{controller.u_min}, {controller.u_max}]"
                 )
-        setpoint_range = _range("setpoint_range", cfg.setpoint_range) or controller.setpoint_range
+        trained = controller.setpoint_range
+        setpoint_range = _range("setpoint_range", cfg.setpoint_range) or trained
         if setpoint_range is None:
             raise ServeError(
                 "the exported file does not say which set-points the controller was trained "
                 "for (exported without the run's config.yaml): give setpoint_range=[low,high]"
             )
-        low, high = setpoint_range
+        if (
+            trained is not None
+            and not trained[0] <= setpoint_range[0] <= setpoint_range[1] <= trained[1]
+        ):
+            log.warning(
+                "setpoint_range=%s goes beyond the set-points the controller was trained for, %s",
+                list(setpoint_range),
+                list(trained),
+            )
+        low, high = trained or setpoint_range  # what the controller is trusted on
         y_range = _range("y_range", cfg.y_range) or (low - (high - low), high + (high - low))
         read_timeout = cfg.read_timeout
         read_timeout = (
@@ -174,6 +201,7 @@ class ServeSettings:
             safe_u=safe_u,
             y_range=y_range,
             setpoint_range=setpoint_range,
+            trained_range=(low - 0.1 * (high - low), high + 0.1 * (high - low)),
             read_timeout=read_timeout,
             reconnect_max_delay=_positive("reconnect_max_delay", cfg.reconnect_max_delay),
             report_every=_positive("report_every", cfg.report_every),
@@ -237,6 +265,8 @@ class Plant:
         else:
             log.warning(NONE_WARNING)
         user = credentials(security)
+        if user is not None and not security.secure:
+            log.warning("security=none: the password goes over the network in clear text")
         if user is not None:
             client.set_user(user[0])
             client.set_password(user[1])
@@ -284,7 +314,7 @@ class Plant:
                 f"endpoint; it offers: {', '.join(offered)}"
             ) from None
         presented = _first_certificate(endpoint.ServerCertificate)
-        if security.server_certificate is not None:
+        if security.server_certificate != ANY_SERVER:
             pinned = certificate_der(security.server_certificate, "security.server_certificate")
             if pinned != presented:
                 raise ServeError(
@@ -322,20 +352,35 @@ class Plant:
         )
         self.nodes = [self.client.get_node(i) for i in ids]
         n_y = len(settings.y_nodes)
-        values = await asyncio.wait_for(self.client.read_attributes(self.nodes), CONNECT_TIMEOUT_S)
-        access = await asyncio.wait_for(
-            self.client.read_attributes(self.nodes[2 * n_y :], ua.AttributeIds.UserAccessLevel),
-            CONNECT_TIMEOUT_S,
-        )
+        try:
+            values = await asyncio.wait_for(
+                self.client.read_attributes(self.nodes), CONNECT_TIMEOUT_S
+            )
+            access = await asyncio.wait_for(
+                self.client.read_attributes(self.nodes[2 * n_y :], ua.AttributeIds.UserAccessLevel),
+                CONNECT_TIMEOUT_S,
+            )
+        except (TimeoutError, ConnectionError, OSError, ua.UaError) as error:
+            raise ServeError(
+                f"{settings.endpoint} did not answer the first read of the nodes "
+                f"({type(error).__name__}): is the server overloaded?",
+                code=1,
+            ) from None
         for name, value in zip(names, values, strict=True):
             if not value.StatusCode.is_good():
                 reason = value.StatusCode.name
                 hint = " (no such node on the server)" if "NodeId" in reason else ""
                 raise ServeError(f"{name}: the server answers {reason}{hint}")
-            if not _is_number(value.Value.Value if value.Value else None):
+            held = value.Value.Value if value.Value is not None else None
+            if not _is_number(held):
                 raise ServeError(
-                    f"{name} holds {value.Value.Value!r}, not a number: give the node of "
-                    "a numeric variable"
+                    f"{name} holds {held!r}, not a number: give the node of a numeric variable"
+                )
+        for name, value in zip(names[2 * n_y :], values[2 * n_y :], strict=True):
+            if value.Value.VariantType not in (ua.VariantType.Double, ua.VariantType.Float):
+                raise ServeError(
+                    f"{name} is of type {value.Value.VariantType.name}: the loop writes "
+                    "real numbers, so the input node must be a Double or a Float"
                 )
         for name, level in zip(names[2 * n_y :], access, strict=True):
             bits = level.Value.Value if level.Value is not None else 0
@@ -346,24 +391,29 @@ class Plant:
         return u_now if math.isfinite(u_now) else None
 
     async def read(self) -> Reading:
-        """``y`` and the set-point of this sample, or why there are none."""
+        """``y``, the set-point and the input the plant holds, in one request; or why
+        there are none."""
         from asyncua import ua
 
         n_y = len(self.settings.y_nodes)
         try:
             values = await asyncio.wait_for(
-                self.client.read_attributes(self.nodes[: 2 * n_y]), self.settings.read_timeout
+                self.client.read_attributes(self.nodes), self.settings.read_timeout
             )
         except TimeoutError:
             return Reading(problem=self._lost_or("read_timeout"))
         except (ConnectionError, OSError, ua.UaError):
             return Reading(problem=self._lost_or("read_failed"))
-        if not all(v.StatusCode.is_good() for v in values):
-            return Reading(problem="bad_status")
-        y, setpoint = (v.Value.Value if v.Value is not None else None for v in values)
+        y, setpoint, u = (
+            v.Value.Value if v.Value is not None and v.StatusCode.is_good() else None
+            for v in values[: 2 * n_y + 1]
+        )
+        u = float(u) if _is_number(u) else None  # the input the plant holds
+        if not all(v.StatusCode.is_good() for v in values[: 2 * n_y]):
+            return Reading(problem="bad_status", u=u)
         if not (_is_number(y) and _is_number(setpoint)):
-            return Reading(problem="not_a_number")
-        return Reading(y=float(y), setpoint=float(setpoint))
+            return Reading(problem="not_a_number", u=u)
+        return Reading(y=float(y), setpoint=float(setpoint), u=u)
 
     async def write(self, u: float) -> bool:
         from asyncua import ua
@@ -448,11 +498,18 @@ class SampleLog:
         self._next_report = report_every
         self._events: set[str] = set()
 
-    def write(self, sample: int, elapsed: float, reading: Reading, decision: Decision) -> None:
-        stamp = datetime.now(UTC).isoformat(timespec="milliseconds")
+    def write(
+        self,
+        sample: int,
+        read_at: datetime,
+        elapsed: float,
+        reading: Reading,
+        decision: Decision,
+        written: bool,
+    ) -> None:
         self._writer.writerow(
             [
-                stamp,
+                read_at.isoformat(timespec="milliseconds"),
                 f"{elapsed:.3f}",
                 sample,
                 _cell(reading.y),
@@ -460,6 +517,7 @@ class SampleLog:
                 _cell(decision.setpoint),
                 _cell(decision.u_before),
                 _cell(decision.u),
+                int(written),
                 decision.source,
                 decision.status,
             ]
@@ -519,6 +577,7 @@ async def serve(
             controller,
             y_range=settings.y_range,
             setpoint_range=settings.setpoint_range,
+            trained_range=settings.trained_range,
             fallback=settings.fallback,
             pi=controller.tuned_pi(),
             u_start=u_start,
@@ -539,17 +598,33 @@ async def serve(
         finally:
             samples.close()
         if settings.safe_u is not None:
-            written = await plant.write(settings.safe_u)
+            written = await _write_for(plant, settings.safe_u, SAFE_U_TRIES_S)
             log.warning(
                 "loop ended: u = safe_u = %g %s",
                 settings.safe_u,
-                "written" if written else "NOT written",
+                "written" if written else f"NOT written (tried for {SAFE_U_TRIES_S:g} s)",
             )
+            if not written:
+                raise ServeError(
+                    f"the loop ended but safe_u={settings.safe_u:g} could not be written "
+                    f"in {SAFE_U_TRIES_S:g} s: the plant holds its last input",
+                    code=3,
+                )
         else:
             log.info("loop ended: u left at %s", supervisor.u_applied)
         return samples.totals
     finally:
         await plant.close()
+
+
+async def _write_for(plant: Plant, u: float, seconds: float) -> bool:
+    """Write ``u`` until it lands or ``seconds`` pass (the connection may be coming back)."""
+    deadline = asyncio.get_running_loop().time() + seconds
+    while not await plant.write(u):
+        if asyncio.get_running_loop().time() > deadline:
+            return False
+        await asyncio.sleep(0.2)
+    return True
 
 
 async def _run(
@@ -563,13 +638,19 @@ async def _run(
     start = tick = loop.time()
     sample = 0
     while settings.steps is None or sample < settings.steps:
+        if stop.is_set():  # a signal during the start: not one more write
+            log.warning("stopped by a signal before sample %d", sample)
+            return
+        read_at, elapsed = datetime.now(UTC), loop.time() - start
         reading = await plant.read()
         decision = supervisor.decide(reading)
         # the held input is written again after a bad value (the plant may have lost
         # it, e.g. a restarted server), not while the connection itself is in trouble
+        written = False
         if decision.u is not None and reading.problem not in UNREACHABLE:
-            supervisor.applied(await plant.write(decision.u))
-        samples.write(sample, loop.time() - start, reading, decision)
+            written = await plant.write(decision.u)
+            supervisor.applied(written)
+        samples.write(sample, read_at, elapsed, reading, decision, written)
         sample += 1
         tick += settings.period
         if loop.time() > tick:  # overran: the next sample at the next tick, on the clock
@@ -599,6 +680,10 @@ def _setup_logging(run_dir: Path) -> None:
     logging.getLogger("asyncua.client.ua_client.UASocketProtocol").setLevel(logging.ERROR)
 
 
+def _interrupted(_signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt  # SIGTERM as SIGINT before the loop takes over the signals
+
+
 def _remove_unused_run_dir(run_dir: Path) -> None:
     """Remove what hydra wrote for a loop that never started (its ``.hydra`` folder),
     and the run folder if that leaves it empty; never anything else."""
@@ -613,6 +698,7 @@ def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    signal.signal(signal.SIGTERM, _interrupted)  # until the loop's own handlers
     try:
         if OmegaConf.is_missing(cfg, "run"):
             raise ServeError(
@@ -625,11 +711,19 @@ def main(cfg: DictConfig) -> None:
         _remove_unused_run_dir(run_dir)  # nothing happened: leave no folder behind
         print(f"{PROG}: {error}", file=sys.stderr)
         sys.exit(getattr(error, "code", 2))
+    except KeyboardInterrupt:
+        _remove_unused_run_dir(run_dir)
+        print(f"{PROG}: stopped before connecting; nothing written", file=sys.stderr)
+        sys.exit(0)
     _setup_logging(run_dir)
     try:
         totals = asyncio.run(serve(settings, controller, run_dir))
+    except KeyboardInterrupt:  # a signal while connecting: nothing was written
+        print(f"{PROG}: stopped while connecting; nothing written", file=sys.stderr)
+        sys.exit(0)
     except (ServeError, OpcUaSettingsError) as error:
-        log.error("%s", error)  # serve.log keeps why the loop did not start
+        log.propagate = False  # serve.log keeps why the loop did not start; the
+        log.error("%s", error)  # console gets the one line below
         print(f"{PROG}: {error}", file=sys.stderr)
         sys.exit(getattr(error, "code", 2))
     print(

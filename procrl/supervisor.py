@@ -18,12 +18,14 @@ The rules, per sample:
 - otherwise the learned controller; a non-finite input from it: hold, or the PI;
 - every input is clipped to the controller's bounds and is finite.
 
-After any sample where the learned controller did not act, or where its input did not
-reach the plant, its window and past inputs are stale: the next good sample restarts
-them from that sample and the input the plant has (:meth:`OnnxController.resume`), so
-it takes over without a bump. The PI starts from the input the plant has and the
-previous sample's error (:meth:`PIController.track`), so it takes over without a bump
-too.
+The input the plant holds is read with every sample: when it is not the one last
+written (a restarted server, an operator's move), the loop continues from it
+(``u_changed``). After any sample where the learned controller did not act, or where
+its input did not reach the plant, its window and past inputs are stale: the next
+good sample restarts them from that sample and the input the plant has
+(:meth:`OnnxController.resume`), so it takes over without a bump. The PI starts from
+the input the plant has and the previous sample's error (:meth:`PIController.track`),
+so it takes over without a bump too.
 """
 
 from __future__ import annotations
@@ -35,6 +37,9 @@ from procrl.runtime import OnnxController, PIController
 
 RL, PI, HOLD = "rl", "pi", "hold"  # who chose the input of a sample
 FALLBACKS = ("hold", "pi")
+# |u read - u written| within this fraction of the input span is the same input (a u
+# node of single precision rounds what was written)
+U_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -44,6 +49,7 @@ class Reading:
     y: float | None = None
     setpoint: float | None = None
     problem: str | None = None  # e.g. "read_timeout", "disconnected", "bad_status"
+    u: float | None = None  # the input the plant holds now, when it is read too
 
 
 @dataclass
@@ -122,7 +128,10 @@ class Supervisor:
 
     def decide(self, reading: Reading) -> Decision:
         """The input for this sample (call :meth:`applied` after writing it)."""
+        changed = self._take_plant_input(reading.u)
         decision = Decision(u=None, source=HOLD, u_before=self.u_applied)
+        if changed:
+            decision.events.append("u_changed")
         self._pending = decision
         previous, self._previous = self._previous, None
         if reading.problem is not None:
@@ -165,6 +174,20 @@ class Supervisor:
         else:
             decision.events.append("write_failed")
             self._fresh = False  # its past inputs hold an input the plant never got
+
+    def _take_plant_input(self, u: float | None) -> bool:
+        """The input the plant holds, when read, is the one to continue from: after a
+        restarted server, an operator's move or a write that did not land, it differs
+        from the last one written (True), and the controller resumes from it."""
+        if u is None or not math.isfinite(u):
+            return False
+        u = self._clip(u)
+        tolerance = U_TOLERANCE * (self.u_max - self.u_min)
+        if self.u_applied is not None and abs(u - self.u_applied) <= tolerance:
+            return False
+        changed = self.u_applied is not None
+        self.u_applied, self._fresh = u, False
+        return changed
 
     def _hold(self, decision: Decision, event: str) -> Decision:
         decision.events.append(event)

@@ -182,8 +182,8 @@ def test_unknown_policy_and_mode_names_are_refused(change, message):
         Security.from_config({**NONE, **change})
 
 
-def test_an_unknown_setting_is_a_type_error_naming_it():
-    with pytest.raises(TypeError, match="passwrd"):
+def test_an_unknown_setting_is_named_with_the_known_ones():
+    with pytest.raises(OpcUaSettingsError, match=r"security\.passwrd is not a security setting"):
         Security.from_config({**NONE, "passwrd": "x"})
 
 

@@ -382,9 +382,14 @@ def test_the_loop_rides_through_a_server_restart_and_a_signal_leaves_safe_u(expo
     while rows[start - 1]["source"] == HOLD:  # the outage: every sample held since
         start -= 1
     outage = rows[start : lost[-1] + 1]
-    assert {row["u_before"] for row in outage} == {back["u_before"]}  # held: one input
-    assert back["events"] == ["resumed"] and back["source"] == RL
-    print(f"restart: {len(outage)} samples held, then resumed from u = {back['u_before']:.4f}")
+    assert len({row["u_before"] for row in outage}) == 1  # held: one input
+    # the restarted plant holds u = 0: the loop continues from what the plant has
+    assert back["events"] == ["u_changed", "resumed"] and back["u_before"] == 0.0
+    assert back["source"] == RL
+    print(
+        f"restart: {len(outage)} samples held at u = {outage[0]['u_before']:.4f}, then "
+        f"resumed from the restarted plant's u = {back['u_before']}"
+    )
     assert replay(rows, exported) <= REPLAY_TOLERANCE
     assert_settled(rows)
     assert u_left == 0.5
@@ -488,6 +493,9 @@ def serve_config(*overrides: str):
         (["nodes.y=['ns=2;s=a','ns=2;s=b']"], "nodes.y lists 2 node ids; the controller has 1"),
         (["nodes.u='ns=2;q=u'"], "is not an OPC UA node id"),
         (["security=sign_encrypt"], "needs security.certificate=<file>"),
+        (["endpoint=opc.tcp://host:port/"], "has no valid port"),
+        (["nodes=3"], "give nodes.y, nodes.setpoint and nodes.u"),
+        (["+security.pass=x"], "security.pass is not a security setting"),
     ],
 )
 def test_bad_serve_settings_are_named(exported, overrides, message):
@@ -496,6 +504,23 @@ def test_bad_serve_settings_are_named(exported, overrides, message):
     with pytest.raises(ServeError, match=re.escape(message)) as error:
         ServeSettings.from_config(serve_config(*overrides), OnnxController.load(exported))
     assert error.value.code == 2
+
+
+def test_a_secure_loop_needs_the_servers_certificate_or_says_any(exported, certificates):
+    from procrl.serve import ServeError, ServeSettings
+
+    ctrl = OnnxController.load(exported)
+    secure = [
+        "security=sign_encrypt",
+        f"security.certificate={certificates['serve']}",
+        f"security.private_key={certificates['serve_key']}",
+    ]
+    with pytest.raises(ServeError, match=re.escape("security.server_certificate=<file> is")):
+        ServeSettings.from_config(serve_config(*secure), ctrl)
+    settings = ServeSettings.from_config(
+        serve_config(*secure, "security.server_certificate=any"), ctrl
+    )
+    assert settings.security.server_certificate == "any"
 
 
 @pytest.mark.parametrize(
@@ -535,6 +560,8 @@ def plant_server_config(*overrides: str):
     ("overrides", "message"),
     [
         (["endpoint=localhost:4840"], "write endpoint=opc.tcp://HOST:PORT/PATH"),
+        (["endpoint=opc.tcp://0.0.0.0:99999/"], "has no valid port"),
+        (["faults=3"], "faults=3 must be a list"),
         (["faults=[{at: 3}]"], "faults[0] needs exactly one of y"),
         (["faults=[{at: -1, y: 2}]"], "faults[0].at=-1 must be a whole number >= 0"),
         (["faults=[{at: 1, y: abc}]"], "faults[0].y='abc' must be a number or nan"),
@@ -547,9 +574,10 @@ def plant_server_config(*overrides: str):
     ],
 )
 def test_bad_plant_server_settings_are_named(overrides, message):
+    from procrl.opcua import OpcUaSettingsError
     from procrl.plant_server import PlantServerError, check
 
-    with pytest.raises(PlantServerError, match=re.escape(message)):
+    with pytest.raises((PlantServerError, OpcUaSettingsError), match=re.escape(message)):
         check(plant_server_config(*overrides))
 
 

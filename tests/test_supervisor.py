@@ -511,3 +511,34 @@ def test_pi_track_makes_the_next_step_continue_from_the_tracked_input_and_error(
     assert pi.step(y=0.0, setpoint=0.0) == U_MAX
     pi.track(y=0.0, setpoint=0.0, u=-99.0)
     assert pi.step(y=-1.0, setpoint=0.0) == pytest.approx(U_MIN + KP + KI)
+
+
+# --- the input the plant holds ------------------------------------------------------------
+
+
+def test_the_input_the_plant_holds_is_the_one_to_continue_from(controller):
+    """A restarted server or an operator moved u: the loop resumes from what it reads."""
+    sup = supervisor(controller, start="rest", u_start=0.0)
+    first = good(sup, 1.0)  # e = 2
+    same = sup.decide(Reading(y=1.0, setpoint=3.0, u=first.u))  # the plant holds it
+    sup.applied(True)
+    assert same.events == [] and same.u_before == first.u
+    moved = sup.decide(Reading(y=1.0, setpoint=3.0, u=4.0))
+    sup.applied(True)
+    assert moved.events == ["u_changed", "resumed"] and moved.u_before == 4.0
+    assert moved.u == pytest.approx(4.0 + KI * 2.0, abs=TOLERANCE)  # bumpless from it
+    assert sup.u_applied == moved.u
+
+
+def test_a_read_input_within_rounding_of_the_written_one_is_the_same(controller):
+    sup = supervisor(controller, start="rest", u_start=0.0)
+    first = good(sup, 1.0)
+    nearly = sup.decide(Reading(y=1.0, setpoint=3.0, u=first.u * (1 + 1e-8)))
+    assert "u_changed" not in nearly.events and nearly.u_before == first.u
+
+
+@pytest.mark.parametrize("u", [None, NAN, math.inf])
+def test_an_unreadable_plant_input_changes_nothing(controller, u):
+    sup = supervisor(controller, start="rest", u_start=2.0)
+    decision = sup.decide(Reading(y=1.0, setpoint=3.0, u=u))
+    assert decision.u_before == 2.0 and "u_changed" not in decision.events
