@@ -470,13 +470,18 @@ def test_an_unreachable_server_exits_1_naming_the_endpoint(exported, tmp_path):
     assert "Traceback" not in result.stderr
 
 
-def serve_config(*overrides: str):
+def deploy_config(name: str, *overrides: str):
+    """The packaged ``serve`` or ``plant_server`` config, ``security=none`` unless given."""
     from hydra import compose, initialize_config_dir
 
     from procrl.files import CONF_DIR
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose("serve", overrides=["run=unused", "security=none", *overrides])
+        return compose(name, overrides=["security=none", *overrides])
+
+
+def serve_config(*overrides: str):
+    return deploy_config("serve", "run=unused", *overrides)
 
 
 @pytest.mark.parametrize(
@@ -547,15 +552,6 @@ def test_a_run_without_its_onnx_file_names_the_export_command(tmp_path):
     assert "python -m procrl.export run=<run dir>" in result.stderr
 
 
-def plant_server_config(*overrides: str):
-    from hydra import compose, initialize_config_dir
-
-    from procrl.files import CONF_DIR
-
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose("plant_server", overrides=["security=none", *overrides])
-
-
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
@@ -578,7 +574,7 @@ def test_bad_plant_server_settings_are_named(overrides, message):
     from procrl.plant_server import PlantServerError, check
 
     with pytest.raises((PlantServerError, OpcUaSettingsError), match=re.escape(message)):
-        check(plant_server_config(*overrides))
+        check(deploy_config("plant_server", *overrides))
 
 
 def plant_server_run(*overrides: str) -> subprocess.CompletedProcess:
