@@ -95,29 +95,49 @@ def test_evaluate_runs_a_setpoint_schedule_and_a_drifted_plant(run_dir):
     assert report["controllers"][OPTIMUM]["mean"]["return"] > -13.73  # more gain, less effort
 
 
+BAD_REQUESTS = {  # overrides (from the trained run and an empty folder), the message
+    "missing-dir": (lambda run, tmp: [f"run={tmp / 'nowhere'}"], "is not a directory"),
+    "no-controller": (lambda run, tmp: [f"run={tmp}"], "no controller file"),
+    "no-such-key": (lambda run, tmp: [f"run={run}", "state.d_y=5"], "'state.d_y' is not a key"),
+    "bad-protocol": (lambda run, tmp: [f"run={run}", "protocol.steps=0"], "protocol.steps"),
+    "no-such-protocol": (
+        lambda run, tmp: [f"run={run}", "protocol=nope"],
+        "Available options in 'protocol'",
+    ),
+    "bad-plant": (lambda run, tmp: [f"run={run}", "plant.den=[0,1]"], "leading zero"),
+    "no-run": (lambda run, tmp: [], "run"),
+}
+# also through the command line (exit code, one line, no traceback): a key the config
+# lacks, an option a group lacks, a missing run= and a bad value
+ON_THE_COMMAND_LINE = ("no-such-key", "no-such-protocol", "no-run", "bad-plant")
+
+
+@pytest.mark.parametrize("name", sorted(BAD_REQUESTS))
+def test_bad_evaluation_requests_are_refused_with_a_message(run_dir, tmp_path, name):
+    """What the command line prints (below): procrl's key check, then evaluate's own."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import MissingConfigException
+
+    from procrl.cli import unknown_key
+    from procrl.evaluate import EvaluationError
+
+    make_overrides, message = BAD_REQUESTS[name]
+    overrides = [*make_overrides(run_dir, tmp_path), *NO_BASELINES]
+    problem = unknown_key("evaluate", overrides)
+    if problem is None:
+        with pytest.raises((EvaluationError, MissingConfigException)) as error:
+            with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+                cfg = compose("evaluate", overrides=overrides)
+            evaluate_run(cfg, overrides)
+        problem = str(error.value)
+    assert message in problem
+    assert not (tmp_path / "nowhere").exists()
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    ("make_overrides", "message"),
-    [
-        (lambda run, tmp: [f"run={tmp / 'nowhere'}"], "is not a directory"),
-        (lambda run, tmp: [f"run={tmp}"], "no controller file"),
-        (lambda run, tmp: [f"run={run}", "state.d_y=5"], "'state.d_y' is not a key"),
-        (lambda run, tmp: [f"run={run}", "protocol.steps=0"], "protocol.steps"),
-        (lambda run, tmp: [f"run={run}", "protocol=nope"], "Available options in 'protocol'"),
-        (lambda run, tmp: [f"run={run}", "plant.den=[0,1]"], "leading zero"),
-        (lambda run, tmp: [], "run"),
-    ],
-    ids=[
-        "missing-dir",
-        "no-controller",
-        "no-such-key",
-        "bad-protocol",
-        "no-such-protocol",
-        "bad-plant",
-        "no-run",
-    ],
-)
-def test_bad_evaluation_requests_end_with_a_message(run_dir, tmp_path, make_overrides, message):
+@pytest.mark.parametrize("name", ON_THE_COMMAND_LINE)
+def test_bad_evaluation_requests_end_with_a_message(run_dir, tmp_path, name):
+    make_overrides, message = BAD_REQUESTS[name]
     result = evaluate(*make_overrides(run_dir, tmp_path), *NO_BASELINES)
     assert result.returncode != 0
     assert message in result.stderr
