@@ -8,6 +8,7 @@ defined here and imported everywhere else.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import tempfile
 from collections.abc import Callable
@@ -81,3 +82,15 @@ def source_commit() -> str:
         return "commit unknown"
     described = found.stdout.strip()
     return f"commit {described}" if found.returncode == 0 and described else "commit unknown"
+
+
+def remove_unused_run_dir(folder: Path, hydra_files: set[str]) -> None:
+    """Remove a run folder that holds only ``hydra_files`` (hydra's own: a command that
+    ended before its work began), and its parent when that leaves it empty
+    (``outputs/<date>/`` of a run that was its only one). A folder holding anything
+    else is left as it is."""
+    if folder.is_dir() and {p.name for p in folder.iterdir()} <= hydra_files:
+        shutil.rmtree(folder, ignore_errors=True)
+        parent = folder.parent
+        if parent.is_dir() and not any(parent.iterdir()):
+            parent.rmdir()

@@ -215,7 +215,7 @@ def same_secret(given: str | None, expected: str) -> bool:
     return given is not None and hmac.compare_digest(given.encode(), expected.encode())
 
 
-def refuse_secrets_on_command_line(prog: str, args: Sequence[str]) -> str | None:
+def refuse_secrets_on_command_line(args: Sequence[str]) -> str | None:
     """The message for an override that tries to pass a user or a password."""
     for arg in args:
         key = arg.split("=", 1)[0].lstrip("+~").lower()
@@ -239,7 +239,7 @@ def check_command_line(
     ``checks`` objects to, or for a mistyped key (``procrl.cli.check_overrides``)."""
     from procrl.cli import check_overrides
 
-    for check in (lambda a: refuse_secrets_on_command_line(prog, a), *checks):
+    for check in (refuse_secrets_on_command_line, *checks):
         message = check(args)
         if message is not None:
             print(f"{prog}: {message}", file=sys.stderr)

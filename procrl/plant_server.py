@@ -39,11 +39,9 @@ from procrl.opcua import (
     NONE_WARNING,
     OpcUaSettingsError,
     Security,
-    certificate_uri,
     check_command_line,
     check_endpoint,
     credentials,
-    load_certificate,
     same_secret,
     stop_on_signals,
 )
@@ -299,7 +297,7 @@ async def _secure(server: Any, security: Security, with_user: bool) -> None:
         server.set_security_policy([policy])
         await server.load_certificate(security.certificate)
         await server.load_private_key(security.private_key)
-        uri = certificate_uri(load_certificate(security.certificate, "security.certificate"))
+        uri = security.application_uri()
         if uri:
             await server.set_application_uri(uri)
         if security.trusted is not None:

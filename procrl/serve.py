@@ -22,11 +22,9 @@ reached at start, 2 for bad input (a setting, a node id, a certificate, credenti
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import csv
 import logging
 import math
-import shutil
 import signal
 import sys
 from collections import Counter
@@ -40,7 +38,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from procrl.files import CONF_DIR, HYDRA_DIR
+from procrl.files import CONF_DIR, HYDRA_DIR, remove_unused_run_dir
 from procrl.opcua import (
     ANY_SERVER,
     NONE_WARNING,
@@ -57,7 +55,15 @@ from procrl.opcua import (
     stop_on_signals,
 )
 from procrl.runtime import OnnxController
-from procrl.supervisor import FALLBACKS, Decision, Reading, Supervisor
+from procrl.supervisor import (
+    FALLBACKS,
+    PLAUSIBLE_MARGIN,
+    TRAINED_MARGIN,
+    Decision,
+    Reading,
+    Supervisor,
+    widened,
+)
 
 PROG = "procrl.serve"
 SAMPLES_FILE = "samples.csv"  # one row per sample, in the serve run folder
@@ -82,7 +88,8 @@ log = logging.getLogger(PROG)
 
 
 class ServeError(Exception):
-    """The loop cannot start; ``code`` is the exit status (1: unreachable, 2: bad input)."""
+    """The loop cannot start or end as asked; ``code`` is the exit status (1: the server
+    unreachable, 2: bad input, 3: safe_u not written)."""
 
     def __init__(self, message: str, code: int = 2) -> None:
         super().__init__(message)
@@ -183,8 +190,8 @@ class ServeSettings:
                 list(setpoint_range),
                 list(trained),
             )
-        low, high = trained or setpoint_range  # what the controller is trusted on
-        y_range = _range("y_range", cfg.y_range) or (low - (high - low), high + (high - low))
+        trusted = trained or setpoint_range  # the set-points the controller is trusted on
+        y_range = _range("y_range", cfg.y_range) or widened(trusted, PLAUSIBLE_MARGIN)
         read_timeout = cfg.read_timeout
         read_timeout = (
             0.5 * period if read_timeout is None else _positive("read_timeout", read_timeout)
@@ -201,7 +208,7 @@ class ServeSettings:
             safe_u=safe_u,
             y_range=y_range,
             setpoint_range=setpoint_range,
-            trained_range=(low - 0.1 * (high - low), high + 0.1 * (high - low)),
+            trained_range=widened(trusted, TRAINED_MARGIN),
             read_timeout=read_timeout,
             reconnect_max_delay=_positive("reconnect_max_delay", cfg.reconnect_max_delay),
             report_every=_positive("report_every", cfg.report_every),
@@ -485,7 +492,8 @@ def _cell(value: float | None) -> str:
 
 
 class SampleLog:
-    """``samples.csv`` (a row per sample, flushed at once) and the line a minute."""
+    """``samples.csv`` (a row per sample, line-buffered: on disk as it is written) and
+    the line a minute."""
 
     def __init__(self, path: Path, report_every: float) -> None:
         self.path = path
@@ -522,7 +530,6 @@ class SampleLog:
                 decision.status,
             ]
         )
-        self._file.flush()
         for counter in (self._window, self.totals):
             counter[decision.source] += 1
             counter["faults"] += decision.status not in ("ok", "resumed")
@@ -684,14 +691,6 @@ def _interrupted(_signum: int, _frame: Any) -> None:
     raise KeyboardInterrupt  # SIGTERM as SIGINT before the loop takes over the signals
 
 
-def _remove_unused_run_dir(run_dir: Path) -> None:
-    """Remove what hydra wrote for a loop that never started (its ``.hydra`` folder),
-    and the run folder if that leaves it empty; never anything else."""
-    shutil.rmtree(run_dir / HYDRA_DIR, ignore_errors=True)
-    with contextlib.suppress(OSError):
-        run_dir.rmdir()  # only if empty: a folder given with hydra.run.dir may hold more
-
-
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="serve")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point of the loop."""
@@ -708,11 +707,11 @@ def main(cfg: DictConfig) -> None:
         controller = load_controller(str(cfg.run))
         settings = ServeSettings.from_config(cfg, controller)
     except (ServeError, OpcUaSettingsError, OmegaConfBaseException) as error:
-        _remove_unused_run_dir(run_dir)  # nothing happened: leave no folder behind
+        remove_unused_run_dir(run_dir, {HYDRA_DIR})  # nothing happened: no folder left
         print(f"{PROG}: {error}", file=sys.stderr)
         sys.exit(getattr(error, "code", 2))
     except KeyboardInterrupt:
-        _remove_unused_run_dir(run_dir)
+        remove_unused_run_dir(run_dir, {HYDRA_DIR})
         print(f"{PROG}: stopped before connecting; nothing written", file=sys.stderr)
         sys.exit(0)
     _setup_logging(run_dir)

@@ -42,6 +42,16 @@ FALLBACKS = ("hold", "pi")
 U_TOLERANCE = 1e-6
 
 
+TRAINED_MARGIN = 0.1  # the outputs a controller is trusted at: its set-points ± 10 %
+PLAUSIBLE_MARGIN = 1.0  # plausible outputs by default: its set-points ± their width
+
+
+def widened(bounds: tuple[float, float], fraction: float) -> tuple[float, float]:
+    """``(low, high)`` widened on each side by ``fraction`` of its width."""
+    low, high = bounds
+    return low - fraction * (high - low), high + fraction * (high - low)
+
+
 @dataclass(frozen=True)
 class Reading:
     """One sample as read: values, or why there are none (``problem``)."""
@@ -109,8 +119,7 @@ class Supervisor:
         if start not in ("bumpless", "rest"):
             raise ValueError(f"start={start!r} must be bumpless or rest")
         if trained_range is None:
-            margin = 0.1 * (setpoint_range[1] - setpoint_range[0])
-            trained_range = (setpoint_range[0] - margin, setpoint_range[1] + margin)
+            trained_range = widened(setpoint_range, TRAINED_MARGIN)
         ranges = (("y_range", y_range), ("setpoint_range", setpoint_range))
         for name, (low, high) in (*ranges, ("trained_range", trained_range)):
             if not low <= high:

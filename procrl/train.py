@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -51,6 +50,7 @@ from procrl.files import (
     METRICS_FILE,
     REPORT_TABLE_FILE,
     TENSORBOARD_DIR,
+    remove_unused_run_dir,
     write_text_atomic,
 )
 from procrl.logs import RunLogger
@@ -362,11 +362,7 @@ def _remove_unused_hydra_dir(keep: Path | None) -> None:
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     if keep is not None and output_dir.resolve() == keep.resolve():
         return
-    if output_dir.is_dir() and {p.name for p in output_dir.iterdir()} <= {HYDRA_DIR, LOG_FILE}:
-        shutil.rmtree(output_dir, ignore_errors=True)
-        parent = output_dir.parent  # outputs/<date>/, when this run was its only one
-        if parent.is_dir() and not any(parent.iterdir()):
-            parent.rmdir()
+    remove_unused_run_dir(output_dir, {HYDRA_DIR, LOG_FILE})
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")

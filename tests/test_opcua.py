@@ -286,7 +286,7 @@ def test_same_secret_compares_passwords(given, expected, same):
     ],
 )
 def test_user_names_and_passwords_on_the_command_line_are_refused(arg, key):
-    message = refuse_secrets_on_command_line("procrl.serve", ["run=x", arg])
+    message = refuse_secrets_on_command_line(["run=x", arg])
     assert message is not None and message.startswith(f"{key}: ")
     assert PASSWORD_ENV in message and USER_ENV in message
     assert "security.credentials_file" in message
@@ -302,7 +302,7 @@ def test_user_names_and_passwords_on_the_command_line_are_refused(arg, key):
     ],
 )
 def test_ordinary_overrides_pass(args):
-    assert refuse_secrets_on_command_line("procrl.serve", args) is None
+    assert refuse_secrets_on_command_line(args) is None
 
 
 # --- node ids -------------------------------------------------------------------------------
