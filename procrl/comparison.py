@@ -49,6 +49,7 @@ def compare(
         d_y=controller.d_y,
         d_a=controller.d_a,
         padding=controller.spec.window_padding,
+        model=controller.model,
     )
     episodes = len(protocol.setpoints)
     rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}

@@ -12,13 +12,16 @@ from torch import nn
 
 from procrl.files import BEST_FILE, save_atomic
 from procrl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
+from procrl.runtime import InternalModel
 
 FORMAT = "procrl.controller"
-VERSION = 1
+VERSION = 2  # 2 adds "structure" (the internal model); files of version 1 have none
+READS = (1, 2)
 
 
 class Controller:
-    """The trained actor with the window and input history that training built for it.
+    """The trained actor with the window and input history that training built for it,
+    and the internal model and trim it was trained in (``model``; None: the actor alone).
 
     Examples
     --------
@@ -28,11 +31,17 @@ class Controller:
     """
 
     def __init__(
-        self, actor: nn.Module, spec: NetworkSpec, dims: Dims, metadata: dict | None = None
+        self,
+        actor: nn.Module,
+        spec: NetworkSpec,
+        dims: Dims,
+        metadata: dict | None = None,
+        model: InternalModel | None = None,
     ) -> None:
         self.actor = actor.eval()
         self.spec, self.dims = spec, dims
         self.metadata = dict(metadata or {})
+        self.model = model
         self.reset()
 
     @property
@@ -44,9 +53,11 @@ class Controller:
         return self.dims.d_a
 
     def reset(self) -> None:
-        """Plant at rest: history cleared, past inputs zero."""
+        """Plant at rest: history cleared, past inputs zero (the model at rest, no trim)."""
         self._window: deque[list[float]] = deque(maxlen=self.dims.window)
         self._u_history: deque[float] = deque([0.0] * self.dims.d_a, maxlen=self.dims.d_a)
+        if self.model is not None:
+            self.model.reset()
 
     def step(self, *, y: float, setpoint: float) -> float:
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
@@ -54,7 +65,10 @@ class Controller:
             raise ValueError(
                 f"Controller.step needs finite numbers, got y={y}, setpoint={setpoint}"
             )
-        sample = [float(y), float(setpoint) - float(y)]
+        if self.model is None:
+            sample = [float(y), float(setpoint) - float(y)]
+        else:
+            sample = list(self.model.features(y=y, setpoint=setpoint))
         if not self._window:  # as the env's window before the start
             rest = [0.0] * len(sample) if self.spec.window_padding == "rest" else sample
             self._window.extend([rest] * (self.dims.window - 1) + [sample])
@@ -71,6 +85,8 @@ class Controller:
         u_value = float(u.reshape(-1)[0])
         if self.dims.d_a:
             self._u_history.append(u_value)
+        if self.model is not None:
+            self.model.advance(y=y, setpoint=setpoint, u=u_value)
         return u_value
 
     def save(self, path: str | Path) -> None:
@@ -83,6 +99,8 @@ class Controller:
                 "dims": self.dims.as_dict(),
                 "state_dict": self.actor.state_dict(),
                 "metadata": self.metadata,
+                # None: the actor alone (files without the key were trained so)
+                "structure": None if self.model is None else self.model.as_dict(),
             },
             path,
         )
@@ -107,10 +125,11 @@ class Controller:
             ) from None
         if not isinstance(content, dict) or content.get("format") != FORMAT:
             raise ValueError(f"{path} is not a procrl controller file (no '{FORMAT}' header)")
-        if content.get("version") != VERSION:
+        if content.get("version") not in READS:
             raise ValueError(
                 f"{path} has controller format version {content.get('version')}; this procrl "
-                f"reads version {VERSION}"
+                f"reads versions {', '.join(map(str, READS))}: load it with the procrl that "
+                "trained it, or a newer one"
             )
         # critic_layers (files of procrl 0.1.0) shaped only the critic, not the saved actor
         content["network"].pop("critic_layers", None)
@@ -135,4 +154,9 @@ class Controller:
                 f"({str(error).splitlines()[-1].strip()}): load it with the procrl that "
                 "trained it"
             ) from None
-        return cls(actor, spec, dims, content.get("metadata"))
+        structure = content.get("structure")
+        try:
+            model = None if structure is None else InternalModel.from_dict(structure)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{path}: its internal model cannot be read ({error})") from None
+        return cls(actor, spec, dims, content.get("metadata"), model)

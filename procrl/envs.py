@@ -8,6 +8,7 @@ from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, Transform
 
 from procrl.family import PlantRandomization
 from procrl.plant import LTIPlant, PlantSpec
+from procrl.runtime import InternalModel
 from procrl.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
 from procrl.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
 from procrl.transforms import make_state_transforms
@@ -32,6 +33,7 @@ def make_env(
     randomize: PlantRandomization | None = None,
     seed: int | None = None,
     padding: str = "same",
+    model: InternalModel | None = None,
 ) -> TransformedEnv:
     """The plant of batch ``[num_envs]`` with the eq. 9 state, the eq. 13 reward and a time limit.
 
@@ -65,10 +67,12 @@ def make_env(
         Seed of the env's generator (set-points, noise, drawn plants).
     padding : {"same", "rest"}
         The window before the start (``NetworkSpec.window_padding`` of the controller).
+    model : InternalModel or None
+        The internal-model structure around the actor (``procrl.structure``), or none.
     """
     # num_envs, max_steps and the noise are checked where the config is read
     # (procrl.settings.EnvSettings), the window and alpha by make_state_transforms.
-    state = make_state_transforms(d_y, d_a, alpha, padding)  # validates before the plant
+    state = make_state_transforms(d_y, d_a, alpha, padding, model)  # validates before the plant
     base = LTIPlant(
         plant,
         setpoints,
@@ -106,6 +110,7 @@ def make_eval_env(
     input_disturbance_time: int = 0,
     seed: int = 0,
     padding: str = "same",
+    model: InternalModel | None = None,
 ) -> TransformedEnv:
     """One plant copy per set-point, from rest, scored with the protocol's fixed ``alpha``.
 
@@ -131,6 +136,7 @@ def make_eval_env(
         input_disturbance_time=input_disturbance_time,
         seed=seed,
         padding=padding,
+        model=model,
     )
 
 
@@ -142,6 +148,7 @@ def make_protocol_env(
     d_a: int,
     seed: int = 0,
     padding: str = "same",
+    model: InternalModel | None = None,
 ) -> TransformedEnv:
     """:func:`make_eval_env` for a :class:`procrl.protocol.Protocol`: one copy per episode."""
     return make_eval_env(
@@ -159,4 +166,5 @@ def make_protocol_env(
         input_disturbance_time=protocol.input_disturbance_time,
         seed=seed,
         padding=padding,
+        model=model,
     )

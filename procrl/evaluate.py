@@ -9,6 +9,10 @@ The plant is the run's own. ``plant.<field>=…`` overrides change those fields 
 (e.g. ``plant.num=[0.0625]``: the run's plant with its gain 25 % higher);
 ``plant=<option>`` evaluates on that config option instead. The PI keeps the gains
 tuned on the training plant; the optimum always knows the plant it controls.
+
+The controller runs in the structure it was trained in; ``structure=internal_model``
+(with its ``structure.trim_*`` fields) puts a trained actor inside the internal model of
+its training plant instead, ``structure=none`` runs the actor alone.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from procrl.controller import Controller
 from procrl.files import CONF_DIR, CONFIG_FILE, EVALUATION_DIR, TENSORBOARD_DIR
 from procrl.logs import RunLogger
 from procrl.pi import tune_pi
-from procrl.pipeline import ConfigError, make_plant
+from procrl.pipeline import ConfigError, make_plant, make_structure
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.protocol import Protocol, register_configs, tuning_setpoints
@@ -92,6 +96,8 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
         protocol = RobustnessGrid(**fields) if grid else Protocol(**fields)
         training_plant = make_plant(run_cfg.plant) if run_cfg is not None else None
         plant = make_plant(plant_node(cfg, run_cfg, overrides))
+        if cfg.get("structure") is not None:  # around the actor, instead of the trained one
+            controller.model = make_structure(cfg.structure, training_plant or plant)
     except (FileNotFoundError, ValueError) as error:
         raise EvaluationError(str(error)) from None
     _note_bounds(controller, plant)

@@ -16,6 +16,7 @@ from procrl.networks import Dims, NetworkSpec
 from procrl.plant import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.protocol import TEST, VALIDATION
+from procrl.runtime import InternalModel
 from procrl.transforms import policy_keys
 
 
@@ -41,8 +42,11 @@ class Evaluator:
         spec: NetworkSpec,
         dims: Dims,
         dt: float,
+        model: InternalModel | None = None,
     ) -> None:
-        windows = dict(d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding)
+        windows = dict(
+            d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding, model=model
+        )
         noise = dict(
             noise_std=noise_std,
             disturbance_size=disturbance_size,
@@ -63,7 +67,7 @@ class Evaluator:
                 (make_protocol_env(plant, validation, **windows), {"validation": slice(None)}),
                 (make_protocol_env(plant, TEST, **windows), {"test": slice(None)}),
             ]
-        self.spec, self.dims, self.dt = spec, dims, dt
+        self.spec, self.dims, self.dt, self.model = spec, dims, dt, model
 
     def evaluate(self, policy: TensorDictModuleBase) -> tuple[dict, dict]:
         """``({"validation": means, "test": means, "test_episodes": lists}, rollouts)``."""
@@ -99,7 +103,8 @@ class Evaluator:
             "validation_return": report["validation"]["return"],
             "test_return": report["test"]["return"],
         }
-        return Controller(copy.deepcopy(actor), self.spec, self.dims, metadata)
+        model = copy.deepcopy(self.model)
+        return Controller(copy.deepcopy(actor), self.spec, self.dims, metadata, model)
 
     def report(self, controller: Controller) -> dict:
         """The report of a saved controller, run through the same envs."""

@@ -9,8 +9,9 @@ The graph is the actor alone, with batch size 1 and no hidden state: ``window
 [1, d_y + 1, 2]`` (``(y, sp - y)`` per sample, oldest first) and, when ``d_a > 0``,
 ``u_history [1, d_a, 1]`` (oldest first) → ``u [1, 1]``, all float32. The window and the
 input history are the caller's: the file's ``metadata_props`` say how to build them
-(``procrl.dims``, ``procrl.window_padding``, the bounds), with the procrl version and the
-source run (see :mod:`procrl.runtime` for the keys).
+(``procrl.dims``, ``procrl.window_padding``, the bounds, and ``procrl.structure``: the
+internal model's matrices and trim, which the runtime steps in numpy beside the graph),
+with the procrl version and the source run (see :mod:`procrl.runtime` for the keys).
 
 The exporter is torch's ``torch.export``-based one (``torch.onnx.export(dynamo=True)``,
 which needs ``onnxscript``: the ``deploy`` extra). The TorchScript one (``dynamo=False``)
@@ -56,6 +57,7 @@ from procrl.runtime import (
     META_RUN,
     META_SETPOINT_RANGE,
     META_SHA256,
+    META_STRUCTURE,
     META_TRAINING,
     META_U_MAX,
     META_U_MIN,
@@ -174,6 +176,7 @@ def metadata(ctrl: Controller, source: Path) -> dict[str, str]:
         META_CONTROLLER: source.name,
         META_SHA256: hashlib.sha256(source.read_bytes()).hexdigest(),
         META_TRAINING: json.dumps(ctrl.metadata, default=str),
+        **({} if ctrl.model is None else {META_STRUCTURE: json.dumps(ctrl.model.as_dict())}),
     }
 
 

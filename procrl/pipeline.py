@@ -33,7 +33,9 @@ from procrl.networks import NetworkSpec
 from procrl.pi import tune_pi
 from procrl.plant import PlantSpec
 from procrl.protocol import tuning_setpoints
+from procrl.runtime import InternalModel
 from procrl.settings import Settings
+from procrl.structure import make_internal_model
 from procrl.transforms import policy_keys
 
 log = logging.getLogger(__name__)
@@ -65,6 +67,15 @@ def make_randomization(node: DictConfig, plant: PlantSpec) -> PlantRandomization
     ranges = OmegaConf.to_container(node, resolve=True).get("randomize")
     try:
         return PlantRandomization.from_config(ranges, plant)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+
+
+def make_structure(node: DictConfig, plant: PlantSpec) -> InternalModel | None:
+    """The internal model of the ``structure`` config node around ``plant`` (its nominal
+    model, whatever family the env draws), or None for ``structure=none``."""
+    try:
+        return make_internal_model(plant, build(node))
     except ValueError as error:
         raise ConfigError(str(error)) from None
 
@@ -132,6 +143,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     if hasattr(setpoints, "low"):
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)
+    model = make_structure(cfg.structure, plant)
     noise = dict(
         noise_std=env_settings.noise_std,
         disturbance_size=env_settings.disturbance_size,
@@ -151,6 +163,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             random_input_step=env_settings.random_input_step,
             randomize=make_randomization(cfg.plant, plant),
             padding=spec.window_padding,
+            model=model,
             **noise,
         )
     except ValueError as error:  # the window or alpha
@@ -182,7 +195,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         buffer=make_replay_buffer(size=algo.buffer_size, batch_size=algo.batch_size),
         policy=policy,
         actor=actor.module,
-        evaluator=Evaluator(plant, **noise, spec=spec, dims=dims, dt=plant.period),
+        evaluator=Evaluator(plant, **noise, spec=spec, dims=dims, dt=plant.period, model=model),
         d_a=cfg.state.d_a,
         average=make_policy_average(
             actor.module, algo.policy_average, warmup=algo.policy_average_warmup

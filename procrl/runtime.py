@@ -29,7 +29,8 @@ import numpy as np
 # What procrl.export writes and this module reads (kept here: procrl.files imports torch).
 ONNX_FILE = "controller.onnx"  # the exported controller in a run directory
 FORMAT = "procrl.onnx_controller"
-VERSION = 1
+VERSION = 2  # 2 adds procrl.structure (the internal model); version 1 files have none
+READS = ("1", "2")
 INPUT_WINDOW, INPUT_HISTORY, OUTPUT = "window", "u_history", "u"
 PADDINGS = ("rest", "same")
 # metadata_props of the ONNX model: every value a string (JSON where not plain text)
@@ -47,7 +48,124 @@ META_TRAINING = "procrl.training"  # the controller file's metadata (frames, ret
 META_SETPOINT_RANGE = "procrl.setpoint_range"  # JSON [low, high] of the training set-points
 META_PI = "procrl.pi"  # JSON {"kp", "ki"}: the PI tuned on the training plant
 META_PLANT = "procrl.plant"  # JSON of the run's plant config (for the record)
+META_STRUCTURE = "procrl.structure"  # JSON of InternalModel.as_dict(), absent: none
 INSTALL_HINT = "pip install 'procrl[deploy]' (or: pip install numpy onnxruntime)"
+BOUND_TOLERANCE = 1e-6  # an input this close to a bound [actuator spans] sits at it
+
+
+class InternalModel:
+    """The internal-model (IMC) structure around a controller: the nominal model beside
+    the plant and an integral trim, stepped one sample at a time (numpy, float64).
+
+    The model runs on the applied input, ``x̂_{t+1} = A x̂_t + B u_t``,
+    ``ŷ_{t+1} = C x̂_{t+1} + D u_t``, from rest. The actor sees ``(ŷ_t, ê_t)`` with
+    ``ê_t = sp_t - y_t + z_t``; the trim integrates a saturated error,
+    ``z_{t+1} = z_t + trim_gain · clip(sp_t - y_t, -trim_band, trim_band)``, frozen while
+    ``u_t`` sits at a bound and the error pushes further. At any rest point with the input
+    inside its bounds ``z`` is constant, so ``sp = y``: offset-free for any actor and any
+    stable plant. ``procrl.structure.InternalModelTransform`` is the batched torch form
+    that training steps; this one serves :class:`procrl.controller.Controller` and
+    :class:`OnnxController` (no torch here, so the runtime stays torch-free).
+
+    Parameters
+    ----------
+    a, b, c, d : array-like
+        The nominal model's state-space matrices (``n_x × n_x``, ``n_x × 1``,
+        ``1 × n_x``, ``1 × 1``), stable.
+    trim_gain : float >= 0
+        ``k_z``, the trim's integral gain per sample.
+    trim_band : float > 0
+        ``b``, the error's saturation before it is integrated [y unit].
+    u_min, u_max : float
+        The actuator limits (the anti-windup's bounds) [u unit].
+    direction : {1, -1}
+        The sign of the model's static gain: which way a bound "pushes further".
+    """
+
+    def __init__(
+        self,
+        *,
+        a,
+        b,
+        c,
+        d,
+        trim_gain: float,
+        trim_band: float,
+        u_min: float,
+        u_max: float,
+        direction: float,
+    ) -> None:
+        self.a, self.b, self.c, self.d = (
+            np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (a, b, c, d)
+        )
+        n_x = self.a.shape[0]
+        shapes = (self.a.shape, self.b.shape, self.c.shape, self.d.shape)
+        if shapes != ((n_x, n_x), (n_x, 1), (1, n_x), (1, 1)):
+            raise ValueError(f"an internal model needs SISO state-space matrices, got {shapes}")
+        if not (math.isfinite(trim_gain) and trim_gain >= 0):
+            raise ValueError(f"structure.trim_gain must be a number >= 0, got {trim_gain!r}")
+        if not trim_band > 0:
+            raise ValueError(f"structure.trim_band must be a number > 0, got {trim_band!r}")
+        if direction not in (1, -1):
+            raise ValueError(f"an internal model's direction is 1 or -1, got {direction!r}")
+        self.trim_gain, self.trim_band = float(trim_gain), float(trim_band)
+        self.u_min, self.u_max, self.direction = float(u_min), float(u_max), float(direction)
+        self._tolerance = BOUND_TOLERANCE * (self.u_max - self.u_min)
+        self.reset()
+
+    def as_dict(self) -> dict[str, Any]:
+        """What a controller file or an exported model records (JSON-able)."""
+        return {
+            "kind": "internal_model",
+            **{name: getattr(self, name).tolist() for name in ("a", "b", "c", "d")},
+            "trim_gain": self.trim_gain,
+            "trim_band": self.trim_band,
+            "u_min": self.u_min,
+            "u_max": self.u_max,
+            "direction": self.direction,
+        }
+
+    @classmethod
+    def from_dict(cls, fields: Mapping[str, Any]) -> InternalModel:
+        return cls(**{k: v for k, v in fields.items() if k != "kind"})
+
+    def reset(self) -> None:
+        """Model at rest at zero, trim zero (as the plant at the start of an episode)."""
+        self.x = np.zeros(self.a.shape[0])
+        self.trim = 0.0
+        self.u_last = 0.0
+
+    @property
+    def y_model(self) -> float:
+        """``ŷ_t``, the model's output for the inputs applied so far."""
+        return float(self.c[0] @ self.x + self.d[0, 0] * self.u_last)
+
+    def features(self, *, y: float, setpoint: float) -> tuple[float, float]:
+        """``(ŷ_t, ê_t)``: what the actor's window holds for the measured ``y_t``."""
+        return self.y_model, float(setpoint) - float(y) + self.trim
+
+    def advance(self, *, y: float, setpoint: float, u: float) -> None:
+        """After ``u_t`` (clipped) was applied for the sample that measured ``y_t``."""
+        error = float(setpoint) - float(y)
+        pushing = (u >= self.u_max - self._tolerance and self.direction * error > 0) or (
+            u <= self.u_min + self._tolerance and self.direction * error < 0
+        )
+        if not pushing:
+            band = self.trim_band
+            self.trim += self.trim_gain * min(max(error, -band), band)
+        self.hold(u)
+
+    def hold(self, u: float) -> None:
+        """The model moved on an applied input ``u`` without a trustworthy ``y`` (a
+        sensor fault): the trim stays."""
+        self.x = self.a @ self.x + self.b[:, 0] * float(u)
+        self.u_last = float(u)
+
+    def rest(self, u: float) -> None:
+        """The model at rest at input ``u``: ``x̂ = (I - A)⁻¹ B u`` (the trim stays)."""
+        identity = np.eye(self.a.shape[0])
+        self.x = np.linalg.solve(identity - self.a, self.b[:, 0] * float(u))
+        self.u_last = float(u)
 
 
 class OnnxController:
@@ -66,6 +184,9 @@ class OnnxController:
         What the window holds before the first sample: zeros, or that sample repeated.
     metadata : mapping, optional
         The file's metadata (every ``metadata_props`` entry), kept as :attr:`metadata`.
+    model : InternalModel, optional
+        The internal-model structure the controller was trained in (``procrl.structure``
+        in the metadata): the window then holds ``(ŷ, ê)`` instead of ``(y, sp - y)``.
     """
 
     def __init__(
@@ -74,6 +195,7 @@ class OnnxController:
         dims: Mapping[str, Any],
         window_padding: str,
         metadata: Mapping[str, str] | None = None,
+        model: InternalModel | None = None,
     ) -> None:
         if window_padding not in PADDINGS:
             raise ValueError(f"window_padding must be one of {PADDINGS}, got {window_padding!r}")
@@ -81,6 +203,7 @@ class OnnxController:
         self.dims = dict(dims)
         self.window_padding = window_padding
         self.metadata = dict(metadata or {})
+        self.model = model
         self.u_min, self.u_max = float(dims["u_min"]), float(dims["u_max"])
         self._window_size, self._d_a = int(dims["window"]), int(dims["d_a"])
         # the torch controller clamps its float32 output with bounds cast to float32
@@ -102,28 +225,48 @@ class OnnxController:
         return self._d_a
 
     def reset(self) -> None:
-        """Plant at rest: history cleared, past inputs zero."""
+        """Plant at rest: history cleared, past inputs zero (the model at rest, no trim)."""
         self._started = False
         self._history_array.fill(0.0)
+        if self.model is not None:
+            self.model.reset()
 
-    def resume(self, *, y: float, setpoint: float, u: float) -> None:
+    def resume(self, *, y: float, setpoint: float, u: float, keep_model: bool = False) -> None:
         """Take over a loop that holds ``y`` at input ``u`` (after a fault, a fallback or
-        manual mode): the window as if ``(y, setpoint - y)`` had held for all of it, the
-        past inputs all ``u``. The next :meth:`step` (with this sample) then moves from
-        ``u`` with no jump from stale history: the velocity actor's increment is
-        ``k_i e`` alone, as a PI's would be."""
+        manual mode): the window as if this sample had held for all of it, the past
+        inputs all ``u``. The next :meth:`step` (with this sample) then moves from ``u``
+        with no jump from stale history: the velocity actor's increment is ``k_i e``
+        alone, as a PI's would be.
+
+        With the internal model, the model is set to its rest state at ``u`` (unless
+        ``keep_model``: it followed every input the plant got, through :meth:`hold`)
+        and the trim is kept, so the window holds ``(ŷ, sp - y + z)``."""
         self._check_finite("resume", y, setpoint)
         if not math.isfinite(u):
             raise ValueError(f"OnnxController.resume needs a finite u, got u={u}")
-        self._window_array[0][:] = (float(y), float(setpoint) - float(y))
+        u = min(max(float(u), self.u_min), self.u_max)
+        if self.model is not None and not keep_model:
+            self.model.rest(u)
+        self._window_array[0][:] = self._sample(y, setpoint)
         self._started = True
-        self._history_array.fill(min(max(float(u), self.u_min), self.u_max))
+        self._history_array.fill(u)
+
+    def hold(self, u: float) -> None:
+        """A sample the controller did not choose, with ``u`` applied (a sensor fault
+        held it): the internal model moves on ``u``, the trim and the window stay."""
+        if self.model is not None and math.isfinite(u):
+            self.model.hold(min(max(float(u), self.u_min), self.u_max))
+
+    def _sample(self, y: float, setpoint: float) -> tuple[float, float]:
+        if self.model is None:
+            return float(y), float(setpoint) - float(y)
+        return self.model.features(y=y, setpoint=setpoint)
 
     def step(self, *, y: float, setpoint: float) -> float:
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
         self._check_finite("step", y, setpoint)
         # the sample in float64, rounded to float32 on assignment, as torch.tensor does
-        sample = (float(y), float(setpoint) - float(y))
+        sample = self._sample(y, setpoint)
         window = self._window_array[0]
         if not self._started:  # as the env's window before the start
             window[:] = (0.0, 0.0) if self.window_padding == "rest" else sample
@@ -137,6 +280,8 @@ class OnnxController:
             history = self._history_array[0, :, 0]
             history[:-1] = history[1:]
             history[-1] = u_value
+        if self.model is not None:
+            self.model.advance(y=y, setpoint=setpoint, u=u_value)
         return u_value
 
     @staticmethod
@@ -203,7 +348,14 @@ class OnnxController:
             ) from None
         metadata = dict(session.get_modelmeta().custom_metadata_map)
         dims, padding = _check(path, metadata, session)
-        return cls(session, dims, padding, metadata)
+        structure = _json(metadata.get(META_STRUCTURE))
+        try:
+            model = None if structure is None else InternalModel.from_dict(structure)
+        except (TypeError, ValueError) as error:
+            raise ValueError(
+                f"{path} has a broken {META_STRUCTURE} entry ({error}): export the run again"
+            ) from None
+        return cls(session, dims, padding, metadata, model)
 
 
 def _json(text: str | None) -> Any:
@@ -229,10 +381,10 @@ def _check(path: Path, metadata: dict[str, str], session: Any) -> tuple[dict[str
             f"{path} is an ONNX model but not a procrl controller (no '{META_FORMAT}: "
             f"{FORMAT}' metadata): export a run with python -m procrl.export run=<run dir>"
         )
-    if metadata.get(META_VERSION) != str(VERSION):
+    if metadata.get(META_VERSION) not in READS:
         raise ValueError(
             f"{path} has procrl ONNX format version {metadata.get(META_VERSION)}; this "
-            f"procrl reads version {VERSION}: export the run again with this procrl"
+            f"procrl reads versions {', '.join(READS)}: export the run again with this procrl"
         )
     try:
         dims = json.loads(metadata[META_DIMS])

@@ -23,7 +23,10 @@ written (a restarted server, an operator's move), the loop continues from it
 (``u_changed``). After any sample where the learned controller did not act, or where
 its input did not reach the plant, its window and past inputs are stale: the next
 good sample restarts them from that sample and the input the plant has
-(:meth:`OnnxController.resume`), so it takes over without a bump. The PI starts from
+(:meth:`OnnxController.resume`), so it takes over without a bump. A controller with
+an internal model moves its model on the held input through a sensor fault
+(:meth:`OnnxController.hold`) and keeps it on resuming when the plant got nothing else;
+otherwise the model restarts at rest at the input the plant has. The PI starts from
 the input the plant has and the previous sample's error (:meth:`PIController.track`),
 so it takes over without a bump too.
 """
@@ -132,6 +135,9 @@ class Supervisor:
         self.u_applied = self._clip(u_start) if known else None
         controller.reset()
         self._fresh = start == "rest"  # False: the next good sample resumes the controller
+        # whether the controller's internal model has seen every input the plant got since
+        # it last acted (holds only): a resume then keeps the model
+        self._followed = self._fresh
         self._pending: Decision | None = None
         self._previous: tuple[float, float] | None = None  # (y, setpoint) of the last sample
 
@@ -163,9 +169,10 @@ class Supervisor:
             return self._fall_back(decision, y, setpoint, previous)
         if not self._fresh:
             u_now = 0.0 if self.u_applied is None else self.u_applied
-            self.controller.resume(y=y, setpoint=setpoint, u=u_now)
+            self.controller.resume(y=y, setpoint=setpoint, u=u_now, keep_model=self._followed)
             decision.events.append("resumed")
         u = self.controller.step(y=y, setpoint=setpoint)
+        self._followed = True  # the controller applies (or holds) every input from here
         if not math.isfinite(u):
             decision.events.append("controller_nonfinite")
             return self._fall_back(decision, y, setpoint, previous)
@@ -182,7 +189,7 @@ class Supervisor:
             self.u_applied = decision.u
         else:
             decision.events.append("write_failed")
-            self._fresh = False  # its past inputs hold an input the plant never got
+            self._fresh = self._followed = False  # its past inputs hold one the plant never got
 
     def _take_plant_input(self, u: float | None) -> bool:
         """The input the plant holds, when read, is the one to continue from: after a
@@ -195,13 +202,17 @@ class Supervisor:
         if self.u_applied is not None and abs(u - self.u_applied) <= tolerance:
             return False
         changed = self.u_applied is not None
-        self.u_applied, self._fresh = u, False
+        self.u_applied, self._fresh, self._followed = u, False, False
         return changed
 
     def _hold(self, decision: Decision, event: str) -> Decision:
         decision.events.append(event)
         self._fresh = False
         decision.u = self.u_applied  # None: nothing applied yet, nothing to write
+        if self.u_applied is None:
+            self._followed = False
+        else:  # the plant keeps this input for the sample: the controller's model too
+            self.controller.hold(self.u_applied)
         return decision
 
     def _fall_back(
@@ -213,7 +224,7 @@ class Supervisor:
     ) -> Decision:
         """Hold, or the PI continued from the input the plant has and the previous
         sample's error (this one's after a gap: no proportional kick on taking over)."""
-        self._fresh = False
+        self._fresh = self._followed = False
         decision.u = self.u_applied
         if self.fallback != "pi":
             return decision

@@ -26,6 +26,9 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import CatFrames, Compose, Transform, UnsqueezeTransform
 from torchrl.envs.transforms.utils import _set_missing_tolerance
 
+from procrl.runtime import InternalModel
+from procrl.structure import InternalModelTransform
+
 WINDOW_KEY = "window"
 U_HISTORY_KEY = "u_history"
 U_COST_KEY = "u_cost_window"
@@ -124,6 +127,7 @@ def make_state_transforms(
     d_a: int,
     alpha: Sequence[float],
     padding: str = "same",
+    model: InternalModel | None = None,
 ) -> Compose:
     """Transforms that build the eq. 9 window and the eq. 13 reward from the plant keys.
 
@@ -138,6 +142,9 @@ def make_state_transforms(
         independently of ``d_a``. ``[]`` or all zeros: ``Q = 0``.
     padding : {"same", "rest"}
         The window before the episode start: the first sample repeated, or ``(0, 0)``.
+    model : InternalModel or None
+        The internal-model structure (``procrl.structure``): the window then holds
+        ``(ŷ, sp - y + z)`` instead of ``(y, sp - y)``.
     """
     check_window(d_y, d_a)
     if padding not in WINDOW_PADDINGS:
@@ -146,7 +153,7 @@ def make_state_transforms(
         )
     weights = check_alpha(alpha)
     transforms: list[Transform] = [
-        TrackingError(),
+        TrackingError() if model is None else InternalModelTransform(model),
         CatFrames(
             N=d_y + 1, dim=-2, in_keys=["ye"], out_keys=[WINDOW_KEY], **WINDOW_PADDINGS[padding]
         ),

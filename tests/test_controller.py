@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import pytest
@@ -15,6 +16,7 @@ from procrl.files import BEST_FILE
 from procrl.networks import Dims, NetworkSpec
 from procrl.pi import PIController
 from procrl.plant import PlantSpec
+from procrl.structure import StructureSpec, make_internal_model
 from procrl.transforms import policy_keys
 
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
@@ -195,3 +197,56 @@ def test_step_refuses_non_finite_measurements():
     ctrl = Controller(SPEC.make_actor(DIMS), SPEC, DIMS)
     with pytest.raises(ValueError, match="finite"):
         ctrl.step(y=float("nan"), setpoint=1.0)
+
+
+# --- the internal-model structure ------------------------------------------------------
+
+MODEL = make_internal_model(PlantSpec(**PAPER), StructureSpec())
+
+
+def test_with_the_internal_model_step_returns_the_envs_rollout_on_a_drifted_plant():
+    """The window holds (ŷ, sp - y + z) as the env's transform builds it: the controller
+    stepped on the rollout's measurements gives the rollout's inputs (float32 env against
+    the float64 model: to 1e-5 of the range)."""
+    torch.manual_seed(0)
+    ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS, model=copy.deepcopy(MODEL))
+    drifted = PlantSpec(**PAPER).perturbed(gain=1.25)
+    env = make_eval_env(drifted, [3.0], d_y=2, d_a=2, padding="same", model=MODEL)
+    policy = TensorDictModule(ctrl.actor, in_keys=policy_keys(2), out_keys=["action"])
+    with torch.no_grad():
+        rollout = env.rollout(120, policy, break_when_any_done=False)
+    assert rollout["trim"][0, -1, 0] != 0  # the trim acted: the test sees it
+    stepped = [ctrl.step(y=y, setpoint=3.0) for y in rollout["y"][0, :, 0].tolist()]
+    assert stepped == pytest.approx(rollout["action"][0, :, 0].tolist(), abs=4e-4)
+    assert ctrl.model.trim == pytest.approx(float(rollout["next", "trim"][0, -1, 0]), abs=1e-6)
+
+
+def test_a_saved_controller_keeps_its_internal_model(tmp_path):
+    ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS, model=copy.deepcopy(MODEL))
+    ctrl.save(tmp_path / "c.pt")
+    content = torch.load(tmp_path / "c.pt", weights_only=True)
+    assert content["version"] == 2 and content["structure"]["trim_band"] == 0.02
+    loaded = Controller.load(tmp_path / "c.pt")
+    assert loaded.model.as_dict() == MODEL.as_dict()
+    for y in (0.0, 0.0, 0.0, 0.4, 1.3, 2.2, 2.9, 3.2):
+        assert loaded.step(y=y, setpoint=3.0) == ctrl.step(y=y, setpoint=3.0)
+    assert loaded.model.trim == ctrl.model.trim != 0
+    loaded.reset()
+    assert loaded.model.trim == 0 and not loaded.model.x.any()
+
+
+def test_a_version_1_file_loads_as_it_was_trained_without_a_model(tmp_path):
+    ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS)
+    ctrl.save(tmp_path / "c.pt")
+    content = torch.load(tmp_path / "c.pt", weights_only=True)
+    content["version"] = 1
+    del content["structure"]
+    torch.save(content, tmp_path / "v1.pt")
+    loaded = Controller.load(tmp_path / "v1.pt")
+    assert loaded.model is None
+    for y in (0.0, 0.7, 1.9):
+        assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
+    content["version"] = 3
+    torch.save(content, tmp_path / "v3.pt")
+    with pytest.raises(ValueError, match="format version 3; this procrl reads versions 1, 2"):
+        Controller.load(tmp_path / "v3.pt")

@@ -28,17 +28,21 @@ from procrl.networks import Dims, NetworkSpec
 from procrl.plant import PlantSpec
 from procrl.protocol import TEST
 from procrl.runtime import FORMAT, ONNX_FILE, OnnxController
+from procrl.structure import StructureSpec, make_internal_model
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME_FILE = ROOT / "procrl" / "runtime.py"
 TOLERANCE = 1e-5  # |u_onnx - u_torch| [u unit], at every step
-FRESH = {  # fresh actors: network, d_y, d_a
-    "velocity-lstm": (NetworkSpec(hidden_size=8), 2, 2),
+MODEL = make_internal_model(PlantSpec(**PAPER), StructureSpec())
+FRESH = {  # fresh actors: network, d_y, d_a, internal model
+    "velocity-lstm": (NetworkSpec(hidden_size=8, actor="velocity"), 2, 2, None),
     "absolute-gru-no-history": (
         NetworkSpec(cell="gru", hidden_size=8, actor="absolute"),
         3,
         0,
+        None,
     ),
+    "absolute-lstm-internal-model": (NetworkSpec(hidden_size=8, actor="absolute"), 2, 2, MODEL),
 }
 
 
@@ -52,11 +56,12 @@ def one_torch_thread():
     torch.set_num_threads(threads)
 
 
-def fresh_run(directory: Path, spec: NetworkSpec, d_y: int, d_a: int) -> Path:
+def fresh_run(directory: Path, spec: NetworkSpec, d_y: int, d_a: int, model=None) -> Path:
     """A run directory holding only the controller file of a fresh actor (seed 0)."""
     torch.manual_seed(0)
     dims = Dims(d_y + 1, n_features=2, d_a=d_a, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
-    Controller(spec.make_actor(dims), spec, dims, {"frames": 0}).save(directory / BEST_FILE)
+    ctrl = Controller(spec.make_actor(dims), spec, dims, {"frames": 0}, model)
+    ctrl.save(directory / BEST_FILE)
     return directory
 
 
@@ -64,18 +69,20 @@ def fresh_run(directory: Path, spec: NetworkSpec, d_y: int, d_a: int) -> Path:
 def fresh(tmp_path_factory) -> dict[str, Path]:
     """Run directories of the fresh actors, each exported to its controller.onnx."""
     runs = {}
-    for name, (spec, d_y, d_a) in FRESH.items():
-        run = fresh_run(tmp_path_factory.mktemp(name), spec, d_y, d_a)
+    for name, (spec, d_y, d_a, model) in FRESH.items():
+        run = fresh_run(tmp_path_factory.mktemp(name), spec, d_y, d_a, model)
         path, worst = export(run)
         assert path == run / ONNX_FILE and worst < 1e-4
         runs[name] = run
     return runs
 
 
-def closed_loop(ctrl: Controller, runtime: OnnxController) -> float:
-    """Largest |u_onnx - u_torch| over the public test protocol: the paper plant from
-    rest in float64 under ``ctrl``, its y sequence fed to ``runtime`` too."""
-    a, b, c, d = PlantSpec(**PAPER).state_space()
+def closed_loop(
+    ctrl: Controller, runtime: OnnxController, plant: PlantSpec | None = None
+) -> float:
+    """Largest |u_onnx - u_torch| over the public test protocol: ``plant`` (the paper
+    plant) from rest in float64 under ``ctrl``, its y sequence fed to ``runtime`` too."""
+    a, b, c, d = (plant or PlantSpec(**PAPER)).state_space()
     assert not d.any()
     worst = 0.0
     for setpoint in TEST.setpoints:
@@ -106,7 +113,8 @@ def test_the_file_holds_the_graph_alone_and_what_the_runtime_needs(fresh):
     assert shapes == {"window": [1, 3, 2], "u_history": [1, 2, 1], "u": [1, 1]}
     meta = {p.key: p.value for p in model.metadata_props}
     ctrl = Controller.load(run)
-    assert meta["procrl.format"] == FORMAT and meta["procrl.format_version"] == "1"
+    assert meta["procrl.format"] == FORMAT and meta["procrl.format_version"] == "2"
+    assert "procrl.structure" not in meta  # the actor alone
     assert json.loads(meta["procrl.dims"]) == ctrl.dims.as_dict()
     assert json.loads(meta["procrl.network"]) == ctrl.spec.as_dict()
     assert meta["procrl.window_padding"] == "rest"
@@ -128,6 +136,40 @@ def test_a_controller_without_past_inputs_has_the_window_as_only_input(fresh):
 def test_fresh_actors_agree_with_torch_in_closed_loop(fresh, name):
     run = fresh[name]
     assert closed_loop(Controller.load(run), OnnxController.load(run)) < TOLERANCE
+
+
+def test_the_internal_model_travels_in_the_file_and_the_runtime_steps_it(fresh):
+    """The model and trim beside the graph: the runtime's window is (ŷ, sp - y + z), as
+    Controller's, on the nominal plant and on one whose gain drifted (the trim works)."""
+    run = fresh["absolute-lstm-internal-model"]
+    meta = {p.key: p.value for p in onnx.load(run / ONNX_FILE).metadata_props}
+    assert json.loads(meta["procrl.structure"]) == MODEL.as_dict()
+    ctrl, runtime = Controller.load(run), OnnxController.load(run)
+    assert runtime.model.as_dict() == MODEL.as_dict()
+    drifted = PlantSpec(**PAPER).perturbed(gain=1.25)
+    assert closed_loop(ctrl, runtime, drifted) < TOLERANCE
+    assert runtime.model.trim == pytest.approx(ctrl.model.trim) and ctrl.model.trim != 0
+
+
+def test_resume_rests_the_model_at_the_held_input_and_keeps_the_trim(fresh):
+    runtime = OnnxController.load(fresh["absolute-lstm-internal-model"])
+    for y in (0.0, 0.0, 0.0, 0.5, 1.5, 2.5):
+        runtime.step(y=y, setpoint=3.0)
+    trim = runtime.model.trim
+    runtime.resume(y=2.0, setpoint=3.0, u=7.0)
+    gain = PlantSpec(**PAPER).steady_state_gain
+    assert runtime.model.y_model == pytest.approx(gain * 7.0)
+    assert runtime.model.trim == trim
+    window = runtime._window_array[0]
+    np.testing.assert_allclose(window, [[gain * 7.0, 1.0 + trim]] * 3, rtol=1e-6)
+    x = runtime.model.x.copy()
+    runtime.hold(7.0)  # at rest at 7: holding it moves nothing
+    np.testing.assert_allclose(runtime.model.x, x, atol=1e-12)
+    runtime.hold(9.0)  # a sensor fault held 9: the model follows, the trim stays
+    assert runtime.model.u_last == 9.0 and runtime.model.trim == trim
+    moved = runtime.model.x.copy()
+    runtime.resume(y=2.0, setpoint=3.0, u=9.0, keep_model=True)
+    np.testing.assert_array_equal(runtime.model.x, moved)
 
 
 def test_out_and_controller_choose_the_file_read_and_written(fresh, tmp_path):
@@ -254,7 +296,7 @@ def test_a_file_that_is_not_onnx_is_a_value_error(tmp_path):
     ("change", "message"),
     [
         ({"procrl.format": "someone.else"}, "not a procrl controller"),
-        ({"procrl.format_version": "2"}, "format version 2"),
+        ({"procrl.format_version": "3"}, "format version 3"),
         ({"procrl.window_padding": "mirror"}, "window_padding='mirror'"),
         ({"procrl.dims": "{"}, "broken procrl metadata"),
         ({"procrl.dims": json.dumps({"window": 4, "d_a": 0, "u_min": 0, "u_max": 1})}, "graph"),

@@ -7,6 +7,7 @@ defaults:
   - setpoint: paper
   - reward: paper
   - network: lstm
+  - structure: internal_model
   - algo: ddpg
   - exploration: gaussian
   - logger: tensorboard
@@ -23,9 +24,9 @@ resume: null
 # Fine-tune a trained run on this config (e.g. a changed plant): init=<run dir> starts
 # from that run's actor and critic (and their targets); everything else starts anew.
 init: null
-# Start the velocity actor at the PI tuned on the plant's model (pi), or at fixed, sluggish
-# PI gains (null). Ignored with init= and resume=.
-warm_start: pi
+# Start the velocity actor (network.actor=velocity) at the PI tuned on the plant's model
+# (pi), or at fixed, sluggish PI gains (null). Ignored with init= and resume=.
+warm_start: null
 # Where the run writes everything (hydra's run/sweep dir unless overridden).
 run_dir: ${hydra:runtime.output_dir}
 

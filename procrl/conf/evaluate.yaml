@@ -7,6 +7,7 @@
 defaults:
   - protocol: test
   - plant: paper
+  - structure: null            # the trained one; internal_model or none: around the actor
   - override hydra/job_logging: disabled
   - override hydra/hydra_logging: disabled
   - _self_

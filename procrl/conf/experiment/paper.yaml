@@ -1,4 +1,6 @@
 # @package _global_
+defaults:
+  - override /structure: none
 # The paper's method as published: the actor's output is the input itself
 # (u = tanh(affine(h)), not procrl's offset-free velocity form), trained on the nominal
 # plant for the paper's budget of 300 episodes × 200 steps. The rest of the defaults is

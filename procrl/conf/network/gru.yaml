@@ -4,4 +4,4 @@ cell: gru
 hidden_size: 150
 num_layers: 1
 activation: relu
-actor: velocity    # velocity: offset-free PI-form output; absolute: the paper's u = tanh(...)
+actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output

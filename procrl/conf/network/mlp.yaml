@@ -5,4 +5,4 @@ cell: lstm      # unused by kind=mlp
 hidden_size: 256
 num_layers: 2
 activation: relu
-actor: velocity    # velocity: offset-free PI-form output; absolute: the paper's u = tanh(...)
+actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output

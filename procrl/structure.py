@@ -1,0 +1,173 @@
+"""The internal-model (IMC) structure that makes any actor offset-free, batched for the env.
+
+Beside each plant copy runs the nominal model of the plant the run trains on, fed the
+applied (clipped) input: ``x̂_{t+1} = A x̂_t + B u_t``, ``ŷ_t = C x̂_t (+ D u_{t-1})``.
+The actor's window holds ``(ŷ_t, ê_t)`` instead of ``(y_t, sp_t - y_t)``, with
+``ê_t = sp_t - y_t + z_t``, where the trim ``z`` integrates a saturated error,
+
+    ``z_{t+1} = z_t + k_z · clip(sp_t - y_t, -b, b)``,
+
+frozen while ``u_t`` sits at a bound and the error pushes further (anti-windup).
+
+Why it is offset-free: at a rest point of the loop with the input inside its bounds,
+``z`` is constant, so ``clip(sp - y) = 0``, i.e. ``sp = y`` exactly, whatever the actor's
+weights and whatever the (stable) plant. On the nominal plant without disturbance
+``ŷ = y`` and ``z`` stays near zero, so the actor meets the world it was trained in;
+on a drifted plant or under a disturbance the trim moves ``ê`` until the actor's rest
+input is the one the plant needs. The band ``b`` keeps the trim from winding up during
+transients (an unsaturated trim integrates every set-point step).
+
+:class:`procrl.runtime.InternalModel` is the same structure for one loop in numpy (the
+controller files and the torch-free runtime); :class:`InternalModelTransform` is the
+batched torch form the env steps. ``tests/test_structure.py`` holds one against the other.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import Transform
+
+from procrl.plant import PlantSpec
+from procrl.runtime import BOUND_TOLERANCE, InternalModel
+
+STRUCTURES = ("internal_model", "none")
+Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY = "y_model", "trim", "x_model"
+
+
+@dataclass(frozen=True)
+class StructureSpec:
+    """What surrounds the actor (the ``structure`` config group), checked on creation.
+
+    Parameters
+    ----------
+    kind : {"internal_model", "none"}
+        The internal model and trim around the actor, or the actor alone (the paper's).
+    trim_gain : float >= 0
+        ``k_z``: the trim's integral gain per sample (0: no trim, the model alone).
+    trim_band : float > 0
+        ``b``: the tracking error is clipped to ``[-b, b]`` before it is integrated
+        [y unit]; small, so the trim removes offsets without winding up in transients.
+    """
+
+    kind: str = "internal_model"
+    trim_gain: float = 0.05
+    trim_band: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.kind not in STRUCTURES:
+            raise ValueError(
+                f"structure.kind must be one of {', '.join(STRUCTURES)}, got {self.kind!r}"
+            )
+        for name, strict in (("trim_gain", False), ("trim_band", True)):
+            value = getattr(self, name)
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not number or not math.isfinite(value) or not (value > 0 or (not strict and value == 0)):
+                bound = "> 0" if strict else ">= 0"
+                raise ValueError(f"structure.{name} must be a finite number {bound}, got {value!r}")
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+def make_internal_model(plant: PlantSpec, spec: StructureSpec | None) -> InternalModel | None:
+    """The internal model of ``plant`` (its nominal state space) with ``spec``'s trim,
+    or None for ``structure.kind=none``. Refuses a model that is not stable."""
+    if spec is None or spec.kind == "none":
+        return None
+    radius = plant.spectral_radius
+    if not radius < 1.0:
+        raise ValueError(
+            f"structure=internal_model runs the plant's model beside it, which needs a stable "
+            f"model: plant.den has a pole of modulus {radius:.4g} (>= 1). Use structure=none "
+            "for an unstable or integrating plant"
+        )
+    gain = plant.steady_state_gain
+    if not (math.isfinite(gain) and gain != 0):
+        raise ValueError(
+            f"structure=internal_model needs a plant with a non-zero static gain, got {gain:.4g}"
+        )
+    a, b, c, d = plant.state_space()
+    return InternalModel(
+        a=a,
+        b=b,
+        c=c,
+        d=d,
+        trim_gain=spec.trim_gain,
+        trim_band=spec.trim_band,
+        u_min=plant.u_min,
+        u_max=plant.u_max,
+        direction=1.0 if gain > 0 else -1.0,
+    )
+
+
+class InternalModelTransform(Transform):
+    """The internal model and trim of every plant copy, stepped in one batched product;
+    writes the ``(ŷ_t, ê_t)`` tuple the window stacks (``ye``, ``[*B, 1, 2]``).
+
+    Keys it adds to the observation (each copy's own, carried from step to step):
+    ``x_model`` ``[*B, n_x]`` (the model's state ``x̂_t``), ``y_model`` ``[*B, 1]``
+    (``ŷ_t``), ``trim`` ``[*B, 1]`` (``z_t``). It reads ``y``, ``setpoint`` and the
+    applied input ``u_last`` of the plant. No TorchRL transform runs a model beside
+    the env, hence this one.
+    """
+
+    def __init__(self, model: InternalModel, *, out_key: str = "ye") -> None:
+        super().__init__(
+            in_keys=["y", "setpoint", "u_last"],
+            out_keys=[out_key, Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY],
+        )
+        for name in ("a", "b", "c", "d"):  # transposed: rows of copies step as x @ A^T
+            matrix = torch.as_tensor(getattr(model, name).T, dtype=torch.float32)
+            self.register_buffer(f"_{name}_t", matrix.contiguous())
+        self.n_x = model.a.shape[0]
+        self.trim_gain, self.trim_band = model.trim_gain, model.trim_band
+        self.u_min, self.u_max, self.direction = model.u_min, model.u_max, model.direction
+        self.tolerance = BOUND_TOLERANCE * (model.u_max - model.u_min)
+
+    def _features(self, td: TensorDictBase, y_model: torch.Tensor, trim: torch.Tensor) -> None:
+        error = td.get("setpoint") - td.get("y") + trim
+        td.set(self.out_keys[0], torch.cat([y_model, error], dim=-1).unsqueeze(-2))
+        td.set(Y_MODEL_KEY, y_model)
+        td.set(TRIM_KEY, trim)
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        # every copy from rest; TorchRL keeps the old values of copies not being reset
+        u = tensordict_reset.get("u_last")
+        x = u.new_zeros(*u.shape[:-1], self.n_x)
+        tensordict_reset.set(X_MODEL_KEY, x)
+        y_model = x @ self._c_t + u @ self._d_t
+        self._features(tensordict_reset, y_model, torch.zeros_like(y_model))
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        u = next_tensordict.get("u_last")  # u_t as applied (clipped)
+        error = tensordict.get("setpoint") - tensordict.get("y")  # sp_t - y_t, measured
+        trim = tensordict.get(TRIM_KEY)
+        pushing = ((u >= self.u_max - self.tolerance) & (self.direction * error > 0)) | (
+            (u <= self.u_min + self.tolerance) & (self.direction * error < 0)
+        )
+        increment = self.trim_gain * error.clamp(-self.trim_band, self.trim_band)
+        trim = torch.where(pushing, trim, trim + increment)
+        x = tensordict.get(X_MODEL_KEY) @ self._a_t + u @ self._b_t
+        next_tensordict.set(X_MODEL_KEY, x)
+        self._features(next_tensordict, x @ self._c_t + u @ self._d_t, trim)
+        return next_tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict  # everything happens in _step and _reset
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        y_spec = observation_spec["y"]
+        batch = y_spec.shape[:-1]
+        observation_spec[self.out_keys[0]] = Unbounded((*batch, 1, 2), dtype=y_spec.dtype)
+        observation_spec[Y_MODEL_KEY] = Unbounded((*batch, 1), dtype=y_spec.dtype)
+        observation_spec[TRIM_KEY] = Unbounded((*batch, 1), dtype=y_spec.dtype)
+        observation_spec[X_MODEL_KEY] = Unbounded((*batch, self.n_x), dtype=y_spec.dtype)
+        return observation_spec

@@ -1,0 +1,229 @@
+"""The internal-model structure: the batched transform against a plain numpy loop, the
+offset-free property for any actor, the config's checks and the unstable-model refusal."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import PAPER, rollout_with_inputs
+from procrl import Controller
+from procrl.envs import make_eval_env
+from procrl.networks import Dims, NetworkSpec
+from procrl.plant import PlantSpec
+from procrl.runtime import InternalModel
+from procrl.structure import StructureSpec, make_internal_model
+
+NOMINAL = PlantSpec(**PAPER)
+SECOND_ORDER = PlantSpec(num=[0.1], den=[1, -1.2, 0.35], dt=1.0, u_min=-10.0, u_max=30.0)
+DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
+SPEC = NetworkSpec(hidden_size=16, actor="absolute")
+DEFAULT = StructureSpec()
+
+
+def numpy_loop(model: InternalModel, ys, setpoints, us) -> dict[str, list[float]]:
+    """The structure stepped by hand, one sample at a time, in float64."""
+    model.reset()
+    out = {"y_model": [], "error": [], "trim": []}
+    for y, sp, u in zip(ys, setpoints, us, strict=True):
+        y_model, error = model.features(y=y, setpoint=sp)
+        out["y_model"].append(y_model)
+        out["error"].append(error)
+        out["trim"].append(model.trim)
+        model.advance(y=y, setpoint=sp, u=u)
+    return out
+
+
+@pytest.mark.parametrize("plant", [NOMINAL, NOMINAL.perturbed(gain=1.25, delay=1), SECOND_ORDER])
+def test_the_batched_transform_steps_as_a_numpy_loop_on_every_copy(plant):
+    """Four copies, the model of the nominal plant beside a possibly drifted one, inputs
+    that sit at both bounds (the trim's anti-windup) and come off them again."""
+    model = make_internal_model(NOMINAL, StructureSpec(trim_gain=0.2, trim_band=0.3))
+    setpoints = [3.0, -2.0, 5.0, 2.0]
+    env = make_eval_env(plant, setpoints, max_steps=80, model=model, d_y=2, d_a=2)
+    t = torch.arange(80, dtype=torch.float32)
+    u = torch.stack(
+        [
+            8.0 + 30 * torch.sin(t / 7),  # through both bounds
+            torch.full_like(t, -10.0),  # at u_min: e < 0 pushes further until y < -2
+            torch.where(t < 40, 40.0, 5.0),  # at u_max: pushing until y > 5, then off
+            3.0 * torch.cos(t / 3),
+        ]
+    ).unsqueeze(-1)
+    steps = rollout_with_inputs(env, u)
+    for copy in range(4):
+        ys = [float(s["y"][copy, 0]) for s in steps]
+        applied = [float(s["next", "u_last"][copy, 0]) for s in steps]
+        expected = numpy_loop(model, ys, [setpoints[copy]] * 80, applied)
+        got_y_model = [float(s["y_model"][copy, 0]) for s in steps]
+        got_error = [float(s["ye"][copy, 0, 1]) for s in steps]
+        got_trim = [float(s["trim"][copy, 0]) for s in steps]
+        np.testing.assert_allclose(got_y_model, expected["y_model"], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(got_error, expected["error"], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(got_trim, expected["trim"], rtol=1e-5, atol=1e-6)
+    for copy in (1, 2):  # at a bound: frozen while the error pushes further, else moving
+        trim = [float(s["trim"][copy, 0]) for s in steps]
+        pushing, pulling = [], []
+        for t, s in enumerate(steps[:-1]):
+            u_t, e_t = float(s["next", "u_last"][copy, 0]), setpoints[copy] - float(s["y"][copy, 0])
+            if u_t in (DIMS.u_min, DIMS.u_max):
+                pushed = (u_t == DIMS.u_max) == (e_t > 0) and e_t != 0
+                (pushing if pushed else pulling).append(trim[t + 1] - trim[t])
+        assert len(pushing) >= 3 and all(change == 0.0 for change in pushing)
+        assert pulling and all(change != 0.0 for change in pulling)
+
+
+def test_on_the_nominal_plant_the_model_is_the_plant():
+    model = make_internal_model(NOMINAL, DEFAULT)
+    env = make_eval_env(NOMINAL, [3.0, 1.0], max_steps=60, model=model)
+    u = 20 * torch.rand(2, 60, 1, generator=torch.Generator().manual_seed(0)) - 5
+    for step in rollout_with_inputs(env, u):
+        torch.testing.assert_close(step["y_model"], step["y"], rtol=1e-5, atol=1e-5)
+
+
+PLANTS = {
+    "nominal": NOMINAL,
+    "gain x0.75": NOMINAL.perturbed(gain=0.75),
+    "gain x1.25": NOMINAL.perturbed(gain=1.25),
+    "slower x1.3": NOMINAL.perturbed(time_constant=1.3),
+    "delay +1": NOMINAL.perturbed(delay=1),
+    "delay -1": NOMINAL.perturbed(delay=-1),
+}
+CASES = [(3.0, 0.0, 0.0), (1.0, 0.5, 0.0), (4.5, 0.0, 1.4), (2.0, -0.5, -1.4)]
+
+
+def double_actor(seed: int, scale: float):
+    torch.manual_seed(seed)
+    net = SPEC.make_actor(DIMS).double().eval()
+    with torch.no_grad():
+        for parameter in net.parameters():
+            if parameter.dim() > 1:
+                parameter.mul_(scale)
+    return net
+
+
+def settle(plant: PlantSpec, actor, structure: StructureSpec, steps: int = 3000):
+    """Closed loops from rest in float64, one per case of ``CASES``, batched through the
+    actor: the plant simulated by hand (its own state space, the output and input steps
+    from sample 50), the structure by :class:`InternalModel` (the nominal model). Returns
+    per case the final error and input, and how much u and the trim still move at the end.
+    """
+    a, b, c, d = plant.state_space()
+    models = [make_internal_model(NOMINAL, structure) for _ in CASES]
+    setpoint, d_out, d_in = (np.array(column) for column in zip(*CASES, strict=True))
+    x, y = np.zeros((len(CASES), a.shape[0])), np.zeros(len(CASES))
+    window = history = None
+    us, trims = [], []
+    for t in range(steps):
+        sample = [m.features(y=yi, setpoint=si) for m, yi, si in zip(models, y, setpoint)]
+        sample = torch.tensor(sample, dtype=torch.float64).unsqueeze(1)
+        window = sample.repeat(1, DIMS.window, 1) if window is None else window
+        window = torch.cat([window[:, 1:], sample], dim=1)
+        if history is None:
+            history = torch.zeros(len(CASES), DIMS.d_a, 1, dtype=torch.float64)
+        with torch.no_grad():
+            u = actor(window, history).clamp(DIMS.u_min, DIMS.u_max)
+        history = torch.cat([history[:, 1:], u.unsqueeze(1)], dim=1)
+        u = u[:, 0].numpy()
+        for m, yi, si, ui in zip(models, y, setpoint, u, strict=True):
+            m.advance(y=yi, setpoint=si, u=ui)
+        u_plant = u + (d_in if t >= 50 else 0.0)
+        x = x @ a.T + np.outer(u_plant, b[:, 0])
+        y = x @ c[0] + d[0, 0] * u_plant + (d_out if t + 1 >= 50 else 0.0)
+        us.append(u)
+        trims.append([m.trim for m in models])
+    tail = slice(-200, None)
+    moving = np.maximum(np.ptp(us[tail], axis=0), np.ptp(trims[tail], axis=0))
+    return setpoint - y, u, moving
+
+
+@pytest.mark.parametrize("name", sorted(PLANTS))
+def test_every_rest_point_inside_the_bounds_is_on_the_setpoint_for_any_actor(name):
+    """Random actors (two seeds, weights scaled ×1 and ×3: far from any trained one),
+    trims fast enough to settle within the simulation, drifted plants and both steps:
+    wherever the loop comes to rest with the input inside its bounds, |e| < 1e-6."""
+    plant = PLANTS[name]
+    rests = 0
+    for structure in (StructureSpec(trim_gain=0.5, trim_band=0.5), StructureSpec(trim_gain=0.2, trim_band=1.0)):
+        for seed in (0, 1):
+            for scale in (1.0, 3.0):
+                errors, u, moving = settle(plant, double_actor(seed, scale), structure)
+                inside = (DIMS.u_min + 1e-6 < u) & (u < DIMS.u_max - 1e-6)
+                at_rest = (moving < 1e-9) & inside
+                rests += int(at_rest.sum())
+                assert np.all(np.abs(errors[at_rest]) < 1e-6), (seed, scale, errors, moving)
+    print(f"{name}: {rests} of 32 loops at rest inside the bounds")
+    assert rests >= 8  # loops do settle inside the bounds: the check is not vacuous
+
+
+def test_without_the_structure_the_same_actors_keep_an_offset():
+    """The same check on the actor alone fails: the property comes from the structure."""
+    actor = double_actor(0, 1.0)
+    a, b, c, _ = NOMINAL.perturbed(gain=1.25).state_space()
+    x, y = np.zeros(a.shape[0]), 0.0
+    window = []
+    history = [0.0, 0.0]
+    for _ in range(600):
+        sample = [y, 3.0 - y]
+        window = (window or [sample] * 3)[1:] + [sample]
+        with torch.no_grad():
+            u = float(
+                actor(
+                    torch.tensor([window], dtype=torch.float64),
+                    torch.tensor(history, dtype=torch.float64).reshape(1, -1, 1),
+                ).clamp(-10, 30)
+            )
+        history = [*history[1:], u]
+        x = a @ x + b[:, 0] * u
+        y = float(c[0] @ x)
+    assert abs(3.0 - y) > 1e-2
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        (dict(kind="imc"), "structure.kind must be one of internal_model, none"),
+        (dict(trim_gain=-0.1), "structure.trim_gain must be a finite number >= 0"),
+        (dict(trim_band=0), "structure.trim_band must be a finite number > 0"),
+        (dict(trim_band=math.inf), "structure.trim_band must be a finite number > 0"),
+        (dict(trim_gain="fast"), "structure.trim_gain must be a finite number >= 0"),
+    ],
+)
+def test_bad_structure_settings_are_refused_naming_the_field(fields, message):
+    with pytest.raises(ValueError, match=message):
+        StructureSpec(**fields)
+
+
+def test_an_unstable_model_is_refused_before_any_work():
+    unstable = PlantSpec(num=[0.05], den=[1, -1.05], dt=1.0, allow_unstable=True)
+    with pytest.raises(ValueError, match="needs a stable model.*structure=none"):
+        make_internal_model(unstable, DEFAULT)
+    assert make_internal_model(unstable, StructureSpec(kind="none")) is None
+
+
+@pytest.mark.slow
+def test_the_command_line_refuses_an_unstable_model_with_one_line(tmp_path):
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "procrl.train",
+            "debug=smoke",
+            "plant.den=[1,-1.05]",
+            "plant.allow_unstable=true",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 2
+    lines = [line for line in result.stderr.splitlines() if line.startswith("procrl.train")]
+    assert len(lines) == 1 and "needs a stable model" in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "run").exists()
