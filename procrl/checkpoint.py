@@ -130,6 +130,8 @@ def resume_config(run_dir: str | Path) -> DictConfig:
     cfg.resume = str(run_dir)
     if "network" in cfg and "actor" not in cfg.network:
         cfg.network.actor = ACTOR_UNNAMED
+    if "structure" not in cfg:  # runs from before the structure option had the actor alone
+        cfg.structure = {"_target_": "procrl.structure.StructureSpec", "kind": "none"}
     return cfg
 
 

@@ -8,8 +8,8 @@ from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, Transform
 
 from procrl.family import PlantRandomization
 from procrl.plant import LTIPlant, PlantSpec
-from procrl.runtime import InternalModel
 from procrl.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
+from procrl.runtime import InternalModel
 from procrl.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
 from procrl.transforms import make_state_transforms
 

@@ -44,9 +44,7 @@ class Evaluator:
         dt: float,
         model: InternalModel | None = None,
     ) -> None:
-        windows = dict(
-            d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding, model=model
-        )
+        windows = dict(d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding, model=model)
         noise = dict(
             noise_std=noise_std,
             disturbance_size=disturbance_size,

@@ -60,9 +60,10 @@ class NetworkSpec:
         Stacked RNN layers (or MLP hidden layers).
     activation : {"relu", "tanh", "elu", "silu"}
         Non-linearity of the critic's feed-forward layers and of the MLP layers.
-    actor : {"velocity", "absolute"}
-        What the actor's last layer produces: the gains of a velocity-form PI step
-        (offset-free; needs ``state.d_a >= 1``) or the input itself (the paper's).
+    actor : {"absolute", "velocity"}
+        What the actor's last layer produces: the input itself (the paper's; offset-free
+        inside ``structure=internal_model``) or the gains of a velocity-form PI step
+        (offset-free on its own; needs ``state.d_a >= 1``).
     """
 
     kind: str = "recurrent"
@@ -70,7 +71,7 @@ class NetworkSpec:
     hidden_size: int = 150
     num_layers: int = 1
     activation: str = "relu"
-    actor: str = "velocity"
+    actor: str = "absolute"
 
     def __post_init__(self) -> None:
         if self.kind not in NETWORKS:

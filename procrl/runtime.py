@@ -59,7 +59,10 @@ class InternalModel:
 
     The model runs on the applied input, ``x̂_{t+1} = A x̂_t + B u_t``,
     ``ŷ_{t+1} = C x̂_{t+1} + D u_t``, from rest. The actor sees ``(ŷ_t, ê_t)`` with
-    ``ê_t = sp_t - y_t + z_t``; the trim integrates a saturated error,
+    ``ê_t = sp_t - y_t + z_t`` (with ``mismatch_filter`` ``τ > 0``,
+    ``ê_t = sp_t - ŷ_t - m_t + z_t``, ``m`` the plant-model mismatch ``y - ŷ`` through a
+    first-order low-pass of ``τ`` samples: the classical IMC filter); the trim
+    integrates a saturated error,
     ``z_{t+1} = z_t + trim_gain · clip(sp_t - y_t, -trim_band, trim_band)``, frozen while
     ``u_t`` sits at a bound and the error pushes further. At any rest point with the input
     inside its bounds ``z`` is constant, so ``sp = y``: offset-free for any actor and any
@@ -80,6 +83,8 @@ class InternalModel:
         The actuator limits (the anti-windup's bounds) [u unit].
     direction : {1, -1}
         The sign of the model's static gain: which way a bound "pushes further".
+    mismatch_filter : float >= 0
+        ``τ``, the time constant of the mismatch's low-pass [samples]; 0: none.
     """
 
     def __init__(
@@ -94,6 +99,7 @@ class InternalModel:
         u_min: float,
         u_max: float,
         direction: float,
+        mismatch_filter: float = 0.0,
     ) -> None:
         self.a, self.b, self.c, self.d = (
             np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (a, b, c, d)
@@ -108,6 +114,13 @@ class InternalModel:
             raise ValueError(f"structure.trim_band must be a number > 0, got {trim_band!r}")
         if direction not in (1, -1):
             raise ValueError(f"an internal model's direction is 1 or -1, got {direction!r}")
+        if not (math.isfinite(mismatch_filter) and mismatch_filter >= 0):
+            raise ValueError(
+                "structure.mismatch_filter must be a number >= 0 [samples], "
+                f"got {mismatch_filter!r}"
+            )
+        self.mismatch_filter = float(mismatch_filter)
+        self.smoothing = mismatch_smoothing(self.mismatch_filter)
         self.trim_gain, self.trim_band = float(trim_gain), float(trim_band)
         self.u_min, self.u_max, self.direction = float(u_min), float(u_max), float(direction)
         self._tolerance = BOUND_TOLERANCE * (self.u_max - self.u_min)
@@ -123,6 +136,7 @@ class InternalModel:
             "u_min": self.u_min,
             "u_max": self.u_max,
             "direction": self.direction,
+            "mismatch_filter": self.mismatch_filter,
         }
 
     @classmethod
@@ -134,18 +148,28 @@ class InternalModel:
         self.x = np.zeros(self.a.shape[0])
         self.trim = 0.0
         self.u_last = 0.0
+        self.mismatch = 0.0  # m_{t-1}, the filtered y - ŷ of the last sample
 
     @property
     def y_model(self) -> float:
         """``ŷ_t``, the model's output for the inputs applied so far."""
         return float(self.c[0] @ self.x + self.d[0, 0] * self.u_last)
 
+    def _mismatch(self, y: float) -> float:
+        """``m_t``: the filtered mismatch with the measured ``y_t``."""
+        return self.mismatch + self.smoothing * (float(y) - self.y_model - self.mismatch)
+
     def features(self, *, y: float, setpoint: float) -> tuple[float, float]:
         """``(ŷ_t, ê_t)``: what the actor's window holds for the measured ``y_t``."""
-        return self.y_model, float(setpoint) - float(y) + self.trim
+        y_model = self.y_model
+        if not self.mismatch_filter:
+            return y_model, float(setpoint) - float(y) + self.trim
+        return y_model, float(setpoint) - y_model - self._mismatch(y) + self.trim
 
     def advance(self, *, y: float, setpoint: float, u: float) -> None:
         """After ``u_t`` (clipped) was applied for the sample that measured ``y_t``."""
+        if self.mismatch_filter:
+            self.mismatch = self._mismatch(y)
         error = float(setpoint) - float(y)
         pushing = (u >= self.u_max - self._tolerance and self.direction * error > 0) or (
             u <= self.u_min + self._tolerance and self.direction * error < 0
@@ -161,11 +185,19 @@ class InternalModel:
         self.x = self.a @ self.x + self.b[:, 0] * float(u)
         self.u_last = float(u)
 
-    def rest(self, u: float) -> None:
-        """The model at rest at input ``u``: ``x̂ = (I - A)⁻¹ B u`` (the trim stays)."""
+    def rest(self, u: float, y: float) -> None:
+        """The model at rest at input ``u``, ``x̂ = (I - A)⁻¹ B u``, with the plant at rest
+        at ``y`` (the filtered mismatch settled at ``y - ŷ``); the trim stays."""
         identity = np.eye(self.a.shape[0])
         self.x = np.linalg.solve(identity - self.a, self.b[:, 0] * float(u))
         self.u_last = float(u)
+        self.mismatch = float(y) - self.y_model
+
+
+def mismatch_smoothing(time_constant: float) -> float:
+    """The low-pass's weight on a new sample for a time constant of ``time_constant``
+    samples (1 for 0: no filter)."""
+    return 1.0 if time_constant == 0 else 1.0 - math.exp(-1.0 / time_constant)
 
 
 class OnnxController:
@@ -246,7 +278,7 @@ class OnnxController:
             raise ValueError(f"OnnxController.resume needs a finite u, got u={u}")
         u = min(max(float(u), self.u_min), self.u_max)
         if self.model is not None and not keep_model:
-            self.model.rest(u)
+            self.model.rest(u, y)
         self._window_array[0][:] = self._sample(y, setpoint)
         self._started = True
         self._history_array.fill(u)

@@ -33,10 +33,10 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
 from procrl.plant import PlantSpec
-from procrl.runtime import BOUND_TOLERANCE, InternalModel
+from procrl.runtime import BOUND_TOLERANCE, InternalModel, mismatch_smoothing
 
 STRUCTURES = ("internal_model", "none")
-Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY = "y_model", "trim", "x_model"
+Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY, MISMATCH_KEY = "y_model", "trim", "x_model", "mismatch"
 
 
 @dataclass(frozen=True)
@@ -52,21 +52,28 @@ class StructureSpec:
     trim_band : float > 0
         ``b``: the tracking error is clipped to ``[-b, b]`` before it is integrated
         [y unit]; small, so the trim removes offsets without winding up in transients.
+    mismatch_filter : float >= 0
+        ``τ``: the plant-model mismatch ``y - ŷ`` reaches the actor through a first-order
+        low-pass of ``τ`` samples (the classical IMC filter: less gain on what the model
+        gets wrong, slower disturbance rejection); 0: unfiltered, ``ê = sp - y + z``.
     """
 
     kind: str = "internal_model"
     trim_gain: float = 0.05
     trim_band: float = 0.02
+    mismatch_filter: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in STRUCTURES:
             raise ValueError(
                 f"structure.kind must be one of {', '.join(STRUCTURES)}, got {self.kind!r}"
             )
-        for name, strict in (("trim_gain", False), ("trim_band", True)):
+        checks = (("trim_gain", False), ("trim_band", True), ("mismatch_filter", False))
+        for name, strict in checks:
             value = getattr(self, name)
             number = isinstance(value, int | float) and not isinstance(value, bool)
-            if not number or not math.isfinite(value) or not (value > 0 or (not strict and value == 0)):
+            positive = number and math.isfinite(value) and value > 0
+            if not (positive or (number and not strict and value == 0)):
                 bound = "> 0" if strict else ">= 0"
                 raise ValueError(f"structure.{name} must be a finite number {bound}, got {value!r}")
 
@@ -102,6 +109,7 @@ def make_internal_model(plant: PlantSpec, spec: StructureSpec | None) -> Interna
         u_min=plant.u_min,
         u_max=plant.u_max,
         direction=1.0 if gain > 0 else -1.0,
+        mismatch_filter=spec.mismatch_filter,
     )
 
 
@@ -119,7 +127,7 @@ class InternalModelTransform(Transform):
     def __init__(self, model: InternalModel, *, out_key: str = "ye") -> None:
         super().__init__(
             in_keys=["y", "setpoint", "u_last"],
-            out_keys=[out_key, Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY],
+            out_keys=[out_key, Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY, MISMATCH_KEY],
         )
         for name in ("a", "b", "c", "d"):  # transposed: rows of copies step as x @ A^T
             matrix = torch.as_tensor(getattr(model, name).T, dtype=torch.float32)
@@ -128,12 +136,23 @@ class InternalModelTransform(Transform):
         self.trim_gain, self.trim_band = model.trim_gain, model.trim_band
         self.u_min, self.u_max, self.direction = model.u_min, model.u_max, model.direction
         self.tolerance = BOUND_TOLERANCE * (model.u_max - model.u_min)
+        self.filtered = model.mismatch_filter > 0
+        self.smoothing = mismatch_smoothing(model.mismatch_filter)
 
-    def _features(self, td: TensorDictBase, y_model: torch.Tensor, trim: torch.Tensor) -> None:
-        error = td.get("setpoint") - td.get("y") + trim
+    def _features(
+        self, td: TensorDictBase, y_model: torch.Tensor, trim: torch.Tensor, mismatch: torch.Tensor
+    ) -> None:
+        """``ye`` from ``ŷ_t``, ``z_t`` and the filtered mismatch before this sample ``m_{t-1}``."""
+        y = td.get("y")
+        if self.filtered:
+            mismatch = mismatch + self.smoothing * (y - y_model - mismatch)
+            error = td.get("setpoint") - y_model - mismatch + trim
+        else:
+            error = td.get("setpoint") - y + trim
         td.set(self.out_keys[0], torch.cat([y_model, error], dim=-1).unsqueeze(-2))
         td.set(Y_MODEL_KEY, y_model)
         td.set(TRIM_KEY, trim)
+        td.set(MISMATCH_KEY, mismatch)
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
@@ -143,7 +162,8 @@ class InternalModelTransform(Transform):
         x = u.new_zeros(*u.shape[:-1], self.n_x)
         tensordict_reset.set(X_MODEL_KEY, x)
         y_model = x @ self._c_t + u @ self._d_t
-        self._features(tensordict_reset, y_model, torch.zeros_like(y_model))
+        zeros = torch.zeros_like(y_model)
+        self._features(tensordict_reset, y_model, zeros, zeros)
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -157,7 +177,8 @@ class InternalModelTransform(Transform):
         trim = torch.where(pushing, trim, trim + increment)
         x = tensordict.get(X_MODEL_KEY) @ self._a_t + u @ self._b_t
         next_tensordict.set(X_MODEL_KEY, x)
-        self._features(next_tensordict, x @ self._c_t + u @ self._d_t, trim)
+        mismatch = tensordict.get(MISMATCH_KEY)
+        self._features(next_tensordict, x @ self._c_t + u @ self._d_t, trim, mismatch)
         return next_tensordict
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -170,4 +191,5 @@ class InternalModelTransform(Transform):
         observation_spec[Y_MODEL_KEY] = Unbounded((*batch, 1), dtype=y_spec.dtype)
         observation_spec[TRIM_KEY] = Unbounded((*batch, 1), dtype=y_spec.dtype)
         observation_spec[X_MODEL_KEY] = Unbounded((*batch, self.n_x), dtype=y_spec.dtype)
+        observation_spec[MISMATCH_KEY] = Unbounded((*batch, 1), dtype=y_spec.dtype)
         return observation_spec

@@ -66,8 +66,13 @@ def train_and_export(run: Path, *overrides: str) -> Path:
 
 @pytest.fixture(scope="session")
 def smoke_pi_run(tmp_path_factory) -> Path:
-    """The default actor from the tuned PI, with the end-of-run comparison (so the
-    export carries the PI), trained and exported once for the session."""
+    """The velocity actor from the tuned PI (so a smoke run already tracks as that PI
+    does), the actor alone, with the end-of-run comparison (so the export carries the
+    PI), trained and exported once for the session."""
     return train_and_export(
-        tmp_path_factory.mktemp("smoke-pi"), "warm_start=pi", "train.baselines=true"
+        tmp_path_factory.mktemp("smoke-pi"),
+        "network.actor=velocity",
+        "structure=none",
+        "warm_start=pi",
+        "train.baselines=true",
     )

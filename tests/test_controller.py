@@ -20,7 +20,7 @@ from procrl.structure import StructureSpec, make_internal_model
 from procrl.transforms import policy_keys
 
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
-SPEC = NetworkSpec(hidden_size=8)  # the default actor: velocity
+SPEC = NetworkSpec(hidden_size=8, actor="velocity")
 ABSOLUTE = dataclasses.replace(SPEC, actor="absolute")  # the paper's
 ACTORS = {"velocity": SPEC, "absolute": ABSOLUTE}
 

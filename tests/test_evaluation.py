@@ -17,7 +17,7 @@ PLANT = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=3
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
 # the evaluator builds its envs with the window padding of the spec's actor
 SPECS = {
-    "velocity": NetworkSpec(hidden_size=16),  # window padding "rest"
+    "velocity": NetworkSpec(hidden_size=16, actor="velocity"),  # window padding "rest"
     "absolute": NetworkSpec(hidden_size=16, actor="absolute"),  # "same"
 }
 

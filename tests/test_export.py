@@ -77,9 +77,7 @@ def fresh(tmp_path_factory) -> dict[str, Path]:
     return runs
 
 
-def closed_loop(
-    ctrl: Controller, runtime: OnnxController, plant: PlantSpec | None = None
-) -> float:
+def closed_loop(ctrl: Controller, runtime: OnnxController, plant: PlantSpec | None = None) -> float:
     """Largest |u_onnx - u_torch| over the public test protocol: ``plant`` (the paper
     plant) from rest in float64 under ``ctrl``, its y sequence fed to ``runtime`` too."""
     a, b, c, d = (plant or PlantSpec(**PAPER)).state_space()
@@ -400,9 +398,13 @@ def test_the_module_exits_2_without_a_traceback(tmp_path):
 # --- trained runs -----------------------------------------------------------------------
 
 TRAINED = {  # overrides of the smoke run, and the padding its actor has
-    "default": (None, "rest"),  # the session's smoke run (conftest.smoke_pi_run)
-    "gru-dy4-da3": (["network=gru", "state.d_y=4", "state.d_a=3"], "rest"),
-    "mlp-absolute": (["network=mlp", "network.actor=absolute", "warm_start=null"], "same"),
+    "default": ([], "same"),  # the paper's actor inside the internal model
+    "velocity-pi": (None, "rest"),  # the session's smoke run (conftest.smoke_pi_run)
+    "gru-dy4-da3": (
+        ["network=gru", "network.actor=velocity", "state.d_y=4", "state.d_a=3"],
+        "rest",
+    ),
+    "mlp-absolute": (["network=mlp", "structure=none"], "same"),
 }
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import procrl.train as train_module
@@ -44,9 +45,13 @@ BAD_CONFIGS = [
     (["reward.alpha=[-0.01]"], "reward.alpha"),
     (["state.d_y=-1"], "state.d_y"),
     (["state.d_a=1.5"], "state.d_a"),
-    # the default (velocity) actor adds its increment to u_{t-1}, and integrates with k_i > 0
-    (["state.d_a=0"], "state.d_a >= 1"),
-    (["plant.num=[-0.05]", "setpoint.high=3"], "network.actor=absolute"),
+    # the velocity actor adds its increment to u_{t-1}, and integrates with k_i > 0
+    (["network.actor=velocity", "state.d_a=0"], "state.d_a >= 1"),
+    (["network.actor=velocity", "plant.num=[-0.05]", "setpoint.high=3"], "network.actor=absolute"),
+    # the internal model needs a stable model of the plant; its trim a band
+    (["plant.den=[1,-1.05]", "plant.allow_unstable=true"], "needs a stable model"),
+    (["structure.trim_band=0"], "structure.trim_band"),
+    (["structure.trim_gain=-1"], "structure.trim_gain"),
     (["network.actor=incremental"], "network.actor"),
     (["env.num_envs=0"], "env.num_envs"),
     (["env.max_steps=0"], "env.max_steps"),
@@ -274,11 +279,16 @@ def test_a_controller_file_with_the_critic_layers_field_still_loads(finished_run
 def test_a_run_config_without_the_actor_field_resumes_with_the_papers_actor(finished_run, tmp_path):
     from procrl.checkpoint import resume_config
 
-    config = (finished_run / CONFIG_FILE).read_text()
-    assert "\n  actor: velocity\n" in config  # a run of this procrl names its actor
-    (tmp_path / CONFIG_FILE).write_text(config.replace("\n  actor: velocity\n", "\n"))
-    assert resume_config(finished_run).network.actor == "velocity"
-    assert resume_config(tmp_path).network.actor == "absolute"  # runs from before it
+    config = OmegaConf.load(finished_run / CONFIG_FILE)
+    assert config.network.actor == "absolute"  # a run of this procrl names its actor
+    assert config.structure.kind == "internal_model"  # and its structure
+    config.network.actor = "velocity"
+    (tmp_path / CONFIG_FILE).write_text(OmegaConf.to_yaml(config))
+    assert resume_config(tmp_path).network.actor == "velocity"
+    del config.network["actor"], config["structure"]
+    (tmp_path / CONFIG_FILE).write_text(OmegaConf.to_yaml(config))
+    older = resume_config(tmp_path)  # runs from before either: the paper's actor alone
+    assert older.network.actor == "absolute" and older.structure.kind == "none"
 
 
 def test_init_starts_from_the_trained_runs_networks_on_a_changed_plant(finished_run, tmp_path):

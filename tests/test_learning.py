@@ -1,13 +1,11 @@
 """Learning itself: a small fixed-seed run must reach a return far above what an
 untrained actor, or training with a broken critic target, scores.
 
-The check runs the paper's actor (network.actor=absolute, no warm start): its untrained
-policy is far from tracking, so what the run ships is what it learnt. The default
-velocity actor starts as a PI (the tuned one with warm_start=pi, a sluggish one without)
-that already tracks, and at this budget its best controller is that start: seed 0 ships
--15.4 (warm_start=pi) or -20.4 (warm_start=null) with the critic broken or not.
+The check runs the paper's actor alone (structure=none): its untrained policy is far from
+tracking, so what the run ships is what it learnt (the internal model's trim would lend
+an untrained actor some tracking of its own).
 
-Calibration (seed 0, the default recipe with network.actor=absolute and warm_start=null,
+Calibration (seed 0, the default recipe with structure=none,
 6000 frames = 30 episodes, about 25 s alone on two cores): the shipped controller scores
 -20.7 on the public test (seed 1: -20.4); the untrained actor scores -269; with the
 critic's bootstrap target zeroed or the actor never updated the run ships -269 as well.
@@ -28,8 +26,7 @@ BUDGET = (
     "train.total_frames=6000",
     "train.baselines=false",
     "logger=none",
-    "network.actor=absolute",
-    "warm_start=null",
+    "structure=none",
 )
 
 

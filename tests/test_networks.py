@@ -110,8 +110,9 @@ def test_the_recurrent_critic_has_one_feed_forward_layer_between_the_rnn_state_a
         assert sorted(net.state_dict()) == ["0.bias", "0.weight", "2.bias", "2.weight"]
 
 
-def test_the_default_actor_is_the_velocity_form_and_its_window_starts_at_rest():
-    assert NetworkSpec().actor == "velocity" and NetworkSpec().window_padding == "rest"
+def test_the_default_actor_is_the_papers_and_its_window_repeats_the_first_sample():
+    assert NetworkSpec().actor == "absolute" and NetworkSpec().window_padding == "same"
+    assert NetworkSpec(actor="velocity").window_padding == "rest"
     assert NetworkSpec(actor="absolute").window_padding == "same"  # the paper's
 
 
@@ -120,7 +121,7 @@ def test_a_fresh_velocity_actor_is_a_pi_step_with_the_initial_gains(spec):
     """u_t = u_{t-1} + k_i e_t + k_p (e_t - e_{t-1}), k_i = 0.05 and k_p = 0.25 actuator
     spans per set-point scale (here 40 / 5 = 8) once the last layer's weights are zero;
     start_from_pi moves both gains to the ones given."""
-    net = spec.make_actor(dims(2))
+    net = with_actor(spec, "velocity").make_actor(dims(2))
     last = [m for m in net.modules() if isinstance(m, torch.nn.Linear)][-1]
     with torch.no_grad():
         last.weight.zero_()

@@ -35,9 +35,11 @@ PLANTS = {
     "second order": SECOND_ORDER,
 }
 SPECS = {
-    "lstm": NetworkSpec(hidden_size=16),
-    "gru2": NetworkSpec(cell="gru", hidden_size=16, num_layers=2, activation="tanh"),
-    "mlp": NetworkSpec(kind="mlp", hidden_size=16, num_layers=2),
+    "lstm": NetworkSpec(hidden_size=16, actor="velocity"),
+    "gru2": NetworkSpec(
+        cell="gru", hidden_size=16, num_layers=2, activation="tanh", actor="velocity"
+    ),
+    "mlp": NetworkSpec(kind="mlp", hidden_size=16, num_layers=2, actor="velocity"),
 }
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
 # (set-point, output disturbance, input disturbance): every set-point reachable
@@ -177,4 +179,4 @@ def test_the_velocity_actor_leaves_a_bound_as_soon_as_the_error_turns():
 )
 def test_the_velocity_actor_refuses_a_state_it_cannot_work_from(dims, message):
     with pytest.raises(ValueError, match=message):
-        NetworkSpec().make_actor(dims)
+        NetworkSpec(actor="velocity").make_actor(dims)

@@ -28,7 +28,7 @@ NOMINAL_PI = PIController(kp=3.515, ki=0.542, u_min=-10.0, u_max=30.0)
 def untrained_controller() -> Controller:
     torch.manual_seed(0)
     dims = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
-    spec = NetworkSpec(hidden_size=8)
+    spec = NetworkSpec(hidden_size=8, actor="velocity")
     return Controller(spec.make_actor(dims), spec, dims)
 
 

@@ -12,7 +12,6 @@ import pytest
 import torch
 
 from conftest import PAPER, rollout_with_inputs
-from procrl import Controller
 from procrl.envs import make_eval_env
 from procrl.networks import Dims, NetworkSpec
 from procrl.plant import PlantSpec
@@ -39,11 +38,13 @@ def numpy_loop(model: InternalModel, ys, setpoints, us) -> dict[str, list[float]
     return out
 
 
+@pytest.mark.parametrize("mismatch_filter", [0.0, 4.0])
 @pytest.mark.parametrize("plant", [NOMINAL, NOMINAL.perturbed(gain=1.25, delay=1), SECOND_ORDER])
-def test_the_batched_transform_steps_as_a_numpy_loop_on_every_copy(plant):
+def test_the_batched_transform_steps_as_a_numpy_loop_on_every_copy(plant, mismatch_filter):
     """Four copies, the model of the nominal plant beside a possibly drifted one, inputs
     that sit at both bounds (the trim's anti-windup) and come off them again."""
-    model = make_internal_model(NOMINAL, StructureSpec(trim_gain=0.2, trim_band=0.3))
+    spec = StructureSpec(trim_gain=0.2, trim_band=0.3, mismatch_filter=mismatch_filter)
+    model = make_internal_model(NOMINAL, spec)
     setpoints = [3.0, -2.0, 5.0, 2.0]
     env = make_eval_env(plant, setpoints, max_steps=80, model=model, d_y=2, d_a=2)
     t = torch.arange(80, dtype=torch.float32)
@@ -120,7 +121,8 @@ def settle(plant: PlantSpec, actor, structure: StructureSpec, steps: int = 3000)
     window = history = None
     us, trims = [], []
     for t in range(steps):
-        sample = [m.features(y=yi, setpoint=si) for m, yi, si in zip(models, y, setpoint)]
+        pairs = zip(models, y, setpoint, strict=True)
+        sample = [m.features(y=yi, setpoint=s) for m, yi, s in pairs]
         sample = torch.tensor(sample, dtype=torch.float64).unsqueeze(1)
         window = sample.repeat(1, DIMS.window, 1) if window is None else window
         window = torch.cat([window[:, 1:], sample], dim=1)
@@ -149,7 +151,10 @@ def test_every_rest_point_inside_the_bounds_is_on_the_setpoint_for_any_actor(nam
     wherever the loop comes to rest with the input inside its bounds, |e| < 1e-6."""
     plant = PLANTS[name]
     rests = 0
-    for structure in (StructureSpec(trim_gain=0.5, trim_band=0.5), StructureSpec(trim_gain=0.2, trim_band=1.0)):
+    for structure in (
+        StructureSpec(trim_gain=0.5, trim_band=0.5),
+        StructureSpec(trim_gain=0.2, trim_band=1.0, mismatch_filter=3.0),
+    ):
         for seed in (0, 1):
             for scale in (1.0, 3.0):
                 errors, u, moving = settle(plant, double_actor(seed, scale), structure)
@@ -170,7 +175,7 @@ def test_without_the_structure_the_same_actors_keep_an_offset():
     history = [0.0, 0.0]
     for _ in range(600):
         sample = [y, 3.0 - y]
-        window = (window or [sample] * 3)[1:] + [sample]
+        window = [*(window or [sample] * 3)[1:], sample]
         with torch.no_grad():
             u = float(
                 actor(
@@ -201,7 +206,7 @@ def test_bad_structure_settings_are_refused_naming_the_field(fields, message):
 
 def test_an_unstable_model_is_refused_before_any_work():
     unstable = PlantSpec(num=[0.05], den=[1, -1.05], dt=1.0, allow_unstable=True)
-    with pytest.raises(ValueError, match="needs a stable model.*structure=none"):
+    with pytest.raises(ValueError, match=r"needs a stable model.*structure=none"):
         make_internal_model(unstable, DEFAULT)
     assert make_internal_model(unstable, StructureSpec(kind="none")) is None
 

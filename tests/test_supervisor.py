@@ -8,8 +8,10 @@ closed form. A handmade graph that answers NaN drives the non-finite controller 
 
 from __future__ import annotations
 
+import copy
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -18,11 +20,14 @@ import pytest
 import torch
 from onnx import TensorProto, helper
 
+from conftest import PAPER
 from procrl.controller import Controller
 from procrl.export import export
 from procrl.files import BEST_FILE, CONFIG_FILE, METRICS_FILE
 from procrl.networks import Dims, NetworkSpec
+from procrl.plant import PlantSpec
 from procrl.runtime import FORMAT, ONNX_FILE, OnnxController, PIController
+from procrl.structure import StructureSpec, make_internal_model
 from procrl.supervisor import Decision, Reading, Supervisor
 
 KP, KI = 2.0, 0.5  # the PI the actor steps like, and the run's tuned PI
@@ -62,7 +67,7 @@ def run(tmp_path_factory) -> Path:
     tuned PI (written before exporting, so the file carries them) and controller.onnx."""
     directory = tmp_path_factory.mktemp("pi-actor")
     torch.manual_seed(0)
-    spec = NetworkSpec(hidden_size=8)
+    spec = NetworkSpec(hidden_size=8, actor="velocity")
     dims = Dims(3, n_features=2, d_a=2, n_u=1, u_min=U_MIN, u_max=U_MAX, y_scale=5.0)
     actor = spec.make_actor(dims)
     actor.start_from_pi(KP, KI)
@@ -542,3 +547,68 @@ def test_an_unreadable_plant_input_changes_nothing(controller, u):
     sup = supervisor(controller, start="rest", u_start=2.0)
     decision = sup.decide(Reading(y=1.0, setpoint=3.0, u=u))
     assert decision.u_before == 2.0 and "u_changed" not in decision.events
+
+
+# --- a controller inside the internal model ---------------------------------------------
+
+PAPER_MODEL = make_internal_model(PlantSpec(**PAPER), StructureSpec())
+
+
+@pytest.fixture(scope="module")
+def model_run(tmp_path_factory, run) -> Path:
+    """The same actor saved inside the paper plant's internal model, exported."""
+    directory = tmp_path_factory.mktemp("pi-actor-in-model")
+    ctrl = Controller.load(run)
+    ctrl.model = copy.deepcopy(PAPER_MODEL)
+    ctrl.save(directory / BEST_FILE)
+    for name in (METRICS_FILE, CONFIG_FILE):
+        shutil.copy(run / name, directory / name)
+    export(directory)
+    return directory
+
+
+def test_a_sensor_fault_moves_the_model_on_the_held_input_and_resuming_keeps_it(model_run):
+    ctrl = OnnxController.load(model_run)
+    sup = supervisor(ctrl, start="rest")
+    reference = copy.deepcopy(PAPER_MODEL)
+    for y in (0.0, 0.0, 0.0, 0.6, 1.4):
+        u = good(sup, y).u
+        reference.advance(y=y, setpoint=3.0, u=u)
+    trim = ctrl.model.trim
+    assert trim == reference.trim != 0
+    for _ in range(3):  # three samples of a sensor fault: the plant keeps u
+        assert held(sup, Reading(y=25.0, setpoint=3.0)).u == u
+        reference.hold(u)
+    np.testing.assert_allclose(ctrl.model.x, reference.x, rtol=1e-12)
+    assert ctrl.model.trim == trim  # no trustworthy error: the trim stays
+    decision = good(sup, 2.0)
+    assert "resumed" in decision.events
+    reference.advance(y=2.0, setpoint=3.0, u=decision.u)
+    np.testing.assert_allclose(ctrl.model.x, reference.x, rtol=1e-12)  # kept, not reset
+
+
+def test_after_an_operators_move_the_model_restarts_at_rest_at_the_plants_input(model_run):
+    ctrl = OnnxController.load(model_run)
+    sup = supervisor(ctrl, start="rest")
+    for y in (0.0, 0.0, 0.0, 0.6):
+        good(sup, y)
+    trim = ctrl.model.trim
+    decision = sup.decide(Reading(y=1.0, setpoint=3.0, u=6.0))  # the operator set u = 6
+    sup.applied(True)
+    assert {"u_changed", "resumed"} <= set(decision.events)
+    rest = copy.deepcopy(PAPER_MODEL)
+    rest.rest(6.0, 1.0)
+    rest.trim = trim
+    rest.advance(y=1.0, setpoint=3.0, u=decision.u)
+    np.testing.assert_allclose(ctrl.model.x, rest.x, rtol=1e-12)
+    assert ctrl.model.trim == rest.trim
+
+
+def test_a_bumpless_start_rests_the_model_at_the_input_the_plant_holds(model_run):
+    ctrl = OnnxController.load(model_run)
+    sup = supervisor(ctrl, u_start=8.0)
+    decision = good(sup, 2.8)
+    assert "resumed" in decision.events
+    gain = PlantSpec(**PAPER).steady_state_gain
+    # the window the actor saw: the model at rest at u = 8, e = sp - y (no trim yet)
+    np.testing.assert_allclose(ctrl._window_array[0], [[gain * 8.0, 0.2]] * 3, rtol=1e-6)

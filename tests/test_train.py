@@ -51,20 +51,18 @@ def test_default_config_is_the_papers_setup(tmp_path, overrides):
     assert cfg.network.hidden_size == 150 and cfg.network.cell == "lstm"
     assert (cfg.state.d_y, cfg.state.d_a) == (2, 2)
     assert list(cfg.reward.alpha) == [0.01, 0.005]
-    # procrl's default actor is the offset-free velocity form, started at the tuned PI;
-    # experiment=paper is the paper's method: its actor outputs u itself
-    assert cfg.network.actor == ("absolute" if overrides else "velocity")
-    if not overrides:
-        assert cfg.warm_start == "pi"
+    # the paper's actor (it outputs u itself) in both; procrl's default puts it inside the
+    # internal model, experiment=paper is the paper's method: the actor alone
+    assert cfg.network.actor == "absolute" and cfg.warm_start is None
+    assert cfg.structure.kind == ("none" if overrides else "internal_model")
     assert all(v is None for v in cfg.plant.randomize.values())  # the nominal plant
     # the default budget is 200 episodes, the paper's (experiment=paper) 300
     episodes = 300 if overrides else 200
     assert cfg.train.total_frames == episodes * cfg.env.max_steps
 
 
-# options that cannot work with the default (velocity) actor: the memoryless state has no
-# u_{t-1} to add the increment to (see test_the_velocity_actor_needs_the_last_input_*)
-WITH_PAPERS_ACTOR = {("variant", "memoryless"): ("network.actor=absolute", "warm_start=null")}
+# options that need another actor than the default's (none today)
+WITH_PAPERS_ACTOR: dict[tuple[str, str], tuple[str, ...]] = {}
 
 
 @pytest.mark.parametrize(("group", "option"), options())
