@@ -202,22 +202,31 @@ def test_with_a_policy_average_the_average_is_what_is_evaluated_and_saved(tmp_pa
 
 @pytest.mark.parametrize(
     "overrides",
-    [(), ("network.actor=absolute", "warm_start=null")],
-    ids=["velocity", "absolute"],
+    [("network.actor=velocity", "structure=none"), ("structure=none",), ()],
+    ids=["velocity", "absolute", "absolute-in-internal-model"],
 )
-def test_controller_returns_exactly_what_the_trained_actor_returns(tmp_path, overrides):
+def test_controller_returns_what_the_trained_actor_returns(tmp_path, overrides):
+    """Exactly for an actor alone; inside the internal model to float32 rounding (the env
+    steps the model in float32, the controller in float64)."""
     train(config(tmp_path, "debug=smoke", "logger=none", *overrides))
     ctrl = Controller.load(tmp_path)
-    assert ctrl.spec.actor == ("absolute" if overrides else "velocity")
+    assert ctrl.spec.actor == ("velocity" if "network.actor=velocity" in overrides else "absolute")
+    assert (ctrl.model is None) == bool(overrides)
     env = make_eval_env(
-        ctrl_plant(), [3.0], d_y=ctrl.d_y, d_a=ctrl.d_a, padding=ctrl.spec.window_padding
+        ctrl_plant(),
+        [3.0],
+        d_y=ctrl.d_y,
+        d_a=ctrl.d_a,
+        padding=ctrl.spec.window_padding,
+        model=ctrl.model,
     )
     actor = TensorDictModule(ctrl.actor, in_keys=policy_keys(ctrl.d_a), out_keys=["action"])
     with torch.no_grad():
         rollout = env.rollout(60, actor, break_when_any_done=False)
     ctrl.reset()
     stepped = [ctrl.step(y=y, setpoint=3.0) for y in rollout["y"][0, :, 0].tolist()]
-    assert stepped == rollout["action"][0, :, 0].tolist()
+    expected = rollout["action"][0, :, 0].tolist()
+    assert stepped == (expected if overrides else pytest.approx(expected, abs=4e-4))
 
 
 def ctrl_plant():
@@ -285,8 +294,11 @@ BAD_INPUT = [
     (["state.d_y=-1"], "state.d_y"),
     (["env.num_envs=3"], "algo.frames_per_batch = 100 must be a multiple of env.num_envs"),
     (["train.total_frames=abc"], "train.total_frames"),
-    # the default (velocity) actor needs u_{t-1}: both ways out are named
-    (["state.d_a=0"], "set state.d_a >= 1, or use network.actor=absolute"),
+    # the velocity actor needs u_{t-1}: both ways out are named
+    (
+        ["network.actor=velocity", "state.d_a=0"],
+        "set state.d_a >= 1, or use network.actor=absolute",
+    ),
 ]
 # the rows also run through the command line (exit code, no traceback, no run folder):
 # a mistyped key, a bad value, a bad group option and a refusal of the velocity actor
@@ -346,7 +358,9 @@ def test_warm_start_pi_starts_the_velocity_actor_at_the_tuned_pi(tmp_path):
     window = torch.tensor([[[1.0, 2.0], [1.5, 1.5], [1.8, 1.2]]])  # (y, e): e_t = 1.2
     history = torch.tensor([[[4.0], [6.0]]])  # u_{t-2}, u_{t-1}
     for warm_start, (k_p, k_i) in (("pi", (pi.kp, pi.ki)), ("null", (0.25 * 8, 0.05 * 8))):
-        s = setup(config(tmp_path, "debug=smoke", f"warm_start={warm_start}"))
+        s = setup(
+            config(tmp_path, "debug=smoke", "network.actor=velocity", f"warm_start={warm_start}")
+        )
         s.collector.shutdown()
         last = [m for m in s.actor.modules() if isinstance(m, torch.nn.Linear)][-1]
         with torch.no_grad():
