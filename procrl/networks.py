@@ -14,11 +14,12 @@ know the inputs already on their way through the 3-sample delay.
 
 What the actor's last layer means (``network.actor``):
 
-- ``absolute`` (the paper's): ``u_t = tanh(affine(features))`` scaled to the actuator
-  range. A rest point of the loop is wherever ``mu(s) = u``: nothing forces the error
-  there to zero, so a plant whose steady input differs from the trained one settles off
-  its set-point.
-- ``velocity`` (the default): a gain-scheduled PI in velocity form,
+- ``absolute`` (the paper's, the default): ``u_t = tanh(affine(features))`` scaled to
+  the actuator range. Alone, a rest point of the loop is wherever ``mu(s) = u``: nothing
+  forces the error there to zero, so a plant whose steady input differs from the trained
+  one settles off its set-point; inside the internal-model structure
+  (``procrl.structure``) every rest point is on the set-point.
+- ``velocity``: a gain-scheduled PI in velocity form,
   ``u_t = clip(u_{t-1} + k_i(s_t) e_t + sum_j c_j(s_t) d_j, u_min, u_max)``, where the
   ``d_j`` are the first differences the state holds (``e_t - e_{t-1}``, whose ``c`` is
   the PI's ``k_p``, the other error and output differences, ``u_{t-1} - u_{t-2}``, …)
