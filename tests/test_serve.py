@@ -29,6 +29,7 @@ import pytest
 
 from procrl.opcua import PASSWORD_ENV, USER_ENV, make_certificate
 from procrl.runtime import ONNX_FILE, OnnxController, PIController
+from procrl.serve import UNREACHABLE
 from procrl.supervisor import HOLD, PI, RL
 
 pytestmark = pytest.mark.slow
@@ -377,11 +378,16 @@ def test_the_loop_rides_through_a_server_restart_and_a_signal_leaves_safe_u(expo
     assert_every_write_is_safe(rows, ctrl)
     lost = [k for k, row in enumerate(rows) if "disconnected" in row["events"]]
     assert len(lost) >= 10
-    back = rows[lost[-1] + 1]
+    # the first read after asyncua reconnects may still fail: the loop holds on it too
+    end = lost[-1] + 1
+    while rows[end]["source"] == HOLD:
+        assert set(rows[end]["events"]) <= set(UNREACHABLE), rows[end]
+        end += 1
+    back = rows[end]
     start = lost[-1]
     while rows[start - 1]["source"] == HOLD:  # the outage: every sample held since
         start -= 1
-    outage = rows[start : lost[-1] + 1]
+    outage = rows[start:end]
     assert len({row["u_before"] for row in outage}) == 1  # held: one input
     # the restarted plant holds u = 0: the loop continues from what the plant has
     assert back["events"] == ["u_changed", "resumed"] and back["u_before"] == 0.0
