@@ -1,7 +1,7 @@
 """Env steps per second of the full transformed env against a plain numpy loop.
 
 What it measures
-    The env of :func:`procrl.envs.make_env` (plant ``y_t = 0.86 y_{t-1} + 0.05 u_{t-3}``,
+    The env of :func:`procrl.plant.env.make_env` (plant ``y_t = 0.86 y_{t-1} + 0.05 u_{t-3}``,
     eq. 9 window with ``d_y = d_a = 2``, eq. 13 reward with ``alpha = (0.01, 0.005)``,
     200-step episodes with automatic resets) driven by a fixed input law
     ``u = K_ff sp + K_p (sp - y)``, at several batch sizes, three ways:
@@ -35,9 +35,9 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
 
-from procrl.envs import make_env
-from procrl.plant import PlantSpec
-from procrl.setpoints import PiecewiseConstantSetpoints
+from procrl.plant.env import make_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.setpoints import PiecewiseConstantSetpoints
 
 PLANT = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 SETPOINT_LOW, SETPOINT_HIGH = 0, 5  # integer set-points, as in the paper [y unit]

@@ -18,12 +18,12 @@ import torch
 from hydra import compose, initialize_config_dir
 from update_throughput import rates  # this folder's: alternating blocks, medians
 
-from procrl.envs import make_protocol_env
+from procrl.config import Settings
 from procrl.files import CONF_DIR
-from procrl.metrics import evaluate_policy
-from procrl.pipeline import setup
-from procrl.protocol import TEST, VALIDATION
-from procrl.settings import Settings
+from procrl.plant.env import make_protocol_env
+from procrl.plant.metrics import evaluate_policy
+from procrl.plant.protocol import TEST, VALIDATION
+from procrl.rl.pipeline import setup
 
 
 def main() -> None:

@@ -4,7 +4,7 @@ What it measures
     One call of ``step(y=…, setpoint=…)``, window and input-history bookkeeping
     included, of the run's shipped controller (``controller.pt``) and of its ONNX
     export (``procrl.export``, run by ``procrl.runtime.OnnxController``). The inputs are
-    the public test protocol's (``procrl.protocol.TEST``: 8 set-points, 200 steps each
+    the public test protocol's (``procrl.plant.protocol.TEST``: 8 set-points, 200 steps each
     from rest) on the paper plant, the loop closed by the torch controller, recorded
     once and replayed to both. One block is one episode (``reset`` and 200 steps);
     blocks of the two alternate, so a drift of the machine's speed hits both. It prints
@@ -34,10 +34,10 @@ import numpy as np
 import onnxruntime
 import torch
 
-from procrl.controller import Controller
-from procrl.export import export
-from procrl.plant import PlantSpec
-from procrl.protocol import TEST
+from procrl.deploy.export import export
+from procrl.plant.lti import PlantSpec
+from procrl.plant.protocol import TEST
+from procrl.rl.controller import Controller
 from procrl.runtime import OnnxController
 
 PAPER = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)

@@ -5,7 +5,7 @@ For each seed it runs the real CLI (``python -m procrl.train seed=<s> [overrides
 then reads the run's TensorBoard events: the first ``eval/test_return`` above the PI's
 public-test return, and the first at or above ``optimum × 1.05`` (returns are
 negative), with their wall time since the process started. The optimum is procrl's own
-SOCP controller, the PI the one ``procrl.pi.tune_pi`` tunes on that plant, both on the
+SOCP controller, the PI the one ``procrl.baselines.pi.tune_pi`` tunes on that plant, both on the
 public test protocol. ``--runs`` reads finished runs instead (times then count from
 their first evaluation).
 
@@ -25,14 +25,14 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from procrl.baselines import rollout_controllers
-from procrl.envs import make_eval_env
+from procrl.baselines.optimum import OptimalController
+from procrl.baselines.pi import PIController, tune_pi
+from procrl.baselines.reference import rollout_controllers
 from procrl.files import CONF_DIR
-from procrl.metrics import episode_metrics, summarize
-from procrl.optimum import OptimalController
-from procrl.pi import PIController, tune_pi
-from procrl.pipeline import make_plant
-from procrl.protocol import TEST_SETPOINTS, TUNING_SETPOINTS
+from procrl.plant.build import make_plant
+from procrl.plant.env import make_eval_env
+from procrl.plant.metrics import episode_metrics, summarize
+from procrl.plant.protocol import TEST_SETPOINTS, TUNING_SETPOINTS
 
 
 def reference_returns(overrides: list[str]) -> tuple[float, float]:

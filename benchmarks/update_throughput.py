@@ -1,6 +1,6 @@
 """Gradient updates per second of procrl's full update step against plain torch.
 
-procrl's step (``procrl.train.update``, as the training loop runs it): a replay sample
+procrl's step (``procrl.rl.train.update``, as the training loop runs it): a replay sample
 (``buffer.sample()``), procrl's ``DirectDDPGLoss`` (TorchRL's ``DDPGLoss`` without the
 redundant parameter swaps: critic TD(0) loss through the target actor and critic, actor
 loss through the critic's value head on the critic loss's state encoding), one backward
@@ -27,11 +27,11 @@ import time
 import torch
 from hydra import compose, initialize_config_dir
 
-from procrl.data import transitions
+from procrl.config import Settings
 from procrl.files import CONF_DIR
-from procrl.pipeline import setup
-from procrl.settings import Settings
-from procrl.train import update
+from procrl.rl.data import transitions
+from procrl.rl.pipeline import setup
+from procrl.rl.train import update
 
 
 def procrl_setup(hidden: int, batch: int, cell: str):
@@ -68,7 +68,7 @@ def plain_step_factory(
     fused Adam procrl uses or (``fused=False``) torch's CPU default, a per-tensor loop."""
     loss = s.objective.loss
     actor = copy.deepcopy(s.actor)
-    # the critic's two stages (procrl.agents.make_critic): state encoder, value head
+    # the critic's two stages (procrl.rl.agents.make_critic): state encoder, value head
     critic = torch.nn.ModuleList([copy.deepcopy(m.module) for m in loss.value_network.module])
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
     # the shipped actor's moving average, when procrl keeps one (algo.policy_average)

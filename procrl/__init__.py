@@ -11,7 +11,7 @@ def __getattr__(name: str):
     # Controller needs torch; imported on first use, so ``procrl.runtime`` (numpy and
     # onnxruntime only) can run where torch is not installed.
     if name == "Controller":
-        from procrl.controller import Controller
+        from procrl.rl.controller import Controller
 
         return Controller
     raise AttributeError(f"module 'procrl' has no attribute {name!r}")

@@ -1,5 +1,5 @@
 """``python -m procrl`` runs training, as ``python -m procrl.train`` does."""
 
-from procrl.train import cli
+from procrl.rl.train import cli
 
 cli()

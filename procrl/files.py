@@ -30,14 +30,16 @@ TENSORBOARD_DIR = "tensorboard"
 COMPARISON_DIR = "comparison"  # the shipped controller against the PI and the optimum
 EVALUATION_DIR = "evaluation"  # procrl.evaluate's reports, one folder per call
 HYDRA_DIR = ".hydra"
-# What a comparison folder holds (procrl.comparison.write_report).
+# What a comparison folder holds (procrl.reports.comparison.write_report).
 REPORT_METRICS_FILE = "metrics.json"
 REPORT_TABLE_FILE = "table.md"
 REPORT_FIGURE_FILE = "tracking.png"
 ROBUSTNESS_STEM = "robustness"  # robustness.json, .md and .png of protocol=robustness
 
 
-def _atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
+def write_atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
+    """Write ``path`` through ``write(stream)`` so that it never is a torn file, even if
+    the process is killed: a temporary file beside it, then a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -53,16 +55,9 @@ def _atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
         raise
 
 
-def save_atomic(obj: object, path: str | Path) -> None:
-    """``torch.save`` that never leaves a torn file, even if the process is killed."""
-    import torch  # here: the deploy entry points read this module's names without torch
-
-    _atomic(path, lambda stream: torch.save(obj, stream))
-
-
 def write_text_atomic(path: str | Path, text: str) -> None:
     """``Path.write_text`` that never leaves a torn file."""
-    _atomic(path, lambda stream: stream.write(text.encode()))
+    write_atomic(path, lambda stream: stream.write(text.encode()))
 
 
 def source_commit() -> str:

@@ -1,6 +1,6 @@
 """Run an exported controller (``python -m procrl.export``) with onnxruntime, without torch.
 
-:class:`OnnxController` has the interface of :class:`procrl.controller.Controller`
+:class:`OnnxController` has the interface of :class:`procrl.rl.controller.Controller`
 (``load``, ``reset``, ``step``) and rebuilds the same window and input history from the
 ONNX file's metadata, so it returns the same inputs (to float32 rounding) for the same
 measurements.
@@ -36,10 +36,10 @@ PADDINGS = ("rest", "same")
 # metadata_props of the ONNX model: every value a string (JSON where not plain text)
 META_FORMAT = "procrl.format"
 META_VERSION = "procrl.format_version"
-META_DIMS = "procrl.dims"  # procrl.networks.Dims as JSON
+META_DIMS = "procrl.dims"  # procrl.rl.networks.Dims as JSON
 META_PADDING = "procrl.window_padding"  # "rest" or "same"
 META_U_MIN, META_U_MAX = "procrl.u_min", "procrl.u_max"  # JSON numbers
-META_NETWORK = "procrl.network"  # procrl.networks.NetworkSpec as JSON (for the record)
+META_NETWORK = "procrl.network"  # procrl.rl.networks.NetworkSpec as JSON (for the record)
 META_PROCRL = "procrl.version"  # the procrl that exported it
 META_RUN = "procrl.source_run"  # the run directory it came from
 META_CONTROLLER = "procrl.source_controller"  # the controller file's name in it
@@ -66,8 +66,8 @@ class InternalModel:
     ``z_{t+1} = z_t + trim_gain · clip(sp_t - y_t, -trim_band, trim_band)``, frozen while
     ``u_t`` sits at a bound and the error pushes further. At any rest point with the input
     inside its bounds ``z`` is constant, so ``sp = y``: offset-free for any actor and any
-    stable plant. ``procrl.structure.InternalModelTransform`` is the batched torch form
-    that training steps; this one serves :class:`procrl.controller.Controller` and
+    stable plant. ``procrl.plant.structure.InternalModelTransform`` is the batched torch form
+    that training steps; this one serves :class:`procrl.rl.controller.Controller` and
     :class:`OnnxController` (no torch here, so the runtime stays torch-free).
 
     Parameters
@@ -211,13 +211,13 @@ class OnnxController:
         The exported graph: ``window [1, d_y + 1, 2]`` (and ``u_history [1, d_a, 1]``
         when ``d_a > 0``) → ``u [1, 1]``, all float32.
     dims : mapping
-        The fields of ``procrl.networks.Dims`` (``window``, ``d_a``, ``u_min``, ``u_max``, …).
+        The fields of ``procrl.rl.networks.Dims`` (``window``, ``d_a``, ``u_min``, ``u_max``, …).
     window_padding : {"rest", "same"}
         What the window holds before the first sample: zeros, or that sample repeated.
     metadata : mapping, optional
         The file's metadata (every ``metadata_props`` entry), kept as :attr:`metadata`.
     model : InternalModel, optional
-        The internal-model structure the controller was trained in (``procrl.structure``
+        The internal-model structure the controller was trained in (``procrl.plant.structure``
         in the metadata): the window then holds ``(ŷ, ê)`` instead of ``(y, sp - y)``.
     """
 

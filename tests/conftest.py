@@ -13,7 +13,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
 
-from procrl.plant import PlantSpec
+from procrl.plant.lti import PlantSpec
 
 PAPER = dict(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 
@@ -35,14 +35,17 @@ def rollout_with_inputs(env: EnvBase, u: torch.Tensor) -> list[TensorDictBase]:
     return steps
 
 
-def compose_config(run_dir, *overrides: str, config_name: str = "config"):
-    """The packaged training config composed with ``overrides``, writing into ``run_dir``."""
+def compose_config(run_dir, *overrides: str, config_name: str = "config", hydra: bool = False):
+    """The packaged training config composed with ``overrides``, writing into ``run_dir``
+    (with hydra's own section, the sweeper's parameters among them, when ``hydra``)."""
     from hydra import compose, initialize_config_dir
 
     from procrl.files import CONF_DIR
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(config_name, overrides=[f"run_dir={run_dir}", *overrides])
+        return compose(
+            config_name, overrides=[f"run_dir={run_dir}", *overrides], return_hydra_config=hydra
+        )
 
 
 def train_and_export(run: Path, *overrides: str) -> Path:

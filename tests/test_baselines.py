@@ -9,13 +9,13 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from conftest import PAPER
-from procrl.baselines import rollout_controllers
-from procrl.envs import make_eval_env
-from procrl.metrics import episode_metrics, summarize
-from procrl.optimum import OptimalController
-from procrl.pi import PIController, fit_fopdt, simc_pi, simulate_pi_returns, tune_pi
-from procrl.plant import PlantSpec
-from procrl.protocol import TEST_SETPOINTS, TUNING_SETPOINTS, tuning_setpoints
+from procrl.baselines.optimum import OptimalController
+from procrl.baselines.pi import PIController, fit_fopdt, simc_pi, simulate_pi_returns, tune_pi
+from procrl.baselines.reference import rollout_controllers
+from procrl.plant.env import make_eval_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.metrics import episode_metrics, summarize
+from procrl.plant.protocol import TEST_SETPOINTS, TUNING_SETPOINTS, tuning_setpoints
 
 PAPER_ALPHA = (0.01, 0.005)
 

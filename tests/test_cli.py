@@ -39,7 +39,7 @@ def test_overrides_of_existing_keys_pass(args):
 
 
 def test_the_evaluation_config_is_checked_too():
-    import procrl.evaluate  # noqa: F401  (registers the protocol group)
+    import procrl.reports.evaluate  # noqa: F401  (registers the protocol group)
 
     assert unknown_key("evaluate", ["run=x", "protocol.noise_std=0.1"]) is None
     found = unknown_key("evaluate", ["run=x", "protocol.nois_std=0.1"])

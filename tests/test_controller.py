@@ -11,13 +11,13 @@ from tensordict.nn import TensorDictModule
 
 from conftest import PAPER
 from procrl import Controller
-from procrl.envs import make_eval_env
+from procrl.baselines.pi import PIController
 from procrl.files import BEST_FILE
-from procrl.networks import Dims, NetworkSpec
-from procrl.pi import PIController
-from procrl.plant import PlantSpec
-from procrl.structure import StructureSpec, make_internal_model
-from procrl.transforms import policy_keys
+from procrl.plant.env import make_eval_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.structure import StructureSpec, make_internal_model
+from procrl.plant.transforms import policy_keys
+from procrl.rl.networks import Dims, NetworkSpec
 
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
 SPEC = NetworkSpec(hidden_size=8, actor="velocity")

@@ -7,9 +7,9 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
-from procrl.data import make_collector, make_replay_buffer, transitions
-from procrl.envs import make_env
-from procrl.setpoints import FixedSetpoints
+from procrl.plant.env import make_env
+from procrl.plant.setpoints import FixedSetpoints
+from procrl.rl.data import make_collector, make_replay_buffer, transitions
 
 
 def batch(rewards: list[float], done_at: int) -> TensorDict:

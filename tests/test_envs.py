@@ -9,10 +9,10 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from conftest import rollout_with_inputs
-from procrl.envs import make_env, make_eval_env, make_protocol_env
-from procrl.protocol import EVAL_STEPS, TEST, TEST_SETPOINTS, VALIDATION, Protocol
-from procrl.setpoints import PiecewiseConstantSetpoints
-from procrl.transforms import InputIncrementPenalty
+from procrl.plant.env import make_env, make_eval_env, make_protocol_env
+from procrl.plant.protocol import EVAL_STEPS, TEST, TEST_SETPOINTS, VALIDATION, Protocol
+from procrl.plant.setpoints import PiecewiseConstantSetpoints
+from procrl.plant.transforms import InputIncrementPenalty
 
 PAPER_SETPOINTS = PiecewiseConstantSetpoints(0, 5, integer=True)
 

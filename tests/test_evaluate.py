@@ -10,8 +10,7 @@ from pathlib import Path
 import pytest
 
 from conftest import compose_config
-from procrl.comparison import OPTIMUM, PI, RL, gap_percent, markdown_table
-from procrl.evaluate import evaluate as evaluate_run
+from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.files import (
     CONF_DIR,
     EVALUATION_DIR,
@@ -19,8 +18,10 @@ from procrl.files import (
     REPORT_METRICS_FILE,
     REPORT_TABLE_FILE,
 )
-from procrl.pipeline import make_plant
-from procrl.train import train
+from procrl.plant.build import make_plant
+from procrl.reports.comparison import gap_percent, markdown_table
+from procrl.reports.evaluate import evaluate as evaluate_run
+from procrl.rl.train import train
 
 NO_BASELINES = ("baselines.pi=false", "baselines.optimum=false")
 
@@ -119,7 +120,7 @@ def test_bad_evaluation_requests_are_refused_with_a_message(run_dir, tmp_path, n
     from hydra.errors import MissingConfigException
 
     from procrl.cli import unknown_key
-    from procrl.evaluate import EvaluationError
+    from procrl.reports.evaluate import EvaluationError
 
     make_overrides, message = BAD_REQUESTS[name]
     overrides = [*make_overrides(run_dir, tmp_path), *NO_BASELINES]

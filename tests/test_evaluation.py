@@ -5,13 +5,13 @@ from __future__ import annotations
 import pytest
 import torch
 
-from procrl.agents import make_actor
-from procrl.envs import make_eval_env
-from procrl.evaluation import Evaluator
-from procrl.metrics import episode_metrics, evaluate_policy
-from procrl.networks import Dims, NetworkSpec
-from procrl.plant import PlantSpec
-from procrl.protocol import TEST_SETPOINTS, VALIDATION_SETPOINTS
+from procrl.plant.env import make_eval_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.metrics import episode_metrics, evaluate_policy
+from procrl.plant.protocol import TEST_SETPOINTS, VALIDATION_SETPOINTS
+from procrl.rl.agents import make_actor
+from procrl.rl.evaluation import Evaluator
+from procrl.rl.networks import Dims, NetworkSpec
 
 PLANT = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from procrl.files import CONF_DIR
-from procrl.pipeline import setup
-from procrl.protocol import EVAL_ALPHA
-from procrl.settings import Settings
-from procrl.transforms import InputIncrementPenalty
+from conftest import compose_config
+from procrl.config import Settings
+from procrl.plant.protocol import EVAL_ALPHA
+from procrl.plant.transforms import InputIncrementPenalty
+from procrl.rl.pipeline import setup
 
 # arm -> (network kind, d_y, d_a, reward alpha)
 ARMS = {
@@ -28,28 +27,21 @@ CLAIMS = {
 }
 
 
-def compose_config(*overrides: str, hydra: bool = False):
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(
-            "config", overrides=["run_dir=/tmp/unused", *overrides], return_hydra_config=hydra
-        )
-
-
 @pytest.mark.parametrize("arm", sorted(ARMS))
-def test_each_arm_sets_what_its_claim_varies_and_nothing_else(arm):
-    cfg = compose_config(f"variant={arm}")
+def test_each_arm_sets_what_its_claim_varies_and_nothing_else(tmp_path, arm):
+    cfg = compose_config(tmp_path, f"variant={arm}")
     kind, d_y, d_a, alpha = ARMS[arm]
     assert (cfg.network.kind, cfg.state.d_y, cfg.state.d_a) == (kind, d_y, d_a)
     assert list(cfg.reward.alpha) == alpha
     # the budget, plant and algorithm are the defaults for every arm
-    default = compose_config()
+    default = compose_config(tmp_path)
     for key in ("train", "plant", "algo", "exploration", "setpoint"):
         assert cfg[key] == default[key], key
 
 
 @pytest.mark.parametrize("claim", sorted(CLAIMS))
-def test_each_claim_sweeps_its_arms_over_five_seeds(claim):
-    cfg = compose_config(f"experiment={claim}", hydra=True)
+def test_each_claim_sweeps_its_arms_over_five_seeds(tmp_path, claim):
+    cfg = compose_config(tmp_path, f"experiment={claim}", hydra=True)
     params = cfg.hydra.sweeper.params
     assert params.variant.split(",") == CLAIMS[claim]
     assert params.seed == "range(5)"
@@ -61,7 +53,7 @@ def test_each_claim_sweeps_its_arms_over_five_seeds(claim):
     # can feed) on the nominal plant
     assert cfg.network.actor == "absolute"
     assert all(v is None for v in cfg.plant.randomize.values())
-    bigger = compose_config(f"experiment={claim}", "network.hidden_size=150")
+    bigger = compose_config(tmp_path, f"experiment={claim}", "network.hidden_size=150")
     assert bigger.network.hidden_size == 150 and bigger.train.total_frames == 30_000
 
 
@@ -72,7 +64,7 @@ def penalty_alpha(env) -> list[float]:
 
 @pytest.mark.parametrize("arm", ["baseline", "no_penalty"])
 def test_arms_train_on_their_reward_and_are_scored_with_the_fixed_alpha(tmp_path, arm):
-    cfg = compose_config(f"variant={arm}", "debug=smoke", f"run_dir={tmp_path}")
+    cfg = compose_config(tmp_path, f"variant={arm}", "debug=smoke")
     s = setup(cfg, Settings.from_config(cfg))
     assert penalty_alpha(s.collector.env) == pytest.approx(ARMS[arm][3])
     for env, protocols in s.evaluator.protocol_envs:
@@ -80,9 +72,9 @@ def test_arms_train_on_their_reward_and_are_scored_with_the_fixed_alpha(tmp_path
     s.collector.shutdown()
 
 
-def test_td3_inherits_ddpgs_algo_settings_and_overrides_only_its_own():
-    ddpg = OmegaConf.to_container(compose_config().algo)
-    td3 = OmegaConf.to_container(compose_config("algo=td3").algo)
+def test_td3_inherits_ddpgs_algo_settings_and_overrides_only_its_own(tmp_path):
+    ddpg = OmegaConf.to_container(compose_config(tmp_path).algo)
+    td3 = OmegaConf.to_container(compose_config(tmp_path, "algo=td3").algo)
     overridden = {"lr_actor", "policy_average", "policy_average_warmup", "loss"}
     assert set(td3) == set(ddpg)
     assert {k: td3[k] for k in set(td3) - overridden} == {
@@ -94,13 +86,13 @@ def test_td3_inherits_ddpgs_algo_settings_and_overrides_only_its_own():
         False,
     )
     loss = td3["loss"]
-    assert loss["_target_"] == "procrl.losses.make_td3_loss"
+    assert loss["_target_"] == "procrl.rl.losses.make_td3_loss"
     assert loss["policy_delay"] == 2
     for key in ("_partial_", "gamma", "tau"):  # DDPG's, inherited
         assert loss[key] == ddpg["loss"][key], key
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])
-def test_each_packaged_algo_config_passes_the_settings_check(algo):
-    settings = Settings.from_config(compose_config(f"algo={algo}"))
+def test_each_packaged_algo_config_passes_the_settings_check(tmp_path, algo):
+    settings = Settings.from_config(compose_config(tmp_path, f"algo={algo}"))
     assert settings.algo.batch_size == 64 and settings.algo.lr_critic == 1e-3

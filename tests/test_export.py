@@ -19,16 +19,16 @@ import torch
 from onnx import TensorProto, helper
 
 import procrl
-import procrl.export
+import procrl.deploy.export
 from conftest import PAPER, train_and_export
-from procrl.controller import Controller
-from procrl.export import export, main
+from procrl.deploy.export import export, main
 from procrl.files import BEST_FILE
-from procrl.networks import Dims, NetworkSpec
-from procrl.plant import PlantSpec
-from procrl.protocol import TEST
+from procrl.plant.lti import PlantSpec
+from procrl.plant.protocol import TEST
+from procrl.plant.structure import StructureSpec, make_internal_model
+from procrl.rl.controller import Controller
+from procrl.rl.networks import Dims, NetworkSpec
 from procrl.runtime import FORMAT, ONNX_FILE, OnnxController
-from procrl.structure import StructureSpec, make_internal_model
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME_FILE = ROOT / "procrl" / "runtime.py"
@@ -183,7 +183,7 @@ def test_out_and_controller_choose_the_file_read_and_written(fresh, tmp_path):
 
 
 def test_a_file_that_fails_the_check_is_not_written(fresh, tmp_path, monkeypatch):
-    monkeypatch.setattr(procrl.export, "CHECK_TOLERANCE", -1.0)  # no file can pass
+    monkeypatch.setattr(procrl.deploy.export, "CHECK_TOLERANCE", -1.0)  # no file can pass
     with pytest.raises(RuntimeError, match="disagrees with the torch actor"):
         export(fresh["velocity-lstm"], tmp_path / "c.onnx")
     assert list(tmp_path.iterdir()) == []

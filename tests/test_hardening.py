@@ -17,13 +17,13 @@ import torch
 from omegaconf import OmegaConf
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-import procrl.train as train_module
+import procrl.rl.train as train_module
 from conftest import compose_config
 from procrl import Controller
-from procrl.evaluate import main as evaluate_main
-from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, METRICS_FILE
-from procrl.pipeline import warn_unreachable_setpoints
-from procrl.train import TrainingDiverged, train
+from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, LOG_FILE, METRICS_FILE
+from procrl.reports.evaluate import main as evaluate_main
+from procrl.rl.pipeline import warn_unreachable_setpoints
+from procrl.rl.train import TrainingDiverged, train
 from procrl.train import main as train_main
 
 BAD_CONFIGS = [
@@ -258,6 +258,41 @@ def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_
     )
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_checkpoints_says_how_to_resume_and_the_run_continues(tmp_path, stop):
+    command = [
+        *(sys.executable, "-m", "procrl.train", "debug=smoke", f"hydra.run.dir={tmp_path}"),
+        *("train.total_frames=3000", "train.checkpoint_every_frames=100000"),
+    ]
+    process = subprocess.Popen(
+        command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    log, deadline = tmp_path / LOG_FILE, time.time() + 240
+    while not (log.exists() and "validation return" in log.read_text()):
+        assert time.time() < deadline and process.poll() is None, process.communicate()
+        time.sleep(0.2)
+    process.send_signal(stop)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert "Traceback" not in err and len(lines) == 2, err  # "training in …", then the stop
+    assert lines[-1].startswith(f"procrl.train: stopped by {stop.name} at frame ")
+    assert lines[-1].endswith(f"python -m procrl.train resume={tmp_path}")
+    stopped_at = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
+    assert 0 < stopped_at < 3000 and f"at frame {stopped_at} of 3000" in lines[-1]
+    assert f"stopped by {stop.name}" in log.read_text()
+    resumed = subprocess.run(
+        [sys.executable, "-m", "procrl.train", f"resume={tmp_path}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads((tmp_path / METRICS_FILE).read_text())["frames"] == 3000
+
+
 def test_unreachable_setpoints_give_a_warning(paper_plant):
     with pytest.warns(UserWarning, match="cannot be tracked"):
         warn_unreachable_setpoints(paper_plant, 0.0, 20.0)  # u_max 30 holds y <= 10.7
@@ -277,7 +312,7 @@ def test_a_controller_file_with_the_critic_layers_field_still_loads(finished_run
 
 
 def test_a_run_config_without_the_actor_field_resumes_with_the_papers_actor(finished_run, tmp_path):
-    from procrl.checkpoint import resume_config
+    from procrl.rl.checkpoint import resume_config
 
     config = OmegaConf.load(finished_run / CONFIG_FILE)
     assert config.network.actor == "absolute"  # a run of this procrl names its actor
@@ -292,8 +327,8 @@ def test_a_run_config_without_the_actor_field_resumes_with_the_papers_actor(fini
 
 
 def test_init_starts_from_the_trained_runs_networks_on_a_changed_plant(finished_run, tmp_path):
-    from procrl.settings import Settings
-    from procrl.train import start
+    from procrl.config import Settings
+    from procrl.rl.train import start
 
     cfg = compose_config(tmp_path, "debug=smoke", "logger=none", f"init={finished_run}")
     cfg.plant.num = [0.0625]  # the trained run's plant with its gain 25 % higher

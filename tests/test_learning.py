@@ -18,8 +18,8 @@ import pytest
 import torch
 
 from conftest import compose_config
-from procrl.losses import DirectDDPGLoss
-from procrl.train import train
+from procrl.rl.losses import DirectDDPGLoss
+from procrl.rl.train import train
 
 THRESHOLD = -30.0
 BUDGET = (

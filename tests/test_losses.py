@@ -10,12 +10,12 @@ from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
 from conftest import compose_config
-from procrl.agents import make_critic
-from procrl.data import transitions
-from procrl.losses import DirectDDPGLoss, make_ddpg_loss, make_optimizers, make_td3_loss
-from procrl.pipeline import setup
-from procrl.settings import Settings
-from procrl.transforms import policy_keys
+from procrl.config import Settings
+from procrl.plant.transforms import policy_keys
+from procrl.rl.agents import make_critic
+from procrl.rl.data import transitions
+from procrl.rl.losses import DirectDDPGLoss, make_ddpg_loss, make_optimizers, make_td3_loss
+from procrl.rl.pipeline import setup
 
 GAMMA = 0.95  # algo/ddpg.yaml's
 

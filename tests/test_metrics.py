@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from procrl.envs import make_eval_env
-from procrl.metrics import episode_metrics, summarize
+from procrl.plant.env import make_eval_env
+from procrl.plant.metrics import episode_metrics, summarize
 
 
 def test_steady_state_error_is_the_mean_offset_over_the_last_30_samples(paper_plant):

@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 import torch
 
-from procrl.networks import Dims, NetworkSpec
+from procrl.rl.networks import Dims, NetworkSpec
 
 SPECS = [
     NetworkSpec(kind="recurrent", cell="lstm", hidden_size=12),

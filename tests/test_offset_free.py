@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 import torch
 
-from procrl.networks import Dims, NetworkSpec
-from procrl.plant import PlantSpec
+from procrl.plant.lti import PlantSpec
+from procrl.rl.networks import Dims, NetworkSpec
 
 PAPER = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 SECOND_ORDER = PlantSpec(num=[0.1], den=[1, -1.2, 0.35, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)

@@ -1,4 +1,5 @@
-"""The OPC UA settings checks (procrl.opcua) and the certificate command (procrl.certificate).
+"""The OPC UA settings checks (procrl.deploy.opcua) and the certificate command
+(procrl.certificate).
 
 Everything here runs before anything connects: the security settings and their files,
 the user credentials, the refusal of secrets on the command line, node id syntax, and
@@ -15,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from procrl.certificate import main
-from procrl.opcua import (
+from procrl.deploy.certificate import main
+from procrl.deploy.opcua import (
     PASSWORD_ENV,
     USER_ENV,
     OpcUaSettingsError,

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import site
 import subprocess
 import sys
 import venv
@@ -41,10 +42,26 @@ def test_the_wheel_holds_every_config(wheel):
 
 @pytest.mark.slow
 def test_an_installed_procrl_trains_and_evaluates_from_any_directory(wheel, tmp_path):
-    # a fresh environment that sees the installed dependencies but gets its own procrl
+    # a fresh environment that gets its own procrl and sees the dependencies of the one
+    # running the tests (a virtualenv or the system's): their site-packages are added
+    # after its own, so the wheel's procrl comes first
     env_dir = tmp_path / "venv"
-    venv.create(env_dir, system_site_packages=True, with_pip=True)
+    venv.create(env_dir, with_pip=True)
     python = env_dir / "bin" / "python"
+    own = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    running = [  # a venv's own, then whatever it sees beyond it (--system-site-packages)
+        p
+        for p in dict.fromkeys([*site.getsitepackages(), *sys.path])
+        if Path(p).name in ("site-packages", "dist-packages") and Path(p).is_dir()
+    ]
+    (Path(own) / "running_env.pth").write_text(
+        "".join(f"import site; site.addsitedir({p!r})\n" for p in running)
+    )
     install = [str(python), "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall"]
     subprocess.run([*install, str(wheel)], check=True, timeout=300)
     elsewhere = tmp_path / "elsewhere"
@@ -67,8 +84,8 @@ def test_an_installed_procrl_trains_and_evaluates_from_any_directory(wheel, tmp_
     )
     assert trained.returncode == 0, trained.stderr
     assert (run_dir / METRICS_FILE).is_file() and (run_dir / CONFIG_FILE).is_file()
-    evaluated = subprocess.run(
-        [str(python), "-m", "procrl.evaluate", f"run={run_dir}", "baselines.optimum=false"],
+    evaluated = subprocess.run(  # the console script, as python -m procrl.evaluate
+        [str(env_dir / "bin" / "procrl-evaluate"), f"run={run_dir}", "baselines.optimum=false"],
         cwd=elsewhere,
         capture_output=True,
         text=True,

@@ -10,9 +10,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from conftest import PAPER, rollout_with_inputs
-from procrl.family import PlantRandomization, companion
-from procrl.plant import LTIPlant, PlantSpec
-from procrl.setpoints import PiecewiseConstantSetpoints
+from procrl.plant.family import PlantRandomization, companion
+from procrl.plant.lti import LTIPlant, PlantSpec
+from procrl.plant.setpoints import PiecewiseConstantSetpoints
 
 SETPOINTS = PiecewiseConstantSetpoints(0, 5, integer=True)
 SECOND_ORDER = dict(num=[0.1], den=[1, -1.2, 0.35], dt=1.0, u_min=-50.0, u_max=50.0)

@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from procrl.protocol import (
+from procrl.plant.protocol import (
     EVAL_ALPHA,
     TEST,
     TEST_SETPOINTS,

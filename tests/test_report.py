@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 import procrl
-from procrl.report import Run, curves_figure, interval, main
+from procrl.reports.report import Run, curves_figure, interval, main
 
 
 def sweep(tmp_path: Path, *overrides: str, multirun: bool = True) -> Path:
@@ -100,4 +100,27 @@ def test_report_on_a_missing_directory_exits_with_a_message(tmp_path, capsys):
 def test_learning_curves_figure_needs_neither_curves_nor_baselines(tmp_path):
     # a sweep run with logger=none and train.baselines=false has neither
     figure = curves_figure([Run(tmp_path, "(all alike)", 0, None)])
-    assert figure.axes[0].get_xlabel() == "collected frames"
+    ax = figure.axes[0]
+    assert ax.get_xlabel() == "collected frames" and ax.get_lines() == []
+    assert ax.get_legend() is None
+
+
+def test_learning_curves_figure_draws_each_groups_mean_and_the_baselines(tmp_path):
+    def compared(pi: float) -> dict:
+        return {"comparison": {"mean": {"procrl": {"return": -14.0}, "PI (tuned)": {"return": pi}}}}
+
+    runs = [  # group a: two seeds; group b: one seed, one frame count in common only
+        Run(tmp_path / "a0", "a", 0, compared(-15.0), [(100, -30.0), (200, -20.0)]),
+        Run(tmp_path / "a1", "a", 1, compared(-16.0), [(100, -34.0), (200, -18.0)]),
+        Run(tmp_path / "b0", "b", 0, None, [(100, -25.0), (300, -19.0)]),
+    ]
+    ax = curves_figure(runs).axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert list(lines["a (n=2)"].get_xdata()) == [100, 200]
+    assert list(lines["a (n=2)"].get_ydata()) == [-32.0, -19.0]  # the mean over seeds
+    assert list(lines["b (n=1)"].get_ydata()) == [-25.0, -19.0]
+    # the PI's mean return over the runs that compared it, as a horizontal line
+    assert list(lines["PI (tuned)"].get_ydata()) == [-15.5, -15.5]
+    assert "procrl" not in lines  # the learned controller is the curves themselves
+    low, high = ax.get_ylim()
+    assert low <= -34.0 and high > -15.5  # every curve and baseline in view

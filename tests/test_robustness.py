@@ -10,17 +10,16 @@ import pytest
 import torch
 
 from conftest import PAPER
-from procrl.baselines import rollout_controllers
-from procrl.comparison import OPTIMUM, PI, RL
-from procrl.controller import Controller
-from procrl.envs import make_eval_env
-from procrl.metrics import episode_metrics, summarize
-from procrl.networks import Dims, NetworkSpec
-from procrl.optimum import OptimalController
-from procrl.pi import PIController
-from procrl.plant import PlantSpec
-from procrl.protocol import EVAL_ALPHA, TEST_SETPOINTS
-from procrl.robustness import RobustnessGrid, heat_map, markdown, run_grid
+from procrl.baselines.optimum import OptimalController
+from procrl.baselines.pi import PIController
+from procrl.baselines.reference import OPTIMUM, PI, RL, rollout_controllers
+from procrl.plant.env import make_eval_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.metrics import episode_metrics, summarize
+from procrl.plant.protocol import EVAL_ALPHA, TEST_SETPOINTS
+from procrl.reports.robustness import RobustnessGrid, heat_map, markdown, run_grid
+from procrl.rl.controller import Controller
+from procrl.rl.networks import Dims, NetworkSpec
 
 NOMINAL_PI = PIController(kp=3.515, ki=0.542, u_min=-10.0, u_max=30.0)
 
@@ -91,6 +90,33 @@ def test_the_grid_runs_every_cell_and_the_steps_and_lists_what_cannot_run():
     assert table.count("\n| ") == 4 and "not run: gain ×0.75" in table
     figure = heat_map(result)
     assert len(figure.axes) == 3  # two dead-time panels and the colour bar
+
+
+def heat_map_of(gaps: dict[tuple[float, float, int], float | None]) -> dict:
+    """A robustness result of just the cells a heat map reads."""
+    cells = [
+        {"gain": g, "time_constant": f, "delay": d, "gap_to_pi_pct": gap}
+        for (g, f, d), gap in gaps.items()
+    ]
+    grid = {
+        "gains": sorted({g for g, _, _ in gaps}),
+        "time_constants": sorted({f for _, f, _ in gaps}),
+        "delays": sorted({d for _, _, d in gaps}),
+    }
+    return {"grid": grid, "cells": cells}
+
+
+def test_the_heat_maps_scale_fits_its_gaps_and_its_labels_never_say_minus_zero():
+    gaps = {(0.75, 1.0, 0): -1.96, (1.0, 1.0, 0): -0.04, (1.25, 1.0, 0): 12.3, (1.0, 1.3, 0): None}
+    gaps |= {(0.75, 1.3, 0): 2.0, (1.25, 1.3, 0): -7.0}
+    figure = heat_map(heat_map_of(gaps))
+    ax = figure.axes[0]
+    (image,) = ax.get_images()
+    assert image.norm.vmin == -15.0 and image.norm.vmax == 15.0  # ±12.3 % up to 5 % steps
+    labels = sorted(text.get_text() for text in ax.texts)
+    assert labels == sorted(["-2.0", "0", "+12", "n/a", "+2.0", "-7.0"])
+    # a small gap is coloured, not white: its colour differs from that of 0
+    assert tuple(image.cmap(image.norm(-1.96))) != tuple(image.cmap(image.norm(0.0)))
 
 
 @pytest.mark.parametrize(

@@ -12,9 +12,10 @@ from pathlib import Path
 import pytest
 
 import procrl
-from procrl.comparison import OPTIMUM, PI, RL, gap_percent
-from procrl.robustness import RobustnessGrid, cell_name
-from procrl.robustness_report import EVALUATE_COMMAND, latest_evaluation, main
+from procrl.baselines.reference import OPTIMUM, PI, RL
+from procrl.reports.comparison import gap_percent
+from procrl.reports.robustness import RobustnessGrid, cell_name
+from procrl.reports.robustness_report import EVALUATE_COMMAND, latest_evaluation, main
 
 GRID = RobustnessGrid(gains=[1.25], time_constants=[1.0], delays=[0], input_step=0.0)
 DRIFT = cell_name(1.25, 1.0, 0)
@@ -57,7 +58,8 @@ def robustness_json(
 
 
 def fake_run(directory: Path, seed: int, *overrides: str, evaluations: dict | None = None) -> Path:
-    """The files procrl.report.find_runs reads, and robustness.json per evaluation folder."""
+    """The files procrl.reports.report.find_runs reads, and robustness.json per
+    evaluation folder."""
     (directory / ".hydra").mkdir(parents=True)
     (directory / "config.yaml").write_text(f"seed: {seed}\n")
     listed = "".join(f"- {o}\n" for o in (f"seed={seed}", *overrides))
@@ -265,7 +267,7 @@ def test_the_tracking_figure_draws_a_trained_controller(tmp_path):
 
 
 def test_the_axes_table_keeps_the_cells_that_change_one_factor_and_the_steps(sweeps, tmp_path):
-    from procrl.robustness_report import on_an_axis
+    from procrl.reports.robustness_report import on_an_axis
 
     assert on_an_axis({"gain": 1.25, "time_constant": 1.0, "delay": 0})
     assert on_an_axis({"gain": 1.0, "time_constant": 1.0, "delay": -1})

@@ -27,10 +27,10 @@ from pathlib import Path
 
 import pytest
 
-from procrl.opcua import PASSWORD_ENV, USER_ENV, make_certificate
+from procrl.deploy.opcua import PASSWORD_ENV, USER_ENV, make_certificate
+from procrl.deploy.serve import UNREACHABLE
+from procrl.deploy.supervisor import HOLD, PI, RL
 from procrl.runtime import ONNX_FILE, OnnxController, PIController
-from procrl.serve import UNREACHABLE
-from procrl.supervisor import HOLD, PI, RL
 
 pytestmark = pytest.mark.slow
 PERIOD = 0.02  # [s] 50 samples a second: the paper plant's dt = 1 runs 50 times faster
@@ -460,10 +460,11 @@ def test_a_bad_start_exits_with_one_line_naming_it(
             f"security.server_certificate={certificates[pin]}",
         ]
     )
-    result = serve(exported, port, tmp_path, *security, *extra, "steps=3", env=env)
+    result = serve(exported, port, tmp_path / "serve", *security, *extra, "steps=3", env=env)
     assert result.returncode == code, result.stderr
     last = result.stderr.strip().splitlines()[-1]
     assert last.startswith("procrl.serve: ") and message in last, result.stderr
+    assert not (tmp_path / "serve").exists()  # a loop that never sampled leaves no folder
     assert "Traceback" not in result.stderr
     assert env[PASSWORD_ENV] not in result.stderr + result.stdout
 
@@ -510,7 +511,7 @@ def serve_config(*overrides: str):
     ],
 )
 def test_bad_serve_settings_are_named(exported, overrides, message):
-    from procrl.serve import ServeError, ServeSettings
+    from procrl.deploy.serve import ServeError, ServeSettings
 
     with pytest.raises(ServeError, match=re.escape(message)) as error:
         ServeSettings.from_config(serve_config(*overrides), OnnxController.load(exported))
@@ -518,7 +519,7 @@ def test_bad_serve_settings_are_named(exported, overrides, message):
 
 
 def test_a_secure_loop_needs_the_servers_certificate_or_says_any(exported, certificates):
-    from procrl.serve import ServeError, ServeSettings
+    from procrl.deploy.serve import ServeError, ServeSettings
 
     ctrl = OnnxController.load(exported)
     secure = [
@@ -576,8 +577,8 @@ def test_a_run_without_its_onnx_file_names_the_export_command(tmp_path):
     ],
 )
 def test_bad_plant_server_settings_are_named(overrides, message):
-    from procrl.opcua import OpcUaSettingsError
-    from procrl.plant_server import PlantServerError, check
+    from procrl.deploy.opcua import OpcUaSettingsError
+    from procrl.deploy.plant_server import PlantServerError, check
 
     with pytest.raises((PlantServerError, OpcUaSettingsError), match=re.escape(message)):
         check(deploy_config("plant_server", *overrides))
@@ -615,8 +616,8 @@ def test_a_taken_port_is_a_clear_error(secure_server):
 
 def test_the_loop_imports_no_torch():
     code = (
-        "import sys, procrl.serve, procrl.supervisor, procrl.opcua, procrl.certificate, "
-        "procrl.plant_server; print('torch' in sys.modules)"
+        "import sys, procrl.serve, procrl.deploy.supervisor, procrl.deploy.opcua, "
+        "procrl.certificate, procrl.plant_server; print('torch' in sys.modules)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.stdout.strip() == "False", result.stderr

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from procrl.setpoints import FixedSetpoints, PiecewiseConstantSetpoints, SetpointSequences
+from procrl.plant.setpoints import FixedSetpoints, PiecewiseConstantSetpoints, SetpointSequences
 
 
 def draw(schedule, batch=(500,), length=200):

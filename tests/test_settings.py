@@ -8,7 +8,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from conftest import compose_config
-from procrl.settings import AlgoSettings, EnvSettings, Settings, TrainSettings
+from procrl.config import AlgoSettings, EnvSettings, Settings, TrainSettings
 
 
 def test_the_default_config_gives_typed_settings(tmp_path):

@@ -12,11 +12,11 @@ import pytest
 import torch
 
 from conftest import PAPER, rollout_with_inputs
-from procrl.envs import make_eval_env
-from procrl.networks import Dims, NetworkSpec
-from procrl.plant import PlantSpec
+from procrl.plant.env import make_eval_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.structure import StructureSpec, make_internal_model
+from procrl.rl.networks import Dims, NetworkSpec
 from procrl.runtime import InternalModel
-from procrl.structure import StructureSpec, make_internal_model
 
 NOMINAL = PlantSpec(**PAPER)
 SECOND_ORDER = PlantSpec(num=[0.1], den=[1, -1.2, 0.35], dt=1.0, u_min=-10.0, u_max=30.0)

@@ -1,4 +1,4 @@
-"""The per-sample rules of a deployed loop (procrl.supervisor) and the PI's tracking.
+"""The per-sample rules of a deployed loop (procrl.deploy.supervisor) and the PI's tracking.
 
 One fresh velocity actor is made to step exactly like a PI (``start_from_pi`` and zero
 last-layer weights) and exported once per module, from a run directory that carries the
@@ -21,14 +21,14 @@ import torch
 from onnx import TensorProto, helper
 
 from conftest import PAPER
-from procrl.controller import Controller
-from procrl.export import export
+from procrl.deploy.export import export
+from procrl.deploy.supervisor import Decision, Reading, Supervisor
 from procrl.files import BEST_FILE, CONFIG_FILE, METRICS_FILE
-from procrl.networks import Dims, NetworkSpec
-from procrl.plant import PlantSpec
+from procrl.plant.lti import PlantSpec
+from procrl.plant.structure import StructureSpec, make_internal_model
+from procrl.rl.controller import Controller
+from procrl.rl.networks import Dims, NetworkSpec
 from procrl.runtime import FORMAT, ONNX_FILE, OnnxController, PIController
-from procrl.structure import StructureSpec, make_internal_model
-from procrl.supervisor import Decision, Reading, Supervisor
 
 KP, KI = 2.0, 0.5  # the PI the actor steps like, and the run's tuned PI
 U_MIN, U_MAX = -10.0, 30.0
@@ -430,9 +430,10 @@ def test_a_non_finite_u_start_is_taken_as_unknown(controller):
     sup = supervisor(controller, u_start=NAN)
     assert sup.u_applied is None
     hold = held(sup, Reading(problem="read_timeout"))
-    assert hold.u is None or math.isfinite(hold.u)
-    decision = good(sup, 1.0)
-    assert decision.source == "rl" and math.isfinite(decision.u)
+    assert hold.u is None and hold.u_before is None  # nothing applied: nothing to write
+    decision = good(sup, 1.0)  # e = 2, resumed from u = 0 as an unknown start is
+    assert decision.source == "rl" and decision.events == ["resumed"]
+    assert decision.u == pytest.approx(min(max(KI * 2.0, U_MIN), U_MAX), abs=TOLERANCE)
 
 
 def test_start_bumpless_after_holds_still_resumes_at_u_start(controller):

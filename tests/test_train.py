@@ -16,15 +16,15 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from conftest import PAPER, compose_config
 from procrl import Controller
-from procrl.checkpoint import Progress
-from procrl.envs import make_eval_env
+from procrl.config import Settings
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONF_DIR, FINAL_FILE, LOG_FILE, METRICS_FILE
-from procrl.pipeline import make_policy_average
-from procrl.pipeline import setup as build_setup
-from procrl.plant import PlantSpec
-from procrl.settings import Settings
-from procrl.train import _progress_fields, learn, train
-from procrl.transforms import policy_keys
+from procrl.plant.env import make_eval_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.transforms import policy_keys
+from procrl.rl.checkpoint import Progress
+from procrl.rl.pipeline import make_policy_average
+from procrl.rl.pipeline import setup as build_setup
+from procrl.rl.train import _progress_fields, learn, train
 
 config = compose_config
 
@@ -73,11 +73,21 @@ def test_every_option_of_every_group_builds_and_learns(tmp_path, group, option):
     batch = next(iter(s.collector))  # one collected batch, then its updates
     s.collector.shutdown()
     progress = Progress()
+    actor_before = [p.detach().clone() for p in s.objective.actor_parameters()]
+    critic_before = [p.detach().clone() for p in s.objective.critic_parameters()]
     scalars = learn(s, batch, progress)
     assert progress.frames == batch.numel() > 0
     assert progress.updates == int(batch.numel() * cfg.algo.updates_per_frame) > 0
     losses = {k: v for k, v in scalars.items() if k.startswith("loss/")}
     assert "loss/critic" in losses and all(map(math.isfinite, losses.values())), scalars
+    # the updates moved both networks, and the exploring actor stayed in the input limits
+    for before, now in (
+        (actor_before, s.objective.actor_parameters()),
+        (critic_before, s.objective.critic_parameters()),
+    ):
+        assert any(not torch.equal(b, p.detach()) for b, p in zip(before, now, strict=True))
+    u_min, u_max = cfg.plant.u_min, cfg.plant.u_max
+    assert bool(((batch["action"] >= u_min) & (batch["action"] <= u_max)).all())
 
 
 def test_plant_override_builds_that_plant(tmp_path):
@@ -311,7 +321,7 @@ def test_bad_input_is_refused_before_any_work_with_a_message(tmp_path, overrides
     from hydra.errors import MissingConfigException
 
     from procrl.cli import unknown_key
-    from procrl.pipeline import ConfigError
+    from procrl.config import ConfigError
 
     run_dir = tmp_path / "run"
     problem = unknown_key("config", overrides)
@@ -351,8 +361,8 @@ def test_warm_start_pi_starts_the_velocity_actor_at_the_tuned_pi(tmp_path):
     """With its last layer's weights at zero, the first actor is the PI step
     ``u_{t-1} + k_i e_t + k_p (e_t - e_{t-1})`` of the tuned PI (warm_start=pi), or of
     the fixed sluggish gains 0.25 and 0.05 actuator spans per set-point scale (null)."""
-    from procrl.pi import tune_pi
-    from procrl.protocol import tuning_setpoints
+    from procrl.baselines.pi import tune_pi
+    from procrl.plant.protocol import tuning_setpoints
 
     pi = tune_pi(ctrl_plant(), tuning_setpoints(0, 5))
     window = torch.tensor([[[1.0, 2.0], [1.5, 1.5], [1.8, 1.2]]])  # (y, e): e_t = 1.2
@@ -373,7 +383,7 @@ def test_a_bug_inside_training_raises_with_its_traceback(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise ValueError("a bug, not a configuration error")
 
-    monkeypatch.setattr("procrl.train.update", broken)
+    monkeypatch.setattr("procrl.rl.train.update", broken)
     with pytest.raises(ValueError, match="a bug"):
         train(config(tmp_path, "debug=smoke", "logger=none"))
 

@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from conftest import rollout_with_inputs
-from procrl.envs import make_env
-from procrl.setpoints import FixedSetpoints
-from procrl.transforms import make_state_transforms
+from procrl.plant.env import make_env
+from procrl.plant.setpoints import FixedSetpoints
+from procrl.plant.transforms import make_state_transforms
 
 INPUTS = [3.0, -2.0, 7.0, 12.0, 5.0, 20.0, 14.0, 14.0, -4.0, 9.0]
 SETPOINT = 2.0

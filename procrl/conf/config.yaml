@@ -1,7 +1,7 @@
 # procrl training configuration. The defaults are the paper's setup: plant eq. 15,
 # integer set-points 0…5, LSTM with 150 units, d_y = d_a = 2, alpha = [0.01, 0.005];
 # the budget is 200 episodes × 200 steps (experiment=paper: the paper's 300).
-# train, env and algo are checked by procrl.settings before any work starts.
+# train, env and algo are checked by procrl.config before any work starts.
 defaults:
   - plant: paper
   - setpoint: paper

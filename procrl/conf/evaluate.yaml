@@ -2,7 +2,7 @@
 # The plant is the run's own: plant.<field>=… changes that field of it, plant=<option>
 # evaluates on that option instead (the plant group below only types the overrides).
 # The PI keeps the gains tuned on the training plant; the optimum knows the plant it
-# controls. The protocol is the public test (procrl.protocol): every field is an
+# controls. The protocol is the public test (procrl.plant.protocol): every field is an
 # override, e.g. protocol.noise_std=0.05 or 'protocol.setpoints=[[1,4,2,5],[3,0.5,4.5,2]]'.
 defaults:
   - protocol: test

@@ -11,7 +11,7 @@ reward_scale: 0.1            # rewards are stored multiplied by this (Q in small
 policy_average: 0.999        # EMA decay of the evaluated and shipped actor (0: the actor itself)
 policy_average_warmup: true  # decay min(policy_average, (1 + n) / (10 + n)) after n updates
 loss:
-  _target_: procrl.losses.make_ddpg_loss
+  _target_: procrl.rl.losses.make_ddpg_loss
   _partial_: true
   gamma: 0.95
   tau: 0.005

@@ -1,5 +1,5 @@
 # Additive Gaussian noise on u, sigma as a fraction of u_max - u_min, annealed linearly.
-_target_: procrl.agents.make_gaussian_exploration
+_target_: procrl.rl.agents.make_gaussian_exploration
 _partial_: true
 sigma_init: 0.05
 sigma_end: 0.005

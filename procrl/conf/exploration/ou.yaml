@@ -1,5 +1,5 @@
 # Ornstein-Uhlenbeck noise (temporally correlated), restarted at each episode.
-_target_: procrl.agents.make_ou_exploration
+_target_: procrl.rl.agents.make_ou_exploration
 _partial_: true
 sigma: 0.1
 theta: 0.15

@@ -1,4 +1,4 @@
-_target_: procrl.networks.NetworkSpec
+_target_: procrl.rl.networks.NetworkSpec
 kind: recurrent
 cell: gru
 hidden_size: 150

@@ -1,6 +1,6 @@
 # The paper's networks: one LSTM layer of 150 units for actor and critic, ReLU in the
-# critic head; the actor's output the input itself, as the paper's (procrl.networks).
-_target_: procrl.networks.NetworkSpec
+# critic head; the actor's output the input itself, as the paper's (procrl.rl.networks).
+_target_: procrl.rl.networks.NetworkSpec
 kind: recurrent
 cell: lstm
 hidden_size: 150

@@ -1,5 +1,5 @@
 # The feed-forward design the paper replaces: an MLP on the flattened window.
-_target_: procrl.networks.NetworkSpec
+_target_: procrl.rl.networks.NetworkSpec
 kind: mlp
 cell: lstm      # unused by kind=mlp
 hidden_size: 256

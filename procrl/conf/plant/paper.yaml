@@ -1,6 +1,6 @@
 # Eq. 15 of the paper: G(z) = 0.05 z^-3 / (1 - 0.86 z^-1) = 0.05 / (z^3 - 0.86 z^2).
 # Steady-state gain 0.357: set-point 5 needs u = 14.
-_target_: procrl.plant.PlantSpec
+_target_: procrl.plant.lti.PlantSpec
 num: [0.05]             # descending powers of z (or of s when dt is null)
 den: [1, -0.86, 0, 0]
 dt: 1.0                 # sampling period; null for a continuous plant in s

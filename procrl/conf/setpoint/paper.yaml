@@ -1,5 +1,5 @@
 # The paper: one integer set-point drawn uniformly from {0, …, 5} per episode.
-_target_: procrl.setpoints.PiecewiseConstantSetpoints
+_target_: procrl.plant.setpoints.PiecewiseConstantSetpoints
 low: 0.0
 high: 5.0
 integer: true

@@ -1,5 +1,5 @@
 # Piecewise-constant: real set-points in [low, high] with `changes` random jumps per episode.
-_target_: procrl.setpoints.PiecewiseConstantSetpoints
+_target_: procrl.plant.setpoints.PiecewiseConstantSetpoints
 low: 0.0
 high: 5.0
 integer: false

@@ -1,5 +1,5 @@
 # One real set-point drawn uniformly from [low, high] per episode.
-_target_: procrl.setpoints.PiecewiseConstantSetpoints
+_target_: procrl.plant.setpoints.PiecewiseConstantSetpoints
 low: 0.0
 high: 5.0
 integer: false

@@ -1,8 +1,8 @@
-# The internal-model structure around the actor (procrl.structure): the plant's nominal
+# The internal-model structure around the actor (procrl.plant.structure): the plant's nominal
 # model runs beside it on the applied input; the actor sees (ŷ, sp - y + z), where the
 # trim z integrates the error clipped to ±trim_band. Offset-free at every rest point
 # inside the input bounds, for any actor and any stable plant.
-_target_: procrl.structure.StructureSpec
+_target_: procrl.plant.structure.StructureSpec
 kind: internal_model
 trim_gain: 0.05   # k_z: trim per sample per unit of clipped error
 trim_band: 0.02   # b: the error is clipped to [-b, b] before it is integrated [y unit]

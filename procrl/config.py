@@ -2,9 +2,9 @@
 checked settings: the one place where their types and ranges are checked.
 
 Every other config field is checked once by the object it becomes: ``plant.*`` by
-:class:`procrl.plant.PlantSpec`, ``network.*`` by :class:`procrl.networks.NetworkSpec`,
+:class:`procrl.plant.lti.PlantSpec`, ``network.*`` by :class:`procrl.rl.networks.NetworkSpec`,
 ``setpoint.*`` by the set-point schedule, ``state.*`` and ``reward.alpha`` by
-:func:`procrl.transforms.make_state_transforms`, ``exploration.*`` and ``algo.loss.*``
+:func:`procrl.plant.transforms.make_state_transforms`, ``exploration.*`` and ``algo.loss.*``
 by their builders. Every message names the field, the value and what is expected.
 """
 
@@ -13,8 +13,64 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot work; raised before any training starts."""
+
+
+def build(node: DictConfig, *args: object) -> object:
+    """``hydra.utils.instantiate`` of a config node (called with ``args`` when it is
+    partial) that reports the builder's own ``ValueError`` as a :class:`ConfigError`."""
+    try:
+        built = instantiate(node, _convert_="all")
+        return built(*args) if args else built
+    except InstantiationException as error:
+        raise ConfigError(str(error.__cause__ or error)) from None
+    except ValueError as error:  # raised by the partial's call
+        raise ConfigError(str(error)) from None
+
+
+# Where the builders a run's config names (``_target_``) live now, for run folders
+# written when procrl was one flat package: their configs still resume and evaluate.
+_MOVED_MODULES = {
+    "procrl.plant": "procrl.plant.lti",
+    "procrl.setpoints": "procrl.plant.setpoints",
+    "procrl.structure": "procrl.plant.structure",
+    "procrl.networks": "procrl.rl.networks",
+    "procrl.agents": "procrl.rl.agents",
+    "procrl.losses": "procrl.rl.losses",
+}
+
+
+def _moved(target: str) -> str:
+    module, _, name = target.rpartition(".")
+    return f"{_MOVED_MODULES[module]}.{name}" if module in _MOVED_MODULES else target
+
+
+def _retarget(node: object) -> None:
+    if isinstance(node, DictConfig):
+        for key in node:
+            child = node._get_node(key)
+            if key == "_target_" and isinstance(node[key], str):
+                node[key] = _moved(node[key])
+            elif isinstance(child, DictConfig | ListConfig):
+                _retarget(child)
+    elif isinstance(node, ListConfig):
+        for index in range(len(node)):
+            _retarget(node._get_node(index))
+
+
+def load_run_config(path: str | Path) -> DictConfig:
+    """A run folder's ``config.yaml``, its builders' names brought to today's modules."""
+    cfg = OmegaConf.load(path)
+    _retarget(cfg)
+    return cfg
 
 
 def _check(

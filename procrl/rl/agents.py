@@ -11,8 +11,8 @@ from torchrl.modules import (
     ValueOperator,
 )
 
-from procrl.networks import Dims, NetworkSpec
-from procrl.transforms import U_HISTORY_KEY, WINDOW_KEY, policy_keys
+from procrl.plant.transforms import U_HISTORY_KEY, WINDOW_KEY, policy_keys
+from procrl.rl.networks import Dims, NetworkSpec
 
 STATE_ENCODING_KEY = "state_encoding"  # the critic's encoding of s_t (see make_critic)
 
@@ -53,7 +53,7 @@ def make_critic(spec: NetworkSpec, dims: Dims) -> TensorDictSequential:
 
     The critic's state encoding (its RNN over the window, a function of ``s_t`` alone)
     is written to ``state_encoding`` and read by the value head with ``u_t`` and the past
-    inputs. ``procrl.losses.DirectDDPGLoss`` encodes a batch once and hands the encoding
+    inputs. ``procrl.rl.losses.DirectDDPGLoss`` encodes a batch once and hands the encoding
     on from the critic's loss to the actor's, where ``Q(s_t, mu(s_t))`` needs only the
     head: one RNN pass fewer per update (a median 9 % more LSTM-150 updates/s here,
     ``benchmarks/update_throughput.py --hand-on``).

@@ -8,16 +8,16 @@ from dataclasses import replace
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
-from procrl.controller import Controller
-from procrl.envs import make_protocol_env
-from procrl.logs import RunLogger
-from procrl.metrics import episode_metrics, evaluate_policy, summarize
-from procrl.networks import Dims, NetworkSpec
-from procrl.plant import PlantSpec
+from procrl.plant.env import make_protocol_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
+from procrl.plant.protocol import TEST, VALIDATION
+from procrl.plant.transforms import policy_keys
 from procrl.plotting import tracking_figure
-from procrl.protocol import TEST, VALIDATION
+from procrl.rl.controller import Controller
+from procrl.rl.logs import RunLogger
+from procrl.rl.networks import Dims, NetworkSpec
 from procrl.runtime import InternalModel
-from procrl.transforms import policy_keys
 
 
 class Evaluator:

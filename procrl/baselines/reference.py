@@ -1,6 +1,6 @@
 """The interface every reference controller has, and the rollout that scores it.
 
-Every baseline (:mod:`procrl.pi`, :mod:`procrl.optimum`) has the
+Every baseline (:mod:`procrl.baselines.pi`, :mod:`procrl.baselines.optimum`) has the
 :class:`procrl.Controller` interface (``reset()``, then ``step(y=…, setpoint=…) -> u``)
 and runs through the very env, reward and metrics of the RL controller with
 :func:`rollout_controllers`. Time convention: at step ``t`` the controller sees ``y_t``
@@ -16,6 +16,9 @@ from typing import Protocol
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, StepCounter
+
+# The names of the controllers in every comparison's tables and figures.
+RL, PI, OPTIMUM = "procrl", "PI (tuned)", "optimum (knows the plant)"
 
 
 class SetpointController(Protocol):
@@ -52,7 +55,7 @@ def rollout_controllers(env: EnvBase, controllers: Sequence[SetpointController])
     -------
     TensorDictBase
         ``[copies, T]``, as ``env.rollout(T, policy, break_when_any_done=False)``, so
-        :func:`procrl.metrics.episode_metrics` reads it unchanged.
+        :func:`procrl.plant.metrics.episode_metrics` reads it unchanged.
     """
     copies = env.batch_size[0] if env.batch_size else 1
     if len(controllers) != copies or len(env.batch_size) != 1:

@@ -115,5 +115,5 @@ def tuning_setpoints(low: float | None, high: float | None) -> tuple[float, ...]
 
 
 def register_configs() -> None:
-    """Make the protocols hydra config options (``protocol=test``) for procrl.evaluate."""
+    """Make the protocols hydra config options (``protocol=test``) for procrl.reports.evaluate."""
     ConfigStore.instance().store(group="protocol", name="test", node=Protocol)

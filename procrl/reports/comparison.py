@@ -7,21 +7,22 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from omegaconf import DictConfig
 from tensordict import TensorDictBase
 
-from procrl.baselines import rollout_controllers
-from procrl.controller import Controller
-from procrl.envs import make_protocol_env
-from procrl.evaluation import controller_policy
-from procrl.files import REPORT_FIGURE_FILE, REPORT_METRICS_FILE, REPORT_TABLE_FILE
-from procrl.metrics import episode_metrics, evaluate_policy, summarize
-from procrl.optimum import OptimalController
-from procrl.pi import PIController
-from procrl.plant import PlantSpec
+from procrl.baselines.optimum import OptimalController
+from procrl.baselines.pi import PIController, tune_pi
+from procrl.baselines.reference import OPTIMUM, PI, RL, rollout_controllers
+from procrl.files import COMPARISON_DIR, REPORT_FIGURE_FILE, REPORT_METRICS_FILE, REPORT_TABLE_FILE
+from procrl.plant.build import make_plant
+from procrl.plant.env import make_protocol_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
+from procrl.plant.protocol import TEST, Protocol, tuning_setpoints
 from procrl.plotting import tracking_figure
-from procrl.protocol import TEST, Protocol
+from procrl.rl.controller import Controller
+from procrl.rl.evaluation import controller_policy
 
-RL, PI, OPTIMUM = "procrl", "PI (tuned)", "optimum (knows the plant)"
 COLUMNS = ("return", "iae", "tv", "ss_err", "overshoot", "settling_time")
 
 
@@ -106,14 +107,16 @@ def write_report(report: dict, rollouts: dict, directory: Path, *, dt: float) ->
     return [metrics, table, figure_path]
 
 
-def compare_run(controller_file: Path, plant: PlantSpec, pi: PIController, directory: Path) -> dict:
-    """A saved controller against ``pi`` and the optimum on the public test.
-
-    Writes the report (:func:`write_report`) in ``directory`` and
-    returns the mean figures and the gaps.
-    """
-    report, rollouts = compare(Controller.load(controller_file), plant, TEST, pi=pi)
-    write_report(report, rollouts, directory, dt=plant.period)
+def judge_run(controller: Controller, cfg: DictConfig, run_dir: Path) -> dict:
+    """The end of a training run (``train.baselines``): its shipped ``controller`` against
+    the PI tuned on the run's plant and the optimum on the public test. Writes the
+    report (:func:`write_report`) in the run's ``comparison/`` folder and returns the
+    mean figures, the gaps and the PI's gains."""
+    plant = make_plant(cfg.plant)
+    setpoints = cfg.setpoint
+    pi = tune_pi(plant, tuning_setpoints(setpoints.get("low"), setpoints.get("high")))
+    report, rollouts = compare(controller, plant, TEST, pi=pi)
+    write_report(report, rollouts, run_dir / COMPARISON_DIR, dt=plant.period)
     return {
         "mean": {label: c["mean"] for label, c in report["controllers"].items()},
         "gap_to_optimum_pct": report["gap_to_optimum_pct"],

@@ -10,13 +10,13 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from procrl.baselines import rollout_controllers
-from procrl.envs import make_eval_env
-from procrl.metrics import episode_metrics
-from procrl.plant import PlantSpec
-from procrl.protocol import EVAL_ALPHA, TUNING_SETPOINTS
+from procrl.baselines.reference import rollout_controllers
+from procrl.plant.env import make_eval_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.metrics import episode_metrics
+from procrl.plant.protocol import EVAL_ALPHA, TUNING_SETPOINTS
+from procrl.plant.transforms import check_alpha
 from procrl.runtime import PIController
-from procrl.transforms import check_alpha
 
 _GRID_POINTS = 31  # per gain axis of the coarse tuning grid
 

@@ -14,8 +14,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from procrl.family import PlantRandomization, companion
-from procrl.setpoints import SetpointSchedule
+from procrl.plant.family import PlantRandomization, companion
+from procrl.plant.setpoints import SetpointSchedule
 
 STATE_LIMIT = 1e6  # bound on |x| of an unstable plant (allow_unstable=true)
 
@@ -274,7 +274,7 @@ class LTIPlant(EnvBase):
     Reward
         ``-|sp_t - y_true_{t+1}|``: the tracking part of the paper's eq. 11, taken after the
         move so that it credits the action that caused it. The input-increment penalty is
-        added by :class:`procrl.transforms.InputIncrementPenalty`.
+        added by :class:`procrl.plant.transforms.InputIncrementPenalty`.
 
     Start
         At rest: ``x_0 = 0``, ``u_{-1} = 0``; a new set-point schedule is drawn per copy.
@@ -315,8 +315,8 @@ class LTIPlant(EnvBase):
         randomize: PlantRandomization | None = None,
         seed: int | None = None,
     ) -> None:
-        # horizon, noise and disturbance come checked from procrl.settings.EnvSettings
-        # or procrl.protocol.Protocol, randomize from PlantRandomization.from_config
+        # horizon, noise and disturbance come checked from procrl.config.EnvSettings
+        # or procrl.plant.protocol.Protocol, randomize from PlantRandomization.from_config
         super().__init__(batch_size=torch.Size(batch_size))
         self.plant = plant
         self.setpoints = setpoints

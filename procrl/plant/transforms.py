@@ -24,10 +24,9 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import CatFrames, Compose, Transform, UnsqueezeTransform
-from torchrl.envs.transforms.utils import _set_missing_tolerance
 
+from procrl.plant.structure import InternalModelTransform
 from procrl.runtime import InternalModel
-from procrl.structure import InternalModelTransform
 
 WINDOW_KEY = "window"
 U_HISTORY_KEY = "u_history"
@@ -82,8 +81,7 @@ class TrackingError(Transform):
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        with _set_missing_tolerance(self, True):
-            return self._call(tensordict_reset)
+        return self._call(tensordict_reset)  # a reset holds y and the set-point too
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         y_spec = observation_spec[self.in_keys[0]]
@@ -143,7 +141,7 @@ def make_state_transforms(
     padding : {"same", "rest"}
         The window before the episode start: the first sample repeated, or ``(0, 0)``.
     model : InternalModel or None
-        The internal-model structure (``procrl.structure``): the window then holds
+        The internal-model structure (``procrl.plant.structure``): the window then holds
         ``(ŷ, sp - y + z)`` instead of ``(y, sp - y)``.
     """
     check_window(d_y, d_a)

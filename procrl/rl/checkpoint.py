@@ -17,9 +17,10 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from procrl.controller import Controller
-from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, save_atomic
-from procrl.networks import ACTOR_UNNAMED, Dims
+from procrl.config import load_run_config
+from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE
+from procrl.rl.controller import Controller, save_atomic
+from procrl.rl.networks import ACTOR_UNNAMED, Dims
 
 
 class ResumeError(ValueError):
@@ -125,13 +126,13 @@ def resume_config(run_dir: str | Path) -> DictConfig:
         raise ResumeError(
             f"resume={run_dir}: no {CONFIG_FILE} there; give the directory of a procrl.train run"
         )
-    cfg = OmegaConf.load(path)
+    cfg = load_run_config(path)
     cfg.run_dir = str(run_dir)
     cfg.resume = str(run_dir)
     if "network" in cfg and "actor" not in cfg.network:
         cfg.network.actor = ACTOR_UNNAMED
     if "structure" not in cfg:  # runs from before the structure option had the actor alone
-        cfg.structure = {"_target_": "procrl.structure.StructureSpec", "kind": "none"}
+        cfg.structure = {"_target_": "procrl.plant.structure.StructureSpec", "kind": "none"}
     return cfg
 
 

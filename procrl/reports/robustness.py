@@ -12,20 +12,23 @@ controller settles on the set-point.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import control
 import numpy as np
 from hydra.core.config_store import ConfigStore
+from matplotlib.colors import CenteredNorm
 from matplotlib.figure import Figure
 
-from procrl.comparison import OPTIMUM, PI, RL, compare
-from procrl.controller import Controller
+from procrl.baselines.pi import PIController
+from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.files import ROBUSTNESS_STEM
-from procrl.pi import PIController
-from procrl.plant import PlantSpec
-from procrl.protocol import TEST, Protocol
+from procrl.plant.lti import PlantSpec
+from procrl.plant.protocol import TEST, Protocol
+from procrl.reports.comparison import compare
+from procrl.rl.controller import Controller
 
 COLUMNS = ("return", "iae", "tv", "ss_err")
 
@@ -41,7 +44,7 @@ class RobustnessGrid:
         Factors on the plant's static gain.
     time_constants : list of float > 0
         Factors on every pole's time constant, at the same static gain
-        (:meth:`procrl.plant.PlantSpec.perturbed`).
+        (:meth:`procrl.plant.lti.PlantSpec.perturbed`).
     delays : list of int
         Samples of dead time added (negative: removed).
     output_step, input_step : float
@@ -178,15 +181,32 @@ def heat_map(result: dict) -> Figure:
     by_cell = {
         (r["gain"], r["time_constant"], r["delay"]): r for r in result["cells"] if "gain" in r
     }
+    panels = {
+        delay: [[_gap(by_cell.get((g, f, delay))) for f in factors] for g in reversed(gains)]
+        for delay in delays
+    }
+    # one scale for every panel, symmetric about 0 and as wide as the largest gap (in
+    # steps of 5 %), so that the ±2 % cells are not all white
+    largest = max(
+        (abs(v) for rows in panels.values() for r in rows for v in r if v == v), default=0
+    )
+    norm = CenteredNorm(vcenter=0.0, halfrange=max(5.0, 5.0 * math.ceil(largest / 5.0)))
     image = None
     for ax, delay in zip(axes, delays, strict=True):
-        values = [[_gap(by_cell.get((g, f, delay))) for f in factors] for g in reversed(gains)]
-        image = ax.imshow(values, cmap="RdBu_r", vmin=-50, vmax=50, aspect="auto")
+        values = panels[delay]
+        image = ax.imshow(values, cmap="RdBu_r", norm=norm, aspect="auto")
         for i, line in enumerate(values):
             for j, value in enumerate(line):
-                text = "n/a" if value != value else f"{value:+.0f}"
-                colour = "white" if abs(value) > 30 else "black"  # legible on dark cells
-                ax.text(j, i, text, ha="center", va="center", fontsize=9, color=colour)
+                dark = value == value and abs(value) > 0.6 * norm.halfrange
+                ax.text(
+                    j,
+                    i,
+                    percent_label(value),
+                    ha="center",
+                    va="center",
+                    fontsize=9,
+                    color="white" if dark else "black",
+                )  # legible on dark cells
         ax.set_xticks(range(len(factors)), [f"×{f:g}" for f in factors])
         ax.set_yticks(range(len(gains)), [f"×{g:g}" for g in reversed(gains)])
         ax.set(xlabel="time constant", ylabel="static gain", title=f"dead time {delay:+d}")
@@ -194,6 +214,14 @@ def heat_map(result: dict) -> Figure:
         figure.colorbar(image, ax=list(axes), label="procrl vs nominal PI [% of PI return]")
     figure.suptitle("return against the PI tuned on the nominal plant (+: worse)")
     return figure
+
+
+def percent_label(value: float) -> str:
+    """A cell's gap as printed: one decimal below 10 %, whole percent above, never "-0"."""
+    if value != value:
+        return "n/a"
+    text = f"{value:+.1f}" if abs(value) < 9.95 else f"{value:+.0f}"
+    return "0" if float(text) == 0 else text
 
 
 def _gap(row: dict | None) -> float:
@@ -216,5 +244,5 @@ def write(result: dict, directory: Path) -> list[Path]:
 
 
 def register_config() -> None:
-    """Make the grid the ``protocol=robustness`` option of procrl.evaluate."""
+    """Make the grid the ``protocol=robustness`` option of procrl.reports.evaluate."""
     ConfigStore.instance().store(group="protocol", name="robustness", node=RobustnessGrid)

@@ -18,7 +18,7 @@ What the actor's last layer means (``network.actor``):
   the actuator range. Alone, a rest point of the loop is wherever ``mu(s) = u``: nothing
   forces the error there to zero, so a plant whose steady input differs from the trained
   one settles off its set-point; inside the internal-model structure
-  (``procrl.structure``) every rest point is on the set-point.
+  (``procrl.plant.structure``) every rest point is on the set-point.
 - ``velocity``: a gain-scheduled PI in velocity form,
   ``u_t = clip(u_{t-1} + k_i(s_t) e_t + sum_j c_j(s_t) d_j, u_min, u_max)``, where the
   ``d_j`` are the first differences the state holds (``e_t - e_{t-1}``, whose ``c`` is
@@ -97,7 +97,7 @@ class NetworkSpec:
 
     @property
     def window_padding(self) -> str:
-        """What the window holds before the episode start (``procrl.transforms``):
+        """What the window holds before the episode start (``procrl.plant.transforms``):
         ``"rest"``, the loop at rest at zero (``y = 0``, ``e = 0``, as the PI's
         ``e_{-1} = 0``), for the velocity actor, whose first proportional move is
         ``k_p (e_0 - e_{-1})``; ``"same"``, the first sample repeated, for the paper's."""
@@ -362,7 +362,7 @@ class RecurrentCritic(nn.Module):
 
     Two stages, ``state_encoder`` (the RNN over the window: a function of the state
     alone) and ``value_head``: the training step encodes a batch once for both the
-    critic's and the actor's loss (``procrl.agents.make_critic``).
+    critic's and the actor's loss (``procrl.rl.agents.make_critic``).
     """
 
     def __init__(self, dims: Dims, spec: NetworkSpec) -> None:

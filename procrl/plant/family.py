@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 if TYPE_CHECKING:
-    from procrl.plant import PlantSpec
+    from procrl.plant.lti import PlantSpec
 
 
 RANDOMIZED = ("gain", "time_constant", "delay")

@@ -6,12 +6,12 @@ from collections.abc import Sequence
 
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 
-from procrl.family import PlantRandomization
-from procrl.plant import LTIPlant, PlantSpec
-from procrl.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
+from procrl.plant.family import PlantRandomization
+from procrl.plant.lti import LTIPlant, PlantSpec
+from procrl.plant.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
+from procrl.plant.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
+from procrl.plant.transforms import make_state_transforms
 from procrl.runtime import InternalModel
-from procrl.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
-from procrl.transforms import make_state_transforms
 
 
 def make_env(
@@ -68,10 +68,10 @@ def make_env(
     padding : {"same", "rest"}
         The window before the start (``NetworkSpec.window_padding`` of the controller).
     model : InternalModel or None
-        The internal-model structure around the actor (``procrl.structure``), or none.
+        The internal-model structure around the actor (``procrl.plant.structure``), or none.
     """
     # num_envs, max_steps and the noise are checked where the config is read
-    # (procrl.settings.EnvSettings), the window and alpha by make_state_transforms.
+    # (procrl.config.EnvSettings), the window and alpha by make_state_transforms.
     state = make_state_transforms(d_y, d_a, alpha, padding, model)  # validates before the plant
     base = LTIPlant(
         plant,
@@ -150,7 +150,7 @@ def make_protocol_env(
     padding: str = "same",
     model: InternalModel | None = None,
 ) -> TransformedEnv:
-    """:func:`make_eval_env` for a :class:`procrl.protocol.Protocol`: one copy per episode."""
+    """:func:`make_eval_env` for a :class:`procrl.plant.protocol.Protocol`: one copy per episode."""
     return make_eval_env(
         plant,
         protocol.setpoints,

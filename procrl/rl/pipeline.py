@@ -14,79 +14,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-from hydra.errors import InstantiationException
-from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 
-from procrl.agents import dims_from_env, make_actor, make_critic, noise_module
-from procrl.data import make_collector, make_replay_buffer
-from procrl.envs import make_env
-from procrl.evaluation import Evaluator
-from procrl.family import PlantRandomization
+from procrl.baselines.pi import tune_pi
+from procrl.config import ConfigError, Settings, build
 from procrl.files import source_commit
-from procrl.losses import Objective, Optimizers, make_optimizers
-from procrl.networks import NetworkSpec
-from procrl.pi import tune_pi
-from procrl.plant import PlantSpec
-from procrl.protocol import tuning_setpoints
-from procrl.runtime import InternalModel
-from procrl.settings import Settings
-from procrl.structure import make_internal_model
-from procrl.transforms import policy_keys
+from procrl.plant.build import make_plant, make_randomization, make_structure
+from procrl.plant.env import make_env
+from procrl.plant.lti import PlantSpec
+from procrl.plant.protocol import tuning_setpoints
+from procrl.plant.transforms import policy_keys
+from procrl.rl.agents import dims_from_env, make_actor, make_critic, noise_module
+from procrl.rl.data import make_collector, make_replay_buffer
+from procrl.rl.evaluation import Evaluator
+from procrl.rl.losses import Objective, Optimizers, make_optimizers
+from procrl.rl.networks import NetworkSpec
 
 log = logging.getLogger(__name__)
-
-
-class ConfigError(ValueError):
-    """A configuration value that cannot work; raised before any training starts."""
-
-
-def build(node: DictConfig, *args: object) -> object:
-    """``hydra.utils.instantiate`` of a config node (called with ``args`` when it is
-    partial) that reports the builder's own ``ValueError`` as a :class:`ConfigError`."""
-    try:
-        built = instantiate(node, _convert_="all")
-        return built(*args) if args else built
-    except InstantiationException as error:
-        raise ConfigError(str(error.__cause__ or error)) from None
-    except ValueError as error:  # raised by the partial's call
-        raise ConfigError(str(error)) from None
-
-
-def make_plant(node: DictConfig) -> PlantSpec:
-    """The nominal plant of a ``plant`` config node (its ``randomize`` ranges aside)."""
-    return build(_without_family(node))
-
-
-def make_randomization(node: DictConfig, plant: PlantSpec) -> PlantRandomization | None:
-    """The family of ``plant.randomize`` around ``plant`` (None: the nominal plant only)."""
-    ranges = OmegaConf.to_container(node, resolve=True).get("randomize")
-    try:
-        return PlantRandomization.from_config(ranges, plant)
-    except ValueError as error:
-        raise ConfigError(str(error)) from None
-
-
-def make_structure(node: DictConfig, plant: PlantSpec) -> InternalModel | None:
-    """The internal model of the ``structure`` config node around ``plant`` (its nominal
-    model, whatever family the env draws), or None for ``structure=none``."""
-    try:
-        return make_internal_model(plant, build(node))
-    except ValueError as error:
-        raise ConfigError(str(error)) from None
-
-
-def _without_family(node: DictConfig) -> DictConfig:
-    if "randomize" not in node:
-        return node
-    copy = node.copy()
-    with open_dict(copy):
-        del copy["randomize"]
-    return copy
 
 
 @dataclass

@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from procrl.plant import PlantSpec
-from procrl.protocol import EVAL_ALPHA
-from procrl.transforms import check_alpha
+from procrl.plant.lti import PlantSpec
+from procrl.plant.protocol import EVAL_ALPHA
+from procrl.plant.transforms import check_alpha
 
 if TYPE_CHECKING:
     import cvxpy as cp

@@ -8,7 +8,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from procrl.protocol import SS_SAMPLES
+from procrl.plant.protocol import SS_SAMPLES
 
 SETTLING_BAND = 0.05  # |sp - y| within 5 % of max(|sp|, 1) [y unit]
 
@@ -20,7 +20,8 @@ def evaluate_policy(env: EnvBase, policy: TensorDictModuleBase, steps: int) -> T
 
 
 def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
-    """Per-episode figures of a ``[episodes, T]`` rollout (the protocols of ``procrl.protocol``).
+    """Per-episode figures of a ``[episodes, T]`` rollout (the protocols of
+    ``procrl.plant.protocol``).
 
     ``iae = Σ_{t=1..T} |sp - y_t|``, ``tv = Σ_{t=0..T-1} |u_t - u_{t-1}|`` (``u_{-1} = 0``),
     ``ss_err``: mean ``|sp - y_t|`` over the last ``SS_SAMPLES`` samples (an offset that

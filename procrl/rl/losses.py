@@ -14,7 +14,7 @@ from torchrl.envs.utils import step_mdp
 from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, TD3Loss, ValueEstimators
 from torchrl.objectives.utils import distance_loss
 
-from procrl.agents import actuator_span
+from procrl.rl.agents import actuator_span
 
 
 class DirectDDPGLoss(DDPGLoss):
@@ -35,7 +35,7 @@ class DirectDDPGLoss(DDPGLoss):
     would not (procrl trains on the CPU and never moves it). Its next-state value goes to
     TorchRL's TD(0) estimator as ``next_value``, so the target formula stays TorchRL's.
 
-    The critic is two-stage (``procrl.agents.make_critic``: a state stage that does not
+    The critic is two-stage (``procrl.rl.agents.make_critic``: a state stage that does not
     read the action, then the value head). Within one ``forward`` call the critic loss
     hands its state encoding, detached, to the actor loss, which runs only the head on
     ``(s_t, mu(s_t))``: the encoding does not depend on the actor, so the gradient is
@@ -63,7 +63,7 @@ class DirectDDPGLoss(DDPGLoss):
         ):
             raise ValueError(
                 "DirectDDPGLoss needs a two-stage critic (state encoder, then value head), "
-                "as procrl.agents.make_critic builds"
+                "as procrl.rl.agents.make_critic builds"
             )
         head = stages[1]
         self.__dict__["_value_head"] = head  # value_network's own, not a second submodule

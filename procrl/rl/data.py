@@ -9,7 +9,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers import RandomSampler
 from torchrl.envs import EnvBase
 
-from procrl.transforms import policy_keys
+from procrl.plant.transforms import policy_keys
 
 _STEP_KEYS = ("action",)
 _NEXT_KEYS = ("reward", "done", "terminated", "truncated")
@@ -24,7 +24,7 @@ def make_collector(
     init_random_frames: int = 0,
 ) -> Collector:
     """Steps all plant copies together; the first ``init_random_frames`` use random inputs."""
-    # frames_per_batch is a multiple of the env's batch (checked by procrl.settings)
+    # frames_per_batch is a multiple of the env's batch (checked by procrl.config)
     return Collector(
         env,
         policy,

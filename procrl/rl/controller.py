@@ -10,9 +10,15 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from procrl.files import BEST_FILE, save_atomic
-from procrl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
+from procrl.files import BEST_FILE, write_atomic
+from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
 from procrl.runtime import InternalModel
+
+
+def save_atomic(obj: object, path: str | Path) -> None:
+    """``torch.save`` that never leaves a torn file, even if the process is killed."""
+    write_atomic(path, lambda stream: torch.save(obj, stream))
+
 
 FORMAT = "procrl.controller"
 VERSION = 2  # 2 adds "structure" (the internal model); files of version 1 have none

@@ -1,0 +1,353 @@
+"""Export a trained run's controller as ONNX: ``python -m procrl.export run=<run dir>``.
+
+``python -m procrl.export run=<run dir> [out=<file>] [controller=controller.pt]`` writes
+the run's shipped controller (``Controller.load(<run dir>/<controller>)``) to ``out``
+(default ``<run dir>/controller.onnx``), to be run without torch by
+:class:`procrl.runtime.OnnxController`.
+
+The graph is the actor alone, with batch size 1 and no hidden state: ``window
+[1, d_y + 1, 2]`` (``(y, sp - y)`` per sample, oldest first) and, when ``d_a > 0``,
+``u_history [1, d_a, 1]`` (oldest first) → ``u [1, 1]``, all float32. The window and the
+input history are the caller's: the file's ``metadata_props`` say how to build them
+(``procrl.dims``, ``procrl.window_padding``, the bounds, and ``procrl.structure``: the
+internal model's matrices and trim, which the runtime steps in numpy beside the graph),
+with the procrl version and the source run (see :mod:`procrl.runtime` for the keys).
+
+The exporter is torch's ``torch.export``-based one (``torch.onnx.export(dynamo=True)``,
+which needs ``onnxscript``: the ``deploy`` extra). The TorchScript one (``dynamo=False``)
+is deprecated in torch 2.13 and cannot export the velocity actor (no ``aten::sinh``).
+After writing, the file is checked against the torch actor on random inputs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import hashlib
+import io
+import json
+import logging
+import math
+import os
+import sys
+import tempfile
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+import procrl
+from procrl.config import load_run_config
+from procrl.files import BEST_FILE, CONFIG_FILE, METRICS_FILE
+from procrl.rl.controller import Controller
+from procrl.runtime import (
+    FORMAT,
+    INPUT_HISTORY,
+    INPUT_WINDOW,
+    META_CONTROLLER,
+    META_DIMS,
+    META_FORMAT,
+    META_NETWORK,
+    META_PADDING,
+    META_PI,
+    META_PLANT,
+    META_PROCRL,
+    META_RUN,
+    META_SETPOINT_RANGE,
+    META_SHA256,
+    META_STRUCTURE,
+    META_TRAINING,
+    META_U_MAX,
+    META_U_MIN,
+    META_VERSION,
+    ONNX_FILE,
+    OUTPUT,
+    VERSION,
+)
+
+PROG = "procrl.export"
+# export runs torch's exporter: the deploy extra brings onnx, onnxscript and onnxruntime
+EXPORT_HINT = "pip install 'procrl[deploy]' (in a checkout: pip install -e '.[deploy]')"
+KEYS = ("run", "out", "controller")
+USAGE = f"usage: python -m {PROG} run=<run dir> [out=<file>] [controller={BEST_FILE}]"
+OPSET = 20
+HELP = (
+    f"Writes the run's controller as ONNX (default out=<run dir>/{ONNX_FILE}), to be run\n"
+    "without torch by procrl.runtime.OnnxController.load(<file or run dir>)."
+)
+CHECK_SAMPLES = 64  # random (window, history) pairs compared after the export
+CHECK_TOLERANCE = 1e-5  # |u_onnx - u_torch| allowed there [actuator spans u_max - u_min]
+
+
+class ExportError(ValueError):
+    """An export request that cannot be carried out (bad run dir, controller, output)."""
+
+
+def parse_args(args: Sequence[str]) -> dict[str, str]:
+    """``key=value`` arguments into a dict of the known keys (``run`` is required)."""
+    values: dict[str, str] = {}
+    for arg in args:
+        key, equals, value = arg.partition("=")
+        if not equals:
+            raise ExportError(f"{arg!r} is not a key=value argument ({USAGE})")
+        if key not in KEYS:
+            close = difflib.get_close_matches(key, KEYS, n=1, cutoff=0.5)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ExportError(
+                f"{key!r} is not a key of {PROG}: {hint}the keys are {', '.join(KEYS)}"
+            )
+        if not value:
+            raise ExportError(f"{key}= needs a value ({USAGE})")
+        values[key] = value
+    if "run" not in values:
+        raise ExportError(f"run=<run dir> is required: python -m {PROG} run=outputs/<date>/<time>")
+    return values
+
+
+def export(
+    run: str | Path, out: str | Path | None = None, controller: str = BEST_FILE
+) -> tuple[Path, float]:
+    """Write ``<run>/<controller>`` as ONNX to ``out`` (default ``<run>/controller.onnx``).
+
+    Returns the file written and the largest ``|u_onnx - u_torch|`` of the check on
+    random inputs (NaN when onnxruntime is not installed, so nothing was checked).
+    """
+    run_dir = Path(run)
+    if not run_dir.is_dir():
+        raise ExportError(
+            f"run={str(run)!r} is not a directory: give the output directory of a procrl.train "
+            "run (e.g. run=outputs/2026-12-14/02-30-00)"
+        )
+    source = run_dir / controller
+    if not source.is_file():
+        raise ExportError(
+            f"controller={controller!r}: no controller file at {source}: give the name of a "
+            f"controller file in the run ({BEST_FILE}, or controller_final.pt)"
+        )
+    try:
+        ctrl = Controller.load(source)
+    except (FileNotFoundError, ValueError) as error:
+        raise ExportError(str(error)) from None
+    except RuntimeError as error:  # weights of another shape: load_state_dict's error
+        first = str(error).splitlines()[-1].strip() if str(error) else ""
+        raise ExportError(
+            f"{source} does not fit the networks of this procrl {procrl.__version__} (saved "
+            f"by another version?): {first}; export it with the procrl that trained it"
+        ) from None
+    target = Path(out) if out is not None else run_dir / ONNX_FILE
+    if target.is_dir():
+        raise ExportError(
+            f"out={str(out)!r} is a directory: give a file, e.g. out={target / ONNX_FILE}"
+        )
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)  # before the export's seconds
+    except OSError as error:
+        raise _unwritable(target, error) from None
+    program = _export_program(ctrl)
+    program.model.metadata_props.update(metadata(ctrl, source))
+    return target, _write(ctrl, program, target)
+
+
+def _unwritable(target: Path, error: OSError) -> ExportError:
+    return ExportError(
+        f"out={str(target)!r} cannot be written ({error.strerror or error}): give a file "
+        "in a folder you can write to"
+    )
+
+
+def metadata(ctrl: Controller, source: Path) -> dict[str, str]:
+    """The ``metadata_props`` of the exported file (every value a string).
+
+    From the run directory, when it has them: the training set-point range (its
+    ``config.yaml``), the PI tuned at the end of training (``metrics.json``)
+    and the plant, so that ``procrl.serve`` needs the ``.onnx`` file alone.
+    """
+    return {
+        **_run_facts(source.parent),
+        META_FORMAT: FORMAT,
+        META_VERSION: str(VERSION),
+        META_DIMS: json.dumps(ctrl.dims.as_dict()),
+        META_PADDING: ctrl.spec.window_padding,
+        META_U_MIN: json.dumps(float(ctrl.dims.u_min)),
+        META_U_MAX: json.dumps(float(ctrl.dims.u_max)),
+        META_NETWORK: json.dumps(ctrl.spec.as_dict()),
+        META_PROCRL: procrl.__version__,
+        META_RUN: str(source.parent.resolve()),
+        META_CONTROLLER: source.name,
+        META_SHA256: hashlib.sha256(source.read_bytes()).hexdigest(),
+        META_TRAINING: json.dumps(ctrl.metadata, default=str),
+        **({} if ctrl.model is None else {META_STRUCTURE: json.dumps(ctrl.model.as_dict())}),
+    }
+
+
+def _run_facts(run_dir: Path) -> dict[str, str]:
+    facts: dict[str, str] = {}
+    config = run_dir / CONFIG_FILE
+    if config.is_file():
+        run_cfg = load_run_config(config)
+        low = OmegaConf.select(run_cfg, "setpoint.low")
+        high = OmegaConf.select(run_cfg, "setpoint.high")
+        if low is not None and high is not None:
+            facts[META_SETPOINT_RANGE] = json.dumps([float(low), float(high)])
+        if "plant" in run_cfg:
+            facts[META_PLANT] = json.dumps(OmegaConf.to_container(run_cfg.plant, resolve=True))
+    metrics = run_dir / METRICS_FILE
+    if metrics.is_file():
+        gains = json.loads(metrics.read_text()).get("comparison", {}).get("pi_gains")
+        if gains:
+            facts[META_PI] = json.dumps({"kp": float(gains["kp"]), "ki": float(gains["ki"])})
+    return facts
+
+
+def example_inputs(ctrl: Controller) -> tuple[torch.Tensor, ...]:
+    """Zeros of the graph's input shapes: the window, and the input history if any."""
+    inputs = [torch.zeros(1, ctrl.dims.window, ctrl.dims.n_features)]
+    if ctrl.dims.d_a:
+        inputs.append(torch.zeros(1, ctrl.dims.d_a, ctrl.dims.n_u))
+    return tuple(inputs)
+
+
+class _Clamped(torch.nn.Module):
+    """The actor with the clip of ``Controller.step`` (the velocity actor has its own)."""
+
+    def __init__(self, ctrl: Controller) -> None:
+        super().__init__()
+        self.actor = ctrl.actor
+        self.u_min, self.u_max = ctrl.dims.u_min, ctrl.dims.u_max
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return self.actor(*inputs).clamp(self.u_min, self.u_max)
+
+
+def _translations() -> dict:
+    """``aten.sigmoid`` and ``aten.tanh`` as exp-based formulas, not ONNX's Sigmoid and Tanh.
+
+    onnxruntime's CPU Sigmoid and Tanh are fast approximations (absolute errors up to
+    1.3e-7 and 2.6e-7, 2 to 8 times torch's): the velocity actor multiplies its sigmoid
+    by ``k_max e`` (80 × a few on the paper plant), which made ``u`` differ from torch's by
+    up to 4e-5. Through ``exp`` (accurate to float32 rounding in both) the difference is
+    an ulp of ``u``. The recurrent cells' own gates are onnxruntime's (LSTM, GRU ops).
+    """
+    from onnxscript import opset20 as op
+
+    def sigmoid(x):
+        one = op.CastLike(1.0, x)
+        return op.Div(one, op.Add(one, op.Exp(op.Neg(x))))  # exp(-x) → inf gives 0
+
+    def tanh(x):
+        one = op.CastLike(1.0, x)
+        decay = op.Exp(op.Mul(op.CastLike(-2.0, x), op.Abs(x)))  # in (0, 1]: no overflow
+        return op.Mul(op.Sign(x), op.Div(op.Sub(one, decay), op.Add(one, decay)))
+
+    return {torch.ops.aten.sigmoid.default: sigmoid, torch.ops.aten.tanh.default: tanh}
+
+
+def _export_program(ctrl: Controller) -> torch.onnx.ONNXProgram:
+    names = [INPUT_WINDOW, INPUT_HISTORY][: 1 + bool(ctrl.dims.d_a)]
+    try:
+        translations = _translations()
+    except ImportError:
+        raise ExportError(f"exporting needs onnxscript and onnx: {EXPORT_HINT}") from None
+    # torch.export and the exporter are chatty (deprecations, missing torchvision ops,
+    # progress lines): nothing of it concerns the user of a finished actor
+    quiet = logging.getLogger("torch.onnx")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)
+    try:
+        with (
+            warnings.catch_warnings(),
+            contextlib.redirect_stdout(io.StringIO()),
+            torch.no_grad(),
+        ):
+            warnings.simplefilter("ignore")
+            program = torch.onnx.export(
+                _Clamped(ctrl).eval(),
+                example_inputs(ctrl),
+                dynamo=True,
+                input_names=names,
+                output_names=[OUTPUT],
+                opset_version=OPSET,
+                external_data=False,
+                custom_translation_table=translations,
+                verbose=False,
+            )
+    finally:
+        quiet.setLevel(level)
+    return program
+
+
+def _write(ctrl: Controller, program: torch.onnx.ONNXProgram, target: Path) -> float:
+    """Save as one file (weights inside) beside ``target``, check it (:func:`_check`),
+    then rename it to ``target``: a failed export or check leaves ``target`` as it was."""
+    try:
+        handle, temporary = tempfile.mkstemp(
+            dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"
+        )
+        os.close(handle)
+    except OSError as error:
+        raise _unwritable(target, error) from None
+    try:
+        program.save(temporary, external_data=False)
+        os.chmod(temporary, 0o644)
+        worst = _check(ctrl, Path(temporary))
+        os.replace(temporary, target)
+    except OSError as error:
+        Path(temporary).unlink(missing_ok=True)
+        raise _unwritable(target, error) from None
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    return worst
+
+
+def _check(ctrl: Controller, path: Path) -> float:
+    """Largest ``|u_onnx - u_torch|`` on random windows and histories (an error beyond
+    :data:`CHECK_TOLERANCE` actuator spans); NaN without onnxruntime."""
+    try:
+        from procrl.runtime import OnnxController
+
+        session = OnnxController.load(path).session
+    except ImportError:
+        return float("nan")
+    generator = torch.Generator().manual_seed(0)
+    dims = ctrl.dims
+    worst = 0.0
+    for _ in range(CHECK_SAMPLES):
+        y = 5 * dims.y_scale * torch.rand(1, dims.window, 1, generator=generator) - dims.y_scale
+        sp = dims.y_scale * torch.rand(1, 1, 1, generator=generator)
+        inputs = [torch.cat([y, sp - y], dim=-1)]
+        if dims.d_a:
+            span = dims.u_max - dims.u_min
+            inputs.append(dims.u_min + span * torch.rand(1, dims.d_a, 1, generator=generator))
+        with torch.no_grad():
+            expected = ctrl.actor(*inputs).clamp(dims.u_min, dims.u_max)
+        feeds = {n: t.numpy() for n, t in zip((INPUT_WINDOW, INPUT_HISTORY), inputs, strict=False)}
+        (got,) = session.run([OUTPUT], feeds)
+        worst = max(worst, float(abs(got.reshape(-1)[0] - float(expected.reshape(-1)[0]))))
+    tolerance = CHECK_TOLERANCE * (dims.u_max - dims.u_min)
+    if not worst <= tolerance:
+        raise RuntimeError(
+            f"the exported graph disagrees with the torch actor by up to {worst:.3g} "
+            f"(tolerance {tolerance:.3g}) on random inputs: not written. Please report it "
+            f"with torch {torch.__version__} and the run's network config"
+        )
+    return worst
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """``python -m procrl.export``: 0 on success, 2 (one line on stderr) on bad input."""
+    args = list(sys.argv[1:] if args is None else args)
+    if any(a in ("-h", "--help", "help") for a in args):
+        print(f"{USAGE}\n\n{HELP}")
+        return 0
+    try:
+        values = parse_args(args)
+        path, worst = export(values["run"], values.get("out"), values.get("controller", BEST_FILE))
+    except ExportError as error:
+        print(f"{PROG}: {error}", file=sys.stderr)
+        return 2
+    checked = "" if math.isnan(worst) else f" (checked: max |u_onnx - u_torch| {worst:.2g})"
+    print(f"written: {path}{checked}")
+    return 0

@@ -1,0 +1,380 @@
+"""A simulated plant over OPC UA, for demos and tests: ``python -m procrl.plant_server``.
+
+``python -m procrl.plant_server [plant overrides] endpoint=opc.tcp://HOST:PORT/PATH
+period=<s>`` (hydra config ``plant_server``) serves any procrl plant config as three
+OPC UA variables in the namespace ``urn:procrl:plant`` (index 2): ``ns=2;s=y`` (the
+measured output, read-only), ``ns=2;s=setpoint`` and ``ns=2;s=u`` (writable), and
+``ns=2;s=sample`` (the plant's sample counter). Every ``period`` seconds of wall time it
+applies the input ``u`` holds for one sample of the plant (``dt`` of simulated time), so
+``period`` below ``dt`` runs faster than real time.
+
+The plant is procrl's own :class:`procrl.plant.lti.LTIPlant` (the env training steps), with
+its measurement noise and step disturbances on the output and the input. ``faults``
+inject what a real installation does now and then: a sensor value (``y: .nan`` or an
+absurd number) for some samples, or a server that stops answering for some seconds
+(``stall``). The server is asyncua's, with its security policies and certificate
+validation.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import socket
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from procrl.deploy.opcua import (
+    NAMESPACE,
+    NONE_WARNING,
+    OpcUaSettingsError,
+    Security,
+    check_command_line,
+    check_endpoint,
+    credentials,
+    same_secret,
+    stop_on_signals,
+)
+from procrl.files import CONF_DIR
+
+PROG = "procrl.plant_server"
+VARIABLES = ("y", "setpoint", "u", "sample")
+
+
+class PlantServerError(ValueError):
+    """A plant server request that cannot be carried out (bad setting)."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """From sample ``at`` on: ``y`` published instead of the output for ``samples``
+    samples, or the server frozen for ``stall`` seconds (no answer to anyone)."""
+
+    at: int
+    samples: int = 1
+    y: float | None = None
+    stall: float | None = None
+
+    @classmethod
+    def from_config(cls, index: int, node: Any) -> Fault:
+        where = f"faults[{index}]"
+        if not isinstance(node, dict) or "at" not in node:
+            raise PlantServerError(
+                f"{where}={node!r}: write {{at: <sample>, y: .nan}} or {{at: <sample>, stall: <s>}}"
+            )
+        unknown = set(node) - {"at", "samples", "y", "stall"}
+        if unknown:
+            raise PlantServerError(
+                f"{where} has unknown keys {sorted(unknown)}: at, samples, y, stall"
+            )
+        at, samples = node["at"], node.get("samples", 1)
+        for name, value in (("at", at), ("samples", samples)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < (name == "samples"):
+                raise PlantServerError(
+                    f"{where}.{name}={value!r} must be a whole number >= {int(name == 'samples')}"
+                )
+        y, stall = node.get("y"), node.get("stall")
+        if (y is None) == (stall is None):
+            raise PlantServerError(
+                f"{where} needs exactly one of y (a value to publish) or stall (seconds)"
+            )
+        if y is not None:
+            if isinstance(y, str):  # YAML's .nan, as hydra's override grammar passes it
+                y = y.lower().lstrip(".")
+            try:
+                y = float(y)
+            except (TypeError, ValueError):
+                raise PlantServerError(f"{where}.y={y!r} must be a number or nan") from None
+        if stall is not None and (
+            isinstance(stall, bool) or not isinstance(stall, int | float) or stall <= 0
+        ):
+            raise PlantServerError(f"{where}.stall={stall!r} must be > 0 [seconds]")
+        return cls(at=at, samples=samples, y=y, stall=None if stall is None else float(stall))
+
+
+class SimulatedPlant:
+    """The plant env stepped one sample per call, with the configured faults."""
+
+    def __init__(self, cfg: DictConfig) -> None:
+        import torch
+
+        from procrl.plant.build import make_plant
+        from procrl.plant.lti import LTIPlant
+        from procrl.plant.setpoints import PiecewiseConstantSetpoints
+
+        torch.set_num_threads(1)
+        self.spec = make_plant(cfg.plant)
+        self.env = LTIPlant(
+            self.spec,
+            PiecewiseConstantSetpoints(0.0, 0.0),  # the set-point is the OPC UA node's
+            horizon=1,
+            noise_std=cfg.noise_std,
+            disturbance_size=cfg.disturbance.size,
+            disturbance_time=int(cfg.disturbance.time),
+            input_disturbance_size=cfg.input_disturbance.size,
+            input_disturbance_time=int(cfg.input_disturbance.time),
+            seed=int(cfg.seed),
+        )
+        self.state = self.env.reset()
+        self.u = 0.0
+
+    @property
+    def y(self) -> float:
+        return float(self.state["y"][0])
+
+    @property
+    def sample(self) -> int:
+        return int(self.state["t"][0])
+
+    def step(self, u: float) -> float:
+        import torch
+
+        self.u = min(max(u, self.spec.u_min), self.spec.u_max)
+        self.state.set("action", torch.tensor([self.u]))
+        self.state = self.env.step(self.state)["next"]
+        return self.y
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise PlantServerError(f"{name}={value!r} must be a finite number")
+    return float(value)
+
+
+def _whole(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise PlantServerError(f"{name}={value!r} must be a whole number >= {low}")
+    return value
+
+
+def check(cfg: DictConfig) -> tuple[list[Fault], Security, tuple[str, str] | None]:
+    """Every setting but the plant's own (``procrl.rl.pipeline.make_plant`` checks those),
+    before anything is built: the faults, the security and its credentials."""
+    listed = OmegaConf.to_container(cfg.faults) if OmegaConf.is_list(cfg.faults) else None
+    if listed is None:
+        raise PlantServerError(
+            f"faults={cfg.faults!r} must be a list, e.g. '[{{at: 60, y: .nan}}]'"
+        )
+    faults = [Fault.from_config(i, f) for i, f in enumerate(listed)]
+    if not _finite("period", cfg.period) > 0:
+        raise PlantServerError(f"period={cfg.period!r} must be > 0 [seconds]")
+    check_endpoint(str(cfg.endpoint))
+    for name in ("initial_setpoint", "disturbance.size", "input_disturbance.size"):
+        _finite(name, OmegaConf.select(cfg, name))
+    if _finite("noise_std", cfg.noise_std) < 0:
+        raise PlantServerError(f"noise_std={cfg.noise_std} must be >= 0")
+    for name in ("disturbance.time", "input_disturbance.time", "seed"):
+        _whole(name, OmegaConf.select(cfg, name), 0)
+    if cfg.steps is not None:
+        _whole("steps", cfg.steps, 1)
+    if not isinstance(cfg.wait_for_client, bool):
+        raise PlantServerError(f"wait_for_client={cfg.wait_for_client!r} must be true or false")
+    security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
+    return faults, security, credentials(security)
+
+
+async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> None:
+    """Serve the plant until ``cfg.steps`` samples or ``stop``."""
+    from asyncua import Server, ua
+
+    stop = stop or asyncio.Event()
+    faults, security, user = check(cfg)
+    plant = SimulatedPlant(cfg)
+    server = Server(user_manager=_OneUser(*user) if user else None)
+    await server.init()
+    server.set_endpoint(str(cfg.endpoint))
+    server.set_server_name("procrl simulated plant")
+    await _secure(server, security, user is not None)
+    index = await server.register_namespace(NAMESPACE)
+    folder = await server.nodes.objects.add_object(ua.NodeId("plant", index), "plant")
+    nodes = {}
+    start_values = {"y": plant.y, "setpoint": float(cfg.initial_setpoint), "u": 0.0, "sample": 0}
+    for name in VARIABLES:
+        kind = ua.VariantType.Int64 if name == "sample" else ua.VariantType.Double
+        nodes[name] = await folder.add_variable(
+            ua.NodeId(name, index), name, ua.Variant(start_values[name], kind)
+        )
+    for name in ("setpoint", "u"):
+        await nodes[name].set_writable()
+    stop_on_signals(stop)
+    try:
+        await server.start()
+    except OSError as error:
+        raise PlantServerError(
+            f"endpoint={cfg.endpoint}: cannot listen there ({error.strerror or error}): "
+            "is another server on that port?"
+        ) from None
+    ids = " ".join(f"\"nodes.{n}='ns={index};s={n}'\"" for n in ("y", "setpoint", "u"))
+    print(
+        f"{PROG}: serving {_describe(plant.spec)} at {cfg.endpoint} every {cfg.period:g} s "
+        f"({security.policy}{'' if not security.secure else ' ' + security.mode}); "
+        f"for procrl.serve: {ids}",
+        flush=True,
+    )
+    if cfg.wait_for_client:
+        await _first_input(server, nodes["u"], stop)
+    try:
+        await _step_forever(cfg, plant, nodes, faults, cfg.period, stop)
+    finally:
+        # asyncua's stop waits for its clients' sessions to time out (seconds): the
+        # process ends anyway, which closes every connection at once
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(server.stop(), 1.0)
+
+
+async def _first_input(server: Any, u_node: Any, stop: asyncio.Event) -> None:
+    """Wait until a client writes ``u`` (or ``stop``): the plant's clock starts then."""
+    from asyncua.common.callback import CallbackType
+
+    written = asyncio.Event()
+
+    async def on_write(event: Any, _dispatcher: Any) -> None:
+        if any(w.NodeId == u_node.nodeid for w in event.request_params.NodesToWrite):
+            written.set()
+
+    server.subscribe_server_callback(CallbackType.PostWrite, on_write)
+    print(f"{PROG}: waiting for the first write to u", flush=True)
+    waiters = [asyncio.ensure_future(e.wait()) for e in (written, stop)]
+    await asyncio.wait(waiters, return_when=asyncio.FIRST_COMPLETED)
+    for waiter in waiters:
+        waiter.cancel()
+    server.unsubscribe_server_callback(CallbackType.PostWrite, on_write)
+
+
+async def _step_forever(cfg, plant, nodes, faults, period, stop) -> None:
+    from asyncua import ua
+
+    loop = asyncio.get_running_loop()
+    tick, count = loop.time(), 0
+    warned = False
+    while cfg.steps is None or count < cfg.steps:
+        # one sample per period on the clock; after a stall (or an overloaded machine)
+        # the plant goes on from now instead of racing through the samples it missed
+        tick = max(tick + period, loop.time())
+        try:
+            await asyncio.wait_for(stop.wait(), max(0.0, tick - loop.time()))
+            return
+        except TimeoutError:
+            pass
+        u = await nodes["u"].read_value()
+        if not isinstance(u, int | float) or not math.isfinite(u):
+            if not warned:
+                print(
+                    f"{PROG}: u={u!r} is not a finite number: the plant keeps u={plant.u}",
+                    file=sys.stderr,
+                )
+                warned = True
+            u = plant.u
+        y = plant.step(float(u))
+        count += 1
+        for fault in faults:
+            if fault.at <= plant.sample < fault.at + fault.samples:
+                if fault.y is not None:
+                    y = fault.y
+                elif fault.stall is not None and plant.sample == fault.at:
+                    time.sleep(fault.stall)  # blocks the server's loop: nobody is answered
+        await nodes["y"].write_value(ua.Variant(y, ua.VariantType.Double))
+        await nodes["sample"].write_value(ua.Variant(plant.sample, ua.VariantType.Int64))
+
+
+async def _secure(server: Any, security: Security, with_user: bool) -> None:
+    from asyncua import ua
+
+    if not security.secure:
+        print(f"{PROG}: warning: {NONE_WARNING}", file=sys.stderr)
+        server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+    else:
+        policy = getattr(ua.SecurityPolicyType, f"Basic256Sha256_{security.mode}")
+        server.set_security_policy([policy])
+        await server.load_certificate(security.certificate)
+        await server.load_private_key(security.private_key)
+        uri = security.application_uri()
+        if uri:
+            await server.set_application_uri(uri)
+        if security.trusted is not None:
+            from pathlib import Path
+
+            from asyncua.crypto.truststore import TrustStore
+            from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
+
+            store = TrustStore([Path(security.trusted)], [])
+            await store.load()
+            options = (
+                CertificateValidatorOptions.TRUSTED_VALIDATION
+                | CertificateValidatorOptions.PEER_CLIENT
+            )
+            server.set_certificate_validator(CertificateValidator(options, store))
+    tokens = [ua.UserNameIdentityToken] if with_user else [ua.AnonymousIdentityToken]
+    server.set_identity_tokens(tokens)
+
+
+class _OneUser:
+    """asyncua user manager that admits one user name and password (constant time)."""
+
+    def __init__(self, user: str, password: str) -> None:
+        self._user, self._password = user, password
+
+    def get_user(self, iserver, username=None, password=None, certificate=None):
+        from asyncua.crypto.permission_rules import User, UserRole
+
+        if username == self._user and same_secret(password, self._password):
+            return User(role=UserRole.User, name=username)
+        return None
+
+
+def _describe(spec: Any) -> str:
+    bounds = f"u in [{spec.u_min}, {spec.u_max}]"
+    return f"G(z) = {list(spec.num)} / {list(spec.den)} (dt {spec.period:g}, {bounds})"
+
+
+def _check_port(endpoint: str) -> None:
+    """A port another server holds, named before the plant is built."""
+    try:
+        socket.create_server(check_endpoint(endpoint)).close()
+    except OSError as error:
+        raise PlantServerError(
+            f"endpoint={endpoint}: cannot listen there ({error.strerror or error}): "
+            "is another server on that port?"
+        ) from None
+
+
+def _one_line(record: logging.LogRecord) -> bool:
+    """asyncua's console messages without their tracebacks (a refused client, a lost
+    connection are events of a demo server, not crashes)."""
+    if record.name.startswith("asyncua"):
+        record.exc_info, record.exc_text = None, None
+    return True
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="plant_server")
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point of the plant server."""
+    for handler in logging.getLogger().handlers:  # hydra's console handler
+        handler.addFilter(_one_line)
+    try:
+        check(cfg)  # a bad setting is reported before torch is imported (seconds)
+        _check_port(str(cfg.endpoint))
+        from procrl.config import ConfigError
+
+        try:
+            asyncio.run(serve_plant(cfg))
+        except ConfigError as error:
+            raise PlantServerError(str(error)) from None
+    except (PlantServerError, OpcUaSettingsError, OmegaConfBaseException) as error:
+        print(f"{PROG}: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+def cli(args: Sequence[str] | None = None) -> None:
+    """``python -m procrl.plant_server``: refuses secrets and mistyped keys, then hydra."""
+    check_command_line(PROG, "plant_server", list(sys.argv[1:] if args is None else args))
+    main()

@@ -1,0 +1,180 @@
+"""Judge a trained run: ``python -m procrl.evaluate run=<run dir> [overrides]``.
+
+Runs the run's controller, the PI tuned on the training plant and the model-based
+optimum on a protocol (the public test by default, ``procrl.plant.protocol``), and writes the
+report (metrics, table, tracking figure) under ``<run>/evaluation/<protocol>-<time>/``,
+and the same figure and table to the run's TensorBoard.
+
+The plant is the run's own. ``plant.<field>=…`` overrides change those fields of it
+(e.g. ``plant.num=[0.0625]``: the run's plant with its gain 25 % higher);
+``plant=<option>`` evaluates on that config option instead. The PI keeps the gains
+tuned on the training plant; the optimum always knows the plant it controls.
+
+The controller runs in the structure it was trained in; ``structure=internal_model``
+(with its ``structure.trim_*`` fields) puts a trained actor inside the internal model of
+its training plant instead, ``structure=none`` runs the actor alone.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from procrl.baselines.pi import tune_pi
+from procrl.cli import check_overrides
+from procrl.config import ConfigError, load_run_config
+from procrl.files import CONF_DIR, CONFIG_FILE, EVALUATION_DIR, TENSORBOARD_DIR
+from procrl.plant.build import make_plant, make_structure
+from procrl.plant.lti import PlantSpec
+from procrl.plant.protocol import Protocol, register_configs, tuning_setpoints
+from procrl.plotting import tracking_figure
+from procrl.reports.comparison import compare, markdown_table, write_report
+from procrl.reports.robustness import RobustnessGrid, register_config, run_grid
+from procrl.reports.robustness import markdown as robustness_markdown
+from procrl.reports.robustness import write as write_robustness
+from procrl.rl.controller import Controller
+from procrl.rl.logs import RunLogger
+
+register_configs()  # the protocol group, before hydra composes evaluate.yaml
+register_config()  # and its robustness option
+
+
+class EvaluationError(ValueError):
+    """An evaluation request that cannot be carried out (bad run dir, plant, protocol)."""
+
+
+def load_run(run: str) -> tuple[Path, DictConfig | None]:
+    """The run directory and its training config (None if there is none)."""
+    run_dir = Path(run)
+    if not run_dir.is_dir():
+        raise EvaluationError(
+            f"run={run!r} is not a directory: give the output directory of a procrl.train run "
+            "(e.g. run=outputs/2026-12-14/02-30-00)"
+        )
+    config = run_dir / CONFIG_FILE
+    return run_dir, load_run_config(config) if config.is_file() else None
+
+
+def plant_node(cfg: DictConfig, run_cfg: DictConfig | None, overrides: Sequence[str]) -> DictConfig:
+    """The plant to evaluate on: the run's own with the ``plant.<field>`` overrides
+    applied, or the ``plant=<option>`` chosen (the composed ``cfg.plant``)."""
+    keys, chosen = [], run_cfg is None
+    for override in OverridesParser.create().parse_overrides(list(overrides)):
+        key = override.key_or_group
+        chosen |= key == "plant"
+        if key.startswith("plant."):
+            keys.append(key)
+    if chosen:
+        return cfg.plant
+    node = run_cfg.plant.copy()
+    for key in keys:
+        OmegaConf.update(node, key.removeprefix("plant."), OmegaConf.select(cfg, key))
+    return node
+
+
+def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
+    """Compare the run's controller with the PI and the optimum; write the report.
+
+    ``overrides``: the command line's overrides (they say which ``plant`` fields change).
+    """
+    if OmegaConf.is_missing(cfg, "run"):
+        raise EvaluationError(
+            "run=<run dir> is required: python -m procrl.evaluate run=outputs/<date>/<time>"
+        )
+    run_dir, run_cfg = load_run(cfg.run)
+    grid = "gains" in cfg.protocol
+    try:
+        controller = Controller.load(run_dir / cfg.controller)
+        fields = OmegaConf.to_container(cfg.protocol, resolve=True)
+        protocol = RobustnessGrid(**fields) if grid else Protocol(**fields)
+        training_plant = make_plant(run_cfg.plant) if run_cfg is not None else None
+        plant = make_plant(plant_node(cfg, run_cfg, overrides))
+        if cfg.get("structure") is not None:  # around the actor, instead of the trained one
+            controller.model = make_structure(cfg.structure, training_plant or plant)
+    except (FileNotFoundError, ValueError) as error:
+        raise EvaluationError(str(error)) from None
+    _note_bounds(controller, plant)
+    pi = None
+    if cfg.baselines.pi:
+        setpoints = run_cfg.setpoint if run_cfg is not None else {}
+        low_high = (setpoints.get("low"), setpoints.get("high"))
+        pi = tune_pi(training_plant or plant, tuning_setpoints(*low_high))
+    horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
+    output_dir = _new_folder(run_dir / EVALUATION_DIR, protocol.name)
+    if grid:
+        try:
+            result = run_grid(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+        except ValueError as error:
+            raise EvaluationError(str(error)) from None
+        result["run"] = str(run_dir)
+        paths = write_robustness(result, output_dir)
+        (output_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
+        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
+    report, rollouts = compare(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+    report["run"] = str(run_dir)
+    report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
+    if pi is not None:
+        report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
+    paths = write_report(report, rollouts, output_dir, dt=plant.period)
+    (output_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
+    if (run_dir / TENSORBOARD_DIR).is_dir():
+        logger = RunLogger(run_dir)
+        step = int(controller.metadata.get("frames", 0))
+        logger.text(f"evaluate/{protocol.name}", markdown_table(report))
+        episodes = protocol.figure_episodes
+        figure = tracking_figure(rollouts, episodes, dt=plant.period, title=protocol.name)
+        logger.figure(f"evaluate/{protocol.name}", figure, step)
+        logger.close()
+    report["files"] = [str(p) for p in paths]
+    return report
+
+
+def _new_folder(parent: Path, name: str) -> Path:
+    """``<parent>/<name>-<time>``, with a counter when another evaluation of the same second
+    (a sweep of evaluations) took that name."""
+    stamp = f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    parent.mkdir(parents=True, exist_ok=True)
+    for count in range(1000):
+        folder = parent / (stamp if count == 0 else f"{stamp}-{count}")
+        try:
+            folder.mkdir()
+            return folder
+        except FileExistsError:
+            continue
+    raise EvaluationError(f"{parent} holds 1000 evaluations named {stamp}: clean it up")
+
+
+def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
+    if (plant.u_min, plant.u_max) != (controller.dims.u_min, controller.dims.u_max):
+        print(
+            f"procrl.evaluate: note: the controller was trained for inputs in "
+            f"[{controller.dims.u_min}, {controller.dims.u_max}], the plant allows "
+            f"[{plant.u_min}, {plant.u_max}]",
+            file=sys.stderr,
+        )
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="evaluate")
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point of the evaluation."""
+    try:
+        report = evaluate(cfg, HydraConfig.get().overrides.task)
+    except (EvaluationError, ConfigError, OmegaConfBaseException) as error:
+        print(f"procrl.evaluate: {error}", file=sys.stderr)
+        sys.exit(2)
+    print(report["table"] if "table" in report else markdown_table(report))
+    print(f"\nwritten: {', '.join(report['files'])}")
+
+
+def cli() -> None:
+    """``python -m procrl.evaluate``: procrl's own message for a mistyped key, then hydra."""
+    check_overrides("procrl.evaluate", "evaluate", sys.argv[1:])
+    main()
