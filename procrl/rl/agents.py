@@ -53,10 +53,8 @@ def make_critic(spec: NetworkSpec, dims: Dims) -> TensorDictSequential:
 
     The critic's state encoding (its RNN over the window, a function of ``s_t`` alone)
     is written to ``state_encoding`` and read by the value head with ``u_t`` and the past
-    inputs. ``procrl.rl.losses.DirectDDPGLoss`` encodes a batch once and hands the encoding
-    on from the critic's loss to the actor's, where ``Q(s_t, mu(s_t))`` needs only the
-    head: one RNN pass fewer per update (a median 9 % more LSTM-150 updates/s here,
-    ``benchmarks/update_throughput.py --hand-on``).
+    inputs: the paper's critic, its final hidden state and the action into one
+    feed-forward layer.
     """
     critic = spec.make_critic(dims)
     history = [U_HISTORY_KEY] if dims.d_a > 0 else []
