@@ -3,10 +3,11 @@
 procrl's step (``procrl.rl.train.update``, as the training loop runs it): a replay sample
 (``buffer.sample()``), TorchRL's ``DDPGLoss`` (critic TD(0) loss through the target
 actor and critic, actor loss through the critic with its weights detached, each network
-called through TorchRL's functional parameter swap), one backward pass of the summed losses, gradient clipping, two Adam steps, TorchRL's soft target
-update and the actor's moving average (torch's ``AveragedModel``; ``algo.policy_average``
-is on by default). The plain torch step does the same arithmetic by hand on the same
-networks and the same batch: the floor any framework overhead is measured against.
+called through TorchRL's functional parameter swap), one backward pass of the summed
+losses, gradient clipping, two Adam steps, TorchRL's soft target update and the actor's
+moving average (torch's ``AveragedModel``; ``algo.policy_average`` is on by default).
+The plain torch step does the same arithmetic by hand on the same networks and the same
+batch: the floor any framework overhead is measured against.
 
 Both sides use torch's fused Adam; ``--stock-adam`` also times the plain step with
 torch's CPU default Adam, what a plain torch script gets without asking.

@@ -9,11 +9,14 @@ docs); ``docs/results/robustness/robustness_axes.md`` (written by
 ``<!-- robustness-report:start -->`` and ``<!-- robustness-report:end -->``, without
 its legend and the runs left out.
 
-Run: ``python docs/update_readme.py``
+Run: ``python docs/update_readme.py``; ``--check`` changes nothing and exits 1, naming
+the blocks, when README.md's results differ from the generated reports (a test runs it).
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,8 +34,8 @@ def paste(readme: str, name: str, text: str) -> str:
     return f"{head}{start}\n{text.strip()}\n{end}{tail}"
 
 
-def main() -> None:
-    readme = (ROOT / "README.md").read_text()
+def generated(readme: str) -> str:
+    """``readme`` with every results block replaced by its generated report."""
     for report in sorted(RESULTS.glob("*/report.md")):
         paragraphs = report.read_text().strip().split("\n\n")
         kept = [p for p in paragraphs if not p.startswith(LEGEND)]
@@ -44,8 +47,35 @@ def main() -> None:
         paragraphs = robustness.read_text().strip().split("\n\n")
         kept = [p for p in paragraphs if not p.startswith(ROBUSTNESS_LEGEND)]
         readme = paste(readme, "robustness-report", "\n\n".join(kept))
-    (ROOT / "README.md").write_text(readme)
+    return readme
+
+
+def blocks(readme: str) -> dict[str, str]:
+    """The text of each ``<!-- <name>:start -->`` … ``<!-- <name>:end -->`` block."""
+    found = {}
+    for piece in readme.split("<!-- ")[1:]:
+        name, _, rest = piece.partition(":start -->")
+        if rest:
+            found[name] = rest.split(f"<!-- {name}:end -->")[0].strip()
+    return found
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true", help="only compare; exit 1 on a difference")
+    parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    args = parser.parse_args(argv)
+    readme = args.readme.read_text()
+    wanted = generated(readme)
+    if not args.check:
+        args.readme.write_text(wanted)
+        return 0
+    have, want = blocks(readme), blocks(wanted)
+    stale = sorted(name for name in want if have.get(name) != want[name])
+    for name in stale:
+        print(f"{args.readme}: the {name} block differs from docs/results (run without --check)")
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

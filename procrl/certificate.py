@@ -3,11 +3,9 @@
 The command's work is :mod:`procrl.deploy.certificate`.
 """
 
-import sys
+from procrl.deploy.certificate import cli
 
-from procrl.deploy.certificate import main
-
-__all__ = ["main"]
+__all__ = ["cli"]
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli()

@@ -3,11 +3,9 @@
 The command's work is :mod:`procrl.deploy.export`.
 """
 
-import sys
+from procrl.deploy.export import cli
 
-from procrl.deploy.export import main
-
-__all__ = ["main"]
+__all__ = ["cli"]
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli()

@@ -57,9 +57,11 @@ def main(cfg: DictConfig) -> float:
     except TrainingDiverged as error:
         return _fail(f"training diverged: {error}", 3)
     except TrainingInterrupted as error:  # ends a sweep too: the user asked to stop
+        _remove_unused_hydra_dir(None)  # a resume's own folder; the run's is kept
         print(f"procrl.train: {error}", file=sys.stderr)
         sys.exit(INTERRUPTED)
     except KeyboardInterrupt:  # a second Ctrl-C, or one outside the loop
+        _remove_unused_hydra_dir(None)
         print("procrl.train: interrupted", file=sys.stderr)
         sys.exit(INTERRUPTED)
     _remove_unused_hydra_dir(Path(metrics["run_dir"]))

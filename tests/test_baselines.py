@@ -199,3 +199,20 @@ def test_bad_inputs_are_refused_naming_the_field(paper: PlantSpec) -> None:
         tune_pi(paper, starts=0)
     with pytest.raises(ValueError, match="controllers"):
         rollout_controllers(make_eval_env(paper, (1.0, 2.0)), [PIController(1, 1, -1, 1)])
+
+
+def test_a_runs_pi_is_the_one_its_metrics_record_else_tuned_now(paper: PlantSpec, tmp_path):
+    import json
+
+    from procrl.baselines.pi import run_pi
+
+    (tmp_path / "metrics.json").write_text(
+        json.dumps({"comparison": {"pi_gains": {"kp": 1.25, "ki": 0.5}}})
+    )
+    recorded = run_pi(tmp_path, paper, TUNING_SETPOINTS)
+    assert (recorded.kp, recorded.ki) == (1.25, 0.5)
+    assert (recorded.u_min, recorded.u_max) == (paper.u_min, paper.u_max)
+    unfinished = tmp_path / "unfinished"  # no metrics.json: tuned as the run would
+    unfinished.mkdir()
+    tuned, reference = run_pi(unfinished, paper, TUNING_SETPOINTS), tune_pi(paper)
+    assert (tuned.kp, tuned.ki) == (reference.kp, reference.ki)

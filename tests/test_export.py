@@ -21,7 +21,7 @@ from onnx import TensorProto, helper
 import procrl
 import procrl.deploy.export
 from conftest import PAPER, train_and_export
-from procrl.deploy.export import export, main
+from procrl.deploy.export import cli, export
 from procrl.files import BEST_FILE
 from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import TEST
@@ -354,28 +354,27 @@ def test_importing_procrl_runtime_does_not_import_torch():
     [
         ([], "run=<run dir> is required"),
         (["run=/no/such/run"], "run='/no/such/run' is not a directory"),
-        (["run=RUN", "outt=x.onnx"], "'outt' is not a key of procrl.export: did you mean 'out'?"),
-        (["RUN"], "is not a key=value argument"),
+        (["run=RUN", "outt=x.onnx"], "'outt' is not a key of the config; did you mean 'out'?"),
         (["run=RUN", "controller=missing.pt"], "controller='missing.pt': no controller file"),
         (["run=RUN", "controller=junk.pt"], "not a readable procrl controller file"),
         (["run=RUN", "out=RUN"], "is a directory: give a file"),
         (["run=RUN", "out=RUN/junk.pt/c.onnx"], "cannot be written"),
     ],
 )
-def test_bad_arguments_exit_2_with_one_line_naming_them(tmp_path, capsys, args, message):
+def test_bad_arguments_exit_2_with_one_line_naming_them(
+    tmp_path, capsys, monkeypatch, args, message
+):
     fresh_run(tmp_path, *FRESH["velocity-lstm"])
     (tmp_path / "junk.pt").write_bytes(b"junk")
     args = [a.replace("RUN", str(tmp_path)) for a in args]
-    assert main(args) == 2
+    monkeypatch.setattr(sys, "argv", ["procrl.export", *args])
+    with pytest.raises(SystemExit) as stopped:
+        cli()
+    assert stopped.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("procrl.export: ") and err.count("\n") == 1, err
     assert message in err
     assert not list(tmp_path.glob("*.onnx"))
-
-
-def test_help_prints_the_usage(capsys):
-    assert main(["--help"]) == 0
-    assert "usage: python -m procrl.export run=<run dir>" in capsys.readouterr().out
 
 
 @pytest.mark.slow

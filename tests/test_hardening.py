@@ -215,6 +215,19 @@ def test_same_seed_gives_identical_metrics_and_controller(tmp_path):
         assert controllers[0].step(y=y, setpoint=3.0) == controllers[1].step(y=y, setpoint=3.0)
 
 
+def resume_to_the_end(run_dir: Path, total: int) -> None:
+    """``python -m procrl.train resume=<run_dir>``, which must finish all ``total`` frames."""
+    resumed = subprocess.run(
+        [sys.executable, "-m", "procrl.train", f"resume={run_dir}"],
+        cwd=run_dir,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads((run_dir / METRICS_FILE).read_text())["frames"] == total
+
+
 @pytest.mark.slow
 def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_path):
     command = [
@@ -237,15 +250,7 @@ def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_
     process.wait()
     killed_at = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
     assert 0 < killed_at < 3000
-    resumed = subprocess.run(
-        [sys.executable, "-m", "procrl.train", f"resume={tmp_path}"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert resumed.returncode == 0, resumed.stderr
-    assert json.loads((tmp_path / METRICS_FILE).read_text())["frames"] == 3000
+    resume_to_the_end(tmp_path, 3000)
     events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
     for tag, interval in (("train/step_reward", 100), ("eval/return", 200)):
         steps = [e.step for e in events.Scalars(tag)]
@@ -282,15 +287,7 @@ def test_ctrl_c_or_sigterm_checkpoints_says_how_to_resume_and_the_run_continues(
     stopped_at = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
     assert 0 < stopped_at < 3000 and f"at frame {stopped_at} of 3000" in lines[-1]
     assert f"stopped by {stop.name}" in log.read_text()
-    resumed = subprocess.run(
-        [sys.executable, "-m", "procrl.train", f"resume={tmp_path}"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert resumed.returncode == 0, resumed.stderr
-    assert json.loads((tmp_path / METRICS_FILE).read_text())["frames"] == 3000
+    resume_to_the_end(tmp_path, 3000)
 
 
 def test_unreachable_setpoints_give_a_warning(paper_plant):

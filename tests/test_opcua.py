@@ -11,12 +11,13 @@ from __future__ import annotations
 import re
 import socket
 import stat
+import sys
 import warnings
 from pathlib import Path
 
 import pytest
 
-from procrl.deploy.certificate import main
+from procrl.deploy.certificate import cli
 from procrl.deploy.opcua import (
     PASSWORD_ENV,
     USER_ENV,
@@ -340,9 +341,19 @@ def test_malformed_node_ids_are_refused_naming_the_key(value, message):
 # --- python -m procrl.certificate -------------------------------------------------------------
 
 
-def test_the_certificate_command_writes_a_pair(tmp_path, capsys):
+def certificate(monkeypatch, *args: str) -> int:
+    """``python -m procrl.certificate <args>`` in this process; its exit status."""
+    monkeypatch.setattr(sys, "argv", ["procrl.certificate", *args])
+    try:
+        cli()
+    except SystemExit as stopped:
+        return stopped.code
+    return 0
+
+
+def test_the_certificate_command_writes_a_pair(tmp_path, capsys, monkeypatch):
     stem = tmp_path / "deep" / "plant"
-    assert main([f"out={stem}", "role=server", "days=30"]) == 0
+    assert certificate(monkeypatch, f"out={stem}", "role=server", "days=30") == 0
     cert, key = stem.with_suffix(".der"), stem.with_suffix(".pem")
     assert cert.is_file() and stat.S_IMODE(key.stat().st_mode) == 0o600
     assert uri_of(cert) == f"urn:{HOST}:procrl:plant_server"  # the server's default
@@ -352,10 +363,10 @@ def test_the_certificate_command_writes_a_pair(tmp_path, capsys):
     Security.from_config(secure(cert, key))  # a pair that passes the check
 
 
-def test_the_certificate_command_names_a_client_serve_by_default(tmp_path, capsys):
-    assert main([f"out={tmp_path / 'c'}"]) == 0
+def test_the_certificate_command_names_a_client_serve_by_default(tmp_path, monkeypatch):
+    assert certificate(monkeypatch, f"out={tmp_path / 'c'}") == 0
     assert uri_of(tmp_path / "c.der") == f"urn:{HOST}:procrl:serve"
-    assert main([f"out={tmp_path / 'n'}", "name=bench"]) == 0
+    assert certificate(monkeypatch, f"out={tmp_path / 'n'}", "name=bench") == 0
     assert uri_of(tmp_path / "n.der") == f"urn:{HOST}:procrl:bench"
 
 
@@ -364,25 +375,22 @@ def test_the_certificate_command_names_a_client_serve_by_default(tmp_path, capsy
     [
         ([], "out=<stem> is required"),
         (["role=server"], "out=<stem> is required"),
-        (["out=OUT", "colour=red"], "'colour=red' is not one of out=…, role=…, name=…, days=…"),
-        (["out=OUT", "role"], "'role' is not one of out=…"),
-        (["out="], "'out=' is not one of out=…"),
+        (["out="], "out=<stem> is required"),
+        (["out=OUT", "colour=red"], "'colour' is not a key of the config"),
         (["out=OUT", "role=foo"], "role='foo' must be client or server"),
-        (["out=OUT", "days=0"], "days='0' must be a whole number >= 1"),
+        (["out=OUT", "days=0"], "days=0 must be a whole number >= 1"),
         (["out=OUT", "days=ten"], "days='ten' must be a whole number >= 1"),
+        (["out=OUT", "days=2.5"], "days=2.5 must be a whole number >= 1"),
         (["out=TMP/file/x"], "cannot write"),
     ],
 )
-def test_bad_arguments_exit_2_with_one_line_naming_them(tmp_path, capsys, args, message):
+def test_bad_arguments_exit_2_with_one_line_naming_them(
+    tmp_path, capsys, monkeypatch, args, message
+):
     (tmp_path / "file").write_text("a file, not a folder")
     args = [a.replace("OUT", str(tmp_path / "c")).replace("TMP", str(tmp_path)) for a in args]
-    assert main(args) == 2
+    assert certificate(monkeypatch, *args) == 2
     out = capsys.readouterr()
     assert out.out == "" and out.err.startswith("procrl.certificate: ")
     assert out.err.count("\n") == 1 and message in out.err, out.err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
-
-
-def test_help_prints_the_usage(capsys):
-    assert main(["--help"]) == 0
-    assert capsys.readouterr().out.startswith("usage: python -m procrl.certificate out=<stem>")

@@ -4,13 +4,16 @@ and the SIMC rule on a first-order-plus-dead-time fit."""
 from __future__ import annotations
 
 import copy
+import json
 import math
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
 from procrl.baselines.reference import rollout_controllers
+from procrl.files import METRICS_FILE
 from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics
@@ -216,3 +219,14 @@ def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
     kc = time_constant / (gain * (tau_c + dead_time))
     tau_i = min(time_constant, 4.0 * (tau_c + dead_time))
     return PIController(kc, kc * plant.period / tau_i, plant.u_min, plant.u_max)
+
+
+def run_pi(run_dir: Path, plant: PlantSpec, setpoints: Sequence[float]) -> PIController:
+    """The PI a training run was judged against: the gains its ``metrics.json`` records
+    (tuned once, at the end of the run, on ``plant``: its training plant), or, for a run
+    without them (``train.baselines=false``, or not finished), :func:`tune_pi` now."""
+    try:
+        gains = json.loads((Path(run_dir) / METRICS_FILE).read_text())["comparison"]["pi_gains"]
+        return PIController(float(gains["kp"]), float(gains["ki"]), plant.u_min, plant.u_max)
+    except (OSError, ValueError, KeyError, TypeError):
+        return tune_pi(plant, setpoints)

@@ -11,50 +11,45 @@ server with ``security.server_certificate``.
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
 
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from procrl.cli import check_overrides
 from procrl.deploy.opcua import OpcUaSettingsError, fingerprint, make_certificate
+from procrl.files import CONF_DIR
+
+PLANT = "plant_server"  # the server's default name
 
 PROG = "procrl.certificate"
-KEYS = ("out", "role", "name", "days")
-USAGE = f"usage: python -m {PROG} out=<stem> [role=client|server] [name=<name>] [days=365]"
 
 
-def main(args: Sequence[str] | None = None) -> int:
-    """0 on success, 2 (one line on stderr) on bad input."""
-    args = list(sys.argv[1:] if args is None else args)
-    if any(a in ("-h", "--help", "help") for a in args):
-        print(USAGE)
-        return 0
-    values: dict[str, str] = {}
-    for arg in args:
-        key, equals, value = arg.partition("=")
-        if not equals or key not in KEYS or not value:
-            print(
-                f"{PROG}: {arg!r} is not one of {', '.join(k + '=…' for k in KEYS)} ({USAGE})",
-                file=sys.stderr,
-            )
-            return 2
-        values[key] = value
-    if "out" not in values:
-        print(f"{PROG}: out=<stem> is required ({USAGE})", file=sys.stderr)
-        return 2
-    role = values.get("role", "client")
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="certificate")
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point: writes the pair, or exits 2 with one line naming the problem."""
+    if OmegaConf.is_missing(cfg, "out") or not str(cfg.out):
+        _fail(f"out=<stem> is required: python -m {PROG} out=<stem> [role=client|server]")
+    days = cfg.days
+    if isinstance(days, bool) or not isinstance(days, int) or days < 1:
+        _fail(f"days={days!r} must be a whole number >= 1")
+    role = str(cfg.role)
+    name = str(cfg.name) if cfg.name is not None else ("serve" if role == "client" else PLANT)
     try:
-        days = int(values.get("days", "365"))
-        if days < 1:
-            raise ValueError
-    except ValueError:
-        print(f"{PROG}: days={values['days']!r} must be a whole number >= 1", file=sys.stderr)
-        return 2
-    name = values.get("name", "serve" if role == "client" else "plant_server")
-    try:
-        cert, key = make_certificate(values["out"], role=role, name=name, days=days)
+        cert, key = make_certificate(str(cfg.out), role=role, name=name, days=days)
     except OpcUaSettingsError as error:
-        print(f"{PROG}: {error}", file=sys.stderr)
-        return 2
+        _fail(str(error))
     except OSError as error:
-        print(f"{PROG}: out={values['out']}: cannot write ({error.strerror})", file=sys.stderr)
-        return 2
+        _fail(f"out={cfg.out}: cannot write ({error.strerror})")
     print(f"written: {cert} (SHA-256 {fingerprint(cert.read_bytes())}) and {key}")
-    return 0
+
+
+def _fail(message: str) -> None:
+    print(f"{PROG}: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def cli() -> None:
+    """``python -m procrl.certificate``: procrl's own message for a mistyped key, then
+    hydra."""
+    check_overrides(PROG, "certificate", sys.argv[1:])
+    main()

@@ -22,7 +22,6 @@ After writing, the file is checked against the torch actor on random inputs.
 from __future__ import annotations
 
 import contextlib
-import difflib
 import hashlib
 import io
 import json
@@ -32,15 +31,16 @@ import os
 import sys
 import tempfile
 import warnings
-from collections.abc import Sequence
 from pathlib import Path
 
+import hydra
 import torch
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 import procrl
+from procrl.cli import check_overrides
 from procrl.config import load_run_config
-from procrl.files import BEST_FILE, CONFIG_FILE, METRICS_FILE
+from procrl.files import BEST_FILE, CONF_DIR, CONFIG_FILE, METRICS_FILE
 from procrl.rl.controller import Controller
 from procrl.runtime import (
     FORMAT,
@@ -70,40 +70,13 @@ from procrl.runtime import (
 PROG = "procrl.export"
 # export runs torch's exporter: the deploy extra brings onnx, onnxscript and onnxruntime
 EXPORT_HINT = "pip install 'procrl[deploy]' (in a checkout: pip install -e '.[deploy]')"
-KEYS = ("run", "out", "controller")
-USAGE = f"usage: python -m {PROG} run=<run dir> [out=<file>] [controller={BEST_FILE}]"
 OPSET = 20
-HELP = (
-    f"Writes the run's controller as ONNX (default out=<run dir>/{ONNX_FILE}), to be run\n"
-    "without torch by procrl.runtime.OnnxController.load(<file or run dir>)."
-)
 CHECK_SAMPLES = 64  # random (window, history) pairs compared after the export
 CHECK_TOLERANCE = 1e-5  # |u_onnx - u_torch| allowed there [actuator spans u_max - u_min]
 
 
 class ExportError(ValueError):
     """An export request that cannot be carried out (bad run dir, controller, output)."""
-
-
-def parse_args(args: Sequence[str]) -> dict[str, str]:
-    """``key=value`` arguments into a dict of the known keys (``run`` is required)."""
-    values: dict[str, str] = {}
-    for arg in args:
-        key, equals, value = arg.partition("=")
-        if not equals:
-            raise ExportError(f"{arg!r} is not a key=value argument ({USAGE})")
-        if key not in KEYS:
-            close = difflib.get_close_matches(key, KEYS, n=1, cutoff=0.5)
-            hint = f"did you mean {close[0]!r}? " if close else ""
-            raise ExportError(
-                f"{key!r} is not a key of {PROG}: {hint}the keys are {', '.join(KEYS)}"
-            )
-        if not value:
-            raise ExportError(f"{key}= needs a value ({USAGE})")
-        values[key] = value
-    if "run" not in values:
-        raise ExportError(f"run=<run dir> is required: python -m {PROG} run=outputs/<date>/<time>")
-    return values
 
 
 def export(
@@ -336,18 +309,23 @@ def _check(ctrl: Controller, path: Path) -> float:
     return worst
 
 
-def main(args: Sequence[str] | None = None) -> int:
-    """``python -m procrl.export``: 0 on success, 2 (one line on stderr) on bad input."""
-    args = list(sys.argv[1:] if args is None else args)
-    if any(a in ("-h", "--help", "help") for a in args):
-        print(f"{USAGE}\n\n{HELP}")
-        return 0
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="export")
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point: writes the file, or exits 2 with one line naming the problem."""
     try:
-        values = parse_args(args)
-        path, worst = export(values["run"], values.get("out"), values.get("controller", BEST_FILE))
+        if OmegaConf.is_missing(cfg, "run"):
+            raise ExportError(
+                f"run=<run dir> is required: python -m {PROG} run=outputs/<date>/<time>"
+            )
+        path, worst = export(str(cfg.run), cfg.out, str(cfg.controller))
     except ExportError as error:
         print(f"{PROG}: {error}", file=sys.stderr)
-        return 2
+        sys.exit(2)
     checked = "" if math.isnan(worst) else f" (checked: max |u_onnx - u_torch| {worst:.2g})"
     print(f"written: {path}{checked}")
-    return 0
+
+
+def cli() -> None:
+    """``python -m procrl.export``: procrl's own message for a mistyped key, then hydra."""
+    check_overrides(PROG, "export", sys.argv[1:])
+    main()

@@ -28,7 +28,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from procrl.baselines.pi import tune_pi
+from procrl.baselines.pi import run_pi, tune_pi
 from procrl.cli import check_overrides
 from procrl.config import ConfigError, load_run_config
 from procrl.files import CONF_DIR, CONFIG_FILE, EVALUATION_DIR, TENSORBOARD_DIR
@@ -106,7 +106,10 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
     if cfg.baselines.pi:
         setpoints = run_cfg.setpoint if run_cfg is not None else {}
         low_high = (setpoints.get("low"), setpoints.get("high"))
-        pi = tune_pi(training_plant or plant, tuning_setpoints(*low_high))
+        if training_plant is None:  # a bare controller file: the PI of the plant given
+            pi = tune_pi(plant, tuning_setpoints(*low_high))
+        else:  # the one the run recorded, tuned on its training plant
+            pi = run_pi(run_dir, training_plant, tuning_setpoints(*low_high))
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir = _new_folder(run_dir / EVALUATION_DIR, protocol.name)
     if grid:

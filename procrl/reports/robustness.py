@@ -21,6 +21,7 @@ import numpy as np
 from hydra.core.config_store import ConfigStore
 from matplotlib.colors import CenteredNorm
 from matplotlib.figure import Figure
+from tqdm import tqdm
 
 from procrl.baselines.pi import PIController
 from procrl.baselines.reference import OPTIMUM, PI, RL
@@ -108,22 +109,39 @@ def run_grid(
     *,
     pi: PIController | None,
     optimum_horizon: int | None = 30,
+    progress: bool | None = None,
 ) -> dict:
     """Every cell of ``grid`` and its step disturbances: the mean figures per controller
-    and the cell's plant; cells whose dead time cannot be removed are listed apart."""
+    and the cell's plant; cells whose dead time cannot be removed are listed apart.
+    ``progress``: a bar of the cells on stderr (None: when stderr is a terminal)."""
     rows, skipped = [], []
-    for gain, time_constant, delay in grid.cells():
-        name = cell_name(gain, time_constant, delay)
-        try:
-            cell = plant.perturbed(gain=gain, time_constant=time_constant, delay=delay)
-        except ValueError as error:
-            skipped.append(f"{name}: {error}")
-            continue
-        report, _ = compare(controller, cell, TEST, pi=pi, optimum_horizon=optimum_horizon)
-        rows.append(_row(name, report, cell, gain=gain, time_constant=time_constant, delay=delay))
-    for protocol in grid.steps():
-        report, _ = compare(controller, plant, protocol, pi=pi, optimum_horizon=optimum_horizon)
-        rows.append(_row(protocol.name, report, plant))
+    cells, steps = list(grid.cells()), list(grid.steps())
+    # minutes with the optimum on (a receding-horizon program per step): a bar on stderr
+    bar = tqdm(
+        total=len(cells) + len(steps),
+        unit="cell",
+        desc="robustness",
+        disable=None if progress is None else not progress,
+    )
+    with bar:
+        for gain, time_constant, delay in cells:
+            name = cell_name(gain, time_constant, delay)
+            bar.set_postfix_str(name, refresh=False)
+            try:
+                cell = plant.perturbed(gain=gain, time_constant=time_constant, delay=delay)
+            except ValueError as error:
+                skipped.append(f"{name}: {error}")
+                bar.update()
+                continue
+            report, _ = compare(controller, cell, TEST, pi=pi, optimum_horizon=optimum_horizon)
+            where = {"gain": gain, "time_constant": time_constant, "delay": delay}
+            rows.append(_row(name, report, cell, **where))
+            bar.update()
+        for protocol in steps:
+            bar.set_postfix_str(protocol.name, refresh=False)
+            report, _ = compare(controller, plant, protocol, pi=pi, optimum_horizon=optimum_horizon)
+            rows.append(_row(protocol.name, report, plant))
+            bar.update()
     if not rows:
         raise ValueError(
             "protocol=robustness has nothing to run: no cell of the grid can be simulated "

@@ -38,7 +38,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 import procrl
-from procrl.baselines.pi import PIController, tune_pi
+from procrl.baselines.pi import PIController, run_pi
 from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.config import load_run_config
 from procrl.files import (
@@ -511,7 +511,7 @@ def tracking_figure(groups: list[Group]) -> tuple[Figure | None, list[str]]:
         key = f"{plant!r} {setpoints}"
         if key not in tuned:
             try:
-                tuned[key] = tune_pi(plant, setpoints)
+                tuned[key] = run_pi(group.runs[0].directory, plant, setpoints)
             except ValueError as error:
                 notes.append(f"no PI in {FIGURE_FILE} for {group.label}: {error}")
                 tuned[key] = None

@@ -1,0 +1,38 @@
+"""README's generated results agree with the reports in docs/results, and the check that
+says so fails on a figure edited by hand."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+UPDATE = ROOT / "docs" / "update_readme.py"
+
+
+def check(readme: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(UPDATE), "--check", f"--readme={readme}"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_readmes_results_are_the_generated_reports():
+    result = check(ROOT / "README.md")
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_a_figure_edited_by_hand_fails_the_check(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    start = readme.index("<!-- default-report:start -->")
+    row = readme.index("| (all alike) |", start)  # the default's row of the seed table
+    figure = readme.index("-14.", row)
+    edited = readme[:figure] + "-13." + readme[figure + 4 :]
+    (tmp_path / "README.md").write_text(edited)
+    result = check(tmp_path / "README.md")
+    assert result.returncode == 1
+    assert "the default-report block differs" in result.stdout
+    assert (tmp_path / "README.md").read_text() == edited  # --check writes nothing
