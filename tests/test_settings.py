@@ -62,3 +62,33 @@ def test_a_key_this_procrl_does_not_have_is_named(tmp_path):
     cfg = compose_config(tmp_path, "~train.num_threads")
     with pytest.raises(ValueError, match=r"train\.num_threads is missing"):
         Settings.from_config(cfg)
+
+
+def test_a_run_config_of_the_flat_package_names_todays_builders(tmp_path):
+    """Run folders written when procrl was one flat package resume and evaluate: their
+    ``_target_`` names are mapped to the subpackages."""
+    from omegaconf import OmegaConf
+
+    from conftest import compose_config
+    from procrl.config import build, load_run_config
+    from procrl.plant.build import make_plant
+    from procrl.rl.networks import NetworkSpec
+
+    cfg = compose_config(tmp_path, "debug=smoke")
+    text = OmegaConf.to_yaml(cfg)
+    moved = {  # today's module: the flat one
+        "procrl.plant.lti": "procrl.plant",
+        "procrl.plant.setpoints": "procrl.setpoints",
+        "procrl.plant.structure": "procrl.structure",
+        "procrl.rl.networks": "procrl.networks",
+        "procrl.rl.losses": "procrl.losses",
+        "procrl.rl.agents": "procrl.agents",
+    }
+    for module, flat in moved.items():
+        assert f"_target_: {module}." in text, module
+        text = text.replace(f"_target_: {module}.", f"_target_: {flat}.")
+    (tmp_path / "config.yaml").write_text(text)
+    loaded = load_run_config(tmp_path / "config.yaml")
+    assert OmegaConf.to_yaml(loaded) == OmegaConf.to_yaml(cfg)
+    assert make_plant(loaded.plant).den == (1.0, -0.86, 0.0, 0.0)
+    assert isinstance(build(loaded.network), NetworkSpec)
