@@ -1,7 +1,7 @@
 # procrl certificate: python -m procrl.certificate out=<stem> [role=client|server] [name=…] [days=365]
 # Writes <stem>.der (the certificate) and <stem>.pem (its private key, mode 600).
 defaults:
-  - override hydra/job_logging: disabled
+  - override hydra/job_logging: procrl  # warnings on the console; keeps procrl's loggers on
   - override hydra/hydra_logging: disabled
   - _self_
 

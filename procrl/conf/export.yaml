@@ -2,7 +2,7 @@
 # Writes the run's controller as ONNX, checked against torch on random inputs, to be run
 # without torch by procrl.runtime.OnnxController.load(<file or run dir>).
 defaults:
-  - override hydra/job_logging: disabled
+  - override hydra/job_logging: procrl  # warnings on the console; keeps procrl's loggers on
   - override hydra/hydra_logging: disabled
   - _self_
 

@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -489,15 +488,10 @@ def _connect_error(endpoint: str, error: Exception, with_user: bool) -> ServeErr
 
 
 def _cell(value: float | None) -> str:
-    """The shortest text that reads back as ``value``: a float32 (the ONNX actor's ``u``)
-    as float32 digits (``2.4``, not ``2.4000000953674316``), anything else as a double."""
-    if value is None:
-        return ""
-    value = float(value)
-    single = np.float32(value)
-    if math.isfinite(value) and float(single) == value:
-        return repr(float(str(single)))
-    return repr(value)
+    """The exact double: what was read from, or written to, the plant's Double nodes (a
+    float32 actor output widened to a double shows 16-17 digits, and a replay of the log
+    needs every one of them)."""
+    return "" if value is None else repr(float(value))
 
 
 class SampleLog:
