@@ -6,8 +6,8 @@ Each ``docs/results/<name>/report.md`` (written by ``python -m procrl.report <ru
 legend paragraph that README states once (a report without a block in README stays in
 docs); ``docs/results/robustness/robustness_axes.md`` (written by
 ``python -m procrl.robustness_report <roots> --out docs/results/robustness``) between
-``<!-- robustness-report:start -->`` and ``<!-- robustness-report:end -->``, without
-its legend and the runs left out.
+``<!-- robustness-report:start -->`` and ``<!-- robustness-report:end -->`` of
+``docs/experiments.md``, without its legend and the runs left out.
 
 Run: ``python docs/update_readme.py``; ``--check`` changes nothing and exits 1, naming
 the blocks, when README.md's results differ from the generated reports (a test runs it).
@@ -22,6 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 LEGEND = "mean ± 95 % confidence half-width"  # procrl.report's legend paragraph
+DOCUMENTS = [ROOT / "README.md", ROOT / "docs" / "experiments.md"]  # the pages with blocks
 ROBUSTNESS_LEGEND = ("return: procrl's mean", "No robustness evaluation")
 
 
@@ -43,7 +44,7 @@ def generated(readme: str) -> str:
         if f"<!-- {name}:start -->" in readme:  # docs/results/claims stays in docs
             readme = paste(readme, name, "\n\n".join(kept))
     robustness = RESULTS / "robustness" / "robustness_axes.md"
-    if robustness.is_file():
+    if robustness.is_file() and "<!-- robustness-report:start -->" in readme:
         paragraphs = robustness.read_text().strip().split("\n\n")
         kept = [p for p in paragraphs if not p.startswith(ROBUSTNESS_LEGEND)]
         readme = paste(readme, "robustness-report", "\n\n".join(kept))
@@ -63,17 +64,19 @@ def blocks(readme: str) -> dict[str, str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--check", action="store_true", help="only compare; exit 1 on a difference")
-    parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    parser.add_argument("--readme", type=Path, nargs="*", default=DOCUMENTS)
     args = parser.parse_args(argv)
-    readme = args.readme.read_text()
-    wanted = generated(readme)
-    if not args.check:
-        args.readme.write_text(wanted)
-        return 0
-    have, want = blocks(readme), blocks(wanted)
-    stale = sorted(name for name in want if have.get(name) != want[name])
-    for name in stale:
-        print(f"{args.readme}: the {name} block differs from docs/results (run without --check)")
+    stale = []
+    for document in args.readme:
+        text = document.read_text()
+        wanted = generated(text)
+        if not args.check:
+            document.write_text(wanted)
+            continue
+        have, want = blocks(text), blocks(wanted)
+        for name in sorted(name for name in want if have.get(name) != want[name]):
+            print(f"{document}: the {name} block differs from docs/results (run without --check)")
+            stale.append(name)
     return 1 if stale else 0
 
 

@@ -11,18 +11,30 @@ ROOT = Path(__file__).resolve().parents[1]
 UPDATE = ROOT / "docs" / "update_readme.py"
 
 
-def check(readme: Path) -> subprocess.CompletedProcess:
+def check(*documents: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, str(UPDATE), "--check", f"--readme={readme}"],
+        [sys.executable, str(UPDATE), "--check", *(f"--readme={d}" for d in documents)],
         capture_output=True,
         text=True,
         timeout=60,
     )
 
 
-def test_readmes_results_are_the_generated_reports():
-    result = check(ROOT / "README.md")
+def test_the_results_in_readme_and_docs_are_the_generated_reports():
+    result = check()  # README.md and docs/experiments.md
     assert result.returncode == 0, result.stdout + result.stderr
+    docs = (ROOT / "docs" / "experiments.md").read_text()
+    assert "<!-- robustness-report:start -->" in docs  # the robustness table is checked
+
+
+def test_a_robustness_figure_edited_by_hand_in_the_docs_fails_the_check(tmp_path):
+    docs = (ROOT / "docs" / "experiments.md").read_text()
+    start = docs.index("<!-- robustness-report:start -->")
+    cell = docs.index("| ", docs.index("\n|---", start) + 1)  # the first row of the table
+    (tmp_path / "experiments.md").write_text(docs[: cell + 2] + "edited " + docs[cell + 2 :])
+    result = check(tmp_path / "experiments.md")
+    assert result.returncode == 1
+    assert "the robustness-report block differs" in result.stdout
 
 
 def test_a_figure_edited_by_hand_fails_the_check(tmp_path):
