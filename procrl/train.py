@@ -21,8 +21,8 @@ from procrl.cli import check_overrides
 from procrl.config import ConfigError
 from procrl.files import CONF_DIR, HYDRA_DIR, LOG_FILE, remove_unused_run_dir
 from procrl.reports.comparison import judge_run
-from procrl.rl.checkpoint import ResumeError, resume_config
-from procrl.rl.train import TrainingDiverged, TrainingInterrupted, summary, train
+from procrl.rl.checkpoint import ResumeError, TrainingInterrupted, resume_config
+from procrl.rl.train import TrainingDiverged, summary, train
 
 __all__ = ["cli", "main"]
 

@@ -378,15 +378,16 @@ def test_the_loop_rides_through_a_server_restart_and_a_signal_leaves_safe_u(expo
     assert_every_write_is_safe(rows, ctrl)
     lost = [k for k, row in enumerate(rows) if "disconnected" in row["events"]]
     assert len(lost) >= 10
-    # the first read after asyncua reconnects may still fail: the loop holds on it too
-    end = lost[-1] + 1
-    while rows[end]["source"] == HOLD:
-        assert set(rows[end]["events"]) <= set(UNREACHABLE), rows[end]
-        end += 1
-    back = rows[end]
-    start = lost[-1]
-    while rows[start - 1]["source"] == HOLD:  # the outage: every sample held since
+    # the outage: from the first sample held for it to the first one the controller
+    # chose again; every sample in it is held for an unreachable plant (the first read
+    # after asyncua reconnects may still fail, and asyncua may drop a fresh session once)
+    start = lost[0]
+    while rows[start - 1]["source"] == HOLD:
         start -= 1
+    end = next(k for k in range(lost[0], len(rows)) if rows[k]["source"] != HOLD)
+    for row in rows[lost[0] : end]:
+        assert set(row["events"]) <= set(UNREACHABLE), row
+    back = rows[end]
     outage = rows[start:end]
     assert len({row["u_before"] for row in outage}) == 1  # held: one input
     # the restarted plant holds u = 0: the loop continues from what the plant has

@@ -1,5 +1,5 @@
-"""Checkpoints of a run, resuming from them after a crash or a kill, and starting a new
-run from a trained one's networks (``init=``).
+"""Checkpoints of a run, stopping at one on SIGINT or SIGTERM, resuming from them after
+a crash or a kill, and starting a new run from a trained one's networks (``init=``).
 
 A checkpoint holds the networks and their targets (the loss module's state), both
 optimisers, the exploration noise's annealing state, the actor's average and the run's
@@ -10,7 +10,11 @@ episodes and is not bit-identical to an uninterrupted one.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -179,3 +183,31 @@ def load_networks(
             f"init={run_dir}: its networks do not fit this config's "
             f"({_mismatch(loss, content.get('loss'), error)})"
         ) from None
+
+
+class TrainingInterrupted(RuntimeError):
+    """SIGINT (Ctrl-C) or SIGTERM: the run stopped after the batch in hand and wrote its
+    checkpoint, so ``resume=<run dir>`` continues it."""
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[list[str]]:
+    """SIGINT and SIGTERM ask the loop to stop at the end of the batch in hand, where the
+    networks, optimisers and counters agree (a second Ctrl-C stops at once, losing
+    what the last checkpoint does not hold). Yields the names of the signals received."""
+    received: list[str] = []
+    if threading.current_thread() is not threading.main_thread():  # no handlers there
+        yield received
+        return
+
+    def ask(signum: int, _frame: object) -> None:
+        if received and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        received.append(signal.Signals(signum).name)
+
+    previous = {sig: signal.signal(sig, ask) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield received
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -9,11 +9,9 @@ import contextlib
 import json
 import logging
 import math
-import signal
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -40,10 +38,12 @@ from procrl.files import (
 from procrl.rl.agents import noise_module, noise_sigma
 from procrl.rl.checkpoint import (
     Progress,
+    TrainingInterrupted,
     load_checkpoint,
     load_networks,
     read_progress,
     save_checkpoint,
+    stop_on_signals,
 )
 from procrl.rl.controller import Controller
 from procrl.rl.data import transitions
@@ -58,34 +58,6 @@ Judge = Callable[[Controller, DictConfig, Path], dict]
 
 class TrainingDiverged(RuntimeError):
     """A loss or a parameter stopped being finite; the last good files are kept."""
-
-
-class TrainingInterrupted(RuntimeError):
-    """SIGINT (Ctrl-C) or SIGTERM: the run stopped after the batch in hand and wrote its
-    checkpoint, so ``resume=<run dir>`` continues it."""
-
-
-@contextlib.contextmanager
-def _stop_on_signals() -> Iterator[list[str]]:
-    """SIGINT and SIGTERM ask the loop to stop at the end of the batch in hand, where the
-    networks, optimisers and counters agree (a second Ctrl-C stops at once, losing
-    what the last checkpoint does not hold). Yields the names of the signals received."""
-    received: list[str] = []
-    if threading.current_thread() is not threading.main_thread():  # no handlers there
-        yield received
-        return
-
-    def ask(signum: int, _frame: object) -> None:
-        if received and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        received.append(signal.Signals(signum).name)
-
-    previous = {sig: signal.signal(sig, ask) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield received
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def update(s: Setup, sample: TensorDictBase, update_actor: bool) -> dict[str, float]:
@@ -283,7 +255,7 @@ def _loop(
         total=total, initial=progress.frames, disable=not train_settings.progress, unit="frame"
     )
     with contextlib.ExitStack() as stack:
-        received = stack.enter_context(_stop_on_signals())
+        received = stack.enter_context(stop_on_signals())
         stack.callback(logger.flush)
         stack.callback(s.collector.shutdown)
         stack.callback(bar.close)

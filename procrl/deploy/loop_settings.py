@@ -1,0 +1,186 @@
+"""The settings of ``procrl.serve``, checked before anything connects: the endpoint,
+nodes, period, timeouts, ranges, start, fallback and security (``ServeSettings``), and
+the exported controller they run."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from procrl.deploy.client import PROG, ServeError
+from procrl.deploy.opcua import (
+    ANY_SERVER,
+    OpcUaSettingsError,
+    Security,
+    check_endpoint,
+    node_ids,
+)
+from procrl.deploy.supervisor import (
+    FALLBACKS,
+    PLAUSIBLE_MARGIN,
+    TRAINED_MARGIN,
+    widened,
+)
+from procrl.runtime import OnnxController
+
+LOG_FILE = "serve.log"
+SAFE_U_TRIES_S = 5.0  # how long the end of the loop tries to write safe_u
+
+log = logging.getLogger(PROG)
+
+
+@dataclass(frozen=True)
+class ServeSettings:
+    """The ``serve`` config, checked (see ``conf/serve.yaml`` for each field)."""
+
+    endpoint: str
+    y_nodes: list[str]
+    setpoint_nodes: list[str]
+    u_nodes: list[str]
+    period: float
+    steps: int | None
+    start: str
+    fallback: str
+    safe_u: float | None
+    y_range: tuple[float, float]
+    setpoint_range: tuple[float, float]
+    trained_range: tuple[float, float]
+    read_timeout: float
+    reconnect_max_delay: float
+    report_every: float
+    security: Security
+
+    @classmethod
+    def from_config(cls, cfg: DictConfig, controller: OnnxController) -> ServeSettings:
+        try:
+            check_endpoint(str(cfg.endpoint))
+        except OpcUaSettingsError as error:
+            raise ServeError(str(error)) from None
+        nodes = cfg.get("nodes")
+        nodes = OmegaConf.to_container(nodes, resolve=True) if OmegaConf.is_dict(nodes) else nodes
+        if not isinstance(nodes, dict) or not {"y", "setpoint", "u"} <= set(nodes):
+            raise ServeError(
+                f"nodes={nodes!r}: give nodes.y, nodes.setpoint and nodes.u (node ids)"
+            )
+        try:
+            y, sp, u = (node_ids(k, nodes[k]) for k in ("y", "setpoint", "u"))
+            security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
+        except OpcUaSettingsError as error:
+            raise ServeError(str(error)) from None
+        if security.secure and security.server_certificate is None:
+            raise ServeError(
+                "security.server_certificate=<file> is required: the server's certificate "
+                "(python -m procrl.plant_server's is the .der given to it), or "
+                f"security.server_certificate={ANY_SERVER} to accept whichever the server "
+                "presents (its fingerprint is printed)"
+            )
+        n_y, n_u = 1, 1  # what the runtime steps (procrl.runtime: SISO controllers)
+        for name, ids, size in (("y", y, n_y), ("setpoint", sp, n_y), ("u", u, n_u)):
+            if len(ids) != size:
+                raise ServeError(
+                    f"nodes.{name} lists {len(ids)} node ids; the controller has {size} "
+                    f"{'output' if name != 'u' else 'input'}: give {size}"
+                )
+        period = _positive("period", cfg.period)
+        steps = cfg.steps
+        if steps is not None and (
+            isinstance(steps, bool) or not isinstance(steps, int) or steps < 1
+        ):
+            raise ServeError(
+                f"steps={steps!r} must be a whole number >= 1, or null (run until stopped)"
+            )
+        if cfg.start not in ("bumpless", "rest"):
+            raise ServeError(f"start={cfg.start!r} must be bumpless or rest")
+        if cfg.fallback not in FALLBACKS:
+            raise ServeError(f"fallback={cfg.fallback!r} must be one of {', '.join(FALLBACKS)}")
+        if cfg.fallback == "pi" and controller.pi_gains is None:
+            raise ServeError(
+                "fallback=pi: the exported file holds no tuned PI (the run has no "
+                "comparison in metrics.json, or the file was exported by an older procrl): "
+                "export the run again, or use fallback=hold"
+            )
+        safe_u = cfg.safe_u
+        if safe_u is not None:
+            safe_u = _number("safe_u", safe_u)
+            if not controller.u_min <= safe_u <= controller.u_max:
+                raise ServeError(
+                    f"safe_u={safe_u} is outside the controller's input range "
+                    f"[{controller.u_min}, {controller.u_max}]"
+                )
+        trained = controller.setpoint_range
+        setpoint_range = _range("setpoint_range", cfg.setpoint_range) or trained
+        if setpoint_range is None:
+            raise ServeError(
+                "the exported file does not say which set-points the controller was trained "
+                "for (exported without the run's config.yaml): give setpoint_range=[low,high]"
+            )
+        if (
+            trained is not None
+            and not trained[0] <= setpoint_range[0] <= setpoint_range[1] <= trained[1]
+        ):
+            log.warning(
+                "setpoint_range=%s goes beyond the set-points the controller was trained for, %s",
+                list(setpoint_range),
+                list(trained),
+            )
+        trusted = trained or setpoint_range  # the set-points the controller is trusted on
+        y_range = _range("y_range", cfg.y_range) or widened(trusted, PLAUSIBLE_MARGIN)
+        read_timeout = cfg.read_timeout
+        read_timeout = (
+            0.5 * period if read_timeout is None else _positive("read_timeout", read_timeout)
+        )
+        return cls(
+            endpoint=str(cfg.endpoint),
+            y_nodes=y,
+            setpoint_nodes=sp,
+            u_nodes=u,
+            period=period,
+            steps=steps,
+            start=cfg.start,
+            fallback=cfg.fallback,
+            safe_u=safe_u,
+            y_range=y_range,
+            setpoint_range=setpoint_range,
+            trained_range=widened(trusted, TRAINED_MARGIN),
+            read_timeout=read_timeout,
+            reconnect_max_delay=_positive("reconnect_max_delay", cfg.reconnect_max_delay),
+            report_every=_positive("report_every", cfg.report_every),
+            security=security,
+        )
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ServeError(f"{name}={value!r} must be a finite number")
+    return float(value)
+
+
+def _positive(name: str, value: Any) -> float:
+    value = _number(name, value)
+    if value <= 0:
+        raise ServeError(f"{name}={value} must be > 0 [seconds]")
+    return value
+
+
+def _range(name: str, value: Any) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    try:
+        low, high = (_number(name, v) for v in value)
+    except (TypeError, ValueError):
+        raise ServeError(f"{name}={value!r} must be [low, high]") from None
+    if not low < high:
+        raise ServeError(f"{name}=[{low}, {high}]: low must be below high")
+    return low, high
+
+
+def load_controller(run: str) -> OnnxController:
+    """The exported controller of a run directory, or an ``.onnx`` file."""
+    try:
+        return OnnxController.load(run)
+    except (FileNotFoundError, ValueError, ImportError) as error:
+        raise ServeError(f"run={run}: {error}") from None

@@ -1,0 +1,113 @@
+"""``samples.csv`` of ``procrl.serve``: a row per sample, and the line a minute."""
+
+from __future__ import annotations
+
+import csv
+import logging
+from collections import Counter
+from datetime import datetime
+from pathlib import Path
+
+from procrl.deploy.client import PROG
+from procrl.deploy.supervisor import (
+    Decision,
+    Reading,
+)
+
+SAMPLES_FILE = "samples.csv"  # one row per sample, in the serve run folder
+COLUMNS = (
+    "time_utc",  # when the sample was read (ISO 8601, UTC)
+    "elapsed_s",  # seconds since the loop started
+    "sample",  # 0, 1, …
+    "y",  # the output read (empty when none)
+    "setpoint_read",  # the set-point read
+    "setpoint",  # the set-point used (clipped to the trained range)
+    "u_before",  # the input the plant had before this sample
+    "u",  # the input chosen: the controller's, the PI's or the one held (empty: none yet)
+    "written",  # 1 if u was written to the plant in this sample, else 0
+    "source",  # rl, pi or hold
+    "status",  # ok, or the sample's events joined by ';'
+)
+log = logging.getLogger(PROG)
+
+
+def _cell(value: float | None) -> str:
+    """The exact double: what was read from, or written to, the plant's Double nodes (a
+    float32 actor output widened to a double shows 16-17 digits, and a replay of the log
+    needs every one of them)."""
+    return "" if value is None else repr(float(value))
+
+
+class SampleLog:
+    """``samples.csv`` (a row per sample, line-buffered: on disk as it is written) and
+    the line a minute."""
+
+    def __init__(self, path: Path, report_every: float) -> None:
+        self.path = path
+        self._file = path.open("w", newline="", buffering=1)
+        self._writer = csv.writer(self._file, lineterminator="\n")
+        self._writer.writerow(COLUMNS)
+        self.report_every = report_every
+        self._window: Counter[str] = Counter()
+        self.totals: Counter[str] = Counter()
+        self._next_report = report_every
+        self._events: set[str] = set()
+
+    def write(
+        self,
+        sample: int,
+        read_at: datetime,
+        elapsed: float,
+        reading: Reading,
+        decision: Decision,
+        written: bool,
+    ) -> None:
+        self._writer.writerow(
+            [
+                read_at.isoformat(timespec="milliseconds"),
+                f"{elapsed:.3f}",
+                sample,
+                _cell(reading.y),
+                _cell(reading.setpoint),
+                _cell(decision.setpoint),
+                _cell(decision.u_before),
+                _cell(decision.u),
+                int(written),
+                decision.source,
+                decision.status,
+            ]
+        )
+        for counter in (self._window, self.totals):
+            counter[decision.source] += 1
+            counter["faults"] += decision.status not in ("ok", "resumed")
+        self._note_events(sample, decision)
+        if elapsed >= self._next_report:
+            self._next_report += self.report_every
+            print(self._report_line(sample, reading, decision), flush=True)
+            self._window.clear()
+
+    def _note_events(self, sample: int, decision: Decision) -> None:
+        """Log each kind of fault when it starts and when it clears (not every sample)."""
+        now = {e for e in decision.events if e != "resumed"}
+        for event in sorted(now - self._events):
+            log.warning("sample %d: %s (%s, u=%s)", sample, event, decision.source, decision.u)
+        for event in sorted(self._events - now):
+            log.warning("sample %d: %s cleared", sample, event)
+        self._events = now
+
+    def _report_line(self, sample: int, reading: Reading, decision: Decision) -> str:
+        w = self._window
+        values = (
+            f"y {reading.y:.4g} sp {decision.setpoint:.4g}"
+            if reading.y is not None and decision.setpoint is not None
+            else "no reading"
+        )
+        u = "—" if decision.u is None else f"{decision.u:.4g}"
+        return (
+            f"{datetime.now().strftime('%H:%M:%S')} sample {sample}: {values} u {u} "
+            f"({decision.source}) | since last line: rl {w['rl']}, pi {w['pi']}, "
+            f"hold {w['hold']}, faulty samples {w['faults']}"
+        )
+
+    def close(self) -> None:
+        self._file.close()
