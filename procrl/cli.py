@@ -19,6 +19,7 @@ from hydra.core.override_parser.types import Override, OverrideType, ValueType
 from hydra.errors import HydraException, MissingConfigException
 from omegaconf import DictConfig, ListConfig
 
+import procrl.schemas  # noqa: F401  (stores the typed schemas the YAML options extend)
 from procrl.files import CONF_DIR
 
 # hydra's flags that choose another config: its keys are not procrl's to check

@@ -1,23 +1,32 @@
-"""The scalar sections of the training config (``train``, ``env``, ``algo``) as typed,
-checked settings: the one place where their types and ranges are checked.
+"""The training config read once: its typed schema (:mod:`procrl.schemas`) applied to a
+run folder's config too, the checked settings of ``train``, ``env`` and ``algo``, and
+:func:`build`, which turns a builder's refusal into a :class:`ConfigError`.
 
-Every other config field is checked once by the object it becomes: ``plant.*`` by
-:class:`procrl.plant.lti.PlantSpec`, ``network.*`` by :class:`procrl.rl.networks.NetworkSpec`,
-``setpoint.*`` by the set-point schedule, ``state.*`` and ``reward.alpha`` by
-:func:`procrl.plant.transforms.make_state_transforms`, ``exploration.*`` and ``algo.loss.*``
-by their builders. Every message names the field, the value and what is expected.
+Every message names the field, the value and what is expected.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from procrl.schemas import AlgoSettings, EnvSettings, TrainingConfig, TrainSettings
+
+__all__ = [
+    "AlgoSettings",
+    "ConfigError",
+    "EnvSettings",
+    "Settings",
+    "TrainSettings",
+    "build",
+    "load_run_config",
+]
 
 
 class ConfigError(ValueError):
@@ -67,34 +76,30 @@ def _retarget(node: object) -> None:
 
 
 def load_run_config(path: str | Path) -> DictConfig:
-    """A run folder's ``config.yaml``, its builders' names brought to today's modules."""
+    """A run folder's ``config.yaml``, its builders' names brought to today's modules and
+    typed by the training schema, as a composed config is.
+
+    Raises :class:`ConfigError` naming the key when the file holds one the schema does not
+    know or a value of the wrong type (a run of another procrl version)."""
     cfg = OmegaConf.load(path)
     _retarget(cfg)
-    return cfg
+    try:
+        return OmegaConf.merge(OmegaConf.structured(TrainingConfig), cfg)
+    except OmegaConfBaseException as error:
+        raise ConfigError(f"{path}: {_first_lines(error)}") from None
 
 
-def _check(
-    section: str, name: str, value: object, kind: type, low: float = 0, *, strict: bool = False
-) -> None:
-    """Raise ``ValueError`` unless ``value`` is a ``kind`` (bool, int or float) ``>= low``
-    (``> low`` with ``strict``)."""
-    field = f"{section}.{name}"
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{field} must be true or false, got {value!r}")
-        return
-    if kind is int:
-        ok, expected = isinstance(value, int) and not isinstance(value, bool), "an integer"
-    else:
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
-        ok, expected = ok and math.isfinite(value), "a finite number"
-    if not ok or not (value > low if strict else value >= low):
-        bound = "" if low == -math.inf else f" {'>' if strict else '>='} {low}"
-        raise ValueError(f"{field} must be {expected}{bound}, got {value!r}")
+def _first_lines(error: OmegaConfBaseException) -> str:
+    """OmegaConf's message and the key it names, without its object-type lines."""
+    lines = [line.strip() for line in str(error).splitlines()]
+    return "; ".join(
+        line for line in lines if line and not line.startswith(("object_type", "reference_type"))
+    )
 
 
 def _fields(cls, section: str, node: DictConfig | dict) -> dict:
-    """The section's values by field name; an unknown key names the known ones."""
+    """The section's values by field name; a key added with ``+`` or removed with ``~``
+    (which hydra lets past the schema) is named with the known ones."""
     values = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
     known = {f.name for f in dataclasses.fields(cls)}
     missing = sorted(known - set(values))
@@ -110,89 +115,6 @@ def _fields(cls, section: str, node: DictConfig | dict) -> dict:
 
 
 @dataclass(frozen=True)
-class TrainSettings:
-    """The ``train`` section: budget, evaluation and checkpoint cadence, output."""
-
-    total_frames: int  # collected frames (plant steps over all copies)
-    eval_every_frames: int  # greedy evaluation on validation and test
-    figure_every_frames: int  # ... with the tracking figure in TensorBoard
-    checkpoint_every_frames: int
-    num_threads: int  # torch threads
-    progress: bool  # tqdm progress bar
-    baselines: bool  # at the end: the shipped controller vs tuned PI and optimum
-
-    def __post_init__(self) -> None:
-        for name in (
-            "total_frames",
-            "eval_every_frames",
-            "figure_every_frames",
-            "checkpoint_every_frames",
-            "num_threads",
-        ):
-            _check("train", name, getattr(self, name), int, 1)
-        for name in ("progress", "baselines"):
-            _check("train", name, getattr(self, name), bool, 0)
-
-
-@dataclass(frozen=True)
-class EnvSettings:
-    """The ``env`` section: plant copies, episode length, measurement noise, disturbance."""
-
-    num_envs: int  # plant copies stepped together
-    max_steps: int  # episode length T [samples]
-    noise_std: float  # Gaussian noise on the measured y [y unit]
-    disturbance_size: float  # step output disturbance [y unit]
-    disturbance_time: int  # sample at which it steps in
-    random_output_step: float  # per episode, a step in [-s, s] at a random sample [y unit]
-    random_input_step: float  # the same on the applied input [u unit]
-
-    def __post_init__(self) -> None:
-        _check("env", "num_envs", self.num_envs, int, 1)
-        _check("env", "max_steps", self.max_steps, int, 1)
-        _check("env", "noise_std", self.noise_std, float, 0.0)
-        _check("env", "disturbance_size", self.disturbance_size, float, -math.inf)
-        _check("env", "disturbance_time", self.disturbance_time, int, 0)
-        _check("env", "random_output_step", self.random_output_step, float, 0.0)
-        _check("env", "random_input_step", self.random_input_step, float, 0.0)
-
-
-@dataclass(frozen=True)
-class AlgoSettings:
-    """The ``algo`` section's scalars (``algo.loss`` is the loss builder's own)."""
-
-    lr_actor: float
-    lr_critic: float
-    grad_clip: float  # max gradient norm per network
-    frames_per_batch: int  # collected per iteration, all plant copies together
-    init_random_frames: int  # uniform random inputs before the policy acts
-    updates_per_frame: float  # gradient updates per collected frame
-    batch_size: int  # transitions per update
-    buffer_size: int  # replay capacity [transitions]
-    reward_scale: float  # rewards are stored multiplied by this
-    policy_average: float  # EMA decay of the evaluated and shipped actor (0: off)
-    policy_average_warmup: bool  # decay min(d, (1 + n) / (10 + n)) after n updates
-
-    def __post_init__(self) -> None:
-        for name in ("lr_actor", "lr_critic", "grad_clip", "reward_scale"):
-            _check("algo", name, getattr(self, name), float, 0.0, strict=True)
-        for name in ("frames_per_batch", "batch_size", "buffer_size"):
-            _check("algo", name, getattr(self, name), int, 1)
-        _check("algo", "init_random_frames", self.init_random_frames, int, 0)
-        _check("algo", "updates_per_frame", self.updates_per_frame, float, 0.0)
-        _check("algo", "policy_average", self.policy_average, float, 0.0)
-        if self.policy_average >= 1:
-            raise ValueError(
-                f"algo.policy_average must be a number in [0, 1), got {self.policy_average!r}"
-            )
-        _check("algo", "policy_average_warmup", self.policy_average_warmup, bool, 0)
-        if self.buffer_size < self.batch_size:
-            raise ValueError(
-                f"algo.buffer_size = {self.buffer_size} must be at least algo.batch_size = "
-                f"{self.batch_size}"
-            )
-
-
-@dataclass(frozen=True)
 class Settings:
     """The checked ``seed``, ``train``, ``env`` and ``algo`` of a training config."""
 
@@ -204,7 +126,8 @@ class Settings:
     @classmethod
     def from_config(cls, cfg: DictConfig) -> Settings:
         """Check the sections and the relations between them; ``ValueError`` names the
-        first field that cannot work."""
+        first field that cannot work. ``cfg`` is typed by :class:`TrainingConfig` (hydra's
+        composition, or :func:`load_run_config`)."""
         if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {cfg.seed!r}")
         algo = OmegaConf.to_container(cfg.algo, resolve=True)

@@ -40,6 +40,7 @@ def compose_config(run_dir, *overrides: str, config_name: str = "config", hydra:
     (with hydra's own section, the sweeper's parameters among them, when ``hydra``)."""
     from hydra import compose, initialize_config_dir
 
+    import procrl.schemas  # noqa: F401  (stores the typed schemas the YAML options extend)
     from procrl.files import CONF_DIR
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

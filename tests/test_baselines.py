@@ -12,6 +12,7 @@ from conftest import PAPER
 from procrl.baselines.optimum import OptimalController
 from procrl.baselines.pi import PIController, fit_fopdt, simc_pi, simulate_pi_returns, tune_pi
 from procrl.baselines.reference import rollout_controllers
+from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, summarize
@@ -90,7 +91,9 @@ def test_optimum_of_a_pure_delay_is_the_hand_computed_one(
 
 
 def test_optimum_rejects_a_step_output_disturbance_without_offset(paper: PlantSpec) -> None:
-    env = make_eval_env(paper, (3.0, 3.0), disturbance_size=1.0, disturbance_time=100)
+    env = make_eval_env(
+        paper, (3.0, 3.0), disturbances=Disturbances(output_step=1.0, output_step_time=100)
+    )
     rollout = rollout_controllers(env, [OptimalController(paper) for _ in range(2)])
     y = rollout["next", "y_true"][0, :, 0]  # y_1 … y_200
     assert y[99] - y[98] == pytest.approx(1.0, abs=1e-3)  # the step hits at y_100

@@ -9,6 +9,7 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from conftest import rollout_with_inputs
+from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_env, make_eval_env, make_protocol_env
 from procrl.plant.protocol import EVAL_STEPS, TEST, TEST_SETPOINTS, VALIDATION, Protocol
 from procrl.plant.setpoints import PiecewiseConstantSetpoints
@@ -29,7 +30,8 @@ def test_check_env_specs_passes_for_the_transformed_env(paper_plant, num_envs, d
 
 
 def rollout_setpoints(plant, seed, noise_std=0.1):
-    env = make_env(plant, PAPER_SETPOINTS, num_envs=16, noise_std=noise_std, seed=seed)
+    noise = Disturbances(noise_std=noise_std)
+    env = make_env(plant, PAPER_SETPOINTS, num_envs=16, disturbances=noise, seed=seed)
     steps = rollout_with_inputs(env, torch.full((16, 5, 1), 4.0))
     return torch.stack([td["next", "y"] for td in steps]), steps[0]["setpoint"]
 
@@ -90,9 +92,7 @@ def test_protocol_env_is_the_eval_env_of_the_protocols_fields(paper_plant):
         d_a=1,
         alpha=[0.02],
         max_steps=20,
-        noise_std=0.1,
-        disturbance_size=0.5,
-        disturbance_time=5,
+        disturbances=Disturbances(noise_std=0.1, output_step=0.5, output_step_time=5),
         seed=7,
     )
     u = torch.full((2, 20, 1), 3.0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, evaluate_policy
@@ -34,13 +35,15 @@ def policy(spec: NetworkSpec):
 
 def alone(spec: NetworkSpec, setpoints, **noise) -> list[float]:
     """Per-episode returns of the protocol's own env (what the evaluator must reproduce)."""
-    env = make_eval_env(PLANT, setpoints, padding=spec.window_padding, **noise)
+    env = make_eval_env(
+        PLANT, setpoints, padding=spec.window_padding, disturbances=Disturbances(**noise)
+    )
     rollout = evaluate_policy(env, policy(spec), 200)
     return episode_metrics(rollout)["return"].tolist()
 
 
 def evaluator(spec: NetworkSpec, **noise) -> Evaluator:
-    return Evaluator(PLANT, **noise, spec=spec, dims=DIMS, dt=1.0)
+    return Evaluator(PLANT, disturbances=Disturbances(**noise), spec=spec, dims=DIMS, dt=1.0)
 
 
 def test_without_noise_both_protocols_are_one_rollout_with_each_ones_figures(spec):
@@ -72,10 +75,10 @@ def test_with_measurement_noise_only_validation_is_noisy(spec):
 
 
 def test_a_step_disturbance_reaches_validation_only(spec):
-    ev = evaluator(spec, disturbance_size=0.5, disturbance_time=100)
+    ev = evaluator(spec, output_step=0.5, output_step_time=100)
     assert len(ev.protocol_envs) == 2
     report, _ = ev.evaluate(policy(spec))
-    disturbed = alone(spec, VALIDATION_SETPOINTS, disturbance_size=0.5, disturbance_time=100)
+    disturbed = alone(spec, VALIDATION_SETPOINTS, output_step=0.5, output_step_time=100)
     assert report["validation"]["return"] == pytest.approx(sum(disturbed) / 5, rel=1e-5)
     assert sum(disturbed) != pytest.approx(sum(alone(spec, VALIDATION_SETPOINTS)), rel=1e-3)
     assert report["test_episodes"]["return"] == pytest.approx(alone(spec, TEST_SETPOINTS), rel=1e-5)

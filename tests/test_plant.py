@@ -10,6 +10,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from conftest import PAPER, rollout_with_inputs
+from procrl.plant.disturbances import Disturbances
 from procrl.plant.family import PlantRandomization, companion
 from procrl.plant.lti import LTIPlant, PlantSpec
 from procrl.plant.setpoints import PiecewiseConstantSetpoints
@@ -98,21 +99,31 @@ def test_partial_reset_resets_only_the_chosen_plants(paper_plant):
 
 
 def test_noise_reaches_the_measured_output_only(paper_plant):
-    plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(256,), noise_std=0.2, seed=0)
+    plant = LTIPlant(
+        paper_plant, SETPOINTS, batch_size=(256,), disturbances=Disturbances(noise_std=0.2), seed=0
+    )
     td = plant.reset()
     assert torch.all(td["y_true"] == 0)
     assert td["y"].std().item() == pytest.approx(0.2, rel=0.15)
 
 
 def test_step_output_disturbance_starts_at_its_time(paper_plant):
-    plant = LTIPlant(paper_plant, SETPOINTS, disturbance_size=0.5, disturbance_time=3, seed=0)
+    plant = LTIPlant(
+        paper_plant,
+        SETPOINTS,
+        disturbances=Disturbances(output_step=0.5, output_step_time=3),
+        seed=0,
+    )
     y = [td["next", "y_true"].item() for td in rollout_with_inputs(plant, torch.zeros(5, 1))]
     assert y == pytest.approx([0.0, 0.0, 0.5, 0.5, 0.5])
 
 
 def test_step_input_disturbance_loads_the_process_input_not_the_observed_one(paper_plant):
     plant = LTIPlant(
-        paper_plant, SETPOINTS, input_disturbance_size=2.0, input_disturbance_time=1, seed=0
+        paper_plant,
+        SETPOINTS,
+        disturbances=Disturbances(input_step=2.0, input_step_time=1),
+        seed=0,
     )
     steps = rollout_with_inputs(plant, torch.zeros(6, 1))
     y = [td["next", "y_true"].item() for td in steps]
@@ -167,6 +178,7 @@ def test_dead_time_the_plant_does_not_have_is_refused(paper_plant):
         (dict(num=[[1.0], [2.0]], den=[1, -0.5]), "SISO"),
         (dict(num=[1.0], den=[1, -0.5], dt=None, sample_time=None), "plant.dt"),
         (dict(num=[1.0], den=[1, -0.5], dt=-1.0), "plant.dt"),
+        (dict(num=[1.0], den=[1, -0.5], dt=1.0, sample_time=1.0), "plant.dt=null"),
         (dict(num=[float("nan")], den=[1, -0.5]), "plant.num"),
     ],
 )
@@ -228,7 +240,8 @@ def test_no_ranges_is_the_nominal_plant_and_draws_nothing_more(paper_plant):
     assert PlantRandomization.from_config({"gain": None, "delay": None}, paper_plant) is None
 
     def after_reset(**options) -> torch.Tensor:
-        plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(4,), seed=0, **options)
+        disturbances = Disturbances(**options)
+        plant = LTIPlant(paper_plant, SETPOINTS, batch_size=(4,), seed=0, disturbances=disturbances)
         plant.reset()
         return plant.rng.get_state()
 
@@ -263,7 +276,10 @@ def test_the_companion_realisation_has_the_plants_response(paper_plant, order):
 
 def test_random_steps_have_sizes_and_samples_in_their_ranges(paper_plant):
     def plant(**steps) -> LTIPlant:
-        return LTIPlant(paper_plant, SETPOINTS, horizon=50, batch_size=(256,), seed=0, **steps)
+        disturbances = Disturbances(**steps)
+        return LTIPlant(
+            paper_plant, SETPOINTS, horizon=50, batch_size=(256,), seed=0, disturbances=disturbances
+        )
 
     output = plant(random_output_step=0.5)
     steps = rollout_with_inputs(output, torch.zeros(256, 50, 1))
@@ -284,3 +300,41 @@ def test_random_steps_have_sizes_and_samples_in_their_ranges(paper_plant):
     # the load enters with the move of its sample and reaches y three samples later
     torch.testing.assert_close(first[reached], 0.05 * size[reached])
     assert (y.gather(-1, (start + 1).clamp(max=49).unsqueeze(-1)).squeeze(-1)[reached] == 0).all()
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        (dict(noise_std=-0.1), "noise_std must be >= 0"),
+        (dict(output_step=float("nan")), "output_step must be a finite number"),
+        (dict(output_step_time=2.5), "output_step_time must be an integer"),
+        (dict(random_input_step=-1.0), "random_input_step must be >= 0"),
+    ],
+)
+def test_disturbances_that_cannot_act_are_refused(fields, message):
+    with pytest.raises(ValueError, match=message):
+        Disturbances(**fields)
+
+
+def test_training_disturbances_come_from_the_env_settings_and_evaluation_keeps_the_fixed_ones():
+    from procrl.config import EnvSettings
+
+    env = EnvSettings(
+        num_envs=2,
+        max_steps=50,
+        noise_std=0.1,
+        disturbance_size=0.5,
+        disturbance_time=20,
+        random_output_step=0.3,
+        random_input_step=1.0,
+    )
+    drawn = Disturbances.from_env(env)
+    assert drawn == Disturbances(
+        noise_std=0.1,
+        output_step=0.5,
+        output_step_time=20,
+        random_output_step=0.3,
+        random_input_step=1.0,
+    )
+    assert drawn.fixed == Disturbances(noise_std=0.1, output_step=0.5, output_step_time=20)
+    assert not drawn.none and Disturbances().none

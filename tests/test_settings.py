@@ -8,7 +8,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from conftest import compose_config
-from procrl.config import AlgoSettings, EnvSettings, Settings, TrainSettings
+from procrl.config import AlgoSettings, ConfigError, EnvSettings, Settings, TrainSettings
 
 
 def test_the_default_config_gives_typed_settings(tmp_path):
@@ -59,9 +59,56 @@ def test_a_key_this_procrl_does_not_have_is_named(tmp_path):
     cfg = compose_config(tmp_path, "+algo.n_steps=3")
     with pytest.raises(ValueError, match=r"algo.n_steps is not a setting of procrl .*lr_actor"):
         Settings.from_config(cfg)
-    cfg = compose_config(tmp_path, "~train.num_threads")
+    untyped = compose_dict(tmp_path)  # a config built by hand, not composed by hydra
+    del untyped["train"]["num_threads"]
     with pytest.raises(ValueError, match=r"train\.num_threads is missing"):
-        Settings.from_config(cfg)
+        Settings.from_config(OmegaConf.create(untyped))
+
+
+def compose_dict(tmp_path) -> dict:
+    return OmegaConf.to_container(compose_config(tmp_path))
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("train.total_frames=1.5", "train.total_frames"),
+        ("state.d_a=two", "state.d_a"),
+        ("plant.num=0.05", "plant.num"),
+        ("plant.randomize.gain=1.2", "plant.randomize.gain"),
+        ("network.hidden_size=wide", "network.hidden_size"),
+        ("structure.trim_gain=fast", "structure.trim_gain"),
+        ("exploration.sigma_init=[0.1]", "exploration.sigma_init"),
+        ("setpoint.integer=maybe", "setpoint.integer"),
+        ("logger.tensorboard=sometimes", "logger.tensorboard"),
+        ("~train.num_threads", "train.num_threads"),
+        ("algo.n_steps=3", "algo.n_steps"),
+        ("network=mlp network.cell=gru", "network.cell"),
+        ("structure=none structure.trim_gain=0.1", "structure.trim_gain"),
+    ],
+)
+def test_the_schema_refuses_a_wrong_type_or_key_while_composing(tmp_path, override, key):
+    """Every section is typed (procrl.schemas): hydra refuses the value before anything
+    is built, and its message names the key."""
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException) as refused:
+        compose_config(tmp_path, *override.split())
+    message = str(refused.value) + str(refused.value.__cause__ or "")
+    assert key.split(".")[-1] in message
+
+
+def test_a_run_config_is_typed_by_the_schema_when_it_is_read(tmp_path):
+    from procrl.config import load_run_config
+
+    cfg = compose_dict(tmp_path)
+    path = tmp_path / "config.yaml"
+    path.write_text(OmegaConf.to_yaml(cfg))
+    assert OmegaConf.get_type(load_run_config(path).train).__name__ == "TrainSettings"
+    cfg["train"]["total_frames"] = "many"
+    path.write_text(OmegaConf.to_yaml(cfg))
+    with pytest.raises(ConfigError, match=r"train\.total_frames"):
+        load_run_config(path)
 
 
 def test_a_run_config_of_the_flat_package_names_todays_builders(tmp_path):

@@ -3,6 +3,7 @@
 # the budget is 200 episodes × 200 steps (experiment=paper: the paper's 300).
 # train, env and algo are checked by procrl.config before any work starts.
 defaults:
+  - training_schema       # the typed keys (procrl.schemas)
   - plant: paper
   - setpoint: paper
   - reward: paper

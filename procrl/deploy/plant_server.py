@@ -108,6 +108,7 @@ class SimulatedPlant:
         import torch
 
         from procrl.plant.build import make_plant
+        from procrl.plant.disturbances import Disturbances
         from procrl.plant.lti import LTIPlant
         from procrl.plant.setpoints import PiecewiseConstantSetpoints
 
@@ -117,11 +118,13 @@ class SimulatedPlant:
             self.spec,
             PiecewiseConstantSetpoints(0.0, 0.0),  # the set-point is the OPC UA node's
             horizon=1,
-            noise_std=cfg.noise_std,
-            disturbance_size=cfg.disturbance.size,
-            disturbance_time=int(cfg.disturbance.time),
-            input_disturbance_size=cfg.input_disturbance.size,
-            input_disturbance_time=int(cfg.input_disturbance.time),
+            disturbances=Disturbances(
+                noise_std=cfg.noise_std,
+                output_step=cfg.disturbance.size,
+                output_step_time=int(cfg.disturbance.time),
+                input_step=cfg.input_disturbance.size,
+                input_step_time=int(cfg.input_disturbance.time),
+            ),
             seed=int(cfg.seed),
         )
         self.state = self.env.reset()

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 
+from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.family import PlantRandomization
 from procrl.plant.lti import LTIPlant, PlantSpec
 from procrl.plant.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
@@ -23,13 +24,7 @@ def make_env(
     d_a: int = 2,
     alpha: Sequence[float] = EVAL_ALPHA,
     max_steps: int = 200,
-    noise_std: float = 0.0,
-    disturbance_size: float = 0.0,
-    disturbance_time: int = 0,
-    input_disturbance_size: float = 0.0,
-    input_disturbance_time: int = 0,
-    random_output_step: float = 0.0,
-    random_input_step: float = 0.0,
+    disturbances: Disturbances = NO_DISTURBANCES,
     randomize: PlantRandomization | None = None,
     seed: int | None = None,
     padding: str = "same",
@@ -51,16 +46,9 @@ def make_env(
         Diagonal of ``Q`` for the input-increment penalty (``[]``: ``Q = 0``).
     max_steps : int >= 1
         Episode length ``T`` [samples]; episodes are truncated there, never terminated.
-    noise_std : float >= 0
-        Std of Gaussian noise on the measured ``y`` [y unit].
-    disturbance_size : float
-        Step output disturbance [y unit], added from sample ``disturbance_time`` on.
-    input_disturbance_size : float
-        Unmeasured step added to the applied input [u unit] from the move of sample
-        ``input_disturbance_time`` on.
-    random_output_step, random_input_step : float >= 0
-        Per copy and episode, an unmeasured step of a size drawn in ``[-s, s]`` at a
-        random sample, on the output [y unit] or on the applied input [u unit].
+    disturbances : Disturbances
+        Measurement noise, fixed steps on the output and the applied input, and random
+        per-episode steps (:class:`procrl.plant.disturbances.Disturbances`).
     randomize : PlantRandomization or None
         A family of plants around ``plant``, one drawn per copy at every reset.
     seed : int or None
@@ -70,21 +58,15 @@ def make_env(
     model : InternalModel or None
         The internal-model structure around the actor (``procrl.plant.structure``), or none.
     """
-    # num_envs, max_steps and the noise are checked where the config is read
-    # (procrl.config.EnvSettings), the window and alpha by make_state_transforms.
+    # num_envs and max_steps are checked where the config is read (procrl.config.
+    # EnvSettings), the window and alpha by make_state_transforms.
     state = make_state_transforms(d_y, d_a, alpha, padding, model)  # validates before the plant
     base = LTIPlant(
         plant,
         setpoints,
         horizon=max_steps,
         batch_size=[num_envs],
-        noise_std=noise_std,
-        disturbance_size=disturbance_size,
-        disturbance_time=disturbance_time,
-        input_disturbance_size=input_disturbance_size,
-        input_disturbance_time=input_disturbance_time,
-        random_output_step=random_output_step,
-        random_input_step=random_input_step,
+        disturbances=disturbances,
         randomize=randomize,
         seed=seed,
     )
@@ -103,11 +85,7 @@ def make_eval_env(
     d_a: int = 2,
     alpha: Sequence[float] = EVAL_ALPHA,
     max_steps: int = EVAL_STEPS,
-    noise_std: float = 0.0,
-    disturbance_size: float = 0.0,
-    disturbance_time: int = 0,
-    input_disturbance_size: float = 0.0,
-    input_disturbance_time: int = 0,
+    disturbances: Disturbances = NO_DISTURBANCES,
     seed: int = 0,
     padding: str = "same",
     model: InternalModel | None = None,
@@ -129,11 +107,7 @@ def make_eval_env(
         d_a=d_a,
         alpha=alpha,
         max_steps=max_steps,
-        noise_std=noise_std,
-        disturbance_size=disturbance_size,
-        disturbance_time=disturbance_time,
-        input_disturbance_size=input_disturbance_size,
-        input_disturbance_time=input_disturbance_time,
+        disturbances=disturbances,
         seed=seed,
         padding=padding,
         model=model,
@@ -159,11 +133,7 @@ def make_protocol_env(
         d_a=d_a,
         alpha=protocol.alpha,
         max_steps=protocol.steps,
-        noise_std=protocol.noise_std,
-        disturbance_size=protocol.disturbance_size,
-        disturbance_time=protocol.disturbance_time,
-        input_disturbance_size=protocol.input_disturbance_size,
-        input_disturbance_time=protocol.input_disturbance_time,
+        disturbances=protocol.disturbances,
         seed=seed,
         padding=padding,
         model=model,

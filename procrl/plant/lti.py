@@ -14,6 +14,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.family import PlantRandomization, companion
 from procrl.plant.setpoints import SetpointSchedule
 
@@ -103,6 +104,12 @@ class PlantSpec:
             raise ValueError(
                 "plant.dt and plant.sample_time are both null: give dt for a discrete "
                 "transfer function in z, or sample_time to discretise a continuous one in s"
+            )
+        if self.dt is not None and self.sample_time is not None:
+            raise ValueError(
+                f"plant.sample_time = {self.sample_time} samples a continuous plant, but "
+                f"plant.dt = {self.dt} makes this one discrete (num and den in z): set "
+                "plant.dt=null for a transfer function in s, or drop plant.sample_time"
             )
         if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
             raise ValueError(f"plant.delay must be an integer >= 0 [samples], got {self.delay!r}")
@@ -285,15 +292,9 @@ class LTIPlant(EnvBase):
     Arguments
         ``plant`` (:class:`PlantSpec`), ``setpoints`` (:class:`SetpointSchedule`),
         ``horizon`` (steps of set-point schedule to draw), ``batch_size``,
-        ``noise_std`` (std of Gaussian noise on ``y`` [y unit], 0 = off),
-        ``disturbance_size``/``disturbance_time`` (step of that size added to the output
-        from sample ``disturbance_time`` on; 0 = off),
-        ``input_disturbance_size``/``input_disturbance_time`` (an unmeasured step added
-        to the applied input from the move of sample ``input_disturbance_time`` on; the
-        observed ``u_last`` stays the actuator's; 0 = off),
-        ``random_output_step``/``random_input_step`` (per copy and episode, a step of a
-        size drawn uniformly in ``[-s, s]`` at a sample drawn uniformly in the episode,
-        on the output [y unit] or the applied input [u unit]; 0 = off), ``seed``.
+        ``disturbances`` (:class:`procrl.plant.disturbances.Disturbances`: measurement
+        noise, fixed and random steps on the output and the applied input; the observed
+        ``u_last`` stays the actuator's), ``randomize`` (a family drawn per copy), ``seed``.
     """
 
     batch_locked = True
@@ -305,28 +306,18 @@ class LTIPlant(EnvBase):
         *,
         horizon: int = 200,
         batch_size: Sequence[int] = (),
-        noise_std: float = 0.0,
-        disturbance_size: float = 0.0,
-        disturbance_time: int = 0,
-        input_disturbance_size: float = 0.0,
-        input_disturbance_time: int = 0,
-        random_output_step: float = 0.0,
-        random_input_step: float = 0.0,
+        disturbances: Disturbances = NO_DISTURBANCES,
         randomize: PlantRandomization | None = None,
         seed: int | None = None,
     ) -> None:
-        # horizon, noise and disturbance come checked from procrl.config.EnvSettings
-        # or procrl.plant.protocol.Protocol, randomize from PlantRandomization.from_config
+        # horizon comes checked from procrl.config.EnvSettings or the protocol, the
+        # disturbances by their own class, randomize from PlantRandomization.from_config
         super().__init__(batch_size=torch.Size(batch_size))
         self.plant = plant
         self.setpoints = setpoints
         self.horizon = horizon
-        self.noise_std = float(noise_std)
-        self.disturbance_size = float(disturbance_size)
-        self.disturbance_time = int(disturbance_time)
-        self.input_disturbance_size = float(input_disturbance_size)
-        self.input_disturbance_time = int(input_disturbance_time)
-        self.random_steps = (float(random_output_step), float(random_input_step))
+        self.disturbances = disturbances
+        self.random_steps = (disturbances.random_output_step, disturbances.random_input_step)
         # per copy: output step size and sample, input step size and sample
         self._steps = torch.zeros(*self.batch_size, 4)
         self.randomize = randomize
@@ -373,13 +364,14 @@ class LTIPlant(EnvBase):
 
     def _output(self, x: torch.Tensor, u: torch.Tensor, t: torch.Tensor):
         y_true = _times(x, self._c_t) + _times(u, self._d_t)
-        if self.disturbance_size:
-            y_true = y_true + self.disturbance_size * (t >= self.disturbance_time)
+        step = self.disturbances.output_step
+        if step:
+            y_true = y_true + step * (t >= self.disturbances.output_step_time)
         if self.random_steps[0]:
             y_true = y_true + self._steps[..., 0:1] * (t >= self._steps[..., 1:2])
         y = y_true
-        if self.noise_std:
-            y = y_true + self.noise_std * torch.randn(
+        if self.disturbances.noise_std:
+            y = y_true + self.disturbances.noise_std * torch.randn(
                 y_true.shape, generator=self.rng, dtype=y_true.dtype
             )
         return y, y_true
@@ -440,9 +432,9 @@ class LTIPlant(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         u = tensordict["action"].clamp(self.plant.u_min, self.plant.u_max)
         u_plant = u
-        if self.input_disturbance_size:  # a load on the process input, not measured
-            started = tensordict["t"] >= self.input_disturbance_time
-            u_plant = u + self.input_disturbance_size * started
+        if self.disturbances.input_step:  # a load on the process input, not measured
+            started = tensordict["t"] >= self.disturbances.input_step_time
+            u_plant = u + self.disturbances.input_step * started
         if self.random_steps[1]:
             u_plant = u_plant + self._steps[..., 2:3] * (tensordict["t"] >= self._steps[..., 3:4])
         x = _times(tensordict["x"], self._a_t) + _times(u_plant, self._b_t)

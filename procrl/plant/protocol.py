@@ -25,6 +25,8 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
+from procrl.plant.disturbances import Disturbances
+
 TEST_SETPOINTS: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0, 0.5, 2.5, 4.5)
 VALIDATION_SETPOINTS: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0)
 TUNING_SETPOINTS: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
@@ -95,6 +97,17 @@ class Protocol:
         count = len(self.setpoints)
         shown = [e for e in self.figure_episodes if 0 <= e < count]
         self.figure_episodes = shown or list(range(min(4, count)))
+
+    @property
+    def disturbances(self) -> Disturbances:
+        """The protocol's noise and fixed steps (checked by :class:`Disturbances`)."""
+        return Disturbances(
+            noise_std=self.noise_std,
+            output_step=self.disturbance_size,
+            output_step_time=self.disturbance_time,
+            input_step=self.input_disturbance_size,
+            input_step_time=self.input_disturbance_time,
+        )
 
 
 TEST = Protocol()

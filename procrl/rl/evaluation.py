@@ -8,6 +8,7 @@ from dataclasses import replace
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
+from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.env import make_protocol_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
@@ -36,22 +37,20 @@ class Evaluator:
         self,
         plant: PlantSpec,
         *,
-        noise_std: float = 0.0,
-        disturbance_size: float = 0.0,
-        disturbance_time: int = 0,
+        disturbances: Disturbances = NO_DISTURBANCES,
         spec: NetworkSpec,
         dims: Dims,
         dt: float,
         model: InternalModel | None = None,
     ) -> None:
         windows = dict(d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding, model=model)
-        noise = dict(
-            noise_std=noise_std,
-            disturbance_size=disturbance_size,
-            disturbance_time=disturbance_time,
+        validation = replace(
+            VALIDATION,
+            noise_std=disturbances.noise_std,
+            disturbance_size=disturbances.output_step,
+            disturbance_time=disturbances.output_step_time,
         )
-        validation = replace(VALIDATION, **noise)
-        if noise_std == 0 and disturbance_size == 0:
+        if disturbances.noise_std == 0 and disturbances.output_step == 0:
             n = len(VALIDATION.setpoints)
             both = replace(TEST, setpoints=[*VALIDATION.setpoints, *TEST.setpoints])
             self.protocol_envs = [

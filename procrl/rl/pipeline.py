@@ -24,6 +24,7 @@ from procrl.baselines.pi import tune_pi
 from procrl.config import ConfigError, Settings, build
 from procrl.files import source_commit
 from procrl.plant.build import make_plant, make_randomization, make_structure
+from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import tuning_setpoints
@@ -92,11 +93,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)
     model = make_structure(cfg.structure, plant)
-    noise = dict(
-        noise_std=env_settings.noise_std,
-        disturbance_size=env_settings.disturbance_size,
-        disturbance_time=env_settings.disturbance_time,
-    )
+    disturbances = Disturbances.from_env(env_settings)
     try:
         env = make_env(
             plant,
@@ -107,12 +104,10 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             alpha=list(cfg.reward.alpha),
             max_steps=env_settings.max_steps,
             seed=settings.seed,
-            random_output_step=env_settings.random_output_step,
-            random_input_step=env_settings.random_input_step,
+            disturbances=disturbances,
             randomize=make_randomization(cfg.plant, plant),
             padding=spec.window_padding,
             model=model,
-            **noise,
         )
     except ValueError as error:  # the window or alpha
         raise ConfigError(str(error)) from None
@@ -143,7 +138,14 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         buffer=make_replay_buffer(size=algo.buffer_size, batch_size=algo.batch_size),
         policy=policy,
         actor=actor.module,
-        evaluator=Evaluator(plant, **noise, spec=spec, dims=dims, dt=plant.period, model=model),
+        evaluator=Evaluator(
+            plant,
+            disturbances=disturbances.fixed,
+            spec=spec,
+            dims=dims,
+            dt=plant.period,
+            model=model,
+        ),
         d_a=cfg.state.d_a,
         average=make_policy_average(
             actor.module, algo.policy_average, warmup=algo.policy_average_warmup

@@ -1,4 +1,8 @@
 # DDPG: TorchRL's DDPGLoss, TD(0) targets, soft target updates.
+defaults:
+  - schema  # the typed keys (procrl.schemas)
+  - _self_
+
 lr_actor: 3.0e-4             # with the actor average below
 lr_critic: 1.0e-3
 grad_clip: 10.0              # max gradient norm per network

@@ -1,2 +1,6 @@
 # TensorBoard event files under <run_dir>/tensorboard.
+defaults:
+  - schema  # the typed keys (procrl.schemas)
+  - _self_
+
 tensorboard: true

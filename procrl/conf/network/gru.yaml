@@ -1,3 +1,7 @@
+defaults:
+  - recurrent_schema  # the typed keys (procrl.schemas)
+  - _self_
+
 _target_: procrl.rl.networks.NetworkSpec
 kind: recurrent
 cell: gru

@@ -1,5 +1,9 @@
 # First order plus dead time, continuous: G(s) = 0.5 e^{-3 s} / (10 s + 1), sampled by
 # zero-order hold every 1 time unit, the dead time as 3 samples of delay.
+defaults:
+  - schema  # the typed keys (procrl.schemas)
+  - _self_
+
 _target_: procrl.plant.lti.PlantSpec
 num: [0.5]
 den: [10.0, 1.0]

@@ -1,10 +1,13 @@
 # Eq. 15 of the paper: G(z) = 0.05 z^-3 / (1 - 0.86 z^-1) = 0.05 / (z^3 - 0.86 z^2).
 # Steady-state gain 0.357: set-point 5 needs u = 14.
+defaults:
+  - schema  # the typed keys (procrl.schemas)
+  - _self_
+
 _target_: procrl.plant.lti.PlantSpec
 num: [0.05]             # descending powers of z (or of s when dt is null)
 den: [1, -0.86, 0, 0]
 dt: 1.0                 # sampling period; null for a continuous plant in s
-sample_time: null       # zero-order-hold sampling period when dt is null
 delay: 0                # extra input delay [samples]
 u_min: -10.0            # actuator limits [input unit]
 u_max: 30.0

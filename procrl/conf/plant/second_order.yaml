@@ -1,10 +1,13 @@
 # A second-order discrete plant: G(z) = 0.1 / (z^2 - 1.2 z + 0.35), poles 0.5 and 0.7,
 # steady-state gain 0.667.
+defaults:
+  - schema  # the typed keys (procrl.schemas)
+  - _self_
+
 _target_: procrl.plant.lti.PlantSpec
 num: [0.1]
 den: [1, -1.2, 0.35]
 dt: 1.0
-sample_time: null
 delay: 0
 u_min: -10.0
 u_max: 30.0

@@ -1,2 +1,6 @@
 # Q = 0: the reward is the tracking error alone.
+defaults:
+  - schema  # the typed keys (procrl.schemas)
+  - _self_
+
 alpha: []

@@ -2,6 +2,10 @@
 # model runs beside it on the applied input; the actor sees (ŷ, sp - y + z), where the
 # trim z integrates the error clipped to ±trim_band. Offset-free at every rest point
 # inside the input bounds, for any actor and any stable plant.
+defaults:
+  - internal_model_schema  # the typed keys (procrl.schemas)
+  - _self_
+
 _target_: procrl.plant.structure.StructureSpec
 kind: internal_model
 trim_gain: 0.05   # k_z: trim per sample per unit of clipped error

@@ -1,0 +1,97 @@
+"""What acts on the plant besides the controller: one value, from the config to the env."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """Measurement noise, fixed steps on the output and on the input, and random steps.
+
+    Parameters
+    ----------
+    noise_std : float >= 0
+        Std of Gaussian noise on the measured ``y`` [y unit]; 0: off.
+    output_step : float
+        A step added to the true output from sample ``output_step_time`` on [y unit];
+        0: off.
+    output_step_time : int >= 0
+    input_step : float
+        An unmeasured step added to the applied input from the move of sample
+        ``input_step_time`` on [u unit] (the observed ``u_last`` stays the actuator's);
+        0: off.
+    input_step_time : int >= 0
+    random_output_step, random_input_step : float >= 0
+        Per copy and episode, a step of a size drawn uniformly in ``[-s, s]`` at a sample
+        drawn uniformly in the episode, on the output [y unit] or on the applied input
+        [u unit]; 0: off.
+
+    The config spells these ``env.noise_std``, ``env.disturbance_size``/``_time`` and
+    ``env.random_*_step`` for training (:meth:`from_env`), and ``protocol.*`` for an
+    evaluation (:attr:`procrl.plant.protocol.Protocol.disturbances`).
+    """
+
+    noise_std: float = 0.0
+    output_step: float = 0.0
+    output_step_time: int = 0
+    input_step: float = 0.0
+    input_step_time: int = 0
+    random_output_step: float = 0.0
+    random_input_step: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "noise_std",
+            "output_step",
+            "input_step",
+            "random_output_step",
+            "random_input_step",
+        ):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+            ):
+                raise ValueError(f"disturbance {name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        for name in ("noise_std", "random_output_step", "random_input_step"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"disturbance {name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("output_step_time", "input_step_time"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"disturbance {name} must be an integer >= 0, got {value!r}")
+
+    @classmethod
+    def from_env(cls, env: object) -> Disturbances:
+        """The training episodes' disturbances from the checked ``env`` settings
+        (:class:`procrl.config.EnvSettings`)."""
+        return cls(
+            noise_std=env.noise_std,
+            output_step=env.disturbance_size,
+            output_step_time=env.disturbance_time,
+            random_output_step=env.random_output_step,
+            random_input_step=env.random_input_step,
+        )
+
+    @property
+    def fixed(self) -> Disturbances:
+        """These without the random per-episode steps (what a fixed protocol keeps)."""
+        return Disturbances(
+            noise_std=self.noise_std,
+            output_step=self.output_step,
+            output_step_time=self.output_step_time,
+            input_step=self.input_step,
+            input_step_time=self.input_step_time,
+        )
+
+    @property
+    def none(self) -> bool:
+        """Nothing acts on the plant but the controller: every episode is deterministic."""
+        return self == NO_DISTURBANCES
+
+
+NO_DISTURBANCES = Disturbances()

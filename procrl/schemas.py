@@ -1,0 +1,312 @@
+"""The training config's sections as typed schemas, stored in hydra's ConfigStore.
+
+Every group option (``conf/<group>/<option>.yaml``) and the primary config extend one of
+these dataclasses in their defaults list, so hydra refuses a mistyped key or a value of
+the wrong type while it composes, before anything is built; the message names the key.
+The ranges and the relations between fields are checked where a section becomes a
+value: ``train``, ``env`` and ``algo`` by the settings below (their ``__post_init__``),
+``plant.*`` by :class:`procrl.plant.lti.PlantSpec`, ``network.*`` by
+:class:`procrl.rl.networks.NetworkSpec`, ``setpoint.*`` by the set-point schedule,
+``structure.*`` by :class:`procrl.plant.structure.StructureSpec`, ``state.*`` and
+``reward.alpha`` by :func:`procrl.plant.transforms.make_state_transforms`,
+``exploration.*`` and ``algo.loss.*`` by their builders.
+
+Defaults live in the YAML files, with a comment each; a schema field has a default only
+where an option may leave the key out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+
+def _check(
+    section: str, name: str, value: object, kind: type, low: float = 0, *, strict: bool = False
+) -> None:
+    """Raise ``ValueError`` unless ``value`` is a ``kind`` (bool, int or float) ``>= low``
+    (``> low`` with ``strict``)."""
+    field = f"{section}.{name}"
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{field} must be true or false, got {value!r}")
+        return
+    if kind is int:
+        ok, expected = isinstance(value, int) and not isinstance(value, bool), "an integer"
+    else:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        ok, expected = ok and math.isfinite(value), "a finite number"
+    if not ok or not (value > low if strict else value >= low):
+        bound = "" if low == -math.inf else f" {'>' if strict else '>='} {low}"
+        raise ValueError(f"{field} must be {expected}{bound}, got {value!r}")
+
+
+@dataclass
+class TrainSettings:
+    """The ``train`` section: budget, evaluation and checkpoint cadence, output."""
+
+    total_frames: int  # collected frames (plant steps over all copies)
+    eval_every_frames: int  # greedy evaluation on validation and test
+    figure_every_frames: int  # ... with the tracking figure in TensorBoard
+    checkpoint_every_frames: int
+    num_threads: int  # torch threads
+    progress: bool  # tqdm progress bar
+    baselines: bool  # at the end: the shipped controller vs tuned PI and optimum
+
+    def __post_init__(self) -> None:
+        for name in (
+            "total_frames",
+            "eval_every_frames",
+            "figure_every_frames",
+            "checkpoint_every_frames",
+            "num_threads",
+        ):
+            _check("train", name, getattr(self, name), int, 1)
+        for name in ("progress", "baselines"):
+            _check("train", name, getattr(self, name), bool, 0)
+
+
+@dataclass
+class EnvSettings:
+    """The ``env`` section: plant copies, episode length, measurement noise, disturbance."""
+
+    num_envs: int  # plant copies stepped together
+    max_steps: int  # episode length T [samples]
+    noise_std: float  # Gaussian noise on the measured y [y unit]
+    disturbance_size: float  # step output disturbance [y unit]
+    disturbance_time: int  # sample at which it steps in
+    random_output_step: float  # per episode, a step in [-s, s] at a random sample [y unit]
+    random_input_step: float  # the same on the applied input [u unit]
+
+    def __post_init__(self) -> None:
+        _check("env", "num_envs", self.num_envs, int, 1)
+        _check("env", "max_steps", self.max_steps, int, 1)
+        _check("env", "noise_std", self.noise_std, float, 0.0)
+        _check("env", "disturbance_size", self.disturbance_size, float, -math.inf)
+        _check("env", "disturbance_time", self.disturbance_time, int, 0)
+        _check("env", "random_output_step", self.random_output_step, float, 0.0)
+        _check("env", "random_input_step", self.random_input_step, float, 0.0)
+
+
+@dataclass
+class AlgoSettings:
+    """The ``algo`` section's scalars (``algo.loss`` is the loss builder's own)."""
+
+    lr_actor: float
+    lr_critic: float
+    grad_clip: float  # max gradient norm per network
+    frames_per_batch: int  # collected per iteration, all plant copies together
+    init_random_frames: int  # uniform random inputs before the policy acts
+    updates_per_frame: float  # gradient updates per collected frame
+    batch_size: int  # transitions per update
+    buffer_size: int  # replay capacity [transitions]
+    reward_scale: float  # rewards are stored multiplied by this
+    policy_average: float  # EMA decay of the evaluated and shipped actor (0: off)
+    policy_average_warmup: bool  # decay min(d, (1 + n) / (10 + n)) after n updates
+
+    def __post_init__(self) -> None:
+        for name in ("lr_actor", "lr_critic", "grad_clip", "reward_scale"):
+            _check("algo", name, getattr(self, name), float, 0.0, strict=True)
+        for name in ("frames_per_batch", "batch_size", "buffer_size"):
+            _check("algo", name, getattr(self, name), int, 1)
+        _check("algo", "init_random_frames", self.init_random_frames, int, 0)
+        _check("algo", "updates_per_frame", self.updates_per_frame, float, 0.0)
+        _check("algo", "policy_average", self.policy_average, float, 0.0)
+        if self.policy_average >= 1:
+            raise ValueError(
+                f"algo.policy_average must be a number in [0, 1), got {self.policy_average!r}"
+            )
+        _check("algo", "policy_average_warmup", self.policy_average_warmup, bool, 0)
+        if self.buffer_size < self.batch_size:
+            raise ValueError(
+                f"algo.buffer_size = {self.buffer_size} must be at least algo.batch_size = "
+                f"{self.batch_size}"
+            )
+
+
+@dataclass
+class AlgoConfig(AlgoSettings):
+    """The ``algo`` section: its scalars and the loss builder (``algo.loss``, checked by
+    :func:`procrl.rl.losses.make_ddpg_loss` or ``make_td3_loss``)."""
+
+    loss: Any = MISSING
+
+
+@dataclass
+class StateConfig:
+    """``state``: eq. 9's window, ``(y, sp - y)`` at ``t - d_y … t`` and ``u_{t-1} … u_{t-d_a}``."""
+
+    d_y: int = MISSING
+    d_a: int = MISSING
+
+
+@dataclass
+class RewardConfig:
+    """``reward``: eqs. 10-14's input-move weights ``alpha`` (empty: tracking only)."""
+
+    alpha: list[float] = MISSING
+
+
+@dataclass
+class LoggerConfig:
+    """``logger``: TensorBoard event files under ``<run_dir>/tensorboard``."""
+
+    tensorboard: bool = MISSING
+
+
+@dataclass
+class RandomizeConfig:
+    """``plant.randomize``: the ranges of the family drawn per copy (null: nominal)."""
+
+    gain: list[float] | None = None
+    time_constant: list[float] | None = None
+    delay: list[int] | None = None
+
+
+@dataclass
+class PlantConfig:
+    """``plant``: a SISO transfer function (:class:`procrl.plant.lti.PlantSpec`)."""
+
+    _target_: str = "procrl.plant.lti.PlantSpec"
+    num: list[float] = MISSING
+    den: list[float] = MISSING
+    dt: float | None = MISSING
+    sample_time: float | None = None  # only for a continuous plant (dt: null)
+    delay: int = MISSING
+    u_min: float = MISSING
+    u_max: float = MISSING
+    allow_unstable: bool = False
+    randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
+
+
+@dataclass
+class SetpointConfig:
+    """``setpoint``: piecewise-constant set-points (:mod:`procrl.plant.setpoints`)."""
+
+    _target_: str = "procrl.plant.setpoints.PiecewiseConstantSetpoints"
+    low: float = MISSING
+    high: float = MISSING
+    integer: bool = MISSING
+    changes: int = MISSING
+    min_hold: int = 20  # read only with changes > 0
+
+
+@dataclass
+class RecurrentNetworkConfig:
+    """``network`` of ``kind: recurrent`` (:class:`procrl.rl.networks.NetworkSpec`)."""
+
+    _target_: str = "procrl.rl.networks.NetworkSpec"
+    kind: str = "recurrent"
+    cell: str = MISSING
+    hidden_size: int = MISSING
+    num_layers: int = MISSING
+    activation: str = MISSING
+    actor: str = MISSING
+
+
+@dataclass
+class MLPNetworkConfig:
+    """``network`` of ``kind: mlp``: feed-forward, so without a recurrent cell."""
+
+    _target_: str = "procrl.rl.networks.NetworkSpec"
+    kind: str = "mlp"
+    hidden_size: int = MISSING
+    num_layers: int = MISSING
+    activation: str = MISSING
+    actor: str = MISSING
+
+
+@dataclass
+class InternalModelConfig:
+    """``structure=internal_model`` (:class:`procrl.plant.structure.StructureSpec`)."""
+
+    _target_: str = "procrl.plant.structure.StructureSpec"
+    kind: str = "internal_model"
+    trim_gain: float = MISSING
+    trim_band: float = MISSING
+    mismatch_filter: float = MISSING
+
+
+@dataclass
+class NoStructureConfig:
+    """``structure=none``: the actor alone, as the paper's."""
+
+    _target_: str = "procrl.plant.structure.StructureSpec"
+    kind: str = "none"
+
+
+@dataclass
+class GaussianExplorationConfig:
+    """``exploration=gaussian`` (:func:`procrl.rl.agents.make_gaussian_exploration`)."""
+
+    _target_: str = "procrl.rl.agents.make_gaussian_exploration"
+    _partial_: bool = True
+    sigma_init: float = MISSING
+    sigma_end: float = MISSING
+    annealing_frames: int = MISSING
+
+
+@dataclass
+class OUExplorationConfig:
+    """``exploration=ou`` (:func:`procrl.rl.agents.make_ou_exploration`)."""
+
+    _target_: str = "procrl.rl.agents.make_ou_exploration"
+    _partial_: bool = True
+    sigma: float = MISSING
+    theta: float = MISSING
+    eps_end: float = MISSING
+    annealing_frames: int = MISSING
+
+
+@dataclass
+class TrainingConfig:
+    """The primary training config (``conf/config.yaml``); the groups' nodes are typed by
+    the schema their chosen option extends."""
+
+    seed: int = MISSING
+    resume: str | None = None
+    init: str | None = None
+    warm_start: str | None = None
+    run_dir: str = MISSING
+    state: StateConfig = field(default_factory=StateConfig)
+    env: EnvSettings = MISSING
+    train: TrainSettings = MISSING
+    algo: AlgoConfig = MISSING
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    plant: Any = MISSING
+    setpoint: Any = MISSING
+    network: Any = MISSING
+    structure: Any = MISSING
+    exploration: Any = MISSING
+
+
+# (group, name, schema): a YAML option names its schema first in its defaults list
+SCHEMAS = (
+    (None, "training_schema", TrainingConfig),
+    ("algo", "schema", AlgoConfig),
+    ("reward", "schema", RewardConfig),
+    ("logger", "schema", LoggerConfig),
+    ("plant", "schema", PlantConfig),
+    ("setpoint", "schema", SetpointConfig),
+    ("network", "recurrent_schema", RecurrentNetworkConfig),
+    ("network", "mlp_schema", MLPNetworkConfig),
+    ("structure", "internal_model_schema", InternalModelConfig),
+    ("structure", "none_schema", NoStructureConfig),
+    ("exploration", "gaussian_schema", GaussianExplorationConfig),
+    ("exploration", "ou_schema", OUExplorationConfig),
+)
+
+
+def register() -> None:
+    """Store the schemas in hydra's ConfigStore (done on import; storing again replaces)."""
+    store = ConfigStore.instance()
+    for group, name, node in SCHEMAS:
+        store.store(group=group, name=name, node=node)
+
+
+register()
