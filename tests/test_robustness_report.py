@@ -15,7 +15,8 @@ import procrl
 from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.reports.comparison import gap_percent
 from procrl.reports.robustness import RobustnessGrid, cell_name
-from procrl.reports.robustness_report import EVALUATE_COMMAND, latest_evaluation, main
+from procrl.reports.robustness_report import EVALUATE_COMMAND, main
+from procrl.reports.robustness_runs import latest_evaluation
 
 GRID = RobustnessGrid(gains=[1.25], time_constants=[1.0], delays=[0], input_step=0.0)
 DRIFT = cell_name(1.25, 1.0, 0)

@@ -56,77 +56,15 @@ class ServeSettings:
 
     @classmethod
     def from_config(cls, cfg: DictConfig, controller: OnnxController) -> ServeSettings:
-        try:
-            check_endpoint(str(cfg.endpoint))
-        except OpcUaSettingsError as error:
-            raise ServeError(str(error)) from None
-        nodes = cfg.get("nodes")
-        nodes = OmegaConf.to_container(nodes, resolve=True) if OmegaConf.is_dict(nodes) else nodes
-        if not isinstance(nodes, dict) or not {"y", "setpoint", "u"} <= set(nodes):
-            raise ServeError(
-                f"nodes={nodes!r}: give nodes.y, nodes.setpoint and nodes.u (node ids)"
-            )
-        try:
-            y, sp, u = (node_ids(k, nodes[k]) for k in ("y", "setpoint", "u"))
-            security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
-        except OpcUaSettingsError as error:
-            raise ServeError(str(error)) from None
-        if security.secure and security.server_certificate is None:
-            raise ServeError(
-                "security.server_certificate=<file> is required: the server's certificate "
-                "(python -m procrl.plant_server's is the .der given to it), or "
-                f"security.server_certificate={ANY_SERVER} to accept whichever the server "
-                "presents (its fingerprint is printed)"
-            )
-        n_y, n_u = 1, 1  # what the runtime steps (procrl.runtime: SISO controllers)
-        for name, ids, size in (("y", y, n_y), ("setpoint", sp, n_y), ("u", u, n_u)):
-            if len(ids) != size:
-                raise ServeError(
-                    f"nodes.{name} lists {len(ids)} node ids; the controller has {size} "
-                    f"{'output' if name != 'u' else 'input'}: give {size}"
-                )
+        """The ``serve`` config checked against the exported ``controller``: a
+        ``ServeError`` on the first setting that does not fit."""
+        y, sp, u, security = _nodes_and_security(cfg)
         period = _positive("period", cfg.period)
-        steps = cfg.steps
-        if steps is not None and (
-            isinstance(steps, bool) or not isinstance(steps, int) or steps < 1
-        ):
-            raise ServeError(
-                f"steps={steps!r} must be a whole number >= 1, or null (run until stopped)"
-            )
-        if cfg.start not in ("bumpless", "rest"):
-            raise ServeError(f"start={cfg.start!r} must be bumpless or rest")
-        if cfg.fallback not in FALLBACKS:
-            raise ServeError(f"fallback={cfg.fallback!r} must be one of {', '.join(FALLBACKS)}")
-        if cfg.fallback == "pi" and controller.pi_gains is None:
-            raise ServeError(
-                "fallback=pi: the exported file holds no tuned PI (the run has no "
-                "comparison in metrics.json, or the file was exported by an older procrl): "
-                "export the run again, or use fallback=hold"
-            )
-        safe_u = cfg.safe_u
-        if safe_u is not None:
-            safe_u = _number("safe_u", safe_u)
-            if not controller.u_min <= safe_u <= controller.u_max:
-                raise ServeError(
-                    f"safe_u={safe_u} is outside the controller's input range "
-                    f"[{controller.u_min}, {controller.u_max}]"
-                )
+        steps = _steps(cfg.steps)
+        _check_start_and_fallback(cfg, controller)
+        safe_u = _safe_u(cfg.safe_u, controller)
         trained = controller.setpoint_range
-        setpoint_range = _range("setpoint_range", cfg.setpoint_range) or trained
-        if setpoint_range is None:
-            raise ServeError(
-                "the exported file does not say which set-points the controller was trained "
-                "for (exported without the run's config.yaml): give setpoint_range=[low,high]"
-            )
-        if (
-            trained is not None
-            and not trained[0] <= setpoint_range[0] <= setpoint_range[1] <= trained[1]
-        ):
-            log.warning(
-                "setpoint_range=%s goes beyond the set-points the controller was trained for, %s",
-                list(setpoint_range),
-                list(trained),
-            )
+        setpoint_range = _setpoint_range(cfg.setpoint_range, trained)
         trusted = trained or setpoint_range  # the set-points the controller is trusted on
         y_range = _range("y_range", cfg.y_range) or widened(trusted, PLAUSIBLE_MARGIN)
         read_timeout = cfg.read_timeout
@@ -151,6 +89,96 @@ class ServeSettings:
             report_every=_positive("report_every", cfg.report_every),
             security=security,
         )
+
+
+def _nodes_and_security(cfg: DictConfig) -> tuple[list[str], list[str], list[str], Security]:
+    """The endpoint checked, the node ids of y, the set-point and u (one each), and the
+    security settings."""
+    try:
+        check_endpoint(str(cfg.endpoint))
+    except OpcUaSettingsError as error:
+        raise ServeError(str(error)) from None
+    nodes = cfg.get("nodes")
+    nodes = OmegaConf.to_container(nodes, resolve=True) if OmegaConf.is_dict(nodes) else nodes
+    if not isinstance(nodes, dict) or not {"y", "setpoint", "u"} <= set(nodes):
+        raise ServeError(f"nodes={nodes!r}: give nodes.y, nodes.setpoint and nodes.u (node ids)")
+    try:
+        y, sp, u = (node_ids(k, nodes[k]) for k in ("y", "setpoint", "u"))
+        security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
+    except OpcUaSettingsError as error:
+        raise ServeError(str(error)) from None
+    if security.secure and security.server_certificate is None:
+        raise ServeError(
+            "security.server_certificate=<file> is required: the server's certificate "
+            "(python -m procrl.plant_server's is the .der given to it), or "
+            f"security.server_certificate={ANY_SERVER} to accept whichever the server "
+            "presents (its fingerprint is printed)"
+        )
+    n_y, n_u = 1, 1  # what the runtime steps (procrl.runtime: SISO controllers)
+    for name, ids, size in (("y", y, n_y), ("setpoint", sp, n_y), ("u", u, n_u)):
+        if len(ids) != size:
+            raise ServeError(
+                f"nodes.{name} lists {len(ids)} node ids; the controller has {size} "
+                f"{'output' if name != 'u' else 'input'}: give {size}"
+            )
+    return y, sp, u, security
+
+
+def _steps(steps: Any) -> int | None:
+    """The number of samples to run, None to run until stopped."""
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+        raise ServeError(
+            f"steps={steps!r} must be a whole number >= 1, or null (run until stopped)"
+        )
+    return steps
+
+
+def _check_start_and_fallback(cfg: DictConfig, controller: OnnxController) -> None:
+    """``start`` and ``fallback`` are known, and the file holds the PI ``fallback=pi`` needs."""
+    if cfg.start not in ("bumpless", "rest"):
+        raise ServeError(f"start={cfg.start!r} must be bumpless or rest")
+    if cfg.fallback not in FALLBACKS:
+        raise ServeError(f"fallback={cfg.fallback!r} must be one of {', '.join(FALLBACKS)}")
+    if cfg.fallback == "pi" and controller.pi_gains is None:
+        raise ServeError(
+            "fallback=pi: the exported file holds no tuned PI (the run has no "
+            "comparison in metrics.json, or the file was exported by an older procrl): "
+            "export the run again, or use fallback=hold"
+        )
+
+
+def _safe_u(safe_u: Any, controller: OnnxController) -> float | None:
+    """The input written when the loop ends, inside the controller's input range."""
+    if safe_u is None:
+        return None
+    safe_u = _number("safe_u", safe_u)
+    if not controller.u_min <= safe_u <= controller.u_max:
+        raise ServeError(
+            f"safe_u={safe_u} is outside the controller's input range "
+            f"[{controller.u_min}, {controller.u_max}]"
+        )
+    return safe_u
+
+
+def _setpoint_range(value: Any, trained: tuple[float, float] | None) -> tuple[float, float]:
+    """The set-points the loop accepts: ``value``, or the ones the controller was trained
+    for; a warning when ``value`` goes beyond those."""
+    setpoint_range = _range("setpoint_range", value) or trained
+    if setpoint_range is None:
+        raise ServeError(
+            "the exported file does not say which set-points the controller was trained "
+            "for (exported without the run's config.yaml): give setpoint_range=[low,high]"
+        )
+    if (
+        trained is not None
+        and not trained[0] <= setpoint_range[0] <= setpoint_range[1] <= trained[1]
+    ):
+        log.warning(
+            "setpoint_range=%s goes beyond the set-points the controller was trained for, %s",
+            list(setpoint_range),
+            list(trained),
+        )
+    return setpoint_range
 
 
 def _number(name: str, value: Any) -> float:
