@@ -222,11 +222,12 @@ def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
 
 
 def run_pi(run_dir: Path, plant: PlantSpec, setpoints: Sequence[float]) -> PIController:
-    """The PI a training run was judged against: the gains its ``metrics.json`` records
-    (tuned once, at the end of the run, on ``plant``: its training plant), or, for a run
-    without them (``train.baselines=false``, or not finished), :func:`tune_pi` now."""
+    """The PI a training run tuned on ``plant`` (its training plant), from the gains its
+    ``metrics.json`` records, or, for a run that tuned none (``train.baselines=false``
+    without a warm start, or not finished), :func:`tune_pi` now."""
     try:
-        gains = json.loads((Path(run_dir) / METRICS_FILE).read_text())["comparison"]["pi_gains"]
+        metrics = json.loads((Path(run_dir) / METRICS_FILE).read_text())
+        gains = metrics.get("pi") or metrics["comparison"]["pi_gains"]
         return PIController(float(gains["kp"]), float(gains["ki"]), plant.u_min, plant.u_max)
     except (OSError, ValueError, KeyError, TypeError):
         return tune_pi(plant, setpoints)

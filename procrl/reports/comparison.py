@@ -7,18 +7,16 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from omegaconf import DictConfig
 from tensordict import TensorDictBase
 
 from procrl.baselines.optimum import OptimalController
-from procrl.baselines.pi import PIController, tune_pi
+from procrl.baselines.pi import PIController
 from procrl.baselines.reference import OPTIMUM, PI, RL, rollout_controllers
 from procrl.files import COMPARISON_DIR, REPORT_FIGURE_FILE, REPORT_METRICS_FILE, REPORT_TABLE_FILE
-from procrl.plant.build import make_plant
 from procrl.plant.env import make_protocol_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
-from procrl.plant.protocol import TEST, Protocol, tuning_setpoints
+from procrl.plant.protocol import TEST, Protocol
 from procrl.plotting import tracking_figure
 from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy
@@ -107,14 +105,11 @@ def write_report(report: dict, rollouts: dict, directory: Path, *, dt: float) ->
     return [metrics, table, figure_path]
 
 
-def judge_run(controller: Controller, cfg: DictConfig, run_dir: Path) -> dict:
+def judge_run(controller: Controller, plant: PlantSpec, pi: PIController, run_dir: Path) -> dict:
     """The end of a training run (``train.baselines``): its shipped ``controller`` against
-    the PI tuned on the run's plant and the optimum on the public test. Writes the
-    report (:func:`write_report`) in the run's ``comparison/`` folder and returns the
+    ``pi`` (the PI the run tuned on its plant) and the optimum on the public test. Writes
+    the report (:func:`write_report`) in the run's ``comparison/`` folder and returns the
     mean figures, the gaps and the PI's gains."""
-    plant = make_plant(cfg.plant)
-    setpoints = cfg.setpoint
-    pi = tune_pi(plant, tuning_setpoints(setpoints.get("low"), setpoints.get("high")))
     report, rollouts = compare(controller, plant, TEST, pi=pi)
     write_report(report, rollouts, run_dir / COMPARISON_DIR, dt=plant.period)
     return {

@@ -52,7 +52,9 @@ def save_checkpoint(path: Path, progress: Progress, modules: dict[str, object]) 
     save_atomic({"format": "procrl.checkpoint", "progress": asdict(progress), **state}, path)
 
 
-def _read(run_dir: Path) -> dict:
+def read_checkpoint(run_dir: Path) -> dict:
+    """The run's checkpoint as saved (read once: its counters size the collector before
+    anything is built, and :func:`load_checkpoint` restores the modules from it)."""
     path = run_dir / CHECKPOINT_FILE
     if not path.is_file():
         raise ResumeError(
@@ -66,11 +68,6 @@ def _read(run_dir: Path) -> dict:
     if not isinstance(content, dict) or content.get("format") != "procrl.checkpoint":
         raise ResumeError(f"{path} is not a procrl checkpoint")
     return content
-
-
-def read_progress(run_dir: Path) -> Progress:
-    """The counters of the run's checkpoint (to size what is left before building)."""
-    return Progress(**_read(run_dir)["progress"])
 
 
 def _mismatch(module: object, state: object, error: Exception) -> str:
@@ -97,13 +94,17 @@ def _controllers_note(run_dir: Path) -> str:
     return f" ({best} still loads: procrl.evaluate run={run_dir})"
 
 
-def load_checkpoint(run_dir: Path, modules: dict[str, object]) -> Progress:
-    """Restore ``modules`` from the run's checkpoint; return its counters.
+def load_checkpoint(
+    run_dir: Path, modules: dict[str, object], content: dict | None = None
+) -> Progress:
+    """Restore ``modules`` from the run's checkpoint (``content``, when already read by
+    :func:`read_checkpoint`); return its counters.
 
     The best validation return is the larger of the checkpoint's and that of the best
     controller on disk (which may have been saved after the last checkpoint).
     """
-    content = _read(run_dir)
+    if content is None:
+        content = read_checkpoint(run_dir)
     for name, module in modules.items():
         try:
             module.load_state_dict(content[name])
@@ -175,7 +176,7 @@ def load_networks(
                 f"init={run_dir} scales its networks with {name}={there:g}, this config "
                 f"with {name}={here:g}: keep {hint} as that run had it to fine-tune it"
             )
-    content = _read(run_dir)
+    content = read_checkpoint(run_dir)
     try:
         loss.load_state_dict(content["loss"])
     except (KeyError, RuntimeError) as error:

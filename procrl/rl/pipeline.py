@@ -20,7 +20,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 
-from procrl.baselines.pi import tune_pi
+from procrl.baselines.pi import PIController, tune_pi
 from procrl.config import ConfigError, Settings, build
 from procrl.files import source_commit
 from procrl.plant.build import make_plant, make_randomization, make_structure
@@ -44,6 +44,8 @@ class Setup:
 
     run_dir: Path
     settings: Settings
+    plant: PlantSpec  # the nominal training plant (its family aside)
+    setpoints: object  # the training set-point schedule
     objective: Objective
     optimizers: Optimizers
     collector: Collector
@@ -53,7 +55,16 @@ class Setup:
     evaluator: Evaluator
     d_a: int
     average: AveragedModel | None = None  # EMA of the actor: what is evaluated and shipped
+    pi: PIController | None = None  # the tuned PI, once tuned (tuned_pi)
     commit: str = field(default_factory=source_commit)  # the source that builds and trains
+
+    def tuned_pi(self) -> PIController:
+        """The PI tuned on the training plant's model over the training set-points (the
+        warm start's gains, the end-of-run baseline): tuned at most once per run, when
+        first needed, and kept in :attr:`pi`."""
+        if self.pi is None:
+            self.pi = training_pi(self.plant, self.setpoints)
+        return self.pi
 
     @property
     def shipped(self) -> torch.nn.Module:
@@ -86,39 +97,25 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     ``start_frames``: frames already done (on resume); the collector runs the rest.
     Raises :class:`ConfigError` for a value a builder refuses.
     """
-    train, env_settings, algo = settings.train, settings.env, settings.algo
+    train, algo = settings.train, settings.algo
     plant = make_plant(cfg.plant)
     setpoints = build(cfg.setpoint)
     if hasattr(setpoints, "low"):
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)
     model = make_structure(cfg.structure, plant)
-    disturbances = Disturbances.from_env(env_settings)
-    try:
-        env = make_env(
-            plant,
-            setpoints,
-            num_envs=env_settings.num_envs,
-            d_y=cfg.state.d_y,
-            d_a=cfg.state.d_a,
-            alpha=list(cfg.reward.alpha),
-            max_steps=env_settings.max_steps,
-            seed=settings.seed,
-            disturbances=disturbances,
-            randomize=make_randomization(cfg.plant, plant),
-            padding=spec.window_padding,
-            model=model,
-        )
-    except ValueError as error:  # the window or alpha
-        raise ConfigError(str(error)) from None
+    disturbances = Disturbances.from_env(settings.env)
+    env = make_training_env(cfg, settings, plant, setpoints, spec, model, disturbances)
     dims = dims_from_env(env, y_scale=max(setpoints.magnitude, 1.0))
     check_actor_direction(spec, plant)
     try:
         actor, critic = make_actor(spec, dims, env), make_critic(spec, dims)
     except ValueError as error:  # an actor output the state or plant cannot feed
         raise ConfigError(str(error)) from None
+    pi = None
     if cfg.get("warm_start") == "pi" and not cfg.get("init") and not start_frames:
-        start_from_tuned_pi(actor.module, plant, setpoints, spec)
+        pi = training_pi(plant, setpoints)  # before the loss copies the actor to its target
+        start_from_tuned_pi(actor.module, pi, spec)
     policy = build(cfg.exploration, actor, env)
     objective = build(cfg.algo.loss, actor, critic, env.action_spec_unbatched)
     collector = make_collector(
@@ -132,6 +129,8 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     return Setup(
         run_dir=Path(cfg.run_dir),
         settings=settings,
+        plant=plant,
+        setpoints=setpoints,
         objective=objective,
         optimizers=make_optimizers(objective, lr_actor=algo.lr_actor, lr_critic=algo.lr_critic),
         collector=collector,
@@ -150,7 +149,37 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         average=make_policy_average(
             actor.module, algo.policy_average, warmup=algo.policy_average_warmup
         ),
+        pi=pi,
     )
+
+
+def make_training_env(
+    cfg: DictConfig,
+    settings: Settings,
+    plant: PlantSpec,
+    setpoints: object,
+    spec: NetworkSpec,
+    model: object,
+    disturbances: Disturbances,
+):
+    """The training env: ``env.num_envs`` copies with the config's window and reward."""
+    try:
+        return make_env(
+            plant,
+            setpoints,
+            num_envs=settings.env.num_envs,
+            d_y=cfg.state.d_y,
+            d_a=cfg.state.d_a,
+            alpha=list(cfg.reward.alpha),
+            max_steps=settings.env.max_steps,
+            seed=settings.seed,
+            disturbances=disturbances,
+            randomize=make_randomization(cfg.plant, plant),
+            padding=spec.window_padding,
+            model=model,
+        )
+    except ValueError as error:  # the window or alpha
+        raise ConfigError(str(error)) from None
 
 
 def make_policy_average(
@@ -177,13 +206,18 @@ def make_policy_average(
     return AveragedModel(actor, multi_avg_fn=average)
 
 
-def start_from_tuned_pi(actor, plant: PlantSpec, setpoints, spec: NetworkSpec) -> None:
-    """Set the velocity actor's first gains to the PI tuned on the training plant's model
-    (``warm_start=pi``): the first policy is that PI, and training improves on it."""
+def training_pi(plant: PlantSpec, setpoints: object) -> PIController:
+    """The PI tuned on ``plant`` over the integers of the training set-point range."""
+    low, high = getattr(setpoints, "low", None), getattr(setpoints, "high", None)
+    return tune_pi(plant, tuning_setpoints(low, high))
+
+
+def start_from_tuned_pi(actor, pi: PIController, spec: NetworkSpec) -> None:
+    """Set the velocity actor's first gains to ``pi``, the PI tuned on the training
+    plant's model (``warm_start=pi``): the first policy is that PI, and training improves
+    on it."""
     if spec.actor != "velocity":
         raise ConfigError("warm_start=pi starts a velocity actor: set network.actor=velocity")
-    low, high = getattr(setpoints, "low", None), getattr(setpoints, "high", None)
-    pi = tune_pi(plant, tuning_setpoints(low, high))
     actor.start_from_pi(pi.kp, pi.ki)
     log.info("warm start: the actor starts at the tuned PI (kp %.4g, ki %.4g)", pi.kp, pi.ki)
 

@@ -21,6 +21,7 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 
 import procrl
+from procrl.baselines.pi import PIController
 from procrl.baselines.reference import RL
 from procrl.config import ConfigError, Settings
 from procrl.files import (
@@ -35,13 +36,14 @@ from procrl.files import (
     TENSORBOARD_DIR,
     write_text_atomic,
 )
+from procrl.plant.lti import PlantSpec
 from procrl.rl.agents import noise_module, noise_sigma
 from procrl.rl.checkpoint import (
     Progress,
     TrainingInterrupted,
     load_checkpoint,
     load_networks,
-    read_progress,
+    read_checkpoint,
     save_checkpoint,
     stop_on_signals,
 )
@@ -53,7 +55,7 @@ from procrl.rl.pipeline import Setup, setup
 log = logging.getLogger("procrl.train")  # the command's name, as the log lines say
 
 # (the shipped controller, the run's config, its run dir) -> metrics["comparison"]
-Judge = Callable[[Controller, DictConfig, Path], dict]
+Judge = Callable[[Controller, PlantSpec, PIController, Path], dict]
 
 
 class TrainingDiverged(RuntimeError):
@@ -166,13 +168,14 @@ def start(cfg: DictConfig, settings: Settings) -> tuple[Setup, Progress, RunLogg
     resuming = bool(cfg.get("resume"))
     progress = Progress(next_checkpoint=settings.train.checkpoint_every_frames)
     if resuming:  # the counters first: the collector is sized by what is left
-        progress = read_progress(run_dir)
+        saved = read_checkpoint(run_dir)
+        progress = Progress(**saved["progress"])
     try:
         s = setup(cfg, settings, start_frames=progress.frames)
     except OmegaConfBaseException as error:  # a key the builders need is missing
         raise ConfigError(str(error)) from None
     if resuming:
-        progress = load_checkpoint(run_dir, s.checkpoint_modules())
+        progress = load_checkpoint(run_dir, s.checkpoint_modules(), saved)
     elif cfg.get("init"):  # fine-tuning: the trained networks, everything else anew
         sections = [OmegaConf.to_container(cfg[k], resolve=True) for k in ("network", "state")]
         load_networks(Path(cfg.init), s.objective.loss, *sections, dims=s.evaluator.dims)
@@ -333,7 +336,9 @@ def finish(
         "procrl": {"version": procrl.__version__, "commit": s.commit},
     }
     if s.settings.train.baselines and judge is not None:
-        metrics["comparison"] = judge(best, cfg, s.run_dir)
+        metrics["comparison"] = judge(best, s.plant, s.tuned_pi(), s.run_dir)
+    if s.pi is not None:  # tuned once (warm start or comparison): what evaluations reuse
+        metrics["pi"] = {"kp": s.pi.kp, "ki": s.pi.ki}
     write_text_atomic(s.run_dir / METRICS_FILE, json.dumps(metrics, indent=2))
     return metrics
 
