@@ -200,6 +200,67 @@ def mismatch_smoothing(time_constant: float) -> float:
     return 1.0 if time_constant == 0 else 1.0 - math.exp(-1.0 / time_constant)
 
 
+class StateWindow:
+    """The RL state the actor reads, one sample at a time, in the float32 arrays the
+    network takes: ``window [1, d_y + 1, 2]``, the feature tuples ``(y, sp - y)`` (or the
+    internal model's ``(ŷ, ê)``) oldest first, and ``u_history [1, d_a, 1]``,
+    ``u_{t-d_a} … u_{t-1}``. Before the first sample the window holds ``(0, 0)``
+    (``padding="rest"``) or that sample repeated (``"same"``), the past inputs zero.
+
+    Training builds this state with TorchRL transforms (``procrl.plant.transforms``),
+    which a target without torch cannot run: hence this numpy form, stepped by
+    :class:`procrl.rl.controller.Controller` and :class:`OnnxController`. The arrays
+    change in place (an ONNX I/O binding holds their memory).
+    """
+
+    def __init__(self, window: int, d_a: int, padding: str) -> None:
+        if padding not in PADDINGS:
+            raise ValueError(f"window_padding must be one of {PADDINGS}, got {padding!r}")
+        self.padding = padding
+        self.window = np.zeros((1, window, 2), dtype=np.float32)
+        self.u_history = np.zeros((1, d_a, 1), dtype=np.float32)
+        self.reset()
+
+    def reset(self) -> None:
+        """Before an episode's first sample: no window yet, past inputs zero."""
+        self._started = False
+        self.u_history.fill(0.0)
+
+    @staticmethod
+    def features(y: float, setpoint: float, model: InternalModel | None) -> tuple[float, float]:
+        """One sample's tuple in float64 (rounded to float32 when stored, as torch.tensor)."""
+        if model is None:
+            return float(y), float(setpoint) - float(y)
+        return model.features(y=y, setpoint=setpoint)
+
+    def push(self, *, y: float, setpoint: float, model: InternalModel | None = None) -> None:
+        """Add the sample of ``y_t`` and ``sp_t``, dropping the oldest."""
+        sample = self.features(y, setpoint, model)
+        window = self.window[0]
+        if not self._started:
+            window[:] = (0.0, 0.0) if self.padding == "rest" else sample
+            self._started = True
+        else:
+            window[:-1] = window[1:]
+        window[-1] = sample
+
+    def record(self, u: float) -> None:
+        """Add the input ``u_t`` applied (clipped) for the last pushed sample."""
+        history = self.u_history[0, :, 0]
+        if history.size:
+            history[:-1] = history[1:]
+            history[-1] = u
+
+    def resume(
+        self, *, y: float, setpoint: float, u: float, model: InternalModel | None = None
+    ) -> None:
+        """The loop held at ``y`` by ``u``: every sample in the window this one, every
+        past input ``u``."""
+        self.window[0][:] = self.features(y, setpoint, model)
+        self._started = True
+        self.u_history.fill(u)
+
+
 class OnnxController:
     """An exported actor with the window and input history that training built for it.
 
@@ -229,37 +290,32 @@ class OnnxController:
         metadata: Mapping[str, str] | None = None,
         model: InternalModel | None = None,
     ) -> None:
-        if window_padding not in PADDINGS:
-            raise ValueError(f"window_padding must be one of {PADDINGS}, got {window_padding!r}")
+        self.state = StateWindow(int(dims["window"]), int(dims["d_a"]), window_padding)
         self.session = session
         self.dims = dict(dims)
         self.window_padding = window_padding
         self.metadata = dict(metadata or {})
         self.model = model
         self.u_min, self.u_max = float(dims["u_min"]), float(dims["u_max"])
-        self._window_size, self._d_a = int(dims["window"]), int(dims["d_a"])
         # the torch controller clamps its float32 output with bounds cast to float32
         self._bounds = np.float32(self.u_min), np.float32(self.u_max)
-        # The graph reads and writes these arrays in place (an I/O binding: no copies,
-        # no feed dict per call); step() shifts them as Controller.step's deques move.
-        self._window_array = np.zeros((1, self._window_size, 2), dtype=np.float32)
-        self._history_array = np.zeros((1, self._d_a, 1), dtype=np.float32)
+        # The graph reads the state's arrays and writes u in place (an I/O binding: no
+        # copies, no feed dict per call).
         self._u_array = np.zeros((1, 1), dtype=np.float32)
-        self._binding = _bind(session, self._window_array, self._history_array, self._u_array)
+        self._binding = _bind(session, self.state.window, self.state.u_history, self._u_array)
         self.reset()
 
     @property
     def d_y(self) -> int:
-        return self._window_size - 1
+        return self.state.window.shape[1] - 1
 
     @property
     def d_a(self) -> int:
-        return self._d_a
+        return self.state.u_history.shape[1]
 
     def reset(self) -> None:
         """Plant at rest: history cleared, past inputs zero (the model at rest, no trim)."""
-        self._started = False
-        self._history_array.fill(0.0)
+        self.state.reset()
         if self.model is not None:
             self.model.reset()
 
@@ -279,9 +335,7 @@ class OnnxController:
         u = min(max(float(u), self.u_min), self.u_max)
         if self.model is not None and not keep_model:
             self.model.rest(u, y)
-        self._window_array[0][:] = self._sample(y, setpoint)
-        self._started = True
-        self._history_array.fill(u)
+        self.state.resume(y=y, setpoint=setpoint, u=u, model=self.model)
 
     def hold(self, u: float) -> None:
         """A sample the controller did not choose, with ``u`` applied (a sensor fault
@@ -289,29 +343,13 @@ class OnnxController:
         if self.model is not None and math.isfinite(u):
             self.model.hold(min(max(float(u), self.u_min), self.u_max))
 
-    def _sample(self, y: float, setpoint: float) -> tuple[float, float]:
-        if self.model is None:
-            return float(y), float(setpoint) - float(y)
-        return self.model.features(y=y, setpoint=setpoint)
-
     def step(self, *, y: float, setpoint: float) -> float:
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
         self._check_finite("step", y, setpoint)
-        # the sample in float64, rounded to float32 on assignment, as torch.tensor does
-        sample = self._sample(y, setpoint)
-        window = self._window_array[0]
-        if not self._started:  # as the env's window before the start
-            window[:] = (0.0, 0.0) if self.window_padding == "rest" else sample
-            self._started = True
-        else:
-            window[:-1] = window[1:]  # oldest first: drop the oldest sample
-        window[-1] = sample
+        self.state.push(y=y, setpoint=setpoint, model=self.model)
         self.session.run_with_iobinding(self._binding)
         u_value = float(np.clip(self._u_array[0, 0], *self._bounds))
-        if self._d_a:
-            history = self._history_array[0, :, 0]
-            history[:-1] = history[1:]
-            history[-1] = u_value
+        self.state.record(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
         return u_value

@@ -158,7 +158,7 @@ def test_resume_rests_the_model_at_the_held_input_and_keeps_the_trim(fresh):
     gain = PlantSpec(**PAPER).steady_state_gain
     assert runtime.model.y_model == pytest.approx(gain * 7.0)
     assert runtime.model.trim == trim
-    window = runtime._window_array[0]
+    window = runtime.state.window[0]
     np.testing.assert_allclose(window, [[gain * 7.0, 1.0 + trim]] * 3, rtol=1e-6)
     x = runtime.model.x.copy()
     runtime.hold(7.0)  # at rest at 7: holding it moves nothing

@@ -612,4 +612,4 @@ def test_a_bumpless_start_rests_the_model_at_the_input_the_plant_holds(model_run
     assert "resumed" in decision.events
     gain = PlantSpec(**PAPER).steady_state_gain
     # the window the actor saw: the model at rest at u = 8, e = sp - y (no trim yet)
-    np.testing.assert_allclose(ctrl._window_array[0], [[gain * 8.0, 0.2]] * 3, rtol=1e-6)
+    np.testing.assert_allclose(ctrl.state.window[0], [[gain * 8.0, 0.2]] * 3, rtol=1e-6)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from pathlib import Path
 
 import torch
@@ -12,7 +11,7 @@ from torch import nn
 
 from procrl.files import BEST_FILE, write_atomic
 from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
-from procrl.runtime import InternalModel
+from procrl.runtime import InternalModel, StateWindow
 
 
 def save_atomic(obj: object, path: str | Path) -> None:
@@ -48,6 +47,7 @@ class Controller:
         self.spec, self.dims = spec, dims
         self.metadata = dict(metadata or {})
         self.model = model
+        self.state = StateWindow(dims.window, dims.d_a, spec.window_padding)
         self.reset()
 
     @property
@@ -60,8 +60,7 @@ class Controller:
 
     def reset(self) -> None:
         """Plant at rest: history cleared, past inputs zero (the model at rest, no trim)."""
-        self._window: deque[list[float]] = deque(maxlen=self.dims.window)
-        self._u_history: deque[float] = deque([0.0] * self.dims.d_a, maxlen=self.dims.d_a)
+        self.state.reset()
         if self.model is not None:
             self.model.reset()
 
@@ -71,26 +70,15 @@ class Controller:
             raise ValueError(
                 f"Controller.step needs finite numbers, got y={y}, setpoint={setpoint}"
             )
-        if self.model is None:
-            sample = [float(y), float(setpoint) - float(y)]
-        else:
-            sample = list(self.model.features(y=y, setpoint=setpoint))
-        if not self._window:  # as the env's window before the start
-            rest = [0.0] * len(sample) if self.spec.window_padding == "rest" else sample
-            self._window.extend([rest] * (self.dims.window - 1) + [sample])
-        else:
-            self._window.append(sample)
-        window = torch.tensor([list(self._window)], dtype=torch.float32)
-        inputs = [window]
+        self.state.push(y=y, setpoint=setpoint, model=self.model)
+        # copies (float32): the state's arrays move on in place at the next sample
+        inputs = [torch.tensor(self.state.window)]
         if self.dims.d_a:
-            inputs.append(
-                torch.tensor(list(self._u_history), dtype=torch.float32).reshape(1, -1, 1)
-            )
+            inputs.append(torch.tensor(self.state.u_history))
         with torch.no_grad():
             u = self.actor(*inputs).clamp(self.dims.u_min, self.dims.u_max)
         u_value = float(u.reshape(-1)[0])
-        if self.dims.d_a:
-            self._u_history.append(u_value)
+        self.state.record(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
         return u_value
