@@ -14,8 +14,9 @@ from pathlib import Path
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
+from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
+from procrl import __version__
 from procrl.schemas import AlgoSettings, EnvSettings, TrainingConfig, TrainSettings
 
 __all__ = [
@@ -85,16 +86,13 @@ def load_run_config(path: str | Path) -> DictConfig:
     _retarget(cfg)
     try:
         return OmegaConf.merge(OmegaConf.structured(TrainingConfig), cfg)
+    except ConfigKeyError as error:
+        raise ConfigError(
+            f"{path}: {error.full_key} is not a setting of procrl {__version__} (the run "
+            "was written by another version, or its config.yaml was edited)"
+        ) from None
     except OmegaConfBaseException as error:
-        raise ConfigError(f"{path}: {_first_lines(error)}") from None
-
-
-def _first_lines(error: OmegaConfBaseException) -> str:
-    """OmegaConf's message and the key it names, without its object-type lines."""
-    lines = [line.strip() for line in str(error).splitlines()]
-    return "; ".join(
-        line for line in lines if line and not line.startswith(("object_type", "reference_type"))
-    )
+        raise ConfigError(f"{path}: {error.full_key}: {error.msg}") from None
 
 
 def _fields(cls, section: str, node: DictConfig | dict) -> dict:

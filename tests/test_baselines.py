@@ -215,6 +215,9 @@ def test_a_runs_pi_is_the_one_its_metrics_record_else_tuned_now(paper: PlantSpec
     recorded = run_pi(tmp_path, paper, TUNING_SETPOINTS)
     assert (recorded.kp, recorded.ki) == (1.25, 0.5)
     assert (recorded.u_min, recorded.u_max) == (paper.u_min, paper.u_max)
+    # a run that tuned its PI for the warm start only records it as "pi"
+    (tmp_path / "metrics.json").write_text(json.dumps({"pi": {"kp": 2.5, "ki": 0.25}}))
+    assert (run_pi(tmp_path, paper, TUNING_SETPOINTS).kp, 0.25) == (2.5, 0.25)
     unfinished = tmp_path / "unfinished"  # no metrics.json: tuned as the run would
     unfinished.mkdir()
     tuned, reference = run_pi(unfinished, paper, TUNING_SETPOINTS), tune_pi(paper)

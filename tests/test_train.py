@@ -317,8 +317,9 @@ ON_THE_COMMAND_LINE = (0, 2, 3, 9)
 
 @pytest.mark.parametrize(("overrides", "message"), BAD_INPUT)
 def test_bad_input_is_refused_before_any_work_with_a_message(tmp_path, overrides, message):
-    """What the command line prints (below): procrl's key check, then train's checks."""
-    from hydra.errors import MissingConfigException
+    """What the command line prints (below): procrl's key check, the schema's refusal
+    while hydra composes (a wrong type), then train's checks."""
+    from hydra.errors import ConfigCompositionException, MissingConfigException
 
     from procrl.cli import unknown_key
     from procrl.config import ConfigError
@@ -326,9 +327,10 @@ def test_bad_input_is_refused_before_any_work_with_a_message(tmp_path, overrides
     run_dir = tmp_path / "run"
     problem = unknown_key("config", overrides)
     if problem is None:
-        with pytest.raises((ConfigError, MissingConfigException)) as error:
+        refusals = (ConfigError, MissingConfigException, ConfigCompositionException)
+        with pytest.raises(refusals) as error:
             train(config(run_dir, "debug=smoke", *overrides))
-        problem = str(error.value)
+        problem = f"{error.value} {error.value.__cause__ or ''}"
     assert message in problem
     assert not run_dir.exists()  # nothing written
 
@@ -443,3 +445,28 @@ def test_in_a_sweep_a_rejected_job_fails_alone_and_the_others_run(tmp_path):
     assert "algo.batch_size must be an integer >= 1, got 0" in result.stderr
     assert "Traceback" not in result.stderr
     assert not (sweep / "0").exists() and (sweep / "1" / METRICS_FILE).is_file()
+
+
+@pytest.mark.slow
+def test_a_run_tunes_its_pi_once_and_records_the_gains_it_was_judged_with(tmp_path, monkeypatch):
+    """The warm start and the end-of-run comparison share one tuned PI, and
+    metrics.json records its gains for evaluate, robustness_report and export."""
+    import procrl.rl.pipeline as pipeline
+    from procrl.baselines.pi import recorded_gains
+    from procrl.reports.comparison import judge_run
+
+    tuned = []
+    real = pipeline.tune_pi
+    monkeypatch.setattr(pipeline, "tune_pi", lambda *a, **k: tuned.append(a) or real(*a, **k))
+    cfg = compose_config(
+        tmp_path,
+        "debug=smoke",
+        "logger=none",
+        "network.actor=velocity",
+        "warm_start=pi",
+        "train.baselines=true",
+    )
+    metrics = train(cfg, judge=judge_run)
+    assert len(tuned) == 1
+    assert metrics["pi"] == metrics["comparison"]["pi_gains"] == recorded_gains(tmp_path)
+    assert metrics["pi"]["kp"] > 0 and metrics["pi"]["ki"] > 0

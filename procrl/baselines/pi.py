@@ -221,13 +221,22 @@ def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
     return PIController(kc, kc * plant.period / tau_i, plant.u_min, plant.u_max)
 
 
+def recorded_gains(run_dir: Path) -> dict[str, float] | None:
+    """The gains ``{"kp", "ki"}`` of the PI a training run tuned, as its ``metrics.json``
+    records them (``pi``; ``comparison.pi_gains`` in runs of procrl 0.6); None without."""
+    try:
+        metrics = json.loads((Path(run_dir) / METRICS_FILE).read_text())
+        gains = metrics.get("pi") or metrics["comparison"]["pi_gains"]
+        return {"kp": float(gains["kp"]), "ki": float(gains["ki"])}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
 def run_pi(run_dir: Path, plant: PlantSpec, setpoints: Sequence[float]) -> PIController:
     """The PI a training run tuned on ``plant`` (its training plant), from the gains its
     ``metrics.json`` records, or, for a run that tuned none (``train.baselines=false``
     without a warm start, or not finished), :func:`tune_pi` now."""
-    try:
-        metrics = json.loads((Path(run_dir) / METRICS_FILE).read_text())
-        gains = metrics.get("pi") or metrics["comparison"]["pi_gains"]
-        return PIController(float(gains["kp"]), float(gains["ki"]), plant.u_min, plant.u_max)
-    except (OSError, ValueError, KeyError, TypeError):
+    gains = recorded_gains(run_dir)
+    if gains is None:
         return tune_pi(plant, setpoints)
+    return PIController(gains["kp"], gains["ki"], plant.u_min, plant.u_max)

@@ -38,9 +38,10 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 import procrl
+from procrl.baselines.pi import recorded_gains
 from procrl.cli import check_overrides
 from procrl.config import load_run_config
-from procrl.files import BEST_FILE, CONF_DIR, CONFIG_FILE, METRICS_FILE
+from procrl.files import BEST_FILE, CONF_DIR, CONFIG_FILE
 from procrl.rl.controller import Controller
 from procrl.runtime import (
     FORMAT,
@@ -166,11 +167,9 @@ def _run_facts(run_dir: Path) -> dict[str, str]:
             facts[META_SETPOINT_RANGE] = json.dumps([float(low), float(high)])
         if "plant" in run_cfg:
             facts[META_PLANT] = json.dumps(OmegaConf.to_container(run_cfg.plant, resolve=True))
-    metrics = run_dir / METRICS_FILE
-    if metrics.is_file():
-        gains = json.loads(metrics.read_text()).get("comparison", {}).get("pi_gains")
-        if gains:
-            facts[META_PI] = json.dumps({"kp": float(gains["kp"]), "ki": float(gains["ki"])})
+    gains = recorded_gains(run_dir)
+    if gains is not None:
+        facts[META_PI] = json.dumps(gains)
     return facts
 
 
