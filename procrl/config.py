@@ -16,7 +16,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
-from procrl import __version__
 from procrl.schemas import AlgoSettings, EnvSettings, TrainingConfig, TrainSettings
 
 __all__ = [
@@ -88,8 +87,8 @@ def load_run_config(path: str | Path) -> DictConfig:
         return OmegaConf.merge(OmegaConf.structured(TrainingConfig), cfg)
     except ConfigKeyError as error:
         raise ConfigError(
-            f"{path}: {error.full_key} is not a setting of procrl {__version__} (the run "
-            "was written by another version, or its config.yaml was edited)"
+            f"{path}: {error.full_key} is not a setting of procrl (the run was written by "
+            "another procrl version, or its config.yaml was edited)"
         ) from None
     except OmegaConfBaseException as error:
         raise ConfigError(f"{path}: {error.full_key}: {error.msg}") from None
