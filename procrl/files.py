@@ -28,7 +28,7 @@ FINAL_FILE = "controller_final.pt"  # the controller after the last update
 LOG_FILE = "train.log"  # procrl.train's log of the run
 TENSORBOARD_DIR = "tensorboard"
 COMPARISON_DIR = "comparison"  # the shipped controller against the PI and the optimum
-EVALUATION_DIR = "evaluation"  # procrl.evaluate's reports, one folder per call
+EVALUATION_DIR = "evaluation"  # procrl.evaluate's reports, one folder per call (evaluate.yaml)
 HYDRA_DIR = ".hydra"
 # What a comparison folder holds (procrl.reports.comparison.write_report).
 REPORT_METRICS_FILE = "metrics.json"

@@ -129,7 +129,7 @@ def test_bad_evaluation_requests_are_refused_with_a_message(run_dir, tmp_path, n
         with pytest.raises((EvaluationError, MissingConfigException)) as error:
             with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
                 cfg = compose("evaluate", overrides=overrides)
-            evaluate_run(cfg, overrides)
+            evaluate_run(cfg, tmp_path / "evaluation", overrides)
         problem = str(error.value)
     assert message in problem
     assert not (tmp_path / "nowhere").exists()
@@ -154,7 +154,7 @@ def test_plant_overrides_change_the_runs_own_plant_not_the_default_one(tmp_path)
     overrides = [f"run={run}", "plant.num=[0.6]", *NO_BASELINES]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("evaluate", overrides=overrides)
-    report = evaluate_run(cfg, overrides)
+    report = evaluate_run(cfg, tmp_path / "evaluation", overrides)
     fopdt = compose_config(run, "plant=fopdt", "plant.num=[0.6]").plant
     expected = make_plant(fopdt)  # the run's first order plus dead time, its gain changed
     assert report["plant"] == {

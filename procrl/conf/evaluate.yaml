@@ -8,8 +8,7 @@ defaults:
   - protocol: test
   - plant: paper
   - structure: null            # the trained one; internal_model or none: around the actor
-  - override hydra/job_logging: disabled
-  - override hydra/hydra_logging: disabled
+  - hydra_settings
   - _self_
 
 run: ???                       # a run directory of procrl.train
@@ -19,12 +18,13 @@ baselines:
   optimum: true
   optimum_horizon: 30          # receding horizon of the optimum [samples]
 
-# Results go to <run>/evaluation/<protocol.name>-<time>/ (written by procrl.evaluate once
-# the run is validated); hydra itself writes nothing for one evaluation (a -m sweep of
-# evaluations writes hydra's multirun.yaml under multirun/).
+# Each evaluation writes into hydra's folder for it, <run>/evaluation/<protocol.name>-<time>/,
+# with hydra's record of the command in .hydra/ (config.yaml, overrides.yaml). A -m sweep
+# writes each job's folder there too, and hydra's multirun.yaml under outputs/multirun/.
 hydra:
   run:
-    dir: .
-  output_subdir: null
-  job:
-    chdir: false
+    dir: ${run}/evaluation/${protocol.name}-${now:%Y%m%d-%H%M%S-%f}
+  sweep:
+    dir: outputs/multirun/evaluate/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${procrl.absolute:${run}}/evaluation/${protocol.name}-${now:%Y%m%d-%H%M%S-%f}
+  output_subdir: .hydra

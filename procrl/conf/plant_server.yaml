@@ -3,8 +3,7 @@
 defaults:
   - plant: paper
   - security: sign_encrypt     # security=sign, or security=none on a test bench
-  - override hydra/job_logging: procrl
-  - override hydra/hydra_logging: disabled
+  - hydra_settings             # hydra writes nothing: the server keeps no files
   - _self_
 
 endpoint: opc.tcp://0.0.0.0:4840/procrl/
@@ -24,10 +23,3 @@ faults: []
 wait_for_client: false     # true: the plant's clock starts at the first write to u
 steps: null                # plant samples to serve; null: until SIGINT or SIGTERM
 seed: 0                    # of the measurement noise
-
-hydra:
-  run:
-    dir: .
-  output_subdir: null
-  job:
-    chdir: false

@@ -2,7 +2,7 @@
 # Runs the exported controller (python -m procrl.export) against a plant over OPC UA.
 defaults:
   - security: sign_encrypt     # security=sign, or security=none on a test bench
-  - override hydra/job_logging: procrl
+  - hydra_settings
   - _self_
 
 run: ???                       # a run directory holding controller.onnx, or a .onnx file
@@ -24,8 +24,8 @@ read_timeout: null             # seconds a read or write may take; null: half th
 reconnect_max_delay: 10.0      # longest wait between reconnection attempts [s]
 report_every: 60.0             # seconds between progress lines on the console
 
+# the loop's folder: samples.csv, serve.log and hydra's record of the command (.hydra/)
 hydra:
   run:
     dir: outputs/serve/${now:%Y-%m-%d}/${now:%H-%M-%S}
-  job:
-    chdir: false
+  output_subdir: .hydra

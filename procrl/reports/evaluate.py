@@ -2,13 +2,17 @@
 
 Runs the run's controller, the PI tuned on the training plant and the model-based
 optimum on a protocol (the public test by default, ``procrl.plant.protocol``), and writes the
-report (metrics, table, tracking figure) under ``<run>/evaluation/<protocol>-<time>/``,
-and the same figure and table to the run's TensorBoard.
+report (metrics, table, tracking figure) into hydra's folder for the evaluation,
+``<run>/evaluation/<protocol>-<time>/`` (``conf/evaluate.yaml``), and the same figure and
+table to the run's TensorBoard.
 
 The plant is the run's own. ``plant.<field>=…`` overrides change those fields of it
 (e.g. ``plant.num=[0.0625]``: the run's plant with its gain 25 % higher);
-``plant=<option>`` evaluates on that config option instead. The PI keeps the gains
-tuned on the training plant; the optimum always knows the plant it controls.
+``plant=<option>`` evaluates on that config option instead: the overrides hydra records
+for the command (``HydraConfig``'s ``overrides.task``) say which, since the composed
+``plant`` node alone cannot tell a field given on the command line from the option's
+default. The PI keeps the gains tuned on the training plant; the optimum always knows
+the plant it controls.
 
 The controller runs in the structure it was trained in; ``structure=internal_model``
 (with its ``structure.trim_*`` fields) puts a trained actor inside the internal model of
@@ -18,7 +22,6 @@ its training plant instead, ``structure=none`` runs the actor alone.
 from __future__ import annotations
 
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -31,7 +34,7 @@ from omegaconf.errors import OmegaConfBaseException
 from procrl.baselines.pi import run_pi, tune_pi
 from procrl.cli import check_overrides
 from procrl.config import ConfigError, load_run_config
-from procrl.files import CONF_DIR, CONFIG_FILE, EVALUATION_DIR, TENSORBOARD_DIR
+from procrl.files import CONF_DIR, CONFIG_FILE, HYDRA_DIR, TENSORBOARD_DIR, remove_unused_run_dir
 from procrl.plant.build import make_plant, make_structure
 from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import Protocol, register_configs, tuning_setpoints
@@ -45,6 +48,13 @@ from procrl.rl.logs import RunLogger
 
 register_configs()  # the protocol group, before hydra composes evaluate.yaml
 register_config()  # and its robustness option
+# a sweep's job folders lie in each run's evaluation/ folder, wherever the sweep is run
+OmegaConf.register_new_resolver(
+    "procrl.absolute", lambda path: str(Path(path).resolve()), replace=True
+)
+
+
+RUN_REQUIRED = "run=<run dir> is required: python -m procrl.evaluate run=outputs/<date>/<time>"
 
 
 class EvaluationError(ValueError):
@@ -55,10 +65,7 @@ def load_run(run: str) -> tuple[Path, DictConfig | None]:
     """The run directory and its training config (None if there is none)."""
     run_dir = Path(run)
     if not run_dir.is_dir():
-        raise EvaluationError(
-            f"run={run!r} is not a directory: give the output directory of a procrl.train run "
-            "(e.g. run=outputs/2026-12-14/02-30-00)"
-        )
+        raise EvaluationError(_not_a_directory(run))
     config = run_dir / CONFIG_FILE
     return run_dir, load_run_config(config) if config.is_file() else None
 
@@ -80,15 +87,14 @@ def plant_node(cfg: DictConfig, run_cfg: DictConfig | None, overrides: Sequence[
     return node
 
 
-def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
-    """Compare the run's controller with the PI and the optimum; write the report.
+def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -> dict:
+    """Compare the run's controller with the PI and the optimum; write the report into
+    ``output_dir`` (hydra's folder for the evaluation).
 
     ``overrides``: the command line's overrides (they say which ``plant`` fields change).
     """
     if OmegaConf.is_missing(cfg, "run"):
-        raise EvaluationError(
-            "run=<run dir> is required: python -m procrl.evaluate run=outputs/<date>/<time>"
-        )
+        raise EvaluationError(RUN_REQUIRED)
     run_dir, run_cfg = load_run(cfg.run)
     grid = "gains" in cfg.protocol
     try:
@@ -111,7 +117,7 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
         else:  # the one the run recorded, tuned on its training plant
             pi = run_pi(run_dir, training_plant, tuning_setpoints(*low_high))
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
-    output_dir = _new_folder(run_dir / EVALUATION_DIR, protocol.name)
+    output_dir.mkdir(parents=True, exist_ok=True)
     if grid:
         try:
             result = run_grid(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
@@ -119,7 +125,6 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
             raise EvaluationError(str(error)) from None
         result["run"] = str(run_dir)
         paths = write_robustness(result, output_dir)
-        (output_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
         return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
     report, rollouts = compare(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
     report["run"] = str(run_dir)
@@ -127,7 +132,6 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
     if pi is not None:
         report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
     paths = write_report(report, rollouts, output_dir, dt=plant.period)
-    (output_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
     if (run_dir / TENSORBOARD_DIR).is_dir():
         logger = RunLogger(run_dir)
         step = int(controller.metadata.get("frames", 0))
@@ -138,21 +142,6 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict:
         logger.close()
     report["files"] = [str(p) for p in paths]
     return report
-
-
-def _new_folder(parent: Path, name: str) -> Path:
-    """``<parent>/<name>-<time>``, with a counter when another evaluation of the same second
-    (a sweep of evaluations) took that name."""
-    stamp = f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    parent.mkdir(parents=True, exist_ok=True)
-    for count in range(1000):
-        folder = parent / (stamp if count == 0 else f"{stamp}-{count}")
-        try:
-            folder.mkdir()
-            return folder
-        except FileExistsError:
-            continue
-    raise EvaluationError(f"{parent} holds 1000 evaluations named {stamp}: clean it up")
 
 
 def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
@@ -168,9 +157,12 @@ def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="evaluate")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point of the evaluation."""
+    hydra_cfg = HydraConfig.get()
+    output_dir = Path(hydra_cfg.runtime.output_dir)
     try:
-        report = evaluate(cfg, HydraConfig.get().overrides.task)
+        report = evaluate(cfg, output_dir, hydra_cfg.overrides.task)
     except (EvaluationError, ConfigError, OmegaConfBaseException) as error:
+        remove_unused_run_dir(output_dir, {HYDRA_DIR})  # hydra's record alone
         print(f"procrl.evaluate: {error}", file=sys.stderr)
         sys.exit(2)
     print(report["table"] if "table" in report else markdown_table(report))
@@ -178,6 +170,33 @@ def main(cfg: DictConfig) -> None:
 
 
 def cli() -> None:
-    """``python -m procrl.evaluate``: procrl's own message for a mistyped key, then hydra."""
-    check_overrides("procrl.evaluate", "evaluate", sys.argv[1:])
+    """``python -m procrl.evaluate``: procrl's own message for a mistyped key or a missing
+    ``run=`` (hydra's folder for the evaluation lies in the run), then hydra."""
+    args = sys.argv[1:]
+    check_overrides("procrl.evaluate", "evaluate", args)
+    problem = _run_problem(args)
+    if problem is not None:
+        print(f"procrl.evaluate: {problem}", file=sys.stderr)
+        sys.exit(2)
     main()
+
+
+def _run_problem(args: Sequence[str]) -> str | None:
+    """What is wrong with the ``run=`` argument, checked before hydra makes its folder for
+    the evaluation inside it; None when it names directories (or hydra's help is asked)."""
+    if any(a.startswith("--help") or a.startswith("--hydra-help") for a in args):
+        return None
+    runs = [a.removeprefix("run=") for a in args if a.startswith("run=")]
+    if not runs:
+        return RUN_REQUIRED
+    for run in runs[-1].split(","):  # a sweep's runs: -m run=a,b
+        if not Path(run).is_dir():
+            return _not_a_directory(run)
+    return None
+
+
+def _not_a_directory(run: str) -> str:
+    return (
+        f"run={run!r} is not a directory: give the output directory of a procrl.train run "
+        "(e.g. run=outputs/2026-12-14/02-30-00)"
+    )

@@ -15,7 +15,7 @@ from omegaconf.errors import OmegaConfBaseException
 from procrl.baselines.pi import PIController, run_pi
 from procrl.baselines.reference import PI, RL
 from procrl.config import load_run_config
-from procrl.files import BEST_FILE, CONFIG_FILE, ROBUSTNESS_STEM
+from procrl.files import BEST_FILE, CONFIG_FILE, HYDRA_DIR, ROBUSTNESS_STEM
 from procrl.plant.build import make_plant
 from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import TEST, Protocol, tuning_setpoints
@@ -51,8 +51,12 @@ def _training(run: Run) -> tuple[PlantSpec, tuple[float, ...]]:
 
 
 def _controller_file(run: Run, evaluation: Path) -> Path:
-    """The controller file that the evaluation scored (``controller=`` of procrl.evaluate)."""
-    config = evaluation.parent / CONFIG_FILE
+    """The controller file that the evaluation scored (``controller=`` of procrl.evaluate,
+    in hydra's record of the command; in ``config.yaml`` beside it for folders that
+    procrl 0.6 wrote)."""
+    config = evaluation.parent / HYDRA_DIR / CONFIG_FILE
+    if not config.is_file():
+        config = evaluation.parent / CONFIG_FILE
     try:
         name = OmegaConf.load(config).get("controller") if config.is_file() else None
     except OmegaConfBaseException:
