@@ -7,6 +7,7 @@ import pytest
 import torch
 from torchrl.envs.utils import step_mdp
 
+from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_env
 from procrl.plant.setpoints import SetpointSequences
 from procrl.plant.transforms import U_HISTORY_KEY, WINDOW_KEY
@@ -28,7 +29,7 @@ def test_the_window_and_the_past_inputs_are_the_envs_at_every_step(paper_plant, 
         d_y=D_Y,
         d_a=d_a,
         alpha=[],
-        noise_std=0.05,
+        disturbances=Disturbances(noise_std=0.05),
         seed=0,
         padding=padding,
     )

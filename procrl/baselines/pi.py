@@ -17,7 +17,7 @@ from procrl.files import METRICS_FILE
 from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics
-from procrl.plant.protocol import EVAL_ALPHA, TUNING_SETPOINTS
+from procrl.plant.protocol import EVAL_ALPHA, TUNING_SETPOINTS, tuning_setpoints
 from procrl.plant.transforms import check_alpha
 from procrl.runtime import PIController
 
@@ -219,6 +219,13 @@ def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
     kc = time_constant / (gain * (tau_c + dead_time))
     tau_i = min(time_constant, 4.0 * (tau_c + dead_time))
     return PIController(kc, kc * plant.period / tau_i, plant.u_min, plant.u_max)
+
+
+def tune_training_pi(plant: PlantSpec, setpoints: object) -> PIController:
+    """The PI tuned on ``plant`` over the integers of a training set-point schedule's
+    range ``[low, high]`` (:data:`TUNING_SETPOINTS` for a schedule without one)."""
+    low, high = getattr(setpoints, "low", None), getattr(setpoints, "high", None)
+    return tune_pi(plant, tuning_setpoints(low, high))
 
 
 def recorded_gains(run_dir: Path) -> dict[str, float] | None:

@@ -1,14 +1,18 @@
-"""The plant-side objects of a config tree: the nominal plant, its drift family and the
-internal model around it, each refused with a :class:`~procrl.config.ConfigError`
-that names the field."""
+"""The plant-side objects of a config tree: the nominal plant, its drift family, the
+internal model around it and the training env, each refused with a
+:class:`~procrl.config.ConfigError` that names the field."""
 
 from __future__ import annotations
 
 from omegaconf import DictConfig, OmegaConf, open_dict
+from torchrl.envs import TransformedEnv
 
-from procrl.config import ConfigError, build
+from procrl.config import ConfigError, EnvSettings, build
+from procrl.plant.disturbances import Disturbances
+from procrl.plant.env import make_env
 from procrl.plant.family import PlantRandomization
 from procrl.plant.lti import PlantSpec
+from procrl.plant.setpoints import SetpointSchedule
 from procrl.plant.structure import make_internal_model
 from procrl.runtime import InternalModel
 
@@ -43,3 +47,35 @@ def _without_family(node: DictConfig) -> DictConfig:
     with open_dict(copy):
         del copy["randomize"]
     return copy
+
+
+def make_training_env(
+    cfg: DictConfig,
+    env: EnvSettings,
+    plant: PlantSpec,
+    setpoints: SetpointSchedule,
+    *,
+    seed: int,
+    padding: str,
+    model: InternalModel | None,
+) -> TransformedEnv:
+    """The training env of a config: ``env.num_envs`` copies of ``plant`` (drawn from its
+    ``plant.randomize`` family), with the config's window (``state.*``), reward
+    (``reward.alpha``) and disturbances (``env.*``)."""
+    try:
+        return make_env(
+            plant,
+            setpoints,
+            num_envs=env.num_envs,
+            d_y=cfg.state.d_y,
+            d_a=cfg.state.d_a,
+            alpha=list(cfg.reward.alpha),
+            max_steps=env.max_steps,
+            seed=seed,
+            disturbances=Disturbances.from_env(env),
+            randomize=make_randomization(cfg.plant, plant),
+            padding=padding,
+            model=model,
+        )
+    except ValueError as error:  # the window or alpha
+        raise ConfigError(str(error)) from None

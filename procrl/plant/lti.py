@@ -40,6 +40,31 @@ def _coefficients(name: str, value: object) -> tuple[float, ...]:
     return coeffs
 
 
+def _check_drift(gain: float, time_constant: float, delay: int) -> None:
+    """Refuse the factors of :meth:`PlantSpec.perturbed` that describe no plant."""
+    if not (isinstance(gain, int | float) and math.isfinite(gain) and gain > 0):
+        raise ValueError(f"a plant's gain factor must be a number > 0, got {gain!r}")
+    if not (isinstance(time_constant, int | float) and time_constant > 0):
+        raise ValueError(f"a time-constant factor must be a number > 0, got {time_constant!r}")
+    if isinstance(delay, bool) or not isinstance(delay, int):
+        raise ValueError(f"a dead-time change must be an integer [samples], got {delay!r}")
+
+
+def _with_dead_time(num: np.ndarray, den: np.ndarray, delay: int) -> np.ndarray:
+    """``den`` with ``delay`` samples of dead time added (trailing zeros) or removed."""
+    if delay > 0:
+        return np.concatenate([den, np.zeros(delay)])
+    if delay < 0:
+        pure = len(den) - len(np.trim_zeros(np.round(den, 15), "b"))
+        if pure < -delay or len(num) > len(den) + delay:
+            raise ValueError(
+                f"cannot remove {-delay} sample(s) of dead time: the plant has {pure} "
+                "pure delay(s) beyond its relative degree"
+            )
+        return den[:delay]
+    return den
+
+
 @dataclass(frozen=True)
 class PlantSpec:
     """A SISO transfer function with its sampling and actuator limits, checked on creation.
@@ -96,21 +121,7 @@ class PlantSpec:
                 "the transfer function is improper; pad den with trailing zeros for a "
                 "pure delay (e.g. den=[1, -0.86, 0, 0] for z^-3)"
             )
-        for name in ("dt", "sample_time"):
-            value = getattr(self, name)
-            if value is not None and not (isinstance(value, int | float) and value > 0):
-                raise ValueError(f"plant.{name} must be a positive number or null, got {value!r}")
-        if self.dt is None and self.sample_time is None:
-            raise ValueError(
-                "plant.dt and plant.sample_time are both null: give dt for a discrete "
-                "transfer function in z, or sample_time to discretise a continuous one in s"
-            )
-        if self.dt is not None and self.sample_time is not None:
-            raise ValueError(
-                f"plant.sample_time = {self.sample_time} samples a continuous plant, but "
-                f"plant.dt = {self.dt} makes this one discrete (num and den in z): set "
-                "plant.dt=null for a transfer function in s, or drop plant.sample_time"
-            )
+        self._check_sampling()
         if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
             raise ValueError(f"plant.delay must be an integer >= 0 [samples], got {self.delay!r}")
         for name in ("u_min", "u_max"):
@@ -140,6 +151,24 @@ class PlantSpec:
                 f"training on an unstable plant (pole modulus {radius:.4g}); its state is "
                 f"clipped to ±{STATE_LIMIT:g} so outputs stay finite",
                 stacklevel=2,
+            )
+
+    def _check_sampling(self) -> None:
+        """``dt`` for a transfer function in ``z``, or ``sample_time`` for one in ``s``."""
+        for name in ("dt", "sample_time"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, int | float) and value > 0):
+                raise ValueError(f"plant.{name} must be a positive number or null, got {value!r}")
+        if self.dt is None and self.sample_time is None:
+            raise ValueError(
+                "plant.dt and plant.sample_time are both null: give dt for a discrete "
+                "transfer function in z, or sample_time to discretise a continuous one in s"
+            )
+        if self.dt is not None and self.sample_time is not None:
+            raise ValueError(
+                f"plant.sample_time = {self.sample_time} samples a continuous plant, but "
+                f"plant.dt = {self.dt} makes this one discrete (num and den in z): set "
+                "plant.dt=null for a transfer function in s, or drop plant.sample_time"
             )
 
     def _discretise(self, num: tuple[float, ...], den: tuple[float, ...]):
@@ -201,12 +230,7 @@ class PlantSpec:
         >>> round(slower.steady_state_gain, 3), round(-slower.den[1], 4)
         (0.357, 0.8905)
         """
-        if not (isinstance(gain, int | float) and math.isfinite(gain) and gain > 0):
-            raise ValueError(f"a plant's gain factor must be a number > 0, got {gain!r}")
-        if not (isinstance(time_constant, int | float) and time_constant > 0):
-            raise ValueError(f"a time-constant factor must be a number > 0, got {time_constant!r}")
-        if isinstance(delay, bool) or not isinstance(delay, int):
-            raise ValueError(f"a dead-time change must be an integer [samples], got {delay!r}")
+        _check_drift(gain, time_constant, delay)
         num_z, den_z = (np.asarray(c, dtype=float).ravel() for c in control.tfdata(self._system))
         num_z = np.trim_zeros(num_z, "f")
         roots = np.roots(den_z)
@@ -223,16 +247,7 @@ class PlantSpec:
         at_one_old, at_one_new = np.polyval(den_z, 1.0), np.polyval(den_new, 1.0)
         scale = at_one_new / at_one_old if abs(at_one_old) > 1e-12 else 1.0
         num_new = num_z * scale * gain
-        if delay > 0:
-            den_new = np.concatenate([den_new, np.zeros(delay)])
-        elif delay < 0:
-            pure = len(den_new) - len(np.trim_zeros(np.round(den_new, 15), "b"))
-            if pure < -delay or len(num_new) > len(den_new) + delay:
-                raise ValueError(
-                    f"cannot remove {-delay} sample(s) of dead time: the plant has {pure} "
-                    "pure delay(s) beyond its relative degree"
-                )
-            den_new = den_new[:delay]
+        den_new = _with_dead_time(num_new, den_new, delay)
         return PlantSpec(
             num=[float(c) for c in num_new],
             den=[float(c) for c in den_new],

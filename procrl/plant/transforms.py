@@ -160,29 +160,22 @@ def make_state_transforms(
     if d_a > 0 or penalised:
         transforms.append(UnsqueezeTransform(-2, in_keys=["u_last"], out_keys=["u_frame"]))
     if d_a > 0:
-        transforms.append(
-            CatFrames(
-                N=d_a,
-                dim=-2,
-                in_keys=["u_frame"],
-                out_keys=[U_HISTORY_KEY],
-                padding="constant",
-                padding_value=0.0,
-            )
-        )
+        transforms.append(_past_inputs(d_a, U_HISTORY_KEY))
     if penalised:
-        transforms += [
-            CatFrames(
-                N=len(weights) + 1,
-                dim=-2,
-                in_keys=["u_frame"],
-                out_keys=[U_COST_KEY],
-                padding="constant",
-                padding_value=0.0,
-            ),
-            InputIncrementPenalty(weights),
-        ]
+        transforms += [_past_inputs(len(weights) + 1, U_COST_KEY), InputIncrementPenalty(weights)]
     return Compose(*transforms)
+
+
+def _past_inputs(count: int, key: str) -> CatFrames:
+    """The last ``count`` applied inputs as ``key``, zero before the start (at rest)."""
+    return CatFrames(
+        N=count,
+        dim=-2,
+        in_keys=["u_frame"],
+        out_keys=[key],
+        padding="constant",
+        padding_value=0.0,
+    )
 
 
 def policy_keys(d_a: int) -> list[str]:

@@ -12,6 +12,7 @@ import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 from omegaconf import DictConfig
@@ -20,20 +21,20 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 
-from procrl.baselines.pi import PIController, tune_pi
+from procrl.baselines.pi import PIController, tune_training_pi
 from procrl.config import ConfigError, Settings, build
 from procrl.files import source_commit
-from procrl.plant.build import make_plant, make_randomization, make_structure
+from procrl.plant.build import make_plant, make_structure, make_training_env
 from procrl.plant.disturbances import Disturbances
-from procrl.plant.env import make_env
-from procrl.plant.lti import PlantSpec
-from procrl.plant.protocol import tuning_setpoints
 from procrl.plant.transforms import policy_keys
 from procrl.rl.agents import dims_from_env, make_actor, make_critic, noise_module
 from procrl.rl.data import make_collector, make_replay_buffer
 from procrl.rl.evaluation import Evaluator
 from procrl.rl.losses import Objective, Optimizers, make_optimizers
-from procrl.rl.networks import NetworkSpec
+
+if TYPE_CHECKING:
+    from procrl.plant.lti import PlantSpec
+    from procrl.rl.networks import NetworkSpec
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +64,7 @@ class Setup:
         warm start's gains, the end-of-run baseline): tuned at most once per run, when
         first needed, and kept in :attr:`pi`."""
         if self.pi is None:
-            self.pi = training_pi(self.plant, self.setpoints)
+            self.pi = tune_training_pi(self.plant, self.setpoints)
         return self.pi
 
     @property
@@ -104,8 +105,15 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)
     model = make_structure(cfg.structure, plant)
-    disturbances = Disturbances.from_env(settings.env)
-    env = make_training_env(cfg, settings, plant, setpoints, spec, model, disturbances)
+    env = make_training_env(
+        cfg,
+        settings.env,
+        plant,
+        setpoints,
+        seed=settings.seed,
+        padding=spec.window_padding,
+        model=model,
+    )
     dims = dims_from_env(env, y_scale=max(setpoints.magnitude, 1.0))
     check_actor_direction(spec, plant)
     try:
@@ -114,7 +122,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         raise ConfigError(str(error)) from None
     pi = None
     if cfg.get("warm_start") == "pi" and not cfg.get("init") and not start_frames:
-        pi = training_pi(plant, setpoints)  # before the loss copies the actor to its target
+        pi = tune_training_pi(plant, setpoints)  # before the loss copies the actor to its target
         start_from_tuned_pi(actor.module, pi, spec)
     policy = build(cfg.exploration, actor, env)
     objective = build(cfg.algo.loss, actor, critic, env.action_spec_unbatched)
@@ -139,7 +147,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         actor=actor.module,
         evaluator=Evaluator(
             plant,
-            disturbances=disturbances.fixed,
+            disturbances=Disturbances.from_env(settings.env).fixed,
             spec=spec,
             dims=dims,
             dt=plant.period,
@@ -151,35 +159,6 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         ),
         pi=pi,
     )
-
-
-def make_training_env(
-    cfg: DictConfig,
-    settings: Settings,
-    plant: PlantSpec,
-    setpoints: object,
-    spec: NetworkSpec,
-    model: object,
-    disturbances: Disturbances,
-):
-    """The training env: ``env.num_envs`` copies with the config's window and reward."""
-    try:
-        return make_env(
-            plant,
-            setpoints,
-            num_envs=settings.env.num_envs,
-            d_y=cfg.state.d_y,
-            d_a=cfg.state.d_a,
-            alpha=list(cfg.reward.alpha),
-            max_steps=settings.env.max_steps,
-            seed=settings.seed,
-            disturbances=disturbances,
-            randomize=make_randomization(cfg.plant, plant),
-            padding=spec.window_padding,
-            model=model,
-        )
-    except ValueError as error:  # the window or alpha
-        raise ConfigError(str(error)) from None
 
 
 def make_policy_average(
@@ -204,12 +183,6 @@ def make_policy_average(
         get_ema_multi_avg_fn(step_decay)(averaged, current, updates)
 
     return AveragedModel(actor, multi_avg_fn=average)
-
-
-def training_pi(plant: PlantSpec, setpoints: object) -> PIController:
-    """The PI tuned on ``plant`` over the integers of the training set-point range."""
-    low, high = getattr(setpoints, "low", None), getattr(setpoints, "high", None)
-    return tune_pi(plant, tuning_setpoints(low, high))
 
 
 def start_from_tuned_pi(actor, pi: PIController, spec: NetworkSpec) -> None:
