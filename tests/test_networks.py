@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
+from torchrl.modules import MLP
 
-from procrl.rl.networks import Dims, NetworkSpec
+from procrl.rl.networks import ACTIVATIONS, Dims, NetworkSpec
 
 SPECS = [
     NetworkSpec(kind="recurrent", cell="lstm", hidden_size=12),
@@ -108,6 +112,39 @@ def test_the_recurrent_critic_has_one_feed_forward_layer_between_the_rnn_state_a
         assert sizes == [(12 + 3, 12), (12, 1)]
         assert sum(isinstance(m, act) for m in net) == 1
         assert sorted(net.state_dict()) == ["0.bias", "0.weight", "2.bias", "2.weight"]
+
+
+@pytest.mark.parametrize(("num_layers", "activation"), [(1, "relu"), (2, "elu"), (3, "tanh")])
+def test_torchrls_mlp_builds_the_feed_forward_layers_to_the_last_bit(num_layers, activation):
+    """The same keys and, from the same seed, the same weights and outputs as torchrl's
+    ``MLP``, so that the hand-built one is kept only for the import it spares."""
+    spec = NetworkSpec(kind="mlp", hidden_size=12, num_layers=num_layers, activation=activation)
+    torch.manual_seed(3)
+    ours = spec.make_actor(dims(2)).net
+    torch.manual_seed(3)
+    theirs = MLP(
+        in_features=3 * 2 + 2,
+        out_features=1,
+        depth=num_layers,
+        num_cells=12,
+        activation_class=ACTIVATIONS[activation],
+    )
+    assert list(ours.state_dict()) == list(theirs.state_dict())
+    assert all(torch.equal(v, theirs.state_dict()[k]) for k, v in ours.state_dict().items())
+    features = torch.randn(5, 8)
+    assert torch.equal(ours(features), theirs(features))
+
+
+def test_a_controller_and_its_networks_import_no_torchrl():
+    code = (
+        "import sys, procrl.rl.controller; "
+        "assert 'torchrl' not in sys.modules and 'tensordict' not in sys.modules"
+    )
+    root = Path(__file__).resolve().parents[1]
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=root
+    )
+    assert result.returncode == 0, result.stderr
 
 
 def test_the_default_actor_is_the_papers_and_its_window_repeats_the_first_sample():

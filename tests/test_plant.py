@@ -274,6 +274,44 @@ def test_the_companion_realisation_has_the_plants_response(paper_plant, order):
     np.testing.assert_allclose(np.ravel(response), np.ravel(reference), atol=1e-12)
 
 
+def canonical_form(plant: PlantSpec, order: int) -> tuple[np.ndarray, ...]:
+    """The controllable canonical form with ``order`` states, built by hand from the
+    coefficients of ``N z^k / D z^k`` (``k`` poles added at 0)."""
+    num, den = (np.asarray(c, dtype=float).ravel() for c in control.tfdata(plant.system))
+    num = np.trim_zeros(num, "f")
+    extra = order - (len(den) - 1)
+    lead = den[0]
+    den = np.concatenate([den, np.zeros(extra)]) / lead
+    num = np.concatenate([num, np.zeros(extra)]) / lead
+    num = np.concatenate([np.zeros(order + 1 - len(num)), num])
+    a = np.zeros((order, order))
+    a[0] = -den[1:]
+    a[1:, :-1] = np.eye(order - 1)
+    b = np.zeros((order, 1))
+    b[0, 0] = 1.0
+    c = (num[1:] - num[0] * den[1:]).reshape(1, order)
+    return a, b, c, np.array([[num[0]]])
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [PAPER, SECOND_ORDER, FOPDT, dict(num=[0.3, -0.2, 0.05], den=[2.0, -1.0, 0.2, 0.0])],
+    ids=["paper", "2nd", "fopdt", "zeros"],
+)
+def test_the_companion_realisation_is_the_canonical_form_to_the_last_bit(fields):
+    plant = PlantSpec(**fields)
+    family = PlantRandomization(gain=(0.8, 1.2), time_constant=(0.7, 1.3), delay=(0, 2))
+    order = max(len(plant.perturbed(**c).den) - 1 for c in family.corners())
+    drawn = family.sample(plant, 20, torch.Generator().manual_seed(0))
+    for member in [plant, *drawn]:
+        for states in (order, order + 2):
+            matrices = companion(member, states)
+            for got, expected in zip(matrices, canonical_form(member, states), strict=True):
+                assert got.dtype == expected.dtype == np.float64
+                assert got.shape == expected.shape
+                assert got.tobytes() == expected.tobytes()
+
+
 def test_random_steps_have_sizes_and_samples_in_their_ranges(paper_plant):
     def plant(**steps) -> LTIPlant:
         disturbances = Disturbances(**steps)

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import control
 import numpy as np
 import torch
+from scipy.signal import tf2ss
 
 if TYPE_CHECKING:
     from procrl.plant.lti import PlantSpec
@@ -114,22 +115,19 @@ def _range(name: str, value: object) -> tuple:
 def companion(plant: PlantSpec, order: int) -> tuple[np.ndarray, ...]:
     """``A, B, C, D`` of ``plant`` in controllable canonical form with ``order`` states
     (padded with states the output never sees): every plant of a family steps in one
-    batched product with the same state size."""
+    batched product with the same state size.
+
+    ``scipy.signal.tf2ss`` of the transfer function with ``order`` poles (at least one
+    state); like the nominal plant's ``control.tf2ss`` without slycot, it drops the
+    numerator's leading coefficients of at most ``1e-14 * |den[0]|``.
+    """
     num, den = (np.asarray(c, dtype=float).ravel() for c in control.tfdata(plant.system))
     num = np.trim_zeros(num, "f")
     extra = order - (len(den) - 1)
     if extra < 0:
         raise ValueError(f"a plant of order {len(den) - 1} has no {order}-state realisation")
     # N z^k / D z^k: the same transfer function with `order` poles (k of them at 0)
-    lead = den[0]
-    den = np.concatenate([den, np.zeros(extra)]) / lead
-    num = np.concatenate([num, np.zeros(extra)]) / lead
-    num = np.concatenate([np.zeros(order + 1 - len(num)), num])
-    a = np.zeros((order, order))
-    a[0] = -den[1:]
-    a[1:, :-1] = np.eye(order - 1)
-    b = np.zeros((order, 1))
-    b[0, 0] = 1.0
-    c = (num[1:] - num[0] * den[1:]).reshape(1, order)
-    d = np.array([[num[0]]])
-    return a, b, c, d
+    # scipy's rather than control.tf2ss, which converts through slycot's td04ad (another
+    # realisation) wherever slycot is installed
+    padding = np.zeros(extra)
+    return tf2ss(np.concatenate([num, padding]), np.concatenate([den, padding]))

@@ -30,6 +30,12 @@ def episode_metrics(rollout: TensorDictBase) -> dict[str, torch.Tensor]:
     first sample after which ``y`` stays in the band (nan if it never does); both nan
     for an episode whose set-point changes,
     ``return = Σ r_t``. The true output is used, not the noisy measurement.
+
+    ``control.step_info`` does not fit: its settling band is a fraction of the final
+    value (here of ``max(|sp|, 1)``, absolute below 1), its settling time is the first
+    sample inside the band (here the last one outside, a sample earlier), its overshoot
+    is in percent, and it takes one response at a time (a batch only as a MIMO array whose
+    final values are the last samples: an array of set-points as final values is refused).
     """
     setpoint = rollout["setpoint"].flatten(-2)  # sp_t, aligned with y_{t+1}
     y = rollout["next", "y_true"].flatten(-2)

@@ -267,6 +267,9 @@ class RecurrentCritic(nn.Module):
 
 
 def _mlp(inputs: int, outputs: int, spec: NetworkSpec, hidden_layers: int) -> nn.Sequential:
+    # torchrl.modules.MLP builds this same Sequential (the same keys and, seeded, the same
+    # weights to the last bit), but importing it would load torchrl and tensordict with
+    # every Controller, which needs torch alone (about 5 s more of its import here).
     layers: list[nn.Module] = []
     for _ in range(hidden_layers):
         layers += [nn.Linear(inputs, spec.hidden_size), ACTIVATIONS[spec.activation]()]
