@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -80,13 +80,7 @@ class Disturbances:
     @property
     def fixed(self) -> Disturbances:
         """These without the random per-episode steps (what a fixed protocol keeps)."""
-        return Disturbances(
-            noise_std=self.noise_std,
-            output_step=self.output_step,
-            output_step_time=self.output_step_time,
-            input_step=self.input_step,
-            input_step_time=self.input_step_time,
-        )
+        return replace(self, random_output_step=0.0, random_input_step=0.0)
 
     @property
     def none(self) -> bool:
