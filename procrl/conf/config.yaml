@@ -19,7 +19,7 @@ defaults:
   - debug: null
   - override hydra/job_logging: procrl
 
-seed: 0
+seed: 0  # random seed of the run: torch (networks, exploration, replay) and the env's draws
 # Continue a killed run from its last checkpoint: resume=<run dir> (its own config is used).
 resume: null
 # Fine-tune a trained run on this config (e.g. a changed plant): init=<run dir> starts
@@ -32,8 +32,8 @@ warm_start: null
 run_dir: ${hydra:runtime.output_dir}
 
 state:  # eq. 9: (y, sp - y) at t-d_y … t, and u_{t-1} … u_{t-d_a}
-  d_y: 2
-  d_a: 2
+  d_y: 2  # past samples of (y, sp - y) beside the current one [samples, >= 0]
+  d_a: 2  # past inputs u_{t-1} … u_{t-d_a} [samples, >= 0]
 
 env:
   num_envs: 8            # plant copies stepped together by the collector
@@ -48,16 +48,16 @@ train:
   total_frames: 40000            # 200 episodes × 200 steps (the paper: 300, experiment=paper)
   eval_every_frames: 1000        # greedy evaluation on validation and test protocols
   figure_every_frames: 10000     # ... with the tracking figure in TensorBoard (and the last)
-  checkpoint_every_frames: 20000
+  checkpoint_every_frames: 20000 # frames between checkpoints (what resume= continues from)
   num_threads: 1                 # torch threads; the LSTM update is fastest on one here
   progress: true                 # tqdm progress bar
   baselines: true                # at the end: best controller vs tuned PI and optimum
 
 hydra:
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}  # a single run's folder
   sweep:
-    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}  # a -m sweep's folder
+    subdir: ${hydra.job.num}  # one subfolder per job of the sweep
   job:
-    chdir: false
+    chdir: false  # the run works in the folder it was started from, not in run_dir

@@ -3,8 +3,8 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-lr_actor: 3.0e-4             # with the actor average below
-lr_critic: 1.0e-3
+lr_actor: 3.0e-4             # Adam learning rate of the actor, with the actor average below
+lr_critic: 1.0e-3            # Adam learning rate of the critic
 grad_clip: 10.0              # max gradient norm per network
 frames_per_batch: 200        # collected per iteration, all plant copies together
 init_random_frames: 2000     # uniform random inputs before the policy takes over
@@ -15,7 +15,7 @@ reward_scale: 0.1            # rewards are stored multiplied by this (Q in small
 policy_average: 0.999        # EMA decay of the evaluated and shipped actor (0: the actor itself)
 policy_average_warmup: true  # decay min(policy_average, (1 + n) / (10 + n)) after n updates
 loss:
-  _target_: procrl.rl.losses.make_ddpg_loss
+  _target_: procrl.rl.losses.make_ddpg_loss  # the loss builder (procrl.rl.losses)
   _partial_: true
-  gamma: 0.95
-  tau: 0.005
+  gamma: 0.95                # discount per sample, in (0, 1)
+  tau: 0.005                 # Polyak rate of the target networks per update, in (0, 1]

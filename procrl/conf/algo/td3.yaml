@@ -4,11 +4,11 @@ defaults:
   - ddpg
   - _self_
 
-lr_actor: 1.0e-4
-policy_average: 0.0
-policy_average_warmup: false
+lr_actor: 1.0e-4             # Adam learning rate of the actor
+policy_average: 0.0          # no EMA: the actor itself is evaluated and shipped
+policy_average_warmup: false # (no EMA to warm up)
 loss:
-  _target_: procrl.rl.losses.make_td3_loss
-  policy_noise: 0.05     # fraction of the actuator range
-  noise_clip: 0.125      # fraction of the actuator range
-  policy_delay: 2
+  _target_: procrl.rl.losses.make_td3_loss  # the loss builder (procrl.rl.losses)
+  policy_noise: 0.05     # std of the target policy's smoothing noise [fraction of u range]
+  noise_clip: 0.125      # that noise clipped to ±noise_clip [fraction of u range]
+  policy_delay: 2        # actor and targets updated every policy_delay critic updates

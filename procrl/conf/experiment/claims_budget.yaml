@@ -3,21 +3,12 @@
 # every arm, LSTM or MLP, 64 units wide, 30 000 frames (150 episodes), so that 25 runs
 # fit in about 25 minutes on two cores with hydra/launcher=joblib; the actor learns at
 # 1e-4 and is shipped without the weight average. The claims are the paper's, so the
-# actor is the paper's (network.actor=absolute, structure=none) on the nominal plant.
+# actor is the paper's alone (structure=none, the default network.actor=absolute) on the
+# nominal plant.
 defaults:
   - override /structure: none
 network:
   hidden_size: 64
-  actor: absolute
-warm_start: null
-plant:
-  randomize:
-    gain: null
-    time_constant: null
-    delay: null
-env:
-  random_output_step: 0.0
-  random_input_step: 0.0
 train:
   total_frames: 30000
 algo:

@@ -5,6 +5,6 @@ defaults:
 
 _target_: procrl.rl.agents.make_gaussian_exploration
 _partial_: true
-sigma_init: 0.05
-sigma_end: 0.005
-annealing_frames: ${train.total_frames}
+sigma_init: 0.05        # std at the start [fraction of u_max - u_min], >= sigma_end
+sigma_end: 0.005        # std after annealing_frames [fraction of u_max - u_min], >= 0
+annealing_frames: ${train.total_frames}  # frames of the linear anneal (>= 1); the whole run

@@ -3,4 +3,4 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-tensorboard: false
+tensorboard: false  # no <run_dir>/tensorboard events

@@ -3,4 +3,4 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-tensorboard: true
+tensorboard: true  # scalars and tracking figures under <run_dir>/tensorboard

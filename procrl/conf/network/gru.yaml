@@ -1,11 +1,12 @@
+# The paper's networks with a GRU cell instead of the LSTM (procrl.rl.networks).
 defaults:
   - recurrent_schema  # the typed keys (procrl.schemas)
   - _self_
 
 _target_: procrl.rl.networks.NetworkSpec
-kind: recurrent
-cell: gru
-hidden_size: 150
-num_layers: 1
-activation: relu
+kind: recurrent    # recurrent (LSTM or GRU over the window) or mlp (network=mlp)
+cell: gru          # lstm or gru
+hidden_size: 150   # units of the GRU, actor and critic each (> 0)
+num_layers: 1      # stacked GRU layers (> 0)
+activation: relu   # relu, tanh, elu or silu: the critic head's layers
 actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output

@@ -5,9 +5,9 @@ defaults:
   - _self_
 
 _target_: procrl.rl.networks.NetworkSpec
-kind: recurrent
-cell: lstm
-hidden_size: 150
-num_layers: 1
-activation: relu
+kind: recurrent    # recurrent (LSTM or GRU over the window) or mlp (network=mlp)
+cell: lstm         # lstm or gru
+hidden_size: 150   # units of the LSTM, actor and critic each (> 0)
+num_layers: 1      # stacked LSTM layers (> 0)
+activation: relu   # relu, tanh, elu or silu: the critic head's layers
 actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output

@@ -4,8 +4,8 @@ defaults:
   - _self_
 
 _target_: procrl.rl.networks.NetworkSpec
-kind: mlp
-hidden_size: 256
-num_layers: 2
-activation: relu
+kind: mlp          # feed-forward on the flattened window and past inputs
+hidden_size: 256   # units of each hidden layer (> 0)
+num_layers: 2      # stacked hidden layers (> 0)
+activation: relu   # relu, tanh, elu or silu: the critic head's and the MLP's layers
 actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output

@@ -5,12 +5,12 @@ defaults:
   - _self_
 
 _target_: procrl.plant.lti.PlantSpec
-num: [0.5]
+num: [0.5]              # descending powers of s (dt is null)
 den: [10.0, 1.0]
-dt: null
-sample_time: 1.0
-delay: 3
-u_min: -10.0
+dt: null                # continuous: sampled by zero-order hold every sample_time
+sample_time: 1.0        # sampling period of the continuous plant [time unit of s]
+delay: 3                # the dead time, as input delay [samples]
+u_min: -10.0            # actuator limits [input unit] (u_min < u_max)
 u_max: 30.0
 allow_unstable: false  # poles outside the unit circle only with true (state then bounded)
 randomize:              # a family around this plant, drawn per copy at each training reset

@@ -10,7 +10,7 @@ den: [1, -0.86, 0, 0]
 dt: 1.0                 # sampling period; null for a continuous plant in s
 delay: 0                # extra input delay [samples]
 u_min: -10.0            # actuator limits [input unit]
-u_max: 30.0
+u_max: 30.0             # (u_min < u_max)
 allow_unstable: false  # poles outside the unit circle only with true (state then bounded)
 randomize:              # a family around this plant, drawn per copy at each training reset
   gain: null            # [low, high] factor on the static gain, e.g. [0.75, 1.25]

@@ -5,11 +5,11 @@ defaults:
   - _self_
 
 _target_: procrl.plant.lti.PlantSpec
-num: [0.1]
+num: [0.1]              # descending powers of z (or of s when dt is null)
 den: [1, -1.2, 0.35]
-dt: 1.0
-delay: 0
-u_min: -10.0
+dt: 1.0                 # sampling period; null for a continuous plant in s
+delay: 0                # extra input delay [samples]
+u_min: -10.0            # actuator limits [input unit] (u_min < u_max)
 u_max: 30.0
 allow_unstable: false  # poles outside the unit circle only with true (state then bounded)
 randomize:              # a family around this plant, drawn per copy at each training reset

@@ -4,4 +4,4 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-alpha: [0.01, 0.005]
+alpha: [0.01, 0.005]  # alpha_k >= 0 weighs (u_{t-k+1} - u_{t-k})²; [] = none

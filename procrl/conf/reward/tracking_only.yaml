@@ -3,4 +3,4 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-alpha: []
+alpha: []  # no input-move weights: r_t = -|sp_t - y_{t+1}|

@@ -4,7 +4,7 @@ defaults:
   - _self_
 
 _target_: procrl.plant.setpoints.PiecewiseConstantSetpoints
-low: 0.0
-high: 5.0
-integer: true
+low: 0.0        # lowest set-point [y unit]
+high: 5.0       # highest set-point [y unit] (>= low)
+integer: true   # integers in {ceil(low), …, floor(high)}; false: reals in [low, high]
 changes: 0      # set-point changes within an episode

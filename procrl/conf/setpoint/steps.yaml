@@ -4,8 +4,8 @@ defaults:
   - _self_
 
 _target_: procrl.plant.setpoints.PiecewiseConstantSetpoints
-low: 0.0
-high: 5.0
-integer: false
-changes: 3
+low: 0.0        # lowest set-point [y unit]
+high: 5.0       # highest set-point [y unit] (>= low)
+integer: false  # reals in [low, high]; true: integers in {ceil(low), …, floor(high)}
+changes: 3      # set-point changes within an episode (>= 0)
 min_hold: 20    # no change in the first min_hold samples (and between changes)

@@ -4,7 +4,7 @@ defaults:
   - _self_
 
 _target_: procrl.plant.setpoints.PiecewiseConstantSetpoints
-low: 0.0
-high: 5.0
-integer: false
-changes: 0
+low: 0.0        # lowest set-point [y unit]
+high: 5.0       # highest set-point [y unit] (>= low)
+integer: false  # reals in [low, high]; true: integers in {ceil(low), …, floor(high)}
+changes: 0      # set-point changes within an episode: one set-point

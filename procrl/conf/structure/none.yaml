@@ -4,4 +4,4 @@ defaults:
   - _self_
 
 _target_: procrl.plant.structure.StructureSpec
-kind: none
+kind: none  # no model around the actor; internal_model: structure=internal_model
