@@ -1,6 +1,7 @@
 # @package _global_
 # A few hundred frames: a full train (collect, update, evaluate, checkpoint) in seconds.
-# No PI tuning for the warm start (seconds of its own): the actor starts at fixed gains.
+# No PI tuning for a warm start (seconds of its own), whatever else asks for one; the
+# command line's warm_start=pi still does.
 warm_start: null
 train:
   total_frames: 400
