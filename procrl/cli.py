@@ -17,7 +17,7 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override, OverrideType, ValueType
 from hydra.errors import HydraException, MissingConfigException
-from omegaconf import DictConfig, ListConfig
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 import procrl.schemas  # noqa: F401  (stores the typed schemas the YAML options extend)
 from procrl.files import CONF_DIR
@@ -95,6 +95,13 @@ def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
         GlobalHydra.instance().clear()
     for key in changes:
         if not _exists(cfg, key):
+            elsewhere = _option_with(config_name, key, choices)
+            if elsewhere is not None:
+                chosen = _chosen(config_name, key.split(".")[0], choices)
+                return (
+                    f"{key!r} is a key of {elsewhere}, not of {chosen}: choose {elsewhere} "
+                    "to set it"
+                )
             known = [*_keys(cfg), *sorted(groups)]
             close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
             hint = f"; did you mean {close[0]!r}?" if close else ""
@@ -102,6 +109,38 @@ def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
                 f"{key!r} is not a key of the config{hint} (a key that is new to the "
                 f"config needs a leading '+', e.g. +{key}=…)"
             )
+    return None
+
+
+def _chosen(config_name: str, group: str, choices: list[str]) -> str:
+    """``group=option`` as the command line or the primary config's defaults choose it."""
+    for choice in choices:
+        if choice.startswith(f"{group}="):
+            return choice
+    defaults = OmegaConf.load(CONF_DIR / f"{config_name}.yaml").get("defaults", [])
+    for entry in defaults:
+        if isinstance(entry, DictConfig) and group in entry:
+            return f"{group}={entry[group]}"
+    return f"the {group} option chosen"
+
+
+def _option_with(config_name: str, key: str, choices: list[str]) -> str | None:
+    """``group=option`` of the first option of the key's group that has ``key`` (a key of
+    ``setpoint=steps`` given with ``setpoint=paper``), or None."""
+    group = key.split(".")[0]
+    options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+    others = [c for c in choices if not c.startswith(f"{group}=")]
+    for option in options:
+        GlobalHydra.instance().clear()
+        try:
+            with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+                cfg = compose(config_name, overrides=[*others, f"{group}={option}"])
+        except (HydraException, ValueError):
+            continue
+        finally:
+            GlobalHydra.instance().clear()
+        if _exists(cfg, key):
+            return f"{group}={option}"
     return None
 
 

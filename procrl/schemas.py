@@ -184,15 +184,22 @@ class PlantConfig:
 
 
 @dataclass
-class SetpointConfig:
-    """``setpoint``: piecewise-constant set-points (:mod:`procrl.plant.setpoints`)."""
+class ConstantSetpointConfig:
+    """``setpoint=paper|uniform``: one set-point per episode, held
+    (:class:`procrl.plant.setpoints.PiecewiseConstantSetpoints` without changes)."""
 
     _target_: str = "procrl.plant.setpoints.PiecewiseConstantSetpoints"
     low: float = MISSING
     high: float = MISSING
     integer: bool = MISSING
+
+
+@dataclass
+class SetpointStepsConfig(ConstantSetpointConfig):
+    """``setpoint=steps``: ``changes`` random jumps an episode, ``min_hold`` apart."""
+
     changes: int = MISSING
-    min_hold: int = 20  # read only with changes > 0
+    min_hold: int = MISSING
 
 
 @dataclass
@@ -292,7 +299,8 @@ SCHEMAS = (
     ("reward", "schema", RewardConfig),
     ("logger", "schema", LoggerConfig),
     ("plant", "schema", PlantConfig),
-    ("setpoint", "schema", SetpointConfig),
+    ("setpoint", "constant_schema", ConstantSetpointConfig),
+    ("setpoint", "steps_schema", SetpointStepsConfig),
     ("network", "recurrent_schema", RecurrentNetworkConfig),
     ("network", "mlp_schema", MLPNetworkConfig),
     ("structure", "internal_model_schema", InternalModelConfig),

@@ -15,6 +15,10 @@ from procrl.cli import unknown_key
         (["-m", "seed=0,1", "trian.total_frames=5"], "did you mean 'train.total_frames'?"),
         (["algo=td3", "algo.loss.policy_dely=3"], "did you mean 'algo.loss.policy_delay'?"),
         (["network=lstmm"], "Available options in 'network'"),
+        # a key of another option of the group: name that option
+        (["setpoint.changes=2"], "a key of setpoint=steps, not of setpoint=paper"),
+        (["network=mlp", "network.cell=gru"], "a key of network=gru, not of network=mlp"),
+        (["structure=none", "structure.trim_gain=0.1"], "not of structure=none"),
     ],
 )
 def test_a_mistyped_key_or_option_is_named_with_the_closest_one(args, message):

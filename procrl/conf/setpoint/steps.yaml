@@ -1,6 +1,6 @@
 # Piecewise-constant: real set-points in [low, high] with `changes` random jumps per episode.
 defaults:
-  - schema  # the typed keys (procrl.schemas)
+  - steps_schema  # the typed keys (procrl.schemas)
   - _self_
 
 _target_: procrl.plant.setpoints.PiecewiseConstantSetpoints
