@@ -33,8 +33,10 @@ from procrl.rl.evaluation import Evaluator
 from procrl.rl.losses import Objective, Optimizers, make_optimizers
 
 if TYPE_CHECKING:
+    from torchrl.envs import EnvBase
+
     from procrl.plant.lti import PlantSpec
-    from procrl.rl.networks import NetworkSpec
+    from procrl.rl.networks import Dims, NetworkSpec
 
 log = logging.getLogger(__name__)
 
@@ -115,11 +117,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         model=model,
     )
     dims = dims_from_env(env, y_scale=max(setpoints.magnitude, 1.0))
-    check_actor_direction(spec, plant)
-    try:
-        actor, critic = make_actor(spec, dims, env), make_critic(spec, dims)
-    except ValueError as error:  # an actor output the state or plant cannot feed
-        raise ConfigError(str(error)) from None
+    actor, critic = make_networks(spec, dims, env, plant)
     pi = None
     if cfg.get("warm_start") == "pi" and not cfg.get("init") and not start_frames:
         pi = tune_training_pi(plant, setpoints)  # before the loss copies the actor to its target
@@ -145,19 +143,34 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         buffer=make_replay_buffer(size=algo.buffer_size, batch_size=algo.batch_size),
         policy=policy,
         actor=actor.module,
-        evaluator=Evaluator(
-            plant,
-            disturbances=Disturbances.from_env(settings.env).fixed,
-            spec=spec,
-            dims=dims,
-            dt=plant.period,
-            model=model,
-        ),
+        evaluator=make_evaluator(settings, plant, spec, dims, model),
         d_a=cfg.state.d_a,
         average=make_policy_average(
             actor.module, algo.policy_average, warmup=algo.policy_average_warmup
         ),
         pi=pi,
+    )
+
+
+def make_networks(
+    spec: NetworkSpec, dims: Dims, env: EnvBase, plant: PlantSpec
+) -> tuple[TensorDictModule, TensorDictModule]:
+    """The actor and the critic of ``spec`` for the env's state and the plant's inputs."""
+    check_actor_direction(spec, plant)
+    try:
+        return make_actor(spec, dims, env), make_critic(spec, dims)
+    except ValueError as error:  # an actor output the state or plant cannot feed
+        raise ConfigError(str(error)) from None
+
+
+def make_evaluator(
+    settings: Settings, plant: PlantSpec, spec: NetworkSpec, dims: Dims, model: object
+) -> Evaluator:
+    """The greedy evaluation on the validation protocol (with the training's noise and
+    fixed disturbance) and the public test."""
+    disturbances = Disturbances.from_env(settings.env).fixed
+    return Evaluator(
+        plant, disturbances=disturbances, spec=spec, dims=dims, dt=plant.period, model=model
     )
 
 
