@@ -451,13 +451,21 @@ def test_in_a_sweep_a_rejected_job_fails_alone_and_the_others_run(tmp_path):
 def test_a_run_tunes_its_pi_once_and_records_the_gains_it_was_judged_with(tmp_path, monkeypatch):
     """The warm start and the end-of-run comparison share one tuned PI, and
     metrics.json records its gains for evaluate, robustness_report and export."""
-    import procrl.rl.pipeline as pipeline
-    from procrl.baselines.pi import recorded_gains
+    import procrl.baselines.pi as pi
     from procrl.reports.comparison import judge_run
 
     tuned = []
-    real = pipeline.tune_pi
-    monkeypatch.setattr(pipeline, "tune_pi", lambda *a, **k: tuned.append(a) or real(*a, **k))
+    real = pi.tune_pi
+    def counted(*args, **kwargs):
+        tuned.append(args)
+        return real(*args, **kwargs)
+
+    import procrl.reports.comparison as comparison
+    import procrl.rl.pipeline as pipeline
+
+    monkeypatch.setattr(pi, "tune_pi", counted)
+    for module in (comparison, pipeline):  # a tuning wherever a module would bind the name
+        monkeypatch.setattr(module, "tune_pi", counted, raising=False)
     cfg = compose_config(
         tmp_path,
         "debug=smoke",
@@ -468,5 +476,5 @@ def test_a_run_tunes_its_pi_once_and_records_the_gains_it_was_judged_with(tmp_pa
     )
     metrics = train(cfg, judge=judge_run)
     assert len(tuned) == 1
-    assert metrics["pi"] == metrics["comparison"]["pi_gains"] == recorded_gains(tmp_path)
+    assert metrics["pi"] == metrics["comparison"]["pi_gains"] == pi.recorded_gains(tmp_path)
     assert metrics["pi"]["kp"] > 0 and metrics["pi"]["ki"] > 0
