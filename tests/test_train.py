@@ -456,6 +456,7 @@ def test_a_run_tunes_its_pi_once_and_records_the_gains_it_was_judged_with(tmp_pa
 
     tuned = []
     real = pi.tune_pi
+
     def counted(*args, **kwargs):
         tuned.append(args)
         return real(*args, **kwargs)
