@@ -49,6 +49,8 @@ def evaluator(spec: NetworkSpec, **noise) -> Evaluator:
 def test_without_noise_both_protocols_are_one_rollout_with_each_ones_figures(spec):
     ev = evaluator(spec)
     assert len(ev.protocol_envs) == 1
+    # the training config's disturbance sample without a size disturbs nothing
+    assert len(evaluator(spec, output_step_time=100).protocol_envs) == 1
     report, rollouts = ev.evaluate(policy(spec))
     assert rollouts["validation"].shape[0] == len(VALIDATION_SETPOINTS)
     assert rollouts["test"].shape[0] == len(TEST_SETPOINTS)

@@ -376,3 +376,5 @@ def test_training_disturbances_come_from_the_env_settings_and_evaluation_keeps_t
     )
     assert drawn.fixed == Disturbances(noise_std=0.1, output_step=0.5, output_step_time=20)
     assert not drawn.none and Disturbances().none
+    # a step's sample alone (env.disturbance_time with no size) acts on nothing
+    assert Disturbances(output_step_time=100, input_step_time=5).none

@@ -27,9 +27,6 @@ from procrl.deploy.supervisor import (
 )
 from procrl.runtime import OnnxController
 
-LOG_FILE = "serve.log"
-SAFE_U_TRIES_S = 5.0  # how long the end of the loop tries to write safe_u
-
 log = logging.getLogger(PROG)
 
 

@@ -84,8 +84,10 @@ class Disturbances:
 
     @property
     def none(self) -> bool:
-        """Nothing acts on the plant but the controller: every episode is deterministic."""
-        return self == NO_DISTURBANCES
+        """Nothing acts on the plant but the controller (no noise, every step of size 0,
+        whatever its sample): every episode is deterministic."""
+        sizes = (self.output_step, self.input_step, self.random_output_step, self.random_input_step)
+        return self.noise_std == 0 and not any(sizes)
 
 
 NO_DISTURBANCES = Disturbances()

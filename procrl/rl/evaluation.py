@@ -26,10 +26,11 @@ class Evaluator:
 
     Validation uses the training distribution (integer set-points 1…5) so that picking
     the best controller never looks at the test's non-integer set-points. It sees the
-    training's measurement noise and output disturbance; the public test never does.
-    Without either, the two protocols differ only in their set-points and run as one
-    batched rollout of 13 plant copies: one rollout's Python overhead instead of two
-    (0.26–0.33 s against 0.47–0.63 s an evaluation here, ``benchmarks/evaluation_cost.py``;
+    training's measurement noise and fixed steps (``disturbances.fixed``; the random
+    per-episode steps are for training only); the public test never does. Without them,
+    the two protocols differ only in their set-points and run as one batched rollout of
+    13 plant copies: one rollout's Python overhead instead of two (0.26–0.33 s against
+    0.47–0.63 s an evaluation here, ``benchmarks/evaluation_cost.py``;
     a default run makes 41).
     """
 
@@ -49,8 +50,10 @@ class Evaluator:
             noise_std=disturbances.noise_std,
             disturbance_size=disturbances.output_step,
             disturbance_time=disturbances.output_step_time,
+            input_disturbance_size=disturbances.input_step,
+            input_disturbance_time=disturbances.input_step_time,
         )
-        if disturbances.noise_std == 0 and disturbances.output_step == 0:
+        if disturbances.fixed.none:  # no noise, no step: validation and test run as one
             n = len(VALIDATION.setpoints)
             both = replace(TEST, setpoints=[*VALIDATION.setpoints, *TEST.setpoints])
             self.protocol_envs = [

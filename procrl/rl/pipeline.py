@@ -168,7 +168,7 @@ def make_evaluator(
 ) -> Evaluator:
     """The greedy evaluation on the validation protocol (with the training's noise and
     fixed disturbance) and the public test."""
-    disturbances = Disturbances.from_env(settings.env).fixed
+    disturbances = Disturbances.from_env(settings.env)  # the Evaluator keeps the fixed part
     return Evaluator(
         plant, disturbances=disturbances, spec=spec, dims=dims, dt=plant.period, model=model
     )
