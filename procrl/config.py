@@ -45,10 +45,12 @@ def build(node: DictConfig, *args: object) -> object:
         raise ConfigError(str(error)) from None
 
 
-# Where the builders a run's config names (``_target_``) live now, for run folders
-# written when procrl was one flat package: their configs still resume and evaluate.
+# Where the builders that a run's config may name (``_target_``) by another module
+# live: such configs (procrl as one flat package, PlantSpec named in plant.lti) still
+# resume and evaluate.
 _MOVED_MODULES = {
-    "procrl.plant": "procrl.plant.lti",
+    "procrl.plant": "procrl.plant.spec",
+    "procrl.plant.lti": "procrl.plant.spec",  # PlantSpec, the one config target it held
     "procrl.setpoints": "procrl.plant.setpoints",
     "procrl.structure": "procrl.plant.structure",
     "procrl.networks": "procrl.rl.networks",

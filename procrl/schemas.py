@@ -5,7 +5,7 @@ these dataclasses in their defaults list, so hydra refuses a mistyped key or a v
 the wrong type while it composes, before anything is built; the message names the key.
 The ranges and the relations between fields are checked where a section becomes a
 value: ``train``, ``env`` and ``algo`` by the settings below (their ``__post_init__``),
-``plant.*`` by :class:`procrl.plant.lti.PlantSpec`, ``network.*`` by
+``plant.*`` by :class:`procrl.plant.spec.PlantSpec`, ``network.*`` by
 :class:`procrl.rl.networks.NetworkSpec`, ``setpoint.*`` by the set-point schedule,
 ``structure.*`` by :class:`procrl.plant.structure.StructureSpec`, ``state.*`` and
 ``reward.alpha`` by :func:`procrl.plant.transforms.make_state_transforms`,
@@ -169,9 +169,9 @@ class RandomizeConfig:
 
 @dataclass
 class PlantConfig:
-    """``plant``: a SISO transfer function (:class:`procrl.plant.lti.PlantSpec`)."""
+    """``plant``: a SISO transfer function (:class:`procrl.plant.spec.PlantSpec`)."""
 
-    _target_: str = "procrl.plant.lti.PlantSpec"
+    _target_: str = "procrl.plant.spec.PlantSpec"
     num: list[float] = MISSING
     den: list[float] = MISSING
     dt: float | None = MISSING

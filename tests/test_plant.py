@@ -378,3 +378,15 @@ def test_training_disturbances_come_from_the_env_settings_and_evaluation_keeps_t
     assert not drawn.none and Disturbances().none
     # a step's sample alone (env.disturbance_time with no size) acts on nothing
     assert Disturbances(output_step_time=100, input_step_time=5).none
+
+
+def test_a_run_config_that_names_the_plant_in_lti_still_builds_it():
+    """A run config may name its plant ``procrl.plant.lti.PlantSpec``: it still builds."""
+    from omegaconf import OmegaConf
+
+    from procrl.config import build
+    from procrl.plant.spec import PlantSpec as Spec
+
+    node = OmegaConf.create({"_target_": "procrl.plant.lti.PlantSpec", **PAPER})
+    built = build(node)
+    assert type(built) is Spec and built.steady_state_gain == pytest.approx(0.05 / 0.14)

@@ -124,7 +124,7 @@ def test_a_run_config_of_the_flat_package_names_todays_builders(tmp_path):
     cfg = compose_config(tmp_path, "debug=smoke")
     text = OmegaConf.to_yaml(cfg)
     moved = {  # today's module: the flat one
-        "procrl.plant.lti": "procrl.plant",
+        "procrl.plant.spec": "procrl.plant",
         "procrl.plant.setpoints": "procrl.setpoints",
         "procrl.plant.structure": "procrl.structure",
         "procrl.rl.networks": "procrl.networks",

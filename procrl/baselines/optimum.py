@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import EVAL_ALPHA
+from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import check_alpha
 
 if TYPE_CHECKING:

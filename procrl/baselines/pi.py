@@ -15,9 +15,9 @@ from scipy.optimize import least_squares, minimize
 from procrl.baselines.reference import rollout_controllers
 from procrl.files import METRICS_FILE
 from procrl.plant.env import make_eval_env
-from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics
 from procrl.plant.protocol import EVAL_ALPHA, TUNING_SETPOINTS, tuning_setpoints
+from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import check_alpha
 from procrl.runtime import PIController
 

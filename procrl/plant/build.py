@@ -11,8 +11,8 @@ from procrl.config import ConfigError, EnvSettings, build
 from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_env
 from procrl.plant.family import PlantRandomization
-from procrl.plant.lti import PlantSpec
 from procrl.plant.setpoints import SetpointSchedule
+from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import make_internal_model
 from procrl.runtime import InternalModel
 

@@ -14,7 +14,7 @@ import torch
 from scipy.signal import tf2ss
 
 if TYPE_CHECKING:
-    from procrl.plant.lti import PlantSpec
+    from procrl.plant.spec import PlantSpec
 
 
 RANDOMIZED = ("gain", "time_constant", "delay")

@@ -32,7 +32,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-from procrl.plant.lti import PlantSpec
+from procrl.plant.spec import PlantSpec
 from procrl.runtime import BOUND_TOLERANCE, InternalModel, mismatch_smoothing
 
 STRUCTURES = ("internal_model", "none")

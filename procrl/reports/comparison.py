@@ -14,9 +14,9 @@ from procrl.baselines.pi import PIController
 from procrl.baselines.reference import OPTIMUM, PI, RL, rollout_controllers
 from procrl.files import COMPARISON_DIR, REPORT_FIGURE_FILE, REPORT_METRICS_FILE, REPORT_TABLE_FILE
 from procrl.plant.env import make_protocol_env
-from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.plant.protocol import TEST, Protocol
+from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy

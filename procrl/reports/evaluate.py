@@ -36,8 +36,8 @@ from procrl.cli import check_overrides
 from procrl.config import ConfigError, load_run_config
 from procrl.files import CONF_DIR, CONFIG_FILE, HYDRA_DIR, TENSORBOARD_DIR, remove_unused_run_dir
 from procrl.plant.build import make_plant, make_structure
-from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import Protocol, register_configs, tuning_setpoints
+from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.reports.comparison import compare, markdown_table, write_report
 from procrl.reports.robustness import RobustnessGrid, register_config, run_grid

@@ -26,8 +26,8 @@ from tqdm import tqdm
 from procrl.baselines.pi import PIController
 from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.files import ROBUSTNESS_STEM
-from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import TEST, Protocol
+from procrl.plant.spec import PlantSpec
 from procrl.reports.comparison import compare
 from procrl.rl.controller import Controller
 
@@ -45,7 +45,7 @@ class RobustnessGrid:
         Factors on the plant's static gain.
     time_constants : list of float > 0
         Factors on every pole's time constant, at the same static gain
-        (:meth:`procrl.plant.lti.PlantSpec.perturbed`).
+        (:meth:`procrl.plant.spec.PlantSpec.perturbed`).
     delays : list of int
         Samples of dead time added (negative: removed).
     output_step, input_step : float

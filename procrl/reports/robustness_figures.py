@@ -17,8 +17,8 @@ from procrl.baselines.reference import PI, RL
 from procrl.config import load_run_config
 from procrl.files import BEST_FILE, CONFIG_FILE, HYDRA_DIR, ROBUSTNESS_STEM
 from procrl.plant.build import make_plant
-from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import TEST, Protocol, tuning_setpoints
+from procrl.plant.spec import PlantSpec
 from procrl.plotting import ZOOM
 from procrl.reports.comparison import compare
 from procrl.reports.report import Run

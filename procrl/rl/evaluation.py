@@ -10,9 +10,9 @@ from torch import nn
 
 from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.env import make_protocol_env
-from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.plant.protocol import TEST, VALIDATION
+from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import policy_keys
 from procrl.plotting import tracking_figure
 from procrl.rl.controller import Controller

@@ -35,7 +35,7 @@ from procrl.rl.losses import Objective, Optimizers, make_optimizers
 if TYPE_CHECKING:
     from torchrl.envs import EnvBase
 
-    from procrl.plant.lti import PlantSpec
+    from procrl.plant.spec import PlantSpec
     from procrl.rl.networks import Dims, NetworkSpec
 
 log = logging.getLogger(__name__)

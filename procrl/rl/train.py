@@ -36,7 +36,7 @@ from procrl.files import (
     TENSORBOARD_DIR,
     write_text_atomic,
 )
-from procrl.plant.lti import PlantSpec
+from procrl.plant.spec import PlantSpec
 from procrl.rl.agents import noise_module, noise_sigma
 from procrl.rl.checkpoint import (
     Progress,

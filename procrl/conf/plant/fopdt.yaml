@@ -4,7 +4,7 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-_target_: procrl.plant.lti.PlantSpec
+_target_: procrl.plant.spec.PlantSpec
 num: [0.5]              # descending powers of s (dt is null)
 den: [10.0, 1.0]
 dt: null                # continuous: sampled by zero-order hold every sample_time

@@ -4,7 +4,7 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-_target_: procrl.plant.lti.PlantSpec
+_target_: procrl.plant.spec.PlantSpec
 num: [0.1]              # descending powers of z (or of s when dt is null)
 den: [1, -1.2, 0.35]
 dt: 1.0                 # sampling period; null for a continuous plant in s
