@@ -16,15 +16,21 @@ def tracking_figure(
     *,
     dt: float = 1.0,
     title: str = "",
+    y_names: Sequence[str] | None = None,
+    u_names: Sequence[str] | None = None,
 ) -> Figure:
     """Tracking (left) and input (right) of each controller in ``rollouts`` for ``episodes``.
 
     ``rollouts`` maps a controller's label to its ``[episodes, T]`` evaluation rollout;
     every controller is drawn on the same axes, one colour per episode, one line style
-    per controller.
+    per controller. A plant with several outputs or inputs gets one axis per output
+    (left column) and per input (right column), labelled ``y_names`` and ``u_names``.
     """
-    figure = Figure(figsize=(11, 5), layout="constrained")
-    ax_y, ax_u = figure.subplots(1, 2, sharex=True)
+    first = next(iter(rollouts.values()))
+    n_y, n_u = first["setpoint"].shape[-1], first["next", "u_last"].shape[-1]
+    rows = max(n_y, n_u)
+    figure = Figure(figsize=(11, 5 if rows == 1 else 2.6 * rows + 1), layout="constrained")
+    axes = figure.subplots(rows, 2, sharex=True, squeeze=False)
     styles = ["-", "--", ":", "-."]
     colours = [f"C{i}" for i in range(10)]
     for k, (label, rollout) in enumerate(rollouts.items()):
@@ -34,25 +40,46 @@ def tracking_figure(
         time = [dt * t for t in range(steps + 1)]
         for c, i in enumerate(chosen):
             colour, style = colours[c % 10], styles[k % 4]
-            y = [0.0, *rollout["next", "y_true"][i, :, 0].tolist()]  # at rest at t = 0
-            u = rollout["next", "u_last"][i, :, 0].tolist()
-            setpoint = rollout["setpoint"][i, :, 0].tolist()
-            name = f"sp={setpoint[0]:g}" if min(setpoint) == max(setpoint) else f"episode {i}"
-            ax_y.plot(time, y, style, color=colour, label=f"{label}, {name}")
-            ax_u.step(time[:-1], u, style, where="post", color=colour)
-            if k == 0:
-                ax_y.step(time[:-1], setpoint, where="post", color=colour, lw=0.8, alpha=0.5)
+            setpoints = rollout["setpoint"][i]
+            constant = bool((setpoints == setpoints[:1]).all())
+            name = (
+                "sp=" + ",".join(f"{v:g}" for v in setpoints[0].tolist())
+                if constant
+                else f"episode {i}"
+            )
+            for out in range(n_y):
+                start = float(rollout["y_true"][i, 0, out])  # the output at t = 0
+                y = [start, *rollout["next", "y_true"][i, :, out].tolist()]
+                axes[out, 0].plot(time, y, style, color=colour, label=f"{label}, {name}")
+                if k == 0:
+                    sp = setpoints[:, out].tolist()
+                    axes[out, 0].step(time[:-1], sp, where="post", color=colour, lw=0.8, alpha=0.5)
+            for inp in range(n_u):
+                u = rollout["next", "u_last"][i, :, inp].tolist()
+                axes[inp, 1].step(time[:-1], u, style, where="post", color=colour)
     xlabel = f"time (sampling period dt = {dt:g})"
-    ax_y.set(xlabel=xlabel, ylabel="output y", title="tracking (thin lines: set-point)")
-    ax_u.set(xlabel=xlabel, ylabel="input u", title="input")
-    handles, labels = ax_y.get_legend_handles_labels()
+    for out in range(n_y):
+        label = "output y" if y_names is None else f"output {y_names[out]}"
+        axes[out, 0].set(ylabel=label)
+    for inp in range(n_u):
+        label = "input u" if u_names is None else f"input {u_names[inp]}"
+        axes[inp, 1].set(ylabel=label)
+    for extra in range(n_y, rows):
+        axes[extra, 0].set_visible(False)
+    for extra in range(n_u, rows):
+        axes[extra, 1].set_visible(False)
+    axes[0, 0].set(title="tracking (thin lines: set-point)")
+    axes[0, 1].set(title="input")
+    axes[n_y - 1, 0].set(xlabel=xlabel)
+    axes[n_u - 1, 1].set(xlabel=xlabel)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
     figure.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
-    for ax in (ax_y, ax_u):
+    for ax in axes.flat:
         ax.grid(alpha=0.3)
-    first = next(iter(rollouts.values()))["setpoint"]
-    if bool((first == first[:, :1]).all()) and first.shape[1] > ZOOM:
+    sp_all = first["setpoint"]
+    if bool((sp_all == sp_all[:, :1]).all()) and sp_all.shape[1] > ZOOM:
         # constant set-points: everything happens in the transient; show it
-        for ax in (ax_y, ax_u):
+        for ax in axes.flat:
             ax.set_xlim(0, dt * ZOOM)
         title = f"{title} (first {ZOOM} samples; steady afterwards)".strip()
     if title:

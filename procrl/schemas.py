@@ -184,6 +184,47 @@ class PlantConfig:
 
 
 @dataclass
+class TransferMatrixConfig:
+    """``plant=woodberry``: a transfer-function matrix with a dead time per channel
+    (:class:`procrl.plant.mimo.TransferMatrix`)."""
+
+    _target_: str = "procrl.plant.mimo.TransferMatrix"
+    num: list[list[list[float]]] = MISSING
+    den: list[list[list[float]]] = MISSING
+    delay: list[list[int]] = MISSING
+    dt: float | None = MISSING
+    sample_time: float | None = None  # only for continuous channels (dt: null)
+    u_min: list[float] = MISSING
+    u_max: list[float] = MISSING
+    y_scale: list[float] = MISSING
+    u_scale: list[float] = MISSING
+    y_names: list[str] = MISSING
+    u_names: list[str] = MISSING
+
+
+@dataclass
+class ODEPlantConfig:
+    """``plant=cstr``: a nonlinear process by its ODE right-hand side
+    (:class:`procrl.plant.ode.ODESpec`)."""
+
+    _target_: str = "procrl.plant.ode.ODESpec"
+    rhs: Any = MISSING  # the function's _target_, _partial_: true and its parameters
+    states: list[str] = MISSING
+    x0: list[float] = MISSING
+    u0: list[float] = MISSING
+    start: str = "steady"
+    inputs: list[str] = MISSING
+    u_min: list[float] = MISSING
+    u_max: list[float] = MISSING
+    measured: list[str] = MISSING
+    tracked: list[str] = MISSING
+    sample_time: float = MISSING
+    substeps: int = 10
+    y_scale: list[float] = MISSING
+    u_scale: list[float] = MISSING
+
+
+@dataclass
 class ConstantSetpointConfig:
     """``setpoint=paper|uniform``: one set-point per episode, held
     (:class:`procrl.plant.setpoints.PiecewiseConstantSetpoints` without changes)."""
@@ -299,6 +340,8 @@ SCHEMAS = (
     ("reward", "schema", RewardConfig),
     ("logger", "schema", LoggerConfig),
     ("plant", "schema", PlantConfig),
+    ("plant", "mimo_schema", TransferMatrixConfig),
+    ("plant", "ode_schema", ODEPlantConfig),
     ("setpoint", "constant_schema", ConstantSetpointConfig),
     ("setpoint", "steps_schema", SetpointStepsConfig),
     ("network", "recurrent_schema", RecurrentNetworkConfig),

@@ -4,6 +4,9 @@ internal model around it and the training env, each refused with a
 
 from __future__ import annotations
 
+import itertools
+
+import numpy as np
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl.envs import TransformedEnv
 
@@ -11,6 +14,9 @@ from procrl.config import ConfigError, EnvSettings, build
 from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_env
 from procrl.plant.family import PlantRandomization
+from procrl.plant.mimo import TransferMatrix
+from procrl.plant.ode import ODESpec
+from procrl.plant.protocol import TEST, VALIDATION, Protocol, range_protocols
 from procrl.plant.setpoints import SetpointSchedule
 from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import make_internal_model
@@ -34,6 +40,11 @@ def make_randomization(node: DictConfig, plant: PlantSpec) -> PlantRandomization
 def make_structure(node: DictConfig, plant: PlantSpec) -> InternalModel | None:
     """The internal model of the ``structure`` config node around ``plant`` (its nominal
     model, whatever family the env draws), or None for ``structure=none``."""
+    if not isinstance(plant, PlantSpec) and node.get("kind") != "none":
+        raise ConfigError(
+            f"structure=internal_model runs a SISO model beside the plant; this plant is a "
+            f"{type(plant).__name__}: choose structure=none"
+        )
     try:
         return make_internal_model(plant, build(node))
     except ValueError as error:
@@ -79,3 +90,77 @@ def make_training_env(
         )
     except ValueError as error:  # the window or alpha
         raise ConfigError(str(error)) from None
+
+
+def setpoint_range(setpoints: SetpointSchedule) -> tuple[float, float]:
+    """The training set-points' range ``[low, high]`` (every output's)."""
+    low, high = getattr(setpoints, "low", None), getattr(setpoints, "high", None)
+    if low is None or high is None:
+        raise ConfigError(
+            f"a plant with several outputs or an ODE needs set-points drawn in a range "
+            f"(setpoint.low/high), got {type(setpoints).__name__}"
+        )
+    return float(low), float(high)
+
+
+def check_setpoint_range(plant: TransferMatrix | ODESpec, low: float, high: float) -> None:
+    """Refuse training set-points the plant cannot hold at steady state within its
+    actuator limits: every corner of the set-point box for a square matrix, the range of
+    steady outputs over the inputs for an ODE plant."""
+    if isinstance(plant, ODESpec):
+        points = plant.operating_points()
+        for name in plant.tracked:
+            values = points[:, plant.states.index(name)]
+            reach = (float(values.min()), float(values.max()))
+            if low < reach[0] - 1e-9 or high > reach[1] + 1e-9:
+                raise ConfigError(
+                    f"set-points in [{low}, {high}] but at steady state {name} reaches only "
+                    f"[{reach[0]:.4g}, {reach[1]:.4g}] with {list(plant.inputs)} in "
+                    f"[{list(plant.u_min)}, {list(plant.u_max)}]: narrow setpoint.low/high"
+                )
+        return
+    gain = plant.steady_state_gain
+    if gain.shape[0] != gain.shape[1]:
+        return  # a non-square plant holds no unique steady input; nothing to check
+    for corner in itertools.product((low, high), repeat=plant.n_y):
+        u = np.linalg.solve(gain, np.asarray(corner))
+        if np.any(u < np.asarray(plant.u_min) - 1e-9) or np.any(u > np.asarray(plant.u_max) + 1e-9):
+            raise ConfigError(
+                f"the set-point {list(corner)} needs the steady inputs "
+                f"{np.round(u, 4).tolist()}, outside u in [{list(plant.u_min)}, "
+                f"{list(plant.u_max)}]: narrow setpoint.low/high"
+            )
+
+
+def window_normalisation(
+    plant: PlantSpec | TransferMatrix | ODESpec, setpoints: SetpointSchedule
+) -> tuple[float | tuple[float, ...], float | tuple[float, ...]]:
+    """``(y_scale, y_offset)`` of the networks' window: for the SISO transfer function
+    one number, the largest set-point (at least 1); otherwise one per feature, the
+    tracked outputs centred on the set-point range and divided by its half-width (their
+    errors by the half-width), measured outputs without a set-point centred and scaled
+    on their range of steady states over the inputs."""
+    if isinstance(plant, PlantSpec):
+        return max(setpoints.magnitude, 1.0), 0.0
+    low, high = setpoint_range(setpoints)
+    centre, half = (low + high) / 2, max((high - low) / 2, 1e-6)
+    scale = [half] * plant.n_y * 2
+    offset = [centre] * plant.n_y + [0.0] * plant.n_y
+    if isinstance(plant, ODESpec) and plant.n_aux:
+        points = plant.operating_points()
+        for name in plant.measured:
+            if name not in plant.tracked:
+                values = points[:, plant.states.index(name)]
+                offset.append(float(values.max() + values.min()) / 2)
+                scale.append(max(float(values.max() - values.min()) / 2, 1e-6))
+    return tuple(scale), tuple(offset)
+
+
+def make_protocols(
+    plant: PlantSpec | TransferMatrix | ODESpec, setpoints: SetpointSchedule
+) -> tuple[Protocol, Protocol]:
+    """The validation and test protocols of a run: the paper's for a SISO transfer
+    function, :func:`procrl.plant.protocol.range_protocols` of the set-point range else."""
+    if isinstance(plant, PlantSpec):
+        return VALIDATION, TEST
+    return range_protocols(*setpoint_range(setpoints), plant.n_y)

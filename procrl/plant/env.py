@@ -9,8 +9,16 @@ from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, Transform
 from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.family import PlantRandomization
 from procrl.plant.lti import LTIPlant, PlantSpec
+from procrl.plant.mimo import TransferMatrix
+from procrl.plant.ode import ODEPlant, ODESpec
+from procrl.plant.process import ProcessEnv
 from procrl.plant.protocol import EVAL_ALPHA, EVAL_STEPS, TEST_SETPOINTS, Protocol
-from procrl.plant.setpoints import FixedSetpoints, SetpointSchedule, SetpointSequences
+from procrl.plant.setpoints import (
+    FixedSetpoints,
+    SetpointSchedule,
+    SetpointSequences,
+    episode_schedules,
+)
 from procrl.plant.transforms import make_state_transforms
 from procrl.runtime import InternalModel
 
@@ -60,8 +68,16 @@ def make_env(
     """
     # num_envs and max_steps are checked where the config is read (procrl.config.
     # EnvSettings), the window and alpha by make_state_transforms.
-    state = make_state_transforms(d_y, d_a, alpha, padding, model)  # validates before the plant
-    base = LTIPlant(
+    state = make_state_transforms(  # validates before the plant
+        d_y,
+        d_a,
+        alpha,
+        padding,
+        model,
+        u_scale=getattr(plant, "u_scale", None),
+        aux=getattr(plant, "n_aux", 0) > 0,
+    )
+    base = make_process(
         plant,
         setpoints,
         horizon=max_steps,
@@ -74,6 +90,26 @@ def make_env(
         base,
         Compose(*state, StepCounter(max_steps=max_steps), InitTracker(), RewardSum()),
     )
+
+
+def make_process(
+    plant: PlantSpec | TransferMatrix | ODESpec,
+    setpoints: SetpointSchedule,
+    *,
+    randomize: PlantRandomization | None = None,
+    **options,
+) -> ProcessEnv:
+    """The batched process env of a plant spec: :class:`LTIPlant` for a transfer function
+    or matrix, :class:`procrl.plant.ode.ODEPlant` for an ODE (``options``: horizon,
+    batch_size, disturbances, seed)."""
+    if randomize is not None and not isinstance(plant, PlantSpec):
+        raise ValueError(
+            "plant.randomize draws a family of SISO transfer functions; this plant is "
+            f"a {type(plant).__name__}: leave plant.randomize unset"
+        )
+    if isinstance(plant, ODESpec):
+        return ODEPlant(plant, setpoints, **options)
+    return LTIPlant(plant, setpoints, randomize=randomize, **options)
 
 
 def make_eval_env(
@@ -95,10 +131,11 @@ def make_eval_env(
     ``setpoint_values`` holds one number per copy (a constant set-point), or one sequence
     per copy (a change schedule, each value held ``hold`` samples).
     """
-    if all(isinstance(v, Sequence) for v in setpoint_values):
-        setpoints: SetpointSchedule = SetpointSequences(setpoint_values, hold=hold)
+    schedules, changing = episode_schedules(setpoint_values, getattr(plant, "n_y", 1))
+    if changing:
+        setpoints: SetpointSchedule = SetpointSequences(schedules, hold=hold)
     else:
-        setpoints = FixedSetpoints(setpoint_values)
+        setpoints = FixedSetpoints([schedule[0] for schedule in schedules])
     return make_env(
         plant,
         setpoints,

@@ -20,9 +20,11 @@ these definitions.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
 from hydra.core.config_store import ConfigStore
 
 from procrl.plant.disturbances import Disturbances
@@ -116,6 +118,49 @@ VALIDATION = Protocol(
     setpoints=list(VALIDATION_SETPOINTS),
     figure_episodes=[0, 2, 4],
 )
+
+
+def range_protocols(low: float, high: float, n_y: int) -> tuple[Protocol, Protocol]:
+    """Validation and test of a plant that is not the paper's SISO one: set-points placed
+    in the training range ``[low, high]`` of each tracked output, the test's held out.
+
+    - validation: constant set-points, every output at 25 % or 75 % of the range
+      (``2**n_y`` episodes, at most 8; one output: 10, 30, 50, 70 and 90 %);
+    - test: 6 constant set-point vectors drawn once (seed 0) in the middle 90 % of the
+      range, then 2 schedules of 4 values held 50 samples, each change moving one output
+      while the others are held.
+    """
+    span = high - low
+
+    def at(fractions: Sequence[float]) -> list[float] | float:
+        values = [round(low + f * span, 6) for f in fractions]
+        return values[0] if n_y == 1 else values
+
+    if n_y == 1:
+        corners = [[f] for f in (0.1, 0.3, 0.5, 0.7, 0.9)]
+    else:
+        corners = [[0.25 if (k >> i) & 1 == 0 else 0.75 for i in range(n_y)] for k in range(2**n_y)]
+    generator = torch.Generator().manual_seed(0)
+    drawn = (0.05 + 0.9 * torch.rand(6, n_y, generator=generator)).tolist()
+    schedules = []
+    for start in ((0.5,) * n_y, (0.3,) * n_y):
+        point, schedule = list(start), [at(start)]
+        for change in range(3):
+            output = change % n_y
+            point[output] = 0.8 if point[output] < 0.5 else 0.2
+            schedule.append(at(point))
+        schedules.append(schedule)
+    validation = Protocol(
+        name="validation",
+        setpoints=[at(c) for c in corners[:8]],
+        figure_episodes=list(range(min(4, len(corners)))),
+    )
+    test = Protocol(
+        name="test",
+        setpoints=[*(at(f) for f in drawn), *schedules],
+        figure_episodes=[0, 2, 6, 7],
+    )
+    return validation, test
 
 
 def tuning_setpoints(low: float | None, high: float | None) -> tuple[float, ...]:

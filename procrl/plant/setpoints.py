@@ -90,26 +90,33 @@ class SetpointSequences(SetpointSchedule):
 
     A fixed, repeatable change schedule for evaluation, e.g.
     ``[[1, 4, 2, 5], [3, 0.5, 4.5, 2]]`` with ``hold=50`` over a 200-sample episode; the
-    last value is held to the end.
+    last value is held to the end. For a plant with several tracked outputs every value
+    is a list with one set-point per output (``[[[0.5, 0], [0.5, 0.5]]]``); a number
+    sets every output alike.
 
     Parameters
     ----------
-    sequences : list of list of float
+    sequences : list of list of float (or of lists of float)
         One sequence of set-points per plant copy [y unit].
     hold : int >= 1
         Samples each value is held.
     """
 
-    def __init__(self, sequences: Sequence[Sequence[float]], hold: int = 50) -> None:
+    def __init__(self, sequences: Sequence[Sequence[object]], hold: int = 50) -> None:
         if not sequences or any(len(seq) == 0 for seq in sequences):
             raise ValueError(f"{type(self).__name__} needs at least one set-point per plant copy")
         if hold < 1:
             raise ValueError(f"setpoint hold must be >= 1 [samples], got {hold}")
-        width = max(len(seq) for seq in sequences)
-        padded = [
-            [float(v) for v in seq] + [float(seq[-1])] * (width - len(seq)) for seq in sequences
-        ]
-        self.values = torch.tensor(padded)
+        values = [[_vector(v) for v in seq] for seq in sequences]
+        sizes = {len(v) for seq in values for v in seq}
+        if len(sizes) != 1:
+            raise ValueError(
+                f"{type(self).__name__}: every set-point must hold the same number of outputs, "
+                f"got sizes {sorted(sizes)}"
+            )
+        width = max(len(seq) for seq in values)
+        padded = [seq + [seq[-1]] * (width - len(seq)) for seq in values]
+        self.values = torch.tensor(padded)  # [copies, width, 1 or n_y]
         self.hold = int(hold)
 
     @property
@@ -119,14 +126,19 @@ class SetpointSequences(SetpointSchedule):
     def sample(
         self, batch: torch.Size, length: int, n_y: int, generator: torch.Generator
     ) -> torch.Tensor:
-        copies = self.values.shape[0]
+        copies, _, outputs = self.values.shape
         if tuple(batch) != (copies,):
             raise ValueError(
                 f"{type(self).__name__} holds {copies} set-point schedules but the env batch is "
                 f"{tuple(batch)}: build the env with num_envs={copies}"
             )
+        if outputs not in (1, n_y):
+            raise ValueError(
+                f"{type(self).__name__} holds {outputs} set-points per sample for a plant with "
+                f"{n_y} tracked output(s): give one per output"
+            )
         segment = (torch.arange(length) // self.hold).clamp(max=self.values.shape[1] - 1)
-        return self.values[:, segment].unsqueeze(-1).expand(copies, length, n_y).clone()
+        return self.values[:, segment].expand(copies, length, n_y).clone()
 
 
 class FixedSetpoints(SetpointSequences):
@@ -134,9 +146,34 @@ class FixedSetpoints(SetpointSequences):
 
     Parameters
     ----------
-    values : list of float
+    values : list of float (or of lists of float, one per tracked output)
         One set-point per plant copy [y unit]; the env's batch must be ``[len(values)]``.
     """
 
-    def __init__(self, values: Sequence[float]) -> None:
+    def __init__(self, values: Sequence[object]) -> None:
         super().__init__([[v] for v in values], hold=1)
+
+
+def _vector(value: object) -> list[float]:
+    """A set-point as a list: one number per output, or one number for all."""
+    if isinstance(value, Sequence) and not isinstance(value, str | bytes):
+        return [float(v) for v in value]
+    return [float(value)]
+
+
+def episode_schedules(values: Sequence[object], n_y: int) -> tuple[list[list[object]], bool]:
+    """Protocol set-points as one schedule per episode, and whether any schedule changes.
+
+    With one tracked output, a number is a constant set-point and a list a schedule; with
+    ``n_y > 1``, a list of ``n_y`` numbers is a constant set-point vector and a list of
+    such lists a schedule.
+    """
+
+    def is_list(v: object) -> bool:
+        return isinstance(v, Sequence) and not isinstance(v, str | bytes)
+
+    def constant(v: object) -> bool:
+        return not is_list(v) if n_y == 1 else is_list(v) and not any(is_list(e) for e in v)
+
+    schedules = [[v] if constant(v) else list(v) for v in values]
+    return schedules, any(len(s) > 1 for s in schedules)

@@ -14,7 +14,7 @@ import numpy as np
 STATE_LIMIT = 1e6  # bound on |x| of an unstable plant (allow_unstable=true)
 
 
-def _coefficients(name: str, value: object) -> tuple[float, ...]:
+def coefficients(name: str, value: object) -> tuple[float, ...]:
     """Read a list of polynomial coefficients, refusing MIMO or malformed input early."""
     expected = "a non-empty list of numbers in descending powers (e.g. [1, -0.86, 0, 0])"
     if isinstance(value, str | bytes) or not isinstance(value, Sequence):
@@ -22,7 +22,9 @@ def _coefficients(name: str, value: object) -> tuple[float, ...]:
     if any(isinstance(v, Sequence) and not isinstance(v, str) for v in value):
         raise ValueError(
             f"plant.{name} = {list(value)!r} looks like a MIMO system (nested lists); "
-            "only SISO plants are supported for now: give one list of coefficients"
+            "a transfer-function matrix is a plant of its own kind "
+            "(_target_: procrl.plant.mimo.TransferMatrix, as in plant=woodberry); "
+            "this one takes one list of coefficients"
         )
     try:
         coeffs = tuple(float(v) for v in value)
@@ -31,6 +33,24 @@ def _coefficients(name: str, value: object) -> tuple[float, ...]:
     if not coeffs or not all(math.isfinite(c) for c in coeffs):
         raise ValueError(f"plant.{name} must be {expected} of finite numbers, got {value!r}")
     return coeffs
+
+
+def check_sampling(dt: object, sample_time: object) -> None:
+    """``dt`` for a transfer function in ``z``, or ``sample_time`` for one in ``s``."""
+    for name, value in (("dt", dt), ("sample_time", sample_time)):
+        if value is not None and not (isinstance(value, int | float) and value > 0):
+            raise ValueError(f"plant.{name} must be a positive number or null, got {value!r}")
+    if dt is None and sample_time is None:
+        raise ValueError(
+            "plant.dt and plant.sample_time are both null: give dt for a discrete "
+            "transfer function in z, or sample_time to discretise a continuous one in s"
+        )
+    if dt is not None and sample_time is not None:
+        raise ValueError(
+            f"plant.sample_time = {sample_time} samples a continuous plant, but "
+            f"plant.dt = {dt} makes this one discrete (num and den in z): set "
+            "plant.dt=null for a transfer function in s, or drop plant.sample_time"
+        )
 
 
 def _check_drift(gain: float, time_constant: float, delay: int) -> None:
@@ -98,8 +118,8 @@ class PlantSpec:
     _system: control.TransferFunction = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        num = _coefficients("num", self.num)
-        den = _coefficients("den", self.den)
+        num = coefficients("num", self.num)
+        den = coefficients("den", self.den)
         if den[0] == 0.0:
             raise ValueError(
                 f"plant.den = {list(den)} has a leading zero: the first coefficient is the "
@@ -114,7 +134,7 @@ class PlantSpec:
                 "the transfer function is improper; pad den with trailing zeros for a "
                 "pure delay (e.g. den=[1, -0.86, 0, 0] for z^-3)"
             )
-        self._check_sampling()
+        check_sampling(self.dt, self.sample_time)
         if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
             raise ValueError(f"plant.delay must be an integer >= 0 [samples], got {self.delay!r}")
         for name in ("u_min", "u_max"):
@@ -144,24 +164,6 @@ class PlantSpec:
                 f"training on an unstable plant (pole modulus {radius:.4g}); its state is "
                 f"clipped to ±{STATE_LIMIT:g} so outputs stay finite",
                 stacklevel=2,
-            )
-
-    def _check_sampling(self) -> None:
-        """``dt`` for a transfer function in ``z``, or ``sample_time`` for one in ``s``."""
-        for name in ("dt", "sample_time"):
-            value = getattr(self, name)
-            if value is not None and not (isinstance(value, int | float) and value > 0):
-                raise ValueError(f"plant.{name} must be a positive number or null, got {value!r}")
-        if self.dt is None and self.sample_time is None:
-            raise ValueError(
-                "plant.dt and plant.sample_time are both null: give dt for a discrete "
-                "transfer function in z, or sample_time to discretise a continuous one in s"
-            )
-        if self.dt is not None and self.sample_time is not None:
-            raise ValueError(
-                f"plant.sample_time = {self.sample_time} samples a continuous plant, but "
-                f"plant.dt = {self.dt} makes this one discrete (num and den in z): set "
-                "plant.dt=null for a transfer function in s, or drop plant.sample_time"
             )
 
     def _discretise(self, num: tuple[float, ...], den: tuple[float, ...]):

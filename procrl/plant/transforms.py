@@ -6,11 +6,12 @@ Keys added to the plant's observation (oldest sample first on every time axis):
 key                shape                    content
 ================== ======================== ===============================================
 ``ye``             ``[*B, 1, 2 n_y]``       ``(y_t, sp_t - y_t)`` for the current step
+                                            (then ``y_aux``, if the plant measures more)
 ``window``         ``[*B, d_y + 1, 2 n_y]`` ``(y, sp - y)`` at ``t - d_y … t``; before the
                                             episode start ``(0, 0)`` (padding ``rest``)
                                             or the first sample repeated (``same``)
 ``u_history``      ``[*B, d_a, n_u]``       ``u_{t-d_a} … u_{t-1}`` (only when ``d_a > 0``),
-                                            zero before the start
+                                            the start input ``u_{-1}`` before the start
 ``u_cost_window``  ``[*B, L + 1, n_u]``     ``u_{t-L} … u_t`` for the reward, ``L = len(alpha)``
 ================== ======================== ===============================================
 """
@@ -25,6 +26,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import CatFrames, Compose, Transform, UnsqueezeTransform
 
+from procrl.plant.ode import Y_AUX_KEY
 from procrl.plant.structure import InternalModelTransform
 from procrl.runtime import InternalModel
 
@@ -63,19 +65,31 @@ def check_alpha(alpha: object) -> tuple[float, ...]:
 
 
 class TrackingError(Transform):
-    """Appends the ``(y_t, sp_t - y_t)`` tuple the networks read, shaped ``[*, 1, 2 n_y]``.
+    """Appends the ``(y_t, sp_t - y_t)`` tuple the networks read, shaped ``[*, 1, 2 n_y]``
+    (``[*, 1, 2 n_y + n_aux]`` with the measured outputs without a set-point, ``y_aux``,
+    after it).
 
     No TorchRL transform combines two keys arithmetically, hence this one.
     """
 
-    def __init__(self, *, y_key: str = "y", setpoint_key: str = "setpoint", out_key: str = "ye"):
-        super().__init__(in_keys=[y_key, setpoint_key], out_keys=[out_key])
+    def __init__(
+        self,
+        *,
+        y_key: str = "y",
+        setpoint_key: str = "setpoint",
+        out_key: str = "ye",
+        aux_key: str | None = None,
+    ):
+        in_keys = [y_key, setpoint_key] + ([aux_key] if aux_key else [])
+        super().__init__(in_keys=in_keys, out_keys=[out_key])
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        y_key, setpoint_key = self.in_keys
+        y_key, setpoint_key = self.in_keys[:2]
         y = next_tensordict.get(y_key)
-        error = next_tensordict.get(setpoint_key) - y
-        next_tensordict.set(self.out_keys[0], torch.cat([y, error], dim=-1).unsqueeze(-2))
+        parts = [y, next_tensordict.get(setpoint_key) - y]
+        if len(self.in_keys) == 3:
+            parts.append(next_tensordict.get(self.in_keys[2]))
+        next_tensordict.set(self.out_keys[0], torch.cat(parts, dim=-1).unsqueeze(-2))
         return next_tensordict
 
     def _reset(
@@ -85,7 +99,10 @@ class TrackingError(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         y_spec = observation_spec[self.in_keys[0]]
-        shape = (*y_spec.shape[:-1], 1, 2 * y_spec.shape[-1])
+        features = 2 * y_spec.shape[-1]
+        if len(self.in_keys) == 3:
+            features += observation_spec[self.in_keys[2]].shape[-1]
+        shape = (*y_spec.shape[:-1], 1, features)
         observation_spec[self.out_keys[0]] = Unbounded(shape, dtype=y_spec.dtype)
         return observation_spec
 
@@ -94,18 +111,29 @@ class InputIncrementPenalty(Transform):
     """Subtracts ``||Δu_t||_Q = sqrt(Δu_tᵀ Q Δu_t)`` (eqs. 10-14) from the plant's reward.
 
     ``Δu_t = [u_t - u_{t-1}, …, u_{t-L+1} - u_{t-L}]`` with ``Q = diag(alpha)``,
-    ``L = len(alpha)``, read from the ``u_cost_window`` that a ``CatFrames`` keeps. No
-    TorchRL reward transform computes a norm of action increments, hence this one.
+    ``L = len(alpha)``, read from the ``u_cost_window`` that a ``CatFrames`` keeps. With
+    several inputs every input's increments count, each divided by its ``u_scale`` (the
+    size of one unit of input move; none for the paper's SISO reward). No TorchRL reward
+    transform computes a norm of action increments, hence this one.
     """
 
-    def __init__(self, alpha: Sequence[float], *, window_key: str = U_COST_KEY):
+    def __init__(
+        self,
+        alpha: Sequence[float],
+        *,
+        window_key: str = U_COST_KEY,
+        u_scale: Sequence[float] | None = None,
+    ):
         super().__init__(in_keys=[window_key], out_keys=["reward"])
         # Most recent increment first, as alpha_1 weighs u_t - u_{t-1}.
         self.register_buffer("alpha", torch.tensor(check_alpha(alpha)).reshape(-1, 1))
+        self.u_scale = None if u_scale is None else torch.tensor([float(s) for s in u_scale])
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         window = next_tensordict.get(self.in_keys[0])
         increments = (window[..., 1:, :] - window[..., :-1, :]).flip(-2)
+        if self.u_scale is not None:
+            increments = increments / self.u_scale
         penalty = (self.alpha * increments.square()).sum((-2, -1)).sqrt().unsqueeze(-1)
         next_tensordict.set("reward", next_tensordict.get("reward") - penalty)
         return next_tensordict
@@ -126,6 +154,9 @@ def make_state_transforms(
     alpha: Sequence[float],
     padding: str = "same",
     model: InternalModel | None = None,
+    *,
+    u_scale: Sequence[float] | None = None,
+    aux: bool = False,
 ) -> Compose:
     """Transforms that build the eq. 9 window and the eq. 13 reward from the plant keys.
 
@@ -143,6 +174,11 @@ def make_state_transforms(
     model : InternalModel or None
         The internal-model structure (``procrl.plant.structure``): the window then holds
         ``(ŷ, sp - y + z)`` instead of ``(y, sp - y)``.
+    u_scale : list of float or None
+        One unit of input move per input in the penalty (None: the paper's, unscaled).
+    aux : bool
+        The plant observes measured outputs without a set-point (``y_aux``): the window
+        holds them after ``(y, sp - y)``.
     """
     check_window(d_y, d_a)
     if padding not in WINDOW_PADDINGS:
@@ -151,7 +187,9 @@ def make_state_transforms(
         )
     weights = check_alpha(alpha)
     transforms: list[Transform] = [
-        TrackingError() if model is None else InternalModelTransform(model),
+        TrackingError(aux_key=Y_AUX_KEY if aux else None)
+        if model is None
+        else InternalModelTransform(model),
         CatFrames(
             N=d_y + 1, dim=-2, in_keys=["ye"], out_keys=[WINDOW_KEY], **WINDOW_PADDINGS[padding]
         ),
@@ -162,20 +200,18 @@ def make_state_transforms(
     if d_a > 0:
         transforms.append(_past_inputs(d_a, U_HISTORY_KEY))
     if penalised:
-        transforms += [_past_inputs(len(weights) + 1, U_COST_KEY), InputIncrementPenalty(weights)]
+        transforms += [
+            _past_inputs(len(weights) + 1, U_COST_KEY),
+            InputIncrementPenalty(weights, u_scale=u_scale),
+        ]
     return Compose(*transforms)
 
 
 def _past_inputs(count: int, key: str) -> CatFrames:
-    """The last ``count`` applied inputs as ``key``, zero before the start (at rest)."""
-    return CatFrames(
-        N=count,
-        dim=-2,
-        in_keys=["u_frame"],
-        out_keys=[key],
-        padding="constant",
-        padding_value=0.0,
-    )
+    """The last ``count`` applied inputs as ``key``; before the start, the start input
+    ``u_{-1}`` repeated (the plant at rest there: zero for a linear plant in deviations,
+    ``u0`` for an ODE plant)."""
+    return CatFrames(N=count, dim=-2, in_keys=["u_frame"], out_keys=[key], padding="same")
 
 
 def policy_keys(d_a: int) -> list[str]:

@@ -17,20 +17,32 @@ from procrl.rl.networks import Dims, NetworkSpec
 STATE_ENCODING_KEY = "state_encoding"  # the critic's encoding of s_t (see make_critic)
 
 
-def dims_from_env(env: EnvBase, y_scale: float = 1.0) -> Dims:
-    """Window length, feature and input sizes and actuator bounds, read from the env's specs."""
+def dims_from_env(
+    env: EnvBase,
+    y_scale: float | tuple[float, ...] = 1.0,
+    y_offset: float | tuple[float, ...] = 0.0,
+) -> Dims:
+    """Window length, feature and input sizes and actuator bounds, read from the env's
+    specs; the window's normalisation (one number, or one per feature) given."""
     observation = env.observation_spec
     action = env.action_spec_unbatched
     window = observation[WINDOW_KEY].shape
     d_a = observation[U_HISTORY_KEY].shape[-2] if U_HISTORY_KEY in observation else 0
+    n_u = action.shape[-1]
+    low, high = action.space.low.reshape(-1), action.space.high.reshape(-1)
+    if n_u == 1:
+        u_min, u_max = float(low.min()), float(high.max())
+    else:
+        u_min, u_max = tuple(low.tolist()), tuple(high.tolist())
     return Dims(
         window=window[-2],
         n_features=window[-1],
         d_a=d_a,
-        n_u=action.shape[-1],
-        u_min=float(action.space.low.min()),
-        u_max=float(action.space.high.max()),
-        y_scale=float(y_scale),
+        n_u=n_u,
+        u_min=u_min,
+        u_max=u_max,
+        y_scale=tuple(y_scale) if isinstance(y_scale, tuple | list) else float(y_scale),
+        y_offset=tuple(y_offset) if isinstance(y_offset, tuple | list) else float(y_offset),
     )
 
 
@@ -81,12 +93,16 @@ def make_gaussian_exploration(
     spec = env.action_spec_unbatched
     span = actuator_span(spec)
     _check_sigma(sigma_init, sigma_end, annealing_frames)
+    spans = (spec.space.high - spec.space.low).reshape(-1)
+    # inputs of different ranges: each input's noise in proportion to its own range
+    relative = {} if bool((spans == spans[0]).all()) else {"std": (spans / span).tolist()}
     noise = AdditiveGaussianModule(
         spec,
         sigma_init=sigma_init * span,
         sigma_end=sigma_end * span,
         annealing_num_steps=annealing_frames,
         safe=True,
+        **relative,
     )
     return TensorDictSequential(actor, noise)
 

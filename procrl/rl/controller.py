@@ -76,7 +76,7 @@ class Controller:
         if self.dims.d_a:
             inputs.append(torch.tensor(self.state.u_history))
         with torch.no_grad():
-            u = self.actor(*inputs).clamp(self.dims.u_min, self.dims.u_max)
+            u = self.actor(*inputs).clamp(self.dims.u_low, self.dims.u_high)
         u_value = float(u.reshape(-1)[0])
         self.state.record(u_value)
         if self.model is not None:

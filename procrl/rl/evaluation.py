@@ -11,7 +11,7 @@ from torch import nn
 from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.env import make_protocol_env
 from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
-from procrl.plant.protocol import TEST, VALIDATION
+from procrl.plant.protocol import TEST, VALIDATION, Protocol
 from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import policy_keys
 from procrl.plotting import tracking_figure
@@ -43,10 +43,12 @@ class Evaluator:
         dims: Dims,
         dt: float,
         model: InternalModel | None = None,
+        protocols: tuple[Protocol, Protocol] = (VALIDATION, TEST),
     ) -> None:
         windows = dict(d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding, model=model)
+        base_validation, test = protocols
         validation = replace(
-            VALIDATION,
+            base_validation,
             noise_std=disturbances.noise_std,
             disturbance_size=disturbances.output_step,
             disturbance_time=disturbances.output_step_time,
@@ -54,8 +56,8 @@ class Evaluator:
             input_disturbance_time=disturbances.input_step_time,
         )
         if disturbances.fixed.none:  # no noise, no step: validation and test run as one
-            n = len(VALIDATION.setpoints)
-            both = replace(TEST, setpoints=[*VALIDATION.setpoints, *TEST.setpoints])
+            n = len(base_validation.setpoints)
+            both = replace(test, setpoints=[*base_validation.setpoints, *test.setpoints])
             self.protocol_envs = [
                 (
                     make_protocol_env(plant, both, **windows),
@@ -65,17 +67,23 @@ class Evaluator:
         else:
             self.protocol_envs = [
                 (make_protocol_env(plant, validation, **windows), {"validation": slice(None)}),
-                (make_protocol_env(plant, TEST, **windows), {"test": slice(None)}),
+                (make_protocol_env(plant, test, **windows), {"test": slice(None)}),
             ]
         self.spec, self.dims, self.dt, self.model = spec, dims, dt, model
+        self.test = test
+        self.scales = {
+            "y_scale": getattr(plant, "y_scale", None),
+            "u_scale": getattr(plant, "u_scale", None),
+        }
+        self.names = {"y_names": _names(plant, "y_names"), "u_names": _names(plant, "u_names")}
 
     def evaluate(self, policy: TensorDictModuleBase) -> tuple[dict, dict]:
         """``({"validation": means, "test": means, "test_episodes": lists}, rollouts)``."""
         rollouts = {}
         for env, protocols in self.protocol_envs:
-            rollout = evaluate_policy(env, policy, TEST.steps)
+            rollout = evaluate_policy(env, policy, self.test.steps)
             rollouts.update({name: rollout[rows] for name, rows in protocols.items()})
-        per_episode = {name: episode_metrics(r) for name, r in rollouts.items()}
+        per_episode = {name: episode_metrics(r, **self.scales) for name, r in rollouts.items()}
         report = {name: summarize(per_episode[name]) for name in ("validation", "test")}
         report["test_episodes"] = {k: v.tolist() for k, v in per_episode["test"].items()}
         return report, rollouts
@@ -91,7 +99,11 @@ class Evaluator:
         if figure:
             title = f"greedy policy after {frames} frames (test set-points)"
             plot = tracking_figure(
-                {"procrl": rollouts["test"]}, TEST.figure_episodes, dt=self.dt, title=title
+                {"procrl": rollouts["test"]},
+                self.test.figure_episodes,
+                dt=self.dt,
+                title=title,
+                **self.names,
             )
             logger.figure("eval/tracking", plot, frames)
         return report
@@ -116,3 +128,8 @@ def controller_policy(controller: Controller) -> TensorDictModule:
     return TensorDictModule(
         controller.actor, in_keys=policy_keys(controller.d_a), out_keys=["action"]
     )
+
+
+def _names(plant: object, name: str) -> tuple[str, ...] | None:
+    """The plant's output or input labels (None: a SISO plant's ``y`` and ``u``)."""
+    return getattr(plant, name, None)

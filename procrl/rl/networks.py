@@ -117,15 +117,51 @@ class Dims:
     """Sizes and bounds a network needs, read from the env's specs."""
 
     window: int  # d_y + 1 samples
-    n_features: int  # 2 n_y: (y, sp - y) per output
+    n_features: int  # 2 n_y (+ n_aux): (y, sp - y) per output, then y_aux
     d_a: int
     n_u: int
-    u_min: float
-    u_max: float
-    y_scale: float = 1.0  # typical |y| [y unit], divides the window
+    u_min: float | tuple[float, ...]  # one number, or one per input
+    u_max: float | tuple[float, ...]
+    # The window is read as (feature - y_offset) / y_scale: one number for every feature
+    # (the SISO paper plant: typical |y|), or one per feature.
+    y_scale: float | tuple[float, ...] = 1.0
+    y_offset: float | tuple[float, ...] = 0.0
+
+    def __post_init__(self) -> None:
+        for name, size in (
+            ("u_min", self.n_u),
+            ("u_max", self.n_u),
+            ("y_scale", self.n_features),
+            ("y_offset", self.n_features),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, list | tuple):
+                if len(value) != size:
+                    raise ValueError(f"dims.{name} holds {len(value)} values, not {size}")
+                object.__setattr__(self, name, tuple(float(v) for v in value))
 
     def as_dict(self) -> dict[str, object]:
-        return asdict(self)
+        """The fields a controller file records (``y_offset`` only when one is set, so a
+        SISO controller's file reads as before)."""
+        fields = asdict(self)
+        if fields["y_offset"] == 0.0:
+            del fields["y_offset"]
+        return fields
+
+    @property
+    def u_low(self) -> float | torch.Tensor:
+        """``u_min`` as the actor's clamp takes it (a tensor ``[n_u]`` for several)."""
+        return _constant(self.u_min)
+
+    @property
+    def u_high(self) -> float | torch.Tensor:
+        return _constant(self.u_max)
+
+
+def _constant(value: float | tuple[float, ...]) -> float | torch.Tensor:
+    """A number stays a number (the SISO arithmetic exactly as before); a tuple becomes a
+    float32 tensor."""
+    return torch.tensor(value, dtype=torch.float32) if isinstance(value, tuple) else value
 
 
 class _Scaling(nn.Module):
@@ -135,9 +171,12 @@ class _Scaling(nn.Module):
         super().__init__()
         # Plain floats, not buffers: the losses swap every tensor of a module in and out
         # at each call, and these are fixed by ``dims`` (saved with a controller).
-        self.u_mid = (dims.u_max + dims.u_min) / 2
-        self.u_half = (dims.u_max - dims.u_min) / 2
-        self.y_scale = dims.y_scale
+        # One tensor per constant when inputs or features differ (plain attributes too).
+        low, high = dims.u_low, dims.u_high
+        self.u_mid = (high + low) / 2
+        self.u_half = (high - low) / 2
+        self.y_scale = _constant(dims.y_scale)
+        self.y_offset = _constant(dims.y_offset)
 
     def u_to_unit(self, u: torch.Tensor) -> torch.Tensor:
         return (u - self.u_mid) / self.u_half
@@ -146,6 +185,8 @@ class _Scaling(nn.Module):
         return self.u_mid + self.u_half * unit
 
     def window(self, window: torch.Tensor) -> torch.Tensor:
+        if isinstance(self.y_offset, torch.Tensor):
+            window = window - self.y_offset
         return window / self.y_scale
 
 

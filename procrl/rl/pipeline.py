@@ -24,8 +24,17 @@ from torchrl.data import TensorDictReplayBuffer
 from procrl.baselines.pi import PIController, tune_training_pi
 from procrl.config import ConfigError, Settings, build
 from procrl.files import source_commit
-from procrl.plant.build import make_plant, make_structure, make_training_env
+from procrl.plant.build import (
+    check_setpoint_range,
+    make_plant,
+    make_protocols,
+    make_structure,
+    make_training_env,
+    setpoint_range,
+    window_normalisation,
+)
 from procrl.plant.disturbances import Disturbances
+from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import policy_keys
 from procrl.rl.agents import dims_from_env, make_actor, make_critic, noise_module
 from procrl.rl.data import make_collector, make_replay_buffer
@@ -35,7 +44,6 @@ from procrl.rl.losses import Objective, Optimizers, make_optimizers
 if TYPE_CHECKING:
     from torchrl.envs import EnvBase
 
-    from procrl.plant.spec import PlantSpec
     from procrl.rl.networks import Dims, NetworkSpec
 
 log = logging.getLogger(__name__)
@@ -103,7 +111,14 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     train, algo = settings.train, settings.algo
     plant = make_plant(cfg.plant)
     setpoints = build(cfg.setpoint)
-    if hasattr(setpoints, "low"):
+    if not isinstance(plant, PlantSpec):
+        check_setpoint_range(plant, *setpoint_range(setpoints))
+        if settings.train.baselines:
+            raise ConfigError(
+                f"train.baselines compares with a PI and an optimum of a SISO transfer "
+                f"function; this plant is a {type(plant).__name__}: set train.baselines=false"
+            )
+    elif hasattr(setpoints, "low"):
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)
     model = make_structure(cfg.structure, plant)
@@ -116,7 +131,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         padding=spec.window_padding,
         model=model,
     )
-    dims = dims_from_env(env, y_scale=max(setpoints.magnitude, 1.0))
+    dims = dims_from_env(env, *window_normalisation(plant, setpoints))
     actor, critic = make_networks(spec, dims, env, plant)
     pi = None
     if cfg.get("warm_start") == "pi" and not cfg.get("init") and not start_frames:
@@ -143,7 +158,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         buffer=make_replay_buffer(size=algo.buffer_size, batch_size=algo.batch_size),
         policy=policy,
         actor=actor.module,
-        evaluator=make_evaluator(settings, plant, spec, dims, model),
+        evaluator=make_evaluator(settings, plant, spec, dims, model, setpoints),
         d_a=cfg.state.d_a,
         average=make_policy_average(
             actor.module, algo.policy_average, warmup=algo.policy_average_warmup
@@ -164,13 +179,25 @@ def make_networks(
 
 
 def make_evaluator(
-    settings: Settings, plant: PlantSpec, spec: NetworkSpec, dims: Dims, model: object
+    settings: Settings,
+    plant: PlantSpec,
+    spec: NetworkSpec,
+    dims: Dims,
+    model: object,
+    setpoints: object = None,
 ) -> Evaluator:
     """The greedy evaluation on the validation protocol (with the training's noise and
-    fixed disturbance) and the public test."""
+    fixed disturbance) and the public test (the paper's, or one placed in the training
+    set-points' range for another kind of plant)."""
     disturbances = Disturbances.from_env(settings.env)  # the Evaluator keeps the fixed part
     return Evaluator(
-        plant, disturbances=disturbances, spec=spec, dims=dims, dt=plant.period, model=model
+        plant,
+        disturbances=disturbances,
+        spec=spec,
+        dims=dims,
+        dt=plant.period,
+        model=model,
+        protocols=make_protocols(plant, setpoints),
     )
 
 
@@ -210,6 +237,8 @@ def start_from_tuned_pi(actor, pi: PIController, spec: NetworkSpec) -> None:
 
 def check_actor_direction(spec: NetworkSpec, plant: PlantSpec) -> None:
     """The velocity actor's integral gain is positive: the plant must be direct acting."""
+    if spec.actor != "velocity" or not isinstance(plant, PlantSpec):
+        return  # the velocity actor refuses several inputs or outputs itself
     gain = plant.steady_state_gain
     if spec.actor == "velocity" and not gain > 0:
         raise ConfigError(

@@ -49,6 +49,12 @@ class VelocityOutput(nn.Module):
                 "network.actor=velocity adds its increment to the last input u_{t-1}, which "
                 "needs it in the state: set state.d_a >= 1, or use network.actor=absolute"
             )
+        if dims.n_u > 1 or isinstance(dims.y_scale, tuple):
+            raise ValueError(
+                f"network.actor=velocity is a gain-scheduled SISO PI; this plant has {dims.n_u} "
+                "input(s) and measures more than one output: use network.actor=absolute "
+                "(offset-free inside structure=internal_model)"
+            )
         if dims.n_features != 2 * dims.n_u:
             raise ValueError(
                 f"network.actor=velocity pairs each input with one output's error, but the "
