@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Protocol
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, StepCounter
@@ -47,9 +48,10 @@ def rollout_controllers(env: EnvBase, controllers: Sequence[SetpointController])
     Parameters
     ----------
     env : EnvBase
-        A batched SISO procrl env of batch ``[copies]`` (e.g. from ``make_eval_env``).
+        A batched procrl env of batch ``[copies]`` (e.g. from ``make_eval_env``).
     controllers : sequence of controller objects, length ``copies``
         Each with ``reset()`` and ``step(*, y, setpoint) -> u`` [u unit]; reset first.
+        With one output and one input they take and return numbers, otherwise arrays.
 
     Returns
     -------
@@ -67,12 +69,19 @@ def rollout_controllers(env: EnvBase, controllers: Sequence[SetpointController])
         controller.reset()
     action_shape = env.action_spec.shape
 
+    scalar = env.observation_spec["y"].shape[-1] == 1 and action_shape[-1] == 1
+
     def policy(tensordict: TensorDictBase) -> TensorDictBase:
-        y = tensordict["y"].reshape(copies).tolist()
-        setpoint = tensordict["setpoint"].reshape(copies).tolist()
+        if scalar:  # one output, one input: numbers, as a SISO controller takes them
+            y = tensordict["y"].reshape(copies).tolist()
+            setpoint = tensordict["setpoint"].reshape(copies).tolist()
+        else:  # one array per copy
+            y = list(tensordict["y"].reshape(copies, -1).double().numpy())
+            setpoint = list(tensordict["setpoint"].reshape(copies, -1).double().numpy())
         pairs = zip(controllers, y, setpoint, strict=True)
         actions = [controller.step(y=y_t, setpoint=sp_t) for controller, y_t, sp_t in pairs]
-        tensordict["action"] = torch.tensor(actions, dtype=torch.float32).reshape(action_shape)
+        action = torch.as_tensor(np.asarray(actions, dtype=np.float32))
+        tensordict["action"] = action.reshape(action_shape)
         return tensordict
 
     with torch.no_grad():

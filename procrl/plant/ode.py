@@ -12,6 +12,7 @@ batch at a fixed step without Python per copy, hence the few lines of RK4 here.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Callable, Sequence
@@ -127,6 +128,12 @@ class ODESpec:
                 f"plant.rhs must be a function f(x, u) named by _target_ with _partial_: true, "
                 f"got {self.rhs!r}"
             )
+        if isinstance(self.rhs, functools.partial) and type(self.rhs) is not functools.partial:
+            # hydra's _partial_ object re-authorises its target at every call (about 1 ms,
+            # 16 calls a sample at 4 RK4 substeps); the target was authorised when the
+            # config was instantiated, so the function is called as a plain partial
+            rhs = functools.partial(self.rhs.func, *self.rhs.args, **self.rhs.keywords)
+            object.__setattr__(self, "rhs", rhs)
         states = _names("states", self.states)
         inputs = _names("inputs", self.inputs)
         measured = _names("measured", self.measured)

@@ -141,7 +141,9 @@ def range_protocols(low: float, high: float, n_y: int) -> tuple[Protocol, Protoc
     else:
         corners = [[0.25 if (k >> i) & 1 == 0 else 0.75 for i in range(n_y)] for k in range(2**n_y)]
     generator = torch.Generator().manual_seed(0)
-    drawn = (0.05 + 0.9 * torch.rand(6, n_y, generator=generator)).tolist()
+    drawn = (
+        (0.05 + 0.9 * torch.rand(6, n_y, generator=generator)).mul(100).round().div(100).tolist()
+    )
     schedules = []
     for start in ((0.5,) * n_y, (0.3,) * n_y):
         point, schedule = list(start), [at(start)]

@@ -24,7 +24,7 @@ def coefficients(name: str, value: object) -> tuple[float, ...]:
             f"plant.{name} = {list(value)!r} looks like a MIMO system (nested lists); "
             "a transfer-function matrix is a plant of its own kind "
             "(_target_: procrl.plant.mimo.TransferMatrix, as in plant=woodberry); "
-            "this one takes one list of coefficients"
+            "this SISO plant takes one list of coefficients"
         )
     try:
         coeffs = tuple(float(v) for v in value)

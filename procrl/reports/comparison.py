@@ -9,6 +9,8 @@ from pathlib import Path
 
 from tensordict import TensorDictBase
 
+from procrl.baselines.decentralised import pi_record
+from procrl.baselines.mpc import RecedingHorizon
 from procrl.baselines.optimum import OptimalController
 from procrl.baselines.pi import PIController
 from procrl.baselines.reference import OPTIMUM, PI, RL, rollout_controllers
@@ -55,13 +57,12 @@ def compare(
     if pi is not None:
         rollouts[PI] = rollout_controllers(env, [copy.deepcopy(pi) for _ in range(episodes)])
     if optimum_horizon:
-        optima = [
-            OptimalController(plant, protocol.alpha, optimum_horizon) for _ in range(episodes)
-        ]
+        optima = [make_optimum(plant, protocol.alpha, optimum_horizon) for _ in range(episodes)]
         rollouts[OPTIMUM] = rollout_controllers(env, optima)
     report: dict = {"protocol": asdict(protocol), "controllers": {}}
+    scales = plant_scales(plant)
     for label, rollout in rollouts.items():
-        per_episode = episode_metrics(rollout)
+        per_episode = episode_metrics(rollout, **scales)
         report["controllers"][label] = {
             "mean": summarize(per_episode),
             "episodes": {k: v.tolist() for k, v in per_episode.items()},
@@ -71,6 +72,20 @@ def compare(
         if reference in means:
             report[key] = {label: gap_percent(r, means[reference]) for label, r in means.items()}
     return report, rollouts
+
+
+def make_optimum(plant: object, alpha, horizon: int):
+    """The model-based optimum of ``plant``: :class:`OptimalController` for the SISO
+    transfer function, :class:`procrl.baselines.mpc.RecedingHorizon` otherwise."""
+    if isinstance(plant, PlantSpec):
+        return OptimalController(plant, alpha, horizon)
+    return RecedingHorizon(plant, alpha, horizon)
+
+
+def plant_scales(plant: object) -> dict[str, object]:
+    """The reward's scales of ``plant`` as :func:`episode_metrics` takes them (none for
+    the SISO transfer function: its figures in its own units)."""
+    return {"y_scale": getattr(plant, "y_scale", None), "u_scale": getattr(plant, "u_scale", None)}
 
 
 def markdown_table(report: dict) -> str:
@@ -89,7 +104,9 @@ def markdown_table(report: dict) -> str:
     return "\n".join(rows)
 
 
-def write_report(report: dict, rollouts: dict, directory: Path, *, dt: float) -> list[Path]:
+def write_report(
+    report: dict, rollouts: dict, directory: Path, *, dt: float, plant: object = None
+) -> list[Path]:
     """The report's figures, table and tracking figure (its protocol's figure episodes)
     in ``directory``; returns the paths."""
     directory.mkdir(parents=True, exist_ok=True)
@@ -100,21 +117,28 @@ def write_report(report: dict, rollouts: dict, directory: Path, *, dt: float) ->
     metrics.write_text(json.dumps(report, indent=2))
     table.write_text(markdown_table(report) + "\n")
     name = report["protocol"]["name"]
-    figure = tracking_figure(rollouts, episodes, dt=dt, title=f"protocol '{name}'")
+    names = {k: getattr(plant, k, None) for k in ("y_names", "u_names")}
+    figure = tracking_figure(rollouts, episodes, dt=dt, title=f"protocol '{name}'", **names)
     figure.savefig(figure_path, dpi=120)
     return [metrics, table, figure_path]
 
 
-def judge_run(controller: Controller, plant: PlantSpec, pi: PIController, run_dir: Path) -> dict:
+def judge_run(
+    controller: Controller,
+    plant: PlantSpec,
+    pi: PIController,
+    run_dir: Path,
+    protocol: Protocol = TEST,
+) -> dict:
     """The end of a training run (``train.baselines``): its shipped ``controller`` against
-    ``pi`` (the PI the run tuned on its plant) and the optimum on the public test. Writes
-    the report (:func:`write_report`) in the run's ``comparison/`` folder and returns the
-    mean figures, the gaps and the PI's gains."""
-    report, rollouts = compare(controller, plant, TEST, pi=pi)
-    write_report(report, rollouts, run_dir / COMPARISON_DIR, dt=plant.period)
+    ``pi`` (the PI the run tuned on its plant) and the optimum on the run's test protocol
+    (the public test of the paper plant). Writes the report (:func:`write_report`) in the
+    run's ``comparison/`` folder and returns the mean figures, the gaps and the PI's gains."""
+    report, rollouts = compare(controller, plant, protocol, pi=pi)
+    write_report(report, rollouts, run_dir / COMPARISON_DIR, dt=plant.period, plant=plant)
     return {
         "mean": {label: c["mean"] for label, c in report["controllers"].items()},
         "gap_to_optimum_pct": report["gap_to_optimum_pct"],
         "gap_to_pi_pct": report["gap_to_pi_pct"],
-        "pi_gains": {"kp": pi.kp, "ki": pi.ki},
+        "pi_gains": pi_record(pi),
     }

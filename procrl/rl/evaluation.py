@@ -70,7 +70,7 @@ class Evaluator:
                 (make_protocol_env(plant, test, **windows), {"test": slice(None)}),
             ]
         self.spec, self.dims, self.dt, self.model = spec, dims, dt, model
-        self.test = test
+        self.validation, self.test = base_validation, test
         self.scales = {
             "y_scale": getattr(plant, "y_scale", None),
             "u_scale": getattr(plant, "u_scale", None),

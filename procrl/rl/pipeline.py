@@ -21,6 +21,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 
+from procrl.baselines.decentralised import tune_decentralised_pi
 from procrl.baselines.pi import PIController, tune_training_pi
 from procrl.config import ConfigError, Settings, build
 from procrl.files import source_commit
@@ -74,7 +75,11 @@ class Setup:
         warm start's gains, the end-of-run baseline): tuned at most once per run, when
         first needed, and kept in :attr:`pi`."""
         if self.pi is None:
-            self.pi = tune_training_pi(self.plant, self.setpoints)
+            if isinstance(self.plant, PlantSpec):
+                self.pi = tune_training_pi(self.plant, self.setpoints)
+            else:  # every loop's gains at once, on the validation set-points
+                validation = self.evaluator.validation
+                self.pi = tune_decentralised_pi(self.plant, validation.setpoints)
         return self.pi
 
     @property
@@ -113,11 +118,6 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     setpoints = build(cfg.setpoint)
     if not isinstance(plant, PlantSpec):
         check_setpoint_range(plant, *setpoint_range(setpoints))
-        if settings.train.baselines:
-            raise ConfigError(
-                f"train.baselines compares with a PI and an optimum of a SISO transfer "
-                f"function; this plant is a {type(plant).__name__}: set train.baselines=false"
-            )
     elif hasattr(setpoints, "low"):
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)

@@ -21,6 +21,7 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 
 import procrl
+from procrl.baselines.decentralised import pi_record
 from procrl.baselines.pi import PIController
 from procrl.baselines.reference import RL
 from procrl.config import ConfigError, Settings
@@ -36,6 +37,7 @@ from procrl.files import (
     TENSORBOARD_DIR,
     write_text_atomic,
 )
+from procrl.plant.protocol import Protocol
 from procrl.plant.spec import PlantSpec
 from procrl.rl.agents import noise_module, noise_sigma
 from procrl.rl.checkpoint import (
@@ -55,7 +57,7 @@ from procrl.rl.pipeline import Setup, setup
 log = logging.getLogger("procrl.train")  # the command's name, as the log lines say
 
 # (the shipped controller, the run's config, its run dir) -> metrics["comparison"]
-Judge = Callable[[Controller, PlantSpec, PIController, Path], dict]
+Judge = Callable[[Controller, PlantSpec, PIController, Path, Protocol], dict]
 
 
 class TrainingDiverged(RuntimeError):
@@ -336,9 +338,9 @@ def finish(
         "procrl": {"version": procrl.__version__, "commit": s.commit},
     }
     if s.settings.train.baselines and judge is not None:
-        metrics["comparison"] = judge(best, s.plant, s.tuned_pi(), s.run_dir)
+        metrics["comparison"] = judge(best, s.plant, s.tuned_pi(), s.run_dir, s.evaluator.test)
     if s.pi is not None:  # tuned once (warm start or comparison): what evaluations reuse
-        metrics["pi"] = {"kp": s.pi.kp, "ki": s.pi.ki}
+        metrics["pi"] = pi_record(s.pi)
     write_text_atomic(s.run_dir / METRICS_FILE, json.dumps(metrics, indent=2))
     return metrics
 
