@@ -194,6 +194,151 @@ class InternalModel:
         self.mismatch = float(y) - self.y_model
 
 
+class MultiLoopModel:
+    """The internal-model structure of :class:`InternalModel` for a plant with several
+    outputs and inputs, or a model linearised around an operating point (numpy, float64).
+
+    The model runs in deviations from ``(u_ref, y_ref)``: ``x̂_{t+1} = A x̂_t + B (u_t -
+    u_ref)``, ``ŷ_t = y_ref + C x̂_t + D (u_{t-1} - u_ref)``, from ``x̂ = 0`` and
+    ``u_{-1} = u_ref``. Output ``i`` has its own trim, ``z_i += k_z clip(e_i, -b s_i,
+    b s_i)`` with ``s_i`` its scale (``y_scale``), frozen while the input paired with it
+    (``pairs``) sits at a bound and ``direction_i e_i`` pushes further. At a rest point
+    with every input inside its bounds every trim is constant, so every ``e_i = 0``:
+    offset-free whatever the pairing and the actor.
+
+    Parameters
+    ----------
+    a, b, c, d : array-like
+        The model, ``n_x × n_x``, ``n_x × n_u``, ``n_y × n_x``, ``n_y × n_u``; stable.
+    trim_gain, trim_band : float
+        As :class:`InternalModel`, per unit of each output's scale.
+    u_min, u_max : list of float
+        Actuator limits per input.
+    pairs : list of (int, int)
+        ``(output, input)``: the input whose bound freezes the output's trim.
+    direction : list of {1, -1}
+        Per output, the sign of its paired channel's static gain.
+    y_scale, y_ref, u_ref : list of float
+        Each output's scale, and the operating point of a linearised model.
+    mismatch_filter : float >= 0
+        As :class:`InternalModel`.
+    """
+
+    def __init__(
+        self,
+        *,
+        a,
+        b,
+        c,
+        d,
+        trim_gain: float,
+        trim_band: float,
+        u_min,
+        u_max,
+        pairs,
+        direction,
+        y_scale,
+        y_ref,
+        u_ref,
+        mismatch_filter: float = 0.0,
+    ) -> None:
+        self.a, self.b, self.c, self.d = (
+            np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (a, b, c, d)
+        )
+        n_x, n_u, n_y = self.a.shape[0], self.b.shape[1], self.c.shape[0]
+        shapes = (self.a.shape, self.b.shape, self.c.shape, self.d.shape)
+        if shapes != ((n_x, n_x), (n_x, n_u), (n_y, n_x), (n_y, n_u)):
+            raise ValueError(f"an internal model's matrices do not fit together: {shapes}")
+        self.pairs = [(int(i), int(j)) for i, j in pairs]
+        if sorted(i for i, _ in self.pairs) != list(range(n_y)):
+            raise ValueError(f"an internal model pairs every output once, got {self.pairs}")
+        self.u_min, self.u_max = np.asarray(u_min, float), np.asarray(u_max, float)
+        self.direction = np.asarray(direction, float)
+        self.y_scale, self.y_ref = np.asarray(y_scale, float), np.asarray(y_ref, float)
+        self.u_ref = np.asarray(u_ref, float)
+        self.trim_gain, self.trim_band = float(trim_gain), float(trim_band)
+        self.mismatch_filter = float(mismatch_filter)
+        self.smoothing = mismatch_smoothing(self.mismatch_filter)
+        self.paired_input = np.array([j for _, j in sorted(self.pairs)])
+        self._tolerance = BOUND_TOLERANCE * (self.u_max - self.u_min)
+        self.reset()
+
+    def as_dict(self) -> dict[str, Any]:
+        """What a controller file records (JSON-able)."""
+        fields = {name: getattr(self, name).tolist() for name in _MULTI_LOOP_ARRAYS}
+        return {
+            "kind": "multi_loop_model",
+            **fields,
+            "pairs": [list(p) for p in self.pairs],
+            "trim_gain": self.trim_gain,
+            "trim_band": self.trim_band,
+            "mismatch_filter": self.mismatch_filter,
+        }
+
+    @classmethod
+    def from_dict(cls, fields: Mapping[str, Any]) -> MultiLoopModel:
+        return cls(**{k: v for k, v in fields.items() if k != "kind"})
+
+    def reset(self) -> None:
+        """Model at rest at its operating point, every trim zero."""
+        self.x = np.zeros(self.a.shape[0])
+        self.trim = np.zeros(self.c.shape[0])
+        self.u_last = self.u_ref.copy()
+        self.mismatch = np.zeros(self.c.shape[0])
+
+    @property
+    def y_model(self) -> np.ndarray:
+        return self.y_ref + self.c @ self.x + self.d @ (self.u_last - self.u_ref)
+
+    def features(self, *, y, setpoint) -> tuple[np.ndarray, np.ndarray]:
+        """``(ŷ_t, ê_t)`` per output for the measured ``y_t``."""
+        y, setpoint = np.asarray(y, float), np.asarray(setpoint, float)
+        y_model = self.y_model
+        if not self.mismatch_filter:
+            return y_model, setpoint - y + self.trim
+        mismatch = self.mismatch + self.smoothing * (y - y_model - self.mismatch)
+        return y_model, setpoint - y_model - mismatch + self.trim
+
+    def advance(self, *, y, setpoint, u) -> None:
+        """After ``u_t`` (clipped) was applied for the sample that measured ``y_t``."""
+        y, setpoint, u = (np.asarray(v, float) for v in (y, setpoint, u))
+        if self.mismatch_filter:
+            self.mismatch = self.mismatch + self.smoothing * (y - self.y_model - self.mismatch)
+        error = setpoint - y
+        paired = u[self.paired_input]
+        pushing = (
+            (paired >= self.u_max[self.paired_input] - self._tolerance[self.paired_input])
+            & (self.direction * error > 0)
+        ) | (
+            (paired <= self.u_min[self.paired_input] + self._tolerance[self.paired_input])
+            & (self.direction * error < 0)
+        )
+        band = self.trim_band * self.y_scale
+        step = self.trim_gain * np.clip(error, -band, band)
+        self.trim = np.where(pushing, self.trim, self.trim + step)
+        self.hold(u)
+
+    def hold(self, u) -> None:
+        """The model moved on an applied input ``u``; the trim stays."""
+        u = np.asarray(u, float)
+        self.x = self.a @ self.x + self.b @ (u - self.u_ref)
+        self.u_last = u.copy()
+
+
+_MULTI_LOOP_ARRAYS = (
+    "a",
+    "b",
+    "c",
+    "d",
+    "u_min",
+    "u_max",
+    "direction",
+    "y_scale",
+    "y_ref",
+    "u_ref",
+)
+
+
 def mismatch_smoothing(time_constant: float) -> float:
     """The low-pass's weight on a new sample for a time constant of ``time_constant``
     samples (1 for 0: no filter)."""
@@ -205,7 +350,9 @@ class StateWindow:
     network takes: ``window [1, d_y + 1, 2]``, the feature tuples ``(y, sp - y)`` (or the
     internal model's ``(ŷ, ê)``) oldest first, and ``u_history [1, d_a, 1]``,
     ``u_{t-d_a} … u_{t-1}``. Before the first sample the window holds ``(0, 0)``
-    (``padding="rest"``) or that sample repeated (``"same"``), the past inputs zero.
+    (``padding="rest"``) or that sample repeated (``"same"``), the past inputs the
+    start's (zero, or an ODE plant's ``u0``). A plant with several outputs or inputs
+    has ``n_features`` per sample and ``n_u`` per input (``push_vector``, ``record_vector``).
 
     Training builds this state with TorchRL transforms (``procrl.plant.transforms``),
     which a target without torch cannot run: hence this numpy form, stepped by
@@ -213,18 +360,60 @@ class StateWindow:
     change in place (an ONNX I/O binding holds their memory).
     """
 
-    def __init__(self, window: int, d_a: int, padding: str) -> None:
+    def __init__(
+        self,
+        window: int,
+        d_a: int,
+        padding: str,
+        *,
+        n_features: int = 2,
+        n_u: int = 1,
+        u_start: float | tuple[float, ...] = 0.0,
+    ) -> None:
         if padding not in PADDINGS:
             raise ValueError(f"window_padding must be one of {PADDINGS}, got {padding!r}")
         self.padding = padding
-        self.window = np.zeros((1, window, 2), dtype=np.float32)
-        self.u_history = np.zeros((1, d_a, 1), dtype=np.float32)
+        self.window = np.zeros((1, window, n_features), dtype=np.float32)
+        self.u_history = np.zeros((1, d_a, n_u), dtype=np.float32)
+        # the inputs before the start: at rest at zero, or at an ODE plant's u0
+        self.u_start = np.broadcast_to(np.asarray(u_start, dtype=np.float32), (n_u,)).copy()
         self.reset()
 
     def reset(self) -> None:
-        """Before an episode's first sample: no window yet, past inputs zero."""
+        """Before an episode's first sample: no window yet, past inputs at the start's."""
         self._started = False
-        self.u_history.fill(0.0)
+        self.u_history[:] = self.u_start
+
+    @staticmethod
+    def vector_features(y, setpoint, model, y_aux=None) -> np.ndarray:
+        """One sample's features for several outputs: ``(y_1 … y_n, e_1 … e_n)`` (or the
+        model's ``(ŷ, ê)``), then the measured outputs without a set-point."""
+        y, setpoint = np.asarray(y, dtype=np.float64), np.asarray(setpoint, dtype=np.float64)
+        first, second = (
+            (y, setpoint - y) if model is None else model.features(y=y, setpoint=setpoint)
+        )
+        parts = [first, second] + (
+            [np.asarray(y_aux, dtype=np.float64)] if y_aux is not None else []
+        )
+        return np.concatenate(parts)
+
+    def push_vector(self, *, y, setpoint, model=None, y_aux=None) -> None:
+        """:meth:`push` for several outputs (or an ODE plant's extra measurements)."""
+        sample = self.vector_features(y, setpoint, model, y_aux)
+        window = self.window[0]
+        if not self._started:
+            window[:] = 0.0 if self.padding == "rest" else sample
+            self._started = True
+        else:
+            window[:-1] = window[1:]
+        window[-1] = sample
+
+    def record_vector(self, u) -> None:
+        """:meth:`record` of the inputs ``u_t`` of several actuators."""
+        history = self.u_history[0]
+        if history.shape[0]:
+            history[:-1] = history[1:]
+            history[-1] = u
 
     @staticmethod
     def features(y: float, setpoint: float, model: InternalModel | None) -> tuple[float, float]:

@@ -13,9 +13,37 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
 
+from procrl.plant.cstr import cstr
 from procrl.plant.lti import PlantSpec
 
 PAPER = dict(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
+# conf/plant/woodberry.yaml and conf/plant/cstr.yaml, as keyword arguments
+WOOD_BERRY = dict(
+    num=[[[12.8], [-18.9]], [[6.6], [-19.4]]],
+    den=[[[16.7, 1.0], [21.0, 1.0]], [[10.9, 1.0], [14.4, 1.0]]],
+    delay=[[1, 3], [7, 3]],
+    dt=None,
+    sample_time=1.0,
+    u_min=[-1.0, -1.0],
+    u_max=[1.0, 1.0],
+)
+
+
+CSTR = dict(
+    rhs=cstr,
+    states=["Ca", "T"],
+    x0=[0.88, 324.5],
+    u0=[300.0],
+    inputs=["Tc"],
+    u_min=[295.0],
+    u_max=[302.0],
+    measured=["Ca", "T"],
+    tracked=["Ca"],
+    sample_time=0.1,
+    substeps=4,
+    y_scale=[0.01],
+    u_scale=[7.0],
+)
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from conftest import rollout_with_inputs
+from conftest import WOOD_BERRY, rollout_with_inputs
 from procrl.config import ConfigError
 from procrl.plant.build import check_setpoint_range
 from procrl.plant.env import make_env
@@ -20,15 +20,6 @@ from procrl.plant.lti import LTIPlant, PlantSpec
 from procrl.plant.mimo import TransferMatrix
 from procrl.plant.setpoints import FixedSetpoints, PiecewiseConstantSetpoints
 
-WOOD_BERRY = dict(
-    num=[[[12.8], [-18.9]], [[6.6], [-19.4]]],
-    den=[[[16.7, 1.0], [21.0, 1.0]], [[10.9, 1.0], [14.4, 1.0]]],
-    delay=[[1, 3], [7, 3]],
-    dt=None,
-    sample_time=1.0,
-    u_min=[-1.0, -1.0],
-    u_max=[1.0, 1.0],
-)
 SETPOINTS = PiecewiseConstantSetpoints(-1, 1)
 
 

@@ -13,29 +13,13 @@ import torch
 from scipy.integrate import solve_ivp
 from torchrl.envs.utils import check_env_specs
 
-from conftest import compose_config, rollout_with_inputs
+from conftest import CSTR, compose_config, rollout_with_inputs
 from procrl.config import ConfigError, build
 from procrl.plant.build import check_setpoint_range, window_normalisation
-from procrl.plant.cstr import cstr
 from procrl.plant.env import make_env
 from procrl.plant.ode import ODEPlant, ODESpec, rk4
 from procrl.plant.setpoints import FixedSetpoints, PiecewiseConstantSetpoints
 
-CSTR = dict(
-    rhs=cstr,
-    states=["Ca", "T"],
-    x0=[0.88, 324.5],
-    u0=[300.0],
-    inputs=["Tc"],
-    u_min=[295.0],
-    u_max=[302.0],
-    measured=["Ca", "T"],
-    tracked=["Ca"],
-    sample_time=0.1,
-    substeps=4,
-    y_scale=[0.01],
-    u_scale=[7.0],
-)
 SETPOINTS = PiecewiseConstantSetpoints(0.85, 0.91)
 
 

@@ -40,11 +40,6 @@ def make_randomization(node: DictConfig, plant: PlantSpec) -> PlantRandomization
 def make_structure(node: DictConfig, plant: PlantSpec) -> InternalModel | None:
     """The internal model of the ``structure`` config node around ``plant`` (its nominal
     model, whatever family the env draws), or None for ``structure=none``."""
-    if not isinstance(plant, PlantSpec) and node.get("kind") != "none":
-        raise ConfigError(
-            f"structure=internal_model runs a SISO model beside the plant; this plant is a "
-            f"{type(plant).__name__}: choose structure=none"
-        )
     try:
         return make_internal_model(plant, build(node))
     except ValueError as error:

@@ -27,13 +27,14 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
 from procrl.plant.spec import PlantSpec
-from procrl.runtime import BOUND_TOLERANCE, InternalModel, mismatch_smoothing
+from procrl.runtime import BOUND_TOLERANCE, InternalModel, MultiLoopModel, mismatch_smoothing
 
 STRUCTURES = ("internal_model", "none")
 Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY, MISMATCH_KEY = "y_model", "trim", "x_model", "mismatch"
@@ -81,11 +82,19 @@ class StructureSpec:
         return asdict(self)
 
 
-def make_internal_model(plant: PlantSpec, spec: StructureSpec | None) -> InternalModel | None:
+def make_internal_model(
+    plant: PlantSpec, spec: StructureSpec | None
+) -> InternalModel | MultiLoopModel | None:
     """The internal model of ``plant`` (its nominal state space) with ``spec``'s trim,
-    or None for ``structure.kind=none``. Refuses a model that is not stable."""
+    or None for ``structure.kind=none``. Refuses a model that is not stable.
+
+    A transfer-function matrix gets its own state space, an ODE plant its linearisation
+    at the start (the steady state of ``u0``), both as a :class:`MultiLoopModel` with
+    output ``i`` paired with input ``i``."""
     if spec is None or spec.kind == "none":
         return None
+    if not isinstance(plant, PlantSpec):
+        return _multi_loop_model(plant, spec)
     radius = plant.spectral_radius
     if not radius < 1.0:
         raise ValueError(
@@ -113,6 +122,49 @@ def make_internal_model(plant: PlantSpec, spec: StructureSpec | None) -> Interna
     )
 
 
+def _multi_loop_model(plant, spec: StructureSpec) -> MultiLoopModel:
+    """The :class:`MultiLoopModel` of a transfer-function matrix or an ODE plant."""
+    if hasattr(plant, "linearised"):  # an ODE: its linearisation at the start
+        linear = plant.linearised()
+        a, b, c, d = (np.asarray(m, dtype=float) for m in (linear.A, linear.B, linear.C, linear.D))
+        y_ref, u_ref = list(plant.y_start), list(plant.u0)
+    else:
+        a, b, c, d = plant.state_space()
+        y_ref, u_ref = [0.0] * plant.n_y, [0.0] * plant.n_u
+    radius = float(np.max(np.abs(np.linalg.eigvals(a))))
+    if not radius < 1.0:
+        raise ValueError(
+            f"structure=internal_model runs the plant's model beside it, which needs a "
+            f"stable model: it has a pole of modulus {radius:.4g}; use structure=none"
+        )
+    if plant.n_y > plant.n_u:
+        raise ValueError(
+            f"structure=internal_model pairs every output with an input; this plant has "
+            f"{plant.n_y} outputs and {plant.n_u} inputs: use structure=none"
+        )
+    pairs = [(i, i) for i in range(plant.n_y)]
+    gain = c @ np.linalg.solve(np.eye(a.shape[0]) - a, b) + d
+    direction = [1.0 if gain[i, j] > 0 else -1.0 for i, j in pairs]
+    if any(gain[i, j] == 0 for i, j in pairs):
+        raise ValueError(f"structure=internal_model: a paired channel has no static gain ({gain})")
+    return MultiLoopModel(
+        a=a,
+        b=b,
+        c=c,
+        d=d,
+        trim_gain=spec.trim_gain,
+        trim_band=spec.trim_band,
+        u_min=list(plant.u_min),
+        u_max=list(plant.u_max),
+        pairs=pairs,
+        direction=direction,
+        y_scale=list(plant.y_scale),
+        y_ref=y_ref,
+        u_ref=u_ref,
+        mismatch_filter=spec.mismatch_filter,
+    )
+
+
 class InternalModelTransform(Transform):
     """The internal model and trim of every plant copy, stepped in one batched product;
     writes the ``(ŷ_t, ê_t)`` tuple the window stacks (``ye``, ``[*B, 1, 2]``).
@@ -124,20 +176,35 @@ class InternalModelTransform(Transform):
     the env, hence this one.
     """
 
-    def __init__(self, model: InternalModel, *, out_key: str = "ye") -> None:
+    def __init__(
+        self, model: InternalModel, *, out_key: str = "ye", aux_key: str | None = None
+    ) -> None:
         super().__init__(
             in_keys=["y", "setpoint", "u_last"],
             out_keys=[out_key, Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY, MISMATCH_KEY],
         )
+        self.aux_key = aux_key  # measured outputs without a set-point, after (ŷ, ê)
         for name in ("a", "b", "c", "d"):  # transposed: rows of copies step as x @ A^T
             matrix = torch.as_tensor(getattr(model, name).T, dtype=torch.float32)
             self.register_buffer(f"_{name}_t", matrix.contiguous())
-        self.n_x = model.a.shape[0]
+        self.n_x, self.n_y = model.a.shape[0], model.c.shape[0]
         self.trim_gain, self.trim_band = model.trim_gain, model.trim_band
         self.u_min, self.u_max, self.direction = model.u_min, model.u_max, model.direction
         self.tolerance = BOUND_TOLERANCE * (model.u_max - model.u_min)
         self.filtered = model.mismatch_filter > 0
         self.smoothing = mismatch_smoothing(model.mismatch_filter)
+        # several loops, or a model around an operating point: one constant per output
+        # and input, as float32 tensors (the SISO model keeps its plain numbers)
+        self.multi = isinstance(model, MultiLoopModel)
+        if self.multi:
+            paired = model.paired_input
+            as_tensor = lambda v: torch.as_tensor(np.asarray(v), dtype=torch.float32)  # noqa: E731
+            self.paired = torch.as_tensor(paired)
+            self.u_min, self.u_max = as_tensor(model.u_min[paired]), as_tensor(model.u_max[paired])
+            self.tolerance = as_tensor(model._tolerance[paired])
+            self.direction = as_tensor(model.direction)
+            self.trim_band = as_tensor(model.trim_band * model.y_scale)
+            self.y_ref, self.u_ref = as_tensor(model.y_ref), as_tensor(model.u_ref)
 
     def _features(
         self, td: TensorDictBase, y_model: torch.Tensor, trim: torch.Tensor, mismatch: torch.Tensor
@@ -149,7 +216,8 @@ class InternalModelTransform(Transform):
             error = td.get("setpoint") - y_model - mismatch + trim
         else:
             error = td.get("setpoint") - y + trim
-        td.set(self.out_keys[0], torch.cat([y_model, error], dim=-1).unsqueeze(-2))
+        parts = [y_model, error] + ([td.get(self.aux_key)] if self.aux_key else [])
+        td.set(self.out_keys[0], torch.cat(parts, dim=-1).unsqueeze(-2))
         td.set(Y_MODEL_KEY, y_model)
         td.set(TRIM_KEY, trim)
         td.set(MISMATCH_KEY, mismatch)
@@ -161,7 +229,7 @@ class InternalModelTransform(Transform):
         u = tensordict_reset.get("u_last")
         x = u.new_zeros(*u.shape[:-1], self.n_x)
         tensordict_reset.set(X_MODEL_KEY, x)
-        y_model = x @ self._c_t + u @ self._d_t
+        y_model = self._y_model(x, u)
         zeros = torch.zeros_like(y_model)
         self._features(tensordict_reset, y_model, zeros, zeros)
         return tensordict_reset
@@ -170,26 +238,42 @@ class InternalModelTransform(Transform):
         u = next_tensordict.get("u_last")  # u_t as applied (clipped)
         error = tensordict.get("setpoint") - tensordict.get("y")  # sp_t - y_t, measured
         trim = tensordict.get(TRIM_KEY)
-        pushing = ((u >= self.u_max - self.tolerance) & (self.direction * error > 0)) | (
-            (u <= self.u_min + self.tolerance) & (self.direction * error < 0)
+        paired = u[..., self.paired] if self.multi else u  # the input of each output's loop
+        pushing = ((paired >= self.u_max - self.tolerance) & (self.direction * error > 0)) | (
+            (paired <= self.u_min + self.tolerance) & (self.direction * error < 0)
         )
-        increment = self.trim_gain * error.clamp(-self.trim_band, self.trim_band)
+        band = self.trim_band
+        increment = self.trim_gain * (
+            error.clamp(-band, band)
+            if not self.multi
+            else torch.maximum(torch.minimum(error, band), -band)
+        )
         trim = torch.where(pushing, trim, trim + increment)
-        x = tensordict.get(X_MODEL_KEY) @ self._a_t + u @ self._b_t
+        u_model = u - self.u_ref if self.multi else u
+        x = tensordict.get(X_MODEL_KEY) @ self._a_t + u_model @ self._b_t
         next_tensordict.set(X_MODEL_KEY, x)
         mismatch = tensordict.get(MISMATCH_KEY)
-        self._features(next_tensordict, x @ self._c_t + u @ self._d_t, trim, mismatch)
+        self._features(next_tensordict, self._y_model(x, u), trim, mismatch)
         return next_tensordict
+
+    def _y_model(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """``ŷ = C x̂ + D u`` (around the operating point for a :class:`MultiLoopModel`)."""
+        if not self.multi:
+            return x @ self._c_t + u @ self._d_t
+        return self.y_ref + x @ self._c_t + (u - self.u_ref) @ self._d_t
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         return next_tensordict  # everything happens in _step and _reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         y_spec = observation_spec["y"]
-        batch = y_spec.shape[:-1]
-        observation_spec[self.out_keys[0]] = Unbounded((*batch, 1, 2), dtype=y_spec.dtype)
-        observation_spec[Y_MODEL_KEY] = Unbounded((*batch, 1), dtype=y_spec.dtype)
-        observation_spec[TRIM_KEY] = Unbounded((*batch, 1), dtype=y_spec.dtype)
+        batch, n_y = y_spec.shape[:-1], self.n_y
+        features = 2 * n_y
+        if self.aux_key:
+            features += observation_spec[self.aux_key].shape[-1]
+        observation_spec[self.out_keys[0]] = Unbounded((*batch, 1, features), dtype=y_spec.dtype)
+        observation_spec[Y_MODEL_KEY] = Unbounded((*batch, n_y), dtype=y_spec.dtype)
+        observation_spec[TRIM_KEY] = Unbounded((*batch, n_y), dtype=y_spec.dtype)
         observation_spec[X_MODEL_KEY] = Unbounded((*batch, self.n_x), dtype=y_spec.dtype)
-        observation_spec[MISMATCH_KEY] = Unbounded((*batch, 1), dtype=y_spec.dtype)
+        observation_spec[MISMATCH_KEY] = Unbounded((*batch, n_y), dtype=y_spec.dtype)
         return observation_spec

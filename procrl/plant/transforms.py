@@ -189,7 +189,7 @@ def make_state_transforms(
     transforms: list[Transform] = [
         TrackingError(aux_key=Y_AUX_KEY if aux else None)
         if model is None
-        else InternalModelTransform(model),
+        else InternalModelTransform(model, aux_key=Y_AUX_KEY if aux else None),
         CatFrames(
             N=d_y + 1, dim=-2, in_keys=["ye"], out_keys=[WINDOW_KEY], **WINDOW_PADDINGS[padding]
         ),

@@ -21,6 +21,7 @@ def dims_from_env(
     env: EnvBase,
     y_scale: float | tuple[float, ...] = 1.0,
     y_offset: float | tuple[float, ...] = 0.0,
+    u_start: float | tuple[float, ...] = 0.0,
 ) -> Dims:
     """Window length, feature and input sizes and actuator bounds, read from the env's
     specs; the window's normalisation (one number, or one per feature) given."""
@@ -43,6 +44,7 @@ def dims_from_env(
         u_max=u_max,
         y_scale=tuple(y_scale) if isinstance(y_scale, tuple | list) else float(y_scale),
         y_offset=tuple(y_offset) if isinstance(y_offset, tuple | list) else float(y_offset),
+        u_start=tuple(u_start) if isinstance(u_start, tuple | list) else float(u_start),
     )
 
 

@@ -6,12 +6,13 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 
 from procrl.files import BEST_FILE, write_atomic
 from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
-from procrl.runtime import InternalModel, StateWindow
+from procrl.runtime import InternalModel, MultiLoopModel, StateWindow
 
 
 def save_atomic(obj: object, path: str | Path) -> None:
@@ -47,7 +48,15 @@ class Controller:
         self.spec, self.dims = spec, dims
         self.metadata = dict(metadata or {})
         self.model = model
-        self.state = StateWindow(dims.window, dims.d_a, spec.window_padding)
+        self.vector = dims.n_u > 1 or dims.n_features > 2
+        self.state = StateWindow(
+            dims.window,
+            dims.d_a,
+            spec.window_padding,
+            n_features=dims.n_features,
+            n_u=dims.n_u,
+            u_start=dims.u_start,
+        )
         self.reset()
 
     @property
@@ -64,8 +73,15 @@ class Controller:
         if self.model is not None:
             self.model.reset()
 
-    def step(self, *, y: float, setpoint: float) -> float:
-        """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
+    def step(self, *, y, setpoint, y_aux=None):
+        """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``.
+
+        A plant with several outputs or inputs takes arrays and returns one: ``y`` and
+        ``setpoint`` one value per tracked output, ``y_aux`` the measured outputs without
+        a set-point (an ODE plant's ``measured`` beyond ``tracked``), in the plant's order.
+        """
+        if self.vector:
+            return self._step_vector(y, setpoint, y_aux)
         if not (math.isfinite(y) and math.isfinite(setpoint)):
             raise ValueError(
                 f"Controller.step needs finite numbers, got y={y}, setpoint={setpoint}"
@@ -79,6 +95,37 @@ class Controller:
             u = self.actor(*inputs).clamp(self.dims.u_low, self.dims.u_high)
         u_value = float(u.reshape(-1)[0])
         self.state.record(u_value)
+        if self.model is not None:
+            self.model.advance(y=y, setpoint=setpoint, u=u_value)
+        return u_value
+
+    def _step_vector(self, y, setpoint, y_aux) -> np.ndarray:
+        y, setpoint = (
+            np.atleast_1d(np.asarray(y, float)),
+            np.atleast_1d(np.asarray(setpoint, float)),
+        )
+        aux = np.zeros(0) if y_aux is None else np.atleast_1d(np.asarray(y_aux, float))
+        expected = self.dims.n_features - 2 * y.size
+        if y.shape != setpoint.shape or aux.size != expected:
+            raise ValueError(
+                f"Controller.step: this controller reads {self.dims.n_features} features a "
+                f"sample, 2 per tracked output and one per y_aux; got {y.size} y, "
+                f"{setpoint.size} setpoint and {aux.size} y_aux values"
+            )
+        if not (
+            np.all(np.isfinite(y)) and np.all(np.isfinite(setpoint)) and np.all(np.isfinite(aux))
+        ):
+            raise ValueError(
+                f"Controller.step needs finite numbers, got y={y}, setpoint={setpoint}"
+            )
+        self.state.push_vector(y=y, setpoint=setpoint, model=self.model, y_aux=y_aux)
+        inputs = [torch.tensor(self.state.window)]
+        if self.dims.d_a:
+            inputs.append(torch.tensor(self.state.u_history))
+        with torch.no_grad():
+            u = self.actor(*inputs).clamp(self.dims.u_low, self.dims.u_high)
+        u_value = u.reshape(-1).double().numpy()
+        self.state.record_vector(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
         return u_value
@@ -150,7 +197,14 @@ class Controller:
             ) from None
         structure = content.get("structure")
         try:
-            model = None if structure is None else InternalModel.from_dict(structure)
+            model = None if structure is None else model_from_dict(structure)
         except (TypeError, ValueError) as error:
             raise ValueError(f"{path}: its internal model cannot be read ({error})") from None
         return cls(actor, spec, dims, content.get("metadata"), model)
+
+
+def model_from_dict(fields: dict) -> InternalModel | MultiLoopModel:
+    """The internal model a controller file records (``kind`` tells which class)."""
+    if fields.get("kind") == "multi_loop_model":
+        return MultiLoopModel.from_dict(fields)
+    return InternalModel.from_dict(fields)

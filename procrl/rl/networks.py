@@ -126,6 +126,7 @@ class Dims:
     # (the SISO paper plant: typical |y|), or one per feature.
     y_scale: float | tuple[float, ...] = 1.0
     y_offset: float | tuple[float, ...] = 0.0
+    u_start: float | tuple[float, ...] = 0.0  # the inputs before the start (an ODE's u0)
 
     def __post_init__(self) -> None:
         for name, size in (
@@ -133,6 +134,7 @@ class Dims:
             ("u_max", self.n_u),
             ("y_scale", self.n_features),
             ("y_offset", self.n_features),
+            ("u_start", self.n_u),
         ):
             value = getattr(self, name)
             if isinstance(value, list | tuple):
@@ -141,11 +143,12 @@ class Dims:
                 object.__setattr__(self, name, tuple(float(v) for v in value))
 
     def as_dict(self) -> dict[str, object]:
-        """The fields a controller file records (``y_offset`` only when one is set, so a
-        SISO controller's file reads as before)."""
+        """The fields a controller file records (``y_offset`` and ``u_start`` only when
+        set, so a SISO controller's file reads as before)."""
         fields = asdict(self)
-        if fields["y_offset"] == 0.0:
-            del fields["y_offset"]
+        for name in ("y_offset", "u_start"):
+            if fields[name] == 0.0:
+                del fields[name]
         return fields
 
     @property

@@ -131,7 +131,8 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         padding=spec.window_padding,
         model=model,
     )
-    dims = dims_from_env(env, *window_normalisation(plant, setpoints))
+    u_start = tuple(plant.u0) if hasattr(plant, "u0") else 0.0  # an ODE starts at u0
+    dims = dims_from_env(env, *window_normalisation(plant, setpoints), u_start=u_start)
     actor, critic = make_networks(spec, dims, env, plant)
     pi = None
     if cfg.get("warm_start") == "pi" and not cfg.get("init") and not start_frames:
