@@ -9,12 +9,15 @@ fits any plant procrl simulates, a matrix or an ODE, with the reward's scales.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+from procrl.files import METRICS_FILE
 from procrl.plant.env import make_eval_env
 from procrl.plant.metrics import episode_metrics
 from procrl.plant.protocol import EVAL_ALPHA, EVAL_STEPS
@@ -221,3 +224,16 @@ def pi_record(pi: object) -> dict:
     if isinstance(pi, DecentralisedPI):
         return pi.as_dict()
     return {"kp": pi.kp, "ki": pi.ki}
+
+
+def recorded_decentralised_pi(run_dir, plant: object) -> DecentralisedPI | None:
+    """The decentralised PI a training run tuned, from its ``metrics.json`` (``pi``);
+    None when it recorded none."""
+    try:
+        metrics = json.loads((Path(run_dir) / METRICS_FILE).read_text())
+        gains = metrics["pi"]
+        pairs, kp, ki = gains["pairs"], gains["kp"], gains["ki"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    u0 = getattr(plant, "u0", None) or [0.0] * plant.n_u
+    return DecentralisedPI(pairs, kp, ki, plant.u_min, plant.u_max, u0)

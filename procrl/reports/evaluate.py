@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import hydra
@@ -31,12 +32,17 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from procrl.baselines.decentralised import (
+    pi_record,
+    recorded_decentralised_pi,
+    tune_decentralised_pi,
+)
 from procrl.baselines.pi import run_pi, tune_pi
 from procrl.cli import check_overrides
-from procrl.config import ConfigError, load_run_config
+from procrl.config import ConfigError, build, load_run_config
 from procrl.files import CONF_DIR, CONFIG_FILE, HYDRA_DIR, TENSORBOARD_DIR, remove_unused_run_dir
-from procrl.plant.build import make_plant, make_structure
-from procrl.plant.protocol import Protocol, register_configs, tuning_setpoints
+from procrl.plant.build import make_plant, make_protocols, make_structure
+from procrl.plant.protocol import TEST_SETPOINTS, Protocol, register_configs, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.reports.comparison import compare, markdown_table, write_report
@@ -108,6 +114,8 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
     except (FileNotFoundError, ValueError) as error:
         raise EvaluationError(str(error)) from None
     _note_bounds(controller, plant)
+    if not isinstance(plant, PlantSpec):
+        return _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_dir)
     pi = None
     if cfg.baselines.pi:
         setpoints = run_cfg.setpoint if run_cfg is not None else {}
@@ -140,6 +148,38 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         figure = tracking_figure(rollouts, episodes, dt=plant.period, title=protocol.name)
         logger.figure(f"evaluate/{protocol.name}", figure, step)
         logger.close()
+    report["files"] = [str(p) for p in paths]
+    return report
+
+
+def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_dir) -> dict:
+    """:func:`evaluate` for a plant with several loops or an ODE: the run's own test
+    set-points (placed in its training range) unless ``protocol.setpoints`` gives others,
+    the decentralised PI the run recorded (else tuned on its validation set-points) and
+    the receding-horizon optimum."""
+    if isinstance(protocol, RobustnessGrid):
+        raise EvaluationError(
+            f"protocol=robustness drifts a SISO transfer function; this plant is a "
+            f"{type(plant).__name__}: evaluate it with protocol.* disturbances instead"
+        )
+    if run_cfg is None:
+        raise EvaluationError("a controller of this plant is evaluated from its run directory")
+    validation, test = make_protocols(plant, build(run_cfg.setpoint))
+    if list(protocol.setpoints) == list(TEST_SETPOINTS):  # not given: the run's own test
+        protocol = replace(protocol, setpoints=test.setpoints, figure_episodes=test.figure_episodes)
+    pi = None
+    if cfg.baselines.pi:
+        pi = recorded_decentralised_pi(run_dir, plant)
+        if pi is None:
+            pi = tune_decentralised_pi(plant, validation.setpoints)
+    horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
+    output_dir.mkdir(parents=True, exist_ok=True)
+    report, rollouts = compare(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+    report["run"] = str(run_dir)
+    report["plant"] = OmegaConf.to_container(run_cfg.plant, resolve=True)
+    if pi is not None:
+        report["pi_gains"] = pi_record(pi)
+    paths = write_report(report, rollouts, output_dir, dt=plant.period, plant=plant)
     report["files"] = [str(p) for p in paths]
     return report
 
