@@ -1,0 +1,135 @@
+"""Trained controllers of the Wood–Berry column or the CSTR against their decentralised
+PI and the receding-horizon optimum, condition by condition, over seeds.
+
+What it measures
+    For every run directory given (one per seed, trained on the same plant), the shipped
+    ``controller.pt``, the PI the run recorded and the optimum (computed once: it does
+    not depend on the seed) on the run's held-out test set-points under four conditions:
+
+    * ``constant``: the test's constant set-point vectors, from the start;
+    * ``changes``: the test's schedules, each change moving one output while the others
+      are held;
+    * ``disturbance``: the constant set-points with an unmeasured step on every output
+      at sample 100 (``--output-step``, in units of the outputs' scale) and one on the
+      applied input at sample 60 (``--input-step``, in units of the input's scale);
+    * ``noise``: the constant set-points with Gaussian noise on the measured outputs
+      (``--noise``, in units of the outputs' scale).
+
+    Per condition: the mean return (the reward's scaled units) of procrl, the PI and the
+    optimum (mean ± 95 % t-interval over seeds for procrl), how many seeds beat the PI,
+    procrl's share of the way from the PI to the optimum (``(R - R_PI) / (R_opt -
+    R_PI)``, 50 % is halfway), and the worst steady-state error of procrl and the PI
+    (scaled units; the mean ``|sp - y|`` over an episode's last 30 samples).
+
+How to run
+    ``python benchmarks/plant_conditions.py outputs/results/woodberry/0 outputs/results/woodberry/1
+    outputs/results/woodberry/2`` (a few minutes; the optimum of the CSTR takes longest).
+    ``--markdown FILE`` also writes the table there.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from procrl.baselines.decentralised import recorded_decentralised_pi, tune_decentralised_pi
+from procrl.baselines.reference import OPTIMUM, PI, RL
+from procrl.config import build, load_run_config
+from procrl.files import CONFIG_FILE
+from procrl.plant.build import make_plant, make_protocols
+from procrl.plant.protocol import Protocol
+from procrl.reports.comparison import compare
+from procrl.rl.controller import Controller
+
+
+def conditions(test: Protocol, plant, args: argparse.Namespace) -> dict[str, Protocol]:
+    constant = [s for s in test.setpoints if not _is_schedule(s, plant.n_y)]
+    schedules = [s for s in test.setpoints if _is_schedule(s, plant.n_y)]
+    scale_y, scale_u = float(plant.y_scale[0]), float(plant.u_scale[0])
+    base = replace(test, setpoints=constant, figure_episodes=[0])
+    return {
+        "constant": base,
+        "changes": replace(test, setpoints=schedules, figure_episodes=[0]),
+        "disturbance": replace(
+            base,
+            name="disturbance",
+            disturbance_size=args.output_step * scale_y,
+            disturbance_time=100,
+            input_disturbance_size=args.input_step * scale_u,
+            input_disturbance_time=60,
+        ),
+        "noise": replace(base, name="noise", noise_std=args.noise * scale_y),
+    }
+
+
+def _is_schedule(value, n_y: int) -> bool:
+    if n_y == 1:
+        return isinstance(value, list)
+    return isinstance(value, list) and isinstance(value[0], list)
+
+
+def interval(values: list[float]) -> str:
+    mean = float(np.mean(values))
+    if len(values) < 2 or np.std(values) == 0:
+        return f"{mean:.2f} ± 0.00"
+    half = stats.t.ppf(0.975, len(values) - 1) * stats.sem(values)
+    return f"{mean:.2f} ± {half:.2f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--output-step", type=float, default=0.3)
+    parser.add_argument("--input-step", type=float, default=0.1)
+    parser.add_argument("--noise", type=float, default=0.02)
+    parser.add_argument("--markdown", type=Path, default=None)
+    args = parser.parse_args()
+    run_cfg = load_run_config(args.runs[0] / CONFIG_FILE)
+    plant = make_plant(run_cfg.plant)
+    validation, test = make_protocols(plant, build(run_cfg.setpoint))
+    rows = []
+    for name, protocol in conditions(test, plant, args).items():
+        returns, pi_return, optimum_return, ss = [], None, None, {RL: [], PI: []}
+        for k, run in enumerate(args.runs):
+            controller = Controller.load(run)
+            pi = recorded_decentralised_pi(run, plant) or tune_decentralised_pi(
+                plant, validation.setpoints
+            )
+            report, _ = compare(
+                controller, plant, protocol, pi=pi, optimum_horizon=30 if k == 0 else None
+            )
+            means = {label: c["mean"] for label, c in report["controllers"].items()}
+            returns.append(means[RL]["return"])
+            pi_return = means[PI]["return"] if pi_return is None else pi_return
+            if k == 0:
+                optimum_return = means[OPTIMUM]["return"]
+            for label in (RL, PI):
+                ss[label].append(max(report["controllers"][label]["episodes"]["ss_err"]))
+            print(
+                f"  {name} {run}: procrl {returns[-1]:.3f}, PI {means[PI]['return']:.3f}",
+                flush=True,
+            )
+        ahead = sum(r > pi_return for r in returns)
+        share = [(r - pi_return) / (optimum_return - pi_return) for r in returns]
+        rows.append(
+            f"| {name} | {interval(returns)} | {pi_return:.2f} | {optimum_return:.2f} | "
+            f"{ahead} of {len(returns)} | {100 * min(share):.0f}–{100 * max(share):.0f} % | "
+            f"{max(ss[RL]):.4f} | {max(ss[PI]):.4f} |"
+        )
+    header = (
+        "| condition | procrl return | PI | optimum | seeds ahead of PI | PI → optimum "
+        "| worst ss err procrl | worst ss err PI |\n|---|---|---|---|---|---|---|---|"
+    )
+    table = "\n".join([header, *rows])
+    print(table)
+    if args.markdown is not None:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(table + "\n")
+
+
+if __name__ == "__main__":
+    main()
