@@ -11,7 +11,9 @@ What it measures
       are held;
     * ``disturbance``: the constant set-points with an unmeasured step on every output
       at sample 100 (``--output-step``, in units of the outputs' scale) and one on the
-      applied input at sample 60 (``--input-step``, in units of the input's scale);
+      applied input at sample 60 (``--input-step``, in units of the input's scale); or,
+      for an ODE plant, a step of ``--load-size`` on its parameter ``--load`` at sample
+      100 (e.g. ``--load feed_temperature --load-size 2`` on the CSTR);
     * ``noise``: the constant set-points with Gaussian noise on the measured outputs
       (``--noise``, in units of the outputs' scale).
 
@@ -22,8 +24,9 @@ What it measures
     (scaled units; the mean ``|sp - y|`` over an episode's last 30 samples).
 
 How to run
-    ``python benchmarks/plant_conditions.py outputs/results/woodberry/0 outputs/results/woodberry/1
-    outputs/results/woodberry/2`` (a few minutes; the optimum of the CSTR takes longest).
+    ``python benchmarks/plant_conditions.py outputs/results/woodberry/{0,1,2}`` and
+    ``python benchmarks/plant_conditions.py outputs/results/cstr/{0,1,2} --noise 0.1
+    --load feed_temperature --load-size 2`` (minutes; the CSTR's optimum takes longest).
     ``--markdown FILE`` also writes the table there.
 """
 
@@ -55,6 +58,10 @@ def conditions(test: Protocol, plant, args: argparse.Namespace) -> dict[str, Pro
         "constant": base,
         "changes": replace(test, setpoints=schedules, figure_episodes=[0]),
         "disturbance": replace(
+            base, name="disturbance", load=args.load, load_size=args.load_size, load_time=100
+        )
+        if args.load
+        else replace(
             base,
             name="disturbance",
             disturbance_size=args.output_step * scale_y,
@@ -86,6 +93,8 @@ def main() -> None:
     parser.add_argument("--output-step", type=float, default=0.3)
     parser.add_argument("--input-step", type=float, default=0.1)
     parser.add_argument("--noise", type=float, default=0.02)
+    parser.add_argument("--load", default=None, help="an ODE parameter the disturbance steps")
+    parser.add_argument("--load-size", type=float, default=0.0)
     parser.add_argument("--markdown", type=Path, default=None)
     args = parser.parse_args()
     run_cfg = load_run_config(args.runs[0] / CONFIG_FILE)

@@ -7,7 +7,10 @@ legend paragraph that README states once (a report without a block in README sta
 docs); ``docs/results/robustness/robustness_axes.md`` (written by
 ``python -m procrl.robustness_report <roots> --out docs/results/robustness``) between
 ``<!-- robustness-report:start -->`` and ``<!-- robustness-report:end -->`` of
-``docs/experiments.md``, without its legend and the runs left out.
+``docs/experiments.md``, without its legend and the runs left out; each
+``docs/results/<name>/conditions.md`` (written by ``python benchmarks/plant_conditions.py
+<runs> --markdown docs/results/<name>/conditions.md``) between ``<!-- <name>-conditions:start -->``
+and ``<!-- <name>-conditions:end -->``.
 
 Run: ``python docs/update_readme.py``; ``--check`` changes nothing and exits 1, naming
 the blocks, when README.md's results differ from the generated reports (a test runs it).
@@ -43,6 +46,10 @@ def generated(readme: str) -> str:
         name = f"{report.parent.name}-report"
         if f"<!-- {name}:start -->" in readme:  # docs/results/claims stays in docs
             readme = paste(readme, name, "\n\n".join(kept))
+    for table in sorted(RESULTS.glob("*/conditions.md")):  # benchmarks/plant_conditions.py
+        name = f"{table.parent.name}-conditions"
+        if f"<!-- {name}:start -->" in readme:
+            readme = paste(readme, name, table.read_text())
     robustness = RESULTS / "robustness" / "robustness_axes.md"
     if robustness.is_file() and "<!-- robustness-report:start -->" in readme:
         paragraphs = robustness.read_text().strip().split("\n\n")

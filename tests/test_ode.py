@@ -16,6 +16,8 @@ from torchrl.envs.utils import check_env_specs
 from conftest import CSTR, compose_config, rollout_with_inputs
 from procrl.config import ConfigError, build
 from procrl.plant.build import check_setpoint_range, window_normalisation
+from procrl.plant.cstr import cstr
+from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_env
 from procrl.plant.ode import ODEPlant, ODESpec, rk4
 from procrl.plant.setpoints import FixedSetpoints, PiecewiseConstantSetpoints
@@ -196,3 +198,22 @@ def test_the_reactor_trains_from_the_command_line(tmp_path):
     assert result.returncode == 0, result.stderr
     dims = torch.load(tmp_path / "controller.pt", weights_only=True)["dims"]
     assert dims["n_features"] == 3 and dims["y_offset"][0] == pytest.approx(0.88)
+
+
+def test_a_load_steps_a_parameter_of_the_right_hand_side(spec):
+    """A feed temperature 2 K higher from sample 20: with the input held at u0 the reactor
+    settles at the steady state of the plant whose feed is 352 K."""
+    hot = ODESpec(**{**CSTR, "rhs": functools.partial(cstr, feed_temperature=352.0)})
+    load = Disturbances(load="feed_temperature", load_step=2.0, load_step_time=20)
+    env = ODEPlant(spec, SETPOINTS, horizon=400, seed=0, disturbances=load)
+    steps = rollout_with_inputs(env, torch.full((400, 1), 300.0))
+    assert float(steps[19]["next", "x"][0]) == pytest.approx(spec.x_start[0], abs=1e-5)
+    np.testing.assert_allclose(steps[-1]["next", "x"].double().numpy(), hot.x_start, rtol=1e-4)
+
+
+def test_a_load_names_a_parameter_the_plant_has(spec):
+    load = Disturbances(load="feed_pressure", load_step=1.0)
+    with pytest.raises(ValueError, match=r"protocol.load='feed_pressure' is not a parameter"):
+        ODEPlant(ODESpec(**{**CSTR, "rhs": functools.partial(cstr)}), SETPOINTS, disturbances=load)
+    with pytest.raises(ValueError, match="needs the name of the parameter"):
+        Disturbances(load_step=1.0)

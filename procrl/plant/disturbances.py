@@ -27,6 +27,10 @@ class Disturbances:
         Per copy and episode, a step of a size drawn uniformly in ``[-s, s]`` at a sample
         drawn uniformly in the episode, on the output [y unit] or on the applied input
         [u unit]; 0: off.
+    load, load_step, load_step_time
+        An unmeasured step of ``load_step`` on the parameter ``load`` of an ODE plant's
+        right-hand side (e.g. the CSTR's ``feed_temperature`` [K]) from the move of sample
+        ``load_step_time`` on; 0: off.
 
     The config spells these ``env.noise_std``, ``env.disturbance_size``/``_time`` and
     ``env.random_*_step`` for training (:meth:`from_env`), and ``protocol.*`` for an
@@ -40,6 +44,9 @@ class Disturbances:
     input_step_time: int = 0
     random_output_step: float = 0.0
     random_input_step: float = 0.0
+    load: str | None = None
+    load_step: float = 0.0
+    load_step_time: int = 0
 
     def __post_init__(self) -> None:
         for name in (
@@ -48,6 +55,7 @@ class Disturbances:
             "input_step",
             "random_output_step",
             "random_input_step",
+            "load_step",
         ):
             value = getattr(self, name)
             if (
@@ -60,7 +68,12 @@ class Disturbances:
         for name in ("noise_std", "random_output_step", "random_input_step"):
             if getattr(self, name) < 0:
                 raise ValueError(f"disturbance {name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("output_step_time", "input_step_time"):
+        if self.load_step and not (isinstance(self.load, str) and self.load):
+            raise ValueError(
+                f"a load step of {self.load_step} needs the name of the parameter it steps "
+                "(protocol.load, e.g. feed_temperature)"
+            )
+        for name in ("output_step_time", "input_step_time", "load_step_time"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"disturbance {name} must be an integer >= 0, got {value!r}")
@@ -86,7 +99,13 @@ class Disturbances:
     def none(self) -> bool:
         """Nothing acts on the plant but the controller (no noise, every step of size 0,
         whatever its sample): every episode is deterministic."""
-        sizes = (self.output_step, self.input_step, self.random_output_step, self.random_input_step)
+        sizes = (
+            self.output_step,
+            self.input_step,
+            self.random_output_step,
+            self.random_input_step,
+            self.load_step,
+        )
         return self.noise_std == 0 and not any(sizes)
 
 

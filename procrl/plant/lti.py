@@ -58,6 +58,12 @@ class LTIPlant(ProcessEnv):
         super().__init__(
             setpoints, horizon=horizon, batch_size=batch_size, disturbances=disturbances
         )
+        if disturbances.load_step:
+            raise ValueError(
+                "a load step acts on a parameter of an ODE plant's right-hand side; this "
+                "plant is linear: use an input or output step (protocol.input_disturbance_size, "
+                "protocol.disturbance_size)"
+            )
         self.plant = plant
         self.randomize = randomize
         if randomize is None:

@@ -13,6 +13,7 @@ batch at a fixed step without Python per copy, hence the few lines of RK4 here.
 from __future__ import annotations
 
 import functools
+import inspect
 import itertools
 import math
 from collections.abc import Callable, Sequence
@@ -32,14 +33,17 @@ Y_AUX_KEY = "y_aux"  # measured outputs without a set-point, [*B, n_aux]
 ODE_STATE_LIMIT = 1e6  # a state beyond this, or not finite, stops the episode with an error
 
 
-def rk4(rhs: Callable, x: torch.Tensor, u: torch.Tensor, dt: float, substeps: int) -> torch.Tensor:
-    """``x`` after ``dt``, ``substeps`` classical Runge-Kutta steps with ``u`` held."""
+def rk4(
+    rhs: Callable, x: torch.Tensor, u: torch.Tensor, dt: float, substeps: int, **params
+) -> torch.Tensor:
+    """``x`` after ``dt``, ``substeps`` classical Runge-Kutta steps with ``u`` (and the
+    keyword ``params`` of ``rhs``) held."""
     h = dt / substeps
     for _ in range(substeps):
-        k1 = rhs(x, u)
-        k2 = rhs(x + 0.5 * h * k1, u)
-        k3 = rhs(x + 0.5 * h * k2, u)
-        k4 = rhs(x + h * k3, u)
+        k1 = rhs(x, u, **params)
+        k2 = rhs(x + 0.5 * h * k1, u, **params)
+        k3 = rhs(x + 0.5 * h * k2, u, **params)
+        k4 = rhs(x + h * k3, u, **params)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x
 
@@ -358,6 +362,7 @@ class ODEPlant(ProcessEnv):
         self._aux = [index(name) for name in plant.measured if name not in plant.tracked]
         self.register_buffer("_x_start", torch.tensor(plant.x_start, dtype=torch.float32))
         self.register_buffer("_u_start", torch.tensor(plant.u0, dtype=torch.float32))
+        self._load = self._load_base(disturbances)
         self._make_spec()
         if self._aux:
             self.observation_spec[Y_AUX_KEY] = Unbounded((*self.batch_size, len(self._aux)))
@@ -370,8 +375,31 @@ class ODEPlant(ProcessEnv):
             self._u_start.expand(*batch, self.n_u).clone(),
         )
 
+    def _load_base(self, disturbances: Disturbances) -> float | None:
+        """The nominal value of the parameter a load step acts on (None: no load step)."""
+        if not disturbances.load_step:
+            return None
+        rhs = self.plant.rhs
+        function = rhs.func if isinstance(rhs, functools.partial) else rhs
+        values = {  # the function's defaults, then what the config gives
+            name: p.default
+            for name, p in inspect.signature(function).parameters.items()
+            if p.default is not inspect.Parameter.empty
+        }
+        values.update(getattr(rhs, "keywords", {}))
+        if disturbances.load not in values:
+            raise ValueError(
+                f"protocol.load={disturbances.load!r} is not a parameter of plant.rhs; it has "
+                f"{', '.join(sorted(values)) or 'none with a value'}"
+            )
+        return float(values[disturbances.load])
+
     def _advance(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        x = rk4(self.plant.rhs, x, u, self.plant.sample_time, self.plant.substeps)
+        params = {}
+        if self._load is not None:  # the load steps in for the move of its sample on
+            started = self._t_move >= self.disturbances.load_step_time
+            params[self.disturbances.load] = self._load + self.disturbances.load_step * started
+        x = rk4(self.plant.rhs, x, u, self.plant.sample_time, self.plant.substeps, **params)
         if not bool(torch.isfinite(x).all()) or bool(x.abs().max() > ODE_STATE_LIMIT):
             raise FloatingPointError(
                 f"the plant's state left the finite range within one sample "

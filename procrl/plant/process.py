@@ -185,6 +185,7 @@ class ProcessEnv(EnvBase):
             u_plant = u + self.disturbances.input_step * started
         if self.random_steps[1]:
             u_plant = u_plant + self._steps[..., 2:3] * (tensordict["t"] >= self._steps[..., 3:4])
+        self._t_move = tensordict["t"]  # the sample of this move, for a subclass's loads
         x = self._advance(tensordict["x"], u_plant)
         t = tensordict["t"] + 1
         y, y_true = self._output(x, u_plant, t)

@@ -72,6 +72,12 @@ class Protocol:
     figure_episodes : list of int
         The episodes drawn in the tracking figure (those the protocol has; the first
         four when it has none of them).
+    load : str or None
+        The parameter of an ODE plant's right-hand side that an unmeasured load steps
+        (e.g. ``feed_temperature`` of ``plant=cstr``).
+    load_size : float
+        The load's step [parameter unit] from the move of sample ``load_time`` on; 0: off.
+    load_time : int >= 0
     """
 
     name: str = "test"
@@ -85,6 +91,9 @@ class Protocol:
     input_disturbance_size: float = 0.0
     input_disturbance_time: int = 100
     figure_episodes: list[int] = field(default_factory=lambda: list(FIGURE_EPISODES))
+    load: str | None = None
+    load_size: float = 0.0
+    load_time: int = 100
 
     def __post_init__(self) -> None:
         if not self.setpoints:
@@ -109,6 +118,9 @@ class Protocol:
             output_step_time=self.disturbance_time,
             input_step=self.input_disturbance_size,
             input_step_time=self.input_disturbance_time,
+            load=self.load,
+            load_step=self.load_size,
+            load_step_time=self.load_time,
         )
 
 
