@@ -93,3 +93,13 @@ def test_a_vector_controller_names_what_it_reads():
     _, _, controller = build("cstr", "none")
     with pytest.raises(ValueError, match=r"reads 3 features a sample, 2 per tracked output"):
         controller.step(y=[0.88], setpoint=[0.9])
+
+
+def test_the_onnx_export_names_what_it_takes(tmp_path):
+    from procrl.deploy.export import ExportError, export
+
+    _, _, controller = build("woodberry", "none")
+    controller.save(tmp_path / "controller.pt")
+    with pytest.raises(ExportError, match=r"controls 2 input\(s\) from 4 features .* SISO"):
+        export(tmp_path)
+    assert not (tmp_path / "controller.onnx").exists()

@@ -110,6 +110,12 @@ def export(
             f"{source} does not fit the networks of this procrl {procrl.__version__} (saved "
             f"by another version?): {first}; export it with the procrl that trained it"
         ) from None
+    if getattr(ctrl, "vector", False):
+        raise ExportError(
+            f"{source} controls {ctrl.dims.n_u} input(s) from {ctrl.dims.n_features} features "
+            "a sample (a plant with several loops or an ODE); the ONNX export and its "
+            "runtime take a SISO controller: run this one with procrl.Controller"
+        )
     target = Path(out) if out is not None else run_dir / ONNX_FILE
     if target.is_dir():
         raise ExportError(
