@@ -145,7 +145,7 @@ def blowing_up(x, u, *, rate=1.0):
             dict(u_min=[302.0], u_max=[295.0], u0=[300.0]),
             r"plant.u_min\[0\] = 302.0 must lie below",
         ),
-        (dict(x0=[0.88]), r"plant.x0 must hold 2 number\(s\)"),
+        (dict(x0=[0.88]), r"plant.x0 must hold one number per state \(2\)"),
         (
             dict(rhs=functools.partial(blowing_up, rate=50.0), start="given", x0=[1.0, 1.0]),
             "the step is unstable or not finite; raise plant.substeps",

@@ -24,7 +24,7 @@ from procrl.runtime import InternalModel
 
 
 def make_env(
-    plant: PlantSpec,
+    plant: PlantSpec | TransferMatrix | ODESpec,
     setpoints: SetpointSchedule,
     *,
     num_envs: int = 1,
@@ -42,8 +42,8 @@ def make_env(
 
     Parameters
     ----------
-    plant : PlantSpec
-        The process and its actuator limits.
+    plant : PlantSpec, TransferMatrix or ODESpec
+        The process and its actuator limits (``make_process`` picks its env).
     setpoints : SetpointSchedule
         What each copy tracks; drawn anew at each reset.
     num_envs : int >= 1

@@ -3,14 +3,13 @@ channel, checked on creation and realised as one state space (:class:`TransferMa
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import control
 import numpy as np
 
-from procrl.plant.spec import check_sampling, coefficients
+from procrl.plant.spec import check_sampling, coefficients, numbers_per
 
 
 def _matrix(name: str, value: object, shape: tuple[int, int] | None) -> list[list[object]]:
@@ -37,19 +36,6 @@ def _matrix(name: str, value: object, shape: tuple[int, int] | None) -> list[lis
             f"{shape[0]}×{shape[1]}: give one entry per channel"
         )
     return [list(row) for row in value]
-
-
-def _per(name: str, value: object, n: int, what: str, *, positive: bool = False) -> tuple:
-    """One finite number per input or output (a single number applies to all)."""
-    values = [value] * n if isinstance(value, int | float) else value
-    if isinstance(values, str | bytes) or not isinstance(values, Sequence) or len(values) != n:
-        raise ValueError(f"plant.{name} must hold one number per {what} ({n}), got {value!r}")
-    for v in values:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ValueError(f"plant.{name} must hold finite numbers, got {value!r}")
-        if positive and v <= 0:
-            raise ValueError(f"plant.{name} must hold numbers > 0, got {value!r}")
-    return tuple(float(v) for v in values)
 
 
 @dataclass(frozen=True)
@@ -152,7 +138,7 @@ class TransferMatrix:
 
     def _freeze(self, num, den, delay, n_y: int, n_u: int) -> None:
         for name, value in (("u_min", self.u_min), ("u_max", self.u_max)):
-            object.__setattr__(self, name, _per(name, value, n_u, "input"))
+            object.__setattr__(self, name, numbers_per(name, value, n_u, "input"))
         for low, high in zip(self.u_min, self.u_max, strict=True):
             if not low < high:
                 raise ValueError(
@@ -160,10 +146,10 @@ class TransferMatrix:
                     f"{list(self.u_max)} for every input"
                 )
         object.__setattr__(
-            self, "y_scale", _per("y_scale", self.y_scale, n_y, "output", positive=True)
+            self, "y_scale", numbers_per("y_scale", self.y_scale, n_y, "output", positive=True)
         )
         object.__setattr__(
-            self, "u_scale", _per("u_scale", self.u_scale, n_u, "input", positive=True)
+            self, "u_scale", numbers_per("u_scale", self.u_scale, n_u, "input", positive=True)
         )
         for name, n, prefix in (("y_names", n_y, "y"), ("u_names", n_u, "u")):
             names = getattr(self, name)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import functools
 import inspect
 import itertools
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -28,6 +27,7 @@ from torchrl.data import Unbounded
 from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.process import ProcessEnv, bounds
 from procrl.plant.setpoints import SetpointSchedule
+from procrl.plant.spec import numbers_per
 
 Y_AUX_KEY = "y_aux"  # measured outputs without a set-point, [*B, n_aux]
 ODE_STATE_LIMIT = 1e6  # a state beyond this, or not finite, stops the episode with an error
@@ -57,21 +57,6 @@ def _names(name: str, value: object, expected: int | None = None) -> tuple[str, 
     if expected is not None and len(names) != expected:
         raise ValueError(f"plant.{name} holds {len(names)} names for {expected} values")
     return names
-
-
-def _numbers(name: str, value: object, n: int, *, positive: bool = False) -> tuple[float, ...]:
-    values = (
-        [value] * n if isinstance(value, int | float) and not isinstance(value, bool) else value
-    )
-    if isinstance(values, str | bytes) or not isinstance(values, Sequence) or len(values) != n:
-        raise ValueError(f"plant.{name} must hold {n} number(s), got {value!r}")
-    if not all(
-        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values
-    ):
-        raise ValueError(f"plant.{name} must hold finite numbers, got {value!r}")
-    if positive and not all(v > 0 for v in values):
-        raise ValueError(f"plant.{name} must hold numbers > 0, got {value!r}")
-    return tuple(float(v) for v in values)
 
 
 @dataclass(frozen=True)
@@ -157,12 +142,14 @@ class ODESpec:
             inputs=inputs,
             measured=measured,
             tracked=tracked,
-            x0=_numbers("x0", self.x0, n_x),
-            u0=_numbers("u0", self.u0, n_u),
-            u_min=_numbers("u_min", self.u_min, n_u),
-            u_max=_numbers("u_max", self.u_max, n_u),
-            y_scale=_numbers("y_scale", self.y_scale, len(tracked), positive=True),
-            u_scale=_numbers("u_scale", self.u_scale, n_u, positive=True),
+            x0=numbers_per("x0", self.x0, n_x, "state"),
+            u0=numbers_per("u0", self.u0, n_u, "input"),
+            u_min=numbers_per("u_min", self.u_min, n_u, "input"),
+            u_max=numbers_per("u_max", self.u_max, n_u, "input"),
+            y_scale=numbers_per(
+                "y_scale", self.y_scale, len(tracked), "tracked output", positive=True
+            ),
+            u_scale=numbers_per("u_scale", self.u_scale, n_u, "input", positive=True),
         )
         for name, value in fields.items():
             object.__setattr__(self, name, value)

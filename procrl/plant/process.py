@@ -162,20 +162,7 @@ class ProcessEnv(EnvBase):
         if any(self.random_steps):
             self._draw_steps(chosen)
         t = torch.zeros(*batch, 1, dtype=torch.int64)
-        y, y_true = self._output(x, u, t)
-        done = torch.zeros(*batch, 1, dtype=torch.bool)
-        return TensorDict(
-            x=x,
-            y=y,
-            y_true=y_true,
-            setpoint=self._setpoint_at(t),
-            u_last=u,
-            t=t,
-            **self._observe(x),
-            done=done,
-            terminated=done.clone(),
-            batch_size=batch,
-        )
+        return self._observation(x, u, u, t)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         u = tensordict["action"].clamp(self.u_low, self.u_high)
@@ -187,9 +174,17 @@ class ProcessEnv(EnvBase):
             u_plant = u_plant + self._steps[..., 2:3] * (tensordict["t"] >= self._steps[..., 3:4])
         self._t_move = tensordict["t"]  # the sample of this move, for a subclass's loads
         x = self._advance(tensordict["x"], u_plant)
-        t = tensordict["t"] + 1
+        next_td = self._observation(x, u, u_plant, tensordict["t"] + 1)
+        tracking_error = self._tracking_error(tensordict["setpoint"], next_td["y_true"])
+        next_td.set("reward", -tracking_error)
+        return next_td
+
+    def _observation(
+        self, x: torch.Tensor, u: torch.Tensor, u_plant: torch.Tensor, t: torch.Tensor
+    ) -> TensorDictBase:
+        """The observation of sample ``t`` in state ``x``, after the actuator's ``u``
+        (``u_plant`` reached the process), never done."""
         y, y_true = self._output(x, u_plant, t)
-        tracking_error = self._tracking_error(tensordict["setpoint"], y_true)
         done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
         return TensorDict(
             x=x,
@@ -199,7 +194,6 @@ class ProcessEnv(EnvBase):
             u_last=u,
             t=t,
             **self._observe(x),
-            reward=-tracking_error,
             done=done,
             terminated=done.clone(),
             batch_size=self.batch_size,

@@ -35,6 +35,23 @@ def coefficients(name: str, value: object) -> tuple[float, ...]:
     return coeffs
 
 
+def numbers_per(
+    name: str, value: object, n: int, what: str, *, positive: bool = False
+) -> tuple[float, ...]:
+    """One finite number per input, output or state of a plant (a single number applies
+    to all), refused naming ``plant.<name>`` and how many it needs."""
+    single = isinstance(value, int | float) and not isinstance(value, bool)
+    values = [value] * n if single else value
+    if isinstance(values, str | bytes) or not isinstance(values, Sequence) or len(values) != n:
+        raise ValueError(f"plant.{name} must hold one number per {what} ({n}), got {value!r}")
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ValueError(f"plant.{name} must hold finite numbers, got {value!r}")
+        if positive and v <= 0:
+            raise ValueError(f"plant.{name} must hold numbers > 0, got {value!r}")
+    return tuple(float(v) for v in values)
+
+
 def check_sampling(dt: object, sample_time: object) -> None:
     """``dt`` for a transfer function in ``z``, or ``sample_time`` for one in ``s``."""
     for name, value in (("dt", dt), ("sample_time", sample_time)):

@@ -24,8 +24,9 @@ from procrl.runtime import InternalModel
 class Evaluator:
     """Scores a policy on the validation protocol (model selection) and the public test.
 
-    Validation uses the training distribution (integer set-points 1…5) so that picking
-    the best controller never looks at the test's non-integer set-points. It sees the
+    Validation uses the training distribution (integer set-points 1…5 for the paper
+    plant; ``protocols`` gives another plant's, placed in its set-point range) so that
+    picking the best controller never looks at the test's set-points. It sees the
     training's measurement noise and fixed steps (``disturbances.fixed``; the random
     per-episode steps are for training only); the public test never does. Without them,
     the two protocols differ only in their set-points and run as one batched rollout of
