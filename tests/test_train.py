@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from tensordict.nn import TensorDictModule
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
@@ -61,8 +62,11 @@ def test_default_config_is_the_papers_setup(tmp_path, overrides):
     assert cfg.train.total_frames == episodes * cfg.env.max_steps
 
 
-# options that need another actor than the default's (none today)
-WITH_PAPERS_ACTOR: dict[tuple[str, str], tuple[str, ...]] = {}
+# options that need more than themselves: the reactor's set-points in its reachable range
+# (alone, plant=cstr keeps the paper's 0…5, which it refuses by name)
+WITH_PAPERS_ACTOR: dict[tuple[str, str], tuple[str, ...]] = {
+    ("plant", "cstr"): ("setpoint=uniform", "setpoint.low=0.85", "setpoint.high=0.91"),
+}
 
 
 @pytest.mark.parametrize(("group", "option"), options())
@@ -86,7 +90,7 @@ def test_every_option_of_every_group_builds_and_learns(tmp_path, group, option):
         (critic_before, s.objective.critic_parameters()),
     ):
         assert any(not torch.equal(b, p.detach()) for b, p in zip(before, now, strict=True))
-    u_min, u_max = cfg.plant.u_min, cfg.plant.u_max
+    u_min, u_max = (torch.tensor(OmegaConf.to_container(cfg.plant)[k]) for k in ("u_min", "u_max"))
     assert bool(((batch["action"] >= u_min) & (batch["action"] <= u_max)).all())
 
 
