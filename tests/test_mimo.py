@@ -99,7 +99,6 @@ def test_the_reward_counts_every_output_and_input_in_its_scale():
     env = make_env(wb, FixedSetpoints([[0.6, -0.4]]), num_envs=1, alpha=[0.01, 0.005])
     u = torch.tensor([[0.3, -0.2], [0.1, 0.4], [0.1, 0.4]])
     steps = rollout_with_inputs(env, u.unsqueeze(0))
-    previous = torch.zeros(2)
     history = [torch.zeros(2), torch.zeros(2)]
     for k, td in enumerate(steps):
         y = td["next", "y_true"][0]
@@ -109,8 +108,6 @@ def test_the_reward_counts_every_output_and_input_in_its_scale():
         d2 = (history[1] - history[2]) / torch.tensor([1.0, 4.0])
         penalty = (0.01 * d1.square().sum() + 0.005 * d2.square().sum()).sqrt()
         torch.testing.assert_close(td["next", "reward"][0, 0], -(tracking + penalty))
-        previous = u[k]
-    assert previous is not None
 
 
 def test_setpoints_the_column_cannot_hold_are_refused():
