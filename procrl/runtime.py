@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,8 +29,8 @@ import numpy as np
 # What procrl.export writes and this module reads (kept here: procrl.files imports torch).
 ONNX_FILE = "controller.onnx"  # the exported controller in a run directory
 FORMAT = "procrl.onnx_controller"
-VERSION = 2  # 2 adds procrl.structure (the internal model); version 1 files have none
-READS = ("1", "2")
+VERSION = 3  # 3: several outputs and inputs (procrl.signals); 2 adds procrl.structure
+READS = ("1", "2", "3")
 INPUT_WINDOW, INPUT_HISTORY, OUTPUT = "window", "u_history", "u"
 PADDINGS = ("rest", "same")
 # metadata_props of the ONNX model: every value a string (JSON where not plain text)
@@ -48,7 +48,8 @@ META_TRAINING = "procrl.training"  # the controller file's metadata (frames, ret
 META_SETPOINT_RANGE = "procrl.setpoint_range"  # JSON [low, high] of the training set-points
 META_PI = "procrl.pi"  # JSON {"kp", "ki"}: the PI tuned on the training plant
 META_PLANT = "procrl.plant"  # JSON of the run's plant config (for the record)
-META_STRUCTURE = "procrl.structure"  # JSON of InternalModel.as_dict(), absent: none
+META_STRUCTURE = "procrl.structure"  # JSON of the internal model's as_dict(), absent: none
+META_SIGNALS = "procrl.signals"  # JSON {"y", "y_aux", "u"}: the plant's names (several loops)
 INSTALL_HINT = "pip install 'procrl[deploy]' (or: pip install numpy onnxruntime)"
 BOUND_TOLERANCE = 1e-6  # an input this close to a bound [actuator spans] sits at it
 
@@ -324,6 +325,23 @@ class MultiLoopModel:
         self.x = self.a @ self.x + self.b @ (u - self.u_ref)
         self.u_last = u.copy()
 
+    def rest(self, u, y) -> None:
+        """The model at rest at inputs ``u``, ``x̂ = (I - A)⁻¹ B (u - u_ref)``, with the
+        plant at rest at ``y`` (the filtered mismatch settled at ``y - ŷ``); the trims stay."""
+        u = np.asarray(u, float)
+        identity = np.eye(self.a.shape[0])
+        self.x = np.linalg.solve(identity - self.a, self.b @ (u - self.u_ref))
+        self.u_last = u.copy()
+        self.mismatch = np.asarray(y, float) - self.y_model
+
+
+def model_from_dict(fields: Mapping[str, Any]) -> InternalModel | MultiLoopModel:
+    """The internal model a controller file or an exported model records (``kind``
+    tells which class)."""
+    if fields.get("kind") == "multi_loop_model":
+        return MultiLoopModel.from_dict(fields)
+    return InternalModel.from_dict(fields)
+
 
 _MULTI_LOOP_ARRAYS = (
     "a",
@@ -347,12 +365,15 @@ def mismatch_smoothing(time_constant: float) -> float:
 
 class StateWindow:
     """The RL state the actor reads, one sample at a time, in the float32 arrays the
-    network takes: ``window [1, d_y + 1, 2]``, the feature tuples ``(y, sp - y)`` (or the
-    internal model's ``(ŷ, ê)``) oldest first, and ``u_history [1, d_a, 1]``,
-    ``u_{t-d_a} … u_{t-1}``. Before the first sample the window holds ``(0, 0)``
-    (``padding="rest"``) or that sample repeated (``"same"``), the past inputs the
-    start's (zero, or an ODE plant's ``u0``). A plant with several outputs or inputs
-    has ``n_features`` per sample and ``n_u`` per input (``push_vector``, ``record_vector``).
+    network takes: ``window [1, d_y + 1, n_features]``, the features of each sample
+    oldest first, and ``u_history [1, d_a, n_u]``, ``u_{t-d_a} … u_{t-1}``.
+
+    A sample's features are ``(y, sp - y)`` for one loop (or the internal model's
+    ``(ŷ, ê)``); for several outputs ``(y_1 … y_n, e_1 … e_n)`` then the measured
+    outputs without a set-point (``y_aux``). Before the first sample the window holds
+    zeros (``padding="rest"``) or that sample repeated (``"same"``), the past inputs the
+    start's (zero, or an ODE plant's ``u0``). The methods take numbers for one loop and
+    arrays for several.
 
     Training builds this state with TorchRL transforms (``procrl.plant.transforms``),
     which a target without torch cannot run: hence this numpy form, stepped by
@@ -385,21 +406,23 @@ class StateWindow:
         self.u_history[:] = self.u_start
 
     @staticmethod
-    def vector_features(y, setpoint, model, y_aux=None) -> np.ndarray:
-        """One sample's features for several outputs: ``(y_1 … y_n, e_1 … e_n)`` (or the
-        model's ``(ŷ, ê)``), then the measured outputs without a set-point."""
+    def features(y, setpoint, model=None, y_aux=None):
+        """One sample's features in float64 (rounded to float32 when stored, as
+        torch.tensor): a ``(float, float)`` for one loop, an array for several."""
+        if np.ndim(y) == 0 and y_aux is None:
+            if model is None:
+                return float(y), float(setpoint) - float(y)
+            return model.features(y=y, setpoint=setpoint)
         y, setpoint = np.asarray(y, dtype=np.float64), np.asarray(setpoint, dtype=np.float64)
         first, second = (
             (y, setpoint - y) if model is None else model.features(y=y, setpoint=setpoint)
         )
-        parts = [first, second] + (
-            [np.asarray(y_aux, dtype=np.float64)] if y_aux is not None else []
-        )
-        return np.concatenate(parts)
+        aux = [] if y_aux is None else [np.asarray(y_aux, dtype=np.float64)]
+        return np.concatenate([first, second, *aux])
 
-    def push_vector(self, *, y, setpoint, model=None, y_aux=None) -> None:
-        """:meth:`push` for several outputs (or an ODE plant's extra measurements)."""
-        sample = self.vector_features(y, setpoint, model, y_aux)
+    def push(self, *, y, setpoint, model=None, y_aux=None) -> None:
+        """Add the sample of ``y_t`` and ``sp_t`` (and ``y_aux``), dropping the oldest."""
+        sample = self.features(y, setpoint, model, y_aux)
         window = self.window[0]
         if not self._started:
             window[:] = 0.0 if self.padding == "rest" else sample
@@ -408,66 +431,62 @@ class StateWindow:
             window[:-1] = window[1:]
         window[-1] = sample
 
-    def record_vector(self, u) -> None:
-        """:meth:`record` of the inputs ``u_t`` of several actuators."""
+    def record(self, u) -> None:
+        """Add the input(s) ``u_t`` applied (clipped) for the last pushed sample."""
         history = self.u_history[0]
         if history.shape[0]:
             history[:-1] = history[1:]
             history[-1] = u
 
-    @staticmethod
-    def features(y: float, setpoint: float, model: InternalModel | None) -> tuple[float, float]:
-        """One sample's tuple in float64 (rounded to float32 when stored, as torch.tensor)."""
-        if model is None:
-            return float(y), float(setpoint) - float(y)
-        return model.features(y=y, setpoint=setpoint)
-
-    def push(self, *, y: float, setpoint: float, model: InternalModel | None = None) -> None:
-        """Add the sample of ``y_t`` and ``sp_t``, dropping the oldest."""
-        sample = self.features(y, setpoint, model)
-        window = self.window[0]
-        if not self._started:
-            window[:] = (0.0, 0.0) if self.padding == "rest" else sample
-            self._started = True
-        else:
-            window[:-1] = window[1:]
-        window[-1] = sample
-
-    def record(self, u: float) -> None:
-        """Add the input ``u_t`` applied (clipped) for the last pushed sample."""
-        history = self.u_history[0, :, 0]
-        if history.size:
-            history[:-1] = history[1:]
-            history[-1] = u
-
-    def resume(
-        self, *, y: float, setpoint: float, u: float, model: InternalModel | None = None
-    ) -> None:
+    def resume(self, *, y, setpoint, u, model=None, y_aux=None) -> None:
         """The loop held at ``y`` by ``u``: every sample in the window this one, every
         past input ``u``."""
-        self.window[0][:] = self.features(y, setpoint, model)
+        self.window[0][:] = self.features(y, setpoint, model, y_aux)
         self._started = True
-        self.u_history.fill(u)
+        self.u_history[:] = u
+
+
+def checked_sample(who: str, n_features: int, y, setpoint, y_aux=None):
+    """``(y, setpoint, y_aux)`` of one sample of a controller with several outputs or
+    inputs as float64 arrays, checked: sizes that fit ``n_features`` (2 per tracked
+    output, one per ``y_aux``) and finite values; a ``ValueError`` naming them if not."""
+    y = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    setpoint = np.atleast_1d(np.asarray(setpoint, dtype=np.float64))
+    aux = np.zeros(0) if y_aux is None else np.atleast_1d(np.asarray(y_aux, dtype=np.float64))
+    if y.shape != setpoint.shape or y.ndim != 1 or aux.size != n_features - 2 * y.size:
+        raise ValueError(
+            f"{who}: this controller reads {n_features} features a sample, 2 per tracked "
+            f"output and one per y_aux; got {y.size} y, {setpoint.size} setpoint and "
+            f"{aux.size} y_aux values"
+        )
+    if not (np.all(np.isfinite(y)) and np.all(np.isfinite(setpoint)) and np.all(np.isfinite(aux))):
+        raise ValueError(
+            f"{who} needs finite numbers, got y={y.tolist()}, setpoint={setpoint.tolist()}"
+            + (f", y_aux={aux.tolist()}" if aux.size else "")
+        )
+    return y, setpoint, (aux if y_aux is not None else None)
 
 
 class OnnxController:
     """An exported actor with the window and input history that training built for it.
 
     Use :meth:`load`; ``reset()`` before each episode, then one ``step`` per sample.
+    A controller of one loop takes and returns numbers; one of several outputs or
+    inputs (``vector``) arrays, as :class:`procrl.rl.controller.Controller`.
 
     Parameters
     ----------
     session : onnxruntime.InferenceSession
-        The exported graph: ``window [1, d_y + 1, 2]`` (and ``u_history [1, d_a, 1]``
-        when ``d_a > 0``) → ``u [1, 1]``, all float32.
+        The exported graph: ``window [1, d_y + 1, n_features]`` (and ``u_history [1,
+        d_a, n_u]`` when ``d_a > 0``) → ``u [1, n_u]``, all float32.
     dims : mapping
         The fields of ``procrl.rl.networks.Dims`` (``window``, ``d_a``, ``u_min``, ``u_max``, …).
     window_padding : {"rest", "same"}
         What the window holds before the first sample: zeros, or that sample repeated.
     metadata : mapping, optional
         The file's metadata (every ``metadata_props`` entry), kept as :attr:`metadata`.
-    model : InternalModel, optional
-        The internal-model structure the controller was trained in (``procrl.plant.structure``
+    model : InternalModel or MultiLoopModel, optional
+        The internal-model structure the controller was trained in (``procrl.structure``
         in the metadata): the window then holds ``(ŷ, ê)`` instead of ``(y, sp - y)``.
     """
 
@@ -477,20 +496,33 @@ class OnnxController:
         dims: Mapping[str, Any],
         window_padding: str,
         metadata: Mapping[str, str] | None = None,
-        model: InternalModel | None = None,
+        model: InternalModel | MultiLoopModel | None = None,
     ) -> None:
-        self.state = StateWindow(int(dims["window"]), int(dims["d_a"]), window_padding)
+        self.n_features, self.n_u = int(dims.get("n_features", 2)), int(dims.get("n_u", 1))
+        self.vector = self.n_u > 1 or self.n_features > 2
+        self.state = StateWindow(
+            int(dims["window"]),
+            int(dims["d_a"]),
+            window_padding,
+            n_features=self.n_features,
+            n_u=self.n_u,
+            u_start=dims.get("u_start", 0.0),
+        )
         self.session = session
         self.dims = dict(dims)
         self.window_padding = window_padding
         self.metadata = dict(metadata or {})
         self.model = model
-        self.u_min, self.u_max = float(dims["u_min"]), float(dims["u_max"])
+        if self.vector:  # one bound per input
+            self.u_min = np.broadcast_to(np.asarray(dims["u_min"], float), (self.n_u,)).copy()
+            self.u_max = np.broadcast_to(np.asarray(dims["u_max"], float), (self.n_u,)).copy()
+        else:
+            self.u_min, self.u_max = float(dims["u_min"]), float(dims["u_max"])
         # the torch controller clamps its float32 output with bounds cast to float32
         self._bounds = np.float32(self.u_min), np.float32(self.u_max)
         # The graph reads the state's arrays and writes u in place (an I/O binding: no
         # copies, no feed dict per call).
-        self._u_array = np.zeros((1, 1), dtype=np.float32)
+        self._u_array = np.zeros((1, self.n_u), dtype=np.float32)
         self._binding = _bind(session, self.state.window, self.state.u_history, self._u_array)
         self.reset()
 
@@ -502,13 +534,30 @@ class OnnxController:
     def d_a(self) -> int:
         return self.state.u_history.shape[1]
 
+    @property
+    def signals(self) -> dict[str, list[str]]:
+        """The names of the tracked outputs (``y``), of the measured outputs without a
+        set-point (``y_aux``) and of the inputs (``u``), in the order ``step`` takes and
+        returns them (the plant's labels, from the run's config)."""
+        value = _json(self.metadata.get(META_SIGNALS))
+        if value is not None:
+            return {k: [str(n) for n in value[k]] for k in ("y", "y_aux", "u")}
+        return {"y": ["y"], "y_aux": [], "u": ["u"]}  # one loop (no names recorded)
+
     def reset(self) -> None:
-        """Plant at rest: history cleared, past inputs zero (the model at rest, no trim)."""
+        """Plant at rest: history cleared, past inputs the start's (the model at rest, no
+        trim)."""
         self.state.reset()
         if self.model is not None:
             self.model.reset()
 
-    def resume(self, *, y: float, setpoint: float, u: float, keep_model: bool = False) -> None:
+    def clip(self, u):
+        """``u`` inside the input bounds (a number for one input, an array for several)."""
+        if self.vector:
+            return np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)
+        return min(max(float(u), self.u_min), self.u_max)
+
+    def resume(self, *, y, setpoint, u, keep_model: bool = False, y_aux=None) -> None:
         """Take over a loop that holds ``y`` at input ``u`` (after a fault, a fallback or
         manual mode): the window as if this sample had held for all of it, the past
         inputs all ``u``. The next :meth:`step` (with this sample) then moves from ``u``
@@ -518,26 +567,41 @@ class OnnxController:
         With the internal model, the model is set to its rest state at ``u`` (unless
         ``keep_model``: it followed every input the plant got, through :meth:`hold`)
         and the trim is kept, so the window holds ``(ŷ, sp - y + z)``."""
-        self._check_finite("resume", y, setpoint)
-        if not math.isfinite(u):
-            raise ValueError(f"OnnxController.resume needs a finite u, got u={u}")
-        u = min(max(float(u), self.u_min), self.u_max)
+        if self.vector:
+            y, setpoint, y_aux = checked_sample(
+                "OnnxController.resume", self.n_features, y, setpoint, y_aux
+            )
+            if not np.all(np.isfinite(u)) or np.size(u) != self.n_u:
+                raise ValueError(f"OnnxController.resume needs {self.n_u} finite inputs, got u={u}")
+        else:
+            self._check_finite("resume", y, setpoint)
+            if not math.isfinite(u):
+                raise ValueError(f"OnnxController.resume needs a finite u, got u={u}")
+        u = self.clip(u)
         if self.model is not None and not keep_model:
             self.model.rest(u, y)
-        self.state.resume(y=y, setpoint=setpoint, u=u, model=self.model)
+        self.state.resume(y=y, setpoint=setpoint, u=u, model=self.model, y_aux=y_aux)
 
-    def hold(self, u: float) -> None:
+    def hold(self, u) -> None:
         """A sample the controller did not choose, with ``u`` applied (a sensor fault
         held it): the internal model moves on ``u``, the trim and the window stay."""
-        if self.model is not None and math.isfinite(u):
-            self.model.hold(min(max(float(u), self.u_min), self.u_max))
+        if self.model is not None and np.all(np.isfinite(u)):
+            self.model.hold(self.clip(u))
 
-    def step(self, *, y: float, setpoint: float) -> float:
-        """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``."""
-        self._check_finite("step", y, setpoint)
-        self.state.push(y=y, setpoint=setpoint, model=self.model)
+    def step(self, *, y, setpoint, y_aux=None):
+        """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``: numbers
+        for one loop; arrays for several (``y_aux``: the measured outputs without a
+        set-point, an ODE plant's ``measured`` beyond ``tracked``)."""
+        if self.vector:
+            y, setpoint, y_aux = checked_sample(
+                "OnnxController.step", self.n_features, y, setpoint, y_aux
+            )
+        else:
+            self._check_finite("step", y, setpoint)
+        self.state.push(y=y, setpoint=setpoint, model=self.model, y_aux=y_aux)
         self.session.run_with_iobinding(self._binding)
-        u_value = float(np.clip(self._u_array[0, 0], *self._bounds))
+        clipped = np.clip(self._u_array[0], *self._bounds)
+        u_value = clipped.astype(np.float64) if self.vector else float(clipped[0])
         self.state.record(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
@@ -552,22 +616,35 @@ class OnnxController:
 
     @property
     def setpoint_range(self) -> tuple[float, float] | None:
-        """The set-points ``(low, high)`` the controller was trained for (None if the
-        file does not say: exported without the run's config)."""
+        """The set-points ``(low, high)`` the controller was trained for, the same for
+        every tracked output (None if the file does not say: exported without the run's
+        config)."""
         value = _json(self.metadata.get(META_SETPOINT_RANGE))
         return None if value is None else (float(value[0]), float(value[1]))
 
     @property
-    def pi_gains(self) -> tuple[float, float] | None:
-        """``(kp, ki)`` of the PI tuned on the training plant at the end of training
+    def pi_gains(self) -> dict[str, Any] | tuple[float, float] | None:
+        """``(kp, ki)`` of the PI tuned on the training plant at the end of training, or
+        for several loops ``{"pairs", "kp", "ki"}`` (lists) of its decentralised PI
         (None if the run has no comparison)."""
         value = _json(self.metadata.get(META_PI))
-        return None if value is None else (float(value["kp"]), float(value["ki"]))
+        if value is None:
+            return None
+        if "pairs" in value:
+            return value
+        return float(value["kp"]), float(value["ki"])
 
-    def tuned_pi(self) -> PIController | None:
+    def tuned_pi(self) -> PIController | DecentralisedPI | None:
         """The PI that training tuned, with this controller's input bounds (or None)."""
         gains = self.pi_gains
-        return None if gains is None else PIController(*gains, self.u_min, self.u_max)
+        if gains is None:
+            return None
+        if isinstance(gains, dict):
+            u_start = np.broadcast_to(np.asarray(self.dims.get("u_start", 0.0), float), (self.n_u,))
+            return DecentralisedPI(
+                gains["pairs"], gains["kp"], gains["ki"], self.u_min, self.u_max, u_start
+            )
+        return PIController(*gains, self.u_min, self.u_max)
 
     @classmethod
     def load(cls, path: str | Path, *, threads: int = 1) -> OnnxController:
@@ -609,8 +686,8 @@ class OnnxController:
         dims, padding = _check(path, metadata, session)
         structure = _json(metadata.get(META_STRUCTURE))
         try:
-            model = None if structure is None else InternalModel.from_dict(structure)
-        except (TypeError, ValueError) as error:
+            model = None if structure is None else model_from_dict(structure)
+        except (TypeError, ValueError, KeyError) as error:
             raise ValueError(
                 f"{path} has a broken {META_STRUCTURE} entry ({error}): export the run again"
             ) from None
@@ -649,7 +726,13 @@ def _check(path: Path, metadata: dict[str, str], session: Any) -> tuple[dict[str
         dims = json.loads(metadata[META_DIMS])
         padding = metadata[META_PADDING]
         window, d_a = int(dims["window"]), int(dims["d_a"])
-        u_min, u_max = float(dims["u_min"]), float(dims["u_max"])
+        n_features, n_u = int(dims.get("n_features", 2)), int(dims.get("n_u", 1))
+        u_min = np.broadcast_to(np.asarray(dims["u_min"], dtype=float), (n_u,))
+        u_max = np.broadcast_to(np.asarray(dims["u_max"], dtype=float), (n_u,))
+        signals = _json(metadata.get(META_SIGNALS))
+        if signals is not None:
+            n_y, n_aux = len(signals["y"]), len(signals["y_aux"])
+            names_fit = len(signals["u"]) == n_u and 2 * n_y + n_aux == n_features
     except (KeyError, TypeError, ValueError) as error:
         raise ValueError(
             f"{path} has broken procrl metadata ({type(error).__name__}: {error}): "
@@ -659,22 +742,31 @@ def _check(path: Path, metadata: dict[str, str], session: Any) -> tuple[dict[str
         raise ValueError(
             f"{path} has {META_PADDING}={padding!r}; this procrl knows {', '.join(PADDINGS)}"
         )
-    if dims.get("n_features", 2) != 2 or dims.get("n_u", 1) != 1 or window < 1 or d_a < 0:
+    vector = n_u > 1 or n_features > 2
+    if window < 1 or d_a < 0 or n_u < 1 or n_features < 2 or (vector and signals is None):
         raise ValueError(
-            f"{path} is not a single-input single-output controller with a window of at "
-            f"least one sample (dims {dims}): the runtime steps SISO controllers only"
+            f"{path} holds no controller this procrl steps (dims {dims}"
+            + (", no procrl.signals" if vector and signals is None else "")
+            + "): export the run again"
         )
-    if not u_min < u_max:
-        raise ValueError(f"{path} has input bounds u_min={u_min} >= u_max={u_max}")
-    expected = {INPUT_WINDOW: [1, window, 2]}
+    if signals is not None and not names_fit:
+        raise ValueError(
+            f"{path}: its {META_SIGNALS} {signals} do not fit its dims ({n_features} "
+            f"features a sample, {n_u} inputs): export the run again"
+        )
+    if not np.all(u_min < u_max):
+        raise ValueError(
+            f"{path} has input bounds u_min={u_min.tolist()} not below u_max={u_max.tolist()}"
+        )
+    expected = {INPUT_WINDOW: [1, window, n_features]}
     if d_a:
-        expected[INPUT_HISTORY] = [1, d_a, 1]
+        expected[INPUT_HISTORY] = [1, d_a, n_u]
     graph = {i.name: list(i.shape) for i in session.get_inputs()}
     outputs = {o.name: list(o.shape) for o in session.get_outputs()}
-    if graph != expected or outputs != {OUTPUT: [1, 1]}:
+    if graph != expected or outputs != {OUTPUT: [1, n_u]}:
         raise ValueError(
             f"{path}: the graph's inputs {graph} and outputs {outputs} are not what its "
-            f"metadata says ({expected} → {{'{OUTPUT}': [1, 1]}}): export the run again"
+            f"metadata says ({expected} → {{'{OUTPUT}': [1, {n_u}]}}): export the run again"
         )
     return dims, padding
 
@@ -730,3 +822,80 @@ class PIController:
         self._u_last = min(max(u, self.u_min), self.u_max)
         self._error_last = error
         return self._u_last
+
+
+class DecentralisedPI:
+    """One velocity-form PI per pair ``(output i, input j)``:
+    ``u_j,t = clip(u_j,t-1 + kp (e_i,t - e_i,t-1) + ki e_i,t, u_min_j, u_max_j)``, from
+    the start input ``u0`` and ``e_{-1} = 0`` (as :class:`procrl.runtime.PIController`).
+    An input without a pair holds ``u0``.
+
+    Parameters
+    ----------
+    pairs : list of (int, int)
+        ``(output, input)`` of each loop.
+    kp, ki : list of float
+        Gains per loop, signed like the paired channel's static gain [u unit / y unit].
+    u_min, u_max, u0 : list of float
+        Actuator limits and start input per input.
+    """
+
+    def __init__(
+        self,
+        pairs: Sequence[tuple[int, int]],
+        kp: Sequence[float],
+        ki: Sequence[float],
+        u_min: Sequence[float],
+        u_max: Sequence[float],
+        u0: Sequence[float],
+    ) -> None:
+        self.pairs = [(int(i), int(j)) for i, j in pairs]
+        self.kp, self.ki = np.asarray(kp, dtype=float), np.asarray(ki, dtype=float)
+        self.u_min, self.u_max = np.asarray(u_min, float), np.asarray(u_max, float)
+        self.u0 = np.asarray(u0, dtype=float)
+        self.reset()
+
+    def __repr__(self) -> str:
+        loops = ", ".join(
+            f"y{i + 1}-u{j + 1}: kp={kp:.4g} ki={ki:.4g}"
+            for (i, j), kp, ki in zip(self.pairs, self.kp, self.ki, strict=True)
+        )
+        return f"DecentralisedPI({loops})"
+
+    def as_dict(self) -> dict[str, list]:
+        return {
+            "pairs": [list(p) for p in self.pairs],
+            "kp": self.kp.tolist(),
+            "ki": self.ki.tolist(),
+        }
+
+    def reset(self) -> None:
+        """Plant at rest: ``u_{-1} = u0``, ``e_{-1} = 0``."""
+        self._u_last = self.u0.copy()
+        self._error_last = np.zeros(len(self.pairs))
+
+    def track(self, *, y, setpoint, u) -> None:
+        """Record a sample where another law applied ``u``: the next :meth:`step`
+        continues from those inputs and errors, so taking over is bumpless."""
+        y_arr = np.atleast_1d(np.asarray(y, dtype=float))
+        sp_arr = np.atleast_1d(np.asarray(setpoint, dtype=float))
+        u_arr = np.broadcast_to(np.asarray(u, dtype=float), self.u0.shape)
+        self._u_last = np.clip(u_arr, self.u_min, self.u_max)
+        outputs = [i for i, _ in self.pairs]
+        self._error_last = sp_arr[outputs] - y_arr[outputs]
+
+    def step(self, *, y, setpoint):
+        """The inputs ``u_t`` for the measured outputs ``y_t`` and set-points ``sp_t``
+        (numbers for one output and input, arrays otherwise)."""
+        y_arr = np.atleast_1d(np.asarray(y, dtype=float))
+        sp_arr = np.atleast_1d(np.asarray(setpoint, dtype=float))
+        outputs = [i for i, _ in self.pairs]
+        inputs = [j for _, j in self.pairs]
+        error = sp_arr[outputs] - y_arr[outputs]
+        u = self._u_last.copy()
+        u[inputs] = self._u_last[inputs] + self.kp * (error - self._error_last) + self.ki * error
+        self._u_last = np.clip(u, self.u_min, self.u_max)
+        self._error_last = error
+        if self._u_last.size == 1 and np.ndim(y) == 0:
+            return float(self._u_last[0])
+        return self._u_last.copy()

@@ -3,6 +3,8 @@ and a smoke run trained and exported once per session."""
 
 from __future__ import annotations
 
+import copy
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +17,8 @@ from torchrl.envs.utils import step_mdp
 
 from procrl.plant.cstr import cstr
 from procrl.plant.lti import PlantSpec
+from procrl.plant.mimo import TransferMatrix
+from procrl.plant.ode import ODESpec
 
 PAPER = dict(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 # conf/plant/woodberry.yaml and conf/plant/cstr.yaml, as keyword arguments
@@ -108,3 +112,63 @@ def smoke_pi_run(tmp_path_factory) -> Path:
         "warm_start=pi",
         "train.baselines=true",
     )
+
+
+VECTOR_PLANTS = {
+    "woodberry": (
+        lambda: TransferMatrix(**WOOD_BERRY),
+        (-1.0, 1.0),
+        [[[0.5, -0.5], [0.5, 0.3]], [[-0.4, 0.2], [0.6, 0.2]]],
+    ),
+    "cstr": (lambda: ODESpec(**CSTR), (0.85, 0.91), [[0.86, 0.9], [0.9, 0.88]]),
+}
+
+
+def vector_controller(name: str, structure: str, seed: int = 0):
+    """A small untrained controller of the column or the reactor (structure ``none`` or
+    ``internal_model``), its plant, and a 2-copy env of 80 samples it steps in."""
+    from procrl.plant.build import window_normalisation
+    from procrl.plant.disturbances import Disturbances
+    from procrl.plant.env import make_env
+    from procrl.plant.setpoints import PiecewiseConstantSetpoints, SetpointSequences
+    from procrl.plant.structure import StructureSpec, make_internal_model
+    from procrl.rl.agents import dims_from_env
+    from procrl.rl.controller import Controller
+    from procrl.rl.networks import NetworkSpec
+
+    make_plant, (low, high), schedules = VECTOR_PLANTS[name]
+    plant = make_plant()
+    model = make_internal_model(plant, StructureSpec(kind=structure))
+    env = make_env(
+        plant,
+        SetpointSequences(schedules, hold=40),
+        num_envs=2,
+        d_y=3,
+        d_a=2,
+        max_steps=80,
+        disturbances=Disturbances(output_step=0.2 * (high - low), output_step_time=50),
+        model=model,
+        seed=seed,
+    )
+    scale, offset = window_normalisation(plant, PiecewiseConstantSetpoints(low, high))
+    u_start = tuple(plant.u0) if hasattr(plant, "u0") else 0.0
+    dims = dims_from_env(env, scale, offset, u_start=u_start)
+    torch.manual_seed(seed)
+    spec = NetworkSpec(hidden_size=16)
+    controller = Controller(spec.make_actor(dims), spec, dims, model=copy.deepcopy(model))
+    return plant, env, controller
+
+
+def vector_run(tmp_path, name: str, structure: str):
+    """A run directory as training leaves it for a small untrained controller of the
+    column or the reactor: the controller, the config, the PI; its plant, env and
+    controller."""
+    from omegaconf import OmegaConf
+
+    plant, env, controller = vector_controller(name, structure)
+    controller.save(tmp_path / "controller.pt")
+    OmegaConf.save(compose_config(tmp_path, f"experiment={name}"), tmp_path / "config.yaml")
+    pi = {"pairs": [[i, i] for i in range(plant.n_y)], "kp": [0.5] * plant.n_y}
+    pi["ki"] = [0.05] * plant.n_y
+    (tmp_path / "metrics.json").write_text(json.dumps({"pi": pi}))
+    return plant, env, controller

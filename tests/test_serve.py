@@ -56,14 +56,16 @@ def endpoint(port: int) -> str:
 class PlantServer:
     """``python -m procrl.plant_server`` in the background, ready once it says so."""
 
-    def __init__(self, port: int, *overrides: str, env: dict | None = None) -> None:
+    def __init__(
+        self, port: int, *overrides: str, env: dict | None = None, setpoint: object = SETPOINT
+    ) -> None:
         command = [
             sys.executable,
             "-m",
             "procrl.plant_server",
             f"endpoint={endpoint(port)}",
             f"period={PERIOD}",
-            f"initial_setpoint={SETPOINT}",
+            f"initial_setpoint={setpoint}",
             *overrides,
         ]
         self.process = subprocess.Popen(
@@ -100,8 +102,8 @@ class PlantServer:
 
 
 @contextlib.contextmanager
-def plant_server(port: int, *overrides: str, env: dict | None = None):
-    server = PlantServer(port, *overrides, env=env)
+def plant_server(port: int, *overrides: str, env: dict | None = None, setpoint=SETPOINT):
+    server = PlantServer(port, *overrides, env=env, setpoint=setpoint)
     try:
         yield server
     finally:

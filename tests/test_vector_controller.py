@@ -4,57 +4,14 @@ the env's; and its file loads back."""
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 import pytest
 import torch
 
-from conftest import CSTR, WOOD_BERRY
-from procrl.plant.build import window_normalisation
-from procrl.plant.disturbances import Disturbances
-from procrl.plant.env import make_env
-from procrl.plant.mimo import TransferMatrix
-from procrl.plant.ode import ODESpec
-from procrl.plant.setpoints import PiecewiseConstantSetpoints, SetpointSequences
-from procrl.plant.structure import StructureSpec, make_internal_model
-from procrl.rl.agents import dims_from_env
+from conftest import vector_controller as build
+from conftest import vector_run
 from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy
-from procrl.rl.networks import NetworkSpec
-
-PLANTS = {
-    "woodberry": (
-        lambda: TransferMatrix(**WOOD_BERRY),
-        (-1.0, 1.0),
-        [[[0.5, -0.5], [0.5, 0.3]], [[-0.4, 0.2], [0.6, 0.2]]],
-    ),
-    "cstr": (lambda: ODESpec(**CSTR), (0.85, 0.91), [[0.86, 0.9], [0.9, 0.88]]),
-}
-
-
-def build(name: str, structure: str, seed: int = 0):
-    make_plant, (low, high), schedules = PLANTS[name]
-    plant = make_plant()
-    model = make_internal_model(plant, StructureSpec(kind=structure))
-    env = make_env(
-        plant,
-        SetpointSequences(schedules, hold=40),
-        num_envs=2,
-        d_y=3,
-        d_a=2,
-        max_steps=80,
-        disturbances=Disturbances(output_step=0.2 * (high - low), output_step_time=50),
-        model=model,
-        seed=seed,
-    )
-    scale, offset = window_normalisation(plant, PiecewiseConstantSetpoints(low, high))
-    u_start = tuple(plant.u0) if hasattr(plant, "u0") else 0.0
-    dims = dims_from_env(env, scale, offset, u_start=u_start)
-    torch.manual_seed(seed)
-    spec = NetworkSpec(hidden_size=16)
-    controller = Controller(spec.make_actor(dims), spec, dims, model=copy.deepcopy(model))
-    return plant, env, controller
 
 
 @pytest.mark.parametrize("structure", ["none", "internal_model"])
@@ -95,11 +52,82 @@ def test_a_vector_controller_names_what_it_reads():
         controller.step(y=[0.88], setpoint=[0.9])
 
 
-def test_the_onnx_export_names_what_it_takes(tmp_path):
+@pytest.mark.parametrize("structure", ["none", "internal_model"])
+@pytest.mark.parametrize("name", ["woodberry", "cstr"])
+def test_the_exported_controller_steps_as_the_torch_one(tmp_path, name, structure):
+    from procrl.deploy.export import export
+    from procrl.runtime import OnnxController
+
+    plant, env, controller = vector_run(tmp_path, name, structure)
+    path, worst = export(tmp_path)
+    # float32 rounding: an ulp of the inputs' size (3e-5 at the reactor's 300 K)
+    ulp = float(np.spacing(np.float32(np.max(np.abs([plant.u_min, plant.u_max])))))
+    assert worst <= 2 * ulp
+    onnx = OnnxController.load(path)
+    assert onnx.vector  # the names of the run's plant config
+    assert (
+        onnx.signals
+        == {
+            "woodberry": {"y": ["xD", "xB"], "y_aux": [], "u": ["R", "S"]},
+            "cstr": {"y": ["Ca"], "y_aux": ["T"], "u": ["Tc"]},
+        }[name]
+    )
+    np.testing.assert_array_equal(onnx.u_min, plant.u_min)
+    with torch.no_grad():
+        rollout = env.rollout(80, controller_policy(controller), break_when_any_done=False)
+    aux = "y_aux" in rollout
+    for copy_index in range(2):
+        onnx.reset()
+        controller.reset()
+        for t in range(80):
+            sample = rollout[copy_index, t]
+            args = dict(
+                y=sample["y"].numpy(),
+                setpoint=sample["setpoint"].numpy(),
+                y_aux=sample["y_aux"].numpy() if aux else None,
+            )
+            u = onnx.step(**args)
+            assert u.shape == (plant.n_u,)
+            np.testing.assert_allclose(u, sample["action"].numpy(), rtol=0, atol=1e-4)
+            np.testing.assert_allclose(u, controller.step(**args), rtol=0, atol=2 * ulp)
+    pi = onnx.tuned_pi()
+    assert pi.pairs == [(i, i) for i in range(plant.n_y)]
+    np.testing.assert_array_equal(pi.u0, getattr(plant, "u0", None) or [0.0] * plant.n_u)
+
+
+def test_a_resumed_vector_controller_moves_from_the_input_the_plant_holds(tmp_path):
+    """Bumpless take-over: with the window and inputs of a loop at rest at ``u``, the
+    internal model at rest there too, the first step moves from ``u`` as a rest would."""
+    from procrl.deploy.export import export
+    from procrl.runtime import OnnxController
+
+    vector_run(tmp_path, "woodberry", "internal_model")
+    onnx = OnnxController.load(export(tmp_path)[0])
+    u_held = np.array([0.3, -0.2])
+    y_rest = (
+        onnx.model.y_ref
+        + onnx.model.c
+        @ np.linalg.solve(np.eye(onnx.model.a.shape[0]) - onnx.model.a, onnx.model.b @ u_held)
+        + onnx.model.d @ u_held
+    )
+    onnx.resume(y=y_rest, setpoint=y_rest, u=u_held)
+    np.testing.assert_allclose(onnx.model.y_model, y_rest, atol=1e-12)
+    np.testing.assert_allclose(onnx.state.u_history[0], np.tile(u_held, (2, 1)), atol=1e-7)
+    first = onnx.state.window[0, 0].copy()
+    assert np.all(onnx.state.window[0] == first)
+    with pytest.raises(ValueError, match=r"needs 2 finite inputs"):
+        onnx.resume(y=y_rest, setpoint=y_rest, u=[0.3])
+    with pytest.raises(ValueError, match=r"reads 4 features a sample"):
+        onnx.step(y=[0.1], setpoint=[0.2])
+    with pytest.raises(ValueError, match=r"needs finite numbers"):
+        onnx.step(y=[0.1, float("nan")], setpoint=[0.2, 0.0])
+
+
+def test_a_vector_controller_is_exported_from_its_run(tmp_path):
     from procrl.deploy.export import ExportError, export
 
     _, _, controller = build("woodberry", "none")
     controller.save(tmp_path / "controller.pt")
-    with pytest.raises(ExportError, match=r"controls 2 input\(s\) from 4 features .* SISO"):
+    with pytest.raises(ExportError, match=r"controls 2 input\(s\) from 4 features .* config"):
         export(tmp_path)
     assert not (tmp_path / "controller.onnx").exists()

@@ -21,76 +21,11 @@ from procrl.files import METRICS_FILE
 from procrl.plant.env import make_eval_env
 from procrl.plant.metrics import episode_metrics
 from procrl.plant.protocol import EVAL_ALPHA, EVAL_STEPS
+from procrl.runtime import DecentralisedPI
 
 # The tuning's cross-entropy search: candidates per generation (one batched rollout
 # each), the best kept to shape the next, and generations.
 _POPULATION, _ELITE, _GENERATIONS = 96, 12, 14
-
-
-class DecentralisedPI:
-    """One velocity-form PI per pair ``(output i, input j)``:
-    ``u_j,t = clip(u_j,t-1 + kp (e_i,t - e_i,t-1) + ki e_i,t, u_min_j, u_max_j)``, from
-    the start input ``u0`` and ``e_{-1} = 0`` (as :class:`procrl.runtime.PIController`).
-    An input without a pair holds ``u0``.
-
-    Parameters
-    ----------
-    pairs : list of (int, int)
-        ``(output, input)`` of each loop.
-    kp, ki : list of float
-        Gains per loop, signed like the paired channel's static gain [u unit / y unit].
-    u_min, u_max, u0 : list of float
-        Actuator limits and start input per input.
-    """
-
-    def __init__(
-        self,
-        pairs: Sequence[tuple[int, int]],
-        kp: Sequence[float],
-        ki: Sequence[float],
-        u_min: Sequence[float],
-        u_max: Sequence[float],
-        u0: Sequence[float],
-    ) -> None:
-        self.pairs = [(int(i), int(j)) for i, j in pairs]
-        self.kp, self.ki = np.asarray(kp, dtype=float), np.asarray(ki, dtype=float)
-        self.u_min, self.u_max = np.asarray(u_min, float), np.asarray(u_max, float)
-        self.u0 = np.asarray(u0, dtype=float)
-        self.reset()
-
-    def __repr__(self) -> str:
-        loops = ", ".join(
-            f"y{i + 1}-u{j + 1}: kp={kp:.4g} ki={ki:.4g}"
-            for (i, j), kp, ki in zip(self.pairs, self.kp, self.ki, strict=True)
-        )
-        return f"DecentralisedPI({loops})"
-
-    def as_dict(self) -> dict[str, list]:
-        return {
-            "pairs": [list(p) for p in self.pairs],
-            "kp": self.kp.tolist(),
-            "ki": self.ki.tolist(),
-        }
-
-    def reset(self) -> None:
-        self._u_last = self.u0.copy()
-        self._error_last = np.zeros(len(self.pairs))
-
-    def step(self, *, y, setpoint):
-        """The inputs ``u_t`` for the measured outputs ``y_t`` and set-points ``sp_t``
-        (numbers for one output and input, arrays otherwise)."""
-        y_arr = np.atleast_1d(np.asarray(y, dtype=float))
-        sp_arr = np.atleast_1d(np.asarray(setpoint, dtype=float))
-        outputs = [i for i, _ in self.pairs]
-        inputs = [j for _, j in self.pairs]
-        error = sp_arr[outputs] - y_arr[outputs]
-        u = self._u_last.copy()
-        u[inputs] = self._u_last[inputs] + self.kp * (error - self._error_last) + self.ki * error
-        self._u_last = np.clip(u, self.u_min, self.u_max)
-        self._error_last = error
-        if self._u_last.size == 1 and np.ndim(y) == 0:
-            return float(self._u_last[0])
-        return self._u_last.copy()
 
 
 class _BatchedPI:

@@ -1,5 +1,7 @@
 # procrl.plant_server: python -m procrl.plant_server [plant overrides] endpoint=… period=…
-# A procrl plant served over OPC UA (ns=2;s=y, ns=2;s=setpoint, ns=2;s=u, ns=2;s=sample).
+# A procrl plant served over OPC UA: ns=2;s=y, ns=2;s=setpoint, ns=2;s=u, ns=2;s=sample for
+# one loop; for several (plant=woodberry, plant=cstr) a variable per signal, named by the
+# plant: ns=2;s=<output>, ns=2;s=setpoint.<output>, ns=2;s=<input> (e.g. xD, setpoint.xD, R).
 defaults:
   - plant: paper
   - security: sign_encrypt     # security=sign, or security=none on a test bench
@@ -8,16 +10,17 @@ defaults:
 
 endpoint: opc.tcp://0.0.0.0:4840/procrl/
 period: 1.0                # wall seconds per plant sample; below the plant's dt runs faster
-initial_setpoint: 0.0      # the set-point node's value at start (clients may write it)
-noise_std: 0.0             # std of Gaussian noise on the measured y [y unit]
-disturbance:               # a step added to the output from sample `time` on
+initial_setpoint: null     # the set-point nodes' value at start (clients may write them):
+                           #   a number, one per tracked output, or null: the start's output
+noise_std: 0.0             # std of Gaussian noise on every measured y [y unit]
+disturbance:               # a step added to every output from sample `time` on
   size: 0.0
   time: 0
-input_disturbance:         # a step added to the applied input from sample `time` on
+input_disturbance:         # a step added to every applied input from sample `time` on
   size: 0.0
   time: 0
 # Faults to inject, e.g. '[{at: 60, samples: 3, y: .nan}, {at: 90, y: 1000}, {at: 120, stall: 2}]':
-# `y` is published instead of the output for `samples` samples; `stall` freezes the
+# `y` is published instead of every measured output for `samples` samples; `stall` freezes the
 # server (no answers) for that many seconds.
 faults: []
 wait_for_client: false     # true: the plant's clock starts at the first write to u

@@ -9,6 +9,8 @@ import logging
 import math
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from procrl.deploy.opcua import (
     ANY_SERVER,
     NONE_WARNING,
@@ -143,19 +145,24 @@ class PlantClient:
 
         settings = self.settings
         ids = [*settings.y_nodes, *settings.setpoint_nodes, *settings.u_nodes]
+        ids += settings.y_aux_nodes
         names = (
             [f"nodes.y={i}" for i in settings.y_nodes]
             + [f"nodes.setpoint={i}" for i in settings.setpoint_nodes]
             + [f"nodes.u={i}" for i in settings.u_nodes]
+            + [f"nodes.y_aux={i}" for i in settings.y_aux_nodes]
         )
         self.nodes = [self.client.get_node(i) for i in ids]
-        n_y = len(settings.y_nodes)
+        n_y, n_u = len(settings.y_nodes), len(settings.u_nodes)
+        self._inputs = slice(2 * n_y, 2 * n_y + n_u)  # the nodes the loop writes
         try:
             values = await asyncio.wait_for(
                 self.client.read_attributes(self.nodes), CONNECT_TIMEOUT_S
             )
             access = await asyncio.wait_for(
-                self.client.read_attributes(self.nodes[2 * n_y :], ua.AttributeIds.UserAccessLevel),
+                self.client.read_attributes(
+                    self.nodes[self._inputs], ua.AttributeIds.UserAccessLevel
+                ),
                 CONNECT_TIMEOUT_S,
             )
         except (TimeoutError, ConnectionError, OSError, ua.UaError) as error:
@@ -174,26 +181,27 @@ class PlantClient:
                 raise ServeError(
                     f"{name} holds {held!r}, not a number: give the node of a numeric variable"
                 )
-        for name, value in zip(names[2 * n_y :], values[2 * n_y :], strict=True):
+        for name, value in zip(names[self._inputs], values[self._inputs], strict=True):
             if value.Value.VariantType not in (ua.VariantType.Double, ua.VariantType.Float):
                 raise ServeError(
                     f"{name} is of type {value.Value.VariantType.name}: the loop writes "
                     "real numbers, so the input node must be a Double or a Float"
                 )
-        for name, level in zip(names[2 * n_y :], access, strict=True):
+        for name, level in zip(names[self._inputs], access, strict=True):
             bits = level.Value.Value if level.Value is not None else 0
             if not level.StatusCode.is_good() or not bits & ua.AccessLevel.CurrentWrite.mask:
                 raise ServeError(f"{name} is not writable by this user on the server")
-        self._u_types = [v.Value.VariantType for v in values[2 * n_y :]]
-        u_now = float(values[2 * n_y].Value.Value)
-        return u_now if math.isfinite(u_now) else None
+        self._u_types = [v.Value.VariantType for v in values[self._inputs]]
+        u_now = [float(v.Value.Value) for v in values[self._inputs]]
+        if not all(math.isfinite(v) for v in u_now):
+            return None
+        return u_now[0] if self.settings.signals is None else np.array(u_now)
 
     async def read(self) -> Reading:
-        """``y``, the set-point and the input the plant holds, in one request; or why
-        there are none."""
+        """``y``, the set-point, the input the plant holds (and the extra measurements),
+        in one request; or why there are none."""
         from asyncua import ua
 
-        n_y = len(self.settings.y_nodes)
         try:
             values = await asyncio.wait_for(
                 self.client.read_attributes(self.nodes), self.settings.read_timeout
@@ -202,25 +210,44 @@ class PlantClient:
             return Reading(problem=self._lost_or("read_timeout"))
         except (ConnectionError, OSError, ua.UaError):
             return Reading(problem=self._lost_or("read_failed"))
-        y, setpoint, u = (
+        held = [
             v.Value.Value if v.Value is not None and v.StatusCode.is_good() else None
-            for v in values[: 2 * n_y + 1]
-        )
-        u = float(u) if _is_number(u) else None  # the input the plant holds
-        if not all(v.StatusCode.is_good() for v in values[: 2 * n_y]):
+            for v in values
+        ]
+        inputs = held[self._inputs]
+        u = None  # the input(s) the plant holds
+        if all(_is_number(v) for v in inputs):
+            u = float(inputs[0]) if self.settings.signals is None else np.array(inputs, float)
+        measured = [
+            v for i, v in enumerate(values) if i < self._inputs.start or i >= self._inputs.stop
+        ]
+        if not all(v.StatusCode.is_good() for v in measured):
             return Reading(problem="bad_status", u=u)
-        if not (_is_number(y) and _is_number(setpoint)):
+        numbers = [
+            v for i, v in enumerate(held) if i < self._inputs.start or i >= self._inputs.stop
+        ]
+        if not all(_is_number(v) for v in numbers):
             return Reading(problem="not_a_number", u=u)
-        return Reading(y=float(y), setpoint=float(setpoint), u=u)
+        n_y = len(self.settings.y_nodes)
+        y, setpoint, aux = numbers[:n_y], numbers[n_y : 2 * n_y], numbers[2 * n_y :]
+        if self.settings.signals is None:
+            return Reading(y=float(y[0]), setpoint=float(setpoint[0]), u=u)
+        return Reading(
+            y=np.array(y, float),
+            setpoint=np.array(setpoint, float),
+            u=u,
+            y_aux=np.array(aux, float),
+        )
 
-    async def write(self, u: float) -> bool:
+    async def write(self, u) -> bool:
+        """Write the input(s) ``u`` (a number, or one per input node); True if it landed."""
         from asyncua import ua
 
-        n_y = len(self.settings.y_nodes)
-        variants = [ua.Variant(u, t) for t in self._u_types]
+        values = np.atleast_1d(np.asarray(u, dtype=float)).tolist()
+        variants = [ua.Variant(v, t) for v, t in zip(values, self._u_types, strict=True)]
         try:
             await asyncio.wait_for(
-                self.client.write_values(self.nodes[2 * n_y :], variants),
+                self.client.write_values(self.nodes[self._inputs], variants),
                 self.settings.read_timeout,
             )
         except (TimeoutError, ConnectionError, OSError, ua.UaError):

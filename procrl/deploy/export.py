@@ -6,10 +6,12 @@ the run's shipped controller (``Controller.load(<run dir>/<controller>)``) to ``
 :class:`procrl.runtime.OnnxController`.
 
 The graph is the actor alone, with batch size 1 and no hidden state: ``window
-[1, d_y + 1, 2]`` (``(y, sp - y)`` per sample, oldest first) and, when ``d_a > 0``,
-``u_history [1, d_a, 1]`` (oldest first) → ``u [1, 1]``, all float32. The window and the
-input history are the caller's: the file's ``metadata_props`` say how to build them
-(``procrl.dims``, ``procrl.window_padding``, the bounds, and ``procrl.structure``: the
+[1, d_y + 1, n_features]`` (the features of each sample, oldest first: ``(y, sp - y)``
+for one loop; ``(y_1 … y_n, e_1 … e_n, y_aux …)`` for several) and, when ``d_a > 0``,
+``u_history [1, d_a, n_u]`` (oldest first) → ``u [1, n_u]``, all float32. The window
+and the input history are the caller's: the file's ``metadata_props`` say how to build
+them (``procrl.dims``, ``procrl.window_padding``, the bounds, ``procrl.signals``: the
+names of the outputs and inputs of a plant with several, and ``procrl.structure``: the
 internal model's matrices and trim, which the runtime steps in numpy beside the graph),
 with the procrl version and the source run (see :mod:`procrl.runtime` for the keys).
 
@@ -34,14 +36,17 @@ import warnings
 from pathlib import Path
 
 import hydra
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
 import procrl
+from procrl.baselines.decentralised import recorded_decentralised_pi
 from procrl.baselines.pi import recorded_gains
 from procrl.cli import check_overrides
 from procrl.config import load_run_config
 from procrl.files import BEST_FILE, CONF_DIR, CONFIG_FILE
+from procrl.plant.build import make_plant
 from procrl.rl.controller import Controller
 from procrl.runtime import (
     FORMAT,
@@ -58,6 +63,7 @@ from procrl.runtime import (
     META_RUN,
     META_SETPOINT_RANGE,
     META_SHA256,
+    META_SIGNALS,
     META_STRUCTURE,
     META_TRAINING,
     META_U_MAX,
@@ -110,11 +116,13 @@ def export(
             f"{source} does not fit the networks of this procrl {procrl.__version__} (saved "
             f"by another version?): {first}; export it with the procrl that trained it"
         ) from None
-    if getattr(ctrl, "vector", False):
+    config = run_dir / CONFIG_FILE
+    if ctrl.vector and not (config.is_file() and "plant" in load_run_config(config)):
         raise ExportError(
-            f"{source} controls {ctrl.dims.n_u} input(s) from {ctrl.dims.n_features} features "
-            "a sample (a plant with several loops or an ODE); the ONNX export and its "
-            "runtime take a SISO controller: run this one with procrl.Controller"
+            f"{source} controls {ctrl.dims.n_u} input(s) from {ctrl.dims.n_features} "
+            f"features a sample, and {run_dir} has no {CONFIG_FILE} with its plant to name "
+            "them: export a "
+            "controller of several loops from its training run's directory"
         )
     target = Path(out) if out is not None else run_dir / ONNX_FILE
     if target.is_dir():
@@ -145,13 +153,13 @@ def metadata(ctrl: Controller, source: Path) -> dict[str, str]:
     and the plant, so that ``procrl.serve`` needs the ``.onnx`` file alone.
     """
     return {
-        **_run_facts(source.parent),
+        **_run_facts(source.parent, ctrl.vector),
         META_FORMAT: FORMAT,
         META_VERSION: str(VERSION),
         META_DIMS: json.dumps(ctrl.dims.as_dict()),
         META_PADDING: ctrl.spec.window_padding,
-        META_U_MIN: json.dumps(float(ctrl.dims.u_min)),
-        META_U_MAX: json.dumps(float(ctrl.dims.u_max)),
+        META_U_MIN: json.dumps(_numbers(ctrl.dims.u_min)),
+        META_U_MAX: json.dumps(_numbers(ctrl.dims.u_max)),
         META_NETWORK: json.dumps(ctrl.spec.as_dict()),
         META_PROCRL: procrl.__version__,
         META_RUN: str(source.parent.resolve()),
@@ -162,7 +170,7 @@ def metadata(ctrl: Controller, source: Path) -> dict[str, str]:
     }
 
 
-def _run_facts(run_dir: Path) -> dict[str, str]:
+def _run_facts(run_dir: Path, vector: bool) -> dict[str, str]:
     facts: dict[str, str] = {}
     config = run_dir / CONFIG_FILE
     if config.is_file():
@@ -173,10 +181,27 @@ def _run_facts(run_dir: Path) -> dict[str, str]:
             facts[META_SETPOINT_RANGE] = json.dumps([float(low), float(high)])
         if "plant" in run_cfg:
             facts[META_PLANT] = json.dumps(OmegaConf.to_container(run_cfg.plant, resolve=True))
+        if "plant" in run_cfg and vector:  # several loops: the names of the signals
+            plant = make_plant(run_cfg.plant)
+            facts[META_SIGNALS] = json.dumps(
+                {
+                    "y": list(plant.y_names),
+                    "y_aux": list(getattr(plant, "aux_names", ())),
+                    "u": list(plant.u_names),
+                }
+            )
     gains = recorded_gains(run_dir)
+    if META_SIGNALS in facts:  # several loops: the decentralised PI's pairs and gains
+        pi = recorded_decentralised_pi(run_dir, plant)
+        gains = None if pi is None else pi.as_dict()
     if gains is not None:
         facts[META_PI] = json.dumps(gains)
     return facts
+
+
+def _numbers(value: float | tuple[float, ...]) -> float | list[float]:
+    """A bound as the metadata holds it: a number for one input, a list for several."""
+    return [float(v) for v in value] if isinstance(value, tuple) else float(value)
 
 
 def example_inputs(ctrl: Controller) -> tuple[torch.Tensor, ...]:
@@ -193,7 +218,7 @@ class _Clamped(torch.nn.Module):
     def __init__(self, ctrl: Controller) -> None:
         super().__init__()
         self.actor = ctrl.actor
-        self.u_min, self.u_max = ctrl.dims.u_min, ctrl.dims.u_max
+        self.u_min, self.u_max = ctrl.dims.u_low, ctrl.dims.u_high  # tensors for several
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         return self.actor(*inputs).clamp(self.u_min, self.u_max)
@@ -291,20 +316,17 @@ def _check(ctrl: Controller, path: Path) -> float:
         return float("nan")
     generator = torch.Generator().manual_seed(0)
     dims = ctrl.dims
+    draw = _vector_inputs if ctrl.vector else _siso_inputs
     worst = 0.0
     for _ in range(CHECK_SAMPLES):
-        y = 5 * dims.y_scale * torch.rand(1, dims.window, 1, generator=generator) - dims.y_scale
-        sp = dims.y_scale * torch.rand(1, 1, 1, generator=generator)
-        inputs = [torch.cat([y, sp - y], dim=-1)]
-        if dims.d_a:
-            span = dims.u_max - dims.u_min
-            inputs.append(dims.u_min + span * torch.rand(1, dims.d_a, 1, generator=generator))
+        inputs = draw(dims, generator)
         with torch.no_grad():
-            expected = ctrl.actor(*inputs).clamp(dims.u_min, dims.u_max)
+            expected = ctrl.actor(*inputs).clamp(dims.u_low, dims.u_high)
         feeds = {n: t.numpy() for n, t in zip((INPUT_WINDOW, INPUT_HISTORY), inputs, strict=False)}
         (got,) = session.run([OUTPUT], feeds)
-        worst = max(worst, float(abs(got.reshape(-1)[0] - float(expected.reshape(-1)[0]))))
-    tolerance = CHECK_TOLERANCE * (dims.u_max - dims.u_min)
+        worst = max(worst, float(abs(got.reshape(-1) - expected.reshape(-1).numpy()).max()))
+    span = np.asarray(dims.u_max, dtype=float) - np.asarray(dims.u_min, dtype=float)
+    tolerance = CHECK_TOLERANCE * float(np.min(span))
     if not worst <= tolerance:
         raise RuntimeError(
             f"the exported graph disagrees with the torch actor by up to {worst:.3g} "
@@ -312,6 +334,31 @@ def _check(ctrl: Controller, path: Path) -> float:
             f"with torch {torch.__version__} and the run's network config"
         )
     return worst
+
+
+def _siso_inputs(dims, generator: torch.Generator) -> list[torch.Tensor]:
+    """A random window of ``(y, sp - y)`` (outputs around the set-points) and inputs."""
+    y = 5 * dims.y_scale * torch.rand(1, dims.window, 1, generator=generator) - dims.y_scale
+    sp = dims.y_scale * torch.rand(1, 1, 1, generator=generator)
+    inputs = [torch.cat([y, sp - y], dim=-1)]
+    if dims.d_a:
+        span = dims.u_max - dims.u_min
+        inputs.append(dims.u_min + span * torch.rand(1, dims.d_a, 1, generator=generator))
+    return inputs
+
+
+def _vector_inputs(dims, generator: torch.Generator) -> list[torch.Tensor]:
+    """Random features within their normalisation around its offset, and inputs
+    inside their bounds."""
+    scale = torch.as_tensor(dims.y_scale, dtype=torch.float32)
+    offset = torch.as_tensor(dims.y_offset, dtype=torch.float32)
+    unit = 2 * torch.rand(1, dims.window, dims.n_features, generator=generator) - 1
+    inputs = [offset + scale * unit]
+    if dims.d_a:
+        low, high = dims.u_low, dims.u_high
+        drawn = torch.rand(1, dims.d_a, dims.n_u, generator=generator)
+        inputs.append(low + (high - low) * drawn)
+    return inputs
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="export")

@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from procrl.deploy.client import PROG, ServeError
@@ -42,7 +43,7 @@ class ServeSettings:
     steps: int | None
     start: str
     fallback: str
-    safe_u: float | None
+    safe_u: Any  # a number, a list for several inputs, or None
     y_range: tuple[float, float]
     setpoint_range: tuple[float, float]
     trained_range: tuple[float, float]
@@ -50,16 +51,21 @@ class ServeSettings:
     reconnect_max_delay: float
     report_every: float
     security: Security
+    y_aux_nodes: tuple[str, ...] = ()  # measured outputs without a set-point
+    signals: dict[str, list[str]] | None = None  # several loops: the controller's names
 
     @classmethod
     def from_config(cls, cfg: DictConfig, controller: OnnxController) -> ServeSettings:
         """The ``serve`` config checked against the exported ``controller``: a
         ``ServeError`` on the first setting that does not fit."""
-        y, sp, u, security = _nodes_and_security(cfg)
+        y, sp, u, aux, security = _nodes_and_security(cfg, controller)
         period = _positive("period", cfg.period)
         steps = _steps(cfg.steps)
         _check_start_and_fallback(cfg, controller)
-        safe_u = _safe_u(cfg.safe_u, controller)
+        safe_u = cfg.safe_u
+        safe_u = _safe_u(
+            OmegaConf.to_container(safe_u) if OmegaConf.is_list(safe_u) else safe_u, controller
+        )
         trained = controller.setpoint_range
         setpoint_range = _setpoint_range(cfg.setpoint_range, trained)
         trusted = trained or setpoint_range  # the set-points the controller is trusted on
@@ -85,12 +91,16 @@ class ServeSettings:
             reconnect_max_delay=_positive("reconnect_max_delay", cfg.reconnect_max_delay),
             report_every=_positive("report_every", cfg.report_every),
             security=security,
+            y_aux_nodes=tuple(aux),
+            signals=controller.signals if controller.vector else None,
         )
 
 
-def _nodes_and_security(cfg: DictConfig) -> tuple[list[str], list[str], list[str], Security]:
-    """The endpoint checked, the node ids of y, the set-point and u (one each), and the
-    security settings."""
+def _nodes_and_security(
+    cfg: DictConfig, controller: OnnxController
+) -> tuple[list[str], list[str], list[str], list[str], Security]:
+    """The endpoint checked, the node ids of y, the set-point, u and y_aux (one per
+    output, input and extra measurement of the controller), and the security settings."""
     try:
         check_endpoint(str(cfg.endpoint))
     except OpcUaSettingsError as error:
@@ -101,6 +111,8 @@ def _nodes_and_security(cfg: DictConfig) -> tuple[list[str], list[str], list[str
         raise ServeError(f"nodes={nodes!r}: give nodes.y, nodes.setpoint and nodes.u (node ids)")
     try:
         y, sp, u = (node_ids(k, nodes[k]) for k in ("y", "setpoint", "u"))
+        aux = nodes.get("y_aux") or []
+        aux = node_ids("y_aux", aux) if aux else []
         security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
     except OpcUaSettingsError as error:
         raise ServeError(str(error)) from None
@@ -111,14 +123,28 @@ def _nodes_and_security(cfg: DictConfig) -> tuple[list[str], list[str], list[str
             f"security.server_certificate={ANY_SERVER} to accept whichever the server "
             "presents (its fingerprint is printed)"
         )
-    n_y, n_u = 1, 1  # what the runtime steps (procrl.runtime: SISO controllers)
-    for name, ids, size in (("y", y, n_y), ("setpoint", sp, n_y), ("u", u, n_u)):
+    signals = controller.signals
+    what = {"y": "output", "setpoint": "output", "u": "input", "y_aux": "extra measurement"}
+    names = {"y": signals["y"], "setpoint": signals["y"], "u": signals["u"]}
+    names["y_aux"] = signals["y_aux"]
+    for name, ids in (("y", y), ("setpoint", sp), ("u", u), ("y_aux", aux)):
+        size = len(names[name])
         if len(ids) != size:
+            labels = ", ".join(names[name]) if controller.vector else ""
+            served = " ".join(
+                f"'ns=2;s={name + '.' if name == 'setpoint' else ''}{n}'" for n in names[name]
+            )
+            hint = (
+                f" ({labels}; procrl.plant_server serves them as {served})"
+                if controller.vector and size
+                else ""
+            )
             raise ServeError(
                 f"nodes.{name} lists {len(ids)} node ids; the controller has {size} "
-                f"{'output' if name != 'u' else 'input'}: give {size}"
+                f"{what[name]}{'s' if size != 1 else ''}{hint}: give {size}"
+                + (f", as a list: nodes.{name}=[…]" if size > 1 else "")
             )
-    return y, sp, u, security
+    return y, sp, u, aux, security
 
 
 def _steps(steps: Any) -> int | None:
@@ -144,10 +170,25 @@ def _check_start_and_fallback(cfg: DictConfig, controller: OnnxController) -> No
         )
 
 
-def _safe_u(safe_u: Any, controller: OnnxController) -> float | None:
-    """The input written when the loop ends, inside the controller's input range."""
+def _safe_u(safe_u: Any, controller: OnnxController) -> Any:
+    """The input written when the loop ends, inside the controller's input range (a
+    list of one per input for several)."""
     if safe_u is None:
         return None
+    if controller.vector:
+        values = list(safe_u) if isinstance(safe_u, list | tuple) else None
+        if values is None or len(values) != controller.n_u:
+            raise ServeError(
+                f"safe_u={safe_u!r}: give one input per actuator ({controller.n_u}, "
+                f"{', '.join(controller.signals['u'])}), e.g. safe_u=[…]"
+            )
+        values = np.array([_number("safe_u", v) for v in values])
+        if not np.all((controller.u_min <= values) & (values <= controller.u_max)):
+            raise ServeError(
+                f"safe_u={values.tolist()} is outside the controller's input ranges "
+                f"{controller.u_min.tolist()} … {controller.u_max.tolist()}"
+            )
+        return values
     safe_u = _number("safe_u", safe_u)
     if not controller.u_min <= safe_u <= controller.u_max:
         raise ServeError(

@@ -1,15 +1,20 @@
 """A simulated plant over OPC UA, for demos and tests: ``python -m procrl.plant_server``.
 
 ``python -m procrl.plant_server [plant overrides] endpoint=opc.tcp://HOST:PORT/PATH
-period=<s>`` (hydra config ``plant_server``) serves any procrl plant config as three
-OPC UA variables in the namespace ``urn:procrl:plant`` (index 2): ``ns=2;s=y`` (the
-measured output, read-only), ``ns=2;s=setpoint`` and ``ns=2;s=u`` (writable), and
-``ns=2;s=sample`` (the plant's sample counter). Every ``period`` seconds of wall time it
-applies the input ``u`` holds for one sample of the plant (``dt`` of simulated time), so
-``period`` below ``dt`` runs faster than real time.
+period=<s>`` (hydra config ``plant_server``) serves any procrl plant config as OPC UA
+variables in the namespace ``urn:procrl:plant`` (index 2). A plant of one loop has
+``ns=2;s=y`` (the measured output, read-only), ``ns=2;s=setpoint`` and ``ns=2;s=u``
+(writable); a plant of several outputs or inputs, or an ODE plant, one variable per
+signal named by the plant: ``ns=2;s=<output>`` for each measured output (read-only;
+the Wood–Berry column's ``xD``, ``xB``; the reactor's ``Ca`` and ``T``),
+``ns=2;s=setpoint.<output>`` for each tracked output and ``ns=2;s=<input>`` for each
+input (writable). ``ns=2;s=sample`` is the plant's sample counter. Every ``period``
+seconds of wall time it applies the inputs the input nodes hold for one sample of the
+plant (``dt`` of simulated time), so ``period`` below ``dt`` runs faster than real time.
 
-The plant is procrl's own :class:`procrl.plant.lti.LTIPlant` (the env training steps), with
-its measurement noise and step disturbances on the output and the input. ``faults``
+The plant is procrl's own process env (:func:`procrl.plant.env.make_process`, the one
+training steps), with its measurement noise and step disturbances on the outputs and
+the inputs. ``faults``
 inject what a real installation does now and then: a sensor value (``y: .nan`` or an
 absurd number) for some samples, or a server that stops answering for some seconds
 (``stall``). The server is asyncua's, with its security policies and certificate
@@ -47,7 +52,8 @@ from procrl.deploy.opcua import (
 from procrl.files import CONF_DIR
 
 PROG = "procrl.plant_server"
-VARIABLES = ("y", "setpoint", "u", "sample")
+VARIABLES = ("y", "setpoint", "u", "sample")  # the nodes of a plant of one loop
+SAMPLE = "sample"
 
 
 class PlantServerError(ValueError):
@@ -102,19 +108,27 @@ class Fault:
 
 
 class SimulatedPlant:
-    """The plant env stepped one sample per call, with the configured faults."""
+    """The plant env stepped one sample per call, with the configured faults.
+
+    ``y`` is the measured output (a number) of a plant of one loop; of several, or of
+    an ODE plant, ``measured`` holds every measured output (the tracked ones, then those
+    without a set-point) and ``u`` every input.
+    """
 
     def __init__(self, cfg: DictConfig) -> None:
         import torch
 
         from procrl.plant.build import make_plant
         from procrl.plant.disturbances import Disturbances
-        from procrl.plant.lti import LTIPlant
+        from procrl.plant.env import make_process
         from procrl.plant.setpoints import PiecewiseConstantSetpoints
 
         torch.set_num_threads(1)
         self.spec = make_plant(cfg.plant)
-        self.env = LTIPlant(
+        self.n_aux = int(getattr(self.spec, "n_aux", 0))
+        self.n_u = int(getattr(self.spec, "n_u", 1))  # a SISO PlantSpec has one of each
+        self.vector = getattr(self.spec, "n_y", 1) > 1 or self.n_u > 1 or self.n_aux > 0
+        self.env = make_process(
             self.spec,
             PiecewiseConstantSetpoints(0.0, 0.0),  # the set-point is the OPC UA node's
             horizon=1,
@@ -128,23 +142,61 @@ class SimulatedPlant:
             seed=int(cfg.seed),
         )
         self.state = self.env.reset()
-        self.u = 0.0
+        u0 = getattr(self.spec, "u0", None)  # an ODE plant starts at rest at u0
+        self.u = [float(v) for v in u0] if u0 is not None else [0.0] * self.n_u
+        self.u_min = _per_input(self.spec.u_min, self.n_u)
+        self.u_max = _per_input(self.spec.u_max, self.n_u)
+
+    @property
+    def names(self) -> dict[str, list[str]]:
+        """The node names of the outputs (``y``: tracked, ``y_aux``: measured without a
+        set-point) and of the inputs (``u``)."""
+        if not self.vector:
+            return {"y": ["y"], "y_aux": [], "u": ["u"]}
+        return {
+            "y": list(self.spec.y_names),
+            "y_aux": list(getattr(self.spec, "aux_names", ())),
+            "u": list(self.spec.u_names),
+        }
 
     @property
     def y(self) -> float:
         return float(self.state["y"][0])
 
     @property
+    def measured(self) -> list[float]:
+        """Every measured output: the tracked ones, then those without a set-point."""
+        values = self.state["y"].tolist()
+        if self.n_aux:
+            values += self.state["y_aux"].tolist()
+        return [float(v) for v in values]
+
+    @property
+    def y_start(self) -> list[float]:
+        """The tracked outputs now (the start, before any step)."""
+        return [float(v) for v in self.state["y"].tolist()]
+
+    @property
     def sample(self) -> int:
         return int(self.state["t"][0])
 
-    def step(self, u: float) -> float:
+    def step(self, u: Sequence[float]) -> list[float]:
+        """One sample with the inputs ``u`` (clipped to the bounds); the measured outputs."""
         import torch
 
-        self.u = min(max(u, self.spec.u_min), self.spec.u_max)
-        self.state.set("action", torch.tensor([self.u]))
+        self.u = [
+            min(max(float(v), low), high)
+            for v, low, high in zip(u, self.u_min, self.u_max, strict=True)
+        ]
+        self.state.set("action", torch.tensor(self.u))
         self.state = self.env.step(self.state)["next"]
-        return self.y
+        return self.measured
+
+
+def _per_input(value: Any, n_u: int) -> list[float]:
+    if isinstance(value, int | float):
+        return [float(value)] * n_u
+    return [float(v) for v in value]
 
 
 def _finite(name: str, value: Any) -> float:
@@ -171,8 +223,12 @@ def check(cfg: DictConfig) -> tuple[list[Fault], Security, tuple[str, str] | Non
     if not _finite("period", cfg.period) > 0:
         raise PlantServerError(f"period={cfg.period!r} must be > 0 [seconds]")
     check_endpoint(str(cfg.endpoint))
-    for name in ("initial_setpoint", "disturbance.size", "input_disturbance.size"):
+    for name in ("disturbance.size", "input_disturbance.size"):
         _finite(name, OmegaConf.select(cfg, name))
+    initial = cfg.initial_setpoint
+    for value in OmegaConf.to_container(initial) if OmegaConf.is_list(initial) else [initial]:
+        if value is not None:
+            _finite("initial_setpoint", value)
     if _finite("noise_std", cfg.noise_std) < 0:
         raise PlantServerError(f"noise_std={cfg.noise_std} must be >= 0")
     for name in ("disturbance.time", "input_disturbance.time", "seed"):
@@ -199,15 +255,27 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
     await _secure(server, security, user is not None)
     index = await server.register_namespace(NAMESPACE)
     folder = await server.nodes.objects.add_object(ua.NodeId("plant", index), "plant")
-    nodes = {}
-    start_values = {"y": plant.y, "setpoint": float(cfg.initial_setpoint), "u": 0.0, "sample": 0}
-    for name in VARIABLES:
-        kind = ua.VariantType.Int64 if name == "sample" else ua.VariantType.Double
-        nodes[name] = await folder.add_variable(
-            ua.NodeId(name, index), name, ua.Variant(start_values[name], kind)
-        )
-    for name in ("setpoint", "u"):
-        await nodes[name].set_writable()
+    names = plant.names
+    identifiers = node_names(names, plant.vector)
+    setpoints = initial_setpoints(cfg.initial_setpoint, plant)
+    start_values = [
+        *plant.measured,
+        *setpoints,
+        *plant.u,
+    ]
+    nodes: dict[str, list[Any]] = {"measured": [], "setpoint": [], "u": []}
+    for group, ids in identifiers.items():
+        for name in ids:
+            value = start_values.pop(0)
+            node = await folder.add_variable(
+                ua.NodeId(name, index), name, ua.Variant(value, ua.VariantType.Double)
+            )
+            nodes[group].append(node)
+            if group != "measured":
+                await node.set_writable()
+    nodes[SAMPLE] = await folder.add_variable(
+        ua.NodeId(SAMPLE, index), SAMPLE, ua.Variant(0, ua.VariantType.Int64)
+    )
     stop_on_signals(stop)
     try:
         await server.start()
@@ -216,9 +284,9 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
             f"endpoint={cfg.endpoint}: cannot listen there ({error.strerror or error}): "
             "is another server on that port?"
         ) from None
-    ids = " ".join(f"\"nodes.{n}='ns={index};s={n}'\"" for n in ("y", "setpoint", "u"))
+    ids = _serve_arguments(identifiers, names, index)
     print(
-        f"{PROG}: serving {_describe(plant.spec)} at {cfg.endpoint} every {cfg.period:g} s "
+        f"{PROG}: serving {_describe(plant)} at {cfg.endpoint} every {cfg.period:g} s "
         f"({security.policy}{'' if not security.secure else ' ' + security.mode}); "
         f"for procrl.serve: {ids}",
         flush=True,
@@ -234,14 +302,16 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
             await asyncio.wait_for(server.stop(), 1.0)
 
 
-async def _first_input(server: Any, u_node: Any, stop: asyncio.Event) -> None:
-    """Wait until a client writes ``u`` (or ``stop``): the plant's clock starts then."""
+async def _first_input(server: Any, u_nodes: list[Any], stop: asyncio.Event) -> None:
+    """Wait until a client writes an input (or ``stop``): the plant's clock starts then."""
     from asyncua.common.callback import CallbackType
 
     written = asyncio.Event()
 
+    inputs = {node.nodeid for node in u_nodes}
+
     async def on_write(event: Any, _dispatcher: Any) -> None:
-        if any(w.NodeId == u_node.nodeid for w in event.request_params.NodesToWrite):
+        if any(w.NodeId in inputs for w in event.request_params.NodesToWrite):
             written.set()
 
     server.subscribe_server_callback(CallbackType.PostWrite, on_write)
@@ -268,25 +338,28 @@ async def _step_forever(cfg, plant, nodes, faults, period, stop) -> None:
             return
         except TimeoutError:
             pass
-        u = await nodes["u"].read_value()
-        if not isinstance(u, int | float) or not math.isfinite(u):
+        u = [await node.read_value() for node in nodes["u"]]
+        if not all(isinstance(v, int | float) and math.isfinite(v) for v in u):
             if not warned:
+                shown = u[0] if len(u) == 1 else u
+                kept = plant.u[0] if len(u) == 1 else plant.u
                 print(
-                    f"{PROG}: u={u!r} is not a finite number: the plant keeps u={plant.u}",
+                    f"{PROG}: u={shown!r} is not a finite number: the plant keeps u={kept}",
                     file=sys.stderr,
                 )
                 warned = True
             u = plant.u
-        y = plant.step(float(u))
+        measured = plant.step(u)
         count += 1
         for fault in faults:
             if fault.at <= plant.sample < fault.at + fault.samples:
-                if fault.y is not None:
-                    y = fault.y
+                if fault.y is not None:  # every measured output reads the faulty value
+                    measured = [fault.y] * len(measured)
                 elif fault.stall is not None and plant.sample == fault.at:
                     time.sleep(fault.stall)  # blocks the server's loop: nobody is answered
-        await nodes["y"].write_value(ua.Variant(y, ua.VariantType.Double))
-        await nodes["sample"].write_value(ua.Variant(plant.sample, ua.VariantType.Int64))
+        for node, value in zip(nodes["measured"], measured, strict=True):
+            await node.write_value(ua.Variant(value, ua.VariantType.Double))
+        await nodes[SAMPLE].write_value(ua.Variant(plant.sample, ua.VariantType.Int64))
 
 
 async def _secure(server: Any, security: Security, with_user: bool) -> None:
@@ -334,9 +407,73 @@ class _OneUser:
         return None
 
 
-def _describe(spec: Any) -> str:
-    bounds = f"u in [{spec.u_min}, {spec.u_max}]"
-    return f"G(z) = {list(spec.num)} / {list(spec.den)} (dt {spec.period:g}, {bounds})"
+def node_names(names: dict[str, list[str]], vector: bool) -> dict[str, list[str]]:
+    """The string ids of the served variables: ``measured`` (read-only), ``setpoint``
+    and ``u`` (writable); ``y``, ``setpoint``, ``u`` for a plant of one loop."""
+    if not vector:
+        return {"measured": ["y"], "setpoint": ["setpoint"], "u": ["u"]}
+    ids = {
+        "measured": names["y"] + names["y_aux"],
+        "setpoint": [f"setpoint.{n}" for n in names["y"]],
+        "u": list(names["u"]),
+    }
+    every = [n for group in ids.values() for n in group] + [SAMPLE]
+    repeated = sorted({n for n in every if every.count(n) > 1})
+    if repeated:
+        raise PlantServerError(
+            f"the plant's signal names {repeated} name two variables (or the sample "
+            "counter): give its outputs and inputs distinct names"
+        )
+    return ids
+
+
+def initial_setpoints(value: Any, plant: SimulatedPlant) -> list[float]:
+    """The set-point nodes' values at start: ``initial_setpoint`` (a number for every
+    tracked output, or a list of one each), null: the outputs at the start."""
+    if OmegaConf.is_list(value):
+        value = OmegaConf.to_container(value)
+    n_y = len(plant.names["y"])
+    if value is None:
+        return plant.y_start
+    values = list(value) if isinstance(value, list) else [value] * n_y
+    if len(values) != n_y or any(v is None for v in values):
+        raise PlantServerError(
+            f"initial_setpoint={value!r}: give a number, or one per tracked output "
+            f"({n_y}: {', '.join(plant.names['y'])})"
+        )
+    return [float(v) for v in values]
+
+
+def _serve_arguments(identifiers: dict[str, list[str]], names, index: int) -> str:
+    """The ``nodes.*`` arguments of ``procrl.serve`` for these variables."""
+    groups = {
+        "y": identifiers["measured"][: len(names["y"])],
+        "setpoint": identifiers["setpoint"],
+        "u": identifiers["u"],
+        "y_aux": identifiers["measured"][len(names["y"]) :],
+    }
+    words = []
+    for key, ids in groups.items():
+        if not ids:
+            continue
+        quoted = [f"'ns={index};s={i}'" for i in ids]
+        value = quoted[0] if len(ids) == 1 and key != "y_aux" else "[" + ",".join(quoted) + "]"
+        words.append(f'"nodes.{key}={value}"')
+    return " ".join(words)
+
+
+def _describe(plant: SimulatedPlant) -> str:
+    spec = plant.spec
+    if not plant.vector:
+        bounds = f"u in [{spec.u_min}, {spec.u_max}]"
+        return f"G(z) = {list(spec.num)} / {list(spec.den)} (dt {spec.period:g}, {bounds})"
+    names = plant.names
+    inputs = ", ".join(
+        f"{n} in [{low:g}, {high:g}]"
+        for n, low, high in zip(names["u"], plant.u_min, plant.u_max, strict=True)
+    )
+    measured = ", ".join(names["y"] + names["y_aux"])
+    return f"a {type(spec).__name__} (outputs {measured}; inputs {inputs}; sample {spec.period:g})"
 
 
 def _check_port(endpoint: str) -> None:

@@ -8,6 +8,8 @@ from collections import Counter
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
+
 from procrl.deploy.client import PROG
 from procrl.deploy.supervisor import (
     Decision,
@@ -28,6 +30,31 @@ COLUMNS = (
     "source",  # rl, pi or hold
     "status",  # ok, or the sample's events joined by ';'
 )
+# the columns that hold one value per output or input: for a controller of several
+# loops each becomes one column per signal, "<column>.<name>" (e.g. y.xD, u.R), and the
+# measured outputs without a set-point follow y as y_aux.<name>
+PER_OUTPUT = ("y", "setpoint_read", "setpoint")
+PER_INPUT = ("u_before", "u")
+
+
+def columns(signals: dict[str, list[str]] | None = None) -> list[str]:
+    """The header of ``samples.csv``: :data:`COLUMNS`, or for several loops (``signals``:
+    the names of ``OnnxController.signals``) one column per output and input."""
+    if signals is None:
+        return list(COLUMNS)
+    header: list[str] = []
+    for column in COLUMNS:
+        if column in PER_OUTPUT:
+            header += [f"{column}.{name}" for name in signals["y"]]
+            if column == "y":
+                header += [f"y_aux.{name}" for name in signals["y_aux"]]
+        elif column in PER_INPUT:
+            header += [f"{column}.{name}" for name in signals["u"]]
+        else:
+            header.append(column)
+    return header
+
+
 log = logging.getLogger(PROG)
 
 
@@ -38,15 +65,39 @@ def _cell(value: float | None) -> str:
     return "" if value is None else repr(float(value))
 
 
+def _cells(value, count: int | None) -> list[str]:
+    """One cell (``count`` None: one loop), or ``count`` cells (empty when no value)."""
+    if count is None:
+        return [_cell(value)]
+    if value is None:
+        return [""] * count
+    return [_cell(v) for v in value]
+
+
+def _short(value) -> str:
+    """A value of the line a minute: 4 digits, a list of them for several."""
+    if np.ndim(value) == 0:
+        return f"{float(value):.4g}"
+    return "[" + " ".join(f"{float(v):.4g}" for v in value) + "]"
+
+
 class SampleLog:
     """``samples.csv`` (a row per sample, line-buffered: on disk as it is written) and
     the line a minute."""
 
-    def __init__(self, path: Path, report_every: float) -> None:
+    def __init__(
+        self, path: Path, report_every: float, signals: dict[str, list[str]] | None = None
+    ) -> None:
         self.path = path
         self._file = path.open("w", newline="", buffering=1)
         self._writer = csv.writer(self._file, lineterminator="\n")
-        self._writer.writerow(COLUMNS)
+        self._writer.writerow(columns(signals))
+        # cells per output, extra measurement and input (None: one loop, one cell each)
+        self._sizes = (
+            (None, None, None)
+            if signals is None
+            else (len(signals["y"]), len(signals["y_aux"]), len(signals["u"]))
+        )
         self.report_every = report_every
         self._window: Counter[str] = Counter()
         self.totals: Counter[str] = Counter()
@@ -62,16 +113,19 @@ class SampleLog:
         decision: Decision,
         written: bool,
     ) -> None:
+        n_y, n_aux, n_u = self._sizes
+        aux = [] if n_aux is None else _cells(reading.y_aux, n_aux)
         self._writer.writerow(
             [
                 read_at.isoformat(timespec="milliseconds"),
                 f"{elapsed:.3f}",
                 sample,
-                _cell(reading.y),
-                _cell(reading.setpoint),
-                _cell(decision.setpoint),
-                _cell(decision.u_before),
-                _cell(decision.u),
+                *_cells(reading.y, n_y),
+                *aux,
+                *_cells(reading.setpoint, n_y),
+                *_cells(decision.setpoint, n_y),
+                *_cells(decision.u_before, n_u),
+                *_cells(decision.u, n_u),
                 int(written),
                 decision.source,
                 decision.status,
@@ -98,11 +152,11 @@ class SampleLog:
     def _report_line(self, sample: int, reading: Reading, decision: Decision) -> str:
         w = self._window
         values = (
-            f"y {reading.y:.4g} sp {decision.setpoint:.4g}"
+            f"y {_short(reading.y)} sp {_short(decision.setpoint)}"
             if reading.y is not None and decision.setpoint is not None
             else "no reading"
         )
-        u = "—" if decision.u is None else f"{decision.u:.4g}"
+        u = "—" if decision.u is None else _short(decision.u)
         return (
             f"{datetime.now().strftime('%H:%M:%S')} sample {sample}: {values} u {u} "
             f"({decision.source}) | since last line: rl {w['rl']}, pi {w['pi']}, "

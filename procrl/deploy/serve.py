@@ -4,7 +4,9 @@
 nodes.y=<id> nodes.setpoint=<id> nodes.u=<id> period=<s> [steps=N]`` (hydra config
 ``serve``). Every ``period`` it reads ``y`` and the set-point, asks
 :class:`procrl.deploy.supervisor.Supervisor` for the input (the ONNX controller, the held input
-or the tuned PI) and writes ``u``. Every sample goes to ``samples.csv`` in its run folder
+or the tuned PI) and writes ``u``. A controller of several outputs or inputs takes a
+list of node ids per key, in the order of its ``signals`` (and ``nodes.y_aux`` for its
+measured outputs without a set-point). Every sample goes to ``samples.csv`` in its run folder
 (hydra's, ``outputs/serve/<date>/<time>/``), events to ``serve.log`` there, and a line a
 minute to the console.
 
@@ -79,13 +81,14 @@ async def serve(
             u_start=u_start,
             start=settings.start,
         )
-        samples = SampleLog(run_dir / SAMPLES_FILE, settings.report_every)
+        samples = SampleLog(run_dir / SAMPLES_FILE, settings.report_every, settings.signals)
         log.info(
-            "serving %s: y %s, setpoint %s, u %s every %g s; log %s",
+            "serving %s: y %s, setpoint %s, u %s%s every %g s; log %s",
             settings.endpoint,
             settings.y_nodes,
             settings.setpoint_nodes,
             settings.u_nodes,
+            f", y_aux {list(settings.y_aux_nodes)}" if settings.y_aux_nodes else "",
             settings.period,
             samples.path,
         )
@@ -95,14 +98,15 @@ async def serve(
             samples.close()
         if settings.safe_u is not None:
             written = await _write_for(plant, settings.safe_u, SAFE_U_TRIES_S)
+            safe_u = _shown(settings.safe_u)
             log.warning(
-                "loop ended: u = safe_u = %g %s",
-                settings.safe_u,
+                "loop ended: u = safe_u = %s %s",
+                safe_u,
                 "written" if written else f"NOT written (tried for {SAFE_U_TRIES_S:g} s)",
             )
             if not written:
                 raise ServeError(
-                    f"the loop ended but safe_u={settings.safe_u:g} could not be written "
+                    f"the loop ended but safe_u={safe_u} could not be written "
                     f"in {SAFE_U_TRIES_S:g} s: the plant holds its last input",
                     code=3,
                 )
@@ -113,7 +117,14 @@ async def serve(
         await plant.close()
 
 
-async def _write_for(plant: PlantClient, u: float, seconds: float) -> bool:
+def _shown(u) -> str:
+    """An input as the log shows it: ``%g``, a list of them for several inputs."""
+    if isinstance(u, float | int):
+        return f"{u:g}"
+    return "[" + ", ".join(f"{float(v):g}" for v in u) + "]"
+
+
+async def _write_for(plant: PlantClient, u, seconds: float) -> bool:
     """Write ``u`` until it lands or ``seconds`` pass (the connection may be coming back)."""
     deadline = asyncio.get_running_loop().time() + seconds
     while not await plant.write(u):

@@ -33,10 +33,12 @@ so it takes over without a bump too.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+from typing import Any
 
-from procrl.runtime import OnnxController, PIController
+import numpy as np
+
+from procrl.runtime import DecentralisedPI, OnnxController, PIController
 
 RL, PI, HOLD = "rl", "pi", "hold"  # who chose the input of a sample
 FALLBACKS = ("hold", "pi")
@@ -55,24 +57,36 @@ def widened(bounds: tuple[float, float], fraction: float) -> tuple[float, float]
     return low - fraction * (high - low), high + fraction * (high - low)
 
 
+def finite(value: Any) -> bool:
+    """A number, or an array of them, with every value finite (None: not finite)."""
+    return value is not None and bool(np.all(np.isfinite(value)))
+
+
+def _inside(value: Any, low: float, high: float) -> bool:
+    return bool(np.all((low <= np.asarray(value)) & (np.asarray(value) <= high)))
+
+
 @dataclass(frozen=True)
 class Reading:
-    """One sample as read: values, or why there are none (``problem``)."""
+    """One sample as read: values, or why there are none (``problem``). Numbers for a
+    controller of one loop; arrays (one value per output, input or extra measurement)
+    for one of several."""
 
-    y: float | None = None
-    setpoint: float | None = None
+    y: Any = None
+    setpoint: Any = None
     problem: str | None = None  # e.g. "read_timeout", "disconnected", "bad_status"
-    u: float | None = None  # the input the plant holds now, when it is read too
+    u: Any = None  # the input(s) the plant holds now, when read too
+    y_aux: Any = None  # the measured outputs without a set-point (several loops only)
 
 
 @dataclass
 class Decision:
     """The input to write (``u`` None: nothing to write) and what happened."""
 
-    u: float | None
+    u: Any
     source: str
-    setpoint: float | None = None  # the set-point used (clipped)
-    u_before: float | None = None  # the input the plant had before this sample
+    setpoint: Any = None  # the set-point used (clipped)
+    u_before: Any = None  # the input the plant had before this sample
     events: list[str] = field(default_factory=list)
 
     @property
@@ -87,17 +101,18 @@ class Supervisor:
     ----------
     controller : OnnxController
     y_range : (low, high)
-        Plausible outputs [y unit]; outside them the measurement is taken for a fault.
+        Plausible outputs [y unit], every tracked output's; outside them the
+        measurement is taken for a fault.
     setpoint_range : (low, high)
-        The set-points the controller was trained for [y unit].
+        The set-points the controller was trained for [y unit], every output's.
     trained_range : (low, high), optional
         Outputs the controller is trusted at (default: ``setpoint_range`` widened by 10 %
         of its width on each side); outside them the PI fallback acts.
     fallback : {"hold", "pi"}
-    pi : PIController, optional
+    pi : PIController or DecentralisedPI, optional
         Required with ``fallback="pi"``.
-    u_start : float, optional
-        The input the plant has when the loop starts (read from it); None if unknown.
+    u_start : float or array, optional
+        The input(s) the plant has when the loop starts (read from it); None if unknown.
     start : {"bumpless", "rest"}
         ``bumpless``: the first good sample restarts the controller at ``u_start``;
         ``rest``: the controller starts as a training episode does (``u_{-1} = 0``).
@@ -111,8 +126,8 @@ class Supervisor:
         setpoint_range: tuple[float, float],
         trained_range: tuple[float, float] | None = None,
         fallback: str = "hold",
-        pi: PIController | None = None,
-        u_start: float | None = None,
+        pi: PIController | DecentralisedPI | None = None,
+        u_start: Any = None,
         start: str = "bumpless",
     ) -> None:
         if fallback not in FALLBACKS:
@@ -131,8 +146,10 @@ class Supervisor:
         self.controller, self.pi, self.fallback = controller, pi, fallback
         self.y_range, self.setpoint_range = y_range, setpoint_range
         self.u_min, self.u_max = controller.u_min, controller.u_max
-        known = u_start is not None and math.isfinite(u_start)  # else: unknown
-        self.u_applied = self._clip(u_start) if known else None
+        self.u_applied = self._clip(u_start) if finite(u_start) else None  # else: unknown
+        # what the controller continues from when nothing was applied: its start inputs
+        self._u_rest = self._clip(controller.state.u_start if controller.vector else 0.0)
+        self._aux = controller.vector and bool(controller.signals["y_aux"])  # reads y_aux
         controller.reset()
         self._fresh = start == "rest"  # False: the next good sample resumes the controller
         # whether the controller's internal model has seen every input the plant got since
@@ -151,29 +168,32 @@ class Supervisor:
         previous, self._previous = self._previous, None
         if reading.problem is not None:
             return self._hold(decision, reading.problem)
-        y, setpoint = reading.y, reading.setpoint
-        if y is None or not math.isfinite(y):
+        y, setpoint, aux = reading.y, reading.setpoint, reading.y_aux
+        if not finite(y) or (self._aux and not finite(aux)):
             return self._hold(decision, "y_nonfinite")
-        if setpoint is None or not math.isfinite(setpoint):
+        if not finite(setpoint):
             return self._hold(decision, "setpoint_nonfinite")
         low, high = self.setpoint_range
-        if not low <= setpoint <= high:
+        if not _inside(setpoint, low, high):
             decision.events.append("setpoint_clipped")
-            setpoint = min(max(setpoint, low), high)
+            setpoint = self._clip_to(setpoint, low, high)
         decision.setpoint = setpoint
-        if not self.y_range[0] <= y <= self.y_range[1]:  # a sensor fault: nobody acts on it
+        if not _inside(y, *self.y_range):  # a sensor fault: nobody acts on it
             return self._hold(decision, "y_out_of_range")
         self._previous = (y, setpoint)  # a measurement the PI may continue from
-        if self.fallback == "pi" and not self.trained_range[0] <= y <= self.trained_range[1]:
+        if self.fallback == "pi" and not _inside(y, *self.trained_range):
             decision.events.append("y_outside_training")
             return self._fall_back(decision, y, setpoint, previous)
+        extra = {"y_aux": aux} if self._aux else {}
         if not self._fresh:
-            u_now = 0.0 if self.u_applied is None else self.u_applied
-            self.controller.resume(y=y, setpoint=setpoint, u=u_now, keep_model=self._followed)
+            u_now = self._u_rest if self.u_applied is None else self.u_applied
+            self.controller.resume(
+                y=y, setpoint=setpoint, u=u_now, keep_model=self._followed, **extra
+            )
             decision.events.append("resumed")
-        u = self.controller.step(y=y, setpoint=setpoint)
+        u = self.controller.step(y=y, setpoint=setpoint, **extra)
         self._followed = True  # the controller applies (or holds) every input from here
-        if not math.isfinite(u):
+        if not finite(u):
             decision.events.append("controller_nonfinite")
             return self._fall_back(decision, y, setpoint, previous)
         self._fresh = True
@@ -191,15 +211,15 @@ class Supervisor:
             decision.events.append("write_failed")
             self._fresh = self._followed = False  # its past inputs hold one the plant never got
 
-    def _take_plant_input(self, u: float | None) -> bool:
+    def _take_plant_input(self, u: Any) -> bool:
         """The input the plant holds, when read, is the one to continue from: after a
         restarted server, an operator's move or a write that did not land, it differs
         from the last one written (True), and the controller resumes from it."""
-        if u is None or not math.isfinite(u):
+        if not finite(u):
             return False
         u = self._clip(u)
         tolerance = U_TOLERANCE * (self.u_max - self.u_min)
-        if self.u_applied is not None and abs(u - self.u_applied) <= tolerance:
+        if self.u_applied is not None and np.all(np.abs(u - self.u_applied) <= tolerance):
             return False
         changed = self.u_applied is not None
         self.u_applied, self._fresh, self._followed = u, False, False
@@ -218,9 +238,9 @@ class Supervisor:
     def _fall_back(
         self,
         decision: Decision,
-        y: float,
-        setpoint: float,
-        previous: tuple[float, float] | None,
+        y: Any,
+        setpoint: Any,
+        previous: tuple[Any, Any] | None,
     ) -> Decision:
         """Hold, or the PI continued from the input the plant has and the previous
         sample's error (this one's after a gap: no proportional kick on taking over)."""
@@ -229,12 +249,19 @@ class Supervisor:
         if self.fallback != "pi":
             return decision
         y_before, setpoint_before = previous or (y, setpoint)
-        u_now = 0.0 if self.u_applied is None else self.u_applied
+        u_now = self._u_rest if self.u_applied is None else self.u_applied
         self.pi.track(y=y_before, setpoint=setpoint_before, u=u_now)
         u = self.pi.step(y=y, setpoint=setpoint)
-        if math.isfinite(u):
+        if finite(u):
             decision.u, decision.source = self._clip(u), PI
         return decision
 
-    def _clip(self, u: float) -> float:
-        return min(max(float(u), self.u_min), self.u_max)
+    def _clip(self, u: Any) -> Any:
+        """Inside the controller's input bounds: a float, or an array for several inputs."""
+        return self._clip_to(u, self.u_min, self.u_max)
+
+    @staticmethod
+    def _clip_to(value: Any, low: Any, high: Any) -> Any:
+        if np.ndim(value) == 0 and np.ndim(low) == 0:
+            return min(max(float(value), low), high)
+        return np.clip(np.asarray(value, dtype=float), low, high)

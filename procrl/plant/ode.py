@@ -261,6 +261,11 @@ class ODESpec:
         return self.inputs
 
     @property
+    def aux_names(self) -> tuple[str, ...]:
+        """The measured states without a set-point, in the order of ``y_aux``."""
+        return tuple(name for name in self.measured if name not in self.tracked)
+
+    @property
     def y_start(self) -> tuple[float, ...]:
         """The tracked outputs at the start."""
         return tuple(self._x_start[self.states.index(name)] for name in self.tracked)

@@ -12,7 +12,12 @@ from torch import nn
 
 from procrl.files import BEST_FILE, write_atomic
 from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
-from procrl.runtime import InternalModel, MultiLoopModel, StateWindow
+from procrl.runtime import (
+    InternalModel,
+    StateWindow,
+    checked_sample,
+    model_from_dict,
+)
 
 
 def save_atomic(obj: object, path: str | Path) -> None:
@@ -100,32 +105,17 @@ class Controller:
         return u_value
 
     def _step_vector(self, y, setpoint, y_aux) -> np.ndarray:
-        y, setpoint = (
-            np.atleast_1d(np.asarray(y, float)),
-            np.atleast_1d(np.asarray(setpoint, float)),
+        y, setpoint, y_aux = checked_sample(
+            "Controller.step", self.dims.n_features, y, setpoint, y_aux
         )
-        aux = np.zeros(0) if y_aux is None else np.atleast_1d(np.asarray(y_aux, float))
-        expected = self.dims.n_features - 2 * y.size
-        if y.shape != setpoint.shape or aux.size != expected:
-            raise ValueError(
-                f"Controller.step: this controller reads {self.dims.n_features} features a "
-                f"sample, 2 per tracked output and one per y_aux; got {y.size} y, "
-                f"{setpoint.size} setpoint and {aux.size} y_aux values"
-            )
-        if not (
-            np.all(np.isfinite(y)) and np.all(np.isfinite(setpoint)) and np.all(np.isfinite(aux))
-        ):
-            raise ValueError(
-                f"Controller.step needs finite numbers, got y={y}, setpoint={setpoint}"
-            )
-        self.state.push_vector(y=y, setpoint=setpoint, model=self.model, y_aux=y_aux)
+        self.state.push(y=y, setpoint=setpoint, model=self.model, y_aux=y_aux)
         inputs = [torch.tensor(self.state.window)]
         if self.dims.d_a:
             inputs.append(torch.tensor(self.state.u_history))
         with torch.no_grad():
             u = self.actor(*inputs).clamp(self.dims.u_low, self.dims.u_high)
         u_value = u.reshape(-1).double().numpy()
-        self.state.record_vector(u_value)
+        self.state.record(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
         return u_value
@@ -201,10 +191,3 @@ class Controller:
         except (TypeError, ValueError) as error:
             raise ValueError(f"{path}: its internal model cannot be read ({error})") from None
         return cls(actor, spec, dims, content.get("metadata"), model)
-
-
-def model_from_dict(fields: dict) -> InternalModel | MultiLoopModel:
-    """The internal model a controller file records (``kind`` tells which class)."""
-    if fields.get("kind") == "multi_loop_model":
-        return MultiLoopModel.from_dict(fields)
-    return InternalModel.from_dict(fields)
