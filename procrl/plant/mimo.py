@@ -4,7 +4,7 @@ channel, checked on creation and realised as one state space (:class:`TransferMa
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import control
 import numpy as np
@@ -204,6 +204,58 @@ class TransferMatrix:
     @property
     def is_stable(self) -> bool:
         return self.spectral_radius < 1.0
+
+    def perturbed(
+        self,
+        channel: tuple[int, int],
+        *,
+        gain: float = 1.0,
+        time_constant: float = 1.0,
+        delay: int = 0,
+    ) -> TransferMatrix:
+        """This plant with one channel drifted (the others as they are).
+
+        Parameters
+        ----------
+        channel : (int, int)
+            ``(output, input)`` of the channel.
+        gain : float > 0
+            Factor on its static gain.
+        time_constant : float > 0
+            Factor on its time constants at the same static gain: a continuous channel
+            ``G(s)`` becomes ``G(time_constant · s)``; a discrete one has every pole ``p``
+            moved to ``p ** (1 / time_constant)`` (as
+            :meth:`procrl.plant.spec.PlantSpec.perturbed`).
+        delay : int
+            Samples of dead time added (negative: removed, down to none).
+        """
+        from procrl.plant.spec import PlantSpec, _check_drift
+
+        _check_drift(gain, time_constant, delay)
+        i, j = channel
+        if not (0 <= i < self.n_y and 0 <= j < self.n_u):
+            raise ValueError(f"channel ({i}, {j}) is not one of the {self.n_y}×{self.n_u} plant's")
+        if self._channels[i * self.n_u + j] is None:
+            raise ValueError(f"channel ({i}, {j}) has no coupling: nothing drifts")
+        num = [[list(c) for c in row] for row in self.num]
+        den = [[list(c) for c in row] for row in self.den]
+        lags = [list(row) for row in self.delay]
+        if lags[i][j] + delay < 0:
+            raise ValueError(
+                f"cannot remove {-delay} sample(s) of dead time from channel ({i}, {j}): it "
+                f"has {lags[i][j]}"
+            )
+        lags[i][j] += delay
+        if self.dt is None:  # G(s) -> G(f s): the coefficient of s^k times f^k
+            order = lambda c: [v * time_constant ** (len(c) - 1 - k) for k, v in enumerate(c)]  # noqa: E731
+            num[i][j], den[i][j] = order(num[i][j]), order(den[i][j])
+            num[i][j] = [gain * v for v in num[i][j]]
+        else:
+            drifted = PlantSpec(num=num[i][j], den=den[i][j], dt=self.dt).perturbed(
+                gain=gain, time_constant=time_constant
+            )
+            num[i][j], den[i][j] = list(drifted.num), list(drifted.den)
+        return replace(self, num=num, den=den, delay=lags)
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``A, B, C, D`` of one realisation of the matrix: each channel realised on its

@@ -16,7 +16,7 @@ import functools
 import inspect
 import itertools
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import control
 import numpy as np
@@ -261,6 +261,46 @@ class ODESpec:
         return self.inputs
 
     @property
+    def parameters(self) -> dict[str, object]:
+        """The right-hand side's parameters with a value: the function's defaults, then
+        what the config gives."""
+        rhs = self.rhs
+        function = rhs.func if isinstance(rhs, functools.partial) else rhs
+        values = {
+            name: p.default
+            for name, p in inspect.signature(function).parameters.items()
+            if p.default is not inspect.Parameter.empty
+        }
+        values.update(getattr(rhs, "keywords", {}))
+        return values
+
+    def parameter(self, key: str, name: str) -> float:
+        """The value of the right-hand side's parameter ``name`` (``key``: the setting
+        that names it, for the error)."""
+        values = self.parameters
+        if name not in values:
+            raise ValueError(
+                f"{key}={name!r} is not a parameter of plant.rhs; it has "
+                f"{', '.join(sorted(values)) or 'none with a value'}"
+            )
+        return float(values[name])
+
+    def perturbed(self, parameter: str, factor: float) -> ODESpec:
+        """This plant with one parameter of its right-hand side multiplied by ``factor``
+        (a drifting process: fouling lowers a heat-transfer coefficient, a catalyst loses
+        activity). It starts where this plant starts (``start: given`` at its start
+        state): the drift happened while the loop ran, and a drifted reactor may have no
+        steady state there to start from (it ignites)."""
+        if isinstance(factor, bool) or not isinstance(factor, int | float) or not factor > 0:
+            raise ValueError(f"a parameter's drift factor must be a number > 0, got {factor!r}")
+        value = self.parameter("protocol.parameters", parameter) * float(factor)
+        rhs = self.rhs
+        function, args = (rhs.func, rhs.args) if isinstance(rhs, functools.partial) else (rhs, ())
+        keywords = {**getattr(rhs, "keywords", {}), parameter: value}
+        rhs = functools.partial(function, *args, **keywords)
+        return replace(self, rhs=rhs, x0=self.x_start, start="given")
+
+    @property
     def aux_names(self) -> tuple[str, ...]:
         """The measured states without a set-point, in the order of ``y_aux``."""
         return tuple(name for name in self.measured if name not in self.tracked)
@@ -371,20 +411,7 @@ class ODEPlant(ProcessEnv):
         """The nominal value of the parameter a load step acts on (None: no load step)."""
         if not disturbances.load_step:
             return None
-        rhs = self.plant.rhs
-        function = rhs.func if isinstance(rhs, functools.partial) else rhs
-        values = {  # the function's defaults, then what the config gives
-            name: p.default
-            for name, p in inspect.signature(function).parameters.items()
-            if p.default is not inspect.Parameter.empty
-        }
-        values.update(getattr(rhs, "keywords", {}))
-        if disturbances.load not in values:
-            raise ValueError(
-                f"protocol.load={disturbances.load!r} is not a parameter of plant.rhs; it has "
-                f"{', '.join(sorted(values)) or 'none with a value'}"
-            )
-        return float(values[disturbances.load])
+        return self.plant.parameter("protocol.load", disturbances.load)
 
     def _advance(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         params = {}

@@ -46,7 +46,13 @@ from procrl.plant.protocol import TEST_SETPOINTS, Protocol, register_configs, tu
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.reports.comparison import compare, markdown_table, write_report
-from procrl.reports.robustness import RobustnessGrid, register_config, run_grid
+from procrl.reports.robustness import (
+    RobustnessGrid,
+    register_config,
+    run_grid,
+    run_vector_grid,
+    vector_cells,
+)
 from procrl.reports.robustness import markdown as robustness_markdown
 from procrl.reports.robustness import write as write_robustness
 from procrl.rl.controller import Controller
@@ -157,15 +163,16 @@ def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_
     set-points (placed in its training range) unless ``protocol.setpoints`` gives others,
     the decentralised PI the run recorded (else tuned on its validation set-points) and
     the receding-horizon optimum."""
-    if isinstance(protocol, RobustnessGrid):
-        raise EvaluationError(
-            f"protocol=robustness drifts a SISO transfer function; this plant is a "
-            f"{type(plant).__name__}: evaluate it with protocol.* disturbances instead"
-        )
     if run_cfg is None:
         raise EvaluationError("a controller of this plant is evaluated from its run directory")
     validation, test = make_protocols(plant, build(run_cfg.setpoint))
-    if list(protocol.setpoints) == list(TEST_SETPOINTS):  # not given: the run's own test
+    grid = isinstance(protocol, RobustnessGrid)
+    if grid:
+        try:
+            vector_cells(plant, protocol)  # the drifts it names, before any minute is spent
+        except ValueError as error:
+            raise EvaluationError(str(error)) from None
+    elif list(protocol.setpoints) == list(TEST_SETPOINTS):  # not given: the run's own test
         protocol = replace(protocol, setpoints=test.setpoints, figure_episodes=test.figure_episodes)
     pi = None
     if cfg.baselines.pi:
@@ -174,6 +181,11 @@ def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_
             pi = tune_decentralised_pi(plant, validation.setpoints)
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
+    if grid:
+        result = run_vector_grid(controller, plant, protocol, test, pi=pi, optimum_horizon=horizon)
+        result["run"] = str(run_dir)
+        paths = write_robustness(result, output_dir)
+        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
     report, rollouts = compare(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
     report["run"] = str(run_dir)
     report["plant"] = OmegaConf.to_container(run_cfg.plant, resolve=True)

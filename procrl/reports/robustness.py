@@ -7,6 +7,12 @@ input step at the nominal plant. Every cell is scored against the PI tuned on th
 *nominal* plant (as it would stay in service) and against the optimum recomputed for
 that cell's plant (it always knows the plant). The steady-state error shows whether a
 controller settles on the set-point.
+
+A plant of several loops drifts one channel at a time (each factor of ``gains``,
+``time_constants`` and ``delays`` on its own, channel by channel); an ODE plant drifts
+the right-hand side's parameters that ``parameters`` names, one at a time. Their cells
+run the run's own test set-points, and the steps are sized in units of each output's
+and input's scale (``scaled_output_step``, ``scaled_input_step``).
 """
 
 from __future__ import annotations
@@ -52,6 +58,14 @@ class RobustnessGrid:
         Sizes of the unmeasured steps on the output [y unit] and on the applied input
         [u unit] (0: not run), from sample ``step_time`` on, at set-point
         ``step_setpoint``, on the nominal plant.
+    parameters : dict of str to list of float > 0
+        An ODE plant's drift: factors on the named parameters of its right-hand side,
+        one parameter at a time (e.g. ``{ua: [0.9, 1.1], k0: [0.9, 1.1]}`` for the
+        reactor's heat transfer and reaction rate).
+    scaled_output_step, scaled_input_step : float
+        A plant of several loops or an ODE plant: the unmeasured steps on every output
+        and every applied input in units of its scale (``plant.y_scale``,
+        ``plant.u_scale``), at the run's constant test set-points (0: not run).
     """
 
     name: str = "robustness"
@@ -62,6 +76,9 @@ class RobustnessGrid:
     input_step: float = 1.4  # 0.5 at the output of the paper plant at steady state
     step_setpoint: float = 3.0
     step_time: int = 150
+    parameters: dict[str, list[float]] = field(default_factory=dict)
+    scaled_output_step: float = 0.3
+    scaled_input_step: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("gains", "time_constants"):
@@ -72,6 +89,13 @@ class RobustnessGrid:
             isinstance(v, int) and not isinstance(v, bool) for v in self.delays
         ):
             raise ValueError("protocol.delays must be a non-empty list of integers [samples]")
+        for name, factors in self.parameters.items():
+            if not factors or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in factors
+            ):
+                raise ValueError(
+                    f"protocol.parameters.{name} must be a non-empty list of factors > 0"
+                )
         if isinstance(self.step_time, bool) or not 0 <= self.step_time < TEST.steps:
             raise ValueError(
                 f"protocol.step_time must be a sample of the {TEST.steps}-sample episode, "
@@ -150,18 +174,130 @@ def run_grid(
     return {"grid": asdict(grid), "cells": rows, "skipped": skipped}
 
 
-def _row(name: str, report: dict, plant: PlantSpec, **where: float) -> dict:
+def vector_cells(plant, grid: RobustnessGrid) -> list[tuple[str, dict, object]]:
+    """``(name, where, plant)`` of every drifted plant of a plant with several loops
+    (one channel, one factor at a time) or of an ODE plant (one parameter, one factor at
+    a time), the nominal first; ``plant`` is the reason when a drift cannot be built."""
+    cells: list[tuple[str, dict, object]] = [("nominal", {"subject": "nominal"}, plant)]
+    if hasattr(plant, "rhs"):  # an ODE: its parameters
+        if not grid.parameters:
+            raise ValueError(
+                "protocol=robustness on an ODE plant drifts parameters of its right-hand "
+                f"side: name them, e.g. protocol.parameters='{{ua: [0.9, 1.1]}}' (it has "
+                f"{', '.join(sorted(plant.parameters))})"
+            )
+        for name, factors in grid.parameters.items():
+            plant.parameter("protocol.parameters", name)  # a name it has, or the error
+            for factor in factors:
+                if factor != 1:
+                    drift = f"×{factor:g}"
+                    where = {"subject": name, "drift": drift, "factor": factor}
+                    cells.append(
+                        (f"{name} {drift}", where, _drifted(plant.perturbed, name, factor))
+                    )
+        return cells
+    names_y, names_u = plant.y_names, plant.u_names
+    for i, j in np.ndindex(plant.n_y, plant.n_u):
+        if plant.num[i][j] == (0.0,) or not any(plant.num[i][j]):
+            continue
+        subject = f"{names_y[i]} ← {names_u[j]}"
+        drifts = [(f"gain ×{g:g}", {"gain": g}) for g in grid.gains if g != 1]
+        drifts += [
+            (f"time constant ×{f:g}", {"time_constant": f}) for f in grid.time_constants if f != 1
+        ]
+        drifts += [(f"dead time {k:+d}", {"delay": k}) for k in grid.delays if k != 0]
+        for drift, change in drifts:
+            where = {"subject": subject, "channel": [i, j], "drift": drift, **change}
+            cell = _drifted(plant.perturbed, (i, j), **change)
+            cells.append((f"{subject}: {drift}", where, cell))
+    return cells
+
+
+def _drifted(make, *args, **kwargs) -> object:
+    """The drifted plant, or why it cannot be built (a ``str``)."""
+    try:
+        return make(*args, **kwargs)
+    except ValueError as error:
+        return str(error)
+
+
+def run_vector_grid(
+    controller: Controller,
+    plant,
+    grid: RobustnessGrid,
+    test: Protocol,
+    *,
+    pi,
+    optimum_horizon: int | None = 30,
+    progress: bool | None = None,
+) -> dict:
+    """:func:`run_grid` for a plant of several loops or an ODE plant: every cell of
+    :func:`vector_cells` on ``test`` (the run's own test set-points), then the scaled
+    output and input steps at its constant set-points on the nominal plant."""
+    cells = vector_cells(plant, grid)
+    constant = [s for s in test.setpoints if np.ndim(s) == 1]  # a vector: held all episode
+    base = replace(test, setpoints=constant or list(test.setpoints), figure_episodes=[0])
+    scale_y, scale_u = float(plant.y_scale[0]), float(plant.u_scale[0])
+    steps = [
+        replace(
+            base,
+            name=f"{where} step {size:+g} × its scale",
+            **{f"{prefix}disturbance_size": size * scale, f"{prefix}disturbance_time": at},
+        )
+        for where, prefix, size, scale in (
+            ("output", "", grid.scaled_output_step, scale_y),
+            ("input", "input_", grid.scaled_input_step, scale_u),
+        )
+        if size
+        for at in (grid.step_time,)
+    ]
+    rows, skipped = [], []
+    bar = tqdm(
+        total=len(cells) + len(steps),
+        unit="cell",
+        desc="robustness",
+        disable=None if progress is None else not progress,
+    )
+    with bar:
+        for name, where, cell in cells:
+            bar.set_postfix_str(name, refresh=False)
+            if isinstance(cell, str):
+                skipped.append(f"{name}: {cell}")
+            else:
+                try:
+                    report, _ = compare(
+                        controller, cell, test, pi=pi, optimum_horizon=optimum_horizon
+                    )
+                except FloatingPointError as error:  # a drifted ODE that runs away
+                    skipped.append(f"{name}: {error}")
+                else:
+                    rows.append(_means(name, report, **where))
+            bar.update()
+        for protocol in steps:
+            bar.set_postfix_str(protocol.name, refresh=False)
+            report, _ = compare(controller, plant, protocol, pi=pi, optimum_horizon=optimum_horizon)
+            rows.append(_means(protocol.name, report))
+            bar.update()
+    return {"grid": asdict(grid), "cells": rows, "skipped": skipped}
+
+
+def _means(name: str, report: dict, **where) -> dict:
     means = {
         label: {k: c["mean"][k] for k in COLUMNS} for label, c in report["controllers"].items()
     }
     return {
         "cell": name,
         **where,
-        "plant": dict(zip(("num", "den"), in_z(plant), strict=True)),
         "controllers": means,
         "gap_to_pi_pct": report.get("gap_to_pi_pct", {}).get(RL),
         "gap_to_optimum_pct": report.get("gap_to_optimum_pct", {}).get(RL),
     }
+
+
+def _row(name: str, report: dict, plant: PlantSpec, **where: float) -> dict:
+    row = _means(name, report, **where)
+    plant_z = dict(zip(("num", "den"), in_z(plant), strict=True))
+    return {"cell": name, **where, "plant": plant_z, **row}
 
 
 def in_z(plant: PlantSpec) -> tuple[list[float], list[float]]:
@@ -208,23 +344,11 @@ def heat_map(result: dict) -> Figure:
     largest = max(
         (abs(v) for rows in panels.values() for r in rows for v in r if v == v), default=0
     )
-    norm = CenteredNorm(vcenter=0.0, halfrange=max(5.0, 5.0 * math.ceil(largest / 5.0)))
+    norm = _norm(largest)
     image = None
     for ax, delay in zip(axes, delays, strict=True):
         values = panels[delay]
-        image = ax.imshow(values, cmap="RdBu_r", norm=norm, aspect="auto")
-        for i, line in enumerate(values):
-            for j, value in enumerate(line):
-                dark = value == value and abs(value) > 0.6 * norm.halfrange
-                ax.text(
-                    j,
-                    i,
-                    percent_label(value),
-                    ha="center",
-                    va="center",
-                    fontsize=9,
-                    color="white" if dark else "black",
-                )  # legible on dark cells
+        image = _annotated(ax, values, norm)
         ax.set_xticks(range(len(factors)), [f"×{f:g}" for f in factors])
         ax.set_yticks(range(len(gains)), [f"×{g:g}" for g in reversed(gains)])
         ax.set(xlabel="time constant", ylabel="static gain", title=f"dead time {delay:+d}")
@@ -232,6 +356,52 @@ def heat_map(result: dict) -> Figure:
         figure.colorbar(image, ax=list(axes), label="procrl vs nominal PI [% of PI return]")
     figure.suptitle("return against the PI tuned on the nominal plant (+: worse)")
     return figure
+
+
+def drift_map(result: dict) -> Figure:
+    """procrl's return against the nominal-tuned PI's, in percent, one row per drifting
+    channel (or ODE parameter) and one column per drift (blue: better than the PI)."""
+    drifted = [r for r in result["cells"] if "drift" in r]
+    subjects = list(dict.fromkeys(r["subject"] for r in drifted))
+    drifts = list(dict.fromkeys(r["drift"] for r in drifted))
+    by_cell = {(r["subject"], r["drift"]): r for r in drifted}
+    values = [[_gap(by_cell.get((s, d))) for d in drifts] for s in subjects]
+    largest = max((abs(v) for row in values for v in row if v == v), default=0)
+    figure = Figure(
+        figsize=(1.3 * len(drifts) + 2.5, 0.55 * len(subjects) + 1.8), layout="constrained"
+    )
+    ax = figure.subplots()
+    image = _annotated(ax, values, _norm(largest))
+    ax.set_xticks(range(len(drifts)), drifts, rotation=30, ha="right")
+    ax.set_yticks(range(len(subjects)), subjects)
+    ax.set(ylabel="channel (output ← input)" if "channel" in drifted[0] else "parameter")
+    figure.colorbar(image, ax=ax, label="procrl vs nominal PI [% of PI return]")
+    figure.suptitle("return against the PI tuned on the nominal plant (+: worse)")
+    return figure
+
+
+def _norm(largest: float) -> CenteredNorm:
+    """One scale symmetric about 0, as wide as the largest gap (in steps of 5 %), so that
+    the ±2 % cells are not all white."""
+    return CenteredNorm(vcenter=0.0, halfrange=max(5.0, 5.0 * math.ceil(largest / 5.0)))
+
+
+def _annotated(ax, values: list[list[float]], norm: CenteredNorm):
+    """``values`` as a red-blue image with each cell's percentage written in it."""
+    image = ax.imshow(values, cmap="RdBu_r", norm=norm, aspect="auto")
+    for i, line in enumerate(values):
+        for j, value in enumerate(line):
+            dark = value == value and abs(value) > 0.6 * norm.halfrange
+            ax.text(
+                j,
+                i,
+                percent_label(value),
+                ha="center",
+                va="center",
+                fontsize=9,
+                color="white" if dark else "black",
+            )  # legible on dark cells
+    return image
 
 
 def percent_label(value: float) -> str:
@@ -255,6 +425,9 @@ def write(result: dict, directory: Path) -> list[Path]:
     paths[0].write_text(json.dumps(result, indent=2))
     paths[1].write_text(markdown(result) + "\n")
     with_pi = any(r["gap_to_pi_pct"] is not None for r in result["cells"])
+    if with_pi and any("drift" in r for r in result["cells"]):  # several loops, an ODE
+        drift_map(result).savefig(paths[2], dpi=110)
+        return paths
     if with_pi and any("gain" in r for r in result["cells"]):  # the map shows the PI gap
         heat_map(result).savefig(paths[2], dpi=110)
         return paths
