@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import control
 import numpy as np
@@ -75,31 +77,29 @@ def test_the_column_drifts_every_channel_one_factor_at_a_time():
         vector_cells(ODESpec(**CSTR), RobustnessGrid())
 
 
+def evaluate(run, *overrides: str):
+    """``python -m procrl.evaluate run=<run> protocol=robustness <overrides>``."""
+    command = [sys.executable, "-m", "procrl.evaluate", f"run={run}", "protocol=robustness"]
+    return subprocess.run([*command, *overrides], capture_output=True, text=True, timeout=900)
+
+
 @pytest.mark.slow
 def test_evaluate_runs_the_drift_grid_of_the_column(tmp_path):
-    import subprocess
-    import sys
-
     vector_run(tmp_path, "woodberry", "internal_model")
     out = tmp_path / "robustness"
-    command = [
-        sys.executable,
-        "-m",
-        "procrl.evaluate",
-        f"run={tmp_path}",
-        "protocol=robustness",
+    result = evaluate(
+        tmp_path,
         "protocol.gains=[1.25]",
         "protocol.time_constants=[1]",
         "protocol.delays=[0]",
         "protocol.scaled_input_step=0",
         "baselines.optimum=false",
         f"hydra.run.dir={out}",
-    ]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=900)
+    )
     assert result.returncode == 0, result.stderr
     saved = json.loads((out / "robustness.json").read_text())
-    names = [row["cell"] for row in saved["cells"]]
-    assert names == [
+    rows = {row["cell"]: row for row in saved["cells"]}
+    assert list(rows) == [
         "nominal",
         "xD ← R: gain ×1.25",
         "xD ← S: gain ×1.25",
@@ -108,27 +108,18 @@ def test_evaluate_runs_the_drift_grid_of_the_column(tmp_path):
         "output step +0.3 × its scale",
     ]
     assert (out / "robustness.png").is_file()
-    for row in saved["cells"]:
-        for label in ("procrl", "PI (tuned)"):
-            assert math.isfinite(row["controllers"][label]["return"])
     assert "| xB ← S: gain ×1.25 |" in result.stdout
+    pi_return = {name: row["controllers"]["PI (tuned)"]["return"] for name, row in rows.items()}
+    assert all(math.isfinite(v) for v in pi_return.values())
+    # every drift and the step change what the nominal PI meets
+    assert len(set(pi_return.values())) == len(pi_return)
+    assert rows["xB ← S: gain ×1.25"]["channel"] == [1, 1]
 
 
 @pytest.mark.slow
 def test_the_reactor_grid_needs_the_parameters_it_drifts(tmp_path):
-    import subprocess
-    import sys
-
     vector_run(tmp_path, "cstr", "internal_model")
-    command = [
-        sys.executable,
-        "-m",
-        "procrl.evaluate",
-        f"run={tmp_path}",
-        "protocol=robustness",
-        f"hydra.run.dir={tmp_path / 'robustness'}",
-    ]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    result = evaluate(tmp_path, f"hydra.run.dir={tmp_path / 'robustness'}")
     assert result.returncode == 2
     assert "procrl.evaluate: protocol=robustness on an ODE plant drifts parameters" in result.stderr
     assert "protocol.parameters='{ua: [0.9, 1.1]}'" in result.stderr

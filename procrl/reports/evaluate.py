@@ -27,6 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import hydra
+import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
@@ -197,7 +198,10 @@ def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_
 
 
 def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
-    if (plant.u_min, plant.u_max) != (controller.dims.u_min, controller.dims.u_max):
+    def bounds(low, high) -> list[list[float]]:  # a number, or one per input
+        return [np.atleast_1d(np.asarray(v, dtype=float)).tolist() for v in (low, high)]
+
+    if bounds(plant.u_min, plant.u_max) != bounds(controller.dims.u_min, controller.dims.u_max):
         print(
             f"procrl.evaluate: note: the controller was trained for inputs in "
             f"[{controller.dims.u_min}, {controller.dims.u_max}], the plant allows "

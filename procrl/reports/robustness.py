@@ -122,6 +122,17 @@ class RobustnessGrid:
         ]
 
 
+def _progress(total: int, progress: bool | None) -> tqdm:
+    """A bar of the cells on stderr (None: when stderr is a terminal): minutes with the
+    optimum on, a receding-horizon program per step."""
+    return tqdm(
+        total=total,
+        unit="cell",
+        desc="robustness",
+        disable=None if progress is None else not progress,
+    )
+
+
 def cell_name(gain: float, time_constant: float, delay: int) -> str:
     return f"gain ×{gain:g}, time constant ×{time_constant:g}, dead time {delay:+d}"
 
@@ -140,14 +151,7 @@ def run_grid(
     ``progress``: a bar of the cells on stderr (None: when stderr is a terminal)."""
     rows, skipped = [], []
     cells, steps = list(grid.cells()), list(grid.steps())
-    # minutes with the optimum on (a receding-horizon program per step): a bar on stderr
-    bar = tqdm(
-        total=len(cells) + len(steps),
-        unit="cell",
-        desc="robustness",
-        disable=None if progress is None else not progress,
-    )
-    with bar:
+    with _progress(len(cells) + len(steps), progress) as bar:
         for gain, time_constant, delay in cells:
             name = cell_name(gain, time_constant, delay)
             bar.set_postfix_str(name, refresh=False)
@@ -242,23 +246,19 @@ def run_vector_grid(
         replace(
             base,
             name=f"{where} step {size:+g} × its scale",
-            **{f"{prefix}disturbance_size": size * scale, f"{prefix}disturbance_time": at},
+            **{
+                f"{prefix}disturbance_size": size * scale,
+                f"{prefix}disturbance_time": grid.step_time,
+            },
         )
         for where, prefix, size, scale in (
             ("output", "", grid.scaled_output_step, scale_y),
             ("input", "input_", grid.scaled_input_step, scale_u),
         )
         if size
-        for at in (grid.step_time,)
     ]
     rows, skipped = [], []
-    bar = tqdm(
-        total=len(cells) + len(steps),
-        unit="cell",
-        desc="robustness",
-        disable=None if progress is None else not progress,
-    )
-    with bar:
+    with _progress(len(cells) + len(steps), progress) as bar:
         for name, where, cell in cells:
             bar.set_postfix_str(name, refresh=False)
             if isinstance(cell, str):
