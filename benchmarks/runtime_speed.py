@@ -9,7 +9,10 @@ What it measures
     once and replayed to both. One block is one episode (``reset`` and 200 steps);
     blocks of the two alternate, so a drift of the machine's speed hits both. It prints
     the median per-call time of each and their ratio, and the largest difference of
-    their inputs over the replay.
+    their inputs over the replay. A run of a plant with several loops or an ODE plant
+    (``experiment=woodberry``, ``experiment=cstr``) is replayed on its own test
+    set-points (``procrl.plant.build.make_protocols``), its loop closed by the torch
+    controller in the plant's env; both controllers then step with arrays.
 
 How to run
     ``python benchmarks/runtime_speed.py`` trains a smoke run (``debug=smoke`` with the
@@ -34,10 +37,15 @@ import numpy as np
 import onnxruntime
 import torch
 
+from procrl.config import build, load_run_config
 from procrl.deploy.export import export
+from procrl.files import CONFIG_FILE
+from procrl.plant.build import make_plant, make_protocols
+from procrl.plant.env import make_protocol_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import TEST
 from procrl.rl.controller import Controller
+from procrl.rl.evaluation import controller_policy
 from procrl.runtime import OnnxController
 
 PAPER = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
@@ -59,13 +67,38 @@ def episodes(ctrl: Controller) -> list[list[tuple[float, float]]]:
     return recorded
 
 
-def block(ctrl: Controller | OnnxController, samples: list[tuple[float, float]]) -> float:
+def vector_episodes(ctrl: Controller, run: Path) -> list[list[dict]]:
+    """The keyword arguments of every ``step`` of the run's own test, the loop closed by
+    ``ctrl`` in the plant's env (a plant with several loops or an ODE plant)."""
+    run_cfg = load_run_config(run / CONFIG_FILE)
+    plant = make_plant(run_cfg.plant)
+    _, test = make_protocols(plant, build(run_cfg.setpoint))
+    env = make_protocol_env(
+        plant, test, d_y=ctrl.d_y, d_a=ctrl.d_a, padding=ctrl.spec.window_padding, model=ctrl.model
+    )
+    with torch.no_grad():
+        rollout = env.rollout(test.steps, controller_policy(ctrl), break_when_any_done=False)
+    aux = "y_aux" in rollout
+    return [
+        [
+            {
+                "y": rollout[k, t]["y"].numpy(),
+                "setpoint": rollout[k, t]["setpoint"].numpy(),
+                **({"y_aux": rollout[k, t]["y_aux"].numpy()} if aux else {}),
+            }
+            for t in range(test.steps)
+        ]
+        for k in range(rollout.shape[0])
+    ]
+
+
+def block(ctrl: Controller | OnnxController, samples: list) -> float:
     """Seconds per step over one episode."""
     step = ctrl.step
     start = time.perf_counter()
     ctrl.reset()
-    for y, setpoint in samples:
-        step(y=y, setpoint=setpoint)
+    for sample in samples:
+        step(**sample) if isinstance(sample, dict) else step(y=sample[0], setpoint=sample[1])
     return (time.perf_counter() - start) / len(samples)
 
 
@@ -74,9 +107,10 @@ def largest_difference(ctrl: Controller, runtime: OnnxController, recorded) -> f
     for samples in recorded:
         ctrl.reset()
         runtime.reset()
-        for y, setpoint in samples:
-            u = ctrl.step(y=y, setpoint=setpoint)
-            worst = max(worst, abs(runtime.step(y=y, setpoint=setpoint) - u))
+        for sample in samples:
+            given = sample if isinstance(sample, dict) else {"y": sample[0], "setpoint": sample[1]}
+            u = ctrl.step(**given)
+            worst = max(worst, float(np.max(np.abs(runtime.step(**given) - u))))
     return worst
 
 
@@ -102,7 +136,7 @@ def main() -> None:
         onnx_file, _ = export(run, Path(temporary) / "controller.onnx")
         ctrl = Controller.load(run)
         runtime = OnnxController.load(onnx_file, threads=args.threads)
-        recorded = episodes(ctrl)
+        recorded = vector_episodes(ctrl, run) if ctrl.vector else episodes(ctrl)
         worst = largest_difference(ctrl, runtime, recorded)
         for samples in recorded[:2]:  # warm-up
             block(ctrl, samples)
@@ -119,7 +153,8 @@ def main() -> None:
         f"d_a={ctrl.d_a}); torch {torch.__version__}, onnxruntime {onnxruntime.__version__}, "
         f"{args.threads} thread(s)"
     )
-    print(f"blocks: {len(times['torch'])} episodes of {TEST.steps} steps each, alternating")
+    steps = len(recorded[0])
+    print(f"blocks: {len(times['torch'])} episodes of {steps} steps each, alternating")
     print(f"Controller.step      median {torch_s * 1e6:8.1f} us per call")
     print(f"OnnxController.step  median {onnx_s * 1e6:8.1f} us per call")
     print(f"ratio (torch / onnx) {torch_s / onnx_s:8.1f}")

@@ -86,7 +86,7 @@ def evaluate(run, *overrides: str):
 @pytest.mark.slow
 def test_evaluate_runs_the_drift_grid_of_the_column(tmp_path):
     vector_run(tmp_path, "woodberry", "internal_model")
-    out = tmp_path / "robustness"
+    out = tmp_path / "evaluation" / "robustness-20261217-080000"  # as evaluate names it
     result = evaluate(
         tmp_path,
         "protocol.gains=[1.25]",
@@ -114,6 +114,16 @@ def test_evaluate_runs_the_drift_grid_of_the_column(tmp_path):
     # every drift and the step change what the nominal PI meets
     assert len(set(pi_return.values())) == len(pi_return)
     assert rows["xB ← S: gain ×1.25"]["channel"] == [1, 1]
+    # the report over runs reads it: a row per drift, no tracking figure for a matrix
+    report = subprocess.run(
+        [sys.executable, "-m", "procrl.robustness_report", str(tmp_path), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert report.returncode == 0, report.stderr
+    assert "| xB ← S: gain ×1.25 | " in (out / "robustness.md").read_text()
+    assert "not drawn in robustness_tracking.png" in report.stdout
 
 
 @pytest.mark.slow

@@ -126,6 +126,12 @@ def _load(groups: list[Group]) -> tuple[list[Loaded], list[str]]:
     notes, loaded = [], []
     for k, group in enumerate(groups):
         run, evaluation = group.runs[0], group.evaluations[0]
+        if any("drift" in row for row in group.results[0]["cells"]):
+            notes.append(
+                f"not drawn in {FIGURE_FILE}: {group.label} drifts a plant of several loops "
+                "or an ODE plant; its drift map is each evaluation's robustness.png"
+            )
+            continue
         try:
             controller = Controller.load(_controller_file(run, evaluation))
             plant, setpoints = _training(run)

@@ -49,10 +49,12 @@ def _cells(groups: list[Group]) -> list[dict]:
     for group in groups:
         for result in group.results:
             for row in result["cells"]:
-                where = {k: row[k] for k in ("gain", "time_constant", "delay") if k in row}
+                keys = ("gain", "time_constant", "delay", "subject", "drift")
+                where = {k: row[k] for k in keys if k in row}
                 seen.setdefault(row["cell"], {"cell": row["cell"], **where})
     cells = list(seen.values())
-    return [c for c in cells if "gain" in c] + [c for c in cells if "gain" not in c]
+    drifted = [c for c in cells if "gain" in c or "subject" in c]  # then the steps
+    return drifted + [c for c in cells if c not in drifted]
 
 
 def _finite(value: float | None) -> float | None:
@@ -152,7 +154,7 @@ def summarize(groups: list[Group]) -> dict:
 
 
 def _short(cell: dict) -> str:
-    if "gain" not in cell:
+    if "gain" not in cell or "subject" in cell:  # a step, or one channel's drift
         return cell["cell"]
     return f"×{cell['gain']:g}, ×{cell['time_constant']:g}, {cell['delay']:+d}"
 
@@ -172,7 +174,7 @@ def _reference(figures: dict) -> str:
 
 def on_an_axis(cell: dict) -> bool:
     """Whether a row is a step or a drift cell that changes at most one factor."""
-    if "gain" not in cell:
+    if "gain" not in cell or "subject" in cell:  # a step, or one drift at a time
         return True
     return [cell["gain"] != 1, cell["time_constant"] != 1, cell["delay"] != 0].count(True) <= 1
 
@@ -190,7 +192,8 @@ def _provenance(summary: dict) -> str:
 def _table(groups: list[dict], cells: list[dict]) -> list[str]:
     """The table's header, rule and one row per cell."""
     several = len(groups) > 1
-    header = ["cell (gain, τ, dead time)", "PI", "optimum"]
+    one_at_a_time = any("subject" in c for c in cells)  # several loops or an ODE
+    header = ["cell" if one_at_a_time else "cell (gain, τ, dead time)", "PI", "optimum"]
     for g in groups:
         suffix = f" {g['key']}" if several else ""
         header += [f"return{suffix}", f"ss max{suffix}", f"vs PI{suffix} [%]"]
