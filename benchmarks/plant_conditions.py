@@ -27,10 +27,11 @@ How to run
     ``python benchmarks/plant_conditions.py outputs/results/woodberry/{0,1,2}`` and
     ``python benchmarks/plant_conditions.py outputs/results/cstr/{0,1,2} --noise 0.1
     --load feed_temperature --load-size 2`` (minutes; the CSTR's optimum takes longest).
-    ``--markdown FILE`` also writes the table there. ``--trim-band B`` runs every
-    controller inside the internal model with the trim band ``B`` instead of the one it
-    was trained with (its trim gain and filter kept), as ``procrl.evaluate
-    structure=internal_model structure.trim_band=B`` does.
+    ``--markdown FILE`` also writes the table there. ``--trim-band B`` and
+    ``--mismatch-filter T`` run every controller inside the internal model with that
+    trim band or mismatch filter instead of the one it was trained with (the rest kept),
+    as ``procrl.evaluate structure=internal_model structure.trim_band=B
+    structure.mismatch_filter=T`` does.
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ def main() -> None:
     parser.add_argument("--load-size", type=float, default=0.0)
     parser.add_argument("--markdown", type=Path, default=None)
     parser.add_argument("--trim-band", type=float, default=None, help="the trim band to run with")
+    parser.add_argument("--mismatch-filter", type=float, default=None, help="its filter [samples]")
     args = parser.parse_args()
     run_cfg = load_run_config(args.runs[0] / CONFIG_FILE)
     plant = make_plant(run_cfg.plant)
@@ -110,12 +112,14 @@ def main() -> None:
         returns, pi_return, optimum_return, ss = [], None, None, {RL: [], PI: []}
         for k, run in enumerate(args.runs):
             controller = Controller.load(run)
-            if args.trim_band is not None:
+            if args.trim_band is not None or args.mismatch_filter is not None:
                 trained = controller.model
                 spec = StructureSpec(
                     trim_gain=trained.trim_gain,
-                    trim_band=args.trim_band,
-                    mismatch_filter=trained.mismatch_filter,
+                    trim_band=trained.trim_band if args.trim_band is None else args.trim_band,
+                    mismatch_filter=trained.mismatch_filter
+                    if args.mismatch_filter is None
+                    else args.mismatch_filter,
                 )
                 controller.model = make_internal_model(plant, spec)
             pi = recorded_decentralised_pi(run, plant) or tune_decentralised_pi(
