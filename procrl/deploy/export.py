@@ -181,7 +181,7 @@ def _run_facts(run_dir: Path, vector: bool) -> dict[str, str]:
             facts[META_SETPOINT_RANGE] = json.dumps([float(low), float(high)])
         if "plant" in run_cfg:
             facts[META_PLANT] = json.dumps(OmegaConf.to_container(run_cfg.plant, resolve=True))
-        if "plant" in run_cfg and vector:  # several loops: the names of the signals
+        if "plant" in run_cfg and vector:  # several loops: the signals' names, their PI
             plant = make_plant(run_cfg.plant)
             facts[META_SIGNALS] = json.dumps(
                 {
@@ -190,10 +190,10 @@ def _run_facts(run_dir: Path, vector: bool) -> dict[str, str]:
                     "u": list(plant.u_names),
                 }
             )
-    gains = recorded_gains(run_dir)
-    if META_SIGNALS in facts:  # several loops: the decentralised PI's pairs and gains
-        pi = recorded_decentralised_pi(run_dir, plant)
-        gains = None if pi is None else pi.as_dict()
+            pi = recorded_decentralised_pi(run_dir, plant)
+            if pi is not None:
+                facts[META_PI] = json.dumps(pi.as_dict())
+    gains = None if vector else recorded_gains(run_dir)
     if gains is not None:
         facts[META_PI] = json.dumps(gains)
     return facts

@@ -258,15 +258,10 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
     names = plant.names
     identifiers = node_names(names, plant.vector)
     setpoints = initial_setpoints(cfg.initial_setpoint, plant)
-    start_values = [
-        *plant.measured,
-        *setpoints,
-        *plant.u,
-    ]
-    nodes: dict[str, list[Any]] = {"measured": [], "setpoint": [], "u": []}
+    start_values = {"measured": plant.measured, "setpoint": setpoints, "u": plant.u}
+    nodes: dict[str, list[Any]] = {group: [] for group in identifiers}
     for group, ids in identifiers.items():
-        for name in ids:
-            value = start_values.pop(0)
+        for name, value in zip(ids, start_values[group], strict=True):
             node = await folder.add_variable(
                 ua.NodeId(name, index), name, ua.Variant(value, ua.VariantType.Double)
             )
