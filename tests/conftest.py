@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -48,6 +49,15 @@ CSTR = dict(
     y_scale=[0.01],
     u_scale=[7.0],
 )
+
+
+def pytest_configure(config) -> None:
+    """In a worker of ``pytest -n 2``: one torch thread, here and in the commands the
+    tests start, so that two workers share two cores without each one's intra-op
+    threads contending for the other's core."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ["OMP_NUM_THREADS"] = "1"
+        torch.set_num_threads(1)
 
 
 @pytest.fixture

@@ -48,3 +48,15 @@ def test_a_figure_edited_by_hand_fails_the_check(tmp_path):
     assert result.returncode == 1
     assert "the default-report block differs" in result.stdout
     assert (tmp_path / "README.md").read_text() == edited  # --check writes nothing
+
+
+def test_ci_runs_the_test_command_readme_gives_and_every_test_runs_in_it():
+    """.ci/run's last line is README's "as CI runs it" command, whose two pytest calls
+    split the suite by the realtime marker: no test is left out of both."""
+    readme = (ROOT / "README.md").read_text().splitlines()
+    given = next(line for line in readme if line.endswith("# all, as CI runs it"))
+    command = given.removesuffix("# all, as CI runs it").strip()
+    ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1]
+    assert ci == command
+    runs = [part.strip() for part in command.split("&&") if part.strip().startswith("pytest")]
+    assert runs == ['pytest -n 2 -m "not realtime"', "pytest -m realtime"]

@@ -6,7 +6,7 @@ tracking, so what the run ships is what it learnt (the internal model's trim wou
 an untrained actor some tracking of its own).
 
 Calibration (seed 0, the default recipe with structure=none,
-6000 frames = 30 episodes, about 25 s alone on two cores): the shipped controller scores
+6000 frames = 30 episodes, about 90 s alone on two cores): the shipped controller scores
 -20.7 on the public test (seed 1: -20.4); the untrained actor scores -269; with the
 critic's bootstrap target zeroed (gamma 0) or the actor never updated the run ships -269 as well.
 The threshold -30 sits far from both.

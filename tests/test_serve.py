@@ -1,5 +1,5 @@
 """The OPC UA loop end to end: ``procrl.plant_server`` and ``procrl.serve`` as a user
-runs them, in separate processes on this machine at a 20 ms period.
+runs them, in separate processes on this machine at a 20 ms period (50 ms encrypted).
 
 A smoke run (warm-started from the tuned PI, with its end-of-run comparison) is trained
 and exported once per module. The tests check that the loop settles the simulated
@@ -32,8 +32,11 @@ from procrl.deploy.serve import UNREACHABLE
 from procrl.deploy.supervisor import HOLD, PI, RL
 from procrl.runtime import ONNX_FILE, OnnxController, PIController
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 PERIOD = 0.02  # [s] 50 samples a second: the paper plant's dt = 1 runs 50 times faster
+# [s] the encrypted loop's period: each read and write is signed and encrypted within
+# read_timeout (half the period), which a busy 2-core machine misses now and then at 20 ms
+SECURE_PERIOD = 0.05
 SETPOINT = 3.0
 SETTLED = 0.01  # |y - setpoint| over the last samples: the velocity actor has no offset
 REPLAY_TOLERANCE = 1e-6  # |u_logged - u_replayed|
@@ -57,14 +60,19 @@ class PlantServer:
     """``python -m procrl.plant_server`` in the background, ready once it says so."""
 
     def __init__(
-        self, port: int, *overrides: str, env: dict | None = None, setpoint: object = SETPOINT
+        self,
+        port: int,
+        *overrides: str,
+        env: dict | None = None,
+        setpoint: object = SETPOINT,
+        period: float = PERIOD,
     ) -> None:
         command = [
             sys.executable,
             "-m",
             "procrl.plant_server",
             f"endpoint={endpoint(port)}",
-            f"period={PERIOD}",
+            f"period={period}",
             f"initial_setpoint={setpoint}",
             *overrides,
         ]
@@ -102,30 +110,41 @@ class PlantServer:
 
 
 @contextlib.contextmanager
-def plant_server(port: int, *overrides: str, env: dict | None = None, setpoint=SETPOINT):
-    server = PlantServer(port, *overrides, env=env, setpoint=setpoint)
+def plant_server(
+    port: int, *overrides: str, env: dict | None = None, setpoint=SETPOINT, period=PERIOD
+):
+    server = PlantServer(port, *overrides, env=env, setpoint=setpoint, period=period)
     try:
         yield server
     finally:
         server.stop()
 
 
-def serve_command(run: Path, port: int, log_dir: Path, *overrides: str) -> list[str]:
+def serve_command(
+    run: Path, port: int, log_dir: Path, *overrides: str, period: float = PERIOD
+) -> list[str]:
     return [
         sys.executable,
         "-m",
         "procrl.serve",
         f"run={run}",
         f"endpoint={endpoint(port)}",
-        f"period={PERIOD}",
+        f"period={period}",
         f"hydra.run.dir={log_dir}",
         *overrides,
     ]
 
 
-def serve(run: Path, port: int, log_dir: Path, *overrides: str, env: dict | None = None):
+def serve(
+    run: Path,
+    port: int,
+    log_dir: Path,
+    *overrides: str,
+    env: dict | None = None,
+    period: float = PERIOD,
+):
     return subprocess.run(
-        serve_command(run, port, log_dir, *overrides),
+        serve_command(run, port, log_dir, *overrides, period=period),
         capture_output=True,
         text=True,
         timeout=300,
@@ -242,7 +261,7 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
         f"security.trusted={certificates['trusted']}",
         "wait_for_client=true",  # the plant's clock starts with serve's first input
     ]
-    with plant_server(port, *server_settings, env=CREDENTIALS):
+    with plant_server(port, *server_settings, env=CREDENTIALS, period=SECURE_PERIOD):
         result = serve(
             exported,
             port,
@@ -251,6 +270,7 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
             "start=rest",
             "steps=200",
             env=CREDENTIALS,
+            period=SECURE_PERIOD,
         )
     assert result.returncode == 0, result.stderr
     assert "200 samples (rl 200, pi 0, hold 0, faulty 0)" in result.stdout

@@ -50,6 +50,7 @@ def rows_of(log_dir) -> list[dict]:
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_the_reactor_loop_runs_over_named_nodes_and_its_log_replays(reactor, tmp_path):
     port = free_port()
     with plant_server(port, "plant=cstr", "security=none", setpoint=0.9) as server:
