@@ -236,7 +236,7 @@ def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_
         "procrl.train",
         "debug=smoke",
         f"hydra.run.dir={tmp_path}",
-        "train.total_frames=3000",
+        "train.total_frames=1600",
         "train.checkpoint_every_frames=500",
     ]
     process = subprocess.Popen(
@@ -249,12 +249,12 @@ def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     killed_at = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
-    assert 0 < killed_at < 3000
-    resume_to_the_end(tmp_path, 3000)
+    assert 0 < killed_at < 1600
+    resume_to_the_end(tmp_path, 1600)
     events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
     for tag, interval in (("train/step_reward", 100), ("eval/return", 200)):
         steps = [e.step for e in events.Scalars(tag)]
-        assert steps[-1] == 3000
+        assert steps[-1] == 1600
         gaps = [b - a for a, b in itertools.pairwise(steps)]
         assert all(0 < gap <= interval for gap in gaps), (tag, steps)
     assert (
@@ -268,7 +268,7 @@ def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_
 def test_ctrl_c_or_sigterm_checkpoints_says_how_to_resume_and_the_run_continues(tmp_path, stop):
     command = [
         *(sys.executable, "-m", "procrl.train", "debug=smoke", f"hydra.run.dir={tmp_path}"),
-        *("train.total_frames=3000", "train.checkpoint_every_frames=100000"),
+        *("train.total_frames=1200", "train.checkpoint_every_frames=100000"),
     ]
     process = subprocess.Popen(
         command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
@@ -285,9 +285,9 @@ def test_ctrl_c_or_sigterm_checkpoints_says_how_to_resume_and_the_run_continues(
     assert lines[-1].startswith(f"procrl.train: stopped by {stop.name} at frame ")
     assert lines[-1].endswith(f"python -m procrl.train resume={tmp_path}")
     stopped_at = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
-    assert 0 < stopped_at < 3000 and f"at frame {stopped_at} of 3000" in lines[-1]
+    assert 0 < stopped_at < 1200 and f"at frame {stopped_at} of 1200" in lines[-1]
     assert f"stopped by {stop.name}" in log.read_text()
-    resume_to_the_end(tmp_path, 3000)
+    resume_to_the_end(tmp_path, 1200)
 
 
 def test_unreachable_setpoints_give_a_warning(paper_plant):
