@@ -1,5 +1,6 @@
 """The OPC UA loop end to end: ``procrl.plant_server`` and ``procrl.serve`` as a user
-runs them, in separate processes on this machine at a 20 ms period (50 ms encrypted).
+runs them, in separate processes on this machine at a 20 ms period (50 ms where every
+sample must be clean).
 
 A smoke run (warm-started from the tuned PI, with its end-of-run comparison) is trained
 and exported once per module. The tests check that the loop settles the simulated
@@ -34,9 +35,11 @@ from procrl.runtime import ONNX_FILE, OnnxController, PIController
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 PERIOD = 0.02  # [s] 50 samples a second: the paper plant's dt = 1 runs 50 times faster
-# [s] the encrypted loop's period: each read and write is signed and encrypted within
-# read_timeout (half the period), which a busy 2-core machine misses now and then at 20 ms
-SECURE_PERIOD = 0.05
+# [s] the period of the loops whose every sample must be clean (the encrypted loop, the
+# bumpless start): a read or write must land within read_timeout (half the period), which
+# a busy 2-core machine misses now and then at 20 ms for a signed and encrypted write or
+# for the first write of a session
+CLEAN_PERIOD = 0.05
 SETPOINT = 3.0
 SETTLED = 0.01  # |y - setpoint| over the last samples: the velocity actor has no offset
 REPLAY_TOLERANCE = 1e-6  # |u_logged - u_replayed|
@@ -261,7 +264,7 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
         f"security.trusted={certificates['trusted']}",
         "wait_for_client=true",  # the plant's clock starts with serve's first input
     ]
-    with plant_server(port, *server_settings, env=CREDENTIALS, period=SECURE_PERIOD):
+    with plant_server(port, *server_settings, env=CREDENTIALS, period=CLEAN_PERIOD):
         result = serve(
             exported,
             port,
@@ -270,7 +273,7 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
             "start=rest",
             "steps=200",
             env=CREDENTIALS,
-            period=SECURE_PERIOD,
+            period=CLEAN_PERIOD,
         )
     assert result.returncode == 0, result.stderr
     assert "200 samples (rl 200, pi 0, hold 0, faulty 0)" in result.stdout
@@ -292,8 +295,16 @@ def test_an_onnx_file_alone_starts_bumplessly_at_the_input_the_plant_has(exporte
     alone = tmp_path / "alone.onnx"
     alone.write_bytes((exported / ONNX_FILE).read_bytes())
     port = free_port()
-    with plant_server(port, "security=none"):
-        result = serve(alone, port, tmp_path / "log", "security=none", "fallback=pi", "steps=5")
+    with plant_server(port, "security=none", period=CLEAN_PERIOD):
+        result = serve(
+            alone,
+            port,
+            tmp_path / "log",
+            "security=none",
+            "fallback=pi",
+            "steps=5",
+            period=CLEAN_PERIOD,
+        )
     assert result.returncode == 0, result.stderr
     assert "neither signed nor encrypted" in result.stderr  # security=none warns
     rows = samples(tmp_path / "log")
