@@ -1,15 +1,18 @@
 """Command-line checks shared by procrl's hydra entry points.
 
 Hydra reports an override of a key the config does not have with its advice to append
-it with ``+``, which for a typo (``netwrk.hidden_size=64``) is the wrong advice. Hydra
-has no hook for that message, so the entry points check the override keys against the
-composed config first and name the closest key that exists.
+it with ``+``, which for a typo (``netwrk.hidden_size=64``) is the wrong advice, and a
+value of the wrong type (``state.d_y=two``) with omegaconf's multi-line text, its
+``HYDRA_FULL_ERROR`` hint and exit status 1. Hydra has no hook for either message, so
+the entry points check the overrides against the composed config first: they name the
+closest key that exists, or the key and the type its schema expects, and exit 2.
 """
 
 from __future__ import annotations
 
 import difflib
 import sys
+import warnings
 from collections.abc import Iterator, Sequence
 
 from hydra import compose, initialize_config_dir
@@ -18,6 +21,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override, OverrideType, ValueType
 from hydra.errors import HydraException, MissingConfigException
 from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import ValidationError
 
 import procrl.schemas  # noqa: F401  (stores the typed schemas the YAML options extend)
 from procrl.files import CONF_DIR
@@ -60,10 +64,11 @@ def _first_value(override: Override) -> str:
     return override.get_value_element_as_str()
 
 
-def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
+def override_problem(config_name: str, args: Sequence[str]) -> str | None:
     """What is wrong with the first override in ``args`` that names a key the config
-    does not have (with the closest key that exists) or an option a group does not have;
-    None when every key exists or hydra will object to something else first."""
+    does not have (with the closest key that exists), an option a group does not have,
+    or a value of a type the key's schema refuses (every value of a sweep is checked);
+    None when every override is sound or hydra will object to something else first."""
     if any(a.split("=")[0] in CONFIG_FLAGS for a in args):
         return None  # another config than procrl's: hydra checks it
     try:
@@ -73,7 +78,7 @@ def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
     except HydraException:
         return None  # hydra reports the syntax error itself
     groups = _groups() | {"protocol"}
-    choices, changes = [], []
+    choices, changes, values = [], [], []
     for override in overrides:
         key = override.key_or_group
         if key.startswith("hydra") or override.type != OverrideType.CHANGE:
@@ -83,6 +88,7 @@ def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
                 choices.append(f"{key}={_first_value(override)}")
         else:
             changes.append(key)
+            values.append(override)
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -109,6 +115,42 @@ def unknown_key(config_name: str, args: Sequence[str]) -> str | None:
                 f"{key!r} is not a key of the config{hint} (a key that is new to the "
                 f"config needs a leading '+', e.g. +{key}=…)"
             )
+    return next(filter(None, (_wrong_type(cfg, o) for o in values)), None)
+
+
+# omegaconf's words for the types a schema field converts to, as a user reads them
+_EXPECTED = {
+    "Integer": "a whole number",
+    "Float": "a number",
+    "bool": "true or false",
+    "ListConfig, list or tuple": "a list, e.g. [0.05]",
+    "Optional": "a value (null is not allowed here)",
+}
+
+
+def _wrong_type(cfg: DictConfig, override: Override) -> str | None:
+    """The override's value that ``cfg``'s schema refuses, with the key and what it
+    expects, as hydra would meet it while merging (omegaconf's ``update``); None when
+    every value fits."""
+    if override.is_sweep_override() and not override.is_discrete_sweep():
+        return None  # an interval: the sweeper draws the values, checked per job
+    if not override.is_sweep_override():
+        values, texts = [override.value()], [override.get_value_element_as_str()]
+    else:
+        values = list(override.sweep_iterator())
+        texts = (
+            list(override.sweep_string_iterator())
+            if override.value_type == ValueType.SIMPLE_CHOICE_SWEEP
+            else [str(v) for v in values]
+        )
+    for value, text in zip(values, texts, strict=True):
+        try:
+            OmegaConf.update(cfg.copy(), override.key_or_group, value, merge=True)
+        except ValidationError as error:
+            reason = str(error).splitlines()[0]
+            expected = next((w for k, w in _EXPECTED.items() if k in reason), None)
+            what = f"expected {expected}" if expected else reason
+            return f"{override.key_or_group}={text}: {what} ({reason})"
     return None
 
 
@@ -144,9 +186,26 @@ def _option_with(config_name: str, key: str, choices: list[str]) -> str | None:
     return None
 
 
+def one_line_warnings(prog: str) -> None:
+    """Show a command's user warnings as ``prog: warning: message``: Python's default
+    names the source line that raised it (a dataclass's ``<string>``, hydra's
+    instantiate), which tells a user of the command nothing."""
+    default = warnings.formatwarning
+
+    def format_warning(message, category, filename, lineno, line=None) -> str:
+        if category is UserWarning:
+            return f"{prog}: warning: {message}\n"
+        return default(message, category, filename, lineno, line)
+
+    warnings.formatwarning = format_warning
+
+
 def check_overrides(prog: str, config_name: str, args: Sequence[str]) -> None:
-    """Exit 2 with procrl's message when an override names a key the config lacks."""
-    message = unknown_key(config_name, args)
+    """Exit 2 with procrl's one-line message when an override names a key the config
+    lacks or gives a value of the wrong type; from here on, warnings print one line each
+    (:func:`one_line_warnings`)."""
+    one_line_warnings(prog)
+    message = override_problem(config_name, args)
     if message is not None:
         print(f"{prog}: {message}", file=sys.stderr)
         sys.exit(2)

@@ -77,6 +77,16 @@ def rollout_with_inputs(env: EnvBase, u: torch.Tensor) -> list[TensorDictBase]:
     return steps
 
 
+def run_main(entry, argv: list[str], monkeypatch, capsys) -> tuple[int, str]:
+    """A command's entry point (``procrl.train.cli``, …) run in this process with
+    ``argv``, as the shell would start it: its exit status and what it printed."""
+    monkeypatch.setattr(sys, "argv", ["procrl", *argv])
+    with pytest.raises(SystemExit) as stopped:
+        entry()
+    captured = capsys.readouterr()
+    return stopped.value.code, captured.out + captured.err
+
+
 def compose_config(run_dir, *overrides: str, config_name: str = "config", hydra: bool = False):
     """The packaged training config composed with ``overrides``, writing into ``run_dir``
     (with hydra's own section, the sweeper's parameters among them, when ``hydra``)."""

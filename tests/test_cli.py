@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from procrl.cli import unknown_key
+from procrl.cli import override_problem
 
 
 @pytest.mark.parametrize(
@@ -22,7 +22,7 @@ from procrl.cli import unknown_key
     ],
 )
 def test_a_mistyped_key_or_option_is_named_with_the_closest_one(args, message):
-    found = unknown_key("config", args)
+    found = override_problem("config", args)
     assert found is not None and message in found
 
 
@@ -39,12 +39,12 @@ def test_a_mistyped_key_or_option_is_named_with_the_closest_one(args, message):
     ],
 )
 def test_overrides_of_existing_keys_pass(args):
-    assert unknown_key("config", args) is None
+    assert override_problem("config", args) is None
 
 
 def test_the_evaluation_config_is_checked_too():
     import procrl.reports.evaluate  # noqa: F401  (registers the protocol group)
 
-    assert unknown_key("evaluate", ["run=x", "protocol.noise_std=0.1"]) is None
-    found = unknown_key("evaluate", ["run=x", "protocol.nois_std=0.1"])
+    assert override_problem("evaluate", ["run=x", "protocol.noise_std=0.1"]) is None
+    found = override_problem("evaluate", ["run=x", "protocol.nois_std=0.1"])
     assert found is not None and "did you mean 'protocol.noise_std'?" in found

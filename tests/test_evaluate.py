@@ -119,12 +119,12 @@ def test_bad_evaluation_requests_are_refused_with_a_message(run_dir, tmp_path, n
     from hydra import compose, initialize_config_dir
     from hydra.errors import MissingConfigException
 
-    from procrl.cli import unknown_key
+    from procrl.cli import override_problem
     from procrl.reports.evaluate import EvaluationError
 
     make_overrides, message = BAD_REQUESTS[name]
     overrides = [*make_overrides(run_dir, tmp_path), *NO_BASELINES]
-    problem = unknown_key("evaluate", overrides)
+    problem = override_problem("evaluate", overrides)
     if problem is None:
         with pytest.raises((EvaluationError, MissingConfigException)) as error:
             with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

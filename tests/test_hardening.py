@@ -18,18 +18,22 @@ from omegaconf import OmegaConf
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import procrl.rl.train as train_module
-from conftest import compose_config
+from conftest import compose_config, run_main
 from procrl import Controller
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, LOG_FILE, METRICS_FILE
 from procrl.reports.evaluate import main as evaluate_main
 from procrl.rl.pipeline import warn_unreachable_setpoints
 from procrl.rl.train import TrainingDiverged, train
+from procrl.train import cli as train_cli
 from procrl.train import main as train_main
 
 BAD_CONFIGS = [
     (["no_such_key=1"], "no_such_key"),
     (["network.hidden_size=0"], "network.hidden_size"),
-    (["network.hidden_size=abc"], "network.hidden_size"),
+    (["network.hidden_size=abc"], "network.hidden_size=abc: expected a whole number"),
+    (["state.d_y=two"], "state.d_y=two: expected a whole number"),
+    (["train.progress=maybe"], "train.progress=maybe: expected true or false"),
+    (["seed=0,x"], "seed=x: expected a whole number"),
     (["network.num_layers=0"], "network.num_layers"),
     (["network.cell=rnn"], "network.cell"),
     (["network.activation=swish9"], "network.activation"),
@@ -40,7 +44,7 @@ BAD_CONFIGS = [
     (["plant.u_min=40"], "plant.u_min"),
     (["plant.delay=-1"], "plant.delay"),
     (["plant.dt=null"], "plant.dt"),
-    (["plant.den=[1,-1.5]"], "plant.allow_unstable"),
+    (["plant.den=[1,-1.5]"], "plant.allow_unstable=true structure=none"),
     (["reward.alpha=[0.001,0.01]"], "reward.alpha"),
     (["reward.alpha=[-0.01]"], "reward.alpha"),
     (["state.d_y=-1"], "state.d_y"),
@@ -79,14 +83,6 @@ BAD_CONFIGS = [
 ]
 
 
-def run_main(entry, argv: list[str], monkeypatch, capsys) -> tuple[int, str]:
-    monkeypatch.setattr(sys, "argv", ["procrl", *argv])
-    with pytest.raises(SystemExit) as stopped:
-        entry()
-    captured = capsys.readouterr()
-    return stopped.value.code, captured.out + captured.err
-
-
 @pytest.mark.parametrize(
     ("overrides", "field"), BAD_CONFIGS, ids=[" ".join(o[0]) for o in BAD_CONFIGS]
 )
@@ -94,9 +90,10 @@ def test_bad_config_ends_the_run_at_once_naming_the_field(
     tmp_path, monkeypatch, capsys, overrides, field
 ):
     argv = [f"hydra.run.dir={tmp_path}", "debug=smoke", *overrides]
-    code, output = run_main(train_main, argv, monkeypatch, capsys)
-    assert code != 0
+    code, output = run_main(train_cli, argv, monkeypatch, capsys)
+    assert code == 2, output  # README: exit 2, procrl's own message, before any work
     assert field in output
+    assert "HYDRA_FULL_ERROR" not in output
     assert "Traceback" not in output
     assert not (tmp_path / CHECKPOINT_FILE).exists()
 

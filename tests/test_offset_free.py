@@ -59,34 +59,43 @@ def actor(spec: NetworkSpec, seed: int, *, scale: float = 1.0) -> torch.nn.Modul
 
 
 def rest_state(u: np.ndarray, plant: PlantSpec, setpoint, d_out, d_in):
-    """The window and input history the actor sees with the loop at rest at input ``u``."""
+    """The window and input history the actor sees with the loop at rest at input ``u``
+    (``setpoint``, ``d_out``, ``d_in``: numbers, or arrays of ``u``'s length)."""
     u = torch.as_tensor(u, dtype=torch.float64).reshape(-1, 1, 1)
+    setpoint, d_out, d_in = (
+        torch.as_tensor(np.asarray(v, dtype=float)).reshape(-1, 1, 1)
+        for v in (setpoint, d_out, d_in)
+    )
     y = plant.steady_state_gain * (u + d_in) + d_out
     sample = torch.cat([y, setpoint - y], dim=-1)
     return sample.expand(-1, DIMS.window, 2), u.expand(-1, DIMS.d_a, 1), y.reshape(-1)
 
 
-def rest_errors(net, plant: PlantSpec, setpoint, d_out, d_in) -> list[float]:
-    """``sp - y`` at every rest point with the input strictly inside its bounds."""
+def rest_errors(net, plant: PlantSpec, cases) -> list[list[float]]:
+    """Per case ``(setpoint, d_out, d_in)``, ``sp - y`` at every rest point with the input
+    strictly inside its bounds: sign changes of ``mu(s(u)) - u`` on a grid, then bisection
+    of all of them at once (one actor call per halving)."""
+    setpoint, d_out, d_in = (np.asarray(column, dtype=float) for column in zip(*cases, strict=True))
 
-    def excess(u):
-        window, history, _ = rest_state(u, plant, setpoint, d_out, d_in)
+    def excess(u, case):
+        window, history, _ = rest_state(u, plant, setpoint[case], d_out[case], d_in[case])
         with torch.no_grad():
             return (net(window, history).reshape(-1) - history[:, -1, 0]).numpy()
 
     grid = np.linspace(DIMS.u_min, DIMS.u_max, 4001)[1:-1]
-    values = excess(grid)
-    errors = []
-    for i in np.flatnonzero(np.sign(values[:-1]) != np.sign(values[1:])):
-        low, high = grid[i], grid[i + 1]
-        for _ in range(60):  # bisection to float64 resolution
-            middle = (low + high) / 2
-            if np.sign(excess(np.array([middle]))[0]) == np.sign(excess(np.array([low]))[0]):
-                low = middle
-            else:
-                high = middle
-        _, _, y = rest_state(np.array([low]), plant, setpoint, d_out, d_in)
-        errors.append(float(setpoint - y[0]))
+    every = np.repeat(np.arange(len(cases)), grid.size)
+    values = excess(np.tile(grid, len(cases)), every).reshape(len(cases), grid.size)
+    case, i = np.nonzero(np.sign(values[:, :-1]) != np.sign(values[:, 1:]))
+    low, high = grid[i], grid[i + 1]
+    sign_low = np.sign(excess(low, case))
+    for _ in range(60):  # bisection to float64 resolution
+        middle = (low + high) / 2
+        same = np.sign(excess(middle, case)) == sign_low
+        low, high = np.where(same, middle, low), np.where(same, high, middle)
+    _, _, y = rest_state(low, plant, setpoint[case], d_out[case], d_in[case])
+    errors: list[list[float]] = [[] for _ in cases]
+    for k, e in zip(case, setpoint[case] - y.numpy(), strict=True):
+        errors[k].append(float(e))
     return errors
 
 
@@ -102,8 +111,7 @@ def test_every_rest_point_of_the_velocity_actor_has_zero_error(spec, plant):
     for seed in range(3):
         for scale in (1.0, 30.0):
             net = actor(spec, seed, scale=scale)
-            for setpoint, d_out, d_in in CASES:
-                errors = rest_errors(net, plant, setpoint, d_out, d_in)
+            for (setpoint, _, _), errors in zip(CASES, rest_errors(net, plant, CASES), strict=True):
                 assert errors, "a reachable set-point has a rest point"
                 assert max(abs(e) for e in errors) < 1e-6, (seed, scale, setpoint, errors)
 
@@ -114,45 +122,52 @@ def test_the_absolute_actor_has_rest_points_off_the_setpoint(spec):
     worst = max(
         abs(e)
         for seed in range(3)
-        for setpoint, d_out, d_in in CASES
-        for e in rest_errors(actor(absolute, seed), PAPER, setpoint, d_out, d_in)
+        for errors in rest_errors(actor(absolute, seed), PAPER, CASES)
+        for e in errors
     )
     assert worst > 0.1
 
 
-def settle(net, plant: PlantSpec, setpoint: float, d_out: float, d_in: float, steps: int):
-    """Closed loop from rest in float64; returns the errors and inputs of every sample."""
-    a, b, c, d = plant.state_space()
-    x = np.zeros((a.shape[0], 1))
-    window, history = [], [0.0] * DIMS.d_a
+def settle(net, plants: list[PlantSpec], cases, steps: int):
+    """Closed loops from rest in float64, one per plant and case ``(setpoint, d_out,
+    d_in)``, batched through ``net``; returns the errors and inputs of every sample,
+    ``[plants, cases, steps]``."""
+    systems = [plant.state_space() for plant in plants]
+    assert not any(d.any() for _, _, _, d in systems)
+    setpoint, d_out, d_in = (np.asarray(column, dtype=float) for column in zip(*cases, strict=True))
+    xs = [np.zeros((len(cases), a.shape[0])) for a, _, _, _ in systems]
+    loops = len(plants) * len(cases)
+    window = torch.zeros(loops, DIMS.window, 2, dtype=torch.float64)  # "rest" padding
+    history = torch.zeros(loops, DIMS.d_a, 1, dtype=torch.float64)
     errors, inputs = [], []
     for _ in range(steps):
-        y = float((c @ x)[0, 0]) + d_out
-        sample = [y, setpoint - y]
-        window = [*(window or [[0.0, 0.0]] * DIMS.window)[1:], sample]  # "rest" padding
+        y = np.concatenate([x @ c[0] for x, (_, _, c, _) in zip(xs, systems, strict=True)])
+        y = y + np.tile(d_out, len(plants))
+        e = np.tile(setpoint, len(plants)) - y
+        sample = torch.tensor(np.stack([y, e], axis=-1)).unsqueeze(1)
+        window = torch.cat([window[:, 1:], sample], dim=1)
         with torch.no_grad():
-            u = float(
-                net(
-                    torch.tensor([window], dtype=torch.float64),
-                    torch.tensor(history, dtype=torch.float64).reshape(1, -1, 1),
-                )
-            )
-        history = [*history[1:], u]
-        errors.append(setpoint - y)
+            u = net(window, history)
+        history = torch.cat([history[:, 1:], u.unsqueeze(1)], dim=1)
+        u = u[:, 0].numpy().reshape(len(plants), len(cases))
+        for k, (a, b, _, _) in enumerate(systems):
+            xs[k] = xs[k] @ a.T + np.outer(u[k] + d_in, b[:, 0])
+        errors.append(e.reshape(len(plants), len(cases)))
         inputs.append(u)
-        x = a @ x + b * (u + d_in)
-        assert not d.any()
-    return np.array(errors), np.array(inputs)
+    return np.stack(errors, axis=-1), np.stack(inputs, axis=-1)
 
 
-@pytest.mark.parametrize("name", ["nominal", "gain x1.25", "gain x0.75", "delay +1", "slower x1.3"])
-def test_fresh_velocity_actors_settle_on_the_setpoint_of_drifted_plants(name):
+def test_fresh_velocity_actors_settle_on_the_setpoint_of_drifted_plants():
+    """Each fresh actor steps every plant's loops in one batch."""
+    names = ["nominal", "gain x1.25", "gain x0.75", "delay +1", "slower x1.3"]
     for seed in range(2):
         net = actor(SPECS["lstm"], seed)
-        for setpoint, d_out, d_in in CASES[:3]:
-            errors, inputs = settle(net, PLANTS[name], setpoint, d_out, d_in, steps=1500)
-            assert np.abs(np.diff(inputs[-100:])).max() < 1e-9, "the loop settled"
-            assert abs(errors[-1]) < 1e-6
+        errors, inputs = settle(net, [PLANTS[n] for n in names], CASES[:3], steps=1500)
+        for k, name in enumerate(names):
+            for j, case in enumerate(CASES[:3]):
+                settled = np.abs(np.diff(inputs[k, j, -100:])).max() < 1e-9
+                assert settled, f"the loop settled: {name}, {case}, seed {seed}"
+                assert abs(errors[k, j, -1]) < 1e-6, (name, case, seed)
 
 
 def test_the_velocity_actor_leaves_a_bound_as_soon_as_the_error_turns():

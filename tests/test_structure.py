@@ -108,16 +108,19 @@ def double_actor(seed: int, scale: float):
     return net
 
 
-def settle(plant: PlantSpec, actor, structure: StructureSpec, steps: int = 3000):
-    """Closed loops from rest in float64, one per case of ``CASES``, batched through the
-    actor: the plant simulated by hand (its own state space, the output and input steps
-    from sample 50), the structure by :class:`InternalModel` (the nominal model). Returns
-    per case the final error and input, and how much u and the trim still move at the end.
+def settle(plants: list[PlantSpec], actor, structure: StructureSpec, steps: int = 3000):
+    """Closed loops from rest in float64, one per plant and case of ``CASES``, batched
+    through the actor: each plant simulated by hand (its own state space, the output and
+    input steps from sample 50), the structure by :class:`InternalModel` (the nominal
+    model). Returns per plant and case (``[plants, cases]``) the final error and input,
+    and how much u and the trim still move at the end.
     """
-    a, b, c, d = plant.state_space()
-    models = [make_internal_model(NOMINAL, structure) for _ in CASES]
-    setpoint, d_out, d_in = (np.array(column) for column in zip(*CASES, strict=True))
-    x, y = np.zeros((len(CASES), a.shape[0])), np.zeros(len(CASES))
+    systems = [plant.state_space() for plant in plants]
+    loops = len(plants) * len(CASES)
+    models = [make_internal_model(NOMINAL, structure) for _ in range(loops)]
+    setpoint, d_out, d_in = (np.tile(column, len(plants)) for column in zip(*CASES, strict=True))
+    xs = [np.zeros((len(CASES), a.shape[0])) for a, _, _, _ in systems]
+    y = np.zeros(loops)
     window = history = None
     us, trims = [], []
     for t in range(steps):
@@ -127,43 +130,53 @@ def settle(plant: PlantSpec, actor, structure: StructureSpec, steps: int = 3000)
         window = sample.repeat(1, DIMS.window, 1) if window is None else window
         window = torch.cat([window[:, 1:], sample], dim=1)
         if history is None:
-            history = torch.zeros(len(CASES), DIMS.d_a, 1, dtype=torch.float64)
+            history = torch.zeros(loops, DIMS.d_a, 1, dtype=torch.float64)
         with torch.no_grad():
             u = actor(window, history).clamp(DIMS.u_min, DIMS.u_max)
         history = torch.cat([history[:, 1:], u.unsqueeze(1)], dim=1)
         u = u[:, 0].numpy()
         for m, yi, si, ui in zip(models, y, setpoint, u, strict=True):
             m.advance(y=yi, setpoint=si, u=ui)
-        u_plant = u + (d_in if t >= 50 else 0.0)
-        x = x @ a.T + np.outer(u_plant, b[:, 0])
-        y = x @ c[0] + d[0, 0] * u_plant + (d_out if t + 1 >= 50 else 0.0)
+        u_plant = (u + (d_in if t >= 50 else 0.0)).reshape(len(plants), len(CASES))
+        outputs = []
+        for k, (a, b, c, d) in enumerate(systems):
+            xs[k] = xs[k] @ a.T + np.outer(u_plant[k], b[:, 0])
+            outputs.append(xs[k] @ c[0] + d[0, 0] * u_plant[k])
+        y = np.concatenate(outputs) + (d_out if t + 1 >= 50 else 0.0)
         us.append(u)
         trims.append([m.trim for m in models])
     tail = slice(-200, None)
     moving = np.maximum(np.ptp(us[tail], axis=0), np.ptp(trims[tail], axis=0))
-    return setpoint - y, u, moving
+    shape = (len(plants), len(CASES))
+    return (setpoint - y).reshape(shape), u.reshape(shape), moving.reshape(shape)
 
 
-@pytest.mark.parametrize("name", sorted(PLANTS))
-def test_every_rest_point_inside_the_bounds_is_on_the_setpoint_for_any_actor(name):
+TRIMS = {  # fast enough to settle within the simulation
+    "trim": StructureSpec(trim_gain=0.5, trim_band=0.5),
+    "trim-filtered": StructureSpec(trim_gain=0.2, trim_band=1.0, mismatch_filter=3.0),
+}
+
+
+@pytest.mark.parametrize("trim", sorted(TRIMS))
+def test_every_rest_point_inside_the_bounds_is_on_the_setpoint_for_any_actor(trim):
     """Random actors (two seeds, weights scaled ×1 and ×3: far from any trained one),
-    trims fast enough to settle within the simulation, drifted plants and both steps:
-    wherever the loop comes to rest with the input inside its bounds, |e| < 1e-6."""
-    plant = PLANTS[name]
-    rests = 0
-    for structure in (
-        StructureSpec(trim_gain=0.5, trim_band=0.5),
-        StructureSpec(trim_gain=0.2, trim_band=1.0, mismatch_filter=3.0),
-    ):
-        for seed in (0, 1):
-            for scale in (1.0, 3.0):
-                errors, u, moving = settle(plant, double_actor(seed, scale), structure)
-                inside = (DIMS.u_min + 1e-6 < u) & (u < DIMS.u_max - 1e-6)
-                at_rest = (moving < 1e-9) & inside
-                rests += int(at_rest.sum())
-                assert np.all(np.abs(errors[at_rest]) < 1e-6), (seed, scale, errors, moving)
-    print(f"{name}: {rests} of 32 loops at rest inside the bounds")
-    assert rests >= 2  # loops do settle inside the bounds: the check is not vacuous
+    drifted plants and both steps: wherever the loop comes to rest with the input inside
+    its bounds, |e| < 1e-6. Each actor steps every plant's loops in one batch."""
+    names = sorted(PLANTS)
+    rests = dict.fromkeys(names, 0)
+    for seed in (0, 1):
+        for scale in (1.0, 3.0):
+            actor = double_actor(seed, scale)
+            errors, u, moving = settle([PLANTS[n] for n in names], actor, TRIMS[trim])
+            inside = (DIMS.u_min + 1e-6 < u) & (u < DIMS.u_max - 1e-6)
+            at_rest = (moving < 1e-9) & inside
+            for k, name in enumerate(names):
+                rests[name] += int(at_rest[k].sum())
+                off = np.abs(errors[k][at_rest[k]])
+                assert np.all(off < 1e-6), (name, seed, scale, errors[k], moving[k])
+    print(f"{trim}: loops at rest inside the bounds, of 16 per plant: {rests}")
+    # loops do settle inside the bounds on every plant: the check is not vacuous
+    assert all(count >= 1 for count in rests.values()), rests
 
 
 def test_without_the_structure_the_same_actors_keep_an_offset():
@@ -213,6 +226,9 @@ def test_an_unstable_model_is_refused_before_any_work():
 
 @pytest.mark.slow
 def test_the_command_line_refuses_an_unstable_model_with_one_line(tmp_path):
+    """With plant.allow_unstable=true the plant's warning is one line naming no source
+    file, and the internal model's refusal the only other line. (Without the flag the
+    refusal names both ways out at once: test_hardening's BAD_CONFIGS.)"""
     result = subprocess.run(
         [
             sys.executable,
@@ -228,7 +244,12 @@ def test_the_command_line_refuses_an_unstable_model_with_one_line(tmp_path):
         timeout=300,
     )
     assert result.returncode == 2
-    lines = [line for line in result.stderr.splitlines() if line.startswith("procrl.train")]
-    assert len(lines) == 1 and "needs a stable model" in lines[0], result.stderr
-    assert "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert lines[0] == (
+        "procrl.train: warning: training on an unstable plant (pole modulus 1.05); its state "
+        "is clipped to ±1e+06 so outputs stay finite"
+    ), result.stderr
+    assert len(lines) == 2 and "needs a stable model" in lines[1], result.stderr
+    assert "Use structure=none" in lines[1]
+    assert "Traceback" not in result.stderr and "<string>" not in result.stderr
     assert not (tmp_path / "run").exists()

@@ -15,7 +15,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from tensordict.nn import TensorDictModule
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
-from conftest import PAPER, compose_config
+from conftest import PAPER, compose_config, run_main
 from procrl import Controller
 from procrl.config import Settings
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONF_DIR, FINAL_FILE, LOG_FILE, METRICS_FILE
@@ -308,15 +308,17 @@ BAD_INPUT = [
     (["state.d_y=-1"], "state.d_y"),
     (["env.num_envs=3"], "algo.frames_per_batch = 100 must be a multiple of env.num_envs"),
     (["train.total_frames=abc"], "train.total_frames"),
+    (["state.d_y=two"], "state.d_y=two: expected a whole number"),
     # the velocity actor needs u_{t-1}: both ways out are named
     (
         ["network.actor=velocity", "state.d_a=0"],
         "set state.d_a >= 1, or use network.actor=absolute",
     ),
 ]
-# the rows also run through the command line (exit code, no traceback, no run folder):
-# a mistyped key, a bad value, a bad group option and a refusal of the velocity actor
-ON_THE_COMMAND_LINE = (0, 2, 3, 9)
+# the rows also run through the command's entry point (exit code, no run folder): a
+# mistyped key, a bad value, a bad group option, a value of the wrong type and a refusal
+# of the velocity actor
+ON_THE_COMMAND_LINE = (0, 2, 3, 9, 10)
 
 
 @pytest.mark.parametrize(("overrides", "message"), BAD_INPUT)
@@ -325,11 +327,11 @@ def test_bad_input_is_refused_before_any_work_with_a_message(tmp_path, overrides
     while hydra composes (a wrong type), then train's checks."""
     from hydra.errors import ConfigCompositionException, MissingConfigException
 
-    from procrl.cli import unknown_key
+    from procrl.cli import override_problem
     from procrl.config import ConfigError
 
     run_dir = tmp_path / "run"
-    problem = unknown_key("config", overrides)
+    problem = override_problem("config", overrides)
     if problem is None:
         refusals = (ConfigError, MissingConfigException, ConfigCompositionException)
         with pytest.raises(refusals) as error:
@@ -339,28 +341,38 @@ def test_bad_input_is_refused_before_any_work_with_a_message(tmp_path, overrides
     assert not run_dir.exists()  # nothing written
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(("overrides", "message"), [BAD_INPUT[k] for k in ON_THE_COMMAND_LINE])
-def test_bad_input_ends_the_run_before_training_with_a_message(tmp_path, overrides, message):
+def test_bad_input_ends_the_run_before_training_with_a_message(
+    tmp_path, monkeypatch, capsys, overrides, message
+):
+    from procrl.train import cli
+
+    run_dir = tmp_path / "run"
+    argv = [f"hydra.run.dir={run_dir}", "debug=smoke", *overrides]
+    code, output = run_main(cli, argv, monkeypatch, capsys)
+    assert code == 2, output
+    assert message in output and "HYDRA_FULL_ERROR" not in output
+    assert not run_dir.exists()  # a rejected config leaves no run folder behind
+
+
+@pytest.mark.slow
+def test_a_value_of_the_wrong_type_exits_2_with_one_line(tmp_path):
+    """The command as a shell runs it: one line of procrl's, no traceback, no folder
+    (the other refusals through the same entry point: the test above)."""
     run_dir = tmp_path / "run"
     result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "procrl.train",
-            f"hydra.run.dir={run_dir}",
-            "debug=smoke",
-            *overrides,
-        ],
+        [sys.executable, "-m", "procrl.train", f"hydra.run.dir={run_dir}", "state.d_y=two"],
         cwd=tmp_path,
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert result.returncode == 2, result.stderr
-    assert message in result.stderr
-    assert "Traceback" not in result.stderr + result.stdout
-    assert not run_dir.exists()  # a rejected config leaves no run folder behind
+    assert result.stderr.splitlines() == [
+        "procrl.train: state.d_y=two: expected a whole number (Value 'two' of type 'str' "
+        "could not be converted to Integer)"
+    ]
+    assert not run_dir.exists() and not (tmp_path / "outputs").exists()
 
 
 def test_warm_start_pi_starts_the_velocity_actor_at_the_tuned_pi(tmp_path):

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, StepCounter
+from tqdm import tqdm
 
 # The names of the controllers in every comparison's tables and figures.
 RL, PI, OPTIMUM = "procrl", "PI (tuned)", "optimum (knows the plant)"
@@ -42,7 +43,9 @@ def _episode_length(env: EnvBase) -> int:
     return int(horizon)
 
 
-def rollout_controllers(env: EnvBase, controllers: Sequence[SetpointController]) -> TensorDictBase:
+def rollout_controllers(
+    env: EnvBase, controllers: Sequence[SetpointController], *, progress: str | None = None
+) -> TensorDictBase:
     """One full episode of ``env`` with ``controllers[i]`` driving plant copy ``i``.
 
     Parameters
@@ -52,6 +55,9 @@ def rollout_controllers(env: EnvBase, controllers: Sequence[SetpointController])
     controllers : sequence of controller objects, length ``copies``
         Each with ``reset()`` and ``step(*, y, setpoint) -> u`` [u unit]; reset first.
         With one output and one input they take and return numbers, otherwise arrays.
+    progress : str or None
+        The label of a bar of the episode's steps on stderr, shown when stderr is a
+        terminal (for controllers that take seconds, as the optimum does); None: no bar.
 
     Returns
     -------
@@ -84,5 +90,12 @@ def rollout_controllers(env: EnvBase, controllers: Sequence[SetpointController])
         tensordict["action"] = action.reshape(action_shape)
         return tensordict
 
-    with torch.no_grad():
-        return env.rollout(_episode_length(env), policy, break_when_any_done=False)
+    steps = _episode_length(env)
+    bar = tqdm(total=steps, desc=progress, unit="step", disable=None if progress else True)
+
+    def counted(tensordict: TensorDictBase) -> TensorDictBase:
+        bar.update()
+        return policy(tensordict)
+
+    with torch.no_grad(), bar:
+        return env.rollout(steps, counted, break_when_any_done=False)

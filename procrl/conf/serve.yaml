@@ -25,7 +25,8 @@ y_range: null                  # [low, high] of plausible outputs; outside it is
 setpoint_range: null           # null: the range it was trained for (from the file)
 read_timeout: null             # seconds a read or write may take; null: half the period
 reconnect_max_delay: 10.0      # longest wait between reconnection attempts [s]
-report_every: 60.0             # seconds between progress lines on the console
+report_every: null             # seconds between progress lines on the console; null: 60,
+                               #   or a tenth of the run when steps is given and shorter
 
 # the loop's folder: samples.csv, serve.log and hydra's record of the command (.hydra/)
 hydra:

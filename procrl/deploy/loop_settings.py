@@ -89,11 +89,25 @@ class ServeSettings:
             trained_range=widened(trusted, TRAINED_MARGIN),
             read_timeout=read_timeout,
             reconnect_max_delay=_positive("reconnect_max_delay", cfg.reconnect_max_delay),
-            report_every=_positive("report_every", cfg.report_every),
+            report_every=_report_every(cfg.report_every, period, steps),
             security=security,
             y_aux_nodes=tuple(aux),
             signals=controller.signals if controller.vector else None,
         )
+
+
+REPORT_EVERY = 60.0  # [s] between console lines of a loop that runs for minutes or longer
+REPORTS_PER_RUN = 10  # console lines of a loop of ``steps`` samples shorter than that
+
+
+def _report_every(value: object, period: float, steps: int | None) -> float:
+    """Seconds between the console's progress lines: ``report_every``, or, when null,
+    :data:`REPORT_EVERY`, or a tenth of a run of ``steps`` samples that is shorter."""
+    if value is not None:
+        return _positive("report_every", value)
+    if steps is None:
+        return REPORT_EVERY
+    return min(REPORT_EVERY, steps * period / REPORTS_PER_RUN)
 
 
 def _nodes_and_security(

@@ -101,7 +101,7 @@ class SampleLog:
         self.report_every = report_every
         self._window: Counter[str] = Counter()
         self.totals: Counter[str] = Counter()
-        self._next_report = report_every
+        self._next_report = 0.0  # a line at the first sample: the loop runs
         self._events: set[str] = set()
 
     def write(

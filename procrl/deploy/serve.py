@@ -82,16 +82,14 @@ async def serve(
             start=settings.start,
         )
         samples = SampleLog(run_dir / SAMPLES_FILE, settings.report_every, settings.signals)
-        log.info(
-            "serving %s: y %s, setpoint %s, u %s%s every %g s; log %s",
-            settings.endpoint,
-            settings.y_nodes,
-            settings.setpoint_nodes,
-            settings.u_nodes,
-            f", y_aux {list(settings.y_aux_nodes)}" if settings.y_aux_nodes else "",
-            settings.period,
-            samples.path,
+        started = (
+            f"serving {settings.endpoint}: y {settings.y_nodes}, setpoint "
+            f"{settings.setpoint_nodes}, u {settings.u_nodes}"
+            f"{f', y_aux {list(settings.y_aux_nodes)}' if settings.y_aux_nodes else ''} every "
+            f"{settings.period:g} s; samples: {samples.path}; events: {run_dir / LOG_FILE}"
         )
+        log.info("%s", started)
+        print(f"{PROG}: {started}", flush=True)  # the console shows warnings alone
         try:
             await _run(settings, plant, supervisor, samples, stop)
         finally:

@@ -174,13 +174,15 @@ class PlantSpec:
             if not self.allow_unstable:
                 raise ValueError(
                     f"the plant is unstable (a pole of modulus {radius:.4g} lies outside the unit "
-                    "circle): check plant.den, or set plant.allow_unstable=true to train on it "
-                    "anyway (its state is then bounded)"
+                    "circle): check plant.den, or train on it anyway with "
+                    "plant.allow_unstable=true structure=none (its state is then bounded; the "
+                    "internal-model structure needs a stable plant)"
                 )
+            # stacklevel 3: past the dataclass's generated __init__ to whoever built the plant
             warnings.warn(
                 f"training on an unstable plant (pole modulus {radius:.4g}); its state is "
                 f"clipped to ±{STATE_LIMIT:g} so outputs stay finite",
-                stacklevel=2,
+                stacklevel=3,
             )
 
     def _discretise(self, num: tuple[float, ...], den: tuple[float, ...]):

@@ -58,7 +58,7 @@ def compare(
         rollouts[PI] = rollout_controllers(env, [copy.deepcopy(pi) for _ in range(episodes)])
     if optimum_horizon:
         optima = [make_optimum(plant, protocol.alpha, optimum_horizon) for _ in range(episodes)]
-        rollouts[OPTIMUM] = rollout_controllers(env, optima)
+        rollouts[OPTIMUM] = rollout_controllers(env, optima, progress=OPTIMUM)
     report: dict = {"protocol": asdict(protocol), "controllers": {}}
     scales = plant_scales(plant)
     for label, rollout in rollouts.items():

@@ -38,7 +38,7 @@ from procrl.baselines.decentralised import (
     recorded_decentralised_pi,
     tune_decentralised_pi,
 )
-from procrl.baselines.pi import run_pi, tune_pi
+from procrl.baselines.pi import recorded_gains, run_pi, tune_pi
 from procrl.cli import check_overrides
 from procrl.config import ConfigError, build, load_run_config
 from procrl.files import CONF_DIR, CONFIG_FILE, HYDRA_DIR, TENSORBOARD_DIR, remove_unused_run_dir
@@ -128,11 +128,15 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         setpoints = run_cfg.setpoint if run_cfg is not None else {}
         low_high = (setpoints.get("low"), setpoints.get("high"))
         if training_plant is None:  # a bare controller file: the PI of the plant given
+            _say("tuning the PI on the plant given")
             pi = tune_pi(plant, tuning_setpoints(*low_high))
         else:  # the one the run recorded, tuned on its training plant
+            if recorded_gains(run_dir) is None:
+                _say("tuning the PI on the run's training plant (the run recorded none)")
             pi = run_pi(run_dir, training_plant, tuning_setpoints(*low_high))
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
+    _say_what_runs(protocol, pi is not None, horizon)
     if grid:
         try:
             result = run_grid(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
@@ -179,9 +183,11 @@ def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_
     if cfg.baselines.pi:
         pi = recorded_decentralised_pi(run_dir, plant)
         if pi is None:
+            _say("tuning one PI per loop on the run's validation set-points")
             pi = tune_decentralised_pi(plant, validation.setpoints)
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
+    _say_what_runs(protocol, pi is not None, horizon)
     if grid:
         result = run_vector_grid(controller, plant, protocol, test, pi=pi, optimum_horizon=horizon)
         result["run"] = str(run_dir)
@@ -195,6 +201,23 @@ def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_
     paths = write_report(report, rollouts, output_dir, dt=plant.period, plant=plant)
     report["files"] = [str(p) for p in paths]
     return report
+
+
+def _say(message: str) -> None:
+    """A progress line on stderr: the PI's tuning and the optimum take seconds to
+    minutes, and a bar (the optimum's steps, the grid's cells) shows only on a terminal."""
+    print(f"procrl.evaluate: {message}", file=sys.stderr, flush=True)
+
+
+def _say_what_runs(protocol: Protocol | RobustnessGrid, pi: bool, horizon: int | None) -> None:
+    names = ["the controller", *(["the PI"] if pi else [])]
+    names += [f"the optimum (horizon {horizon})"] if horizon else []
+    who = ", ".join(names)
+    if isinstance(protocol, RobustnessGrid):
+        _say(f"scoring {who} on each cell of the drift grid and each step")
+    else:
+        episodes = len(protocol.setpoints)
+        _say(f"scoring {who} on {episodes} episodes of {protocol.steps} steps")
 
 
 def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
