@@ -94,7 +94,7 @@ def override_problem(config_name: str, args: Sequence[str]) -> str | None:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             cfg = compose(config_name, overrides=choices)
     except MissingConfigException as error:  # an unknown option of a group: name the options
-        return str(error).split("\nConfig search path")[0].strip()
+        return _missing_option(error, choices)
     except (HydraException, ValueError):  # e.g. a number given to a group: setpoint=3
         return None  # hydra reports it itself
     finally:
@@ -116,6 +116,19 @@ def override_problem(config_name: str, args: Sequence[str]) -> str | None:
                 f"config needs a leading '+', e.g. +{key}=…)"
             )
     return next(filter(None, (_wrong_type(cfg, o) for o in values)), None)
+
+
+def _missing_option(error: MissingConfigException, choices: list[str]) -> str:
+    """One line for hydra's several: the group, the option asked for, and the ones it has."""
+    text = str(error).split("\nConfig search path")[0].strip()
+    group = text.partition("Available options in '")[2].partition("'")[0]
+    asked = next((c for c in choices if c.startswith(f"{group}=")), None)
+    if not group or asked is None or not error.options:
+        return " ".join(text.split())
+    options = sorted(o for o in error.options if not o.endswith("_schema"))  # schemas.py's
+    return f"{asked} is not an option of {group}: available options in '{group}': " + ", ".join(
+        options
+    )
 
 
 # omegaconf's words for the types a schema field converts to, as a user reads them

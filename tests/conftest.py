@@ -6,12 +6,14 @@ from __future__ import annotations
 import copy
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from filelock import FileLock
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
@@ -120,18 +122,49 @@ def train_and_export(run: Path, *overrides: str) -> Path:
     return run
 
 
+def built_once(tmp_path_factory, name: str, build) -> Path:
+    """The folder ``build(folder)`` fills, built once per test run by whichever pytest-xdist
+    worker asks first while the others wait for it (a file lock), then shared by all.
+    Tests read it; a test that writes into a run works on a copy (:func:`copy_of`)."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # this run's folder, above each worker's own
+    folder = base / f"shared-{name}"
+    with FileLock(f"{folder}.lock"):
+        if not (folder / BUILT).is_file():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            build(folder)
+            (folder / BUILT).touch()
+    return folder
+
+
+BUILT = ".built"  # written last: the folder is complete
+
+
+def copy_of(run: Path, directory: Path) -> Path:
+    """A copy of a shared run in ``directory`` (``directory/run``), for a test that writes
+    into it (an evaluation, a deleted file)."""
+    target = directory / "run"
+    shutil.copytree(run, target, ignore=shutil.ignore_patterns(BUILT))
+    return target
+
+
 @pytest.fixture(scope="session")
 def smoke_pi_run(tmp_path_factory) -> Path:
     """The velocity actor from the tuned PI (so a smoke run already tracks as that PI
-    does), the actor alone, with the end-of-run comparison (so the export carries the
-    PI), trained and exported once for the session."""
-    return train_and_export(
-        tmp_path_factory.mktemp("smoke-pi"),
-        "network.actor=velocity",
-        "structure=none",
-        "warm_start=pi",
-        "train.baselines=true",
-    )
+    does and its metrics.json records the PI, which the export carries), the actor
+    alone, trained and exported once per test run."""
+    overrides = ("network.actor=velocity", "structure=none", "warm_start=pi")
+    return built_once(tmp_path_factory, "smoke-pi", lambda run: train_and_export(run, *overrides))
+
+
+@pytest.fixture(scope="session")
+def paper_run(tmp_path_factory) -> Path:
+    """``python -m procrl.train debug=smoke`` (the default: the paper's actor inside the
+    internal model), exported, once per test run: for the tests that need *a* trained
+    run of the paper plant (evaluate, export, the robustness report)."""
+    return built_once(tmp_path_factory, "paper", train_and_export)
 
 
 VECTOR_PLANTS = {

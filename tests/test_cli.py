@@ -14,7 +14,11 @@ from procrl.cli import override_problem
         (["seed=1", "algo.lr_actr=1e-3"], "did you mean 'algo.lr_actor'?"),
         (["-m", "seed=0,1", "trian.total_frames=5"], "did you mean 'train.total_frames'?"),
         (["algo=td3", "algo.loss.policy_dely=3"], "did you mean 'algo.loss.policy_delay'?"),
-        (["network=lstmm"], "Available options in 'network'"),
+        (
+            ["network=lstmm"],
+            "network=lstmm is not an option of network: available options in 'network': "
+            "gru, lstm, mlp",
+        ),
         # a key of another option of the group: name that option
         (["setpoint.changes=2"], "a key of setpoint=steps, not of setpoint=paper"),
         (["network=mlp", "network.cell=gru"], "a key of network=gru, not of network=mlp"),

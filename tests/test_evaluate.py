@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import compose_config
+from conftest import compose_config, copy_of, run_main
 from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.files import (
     CONF_DIR,
@@ -27,18 +27,10 @@ NO_BASELINES = ("baselines.pi=false", "baselines.optimum=false")
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory) -> Path:
-    """A smoke training run, shared by the tests of this module."""
-    directory = tmp_path_factory.mktemp("run")
-    result = subprocess.run(
-        [sys.executable, "-m", "procrl.train", "debug=smoke", f"hydra.run.dir={directory}"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=directory,
-    )
-    assert result.returncode == 0, result.stderr
-    return directory
+def run_dir(paper_run, tmp_path_factory) -> Path:
+    """The session's smoke run of the paper plant (``python -m procrl.train
+    debug=smoke``), copied for this module's evaluations to write into."""
+    return copy_of(paper_run, tmp_path_factory.mktemp("evaluate"))
 
 
 def evaluate(*overrides: str) -> subprocess.CompletedProcess:
@@ -79,18 +71,32 @@ def test_evaluate_compares_the_run_with_the_pi_and_the_optimum(run_dir):
     assert (directory / REPORT_FIGURE_FILE).stat().st_size > 10_000
     assert (directory / REPORT_TABLE_FILE).read_text().strip() == markdown_table(report)
     assert "| optimum (knows the plant) |" in result.stdout
+    # what it is doing while it works: the PI (this run recorded none), then the scoring
+    assert "procrl.evaluate: tuning the PI on the run's training plant" in result.stderr
+    assert (
+        "procrl.evaluate: scoring the controller, the PI, the optimum (horizon 30) on 8 "
+        "episodes of 200 steps"
+    ) in result.stderr
+
+
+def evaluate_here(monkeypatch, *overrides: str) -> None:
+    """``python -m procrl.evaluate <overrides>`` through its entry point, in this process
+    (the command as a process: the test above)."""
+    from procrl.evaluate import cli
+
+    monkeypatch.setattr(sys, "argv", ["procrl.evaluate", *overrides])
+    cli()
 
 
 @pytest.mark.slow
-def test_evaluate_runs_a_setpoint_schedule_and_a_drifted_plant(run_dir):
+def test_evaluate_runs_a_setpoint_schedule_and_a_drifted_plant(run_dir, monkeypatch):
     schedule = "protocol.setpoints=[[1,4,2,5],[3,0.5,4.5,2]]"
-    result = evaluate(f"run={run_dir}", schedule, "protocol.name=steps", *NO_BASELINES)
-    assert result.returncode == 0, result.stderr
+    evaluate_here(monkeypatch, f"run={run_dir}", schedule, "protocol.name=steps", *NO_BASELINES)
     report, _ = latest_report(run_dir, "steps")
     assert len(report["controllers"][RL]["episodes"]["return"]) == 2
     # the paper plant with its gain 25 % higher: the optimum knows it, the PI does not
-    result = evaluate(f"run={run_dir}", "plant.num=[0.0625]", "protocol.name=gain125")
-    assert result.returncode == 0, result.stderr
+    gain125 = ("plant.num=[0.0625]", "protocol.name=gain125", "baselines.pi=false")
+    evaluate_here(monkeypatch, f"run={run_dir}", *gain125)
     report, _ = latest_report(run_dir, "gain125")
     assert report["plant"]["num"] == [0.0625]
     assert report["controllers"][OPTIMUM]["mean"]["return"] > -13.73  # more gain, less effort
@@ -103,7 +109,8 @@ BAD_REQUESTS = {  # overrides (from the trained run and an empty folder), the me
     "bad-protocol": (lambda run, tmp: [f"run={run}", "protocol.steps=0"], "protocol.steps"),
     "no-such-protocol": (
         lambda run, tmp: [f"run={run}", "protocol=nope"],
-        "Available options in 'protocol'",
+        "protocol=nope is not an option of protocol: available options in 'protocol': "
+        "robustness, test",
     ),
     "bad-plant": (lambda run, tmp: [f"run={run}", "plant.den=[0,1]"], "leading zero"),
     "no-run": (lambda run, tmp: [], "run"),
@@ -135,14 +142,18 @@ def test_bad_evaluation_requests_are_refused_with_a_message(run_dir, tmp_path, n
     assert not (tmp_path / "nowhere").exists()
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", ON_THE_COMMAND_LINE)
-def test_bad_evaluation_requests_end_with_a_message(run_dir, tmp_path, name):
+def test_bad_evaluation_requests_end_with_a_message(run_dir, tmp_path, monkeypatch, capsys, name):
+    """Through the command's entry point: exit 2 and procrl's one line, no folder."""
+    from procrl.evaluate import cli
+
     make_overrides, message = BAD_REQUESTS[name]
-    result = evaluate(*make_overrides(run_dir, tmp_path), *NO_BASELINES)
-    assert result.returncode != 0
-    assert message in result.stderr
-    assert "Traceback" not in result.stderr
+    argv = [*make_overrides(run_dir, tmp_path), *NO_BASELINES]
+    code, output = run_main(cli, argv, monkeypatch, capsys)
+    assert code == 2, output
+    lines = output.strip().splitlines()
+    assert lines[-1].startswith("procrl.evaluate: ") and message in output, output
+    assert "HYDRA_FULL_ERROR" not in output
     assert not (tmp_path / "nowhere").exists()
 
 
@@ -167,10 +178,12 @@ def test_plant_overrides_change_the_runs_own_plant_not_the_default_one(tmp_path)
 
 
 @pytest.mark.slow
-def test_the_robustness_protocol_writes_its_table_and_heat_map(run_dir):
+def test_the_robustness_protocol_writes_its_table_and_heat_map(run_dir, monkeypatch, capsys):
     small = ("protocol.gains=[0.75,1.25]", "protocol.time_constants=[1.0]", "protocol.delays=[0]")
-    result = evaluate(f"run={run_dir}", "protocol=robustness", *small, "baselines.optimum=false")
-    assert result.returncode == 0, result.stderr
+    evaluate_here(
+        monkeypatch, f"run={run_dir}", "protocol=robustness", *small, "baselines.optimum=false"
+    )
+    result = capsys.readouterr()
     directory = sorted((run_dir / EVALUATION_DIR).glob("robustness-*"))[-1]
     report = json.loads((directory / "robustness.json").read_text())
     assert [row["cell"] for row in report["cells"]] == [
@@ -180,4 +193,4 @@ def test_the_robustness_protocol_writes_its_table_and_heat_map(run_dir):
         "input step +1.4",
     ]
     assert (directory / "robustness.png").stat().st_size > 10_000
-    assert "| output step +0.5 |" in result.stdout and "ss err" in result.stdout
+    assert "| output step +0.5 |" in result.out and "ss err" in result.out

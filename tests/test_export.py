@@ -1,8 +1,9 @@
 """ONNX export (procrl.export) and the torch-free runtime (procrl.runtime).
 
-The fast tests export fresh (untrained) actors once per module and drive handmade ONNX
-graphs; the slow ones train three smoke runs, export them with the CLI and close the
-public test protocol's loops with both controllers.
+The fast tests export fresh (untrained) actors of each network and window once per
+module and drive handmade ONNX graphs; the slow ones close the public test protocol's
+loops with both controllers of the session's two smoke runs (conftest), which were
+trained and exported with the command line.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from onnx import TensorProto, helper
 
 import procrl
 import procrl.deploy.export
-from conftest import PAPER, train_and_export
+from conftest import PAPER
 from procrl.deploy.export import cli, export
 from procrl.files import BEST_FILE
 from procrl.plant.lti import PlantSpec
@@ -43,6 +44,9 @@ FRESH = {  # fresh actors: network, d_y, d_a, internal model
         None,
     ),
     "absolute-lstm-internal-model": (NetworkSpec(hidden_size=8, actor="absolute"), 2, 2, MODEL),
+    # a longer window and input history; the feed-forward actor
+    "velocity-gru-dy4-da3": (NetworkSpec(cell="gru", hidden_size=8, actor="velocity"), 4, 3, None),
+    "absolute-mlp": (NetworkSpec(kind="mlp", hidden_size=8, actor="absolute"), 2, 2, None),
 }
 
 
@@ -396,24 +400,19 @@ def test_the_module_exits_2_without_a_traceback(tmp_path):
 
 # --- trained runs -----------------------------------------------------------------------
 
-TRAINED = {  # overrides of the smoke run, and the padding its actor has
-    "default": ([], "same"),  # the paper's actor inside the internal model
-    "velocity-pi": (None, "rest"),  # the session's smoke run (conftest.smoke_pi_run)
-    "gru-dy4-da3": (
-        ["network=gru", "network.actor=velocity", "state.d_y=4", "state.d_a=3"],
-        "rest",
-    ),
-    "mlp-absolute": (["network=mlp", "structure=none"], "same"),
+# the session's smoke runs (conftest), trained and exported with the command line, and
+# the padding their actors have; other networks and windows: FRESH above
+TRAINED = {
+    "default": ("paper_run", "same"),  # the paper's actor inside the internal model
+    "velocity-pi": ("smoke_pi_run", "rest"),  # the velocity actor from the tuned PI
 }
 
 
-@pytest.fixture(scope="module", params=sorted(TRAINED))
-def trained(request, tmp_path_factory) -> tuple[Path, str]:
+@pytest.fixture(params=sorted(TRAINED))
+def trained(request) -> tuple[Path, str]:
     """A smoke training run, exported with the command line."""
-    overrides, padding = TRAINED[request.param]
-    if overrides is None:
-        return request.getfixturevalue("smoke_pi_run"), padding
-    return train_and_export(tmp_path_factory.mktemp(request.param), *overrides), padding
+    fixture, padding = TRAINED[request.param]
+    return request.getfixturevalue(fixture), padding
 
 
 @pytest.mark.slow

@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 
 import procrl
+from conftest import copy_of
 from procrl.baselines.reference import OPTIMUM, PI, RL
+from procrl.files import EVALUATION_DIR
 from procrl.reports.comparison import gap_percent
 from procrl.reports.robustness import RobustnessGrid, cell_name
 from procrl.reports.robustness_report import EVALUATE_COMMAND, main
@@ -225,36 +224,26 @@ def test_a_root_that_is_not_a_directory_is_an_error(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_the_tracking_figure_draws_a_trained_controller(tmp_path):
-    run = tmp_path / "run"
-    environment = {
-        **os.environ,
-        "PYTHONPATH": os.pathsep.join(
-            [str(Path(procrl.__file__).parents[1]), os.environ.get("PYTHONPATH", "")]
-        ),
-    }
+def test_the_tracking_figure_draws_a_trained_controller(paper_run, tmp_path):
+    """The session's smoke run of the paper plant, evaluated on a small grid in this
+    process (procrl.evaluate protocol=robustness as a command: test_evaluate)."""
+    from hydra import compose, initialize_config_dir
 
-    def python(*arguments: str) -> None:
-        result = subprocess.run(
-            [sys.executable, "-m", *arguments],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            cwd=tmp_path,
-            env=environment,
-        )
-        assert result.returncode == 0, result.stderr[-3000:]
+    from procrl.files import CONF_DIR
+    from procrl.reports.evaluate import evaluate
 
-    python("procrl.train", "debug=smoke", "warm_start=null", f"hydra.run.dir={run}")
-    python(
-        "procrl.evaluate",
+    run = copy_of(paper_run, tmp_path)
+    overrides = [
         f"run={run}",
         "protocol=robustness",
         "protocol.gains=[1.0,1.25]",
         "protocol.time_constants=[1.0]",
         "protocol.delays=[0]",
         "baselines.optimum=false",
-    )
+    ]
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=overrides)
+    evaluate(cfg, run / EVALUATION_DIR / "robustness-20261223-120000", overrides)
     main([str(run), "--out", str(tmp_path / "report")])
     assert (tmp_path / "report" / "robustness_tracking.png").stat().st_size > 10_000
     rows = table((tmp_path / "report" / "robustness.md").read_text())
