@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -225,66 +224,80 @@ def resume_to_the_end(run_dir: Path, total: int) -> None:
     assert json.loads((run_dir / METRICS_FILE).read_text())["frames"] == total
 
 
-@pytest.mark.slow
-def test_a_killed_run_resumes_to_the_same_total_with_continuous_tensorboard(tmp_path):
-    command = [
-        sys.executable,
-        "-m",
-        "procrl.train",
-        "debug=smoke",
-        f"hydra.run.dir={tmp_path}",
-        "train.total_frames=1600",
-        "train.checkpoint_every_frames=500",
-    ]
-    process = subprocess.Popen(
-        command, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+def checkpoint_frames(run_dir: Path) -> int:
+    return torch.load(run_dir / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
+
+
+def validations(run_dir: Path) -> int:
+    """Validation lines in the run's train.log (appended to by every resume)."""
+    log = run_dir / LOG_FILE
+    return log.read_text().count("validation return") if log.exists() else 0
+
+
+def wait_until(condition, process: subprocess.Popen, what: str) -> None:
     deadline = time.time() + 240
-    while not (tmp_path / CHECKPOINT_FILE).exists() and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(1.0)  # die somewhere after the first checkpoint
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
-    killed_at = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
-    assert 0 < killed_at < 1600
-    resume_to_the_end(tmp_path, 1600)
+    while not condition():
+        assert process.poll() is None, f"the run ended before {what}: {process.communicate()}"
+        assert time.time() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.1)
+
+
+def stop_with(process: subprocess.Popen, stop: signal.Signals, run_dir: Path, total: int) -> int:
+    """Send ``stop`` (SIGINT or SIGTERM): the run checkpoints, exits 130 and its last line
+    says how to resume; returns the frame it stopped at."""
+    process.send_signal(stop)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert "Traceback" not in err, err
+    assert lines[-1].startswith(f"procrl.train: stopped by {stop.name} at frame ")
+    assert lines[-1].endswith(f"python -m procrl.train resume={run_dir}")
+    stopped_at = checkpoint_frames(run_dir)
+    assert 0 < stopped_at < total and f"at frame {stopped_at} of {total}" in lines[-1]
+    assert f"stopped by {stop.name}" in (run_dir / LOG_FILE).read_text()
+    return stopped_at
+
+
+@pytest.mark.slow
+def test_a_run_stopped_every_way_resumes_to_its_total_with_continuous_tensorboard(tmp_path):
+    """One run through each way a run ends early, each time resumed: Ctrl-C (SIGINT) and
+    SIGTERM stop it at a checkpoint of their own and say how to resume; SIGKILL loses
+    what came after the last periodic checkpoint. It still ends at its total, with its
+    tensorboard scalars continuous and the shipped controller the best validated."""
+    total, python = 1600, (sys.executable, "-m", "procrl.train")
+    start = [*python, "debug=smoke", f"hydra.run.dir={tmp_path}"]
+    start += [f"train.total_frames={total}", "train.checkpoint_every_frames=400"]
+    resume = [*python, f"resume={tmp_path}"]
+
+    def launch(command: list[str]) -> subprocess.Popen:
+        pipe = subprocess.PIPE
+        return subprocess.Popen(command, cwd=tmp_path, stdout=pipe, stderr=pipe, text=True)
+
+    process = launch(start)  # Ctrl-C after its first validation
+    wait_until(lambda: validations(tmp_path) >= 1, process, "the first validation")
+    interrupted_at = stop_with(process, signal.SIGINT, tmp_path, total)
+    process = launch(resume)  # killed after its next periodic checkpoint
+    wait_until(lambda: checkpoint_frames(tmp_path) > interrupted_at, process, "a checkpoint")
+    time.sleep(0.5)  # die somewhere after it
+    process.kill()
+    process.communicate()
+    killed_at = checkpoint_frames(tmp_path)
+    assert interrupted_at < killed_at < total
+    process = launch(resume)  # SIGTERM once it validates again
+    seen = validations(tmp_path)
+    wait_until(lambda: validations(tmp_path) > seen, process, "a validation after the kill")
+    assert killed_at <= stop_with(process, signal.SIGTERM, tmp_path, total)
+    resume_to_the_end(tmp_path, total)
     events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
     for tag, interval in (("train/step_reward", 100), ("eval/return", 200)):
         steps = [e.step for e in events.Scalars(tag)]
-        assert steps[-1] == 1600
+        assert steps[-1] == total
         gaps = [b - a for a, b in itertools.pairwise(steps)]
         assert all(0 < gap <= interval for gap in gaps), (tag, steps)
     assert (
         Controller.load(tmp_path).metadata["validation_return"]
         >= max(e.value for e in events.Scalars("eval/return")) - 1e-4
     )
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
-def test_ctrl_c_or_sigterm_checkpoints_says_how_to_resume_and_the_run_continues(tmp_path, stop):
-    command = [
-        *(sys.executable, "-m", "procrl.train", "debug=smoke", f"hydra.run.dir={tmp_path}"),
-        *("train.total_frames=1200", "train.checkpoint_every_frames=100000"),
-    ]
-    process = subprocess.Popen(
-        command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
-    log, deadline = tmp_path / LOG_FILE, time.time() + 240
-    while not (log.exists() and "validation return" in log.read_text()):
-        assert time.time() < deadline and process.poll() is None, process.communicate()
-        time.sleep(0.2)
-    process.send_signal(stop)
-    _, err = process.communicate(timeout=120)
-    assert process.returncode == 130, err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert "Traceback" not in err and len(lines) == 2, err  # "training in …", then the stop
-    assert lines[-1].startswith(f"procrl.train: stopped by {stop.name} at frame ")
-    assert lines[-1].endswith(f"python -m procrl.train resume={tmp_path}")
-    stopped_at = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["progress"]["frames"]
-    assert 0 < stopped_at < 1200 and f"at frame {stopped_at} of 1200" in lines[-1]
-    assert f"stopped by {stop.name}" in log.read_text()
-    resume_to_the_end(tmp_path, 1200)
 
 
 def test_unreachable_setpoints_give_a_warning(paper_plant):

@@ -1,12 +1,12 @@
 """The OPC UA loop end to end: ``procrl.plant_server`` and ``procrl.serve`` as a user
-runs them, in separate processes on this machine at a 20 ms period (50 ms where every
-sample must be clean).
+runs them, in separate processes on this machine.
 
-A smoke run (warm-started from the tuned PI, with its end-of-run comparison) is trained
-and exported once per module. The tests check that the loop settles the simulated
-plant, that its log replays exactly through :class:`OnnxController`, how it rides
-through each fault the issue names, and that bad settings end it at start with one
-line that names them.
+The session's smoke run from the tuned PI (conftest) serves every test. The loops on
+the wall clock (marked ``realtime``: run alone, at a 20 ms period, 50 ms where every
+sample must be clean) check that the loop settles the simulated plant, that its log
+replays exactly through :class:`OnnxController` and how it rides through each fault;
+the others, beside the rest of the suite, that bad settings and refused sessions end
+it at start with one line that names them.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ from procrl.deploy.serve import UNREACHABLE
 from procrl.deploy.supervisor import HOLD, PI, RL
 from procrl.runtime import ONNX_FILE, OnnxController, PIController
 
-pytestmark = [pytest.mark.slow, pytest.mark.realtime]
+# every test starts processes; the loops on the wall clock are marked realtime as well
+pytestmark = pytest.mark.slow
 PERIOD = 0.02  # [s] 50 samples a second: the paper plant's dt = 1 runs 50 times faster
 # [s] the period of the loops whose every sample must be clean (the encrypted loop, the
 # bumpless start): a read or write must land within read_timeout (half the period), which
@@ -254,6 +255,7 @@ def secure_server(certificates):
 # --- the loop ----------------------------------------------------------------------------
 
 
+@pytest.mark.realtime
 def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certificates, tmp_path):
     """Encrypted, both certificates checked, a user and password: set-point 3 settles,
     and the logged inputs are the ONNX controller's on the logged outputs."""
@@ -289,6 +291,7 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
     assert "accepting the server's certificate" not in log  # it was pinned
 
 
+@pytest.mark.realtime
 def test_an_onnx_file_alone_starts_bumplessly_at_the_input_the_plant_has(exported, tmp_path):
     """serve run=<file.onnx>: the set-point range and the PI travel in the file; the
     loop takes over at the input the plant has (start=bumpless, the default)."""
@@ -323,6 +326,7 @@ def about(count: int, samples: int) -> bool:
     return samples - 1 <= count <= samples + 1
 
 
+@pytest.mark.realtime
 def test_faults_hold_the_input_or_hand_over_to_the_pi_and_every_write_is_safe(exported, tmp_path):
     """A NaN and an absurd y are held over, a frozen server times the reads out, and a
     real disturbance that takes y out of the trained range hands over to the PI; each
@@ -379,6 +383,7 @@ def read_u(port: int) -> float:
     return asyncio.run(read())
 
 
+@pytest.mark.realtime
 def test_the_loop_rides_through_a_server_restart_and_a_signal_leaves_safe_u(exported, tmp_path):
     """The plant server is stopped mid-run and started again: the loop holds, logs the
     outage, reconnects by itself and resumes; SIGTERM then ends it with safe_u written."""
