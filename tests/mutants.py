@@ -99,8 +99,8 @@ MUTANTS = {
         (
             (
                 "procrl/deploy/supervisor.py",
-                "        if not finite(u):\n",
-                "        if False:\n",
+                "every input from here\n        if not finite(u):\n",
+                "every input from here\n        if False:\n",
             ),
         ),
         ("tests/test_supervisor.py",),
@@ -188,10 +188,13 @@ def main(argv: list[str] | None = None) -> int:
             seconds = time.monotonic() - started
             failed = failed_tests(output)
             if code != 0 and failed:
-                print(f"killed    {name} ({seconds:.0f} s): {mutant.what}; by {', '.join(failed)}")
+                print(
+                    f"killed    {name} ({seconds:.0f} s): {mutant.what}; by {', '.join(failed)}",
+                    flush=True,
+                )
             else:
                 survived.append(name)
-                print(f"SURVIVED  {name} ({seconds:.0f} s): {mutant.what}")
+                print(f"SURVIVED  {name} ({seconds:.0f} s): {mutant.what}", flush=True)
             shutil.rmtree(tree, ignore_errors=True)
     return 1 if survived else 0
 

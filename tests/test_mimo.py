@@ -12,7 +12,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from conftest import WOOD_BERRY, rollout_with_inputs
+from conftest import WOOD_BERRY, rollout_with_inputs, run_main
 from procrl.config import ConfigError
 from procrl.plant.build import check_setpoint_range
 from procrl.plant.env import make_env
@@ -186,22 +186,11 @@ def test_the_column_trains_from_the_command_line(tmp_path):
     assert "validation return" in result.stdout
 
 
-def test_an_unreachable_range_is_refused_from_the_command_line(tmp_path):
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "procrl.train",
-            "experiment=woodberry",
-            "debug=smoke",
-            "logger=none",
-            "setpoint.high=8",
-            f"run_dir={tmp_path}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode != 0
-    assert "narrow setpoint.low/high" in result.stderr
-    assert "Traceback" not in result.stderr
+def test_an_unreachable_range_is_refused_from_the_command_line(tmp_path, monkeypatch, capsys):
+    from procrl.train import cli
+
+    argv = ["experiment=woodberry", "debug=smoke", "logger=none", "setpoint.high=8"]
+    code, output = run_main(cli, [*argv, f"run_dir={tmp_path / 'run'}"], monkeypatch, capsys)
+    assert code == 2, output
+    assert "narrow setpoint.low/high" in output
+    assert not (tmp_path / "run").exists()

@@ -13,7 +13,7 @@ import control
 import numpy as np
 import pytest
 
-from conftest import CSTR, WOOD_BERRY, vector_run
+from conftest import CSTR, WOOD_BERRY, run_main, vector_run
 from procrl.plant.mimo import TransferMatrix
 from procrl.plant.ode import ODESpec
 from procrl.reports.robustness import RobustnessGrid, vector_cells
@@ -84,7 +84,7 @@ def evaluate(run, *overrides: str):
 
 
 @pytest.mark.slow
-def test_evaluate_runs_the_drift_grid_of_the_column(tmp_path):
+def test_evaluate_runs_the_drift_grid_of_the_column(tmp_path, capsys):
     vector_run(tmp_path, "woodberry", "internal_model")
     out = tmp_path / "evaluation" / "robustness-20261217-080000"  # as evaluate names it
     result = evaluate(
@@ -115,22 +115,20 @@ def test_evaluate_runs_the_drift_grid_of_the_column(tmp_path):
     assert len(set(pi_return.values())) == len(pi_return)
     assert rows["xB ← S: gain ×1.25"]["channel"] == [1, 1]
     # the report over runs reads it: a row per drift, no tracking figure for a matrix
-    report = subprocess.run(
-        [sys.executable, "-m", "procrl.robustness_report", str(tmp_path), "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert report.returncode == 0, report.stderr
+    from procrl.reports.robustness_report import main as robustness_report
+
+    robustness_report([str(tmp_path), "--out", str(out)])
     assert "| xB ← S: gain ×1.25 | " in (out / "robustness.md").read_text()
-    assert "not drawn in robustness_tracking.png" in report.stdout
+    assert "not drawn in robustness_tracking.png" in capsys.readouterr().out
 
 
-@pytest.mark.slow
-def test_the_reactor_grid_needs_the_parameters_it_drifts(tmp_path):
+def test_the_reactor_grid_needs_the_parameters_it_drifts(tmp_path, monkeypatch, capsys):
+    from procrl.evaluate import cli
+
     vector_run(tmp_path, "cstr", "internal_model")
-    result = evaluate(tmp_path, f"hydra.run.dir={tmp_path / 'robustness'}")
-    assert result.returncode == 2
-    assert "procrl.evaluate: protocol=robustness on an ODE plant drifts parameters" in result.stderr
-    assert "protocol.parameters='{ua: [0.9, 1.1]}'" in result.stderr
+    argv = [f"run={tmp_path}", "protocol=robustness", f"hydra.run.dir={tmp_path / 'robustness'}"]
+    code, output = run_main(cli, argv, monkeypatch, capsys)
+    assert code == 2
+    assert "procrl.evaluate: protocol=robustness on an ODE plant drifts parameters" in output
+    assert "protocol.parameters='{ua: [0.9, 1.1]}'" in output
     assert not (tmp_path / "robustness").exists()
