@@ -106,15 +106,21 @@ MUTANTS = {
         ("tests/test_supervisor.py",),
     ),
     "export-drops-clamp": Mutant(
-        "the exported graph returns the actor's output unclipped to the input bounds",
+        "the exported graph returns the actor's output unclipped to the input bounds (the "
+        "export's own clamp and the velocity actor's, which is its anti-windup)",
         (
             (
                 "procrl/deploy/export.py",
                 "        return self.actor(*inputs).clamp(self.u_min, self.u_max)\n",
                 "        return self.actor(*inputs)\n",
             ),
+            (
+                "procrl/rl/velocity_actor.py",
+                "        return u.clamp(self.u_min, self.u_max)\n",
+                "        return u\n",
+            ),
         ),
-        ("tests/test_export.py",),
+        ("tests/test_export.py::test_the_exported_graph_clips_its_output_to_the_input_bounds",),
     ),
 }
 

@@ -127,6 +127,31 @@ def test_the_file_holds_the_graph_alone_and_what_the_runtime_needs(fresh):
     assert json.loads(meta["procrl.training"]) == {"frames": 0}
 
 
+@pytest.mark.parametrize(("actor", "push"), [("absolute", 1), ("absolute", -1), ("velocity", 1)])
+def test_the_exported_graph_clips_its_output_to_the_input_bounds(tmp_path, actor, push):
+    """Actors driven far past a bound (the absolute one by its output bias, the velocity
+    one by a large error at u_{t-1} = u_max): the graph itself, as a PLC or any other
+    ONNX runtime runs it (not OnnxController, which clips again), returns the bound."""
+    import onnxruntime
+
+    torch.manual_seed(0)
+    dims = Dims(3, n_features=2, d_a=2, n_u=1, u_min=-10.0, u_max=30.0, y_scale=5.0)
+    spec = NetworkSpec(kind="mlp", hidden_size=8, actor=actor)
+    network = spec.make_actor(dims)
+    window, history = np.zeros((1, 3, 2), np.float32), np.zeros((1, 2, 1), np.float32)
+    if actor == "absolute":
+        last = [m for m in network.modules() if isinstance(m, torch.nn.Linear)][-1]
+        with torch.no_grad():
+            last.bias.fill_(1e3 * push)
+    else:
+        window[..., 1], history[:] = 50.0, 30.0  # e = 50 at the upper bound
+    Controller(network, spec, dims, {"frames": 0}).save(tmp_path / BEST_FILE)
+    path, _ = export(tmp_path)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    (u,) = session.run(["u"], {"window": window, "u_history": history})
+    assert float(u.reshape(-1)[0]) == (30.0 if push > 0 else -10.0)
+
+
 def test_a_controller_without_past_inputs_has_the_window_as_only_input(fresh):
     model = onnx.load(fresh["absolute-gru-no-history"] / ONNX_FILE)
     assert [v.name for v in model.graph.input] == ["window"]
