@@ -159,12 +159,25 @@ def smoke_pi_run(tmp_path_factory) -> Path:
     return built_once(tmp_path_factory, "smoke-pi", lambda run: train_and_export(run, *overrides))
 
 
+def train_and_export_here(run: Path) -> Path:
+    """What ``python -m procrl.train debug=smoke run_dir=<run>`` then ``python -m
+    procrl.export run=<run>`` write, in this process (no imports to pay for: the fast
+    tier uses it; the commands themselves run in :func:`train_and_export`)."""
+    from procrl.deploy.export import export
+    from procrl.reports.comparison import judge_run
+    from procrl.rl.train import train
+
+    train(compose_config(run, "debug=smoke"), judge=judge_run)
+    export(run)
+    return run
+
+
 @pytest.fixture(scope="session")
 def paper_run(tmp_path_factory) -> Path:
-    """``python -m procrl.train debug=smoke`` (the default: the paper's actor inside the
-    internal model), exported, once per test run: for the tests that need *a* trained
-    run of the paper plant (evaluate, export, the robustness report)."""
-    return built_once(tmp_path_factory, "paper", train_and_export)
+    """A smoke run of the default (the paper's actor inside the internal model), exported,
+    once per test run: for the tests that need *a* trained run of the paper plant
+    (evaluate, export, the robustness report)."""
+    return built_once(tmp_path_factory, "paper", train_and_export_here)
 
 
 VECTOR_PLANTS = {

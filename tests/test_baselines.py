@@ -60,6 +60,7 @@ def test_rollout_controllers_is_the_env_rollout_of_the_same_policy(paper: PlantS
         torch.testing.assert_close(ours[key], reference[key])
 
 
+@pytest.mark.slow
 def test_optimum_matches_the_reference_figures_on_the_public_test(paper: PlantSpec) -> None:
     means = public_test(paper, lambda: OptimalController(paper, PAPER_ALPHA, horizon=30))
     assert means["return"] == pytest.approx(-13.73, abs=0.05)
@@ -90,6 +91,7 @@ def test_optimum_of_a_pure_delay_is_the_hand_computed_one(
     torch.testing.assert_close(tracked, expected_y, atol=1e-4, rtol=0)
 
 
+@pytest.mark.slow
 def test_optimum_rejects_a_step_output_disturbance_without_offset(paper: PlantSpec) -> None:
     env = make_eval_env(
         paper, (3.0, 3.0), disturbances=Disturbances(output_step=1.0, output_step_time=100)
@@ -119,6 +121,7 @@ def test_tuned_pi_beats_the_reference_gains_on_the_tuning_cost(
     assert (tuned.kp, tuned.ki) == pytest.approx((3.515, 0.542), abs=0.01)
 
 
+@pytest.mark.slow
 def test_one_start_tuning_finds_the_reference_gains_and_figures(paper: PlantSpec) -> None:
     controller = tune_pi(paper, starts=1)  # refine the best coarse-grid point only
     assert (controller.kp, controller.ki) == pytest.approx((3.74, 0.58), abs=0.01)
@@ -204,6 +207,7 @@ def test_bad_inputs_are_refused_naming_the_field(paper: PlantSpec) -> None:
         rollout_controllers(make_eval_env(paper, (1.0, 2.0)), [PIController(1, 1, -1, 1)])
 
 
+@pytest.mark.slow
 def test_a_runs_pi_is_the_one_its_metrics_record_else_tuned_now(paper: PlantSpec, tmp_path):
     import json
 

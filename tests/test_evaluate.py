@@ -157,6 +157,7 @@ def test_bad_evaluation_requests_end_with_a_message(run_dir, tmp_path, monkeypat
     assert not (tmp_path / "nowhere").exists()
 
 
+@pytest.mark.slow
 def test_plant_overrides_change_the_runs_own_plant_not_the_default_one(tmp_path):
     from hydra import compose, initialize_config_dir
 

@@ -46,6 +46,7 @@ def evaluator(spec: NetworkSpec, **noise) -> Evaluator:
     return Evaluator(PLANT, disturbances=Disturbances(**noise), spec=spec, dims=DIMS, dt=1.0)
 
 
+@pytest.mark.slow
 def test_without_noise_both_protocols_are_one_rollout_with_each_ones_figures(spec):
     ev = evaluator(spec)
     assert len(ev.protocol_envs) == 1
@@ -64,6 +65,7 @@ def test_without_noise_both_protocols_are_one_rollout_with_each_ones_figures(spe
     assert report["test_episodes"]["return"] == pytest.approx(alone(spec, TEST_SETPOINTS), rel=1e-5)
 
 
+@pytest.mark.slow
 def test_with_measurement_noise_only_validation_is_noisy(spec):
     ev = evaluator(spec, noise_std=0.05)
     assert len(ev.protocol_envs) == 2
@@ -76,6 +78,7 @@ def test_with_measurement_noise_only_validation_is_noisy(spec):
     assert measured["test"].abs().max() == 0
 
 
+@pytest.mark.slow
 def test_a_step_disturbance_reaches_validation_only(spec):
     ev = evaluator(spec, output_step=0.5, output_step_time=100)
     assert len(ev.protocol_envs) == 2

@@ -2,7 +2,7 @@
 
 The fast tests export fresh (untrained) actors of each network and window once per
 module and drive handmade ONNX graphs; the slow ones close the public test protocol's
-loops with both controllers of the session's two smoke runs (conftest), which were
+loops with both controllers of the session's two smoke runs (conftest), one of them
 trained and exported with the command line.
 """
 
@@ -69,16 +69,26 @@ def fresh_run(directory: Path, spec: NetworkSpec, d_y: int, d_a: int, model=None
     return directory
 
 
-@pytest.fixture(scope="module")
-def fresh(tmp_path_factory) -> dict[str, Path]:
-    """Run directories of the fresh actors, each exported to its controller.onnx."""
-    runs = {}
-    for name, (spec, d_y, d_a, model) in FRESH.items():
-        run = fresh_run(tmp_path_factory.mktemp(name), spec, d_y, d_a, model)
+class FreshRuns(dict):
+    """Run directories of the fresh actors, each exported to its controller.onnx when a
+    test first asks for it (an export takes a second: a test pays for the ones it uses)."""
+
+    def __init__(self, tmp_path_factory) -> None:
+        super().__init__()
+        self.tmp_path_factory = tmp_path_factory
+
+    def __missing__(self, name: str) -> Path:
+        spec, d_y, d_a, model = FRESH[name]
+        run = fresh_run(self.tmp_path_factory.mktemp(name), spec, d_y, d_a, model)
         path, worst = export(run)
         assert path == run / ONNX_FILE and worst < 1e-4
-        runs[name] = run
-    return runs
+        self[name] = run
+        return run
+
+
+@pytest.fixture(scope="module")
+def fresh(tmp_path_factory) -> FreshRuns:
+    return FreshRuns(tmp_path_factory)
 
 
 def closed_loop(ctrl: Controller, runtime: OnnxController, plant: PlantSpec | None = None) -> float:
@@ -211,6 +221,7 @@ def test_out_and_controller_choose_the_file_read_and_written(fresh, tmp_path):
     assert not list(out.parent.glob(".*.tmp"))  # the temporary file was renamed
 
 
+@pytest.mark.slow
 def test_a_file_that_fails_the_check_is_not_written(fresh, tmp_path, monkeypatch):
     monkeypatch.setattr(procrl.deploy.export, "CHECK_TOLERANCE", -1.0)  # no file can pass
     with pytest.raises(RuntimeError, match="disagrees with the torch actor"):
@@ -425,10 +436,10 @@ def test_the_module_exits_2_without_a_traceback(tmp_path):
 
 # --- trained runs -----------------------------------------------------------------------
 
-# the session's smoke runs (conftest), trained and exported with the command line, and
-# the padding their actors have; other networks and windows: FRESH above
+# the session's smoke runs (conftest) and the padding their actors have; other networks
+# and windows: FRESH above
 TRAINED = {
-    "default": ("paper_run", "same"),  # the paper's actor inside the internal model
+    "default": ("paper_run", "same"),  # the paper's actor inside the internal model (in process)
     "velocity-pi": ("smoke_pi_run", "rest"),  # the velocity actor from the tuned PI
 }
 

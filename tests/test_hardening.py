@@ -23,7 +23,6 @@ from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE, LOG_FILE, METR
 from procrl.reports.evaluate import main as evaluate_main
 from procrl.rl.pipeline import warn_unreachable_setpoints
 from procrl.rl.train import TrainingDiverged, train
-from procrl.train import cli as train_cli
 from procrl.train import main as train_main
 
 BAD_CONFIGS = [
@@ -85,15 +84,21 @@ BAD_CONFIGS = [
 @pytest.mark.parametrize(
     ("overrides", "field"), BAD_CONFIGS, ids=[" ".join(o[0]) for o in BAD_CONFIGS]
 )
-def test_bad_config_ends_the_run_at_once_naming_the_field(
-    tmp_path, monkeypatch, capsys, overrides, field
-):
-    argv = [f"hydra.run.dir={tmp_path}", "debug=smoke", *overrides]
-    code, output = run_main(train_cli, argv, monkeypatch, capsys)
-    assert code == 2, output  # README: exit 2, procrl's own message, before any work
-    assert field in output
-    assert "HYDRA_FULL_ERROR" not in output
-    assert "Traceback" not in output
+def test_bad_config_ends_the_run_at_once_naming_the_field(tmp_path, overrides, field):
+    """What ``procrl.train.cli`` meets, in the order it meets it: procrl's check of the
+    overrides (keys, types), then train's own checks. Both end the command with exit 2 and
+    one line (README; a few rows through the entry point: test_train's
+    test_bad_input_ends_the_run_before_training_with_a_message); an error of hydra's own
+    here would exit 1 with its text, and fails this test."""
+    from procrl.cli import override_problem
+    from procrl.config import ConfigError
+
+    problem = override_problem("config", ["debug=smoke", *overrides])
+    if problem is None:
+        with pytest.raises(ConfigError) as error:
+            train(compose_config(tmp_path, "debug=smoke", "logger=none", *overrides))
+        problem = str(error.value)
+    assert field in problem
     assert not (tmp_path / CHECKPOINT_FILE).exists()
 
 
@@ -166,6 +171,7 @@ def test_bad_files_end_with_a_clear_message(finished_run, tmp_path, monkeypatch,
     assert "Traceback" not in output
 
 
+@pytest.mark.slow
 def test_resuming_a_finished_run_reevaluates_it_without_training(
     finished_run, tmp_path, monkeypatch, capsys
 ):
@@ -183,6 +189,7 @@ def test_resuming_a_finished_run_reevaluates_it_without_training(
     assert after["best"]["test"]["return"] == pytest.approx(before["best"]["test"]["return"])
 
 
+@pytest.mark.slow
 def test_nan_in_a_parameter_stops_the_run_and_keeps_the_last_good_files(tmp_path, monkeypatch):
     real_update, calls = train_module.update, {"n": 0}
 
@@ -201,6 +208,7 @@ def test_nan_in_a_parameter_stops_the_run_and_keeps_the_last_good_files(tmp_path
     assert math.isfinite(Controller.load(tmp_path).step(y=0.0, setpoint=2.0))
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_metrics_and_controller(tmp_path):
     first, second = smoke_run(tmp_path / "a"), smoke_run(tmp_path / "b")
     metrics = [json.loads((d / METRICS_FILE).read_text()) for d in (first, second)]

@@ -135,6 +135,7 @@ def test_torchrls_mlp_builds_the_feed_forward_layers_to_the_last_bit(num_layers,
     assert torch.equal(ours(features), theirs(features))
 
 
+@pytest.mark.slow
 def test_a_controller_and_its_networks_import_no_torchrl():
     code = (
         "import sys, procrl.rl.controller; "

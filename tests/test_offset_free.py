@@ -157,6 +157,7 @@ def settle(net, plants: list[PlantSpec], cases, steps: int):
     return np.stack(errors, axis=-1), np.stack(inputs, axis=-1)
 
 
+@pytest.mark.slow
 def test_fresh_velocity_actors_settle_on_the_setpoint_of_drifted_plants():
     """Each fresh actor steps every plant's loops in one batch."""
     names = ["nominal", "gain x1.25", "gain x0.75", "delay +1", "slower x1.3"]

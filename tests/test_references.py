@@ -108,6 +108,7 @@ def test_one_output_of_the_optimum_is_the_siso_optimum():
     assert returns[0] == pytest.approx(returns[1], abs=1e-3)
 
 
+@pytest.mark.slow
 def test_the_column_optimum_is_offset_free_under_an_output_step(column):
     disturbances = Disturbances(output_step=0.3, output_step_time=60)
     env = make_eval_env(
@@ -131,6 +132,7 @@ def nonlinear_cost(spec: ODESpec, x0, u_past, plan: np.ndarray, setpoint: float)
     return total
 
 
+@pytest.mark.slow
 def test_the_reactor_optimum_meets_the_nonlinear_problem():
     """The first plan of the sequential convex programming is a local optimum of the
     exact nonlinear cost: Powell's search, started there, finds nothing better."""

@@ -68,6 +68,7 @@ def test_a_drifted_cell_scores_the_nominal_pi_and_the_optimum_of_that_plant():
     assert cell["controllers"][PI]["ss_err"] < 1e-3
 
 
+@pytest.mark.slow
 def test_the_grid_runs_every_cell_and_the_steps_and_lists_what_cannot_run():
     grid = RobustnessGrid(gains=[0.75, 1.25], time_constants=[1.3], delays=[-3, 1])
     result = run_grid(

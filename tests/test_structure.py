@@ -157,6 +157,7 @@ TRIMS = {  # fast enough to settle within the simulation
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("trim", sorted(TRIMS))
 def test_every_rest_point_inside_the_bounds_is_on_the_setpoint_for_any_actor(trim):
     """Random actors (two seeds, weights scaled ×1 and ×3: far from any trained one),

@@ -102,6 +102,7 @@ def test_plant_override_builds_that_plant(tmp_path):
     s.collector.shutdown()
 
 
+@pytest.mark.slow
 def test_train_runs_in_process_with_the_smoke_budget(tmp_path):
     cfg = config(tmp_path, "debug=smoke", "logger=none")
     metrics = train(cfg)
@@ -202,6 +203,7 @@ def test_policy_average_warmup_follows_the_early_actor_then_reaches_the_decay():
     assert (1 + 7) / (10 + 7) < 0.5 < (1 + 9) / (10 + 9)  # the decay was reached at n = 8
 
 
+@pytest.mark.slow
 def test_with_a_policy_average_the_average_is_what_is_evaluated_and_saved(tmp_path):
     train(config(tmp_path, "debug=smoke", "logger=none", "algo.policy_average=0.99"))
     saved = torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["policy_average"]
@@ -214,6 +216,7 @@ def test_with_a_policy_average_the_average_is_what_is_evaluated_and_saved(tmp_pa
     assert not torch.equal(actor[weight], saved["module.head.weight"])  # not the raw actor
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides",
     [("network.actor=velocity", "structure=none"), ("structure=none",), ()],
@@ -375,6 +378,7 @@ def test_a_value_of_the_wrong_type_exits_2_with_one_line(tmp_path):
     assert not run_dir.exists() and not (tmp_path / "outputs").exists()
 
 
+@pytest.mark.slow
 def test_warm_start_pi_starts_the_velocity_actor_at_the_tuned_pi(tmp_path):
     """With its last layer's weights at zero, the first actor is the PI step
     ``u_{t-1} + k_i e_t + k_p (e_t - e_{t-1})`` of the tuned PI (warm_start=pi), or of

@@ -52,6 +52,7 @@ def test_a_vector_controller_names_what_it_reads():
         controller.step(y=[0.88], setpoint=[0.9])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("structure", ["none", "internal_model"])
 @pytest.mark.parametrize("name", ["woodberry", "cstr"])
 def test_the_exported_controller_steps_as_the_torch_one(tmp_path, name, structure):
@@ -95,6 +96,7 @@ def test_the_exported_controller_steps_as_the_torch_one(tmp_path, name, structur
     np.testing.assert_array_equal(pi.u0, getattr(plant, "u0", None) or [0.0] * plant.n_u)
 
 
+@pytest.mark.slow
 def test_a_resumed_vector_controller_moves_from_the_input_the_plant_holds(tmp_path):
     """Bumpless take-over: with the window and inputs of a loop at rest at ``u``, the
     internal model at rest there too, the first step moves from ``u`` as a rest would."""
