@@ -7,7 +7,6 @@ import copy
 import json
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -103,25 +102,6 @@ def compose_config(run_dir, *overrides: str, config_name: str = "config", hydra:
         )
 
 
-def train_and_export(run: Path, *overrides: str) -> Path:
-    """``python -m procrl.train debug=smoke <overrides>`` into ``run``, then
-    ``python -m procrl.export run=<run>``, both as a user runs them."""
-    command = [sys.executable, "-m", "procrl.train", "debug=smoke", f"run_dir={run}"]
-    result = subprocess.run(
-        [*command, *overrides], capture_output=True, text=True, timeout=600, cwd=run
-    )
-    assert result.returncode == 0, result.stderr
-    result = subprocess.run(
-        [sys.executable, "-m", "procrl.export", f"run={run}"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith(f"written: {run / 'controller.onnx'}")
-    return run
-
-
 def built_once(tmp_path_factory, name: str, build) -> Path:
     """The folder ``build(folder)`` fills, built once per test run by whichever pytest-xdist
     worker asks first while the others wait for it (a file lock), then shared by all.
@@ -156,18 +136,21 @@ def smoke_pi_run(tmp_path_factory) -> Path:
     does and its metrics.json records the PI, which the export carries), the actor
     alone, trained and exported once per test run."""
     overrides = ("network.actor=velocity", "structure=none", "warm_start=pi")
-    return built_once(tmp_path_factory, "smoke-pi", lambda run: train_and_export(run, *overrides))
+    return built_once(
+        tmp_path_factory, "smoke-pi", lambda run: train_and_export_here(run, *overrides)
+    )
 
 
-def train_and_export_here(run: Path) -> Path:
-    """What ``python -m procrl.train debug=smoke run_dir=<run>`` then ``python -m
-    procrl.export run=<run>`` write, in this process (no imports to pay for: the fast
-    tier uses it; the commands themselves run in :func:`train_and_export`)."""
+def train_and_export_here(run: Path, *overrides: str) -> Path:
+    """What ``python -m procrl.train debug=smoke run_dir=<run> <overrides>`` then ``python
+    -m procrl.export run=<run>`` write, in this process (no interpreter to start; the
+    commands themselves: test_train's test_cli_trains_with_overrides_…, test_export's
+    test_the_command_exports_a_trained_run)."""
     from procrl.deploy.export import export
     from procrl.reports.comparison import judge_run
     from procrl.rl.train import train
 
-    train(compose_config(run, "debug=smoke"), judge=judge_run)
+    train(compose_config(run, "debug=smoke", "train.progress=false", *overrides), judge=judge_run)
     export(run)
     return run
 

@@ -21,7 +21,7 @@ from onnx import TensorProto, helper
 
 import procrl
 import procrl.deploy.export
-from conftest import PAPER
+from conftest import PAPER, copy_of
 from procrl.deploy.export import cli, export
 from procrl.files import BEST_FILE
 from procrl.plant.lti import PlantSpec
@@ -172,7 +172,9 @@ def test_a_controller_without_past_inputs_has_the_window_as_only_input(fresh):
 @pytest.mark.parametrize("name", sorted(FRESH))
 def test_fresh_actors_agree_with_torch_in_closed_loop(fresh, name):
     run = fresh[name]
-    assert closed_loop(Controller.load(run), OnnxController.load(run)) < TOLERANCE
+    worst = closed_loop(Controller.load(run), OnnxController.load(run))
+    print(f"{name}: max |u_onnx - u_torch| = {worst:.3g}")
+    assert worst < TOLERANCE
 
 
 def test_the_internal_model_travels_in_the_file_and_the_runtime_steps_it(fresh):
@@ -418,20 +420,23 @@ def test_bad_arguments_exit_2_with_one_line_naming_them(
 
 
 @pytest.mark.slow
-def test_the_module_exits_2_without_a_traceback(tmp_path):
+def test_the_command_exports_a_trained_run(paper_run, tmp_path):
+    """``python -m procrl.export run=<run dir>`` as a shell runs it, on a copy of the
+    session's smoke run: one line naming the file, which loads and steps as the torch
+    controller. (Its refusals, exit 2 and one line: the test above, through the same
+    entry point.)"""
+    run = copy_of(paper_run, tmp_path)
+    (run / ONNX_FILE).unlink()
     result = subprocess.run(
-        [sys.executable, "-m", "procrl.export", f"run={tmp_path}"],
+        [sys.executable, "-m", "procrl.export", f"run={run}"],
         capture_output=True,
         text=True,
         timeout=300,
     )
-    assert result.returncode == 2
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith(f"written: {run / ONNX_FILE}")
     assert "Traceback" not in result.stderr
-    assert result.stderr.strip().splitlines() == [
-        f"procrl.export: controller='controller.pt': no controller file at "
-        f"{tmp_path / 'controller.pt'}: give the name of a controller file in the run "
-        "(controller.pt, or controller_final.pt)"
-    ]
+    assert closed_loop(Controller.load(run), OnnxController.load(run)) < TOLERANCE
 
 
 # --- trained runs -----------------------------------------------------------------------

@@ -5,13 +5,12 @@ The check runs the paper's actor alone (structure=none): its untrained policy is
 tracking, so what the run ships is what it learnt (the internal model's trim would lend
 an untrained actor some tracking of its own).
 
-Calibration (seed 0, the default recipe with structure=none,
-6000 frames = 30 episodes, about 90 s alone on two cores): the shipped controller scores
--20.7 on the public test (seed 1: -20.4); the untrained actor scores -269; with the
-critic's bootstrap target zeroed (gamma 0) or the optimizers never stepping the run
-ships -269 as well. The threshold -30 sits far from both, and the check fails on both:
-they are mutants of ``python tests/mutants.py`` (critic-without-bootstrap,
-optimizer-never-steps) that this test kills.
+Calibration (the default recipe with structure=none and an LSTM of 64 units, 7000
+frames = 35 episodes, 37 s beside a second run on 2 cores): the shipped controller scores
+-23.6 on the public test (seed 1: -25.6); the untrained actor scores about -269. The
+threshold -30 sits far from the untrained actor, and the check fails on training that
+learns nothing: the mutants critic-without-bootstrap (the critic's target without Q')
+and optimizer-never-steps of ``python tests/mutants.py``, which this test kills.
 """
 
 from __future__ import annotations
@@ -23,7 +22,8 @@ from procrl.rl.train import train
 
 THRESHOLD = -30.0
 BUDGET = (
-    "train.total_frames=6000",
+    "train.total_frames=7000",
+    "network.hidden_size=64",
     "train.baselines=false",
     "logger=none",
     "structure=none",

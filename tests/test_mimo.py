@@ -3,7 +3,6 @@ reward's scales, the per-input bounds, and the refusals of a matrix that is not 
 
 from __future__ import annotations
 
-import subprocess
 import sys
 
 import control
@@ -164,26 +163,26 @@ def test_a_siso_plant_given_a_matrix_points_to_the_matrix_plant():
 
 
 @pytest.mark.slow
-def test_the_column_trains_from_the_command_line(tmp_path):
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "procrl.train",
-            "experiment=woodberry",
-            "debug=smoke",
-            "logger=none",
-            f"run_dir={tmp_path}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert result.returncode == 0, result.stderr
+def test_the_column_trains_from_the_command_line(tmp_path, monkeypatch, capsys):
+    """``python -m procrl.train experiment=woodberry debug=smoke`` through the command's
+    entry point, in this process (the command as a process: test_train's CLI test)."""
+    from procrl.train import cli
+
+    argv = [
+        "procrl.train",
+        "experiment=woodberry",
+        "debug=smoke",
+        "logger=none",
+        f"run_dir={tmp_path}",
+    ]
+    monkeypatch.setattr(sys, "argv", argv)
+    cli()
+    out = capsys.readouterr().out
+    assert "procrl: trained" in out
     content = torch.load(tmp_path / "controller.pt", weights_only=True)
     assert content["dims"]["n_u"] == 2 and content["dims"]["n_features"] == 4
     assert content["dims"]["u_min"] == (-1.0, -1.0)
-    assert "validation return" in result.stdout
+    assert "validation return" in out
 
 
 def test_an_unreachable_range_is_refused_from_the_command_line(tmp_path, monkeypatch, capsys):

@@ -4,7 +4,6 @@ linearisation, the reachable range, and the refusals of an ODE that cannot be st
 from __future__ import annotations
 
 import functools
-import subprocess
 import sys
 
 import numpy as np
@@ -180,22 +179,16 @@ def test_a_state_that_leaves_the_finite_range_stops_the_episode():
 
 
 @pytest.mark.slow
-def test_the_reactor_trains_from_the_command_line(tmp_path):
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "procrl.train",
-            "experiment=cstr",
-            "debug=smoke",
-            "logger=none",
-            f"run_dir={tmp_path}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert result.returncode == 0, result.stderr
+def test_the_reactor_trains_from_the_command_line(tmp_path, monkeypatch, capsys):
+    """``python -m procrl.train experiment=cstr debug=smoke`` through the command's entry
+    point, in this process (the command as a process: test_train's CLI test)."""
+    from procrl.train import cli
+
+    argv = ["experiment=cstr", "debug=smoke", "logger=none", f"run_dir={tmp_path}"]
+    monkeypatch.setattr(sys, "argv", ["procrl.train", *argv])
+    cli()
+    out = capsys.readouterr().out
+    assert "procrl: trained" in out
     dims = torch.load(tmp_path / "controller.pt", weights_only=True)["dims"]
     assert dims["n_features"] == 3 and dims["y_offset"][0] == pytest.approx(0.88)
 

@@ -15,6 +15,7 @@ import pytest
 from procrl.files import CONF_DIR, CONFIG_FILE, METRICS_FILE
 
 ROOT = Path(__file__).resolve().parents[1]
+NO_BASELINES = ("baselines.pi=false", "baselines.optimum=false")  # the reports: test_evaluate
 
 
 def test_the_top_level_conf_folder_is_the_packages_configs():
@@ -85,7 +86,7 @@ def test_an_installed_procrl_trains_and_evaluates_from_any_directory(wheel, tmp_
     assert trained.returncode == 0, trained.stderr
     assert (run_dir / METRICS_FILE).is_file() and (run_dir / CONFIG_FILE).is_file()
     evaluated = subprocess.run(  # the console script, as python -m procrl.evaluate
-        [str(env_dir / "bin" / "procrl-evaluate"), f"run={run_dir}", "baselines.optimum=false"],
+        [str(env_dir / "bin" / "procrl-evaluate"), f"run={run_dir}", *NO_BASELINES],
         cwd=elsewhere,
         capture_output=True,
         text=True,

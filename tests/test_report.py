@@ -28,6 +28,21 @@ def sweep(tmp_path: Path, *overrides: str, multirun: bool = True) -> Path:
     return directory
 
 
+def sweep_here(tmp_path: Path, monkeypatch, *overrides: str, multirun: bool = True) -> Path:
+    """:func:`sweep` through the command's entry point in this process: hydra's basic
+    launcher and the Optuna sweeper run their jobs in it (the launchers that start
+    processes: the test below, as a command)."""
+    from procrl.train import cli
+
+    directory = tmp_path / "sweep"
+    flags = ["-m"] if multirun else []
+    argv = ["procrl.train", *flags, "debug=smoke", f"hydra.sweep.dir={directory}", *overrides]
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", argv)
+    cli()
+    return directory
+
+
 def test_confidence_interval_is_student_t_over_seeds():
     mean, half = interval([1.0, 2.0, 3.0])
     assert mean == 2.0 and half == pytest.approx(4.302653 * 1.0 / 3**0.5, rel=1e-5)
@@ -54,11 +69,11 @@ def test_a_two_job_sweep_runs_and_report_gives_one_row_per_group(tmp_path, launc
 
 
 @pytest.mark.slow
-def test_a_claim_experiment_sweeps_its_arms_and_the_report_names_them(tmp_path):
+def test_a_claim_experiment_sweeps_its_arms_and_the_report_names_them(tmp_path, monkeypatch):
     """The command of README's sweeps, one seed (the command line's seed replaces the
     experiment's range) and the smoke budget, through hydra's basic launcher; then the
     same sweep with one job unfinished."""
-    directory = sweep(tmp_path, "experiment=claim_penalty", "seed=0")
+    directory = sweep_here(tmp_path, monkeypatch, "experiment=claim_penalty", "seed=0")
     main([str(directory)])
     rows = list(csv.DictReader((directory / "report.csv").open()))
     assert [r["group"] for r in rows] == ["variant=baseline", "variant=no_penalty"]
@@ -80,14 +95,16 @@ def test_a_claim_experiment_sweeps_its_arms_and_the_report_names_them(tmp_path):
     main([str(directory)])
     text = (directory / "report.md").read_text()
     rows = list(csv.DictReader((directory / "report.csv").open()))
-    assert [r["group"] for r in rows] == ["variant=baseline"]
+    seeds = [(r["group"], r["seeds"]) for r in rows]
+    assert seeds == [("variant=baseline", "1"), ("variant=no_penalty", "0")]
     assert "Not finished" in text and str(directory / "1") in text
 
 
 @pytest.mark.slow
-def test_optuna_search_of_two_trials(tmp_path):
+def test_optuna_search_of_two_trials(tmp_path, monkeypatch):
     # hparams_search=optuna sets hydra.mode=MULTIRUN itself
-    directory = sweep(tmp_path, "hparams_search=optuna", "hydra.sweeper.n_trials=2", multirun=False)
+    trials = ("hparams_search=optuna", "hydra.sweeper.n_trials=2")
+    directory = sweep_here(tmp_path, monkeypatch, *trials, multirun=False)
     results = (directory / "optimization_results.yaml").read_text()
     assert "best_params" in results and "algo.lr_actor" in results
     assert len([p for p in directory.iterdir() if p.is_dir() and p.name.isdigit()]) == 2

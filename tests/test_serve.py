@@ -42,6 +42,8 @@ PERIOD = 0.02  # [s] 50 samples a second: the paper plant's dt = 1 runs 50 times
 # for the first write of a session
 CLEAN_PERIOD = 0.05
 SETPOINT = 3.0
+# samples of the clean loop: the tuned PI's step to 3 is within 1e-4 of it by sample 80
+SETTLE_STEPS = 120
 SETTLED = 0.01  # |y - setpoint| over the last samples: the velocity actor has no offset
 REPLAY_TOLERANCE = 1e-6  # |u_logged - u_replayed|
 STARTUP_S = 60.0  # a plant server imports torch: seconds on a busy machine
@@ -273,14 +275,14 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
             tmp_path,
             *secure_settings(certificates),
             "start=rest",
-            "steps=200",
+            f"steps={SETTLE_STEPS}",
             env=CREDENTIALS,
             period=CLEAN_PERIOD,
         )
     assert result.returncode == 0, result.stderr
-    assert "200 samples (rl 200, pi 0, hold 0, faulty 0)" in result.stdout
+    assert f"{SETTLE_STEPS} samples (rl {SETTLE_STEPS}, pi 0, hold 0, faulty 0)" in result.stdout
     rows = samples(tmp_path)
-    assert [row["sample"] for row in rows] == [str(k) for k in range(200)]
+    assert [row["sample"] for row in rows] == [str(k) for k in range(SETTLE_STEPS)]
     assert all(row["status"] == "ok" and row["source"] == RL for row in rows)
     assert_settled(rows)
     worst = replay(rows, exported)
@@ -310,6 +312,11 @@ def test_an_onnx_file_alone_starts_bumplessly_at_the_input_the_plant_has(exporte
         )
     assert result.returncode == 0, result.stderr
     assert "neither signed nor encrypted" in result.stderr  # security=none warns
+    # the console names the endpoint, the files and shows the first sample at once
+    log = tmp_path / "log"
+    assert f"procrl.serve: serving {endpoint(port)}" in result.stdout
+    assert f"samples: {log / 'samples.csv'}; events: {log / 'serve.log'}" in result.stdout
+    assert " sample 0: y " in result.stdout
     rows = samples(tmp_path / "log")
     assert rows[0]["events"] == ["resumed"] and rows[0]["u_before"] == 0.0
     assert all(row["status"] == "ok" for row in rows[1:])
@@ -557,6 +564,17 @@ def test_bad_serve_settings_are_named(exported, overrides, message):
     assert error.value.code == 2
 
 
+def test_a_short_loop_reports_ten_times_and_a_long_one_every_minute(exported):
+    from procrl.deploy.serve import ServeSettings
+
+    ctrl = OnnxController.load(exported)
+    settings = ServeSettings.from_config(serve_config("period=0.02", "steps=300"), ctrl)
+    assert settings.report_every == pytest.approx(0.6)  # 6 s of samples: a line each 0.6 s
+    assert ServeSettings.from_config(serve_config(), ctrl).report_every == 60.0
+    steps = ServeSettings.from_config(serve_config("steps=100000", "report_every=5"), ctrl)
+    assert steps.report_every == 5.0
+
+
 def test_a_secure_loop_needs_the_servers_certificate_or_says_any(exported, certificates):
     from procrl.deploy.serve import ServeError, ServeSettings
 
@@ -637,13 +655,24 @@ def plant_server_run(*overrides: str) -> subprocess.CompletedProcess:
     [
         (["period=0"], "period=0 must be > 0"),
         (["+security.password=x"], "never read from the command line"),
-        (["plant.den=[1,-1.2]"], "unstable"),
     ],
 )
 def test_bad_plant_server_settings_exit_2_with_one_line(overrides, message):
     result = plant_server_run(*overrides)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+
+def test_an_unstable_plant_ends_the_plant_server_with_one_line(monkeypatch, capsys):
+    """Through the command's entry point in this process (the plant imports torch: seconds
+    for a new interpreter; the command's refusals as a process: the test above)."""
+    from conftest import run_main
+    from procrl.deploy.plant_server import cli
+
+    code, output = run_main(cli, ["security=none", "plant.den=[1,-1.2]"], monkeypatch, capsys)
+    assert code == 2, output
+    (line,) = output.strip().splitlines()
+    assert line.startswith("procrl.plant_server: ") and "unstable" in line
 
 
 def test_a_taken_port_is_a_clear_error(secure_server):

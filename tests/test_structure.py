@@ -4,8 +4,6 @@ offset-free property for any actor, the config's checks and the unstable-model r
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -225,32 +223,31 @@ def test_an_unstable_model_is_refused_before_any_work():
     assert make_internal_model(unstable, StructureSpec(kind="none")) is None
 
 
-@pytest.mark.slow
-def test_the_command_line_refuses_an_unstable_model_with_one_line(tmp_path):
-    """With plant.allow_unstable=true the plant's warning is one line naming no source
-    file, and the internal model's refusal the only other line. (Without the flag the
-    refusal names both ways out at once: test_hardening's BAD_CONFIGS.)"""
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "procrl.train",
-            "debug=smoke",
-            "plant.den=[1,-1.05]",
-            "plant.allow_unstable=true",
-            f"hydra.run.dir={tmp_path / 'run'}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 2
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert lines[0] == (
+def test_the_command_line_refuses_an_unstable_model_with_one_line(tmp_path, monkeypatch, capsys):
+    """With plant.allow_unstable=true the plant's warning is one line that names no source
+    file (a dataclass's ``<string>:11`` or hydra's instantiate otherwise), and the
+    internal model's refusal the only line printed. (Without the flag the refusal names
+    both ways out at once: test_hardening's BAD_CONFIGS.)"""
+    import warnings
+
+    from conftest import run_main
+    from procrl.train import cli
+
+    monkeypatch.setattr(warnings, "formatwarning", warnings.formatwarning)  # cli sets it
+    argv = ["debug=smoke", "plant.den=[1,-1.05]", "plant.allow_unstable=true"]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code, output = run_main(
+            cli, [*argv, f"hydra.run.dir={tmp_path / 'run'}"], monkeypatch, capsys
+        )
+    assert code == 2
+    shown = [warnings.formatwarning(w.message, w.category, w.filename, w.lineno) for w in caught]
+    assert (
         "procrl.train: warning: training on an unstable plant (pole modulus 1.05); its state "
-        "is clipped to ±1e+06 so outputs stay finite"
-    ), result.stderr
-    assert len(lines) == 2 and "needs a stable model" in lines[1], result.stderr
-    assert "Use structure=none" in lines[1]
-    assert "Traceback" not in result.stderr and "<string>" not in result.stderr
+        "is clipped to ±1e+06 so outputs stay finite\n"
+    ) in shown
+    lines = output.strip().splitlines()
+    assert (
+        len(lines) == 1 and "needs a stable model" in lines[0] and "Use structure=none" in lines[0]
+    )
     assert not (tmp_path / "run").exists()

@@ -354,28 +354,10 @@ def test_bad_input_ends_the_run_before_training_with_a_message(
     argv = [f"hydra.run.dir={run_dir}", "debug=smoke", *overrides]
     code, output = run_main(cli, argv, monkeypatch, capsys)
     assert code == 2, output
-    assert message in output and "HYDRA_FULL_ERROR" not in output
+    lines = output.strip().splitlines()  # procrl's one line, nothing of hydra's
+    assert len(lines) == 1 and lines[0].startswith("procrl.train: "), output
+    assert message in output
     assert not run_dir.exists()  # a rejected config leaves no run folder behind
-
-
-@pytest.mark.slow
-def test_a_value_of_the_wrong_type_exits_2_with_one_line(tmp_path):
-    """The command as a shell runs it: one line of procrl's, no traceback, no folder
-    (the other refusals through the same entry point: the test above)."""
-    run_dir = tmp_path / "run"
-    result = subprocess.run(
-        [sys.executable, "-m", "procrl.train", f"hydra.run.dir={run_dir}", "state.d_y=two"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert result.returncode == 2, result.stderr
-    assert result.stderr.splitlines() == [
-        "procrl.train: state.d_y=two: expected a whole number (Value 'two' of type 'str' "
-        "could not be converted to Integer)"
-    ]
-    assert not run_dir.exists() and not (tmp_path / "outputs").exists()
 
 
 @pytest.mark.slow
@@ -450,20 +432,19 @@ def test_td3_steps_the_actor_and_the_targets_every_second_update(tmp_path):
 
 
 @pytest.mark.slow
-def test_in_a_sweep_a_rejected_job_fails_alone_and_the_others_run(tmp_path):
+def test_in_a_sweep_a_rejected_job_fails_alone_and_the_others_run(tmp_path, monkeypatch, capsys):
+    """A multirun through the command's entry point, in this process (hydra's basic
+    launcher runs its jobs here; a sweep as a process: test_report's launcher tests)."""
+    from procrl.train import cli
+
     sweep = tmp_path / "sweep"
-    result = subprocess.run(
-        [
-            *(sys.executable, "-m", "procrl.train", "-m", "debug=smoke"),
-            *("algo.batch_size=0,32", f"hydra.sweep.dir={sweep}"),
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert "algo.batch_size must be an integer >= 1, got 0" in result.stderr
-    assert "Traceback" not in result.stderr
+    argv = ["procrl.train", "-m", "debug=smoke", "algo.batch_size=0,32", f"hydra.sweep.dir={sweep}"]
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", argv)
+    cli()
+    err = capsys.readouterr().err
+    assert "algo.batch_size must be an integer >= 1, got 0" in err
+    assert "Traceback" not in err
     assert not (sweep / "0").exists() and (sweep / "1" / METRICS_FILE).is_file()
 
 
