@@ -47,7 +47,7 @@ def test_an_installed_procrl_trains_and_evaluates_from_any_directory(wheel, tmp_
     # running the tests (a virtualenv or the system's): their site-packages are added
     # after its own, so the wheel's procrl comes first
     env_dir = tmp_path / "venv"
-    venv.create(env_dir, with_pip=True)
+    venv.create(env_dir, with_pip=False)  # the running pip installs into it (--python)
     python = env_dir / "bin" / "python"
     own = subprocess.run(
         [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
@@ -63,7 +63,8 @@ def test_an_installed_procrl_trains_and_evaluates_from_any_directory(wheel, tmp_
     (Path(own) / "running_env.pth").write_text(
         "".join(f"import site; site.addsitedir({p!r})\n" for p in running)
     )
-    install = [str(python), "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall"]
+    install = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q"]
+    install += ["--no-deps", "--force-reinstall"]
     subprocess.run([*install, str(wheel)], check=True, timeout=300)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()

@@ -29,9 +29,9 @@ def sweep(tmp_path: Path, *overrides: str, multirun: bool = True) -> Path:
 
 
 def sweep_here(tmp_path: Path, monkeypatch, *overrides: str, multirun: bool = True) -> Path:
-    """:func:`sweep` through the command's entry point in this process: hydra's basic
-    launcher and the Optuna sweeper run their jobs in it (the launchers that start
-    processes: the test below, as a command)."""
+    """:func:`sweep` through the command's entry point in this process (hydra's basic
+    launcher and the Optuna sweeper run their jobs in it; a sweep as a command: the
+    joblib launcher's test)."""
     from procrl.train import cli
 
     directory = tmp_path / "sweep"
@@ -51,10 +51,17 @@ def test_confidence_interval_is_student_t_over_seeds():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])  # basic: the claim's sweep
-def test_a_two_job_sweep_runs_and_report_gives_one_row_per_group(tmp_path, launcher, capsys):
-    directory = sweep(
-        tmp_path, f"hydra/launcher={launcher}", "seed=0", "reward.alpha=[0.01,0.005],[]"
-    )
+def test_a_two_job_sweep_runs_and_report_gives_one_row_per_group(
+    tmp_path, monkeypatch, launcher, capsys
+):
+    """README's parallel sweep as a command (joblib); submitit's local launcher (what
+    runs on SLURM) from the entry point in this process, its jobs in processes of their
+    own."""
+    overrides = (f"hydra/launcher={launcher}", "seed=0", "reward.alpha=[0.01,0.005],[]")
+    if launcher == "joblib":
+        directory = sweep(tmp_path, *overrides)
+    else:
+        directory = sweep_here(tmp_path, monkeypatch, *overrides)
     assert sorted(p.name for p in directory.iterdir() if p.is_dir() and p.name.isdigit()) == [
         "0",
         "1",
