@@ -9,18 +9,18 @@ import os
 import shutil
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
-import torch
 from filelock import FileLock
-from tensordict import TensorDictBase
-from torchrl.envs import EnvBase
-from torchrl.envs.utils import step_mdp
 
-from procrl.plant.cstr import cstr
-from procrl.plant.lti import PlantSpec
-from procrl.plant.mimo import TransferMatrix
-from procrl.plant.ode import ODESpec
+# torch, TorchRL and procrl's plants load where a test needs them, not here: under
+# pytest-xdist the controlling process imports this file too, and runs no test
+if TYPE_CHECKING:
+    from tensordict import TensorDictBase
+    from torchrl.envs import EnvBase
+
+    from procrl.plant.lti import PlantSpec
 
 PAPER = dict(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 # conf/plant/woodberry.yaml and conf/plant/cstr.yaml, as keyword arguments
@@ -35,8 +35,16 @@ WOOD_BERRY = dict(
 )
 
 
-CSTR = dict(
-    rhs=cstr,
+def __getattr__(name: str):
+    """``CSTR``, built on first use (its right-hand side is procrl's, which imports torch)."""
+    if name == "CSTR":
+        from procrl.plant.cstr import cstr
+
+        return {"rhs": cstr, **CSTR_FIELDS}
+    raise AttributeError(name)
+
+
+CSTR_FIELDS = dict(  # conf/plant/cstr.yaml as keyword arguments, but the right-hand side
     states=["Ca", "T"],
     x0=[0.88, 324.5],
     u0=[300.0],
@@ -57,17 +65,24 @@ def pytest_configure(config) -> None:
     tests start, so that two workers share two cores without each one's intra-op
     threads contending for the other's core."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch
+
         os.environ["OMP_NUM_THREADS"] = "1"
         torch.set_num_threads(1)
 
 
 @pytest.fixture
 def paper_plant() -> PlantSpec:
+    from procrl.plant.lti import PlantSpec
+
     return PlantSpec(**PAPER)
 
 
-def rollout_with_inputs(env: EnvBase, u: torch.Tensor) -> list[TensorDictBase]:
-    """Step ``env`` with ``u[..., k, :]`` at step ``k``; return each step's tensordict."""
+def rollout_with_inputs(env: EnvBase, u) -> list[TensorDictBase]:
+    """Step ``env`` with ``u[..., k, :]`` at step ``k`` (a tensor); return each step's
+    tensordict."""
+    from torchrl.envs.utils import step_mdp
+
     td = env.reset()
     steps = []
     for k in range(u.shape[-2]):
@@ -163,19 +178,30 @@ def paper_run(tmp_path_factory) -> Path:
     return built_once(tmp_path_factory, "paper", train_and_export_here)
 
 
+def _column():
+    from procrl.plant.mimo import TransferMatrix
+
+    return TransferMatrix(**WOOD_BERRY)
+
+
+def _reactor():
+    from procrl.plant.cstr import cstr
+    from procrl.plant.ode import ODESpec
+
+    return ODESpec(**CSTR_FIELDS, rhs=cstr)
+
+
 VECTOR_PLANTS = {
-    "woodberry": (
-        lambda: TransferMatrix(**WOOD_BERRY),
-        (-1.0, 1.0),
-        [[[0.5, -0.5], [0.5, 0.3]], [[-0.4, 0.2], [0.6, 0.2]]],
-    ),
-    "cstr": (lambda: ODESpec(**CSTR), (0.85, 0.91), [[0.86, 0.9], [0.9, 0.88]]),
+    "woodberry": (_column, (-1.0, 1.0), [[[0.5, -0.5], [0.5, 0.3]], [[-0.4, 0.2], [0.6, 0.2]]]),
+    "cstr": (_reactor, (0.85, 0.91), [[0.86, 0.9], [0.9, 0.88]]),
 }
 
 
 def vector_controller(name: str, structure: str, seed: int = 0):
     """A small untrained controller of the column or the reactor (structure ``none`` or
     ``internal_model``), its plant, and a 2-copy env of 80 samples it steps in."""
+    import torch
+
     from procrl.plant.build import window_normalisation
     from procrl.plant.disturbances import Disturbances
     from procrl.plant.env import make_env
