@@ -36,10 +36,10 @@ from procrl.runtime import ONNX_FILE, OnnxController, PIController
 # every test starts processes; the loops on the wall clock are marked realtime as well
 pytestmark = pytest.mark.slow
 PERIOD = 0.02  # [s] 50 samples a second: the paper plant's dt = 1 runs 50 times faster
-# [s] the period of the loops whose every sample must be clean (the encrypted loop, the
-# bumpless start): a read or write must land within read_timeout (half the period), which
-# a busy 2-core machine misses now and then at 20 ms for a signed and encrypted write or
-# for the first write of a session
+# [s] the period of the loop whose every sample must be clean (the encrypted one): a read
+# or write must land within read_timeout (half the period), which a busy 2-core machine
+# misses now and then at 20 ms for a signed and encrypted write or for the first write of
+# a session (the bumpless start's check holds either way)
 CLEAN_PERIOD = 0.05
 SETPOINT = 3.0
 # samples of the clean loop: the tuned PI's step to 3 is within 1e-4 of it by sample 80
@@ -293,35 +293,6 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
     assert "accepting the server's certificate" not in log  # it was pinned
 
 
-@pytest.mark.realtime
-def test_an_onnx_file_alone_starts_bumplessly_at_the_input_the_plant_has(exported, tmp_path):
-    """serve run=<file.onnx>: the set-point range and the PI travel in the file; the
-    loop takes over at the input the plant has (start=bumpless, the default)."""
-    alone = tmp_path / "alone.onnx"
-    alone.write_bytes((exported / ONNX_FILE).read_bytes())
-    port = free_port()
-    with plant_server(port, "security=none", period=CLEAN_PERIOD):
-        result = serve(
-            alone,
-            port,
-            tmp_path / "log",
-            "security=none",
-            "fallback=pi",
-            "steps=5",
-            period=CLEAN_PERIOD,
-        )
-    assert result.returncode == 0, result.stderr
-    assert "neither signed nor encrypted" in result.stderr  # security=none warns
-    # the console names the endpoint, the files and shows the first sample at once
-    log = tmp_path / "log"
-    assert f"procrl.serve: serving {endpoint(port)}" in result.stdout
-    assert f"samples: {log / 'samples.csv'}; events: {log / 'serve.log'}" in result.stdout
-    assert " sample 0: y " in result.stdout
-    rows = samples(tmp_path / "log")
-    assert rows[0]["events"] == ["resumed"] and rows[0]["u_before"] == 0.0
-    assert all(row["status"] == "ok" for row in rows[1:])
-
-
 FAULTS = (
     "faults=[{at: 40, samples: 3, y: .nan}, {at: 60, samples: 2, y: 1000}, {at: 80, stall: 1.0}]"
 )
@@ -335,19 +306,28 @@ def about(count: int, samples: int) -> bool:
 
 @pytest.mark.realtime
 def test_faults_hold_the_input_or_hand_over_to_the_pi_and_every_write_is_safe(exported, tmp_path):
-    """A NaN and an absurd y are held over, a frozen server times the reads out, and a
-    real disturbance that takes y out of the trained range hands over to the PI; each
-    is logged, every input stays finite and in bounds, and the controller comes back
+    """serve run=<file.onnx>: the set-point range and the PI travel in the file, and the
+    loop takes over at the input the plant has (start=bumpless, the default). Then a NaN
+    and an absurd y are held over, a frozen server times the reads out, and a real
+    disturbance that takes y out of the trained range hands over to the PI; each is
+    logged, every input stays finite and in bounds, and the controller comes back
     without a bump."""
-    port = free_port()
+    alone = tmp_path / "alone.onnx"
+    alone.write_bytes((exported / ONNX_FILE).read_bytes())
+    port, log = free_port(), tmp_path / "log"
     settings = ("security=none", "wait_for_client=true", FAULTS, *DISTURBANCE)
     with plant_server(port, *settings) as server:
-        result = serve(
-            exported, port, tmp_path, "security=none", "fallback=pi", "steps=400", "start=rest"
-        )
+        result = serve(alone, port, log, "security=none", "fallback=pi", "steps=400")
     assert server.process.returncode == 0
     assert result.returncode == 0, result.stderr
-    rows = samples(tmp_path)
+    assert "neither signed nor encrypted" in result.stderr  # security=none warns
+    # the console names the endpoint and the files, and shows the first sample at once
+    assert f"procrl.serve: serving {endpoint(port)}" in result.stdout
+    assert f"samples: {log / 'samples.csv'}; events: {log / 'serve.log'}" in result.stdout
+    assert " sample 0: y " in result.stdout
+    rows = samples(log)
+    # bumpless: the first sample continues from the input the plant at rest holds
+    assert "resumed" in rows[0]["events"] and rows[0]["u_before"] == 0.0
     ctrl = OnnxController.load(exported)
     assert_every_write_is_safe(rows, ctrl)
     by_event: dict[str, list[dict]] = {}
@@ -375,9 +355,9 @@ def test_faults_hold_the_input_or_hand_over_to_the_pi_and_every_write_is_safe(ex
         assert row["u"] == pytest.approx(pi.step(y=row["y"], setpoint=row["setpoint"]), abs=1e-9)
     assert replay(rows, exported) <= REPLAY_TOLERANCE
     assert_settled(rows)  # offset-free under the disturbance too
-    log = (tmp_path / "serve.log").read_text()
+    events = (log / "serve.log").read_text()
     for event in ("y_nonfinite", "y_out_of_range", "read_timeout", "y_outside_training"):
-        assert f": {event} (" in log and f": {event} cleared" in log
+        assert f": {event} (" in events and f": {event} cleared" in events
 
 
 def read_u(port: int) -> float:
