@@ -326,8 +326,10 @@ def test_faults_hold_the_input_or_hand_over_to_the_pi_and_every_write_is_safe(ex
     assert f"samples: {log / 'samples.csv'}; events: {log / 'serve.log'}" in result.stdout
     assert " sample 0: y " in result.stdout
     rows = samples(log)
-    # bumpless: the first sample continues from the input the plant at rest holds
-    assert "resumed" in rows[0]["events"] and rows[0]["u_before"] == 0.0
+    # bumpless: the controller's first sample (the first one, unless a slow first read
+    # of the session was held) continues from the input the plant at rest holds
+    first = next(row for row in rows if row["source"] == RL)
+    assert "resumed" in first["events"] and first["u_before"] == 0.0
     ctrl = OnnxController.load(exported)
     assert_every_write_is_safe(rows, ctrl)
     by_event: dict[str, list[dict]] = {}
