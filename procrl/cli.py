@@ -157,8 +157,8 @@ def _wrong_type(cfg: DictConfig, override: Override) -> str | None:
             else [str(v) for v in values]
         )
     for value, text in zip(values, texts, strict=True):
-        try:
-            OmegaConf.update(cfg.copy(), override.key_or_group, value, merge=True)
+        try:  # into the composed config itself, as hydra merges the overrides in turn
+            OmegaConf.update(cfg, override.key_or_group, value, merge=True)
         except ValidationError as error:
             reason = str(error).splitlines()[0]
             expected = next((w for k, w in _EXPECTED.items() if k in reason), None)
@@ -199,16 +199,18 @@ def _option_with(config_name: str, key: str, choices: list[str]) -> str | None:
     return None
 
 
+_PYTHON_FORMATWARNING = warnings.formatwarning
+
+
 def one_line_warnings(prog: str) -> None:
     """Show a command's user warnings as ``prog: warning: message``: Python's default
     names the source line that raised it (a dataclass's ``<string>``, hydra's
     instantiate), which tells a user of the command nothing."""
-    default = warnings.formatwarning
 
     def format_warning(message, category, filename, lineno, line=None) -> str:
         if category is UserWarning:
             return f"{prog}: warning: {message}\n"
-        return default(message, category, filename, lineno, line)
+        return _PYTHON_FORMATWARNING(message, category, filename, lineno, line)
 
     warnings.formatwarning = format_warning
 

@@ -93,14 +93,20 @@ def rollout_with_inputs(env: EnvBase, u) -> list[TensorDictBase]:
     return steps
 
 
-def run_main(entry, argv: list[str], monkeypatch, capsys) -> tuple[int, str]:
+def run_main(entry, argv: list[str], monkeypatch, capsys, *, cwd=None) -> tuple[int, str]:
     """A command's entry point (``procrl.train.cli``, …) run in this process with
-    ``argv``, as the shell would start it: its exit status and what it printed."""
+    ``argv`` (in ``cwd``), as the shell would start it: its exit status (0 when it
+    returns) and what it printed."""
     monkeypatch.setattr(sys, "argv", ["procrl", *argv])
-    with pytest.raises(SystemExit) as stopped:
+    if cwd is not None:
+        monkeypatch.chdir(cwd)
+    try:
         entry()
+        code = 0
+    except SystemExit as stopped:
+        code = stopped.code
     captured = capsys.readouterr()
-    return stopped.value.code, captured.out + captured.err
+    return code, captured.out + captured.err
 
 
 def compose_config(run_dir, *overrides: str, config_name: str = "config", hydra: bool = False):

@@ -79,24 +79,26 @@ def test_evaluate_compares_the_run_with_the_pi_and_the_optimum(run_dir):
     ) in result.stderr
 
 
-def evaluate_here(monkeypatch, *overrides: str) -> None:
+def evaluate_here(monkeypatch, capsys, *overrides: str) -> str:
     """``python -m procrl.evaluate <overrides>`` through its entry point, in this process
-    (the command as a process: the test above)."""
+    (the command as a process: the test above); what it printed."""
     from procrl.evaluate import cli
 
-    monkeypatch.setattr(sys, "argv", ["procrl.evaluate", *overrides])
-    cli()
+    code, output = run_main(cli, list(overrides), monkeypatch, capsys)
+    assert code == 0, output
+    return output
 
 
 @pytest.mark.slow
-def test_evaluate_runs_a_setpoint_schedule_and_a_drifted_plant(run_dir, monkeypatch):
+def test_evaluate_runs_a_setpoint_schedule_and_a_drifted_plant(run_dir, monkeypatch, capsys):
     schedule = "protocol.setpoints=[[1,4,2,5],[3,0.5,4.5,2]]"
-    evaluate_here(monkeypatch, f"run={run_dir}", schedule, "protocol.name=steps", *NO_BASELINES)
+    steps = ("protocol.name=steps", *NO_BASELINES)
+    evaluate_here(monkeypatch, capsys, f"run={run_dir}", schedule, *steps)
     report, _ = latest_report(run_dir, "steps")
     assert len(report["controllers"][RL]["episodes"]["return"]) == 2
     # the paper plant with its gain 25 % higher: the optimum knows it, the PI does not
     gain125 = ("plant.num=[0.0625]", "protocol.name=gain125", "baselines.pi=false")
-    evaluate_here(monkeypatch, f"run={run_dir}", *gain125)
+    evaluate_here(monkeypatch, capsys, f"run={run_dir}", *gain125)
     report, _ = latest_report(run_dir, "gain125")
     assert report["plant"]["num"] == [0.0625]
     assert report["controllers"][OPTIMUM]["mean"]["return"] > -13.73  # more gain, less effort
@@ -181,10 +183,14 @@ def test_plant_overrides_change_the_runs_own_plant_not_the_default_one(tmp_path)
 @pytest.mark.slow
 def test_the_robustness_protocol_writes_its_table_and_heat_map(run_dir, monkeypatch, capsys):
     small = ("protocol.gains=[0.75,1.25]", "protocol.time_constants=[1.0]", "protocol.delays=[0]")
-    evaluate_here(
-        monkeypatch, f"run={run_dir}", "protocol=robustness", *small, "baselines.optimum=false"
+    out = evaluate_here(
+        monkeypatch,
+        capsys,
+        f"run={run_dir}",
+        "protocol=robustness",
+        *small,
+        "baselines.optimum=false",
     )
-    result = capsys.readouterr()
     directory = sorted((run_dir / EVALUATION_DIR).glob("robustness-*"))[-1]
     report = json.loads((directory / "robustness.json").read_text())
     assert [row["cell"] for row in report["cells"]] == [
@@ -194,4 +200,4 @@ def test_the_robustness_protocol_writes_its_table_and_heat_map(run_dir, monkeypa
         "input step +1.4",
     ]
     assert (directory / "robustness.png").stat().st_size > 10_000
-    assert "| output step +0.5 |" in result.out and "ss err" in result.out
+    assert "| output step +0.5 |" in out and "ss err" in out

@@ -220,13 +220,12 @@ def test_same_seed_gives_identical_metrics_and_controller(tmp_path):
         assert controllers[0].step(y=y, setpoint=3.0) == controllers[1].step(y=y, setpoint=3.0)
 
 
-def resume_to_the_end(run_dir: Path, total: int, monkeypatch) -> None:
+def resume_to_the_end(run_dir: Path, total: int, monkeypatch, capsys) -> None:
     """``python -m procrl.train resume=<run_dir>`` through the command's entry point in
     this process (the resumes before it ran as processes), which must finish all
     ``total`` frames."""
-    monkeypatch.setattr(sys, "argv", ["procrl.train", f"resume={run_dir}"])
-    monkeypatch.chdir(run_dir)
-    train_cli()
+    code, output = run_main(train_cli, [f"resume={run_dir}"], monkeypatch, capsys, cwd=run_dir)
+    assert code == 0, output
     assert json.loads((run_dir / METRICS_FILE).read_text())["frames"] == total
 
 
@@ -266,7 +265,7 @@ def stop_with(process: subprocess.Popen, stop: signal.Signals, run_dir: Path, to
 
 @pytest.mark.slow
 def test_a_run_stopped_every_way_resumes_to_its_total_with_continuous_tensorboard(
-    tmp_path, monkeypatch
+    tmp_path, monkeypatch, capsys
 ):
     """One run through each way a run ends early, each time resumed: Ctrl-C (SIGINT) and
     SIGTERM stop it at a checkpoint of their own and say how to resume; SIGKILL loses
@@ -295,7 +294,7 @@ def test_a_run_stopped_every_way_resumes_to_its_total_with_continuous_tensorboar
     seen = validations(tmp_path)
     wait_until(lambda: validations(tmp_path) > seen, process, "a validation after the kill")
     assert killed_at <= stop_with(process, signal.SIGTERM, tmp_path, total)
-    resume_to_the_end(tmp_path, total, monkeypatch)
+    resume_to_the_end(tmp_path, total, monkeypatch, capsys)
     events = EventAccumulator(str(tmp_path / "tensorboard")).Reload()
     for tag, interval in (("train/step_reward", 100), ("eval/return", 200)):
         steps = [e.step for e in events.Scalars(tag)]

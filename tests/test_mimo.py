@@ -3,8 +3,6 @@ reward's scales, the per-input bounds, and the refusals of a matrix that is not 
 
 from __future__ import annotations
 
-import sys
-
 import control
 import numpy as np
 import pytest
@@ -168,16 +166,9 @@ def test_the_column_trains_from_the_command_line(tmp_path, monkeypatch, capsys):
     entry point, in this process (the command as a process: test_train's CLI test)."""
     from procrl.train import cli
 
-    argv = [
-        "procrl.train",
-        "experiment=woodberry",
-        "debug=smoke",
-        "logger=none",
-        f"run_dir={tmp_path}",
-    ]
-    monkeypatch.setattr(sys, "argv", argv)
-    cli()
-    out = capsys.readouterr().out
+    argv = ["experiment=woodberry", "debug=smoke", "logger=none", f"run_dir={tmp_path}"]
+    code, out = run_main(cli, argv, monkeypatch, capsys)
+    assert code == 0, out
     assert "procrl: trained" in out
     content = torch.load(tmp_path / "controller.pt", weights_only=True)
     assert content["dims"]["n_u"] == 2 and content["dims"]["n_features"] == 4

@@ -4,7 +4,6 @@ linearisation, the reachable range, and the refusals of an ODE that cannot be st
 from __future__ import annotations
 
 import functools
-import sys
 
 import numpy as np
 import pytest
@@ -12,7 +11,7 @@ import torch
 from scipy.integrate import solve_ivp
 from torchrl.envs.utils import check_env_specs
 
-from conftest import CSTR, compose_config, rollout_with_inputs
+from conftest import CSTR, compose_config, rollout_with_inputs, run_main
 from procrl.config import ConfigError, build
 from procrl.plant.build import check_setpoint_range, window_normalisation
 from procrl.plant.cstr import cstr
@@ -185,9 +184,8 @@ def test_the_reactor_trains_from_the_command_line(tmp_path, monkeypatch, capsys)
     from procrl.train import cli
 
     argv = ["experiment=cstr", "debug=smoke", "logger=none", f"run_dir={tmp_path}"]
-    monkeypatch.setattr(sys, "argv", ["procrl.train", *argv])
-    cli()
-    out = capsys.readouterr().out
+    code, out = run_main(cli, argv, monkeypatch, capsys)
+    assert code == 0, out
     assert "procrl: trained" in out
     dims = torch.load(tmp_path / "controller.pt", weights_only=True)["dims"]
     assert dims["n_features"] == 3 and dims["y_offset"][0] == pytest.approx(0.88)

@@ -28,18 +28,17 @@ def sweep(tmp_path: Path, *overrides: str, multirun: bool = True) -> Path:
     return directory
 
 
-def sweep_here(tmp_path: Path, monkeypatch, *overrides: str, multirun: bool = True) -> Path:
+def sweep_here(tmp_path: Path, monkeypatch, capsys, *overrides: str, multirun: bool = True):
     """:func:`sweep` through the command's entry point in this process (hydra's basic
     launcher and the Optuna sweeper run their jobs in it; a sweep as a command: the
     joblib launcher's test)."""
+    from conftest import run_main
     from procrl.train import cli
 
     directory = tmp_path / "sweep"
-    flags = ["-m"] if multirun else []
-    argv = ["procrl.train", *flags, "debug=smoke", f"hydra.sweep.dir={directory}", *overrides]
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", argv)
-    cli()
+    argv = [*(["-m"] if multirun else []), "debug=smoke", f"hydra.sweep.dir={directory}"]
+    code, output = run_main(cli, [*argv, *overrides], monkeypatch, capsys, cwd=tmp_path)
+    assert code == 0, output[-3000:]
     return directory
 
 
@@ -61,7 +60,7 @@ def test_a_two_job_sweep_runs_and_report_gives_one_row_per_group(
     if launcher == "joblib":
         directory = sweep(tmp_path, *overrides)
     else:
-        directory = sweep_here(tmp_path, monkeypatch, *overrides)
+        directory = sweep_here(tmp_path, monkeypatch, capsys, *overrides)
     assert sorted(p.name for p in directory.iterdir() if p.is_dir() and p.name.isdigit()) == [
         "0",
         "1",
@@ -76,11 +75,13 @@ def test_a_two_job_sweep_runs_and_report_gives_one_row_per_group(
 
 
 @pytest.mark.slow
-def test_a_claim_experiment_sweeps_its_arms_and_the_report_names_them(tmp_path, monkeypatch):
+def test_a_claim_experiment_sweeps_its_arms_and_the_report_names_them(
+    tmp_path, monkeypatch, capsys
+):
     """The command of README's sweeps, one seed (the command line's seed replaces the
     experiment's range) and the smoke budget, through hydra's basic launcher; then the
     same sweep with one job unfinished."""
-    directory = sweep_here(tmp_path, monkeypatch, "experiment=claim_penalty", "seed=0")
+    directory = sweep_here(tmp_path, monkeypatch, capsys, "experiment=claim_penalty", "seed=0")
     main([str(directory)])
     rows = list(csv.DictReader((directory / "report.csv").open()))
     assert [r["group"] for r in rows] == ["variant=baseline", "variant=no_penalty"]
@@ -108,10 +109,10 @@ def test_a_claim_experiment_sweeps_its_arms_and_the_report_names_them(tmp_path, 
 
 
 @pytest.mark.slow
-def test_optuna_search_of_two_trials(tmp_path, monkeypatch):
+def test_optuna_search_of_two_trials(tmp_path, monkeypatch, capsys):
     # hparams_search=optuna sets hydra.mode=MULTIRUN itself
     trials = ("hparams_search=optuna", "hydra.sweeper.n_trials=2")
-    directory = sweep_here(tmp_path, monkeypatch, *trials, multirun=False)
+    directory = sweep_here(tmp_path, monkeypatch, capsys, *trials, multirun=False)
     results = (directory / "optimization_results.yaml").read_text()
     assert "best_params" in results and "algo.lr_actor" in results
     assert len([p for p in directory.iterdir() if p.is_dir() and p.name.isdigit()]) == 2

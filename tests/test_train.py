@@ -438,11 +438,9 @@ def test_in_a_sweep_a_rejected_job_fails_alone_and_the_others_run(tmp_path, monk
     from procrl.train import cli
 
     sweep = tmp_path / "sweep"
-    argv = ["procrl.train", "-m", "debug=smoke", "algo.batch_size=0,32", f"hydra.sweep.dir={sweep}"]
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", argv)
-    cli()
-    err = capsys.readouterr().err
+    argv = ["-m", "debug=smoke", "algo.batch_size=0,32", f"hydra.sweep.dir={sweep}"]
+    code, err = run_main(cli, argv, monkeypatch, capsys, cwd=tmp_path)
+    assert code == 0  # the sweep went on
     assert "algo.batch_size must be an integer >= 1, got 0" in err
     assert "Traceback" not in err
     assert not (sweep / "0").exists() and (sweep / "1" / METRICS_FILE).is_file()

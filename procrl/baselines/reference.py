@@ -91,7 +91,10 @@ def rollout_controllers(
         return tensordict
 
     steps = _episode_length(env)
-    bar = tqdm(total=steps, desc=progress, unit="step", disable=None if progress else True)
+    if progress is None:  # PI tuning calls this hundreds of times: no bar, no wrapper
+        with torch.no_grad():
+            return env.rollout(steps, policy, break_when_any_done=False)
+    bar = tqdm(total=steps, desc=progress, unit="step", disable=None)  # on a terminal
 
     def counted(tensordict: TensorDictBase) -> TensorDictBase:
         bar.update()

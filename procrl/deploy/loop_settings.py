@@ -29,6 +29,8 @@ from procrl.deploy.supervisor import (
 from procrl.runtime import OnnxController
 
 log = logging.getLogger(PROG)
+REPORT_EVERY = 60.0  # [s] between console lines of a loop that runs for minutes or longer
+REPORTS_PER_RUN = 10  # console lines of a loop of ``steps`` samples shorter than that
 
 
 @dataclass(frozen=True)
@@ -94,10 +96,6 @@ class ServeSettings:
             y_aux_nodes=tuple(aux),
             signals=controller.signals if controller.vector else None,
         )
-
-
-REPORT_EVERY = 60.0  # [s] between console lines of a loop that runs for minutes or longer
-REPORTS_PER_RUN = 10  # console lines of a loop of ``steps`` samples shorter than that
 
 
 def _report_every(value: object, period: float, steps: int | None) -> float:

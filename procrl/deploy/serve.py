@@ -89,7 +89,7 @@ async def serve(
             f"{settings.period:g} s; samples: {samples.path}; events: {run_dir / LOG_FILE}"
         )
         log.info("%s", started)
-        print(f"{PROG}: {started}", flush=True)  # the console shows warnings alone
+        print(f"{PROG}: {started}", flush=True)  # the console's log handler shows warnings only
         try:
             await _run(settings, plant, supervisor, samples, stop)
         finally:

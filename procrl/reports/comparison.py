@@ -38,8 +38,10 @@ def compare(
     *,
     pi: PIController | None = None,
     optimum_horizon: int | None = 30,
+    progress: bool = False,
 ) -> tuple[dict, dict[str, TensorDictBase]]:
-    """Run ``controller`` (and the PI and the optimum) on ``protocol`` with ``plant``.
+    """Run ``controller`` (and the PI and the optimum) on ``protocol`` with ``plant``;
+    ``progress``: a bar of the optimum's steps on a terminal (a grid has its own bar).
 
     Returns the report (per-episode and mean figures per controller, gaps to the optimum
     and to the PI in percent of their returns) and the rollouts by controller label.
@@ -58,7 +60,7 @@ def compare(
         rollouts[PI] = rollout_controllers(env, [copy.deepcopy(pi) for _ in range(episodes)])
     if optimum_horizon:
         optima = [make_optimum(plant, protocol.alpha, optimum_horizon) for _ in range(episodes)]
-        rollouts[OPTIMUM] = rollout_controllers(env, optima, progress=OPTIMUM)
+        rollouts[OPTIMUM] = rollout_controllers(env, optima, progress=OPTIMUM if progress else None)
     report: dict = {"protocol": asdict(protocol), "controllers": {}}
     scales = plant_scales(plant)
     for label, rollout in rollouts.items():

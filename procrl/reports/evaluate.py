@@ -145,7 +145,9 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         result["run"] = str(run_dir)
         paths = write_robustness(result, output_dir)
         return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
-    report, rollouts = compare(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+    report, rollouts = compare(
+        controller, plant, protocol, pi=pi, optimum_horizon=horizon, progress=True
+    )
     report["run"] = str(run_dir)
     report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
     if pi is not None:
@@ -193,7 +195,9 @@ def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_
         result["run"] = str(run_dir)
         paths = write_robustness(result, output_dir)
         return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
-    report, rollouts = compare(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+    report, rollouts = compare(
+        controller, plant, protocol, pi=pi, optimum_horizon=horizon, progress=True
+    )
     report["run"] = str(run_dir)
     report["plant"] = OmegaConf.to_container(run_cfg.plant, resolve=True)
     if pi is not None:
