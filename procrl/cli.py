@@ -81,6 +81,9 @@ def override_problem(config_name: str, args: Sequence[str]) -> str | None:
     choices, changes, values = [], [], []
     for override in overrides:
         key = override.key_or_group
+        if key == "hydra.searchpath":  # where a group's options may also lie
+            choices.append(override.input_line)
+            continue
         if key.startswith("hydra") or override.type != OverrideType.CHANGE:
             continue  # hydra's own settings, appends (+), deletions (~)
         if key in groups:

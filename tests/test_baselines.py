@@ -10,8 +10,9 @@ from tensordict.nn import TensorDictModule
 
 from conftest import PAPER
 from procrl.baselines.optimum import OptimalController
-from procrl.baselines.pi import PIController, fit_fopdt, simc_pi, simulate_pi_returns, tune_pi
+from procrl.baselines.pi import PIController, simulate_pi_returns, tune_pi
 from procrl.baselines.reference import rollout_controllers
+from procrl.baselines.simc import fit_fopdt, simc_pi
 from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec

@@ -1,5 +1,5 @@
-"""PI baselines: the velocity-form PI, tuned by simulation on the training plant's cost,
-and the SIMC rule on a first-order-plus-dead-time fit."""
+"""The tuned PI baseline: the velocity-form PI, tuned by simulation on the training
+plant's cost (the SIMC rule on an FOPDT fit is :mod:`procrl.baselines.simc`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares, minimize
+from scipy.optimize import minimize
 
 from procrl.baselines.reference import rollout_controllers
 from procrl.files import METRICS_FILE
@@ -159,66 +159,6 @@ def _verify_in_env(
             f"tuned {controller}: env mean return {measured:.5f} differs from the "
             f"simulated {simulated:.5f}; the tuning simulation disagrees with the env"
         )
-
-
-def _step_response(plant: PlantSpec, samples: int) -> np.ndarray:
-    """``y_0 … y_{samples-1}`` for ``u_t = 1`` from rest [y unit per u unit]."""
-    a, b, c, d = plant.state_space()
-    x, response = np.zeros(a.shape[0]), np.zeros(samples)
-    for k in range(1, samples):
-        x = a @ x + b[:, 0]
-        response[k] = c[0] @ x + d[0, 0]
-    return response
-
-
-def fit_fopdt(plant: PlantSpec, samples: int = 500) -> tuple[float, float, float]:
-    """``(gain, dead_time, time_constant)`` of ``K e^{-θs} / (τ s + 1)`` fitting the step.
-
-    Gain is the steady-state gain; ``θ`` [time unit] and ``τ`` [time unit] are a
-    least-squares fit to the sampled step response, started from the 63 % rise method.
-    """
-    gain = plant.steady_state_gain
-    if not (math.isfinite(gain) and gain != 0 and plant.is_stable):
-        raise ValueError(f"FOPDT fit needs a stable plant with finite non-zero gain, got {gain}")
-    dt = plant.period
-    time = dt * np.arange(samples)
-    response = _step_response(plant, samples) / gain
-    dead_time = dt * max(int(np.argmax(np.abs(response) > 1e-3)) - 1, 0)
-    rise = dt * int(np.argmax(response >= 1.0 - math.exp(-1.0)))
-    start = (dead_time, max(rise - dead_time, dt))
-
-    def residual(theta_tau: np.ndarray) -> np.ndarray:
-        shifted = np.maximum(time - theta_tau[0], 0.0)
-        return 1.0 - np.exp(-shifted / theta_tau[1]) - response
-
-    fit = least_squares(residual, start, bounds=([0.0, 1e-6 * dt], [np.inf, np.inf]))
-    return gain, float(fit.x[0]), float(fit.x[1])
-
-
-def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
-    """Skogestad's SIMC PI from an FOPDT fit, as discrete velocity-form gains.
-
-    ``Kc = τ / (K (τc + θ))``, ``τI = min(τ, 4 (τc + θ))``; at period ``Δ`` the velocity
-    form has ``kp = Kc`` and ``ki = Kc Δ / τI``.
-
-    Parameters
-    ----------
-    plant : PlantSpec
-        A stable, direct-acting process.
-    tau_c : float > 0 or None
-        Desired closed-loop time constant [time unit]; default the fitted dead time
-        (at least one sampling period).
-    """
-    gain, dead_time, time_constant = fit_fopdt(plant)
-    if gain < 0:
-        raise ValueError(f"simc_pi needs a direct-acting plant (gain > 0), got gain {gain}")
-    if tau_c is None:
-        tau_c = max(dead_time, plant.period)
-    if not tau_c > 0:
-        raise ValueError(f"simc_pi tau_c must be > 0 [time unit], got {tau_c}")
-    kc = time_constant / (gain * (tau_c + dead_time))
-    tau_i = min(time_constant, 4.0 * (tau_c + dead_time))
-    return PIController(kc, kc * plant.period / tau_i, plant.u_min, plant.u_max)
 
 
 def tune_training_pi(plant: PlantSpec, setpoints: object) -> PIController:

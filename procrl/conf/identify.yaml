@@ -1,0 +1,29 @@
+# procrl identification: python -m procrl.identify data=<csv> u_min=<low> u_max=<high>
+# Fits a lag with dead time to a record of the plant's input and output by output error,
+# and writes into out/: plant/identified.yaml (the plant config procrl.train takes, with
+# plant.randomize from the fit's confidence region), identification.json and fit.png;
+# then prints the procrl.train command that trains on it.
+defaults:
+  - hydra_settings  # hydra writes nothing: identify writes only into out/
+  - _self_
+
+data: ???              # the CSV of the record, with a header row
+time: time             # its time column (uniform, increasing); null: none, give dt
+u: u                   # its input column [u unit]
+y: y                   # its output column [y unit]
+dt: null               # the sampling period where there is no time column [time unit]
+u_min: ???             # the actuator's limits [u unit]: known, not identified
+u_max: ???
+model: fopdt           # fopdt: K e^(-θs)/(τs+1); sopdt: two lags; auto: the better held-out fit
+validation_fraction: 0.3  # share of the record's end held out from the fit, judged on it
+max_dead_time: null    # longest dead time tried [samples]; null: a fifth of the record, <= 100
+uncertainty:           # the training family: half-widths max(widen · confidence · σ, floor)
+  confidence: 2.0      # standard errors either side of the estimate (about 95 %)
+  widen: 2.0           # factor on that region (σ holds the noise, not the model's structure)
+  gain: 0.05           # least half-width of the gain factor (relative)
+  time_constant: 0.1   # least half-width of the time-constant factor (relative)
+  dead_time: 0.5       # least half-width of the dead time [samples]
+setpoint:              # the set-points to train for, in deviations from the operating point
+  low: null            # null: procrl.train's default (0 … 5)
+  high: null
+out: outputs/identify/${now:%Y-%m-%d}/${now:%H-%M-%S}  # where the files go

@@ -1,0 +1,133 @@
+"""An identified model as the plant config ``procrl.train`` takes: the sampled model in
+``z`` at its nominal, the actuator limits in deviations from the operating point, and
+``plant.randomize`` ranges from the fit's confidence region."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from procrl.identification.fit import Identification
+from procrl.identification.record import Record
+from procrl.plant.spec import PlantSpec
+
+PLANT_OPTION = "identified"  # the plant group option: plant=identified
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """How the fit's confidence region becomes the training family.
+
+    Each half-width is ``max(widen · confidence · σ, floor)``, relative to the nominal
+    for the gain and the (slowest) time constant, in samples for the dead time.
+
+    Parameters
+    ----------
+    confidence : float > 0
+        Standard errors on either side of the estimate (2: about 95 %).
+    widen : float >= 1
+        Factor on that region: the standard errors hold the noise's share of the error
+        only, not the model's structure (a second-order process fitted by a first-order
+        model) nor the process drifting after the record.
+    gain, time_constant : float >= 0
+        Least relative half-widths of the gain and time-constant factors.
+    dead_time : float >= 0
+        Least half-width of the dead time [samples].
+    """
+
+    confidence: float = 2.0
+    widen: float = 2.0
+    gain: float = 0.05
+    time_constant: float = 0.1
+    dead_time: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("confidence", "widen", "gain", "time_constant", "dead_time"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
+                raise ValueError(f"uncertainty.{name} must be a number >= 0, got {value!r}")
+        if self.confidence <= 0 or self.widen < 1:
+            raise ValueError(
+                f"uncertainty.confidence must be > 0 and uncertainty.widen >= 1, got "
+                f"{self.confidence} and {self.widen}"
+            )
+
+    def ranges(self, fit: Identification) -> dict:
+        """``plant.randomize``: factors on the gain and time constant, dead-time samples."""
+        model, std, scale = fit.model, fit.std, self.widen * self.confidence
+        gain = max(scale * std["gain"] / abs(model.gain), self.gain)
+        tau = max(scale * std["time_constant"] / model.time_constants[0], self.time_constant)
+        dead = max(scale * std["dead_time"] / model.dt, self.dead_time)
+        shift = math.floor(dead + 0.5)
+        removable = model.delay_samples  # more would make θ negative: a plant ahead of u
+        return {
+            "gain": [round(max(1.0 - gain, 0.05), 4), round(1.0 + gain, 4)],
+            "time_constant": [round(max(1.0 - tau, 0.05), 4), round(1.0 + tau, 4)],
+            "delay": [-min(shift, removable), shift],
+        }
+
+
+def nominal_plant(fit: Identification, record: Record, u_min: float, u_max: float) -> PlantSpec:
+    """The identified model sampled at the record's period, in deviations: its input
+    ``u - u0`` within ``[u_min - u0, u_max - u0]``."""
+    num, den, delay = fit.model.discrete()
+    return PlantSpec(
+        num=[float(c) for c in num[1:]],  # num[0] = 0: the same degree as den, less one
+        den=[float(c) for c in den],
+        dt=record.dt,
+        delay=delay,
+        u_min=u_min - record.u0,
+        u_max=u_max - record.u0,
+    )
+
+
+def plant_config(nominal: PlantSpec, randomize: dict) -> dict:
+    """The plant group option's keys (after its defaults list)."""
+    return {
+        "_target_": "procrl.plant.spec.PlantSpec",
+        "num": list(nominal.num),
+        "den": list(nominal.den),
+        "dt": nominal.dt,
+        "delay": nominal.delay,
+        "u_min": nominal.u_min,
+        "u_max": nominal.u_max,
+        "allow_unstable": False,
+        "randomize": randomize,
+    }
+
+
+def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: Uncertainty) -> str:
+    """The plant option's text: a header an engineer can read, then the config."""
+    model, std = fit.model, fit.std
+    taus = ", ".join(f"{t:.4g}" for t in model.time_constants)
+    header = [
+        f"# Identified by procrl.identify from {record.source} ({record.samples} samples every "
+        f"{record.dt:g}): {model.kind}",
+        f"#   {model.describe()}",
+        f"#   K = {model.gain:.4g} ± {std['gain']:.2g}, τ = {taus} "
+        f"(± {std['time_constant']:.2g}), θ = {model.dead_time:.4g} ± {std['dead_time']:.2g}",
+        "# sampled by zero-order hold, in deviations from the operating point",
+        f"#   u = {record.u0:g}, y = {fit.y0:.4g}: set-points and limits are relative to it.",
+        f"# randomize: the confidence region (± {uncertainty.confidence:g} σ) widened "
+        f"{uncertainty.widen:g}×, at least",
+        f"#   ± {uncertainty.gain:g} (gain), ± {uncertainty.time_constant:g} (time constant), "
+        f"± {uncertainty.dead_time:g} samples (procrl.identify's uncertainty.*).",
+        "defaults:",
+        "  - schema  # the typed keys (procrl.schemas)",
+        "  - _self_",
+        "",
+    ]
+    return "\n".join(header) + yaml.safe_dump(config, sort_keys=False, allow_unicode=True, default_flow_style=None)
+
+
+def write_plant(folder: Path, text: str) -> Path:
+    """``<folder>/plant/identified.yaml``: hydra finds a group's options in a ``plant/``
+    folder of a search-path entry, so ``hydra.searchpath=[file://<folder>]
+    plant=identified`` trains on it."""
+    path = folder / "plant" / f"{PLANT_OPTION}.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
