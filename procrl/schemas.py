@@ -181,6 +181,9 @@ class PlantConfig:
     u_max: float = MISSING
     allow_unstable: bool = False
     randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
+    # the identification.json procrl.identify fitted this plant in (null: a typed plant);
+    # procrl.evaluate protocol=robustness also drifts over the region it records
+    identification: str | None = None
 
 
 @dataclass

@@ -1,9 +1,10 @@
 # procrl evaluation: python -m procrl.evaluate run=<run dir> [overrides]
 # The plant is the run's own: plant.<field>=… changes that field of it, plant=<option>
 # evaluates on that option instead (the plant group below only types the overrides).
-# The PI keeps the gains tuned on the training plant; the optimum knows the plant it
-# controls. The protocol is the public test (procrl.plant.protocol): every field is an
-# override, e.g. protocol.noise_std=0.05 or 'protocol.setpoints=[[1,4,2,5],[3,0.5,4.5,2]]'.
+# The PIs keep the gains tuned on the training plant (procrl's tuning and SIMC's rule);
+# the optimum knows the plant it controls. The protocol is the public test
+# (procrl.plant.protocol): every field is an override, e.g. protocol.noise_std=0.05 or
+# 'protocol.setpoints=[[1,4,2,5],[3,0.5,4.5,2]]'.
 defaults:
   - protocol: test
   - plant: paper
@@ -14,7 +15,8 @@ defaults:
 run: ???                       # a run directory of procrl.train
 controller: controller.pt      # or controller_final.pt
 baselines:
-  pi: true
+  pi: true                     # the PI tuned on the training plant (as the run recorded it)
+  simc: true                   # Skogestad's SIMC PI of the training plant's FOPDT fit
   optimum: true
   optimum_horizon: 30          # receding horizon of the optimum [samples]
 

@@ -10,13 +10,13 @@ import json
 import shlex
 import sys
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import hydra
 import matplotlib
 from omegaconf import DictConfig, OmegaConf
 
-from procrl import __version__
 from procrl.baselines.simc import fit_fopdt, simc_pi
 from procrl.cli import check_overrides
 from procrl.files import CONF_DIR
@@ -68,7 +68,8 @@ def run(cfg: DictConfig) -> dict:
         raise DataError(str(error)) from None
     out = Path(cfg.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    path = write_plant(out, plant_yaml(fit, record, plant_config(nominal, ranges), uncertainty))
+    config = plant_config(nominal, ranges, out / REPORT_FILE)
+    path = write_plant(out, plant_yaml(fit, record, config, uncertainty))
     report = _report(cfg, record, fit, nominal, ranges, uncertainty, started)
     (out / REPORT_FILE).write_text(json.dumps(report, indent=2) + "\n")
     matplotlib.use("Agg")
@@ -83,7 +84,7 @@ def _report(cfg, record, fit, nominal, ranges, uncertainty, started) -> dict:
     simc = simc_pi(nominal)
     gain, dead_time, time_constant = fit_fopdt(nominal)
     return {
-        "procrl": __version__,
+        "procrl": version("procrl"),
         "data": record.summary(),
         "operating_point": {"u": record.u0, "y": fit.y0},
         "u_limits": [float(cfg.u_min), float(cfg.u_max)],

@@ -84,7 +84,7 @@ def nominal_plant(fit: Identification, record: Record, u_min: float, u_max: floa
     )
 
 
-def plant_config(nominal: PlantSpec, randomize: dict) -> dict:
+def plant_config(nominal: PlantSpec, randomize: dict, identification: Path) -> dict:
     """The plant group option's keys (after its defaults list)."""
     return {
         "_target_": "procrl.plant.spec.PlantSpec",
@@ -96,6 +96,7 @@ def plant_config(nominal: PlantSpec, randomize: dict) -> dict:
         "u_max": nominal.u_max,
         "allow_unstable": False,
         "randomize": randomize,
+        "identification": str(identification),
     }
 
 
@@ -120,7 +121,9 @@ def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: U
         "  - _self_",
         "",
     ]
-    return "\n".join(header) + yaml.safe_dump(config, sort_keys=False, allow_unicode=True, default_flow_style=None)
+    return "\n".join(header) + yaml.safe_dump(
+        config, sort_keys=False, allow_unicode=True, default_flow_style=None
+    )
 
 
 def write_plant(folder: Path, text: str) -> Path:

@@ -46,12 +46,16 @@ def make_structure(node: DictConfig, plant: PlantSpec) -> InternalModel | None:
         raise ConfigError(str(error)) from None
 
 
+NOT_ARGUMENTS = ("randomize", "identification")  # keys of a plant node PlantSpec does not take
+
+
 def _without_family(node: DictConfig) -> DictConfig:
-    if "randomize" not in node:
+    if not any(key in node for key in NOT_ARGUMENTS):
         return node
     copy = node.copy()
     with open_dict(copy):
-        del copy["randomize"]
+        for key in NOT_ARGUMENTS:
+            copy.pop(key, None)
     return copy
 
 

@@ -1,4 +1,5 @@
-"""A trained controller against the tuned PI and the model-based optimum, on one protocol."""
+"""A trained controller against the tuned PI, the SIMC PI and the model-based optimum, on
+one protocol."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from procrl.baselines.mpc import RecedingHorizon
 from procrl.baselines.optimum import OptimalController
 from procrl.baselines.pi import PIController
 from procrl.baselines.reference import OPTIMUM, PI, RL, rollout_controllers
+from procrl.baselines.simc import SIMC, simc_pi
 from procrl.files import COMPARISON_DIR, REPORT_FIGURE_FILE, REPORT_METRICS_FILE, REPORT_TABLE_FILE
 from procrl.plant.env import make_protocol_env
 from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
@@ -24,6 +26,13 @@ from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy
 
 COLUMNS = ("return", "iae", "tv", "ss_err", "overshoot", "settling_time")
+# each reference's gap in a report, and its column's title
+GAPS = {OPTIMUM: "gap_to_optimum_pct", PI: "gap_to_pi_pct", SIMC: "gap_to_simc_pct"}
+GAP_TITLES = {
+    "gap_to_optimum_pct": "gap to optimum",
+    "gap_to_pi_pct": "gap to PI",
+    "gap_to_simc_pct": "gap to SIMC",
+}
 
 
 def gap_percent(value: float, reference: float) -> float:
@@ -37,14 +46,16 @@ def compare(
     protocol: Protocol,
     *,
     pi: PIController | None = None,
+    simc: PIController | None = None,
     optimum_horizon: int | None = 30,
     progress: bool = False,
 ) -> tuple[dict, dict[str, TensorDictBase]]:
-    """Run ``controller`` (and the PI and the optimum) on ``protocol`` with ``plant``;
-    ``progress``: a bar of the optimum's steps on a terminal (a grid has its own bar).
+    """Run ``controller`` (and the tuned PI, the SIMC PI and the optimum, where given) on
+    ``protocol`` with ``plant``; ``progress``: a bar of the optimum's steps on a terminal
+    (a grid has its own bar).
 
     Returns the report (per-episode and mean figures per controller, gaps to the optimum
-    and to the PI in percent of their returns) and the rollouts by controller label.
+    and to each PI in percent of their returns) and the rollouts by controller label.
     """
     env = make_protocol_env(
         plant,
@@ -58,6 +69,8 @@ def compare(
     rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}
     if pi is not None:
         rollouts[PI] = rollout_controllers(env, [copy.deepcopy(pi) for _ in range(episodes)])
+    if simc is not None:
+        rollouts[SIMC] = rollout_controllers(env, [copy.deepcopy(simc) for _ in range(episodes)])
     if optimum_horizon:
         optima = [make_optimum(plant, protocol.alpha, optimum_horizon) for _ in range(episodes)]
         rollouts[OPTIMUM] = rollout_controllers(env, optima, progress=OPTIMUM if progress else None)
@@ -70,10 +83,22 @@ def compare(
             "episodes": {k: v.tolist() for k, v in per_episode.items()},
         }
     means = {label: c["mean"]["return"] for label, c in report["controllers"].items()}
-    for reference, key in ((OPTIMUM, "gap_to_optimum_pct"), (PI, "gap_to_pi_pct")):
+    for reference, key in GAPS.items():
         if reference in means:
             report[key] = {label: gap_percent(r, means[reference]) for label, r in means.items()}
     return report, rollouts
+
+
+def simc_of(plant: object) -> PIController | None:
+    """The SIMC PI of ``plant``'s FOPDT fit (:func:`procrl.baselines.simc.simc_pi`), or
+    None where the rule has no FOPDT to work from (several loops, an ODE, an unstable or
+    reverse-acting plant)."""
+    if not isinstance(plant, PlantSpec):
+        return None
+    try:
+        return simc_pi(plant)
+    except ValueError:
+        return None
 
 
 def make_optimum(plant: object, alpha, horizon: int):
@@ -93,10 +118,8 @@ def plant_scales(plant: object) -> dict[str, object]:
 def markdown_table(report: dict) -> str:
     """The mean figures of every controller, with the gaps, as a markdown table."""
     header = ["controller", "return", "IAE", "TV", "ss err", "overshoot", "settling [samples]"]
-    gaps = [k for k in ("gap_to_optimum_pct", "gap_to_pi_pct") if k in report]
-    header += [
-        {"gap_to_optimum_pct": "gap to optimum", "gap_to_pi_pct": "gap to PI"}[k] for k in gaps
-    ]
+    gaps = [k for k in GAP_TITLES if k in report]
+    header += [GAP_TITLES[k] for k in gaps]
     rows = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for label, figures in report["controllers"].items():
         mean = figures["mean"]
@@ -133,14 +156,18 @@ def judge_run(
     protocol: Protocol = TEST,
 ) -> dict:
     """The end of a training run (``train.baselines``): its shipped ``controller`` against
-    ``pi`` (the PI the run tuned on its plant) and the optimum on the run's test protocol
-    (the public test of the paper plant). Writes the report (:func:`write_report`) in the
-    run's ``comparison/`` folder and returns the mean figures, the gaps and the PI's gains."""
-    report, rollouts = compare(controller, plant, protocol, pi=pi)
+    ``pi`` (the PI the run tuned on its plant), the SIMC PI of the plant's FOPDT fit and
+    the optimum on the run's test protocol (the public test of the paper plant). Writes
+    the report (:func:`write_report`) in the run's ``comparison/`` folder and returns the
+    mean figures, the gaps and the PIs' gains."""
+    simc = simc_of(plant)
+    report, rollouts = compare(controller, plant, protocol, pi=pi, simc=simc)
     write_report(report, rollouts, run_dir / COMPARISON_DIR, dt=plant.period, plant=plant)
     return {
         "mean": {label: c["mean"] for label, c in report["controllers"].items()},
         "gap_to_optimum_pct": report["gap_to_optimum_pct"],
         "gap_to_pi_pct": report["gap_to_pi_pct"],
+        **({"gap_to_simc_pct": report["gap_to_simc_pct"]} if simc is not None else {}),
         "pi_gains": pi_record(pi),
+        **({"simc_gains": {"kp": simc.kp, "ki": simc.ki}} if simc is not None else {}),
     }

@@ -21,6 +21,7 @@ its training plant instead, ``structure=none`` runs the actor alone.
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -46,9 +47,10 @@ from procrl.plant.build import make_plant, make_protocols, make_structure
 from procrl.plant.protocol import TEST_SETPOINTS, Protocol, register_configs, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
-from procrl.reports.comparison import compare, markdown_table, write_report
+from procrl.reports.comparison import compare, markdown_table, simc_of, write_report
 from procrl.reports.robustness import (
     RobustnessGrid,
+    region_grid,
     register_config,
     run_grid,
     run_vector_grid,
@@ -134,24 +136,42 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
             if recorded_gains(run_dir) is None:
                 _say("tuning the PI on the run's training plant (the run recorded none)")
             pi = run_pi(run_dir, training_plant, tuning_setpoints(*low_high))
+    # the engineer's rule on the same model as the tuned PI: the training plant's FOPDT
+    simc = simc_of(training_plant or plant) if cfg.baselines.simc else None
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
-    _say_what_runs(protocol, pi is not None, horizon)
+    _say_what_runs(protocol, pi is not None, horizon, simc is not None)
     if grid:
         try:
-            result = run_grid(controller, plant, protocol, pi=pi, optimum_horizon=horizon)
+            result = run_grid(
+                controller, plant, protocol, pi=pi, simc=simc, optimum_horizon=horizon
+            )
+            ranges = _identified_region(run_cfg)
+            if ranges is not None:
+                _say(f"and on the identified plant's uncertainty region {ranges}")
+                region = run_grid(
+                    controller,
+                    plant,
+                    region_grid(ranges),
+                    pi=pi,
+                    simc=simc,
+                    optimum_horizon=horizon,
+                )
+                result["identified_region"] = {"ranges": ranges, **region}
         except ValueError as error:
             raise EvaluationError(str(error)) from None
         result["run"] = str(run_dir)
         paths = write_robustness(result, output_dir)
         return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
     report, rollouts = compare(
-        controller, plant, protocol, pi=pi, optimum_horizon=horizon, progress=True
+        controller, plant, protocol, pi=pi, simc=simc, optimum_horizon=horizon, progress=True
     )
     report["run"] = str(run_dir)
     report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
     if pi is not None:
         report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
+    if simc is not None:
+        report["simc_gains"] = {"kp": simc.kp, "ki": simc.ki}
     paths = write_report(report, rollouts, output_dir, dt=plant.period)
     if (run_dir / TENSORBOARD_DIR).is_dir():
         logger = RunLogger(run_dir)
@@ -163,6 +183,19 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         logger.close()
     report["files"] = [str(p) for p in paths]
     return report
+
+
+def _identified_region(run_cfg: DictConfig | None) -> dict | None:
+    """The ``randomize`` ranges of the identification a run's plant came from
+    (``plant.identification``), or None for a typed plant or a file gone missing."""
+    path = run_cfg.plant.get("identification") if run_cfg is not None else None
+    if not path:
+        return None
+    try:
+        return json.loads(Path(path).read_text())["randomize"]
+    except (OSError, ValueError, KeyError) as error:
+        _say(f"note: no uncertainty region to drift over ({path}: {error})")
+        return None
 
 
 def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_dir) -> dict:
@@ -189,7 +222,7 @@ def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_
             pi = tune_decentralised_pi(plant, validation.setpoints)
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
-    _say_what_runs(protocol, pi is not None, horizon)
+    _say_what_runs(protocol, pi is not None, horizon, False)
     if grid:
         result = run_vector_grid(controller, plant, protocol, test, pi=pi, optimum_horizon=horizon)
         result["run"] = str(run_dir)
@@ -213,8 +246,10 @@ def _say(message: str) -> None:
     print(f"procrl.evaluate: {message}", file=sys.stderr, flush=True)
 
 
-def _say_what_runs(protocol: Protocol | RobustnessGrid, pi: bool, horizon: int | None) -> None:
-    names = ["the controller", *(["the PI"] if pi else [])]
+def _say_what_runs(
+    protocol: Protocol | RobustnessGrid, pi: bool, horizon: int | None, simc: bool
+) -> None:
+    names = ["the controller", *(["the PI"] if pi else []), *(["the SIMC PI"] if simc else [])]
     names += [f"the optimum (horizon {horizon})"] if horizon else []
     who = ", ".join(names)
     if isinstance(protocol, RobustnessGrid):

@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from procrl.baselines.pi import PIController
 from procrl.baselines.reference import OPTIMUM, PI, RL
+from procrl.baselines.simc import SIMC
 from procrl.files import ROBUSTNESS_STEM
 from procrl.plant.protocol import TEST, Protocol
 from procrl.plant.spec import PlantSpec
@@ -143,12 +144,15 @@ def run_grid(
     grid: RobustnessGrid,
     *,
     pi: PIController | None,
+    simc: PIController | None = None,
     optimum_horizon: int | None = 30,
     progress: bool | None = None,
 ) -> dict:
     """Every cell of ``grid`` and its step disturbances: the mean figures per controller
-    and the cell's plant; cells whose dead time cannot be removed are listed apart.
-    ``progress``: a bar of the cells on stderr (None: when stderr is a terminal)."""
+    (the PIs keep their nominal gains) and the cell's plant; cells whose dead time cannot
+    be removed are listed apart. ``progress``: a bar of the cells on stderr (None: when
+    stderr is a terminal)."""
+    references = {"pi": pi, "simc": simc, "optimum_horizon": optimum_horizon}
     rows, skipped = [], []
     cells, steps = list(grid.cells()), list(grid.steps())
     with _progress(len(cells) + len(steps), progress) as bar:
@@ -161,13 +165,13 @@ def run_grid(
                 skipped.append(f"{name}: {error}")
                 bar.update()
                 continue
-            report, _ = compare(controller, cell, TEST, pi=pi, optimum_horizon=optimum_horizon)
+            report, _ = compare(controller, cell, TEST, **references)
             where = {"gain": gain, "time_constant": time_constant, "delay": delay}
             rows.append(_row(name, report, cell, **where))
             bar.update()
         for protocol in steps:
             bar.set_postfix_str(protocol.name, refresh=False)
-            report, _ = compare(controller, plant, protocol, pi=pi, optimum_horizon=optimum_horizon)
+            report, _ = compare(controller, plant, protocol, **references)
             rows.append(_row(protocol.name, report, plant))
             bar.update()
     if not rows:
@@ -290,6 +294,7 @@ def _means(name: str, report: dict, **where) -> dict:
         **where,
         "controllers": means,
         "gap_to_pi_pct": report.get("gap_to_pi_pct", {}).get(RL),
+        "gap_to_simc_pct": report.get("gap_to_simc_pct", {}).get(RL),
         "gap_to_optimum_pct": report.get("gap_to_optimum_pct", {}).get(RL),
     }
 
@@ -308,21 +313,53 @@ def in_z(plant: PlantSpec) -> tuple[list[float], list[float]]:
     )
 
 
+def region_grid(ranges: dict) -> RobustnessGrid:
+    """The drift grid over an identified plant's uncertainty region: the ends of its
+    ``plant.randomize`` ranges and the nominal, on every axis (no step disturbances)."""
+
+    def axis(bounds, nominal):
+        return sorted({*(bounds or ()), nominal})
+
+    return RobustnessGrid(
+        name="identified region",
+        gains=axis(ranges.get("gain"), 1.0),
+        time_constants=axis(ranges.get("time_constant"), 1.0),
+        delays=[int(k) for k in axis(ranges.get("delay"), 0)],
+        output_step=0.0,
+        input_step=0.0,
+    )
+
+
 def markdown(result: dict) -> str:
-    """One row per cell: each controller's return and steady-state error."""
-    labels = [c for c in (RL, PI, OPTIMUM) if c in result["cells"][0]["controllers"]]
-    header = ["cell", *(f"{c} return" for c in labels), *(f"{c} ss err" for c in labels[:2])]
-    header.append("procrl vs PI [%]")
+    """One row per cell: each controller's return and steady-state error; then the cells
+    of the identified plant's uncertainty region, where the run has one."""
+    lines = _cell_table(result["cells"]) + [f"\nnot run: {s}" for s in result["skipped"]]
+    region = result.get("identified_region")
+    if region:
+        lines += [f"\nthe identified uncertainty region ({region['ranges']}):\n"]
+        lines += _cell_table(region["cells"]) + [f"\nnot run: {s}" for s in region["skipped"]]
+    return "\n".join(lines)
+
+
+def _cell_table(rows: list[dict]) -> list[str]:
+    present = rows[0]["controllers"] if rows else {}
+    labels = [c for c in (RL, PI, SIMC, OPTIMUM) if c in present]
+    errors = [c for c in (RL, PI, SIMC) if c in present]
+    gaps = [
+        (k, t)
+        for k, t in (("gap_to_pi_pct", "PI"), ("gap_to_simc_pct", "SIMC"))
+        if rows and rows[0].get(k) is not None
+    ]
+    header = ["cell", *(f"{c} return" for c in labels), *(f"{c} ss err" for c in errors)]
+    header += [f"procrl vs {title} [%]" for _, title in gaps]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in result["cells"]:
+    for row in rows:
         figures = row["controllers"]
         cells = [row["cell"], *(f"{figures[c]['return']:.2f}" for c in labels)]
-        cells += [f"{figures[c]['ss_err']:.3f}" for c in labels[:2]]
-        gap = row["gap_to_pi_pct"]
-        cells.append("" if gap is None else f"{gap:+.1f}")
+        cells += [f"{figures[c]['ss_err']:.3f}" for c in errors]
+        cells += ["" if row.get(k) is None else f"{row[k]:+.1f}" for k, _ in gaps]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += [f"\nnot run: {s}" for s in result["skipped"]]
-    return "\n".join(lines)
+    return lines
 
 
 def heat_map(result: dict) -> Figure:

@@ -366,9 +366,11 @@ def summary(metrics: dict) -> str:
         )
     if "comparison" in metrics:
         gaps = metrics["comparison"]
+        simc = gaps.get("gap_to_simc_pct", {}).get(RL)
+        simc = f", SIMC PI {simc:+.1f} %" if simc is not None else ""
         rows.append(
             f"  best vs      optimum {gaps['gap_to_optimum_pct'][RL]:+.1f} %, "
-            f"tuned PI {gaps['gap_to_pi_pct'][RL]:+.1f} % (return; + is worse, "
+            f"tuned PI {gaps['gap_to_pi_pct'][RL]:+.1f} %{simc} (return; + is worse, "
             f"see {run_dir / COMPARISON_DIR / REPORT_TABLE_FILE})"
         )
     else:

@@ -1,0 +1,220 @@
+"""From a true process's noisy step test to a controller, judged on the true process.
+
+What it measures
+    For each example process of :mod:`procrl.identification.example` (a second-order lag
+    with a zero, an FOPDT with a fractional dead time): a step test with noise of
+    ``--noise`` of the output's span, ``procrl.identify`` on it, then for each seed two
+    trainings by the command identify prints: over the identified uncertainty family
+    (the default, ``plant.randomize`` from plant.yaml) and on the identified nominal
+    alone (``plant.randomize.*=null``). Every shipped controller is then run on the
+    **true** process beside the PI tuned on the identified model (procrl's tuning), the
+    SIMC PI of the identified FOPDT, and the optimum that knows the true process, on:
+
+    * ``constant``: the public test's constant set-points, from rest;
+    * ``changes``: set-point schedules ([1, 4, 2, 5] and [3, 0.5, 4.5, 2], 50 samples each);
+    * ``output_step``: the constant set-points with an unmeasured output step of
+      ``--output-step`` at sample 100;
+    * ``load_step``: the same with a step of ``--input-step`` on the applied input at 60;
+    * ``noise``: the constant set-points with measurement noise of std ``--noise-std``.
+
+    Per process, variant and condition: each seed's mean return, the PIs' and the
+    optimum's, the gaps to both PIs and to the optimum (% of their return), and the
+    worst steady-state error without noise.
+
+How to run
+    ``python benchmarks/identified_plant.py --out outputs/results/identified --seeds 0 1 2``
+    trains what its folder lacks (two trainings at a time; about 3–4 min each on a
+    2-core CPU), then judges; ``--markdown FILE`` writes the table there too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import shlex
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from procrl.baselines.pi import run_pi
+from procrl.baselines.reference import OPTIMUM, PI, RL
+from procrl.baselines.simc import SIMC, simc_pi
+from procrl.config import load_run_config
+from procrl.files import BEST_FILE
+from procrl.identification.example import TRUE_PLANTS, step_test, true_plant, write_csv
+from procrl.plant.build import make_plant
+from procrl.plant.protocol import TEST, TUNING_SETPOINTS
+from procrl.reports.comparison import compare
+from procrl.rl.controller import Controller
+
+VARIANTS = {
+    "family": [],
+    "nominal": [f"plant.randomize.{k}=null" for k in ("gain", "time_constant", "delay")],
+}
+SCHEDULES = [[1.0, 4.0, 2.0, 5.0], [3.0, 0.5, 4.5, 2.0]]
+
+
+def identify(name: str, folder: Path, noise: float, seed: int) -> str:
+    """Write the process's step test, identify it; return the printed train command."""
+    folder.mkdir(parents=True, exist_ok=True)
+    u, y = step_test(true_plant(name), noise=noise, seed=seed)
+    data = write_csv(folder / "step_test.csv", u, y)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "procrl.identify",
+            f"data={data}",
+            "u_min=-10",
+            "u_max=30",
+            f"out={folder / 'model'}",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    print(done.stdout.strip())
+    return done.stdout.strip().splitlines()[-1]
+
+
+def train(command: str, run_dir: Path, overrides: list[str]) -> Path:
+    if (run_dir / BEST_FILE).is_file():
+        return run_dir
+    words = [
+        *shlex.split(command),
+        *overrides,
+        f"hydra.run.dir={run_dir}",
+        "train.progress=false",
+        "train.baselines=false",
+    ]
+    words[0] = sys.executable
+    log = run_dir.parent / f"{run_dir.name}.log"
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("w") as handle:
+        subprocess.run(words, stdout=handle, stderr=subprocess.STDOUT, check=True, cwd="/")
+    return run_dir
+
+
+def conditions(args: argparse.Namespace) -> dict:
+    constant = list(TEST.setpoints)
+    return {
+        "constant": replace(TEST, name="constant"),
+        "changes": replace(TEST, name="changes", setpoints=SCHEDULES, hold=50),
+        "output_step": replace(
+            TEST,
+            name="output_step",
+            disturbance_size=args.output_step,
+            disturbance_time=100,
+            setpoints=constant,
+        ),
+        "load_step": replace(
+            TEST,
+            name="load_step",
+            input_disturbance_size=args.input_step,
+            input_disturbance_time=60,
+            setpoints=constant,
+        ),
+        "noise": replace(TEST, name="noise", noise_std=args.noise_std, setpoints=constant),
+    }
+
+
+def judge(run_dir: Path, truth, protocols: dict) -> dict:
+    """The run's controller and both PIs of its identified plant on the true process."""
+    cfg = load_run_config(run_dir)
+    identified = make_plant(cfg.plant)
+    controller = Controller.load(run_dir)
+    true = replace_limits(truth, identified)
+    pis = {PI: run_pi(run_dir, identified, TUNING_SETPOINTS), SIMC: simc_pi(identified)}
+    rows = {}
+    for name, protocol in protocols.items():
+        report, _ = compare(controller, true, protocol, pis=copy.deepcopy(pis))
+        rows[name] = {label: c["mean"] for label, c in report["controllers"].items()}
+    return rows
+
+
+def replace_limits(truth, identified):
+    """The true process with the actuator limits in the identified plant's deviations."""
+    return type(truth)(
+        num=list(truth.num),
+        den=list(truth.den),
+        dt=truth.dt,
+        sample_time=truth.sample_time,
+        delay=truth.delay,
+        u_min=identified.u_min,
+        u_max=identified.u_max,
+    )
+
+
+def table(results: dict) -> str:
+    lines = [
+        "| process | training | condition | procrl return (seeds) | PI (tuned) | PI (SIMC) | "
+        "optimum | vs PI [%] | vs SIMC [%] | vs optimum [%] | ss max |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (process, variant), runs in results.items():
+        for condition in runs[0]:
+            returns = [r[condition][RL]["return"] for r in runs]
+            first = runs[0][condition]
+            pi, simc, best = (first[k]["return"] for k in (PI, SIMC, OPTIMUM))
+            mean = float(np.mean(returns))
+            gaps = [100 * (ref - mean) / abs(ref) for ref in (pi, simc, best)]
+            worst = max(r[condition][RL]["ss_err"] for r in runs)
+            lines.append(
+                f"| {process} | {variant} | {condition} | "
+                f"{', '.join(f'{v:.1f}' for v in returns)} | {pi:.1f} | {simc:.1f} | {best:.1f} | "
+                + " | ".join(f"{g:+.1f}" for g in gaps)
+                + f" | {worst:.3f} |"
+            )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("outputs/results/identified"))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--plants", nargs="+", default=list(TRUE_PLANTS), choices=TRUE_PLANTS)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--noise", type=float, default=0.02, help="record noise / output span")
+    parser.add_argument("--record-seed", type=int, default=0)
+    parser.add_argument("--output-step", type=float, default=1.0)
+    parser.add_argument("--input-step", type=float, default=2.0)
+    parser.add_argument("--noise-std", type=float, default=0.05)
+    parser.add_argument("--parallel", type=int, default=2, help="trainings at a time")
+    parser.add_argument("--train-only", action="store_true")
+    parser.add_argument("--markdown", type=Path)
+    args = parser.parse_args()
+    out = args.out.resolve()
+    jobs = {}
+    for name in args.plants:
+        command = identify(name, out / name, args.noise, args.record_seed)
+        for variant in args.variants:
+            for seed in args.seeds:
+                run_dir = out / name / variant / str(seed)
+                jobs[(name, variant, seed)] = (
+                    command,
+                    run_dir,
+                    [*VARIANTS[variant], f"seed={seed}"],
+                )
+    with ThreadPoolExecutor(args.parallel) as pool:
+        runs = dict(zip(jobs, pool.map(lambda job: train(*job), jobs.values()), strict=True))
+    if args.train_only:
+        return
+    protocols = conditions(args)
+    results: dict = {}
+    for (name, variant, _seed), run_dir in runs.items():
+        results.setdefault((name, variant), []).append(judge(run_dir, true_plant(name), protocols))
+    text = table(results)
+    print(text)
+    raw = {f"{p}/{v}": rows for (p, v), rows in results.items()}
+    (out / "results.json").write_text(json.dumps(raw, indent=2))
+    if args.markdown:
+        args.markdown.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
