@@ -186,9 +186,10 @@ def test_fopdt_fit_of_the_paper_plant_and_its_simc_gains(paper: PlantSpec) -> No
     tau = -1.0 / math.log(0.86)
     gain, dead_time, time_constant = fit_fopdt(paper)
     assert (gain, dead_time, time_constant) == pytest.approx((0.05 / 0.14, 2.0, tau), rel=1e-4)
-    kc = tau / (0.05 / 0.14 * (2.0 + 2.0))
-    controller = simc_pi(paper)  # tau_c = dead time = 2
+    kc = tau / (0.05 / 0.14 * (2.5 + 2.5))  # θ: 2 and the hold's half period; τc = θ
+    controller = simc_pi(paper)
     assert (controller.kp, controller.ki) == pytest.approx((kc, kc / tau), rel=1e-4)
+    assert (controller.kp, controller.ki) == pytest.approx((3.71, 0.56), abs=0.005)
 
 
 def test_bad_inputs_are_refused_naming_the_field(paper: PlantSpec) -> None:

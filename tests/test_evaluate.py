@@ -8,11 +8,15 @@ import sys
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 from conftest import compose_config, copy_of, run_main
 from procrl.baselines.reference import OPTIMUM, PI, RL
+from procrl.baselines.simc import SIMC, simc_pi
+from procrl.config import load_run_config
 from procrl.files import (
     CONF_DIR,
+    CONFIG_FILE,
     EVALUATION_DIR,
     REPORT_FIGURE_FILE,
     REPORT_METRICS_FILE,
@@ -59,9 +63,12 @@ def test_evaluate_compares_the_run_with_the_pi_and_the_optimum(run_dir):
     assert result.returncode == 0, result.stderr
     report, directory = latest_report(run_dir, "test")
     controllers = report["controllers"]
-    assert set(controllers) == {RL, PI, OPTIMUM}
+    assert set(controllers) == {RL, PI, SIMC, OPTIMUM}
     assert controllers[OPTIMUM]["mean"]["return"] == pytest.approx(-13.73, abs=0.05)
     assert controllers[PI]["mean"]["return"] == pytest.approx(-15.38, abs=0.05)
+    simc = simc_pi(make_plant(load_run_config(run_dir / CONFIG_FILE).plant))
+    assert report["simc_gains"] == pytest.approx({"kp": simc.kp, "ki": simc.ki})
+    assert controllers[SIMC]["mean"]["return"] < controllers[PI]["mean"]["return"]  # tuned wins
     for label in controllers:
         assert len(controllers[label]["episodes"]["iae"]) == 8
     assert report["gap_to_optimum_pct"][OPTIMUM] == 0.0
@@ -74,8 +81,8 @@ def test_evaluate_compares_the_run_with_the_pi_and_the_optimum(run_dir):
     # what it is doing while it works: the PI (this run recorded none), then the scoring
     assert "procrl.evaluate: tuning the PI on the run's training plant" in result.stderr
     assert (
-        "procrl.evaluate: scoring the controller, the PI, the optimum (horizon 30) on 8 "
-        "episodes of 200 steps"
+        "procrl.evaluate: scoring the controller, the PI, the SIMC PI, the optimum (horizon "
+        "30) on 8 episodes of 200 steps"
     ) in result.stderr
 
 
@@ -201,3 +208,45 @@ def test_the_robustness_protocol_writes_its_table_and_heat_map(run_dir, monkeypa
     ]
     assert (directory / "robustness.png").stat().st_size > 10_000
     assert "| output step +0.5 |" in out and "ss err" in out
+    assert "procrl vs SIMC [%]" in out and "identified" not in out  # a typed plant: no region
+
+
+@pytest.mark.slow
+def test_an_identified_run_also_drifts_over_its_uncertainty_region(
+    run_dir, tmp_path, monkeypatch, capsys
+) -> None:
+    """A run whose plant names the identification it came from (plant.identification,
+    as procrl.identify writes it): the grid and the ends of its randomize ranges."""
+    identified = copy_of(run_dir, tmp_path)
+    region = {"gain": [0.9, 1.1], "time_constant": None, "delay": [0, 1]}
+    (tmp_path / "identification.json").write_text(json.dumps({"randomize": region}))
+    config = OmegaConf.load(identified / CONFIG_FILE)
+    config.plant.identification = str(tmp_path / "identification.json")
+    OmegaConf.save(config, identified / CONFIG_FILE)
+    small = ("protocol.gains=[1.0]", "protocol.time_constants=[1.0]", "protocol.delays=[0]")
+    out = evaluate_here(
+        monkeypatch,
+        capsys,
+        f"run={identified}",
+        "protocol=robustness",
+        *small,
+        "protocol.output_step=0",
+        "protocol.input_step=0",
+        "baselines.optimum=false",
+    )
+    directory = sorted((identified / EVALUATION_DIR).glob("robustness-*"))[-1]
+    report = json.loads((directory / "robustness.json").read_text())
+    assert len(report["cells"]) == 1
+    assert report["identified_region"]["ranges"] == region
+    cells = [
+        (r["gain"], r["time_constant"], r["delay"]) for r in report["identified_region"]["cells"]
+    ]
+    assert cells == [
+        (0.9, 1.0, 0),
+        (1.0, 1.0, 0),
+        (1.1, 1.0, 0),
+        (0.9, 1.0, 1),
+        (1.0, 1.0, 1),
+        (1.1, 1.0, 1),
+    ]
+    assert "the identified uncertainty region" in out

@@ -478,3 +478,7 @@ def test_a_run_tunes_its_pi_once_and_records_the_gains_it_was_judged_with(tmp_pa
     assert len(tuned) == 1
     assert metrics["pi"] == metrics["comparison"]["pi_gains"] == pi.recorded_gains(tmp_path)
     assert metrics["pi"]["kp"] > 0 and metrics["pi"]["ki"] > 0
+    # beside it the SIMC PI of the plant's FOPDT, scored on the same test
+    comparison = metrics["comparison"]
+    assert comparison["simc_gains"]["kp"] == pytest.approx(3.71, abs=0.01)  # the paper plant
+    assert set(comparison["gap_to_simc_pct"]) == set(comparison["mean"])

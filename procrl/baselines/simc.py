@@ -55,22 +55,25 @@ def fit_fopdt(plant: PlantSpec, samples: int = 500) -> tuple[float, float, float
 def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
     """Skogestad's SIMC PI from an FOPDT fit, as discrete velocity-form gains.
 
-    ``Kc = τ / (K (τc + θ))``, ``τI = min(τ, 4 (τc + θ))``; at period ``Δ`` the velocity
-    form has ``kp = Kc`` and ``ki = Kc Δ / τI``.
+    ``Kc = τ / (K (τc + θ))``, ``τI = min(τ, 4 (τc + θ))`` with the rule's default
+    ``τc = θ``. A controller that samples every ``Δ`` and holds its output adds about
+    ``Δ / 2`` of dead time, so ``θ`` is the fitted dead time plus ``Δ / 2`` (Skogestad
+    2003, for digital implementation); the velocity form then has ``kp = Kc`` and
+    ``ki = Kc Δ / τI``. On the paper plant: ``kp`` 3.71, ``ki`` 0.56.
 
     Parameters
     ----------
     plant : PlantSpec
         A stable, direct-acting process.
     tau_c : float > 0 or None
-        Desired closed-loop time constant [time unit]; default the fitted dead time
-        (at least one sampling period).
+        Desired closed-loop time constant [time unit]; default the effective dead time.
     """
-    gain, dead_time, time_constant = fit_fopdt(plant)
+    gain, fitted_dead_time, time_constant = fit_fopdt(plant)
     if gain < 0:
         raise ValueError(f"simc_pi needs a direct-acting plant (gain > 0), got gain {gain}")
+    dead_time = fitted_dead_time + plant.period / 2  # the hold's half period
     if tau_c is None:
-        tau_c = max(dead_time, plant.period)
+        tau_c = dead_time
     if not tau_c > 0:
         raise ValueError(f"simc_pi tau_c must be > 0 [time unit], got {tau_c}")
     kc = time_constant / (gain * (tau_c + dead_time))

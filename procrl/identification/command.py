@@ -102,7 +102,7 @@ def _report(cfg, record, fit, nominal, ranges, uncertainty, started) -> dict:
         "simc_pi": {
             "kp": simc.kp,
             "ki": simc.ki,
-            "tau_c": max(dead_time, nominal.period),
+            "tau_c": dead_time + nominal.period / 2,
             "from_fopdt": {"gain": gain, "time_constant": time_constant, "dead_time": dead_time},
         },
         "seconds": time.perf_counter() - started,
