@@ -18,8 +18,10 @@ What it measures
     * ``noise``: the constant set-points with measurement noise of std ``--noise-std``.
 
     Per process, variant and condition: each seed's mean return, the PIs' and the
-    optimum's, the gaps to both PIs and to the optimum (% of their return), and the
-    worst steady-state error without noise.
+    optimum's, the gaps of the seeds' mean to both PIs and to the optimum (% of their
+    return), how many seeds beat both PIs, and the worst steady-state error (the mean
+    ``|sp - y|`` over an episode's last 30 samples; in ``changes`` that is the 20th to
+    50th sample after the last change).
 
 How to run
     ``python benchmarks/identified_plant.py --out outputs/results/identified --seeds 0 1 2``
@@ -30,7 +32,6 @@ How to run
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import shlex
 import subprocess
@@ -45,7 +46,7 @@ from procrl.baselines.pi import run_pi
 from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.baselines.simc import SIMC, simc_pi
 from procrl.config import load_run_config
-from procrl.files import BEST_FILE
+from procrl.files import BEST_FILE, CONFIG_FILE
 from procrl.identification.example import TRUE_PLANTS, step_test, true_plant, write_csv
 from procrl.plant.build import make_plant
 from procrl.plant.protocol import TEST, TUNING_SETPOINTS
@@ -123,17 +124,29 @@ def conditions(args: argparse.Namespace) -> dict:
     }
 
 
-def judge(run_dir: Path, truth, protocols: dict) -> dict:
-    """The run's controller and both PIs of its identified plant on the true process."""
-    cfg = load_run_config(run_dir)
+def judge(run_dir: Path, truth, protocols: dict, references: dict) -> dict:
+    """The run's controller on the true process; beside it both PIs of its identified
+    plant and the true optimum, run once per process (``references`` keeps them: every
+    seed of a process identifies the same plant from the same record)."""
+    cfg = load_run_config(run_dir / CONFIG_FILE)
     identified = make_plant(cfg.plant)
     controller = Controller.load(run_dir)
     true = replace_limits(truth, identified)
-    pis = {PI: run_pi(run_dir, identified, TUNING_SETPOINTS), SIMC: simc_pi(identified)}
+    key = (tuple(identified.num), tuple(identified.den), identified.delay)
+    first = key not in references
+    if first:
+        references[key] = {}
+    pi, simc = run_pi(run_dir, identified, TUNING_SETPOINTS), simc_pi(identified)
     rows = {}
     for name, protocol in protocols.items():
-        report, _ = compare(controller, true, protocol, pis=copy.deepcopy(pis))
-        rows[name] = {label: c["mean"] for label, c in report["controllers"].items()}
+        if first:
+            report, _ = compare(controller, true, protocol, pi=pi, simc=simc)
+            means = {label: c["mean"] for label, c in report["controllers"].items()}
+            references[key][name] = {k: v for k, v in means.items() if k != RL}
+        else:
+            report, _ = compare(controller, true, protocol, optimum_horizon=None)
+            means = {RL: report["controllers"][RL]["mean"], **references[key][name]}
+        rows[name] = means
     return rows
 
 
@@ -153,8 +166,8 @@ def replace_limits(truth, identified):
 def table(results: dict) -> str:
     lines = [
         "| process | training | condition | procrl return (seeds) | PI (tuned) | PI (SIMC) | "
-        "optimum | vs PI [%] | vs SIMC [%] | vs optimum [%] | ss max |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "optimum | vs PI [%] | vs SIMC [%] | vs optimum [%] | seeds ahead of both PIs | ss max |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (process, variant), runs in results.items():
         for condition in runs[0]:
@@ -164,11 +177,12 @@ def table(results: dict) -> str:
             mean = float(np.mean(returns))
             gaps = [100 * (ref - mean) / abs(ref) for ref in (pi, simc, best)]
             worst = max(r[condition][RL]["ss_err"] for r in runs)
+            ahead = sum(r > max(pi, simc) for r in returns)
             lines.append(
                 f"| {process} | {variant} | {condition} | "
                 f"{', '.join(f'{v:.1f}' for v in returns)} | {pi:.1f} | {simc:.1f} | {best:.1f} | "
                 + " | ".join(f"{g:+.1f}" for g in gaps)
-                + f" | {worst:.3f} |"
+                + f" | {ahead} of {len(returns)} | {worst:.3f} |"
             )
     return "\n".join(lines)
 
@@ -206,8 +220,10 @@ def main() -> None:
         return
     protocols = conditions(args)
     results: dict = {}
+    references: dict = {}
     for (name, variant, _seed), run_dir in runs.items():
-        results.setdefault((name, variant), []).append(judge(run_dir, true_plant(name), protocols))
+        rows = judge(run_dir, true_plant(name), protocols, references)
+        results.setdefault((name, variant), []).append(rows)
     text = table(results)
     print(text)
     raw = {f"{p}/{v}": rows for (p, v), rows in results.items()}
