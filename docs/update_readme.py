@@ -10,8 +10,7 @@ docs); ``docs/results/robustness/robustness_axes.md`` (written by
 ``docs/experiments.md``, without its legend and the runs left out; each
 ``docs/results/<name>/conditions.md`` (written by ``python benchmarks/plant_conditions.py
 <runs> --markdown docs/results/<name>/conditions.md``) between ``<!-- <name>-conditions:start -->``
-and ``<!-- <name>-conditions:end -->``, and the column's and the reactor's together
-between README's ``<!-- plants-conditions:start -->`` and ``<!-- plants-conditions:end -->``.
+and ``<!-- <name>-conditions:end -->`` of ``docs/experiments.md``.
 
 Run: ``python docs/update_readme.py``; ``--check`` changes nothing and exits 1, naming
 the blocks, when README.md's results differ from the generated reports (a test runs it).
@@ -51,32 +50,12 @@ def generated(readme: str) -> str:
         name = f"{table.parent.name}-conditions"
         if f"<!-- {name}:start -->" in readme:
             readme = paste(readme, name, table.read_text())
-    if "<!-- plants-conditions:start -->" in readme:
-        readme = paste(readme, "plants-conditions", plants_table())
     robustness = RESULTS / "robustness" / "robustness_axes.md"
     if robustness.is_file() and "<!-- robustness-report:start -->" in readme:
         paragraphs = robustness.read_text().strip().split("\n\n")
         kept = [p for p in paragraphs if not p.startswith(ROBUSTNESS_LEGEND)]
         readme = paste(readme, "robustness-report", "\n\n".join(kept))
     return readme
-
-
-PLANTS = {"woodberry": "column", "cstr": "reactor"}  # README's one table of both plants
-
-
-def plants_table() -> str:
-    """The column's and the reactor's ``conditions.md`` as one table: a row per plant and
-    condition, procrl (mean ± 95 % over seeds), the PI, the optimum, the seeds ahead."""
-    lines = [
-        "| plant | condition | procrl | PI | optimum | seeds ahead of PI | PI → optimum |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, label in PLANTS.items():
-        rows = (RESULTS / name / "conditions.md").read_text().strip().splitlines()[2:]
-        for row in rows:
-            cells = [c.strip() for c in row.strip("|").split("|")]
-            lines.append(f"| {label} | " + " | ".join(cells[:6]) + " |")
-    return "\n".join(lines)
 
 
 def blocks(readme: str) -> dict[str, str]:
