@@ -5,17 +5,20 @@ What it measures
     with a zero, an FOPDT with a fractional dead time): a step test with noise of
     ``--noise`` of the output's span, ``procrl.identify`` on it, then for each seed two
     trainings by the command identify prints: over the identified uncertainty family
-    (the default, ``plant.randomize`` from plant.yaml) and on the identified nominal
-    alone (``plant.randomize.*=null``). Every shipped controller is then run on the
-    **true** process beside the PI tuned on the identified model (procrl's tuning), the
-    SIMC PI of the identified FOPDT, and the optimum that knows the true process, on:
+    (the default, ``plant.randomize`` from plant.yaml), on the identified nominal
+    alone (``plant.randomize.*=null``), and over the family under measurement noise of
+    the fit's residual std (``env.noise_std``, ``family_noise``). Every shipped
+    controller is then run on the **true** process beside the PI tuned on the
+    identified model (procrl's tuning), the SIMC PI of the identified FOPDT, and the
+    optimum that knows the true process, on:
 
     * ``constant``: the public test's constant set-points, from rest;
     * ``changes``: set-point schedules ([1, 4, 2, 5] and [3, 0.5, 4.5, 2], 50 samples each);
     * ``output_step``: the constant set-points with an unmeasured output step of
       ``--output-step`` at sample 100;
     * ``load_step``: the same with a step of ``--input-step`` on the applied input at 60;
-    * ``noise``: the constant set-points with measurement noise of std ``--noise-std``.
+    * ``noise``: the constant set-points with measurement noise of std ``--noise-std``
+      (default: the identified model's residual std, the record's own noise).
 
     Per process, variant and condition: each seed's mean return, the PIs' and the
     optimum's, the gaps of the seeds' mean to both PIs and to the optimum (% of their
@@ -53,15 +56,19 @@ from procrl.plant.protocol import TEST, TUNING_SETPOINTS
 from procrl.reports.comparison import compare
 from procrl.rl.controller import Controller
 
-VARIANTS = {
+VARIANTS = {  # overrides on the printed command; {noise}: the fit's residual std
     "family": [],
     "nominal": [f"plant.randomize.{k}=null" for k in ("gain", "time_constant", "delay")],
+    "family_noise": ["env.noise_std={noise}"],
 }
 SCHEDULES = [[1.0, 4.0, 2.0, 5.0], [3.0, 0.5, 4.5, 2.0]]
 
 
 def identify(name: str, folder: Path, noise: float, seed: int) -> str:
     """Write the process's step test, identify it; return the printed train command."""
+    saved = folder / "train_command.txt"
+    if saved.is_file():  # identified already: its runs may be training from it
+        return saved.read_text().strip()
     folder.mkdir(parents=True, exist_ok=True)
     u, y = step_test(true_plant(name), noise=noise, seed=seed)
     data = write_csv(folder / "step_test.csv", u, y)
@@ -80,7 +87,9 @@ def identify(name: str, folder: Path, noise: float, seed: int) -> str:
         check=True,
     )
     print(done.stdout.strip())
-    return done.stdout.strip().splitlines()[-1]
+    command = done.stdout.strip().splitlines()[-1]
+    saved.write_text(command + "\n")
+    return command
 
 
 def train(command: str, run_dir: Path, overrides: list[str]) -> Path:
@@ -101,7 +110,13 @@ def train(command: str, run_dir: Path, overrides: list[str]) -> Path:
     return run_dir
 
 
-def conditions(args: argparse.Namespace) -> dict:
+def residual_std(folder: Path) -> float:
+    """The identified model's residual std: the record's measurement noise, as the
+    engineer knows it from the data."""
+    return json.loads((folder / "model" / "identification.json").read_text())["residual_std"]
+
+
+def conditions(args: argparse.Namespace, noise_std: float) -> dict:
     constant = list(TEST.setpoints)
     return {
         "constant": replace(TEST, name="constant"),
@@ -120,7 +135,7 @@ def conditions(args: argparse.Namespace) -> dict:
             input_disturbance_time=60,
             setpoints=constant,
         ),
-        "noise": replace(TEST, name="noise", noise_std=args.noise_std, setpoints=constant),
+        "noise": replace(TEST, name="noise", noise_std=noise_std, setpoints=constant),
     }
 
 
@@ -197,7 +212,7 @@ def main() -> None:
     parser.add_argument("--record-seed", type=int, default=0)
     parser.add_argument("--output-step", type=float, default=1.0)
     parser.add_argument("--input-step", type=float, default=2.0)
-    parser.add_argument("--noise-std", type=float, default=0.05)
+    parser.add_argument("--noise-std", type=float, help="default: the fit's residual std")
     parser.add_argument("--parallel", type=int, default=2, help="trainings at a time")
     parser.add_argument("--train-only", action="store_true")
     parser.add_argument("--markdown", type=Path)
@@ -212,17 +227,23 @@ def main() -> None:
                 jobs[(name, variant, seed)] = (
                     command,
                     run_dir,
-                    [*VARIANTS[variant], f"seed={seed}"],
+                    [
+                        *(
+                            o.format(noise=f"{residual_std(out / name):.3g}")
+                            for o in VARIANTS[variant]
+                        ),
+                        f"seed={seed}",
+                    ],
                 )
     with ThreadPoolExecutor(args.parallel) as pool:
         runs = dict(zip(jobs, pool.map(lambda job: train(*job), jobs.values()), strict=True))
     if args.train_only:
         return
-    protocols = conditions(args)
     results: dict = {}
     references: dict = {}
     for (name, variant, _seed), run_dir in runs.items():
-        rows = judge(run_dir, true_plant(name), protocols, references)
+        noise = args.noise_std if args.noise_std is not None else residual_std(out / name)
+        rows = judge(run_dir, true_plant(name), conditions(args, noise), references)
         results.setdefault((name, variant), []).append(rows)
     text = table(results)
     print(text)

@@ -237,3 +237,20 @@ def test_the_printed_command_trains_from_another_directory(tmp_path, monkeypatch
     written = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
     assert trained["num"] == written["num"] and trained["randomize"] == written["randomize"]
     assert (run_dir / "controller.pt").is_file()
+
+
+def test_a_record_without_a_time_column_takes_its_period_from_dt(tmp_path) -> None:
+    from procrl.identification.record import DataError, read_csv
+
+    u = steps(120)
+    lines = ["u,y", *(f"{v:g},{0.1 * v:g}" for v in u)]
+    path = tmp_path / "no_time.csv"
+    path.write_text("\n".join(lines) + "\n")
+    record = read_csv(path, dt=0.5)
+    assert record.dt == 0.5 and record.samples == 120 and record.u0 == 5.0
+    with pytest.raises(DataError, match="dt=<period>"):
+        read_csv(path)  # neither a time column nor dt
+    timed = _record(tmp_path, u=u, y=0.1 * u)
+    assert read_csv(timed).dt == 1.0
+    with pytest.raises(DataError, match="disagrees with the time column"):
+        read_csv(timed, dt=2.0)

@@ -34,7 +34,15 @@ from procrl.baselines.reference import RL
 from procrl.files import CONFIG_FILE, HYDRA_DIR, METRICS_FILE, TENSORBOARD_DIR
 from procrl.plant.protocol import EVAL_ALPHA
 
-INTERVALS = ("return", "iae", "tv", "ss_err", "gap_to_optimum_pct", "gap_to_pi_pct")  # ± 95 % CI
+INTERVALS = (  # ± 95 % CI
+    "return",
+    "iae",
+    "tv",
+    "ss_err",
+    "gap_to_optimum_pct",
+    "gap_to_pi_pct",
+    "gap_to_simc_pct",
+)
 METRICS = (*INTERVALS, "wall_time_s")
 STALE_AFTER_S = 600  # an unfinished run untouched this long is reported as failed
 
@@ -63,6 +71,7 @@ def _figures(metrics: dict) -> dict[str, float]:
         "ss_err": best.get("ss_err", math.nan),
         "gap_to_optimum_pct": comparison.get("gap_to_optimum_pct", {}).get(RL, math.nan),
         "gap_to_pi_pct": comparison.get("gap_to_pi_pct", {}).get(RL, math.nan),
+        "gap_to_simc_pct": comparison.get("gap_to_simc_pct", {}).get(RL, math.nan),
         "wall_time_s": metrics.get("wall_time_s", math.nan),
     }
 
@@ -191,8 +200,8 @@ def markdown(
         f"{'; ' + span if span else ''}; trained by {trained_by(runs)}; report by procrl "
         f"{procrl.__version__}; machine: {machine()}.\n",
         "| overrides | seeds | test return | IAE | TV | ss err | gap to optimum [%] "
-        "| gap to PI [%] | wall [s] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| gap to PI [%] | gap to SIMC [%] | wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         digits = {m: 3 if m == "ss_err" else 2 for m in INTERVALS}  # offsets are small
@@ -203,8 +212,9 @@ def markdown(
     lines.append(
         "\nmean ± 95 % confidence half-width over seeds (Student t) of the controller "
         f"kept by validation, on the public test (alpha = ({alpha})); gaps: % worse than "
-        "the optimum's and the tuned PI's return (negative: better); wall: mean run time "
-        "as run, beside the sweep's other jobs."
+        "the optimum's, the tuned PI's and the SIMC PI's return (negative: better; nan "
+        "where a run's comparison has no such reference, e.g. SIMC for several loops); "
+        "wall: mean run time as run, beside the sweep's other jobs."
     )
     without = sorted({row["group"] for row in rows if row.get("no_baselines")})
     if without:
