@@ -28,7 +28,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from procrl.identification.example import TRUE_PLANTS, step_test, true_plant, write_csv
+from procrl.identification.example import (
+    TRUE_PLANTS,
+    U_MAX,
+    U_MIN,
+    step_test,
+    true_plant,
+    write_csv,
+)
 from procrl.identification.fit import identify
 from procrl.identification.record import Record
 
@@ -82,8 +89,8 @@ def timing() -> list[str]:
                 "-m",
                 "procrl.identify",
                 f"data={data}",
-                "u_min=-10",
-                "u_max=30",
+                f"u_min={U_MIN:g}",
+                f"u_max={U_MAX:g}",
                 f"out={folder}/out",
             ],
             check=True,

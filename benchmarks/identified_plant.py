@@ -50,7 +50,14 @@ from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.baselines.simc import SIMC, simc_pi
 from procrl.config import load_run_config
 from procrl.files import BEST_FILE, CONFIG_FILE
-from procrl.identification.example import TRUE_PLANTS, step_test, true_plant, write_csv
+from procrl.identification.example import (
+    TRUE_PLANTS,
+    U_MAX,
+    U_MIN,
+    step_test,
+    true_plant,
+    write_csv,
+)
 from procrl.plant.build import make_plant
 from procrl.plant.protocol import TEST, TUNING_SETPOINTS
 from procrl.reports.comparison import compare
@@ -78,8 +85,8 @@ def identify(name: str, folder: Path, noise: float, seed: int) -> str:
             "-m",
             "procrl.identify",
             f"data={data}",
-            "u_min=-10",
-            "u_max=30",
+            f"u_min={U_MIN:g}",
+            f"u_max={U_MAX:g}",
             f"out={folder / 'model'}",
         ],
         capture_output=True,

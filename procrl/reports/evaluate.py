@@ -51,6 +51,7 @@ from procrl.reports.comparison import compare, markdown_table, simc_of, write_re
 from procrl.reports.robustness import (
     RobustnessGrid,
     region_grid,
+    region_text,
     register_config,
     run_grid,
     run_vector_grid,
@@ -148,7 +149,7 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
             )
             ranges = _identified_region(run_cfg)
             if ranges is not None:
-                _say(f"and on the identified plant's uncertainty region {ranges}")
+                _say(f"and on the identified plant's uncertainty region: {region_text(ranges)}")
                 region = run_grid(
                     controller,
                     plant,

@@ -330,13 +330,25 @@ def region_grid(ranges: dict) -> RobustnessGrid:
     )
 
 
+def region_text(ranges: dict) -> str:
+    """An uncertainty region as a reader takes it in: ``gain ×0.95…1.05, …``."""
+    names = {"gain": "gain ×", "time_constant": "time constant ×", "delay": "dead time "}
+    parts = []
+    for key, name in names.items():
+        bounds = ranges.get(key)
+        if bounds:
+            low, high = (f"{v:+d}" if key == "delay" else f"{v:g}" for v in bounds)
+            parts.append(f"{name}{low}…{high}")
+    return ", ".join(parts) or "the nominal plant only"
+
+
 def markdown(result: dict) -> str:
     """One row per cell: each controller's return and steady-state error; then the cells
     of the identified plant's uncertainty region, where the run has one."""
     lines = _cell_table(result["cells"]) + [f"\nnot run: {s}" for s in result["skipped"]]
     region = result.get("identified_region")
     if region:
-        lines += [f"\nthe identified uncertainty region ({region['ranges']}):\n"]
+        lines += [f"\nthe identified uncertainty region ({region_text(region['ranges'])}):\n"]
         lines += _cell_table(region["cells"]) + [f"\nnot run: {s}" for s in region["skipped"]]
     return "\n".join(lines)
 
