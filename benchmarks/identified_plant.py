@@ -4,10 +4,13 @@ What it measures
     For each example process of :mod:`procrl.identification.example` (a second-order lag
     with a zero, an FOPDT with a fractional dead time): a step test with noise of
     ``--noise`` of the output's span, ``procrl.identify`` on it, then for each seed two
-    trainings by the command identify prints: over the identified uncertainty family
-    (the default, ``plant.randomize`` from plant.yaml), on the identified nominal
-    alone (``plant.randomize.*=null``), and over the family under measurement noise of
-    the fit's residual std (``env.noise_std``, ``family_noise``). Every shipped
+    trainings by the command identify prints (``printed``: over the identified
+    uncertainty family, ``plant.randomize`` from plant.yaml, inside the internal model
+    with the mismatch filtered, ``structure.mismatch_filter``), and variants of it
+    without the filter (``structure.mismatch_filter=0``): over the family
+    (``family``), on the identified nominal alone (``nominal``,
+    ``plant.randomize.*=null``), over the family under measurement noise of the fit's
+    residual std (``family_noise``, ``env.noise_std``). Every shipped
     controller is then run on the **true** process beside the PI tuned on the
     identified model (procrl's tuning), the SIMC PI of the identified FOPDT, and the
     optimum that knows the true process, on:
@@ -49,7 +52,7 @@ from procrl.baselines.pi import run_pi
 from procrl.baselines.reference import OPTIMUM, PI, RL
 from procrl.baselines.simc import SIMC, simc_pi
 from procrl.config import load_run_config
-from procrl.files import BEST_FILE, CONFIG_FILE
+from procrl.files import CONFIG_FILE, METRICS_FILE
 from procrl.identification.example import (
     TRUE_PLANTS,
     U_MAX,
@@ -59,14 +62,17 @@ from procrl.identification.example import (
     write_csv,
 )
 from procrl.plant.build import make_plant
+from procrl.plant.family import RANDOMIZED
 from procrl.plant.protocol import TEST, TUNING_SETPOINTS
 from procrl.reports.comparison import compare
 from procrl.rl.controller import Controller
 
+UNFILTERED = "structure.mismatch_filter=0"
 VARIANTS = {  # overrides on the printed command; {noise}: the fit's residual std
-    "family": [],
-    "nominal": [f"plant.randomize.{k}=null" for k in ("gain", "time_constant", "delay")],
-    "family_noise": ["env.noise_std={noise}"],
+    "printed": [],  # over the family, the mismatch filtered (identify's mismatch_filter)
+    "family": [UNFILTERED],
+    "nominal": [UNFILTERED, *(f"plant.randomize.{k}=null" for k in RANDOMIZED)],
+    "family_noise": [UNFILTERED, "env.noise_std={noise}"],
 }
 SCHEDULES = [[1.0, 4.0, 2.0, 5.0], [3.0, 0.5, 4.5, 2.0]]
 
@@ -100,7 +106,7 @@ def identify(name: str, folder: Path, noise: float, seed: int) -> str:
 
 
 def train(command: str, run_dir: Path, overrides: list[str]) -> Path:
-    if (run_dir / BEST_FILE).is_file():
+    if (run_dir / METRICS_FILE).is_file():  # finished (a killed run has a controller.pt)
         return run_dir
     words = [
         *shlex.split(command),
