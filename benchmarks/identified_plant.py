@@ -4,13 +4,12 @@ What it measures
     For each example process of :mod:`procrl.identification.example` (a second-order lag
     with a zero, an FOPDT with a fractional dead time): a step test with noise of
     ``--noise`` of the output's span, ``procrl.identify`` on it, then for each seed two
-    trainings by the command identify prints (``printed``: over the identified
-    uncertainty family, ``plant.randomize`` from plant.yaml, inside the internal model
-    with the mismatch filtered, ``structure.mismatch_filter``), and variants of it
-    without the filter (``structure.mismatch_filter=0``): over the family
-    (``family``), on the identified nominal alone (``nominal``,
-    ``plant.randomize.*=null``), over the family under measurement noise of the fit's
-    residual std (``family_noise``, ``env.noise_std``). Every shipped
+    trainings by the command identify prints (``family``: over the identified
+    uncertainty family, ``plant.randomize`` from plant.yaml) and variants of it: on the
+    identified nominal alone (``nominal``, ``plant.randomize.*=null``), over the family
+    with the internal model's mismatch filtered (``family_filter1``,
+    ``structure.mismatch_filter=1``), over the family under measurement noise of the
+    fit's residual std (``family_noise``, ``env.noise_std``). Every shipped
     controller is then run on the **true** process beside the PI tuned on the
     identified model (procrl's tuning), the SIMC PI of the identified FOPDT, and the
     optimum that knows the true process, on:
@@ -31,8 +30,11 @@ What it measures
 
 How to run
     ``python benchmarks/identified_plant.py --out outputs/results/identified --seeds 0 1 2``
-    trains what its folder lacks (two trainings at a time; about 3–4 min each on a
-    2-core CPU), then judges; ``--markdown FILE`` writes the table there too.
+    trains what its folder lacks (two trainings at a time; 4–8 min each on a 2-core
+    CPU), then judges; ``--markdown FILE`` writes the table there too.
+    ``--mismatch-filter T`` judges every controller inside its internal model with the
+    mismatch filter ``T`` instead of the one it was trained with, as ``procrl.evaluate
+    structure=internal_model structure.mismatch_filter=T`` does.
 """
 
 from __future__ import annotations
@@ -64,15 +66,15 @@ from procrl.identification.example import (
 from procrl.plant.build import make_plant
 from procrl.plant.family import RANDOMIZED
 from procrl.plant.protocol import TEST, TUNING_SETPOINTS
+from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.reports.comparison import compare
 from procrl.rl.controller import Controller
 
-UNFILTERED = "structure.mismatch_filter=0"
 VARIANTS = {  # overrides on the printed command; {noise}: the fit's residual std
-    "printed": [],  # over the family, the mismatch filtered (identify's mismatch_filter)
-    "family": [UNFILTERED],
-    "nominal": [UNFILTERED, *(f"plant.randomize.{k}=null" for k in RANDOMIZED)],
-    "family_noise": [UNFILTERED, "env.noise_std={noise}"],
+    "family": [],  # the printed command: over the identified family
+    "nominal": [f"plant.randomize.{k}=null" for k in RANDOMIZED],
+    "family_filter1": ["structure.mismatch_filter=1"],
+    "family_noise": ["env.noise_std={noise}"],
 }
 SCHEDULES = [[1.0, 4.0, 2.0, 5.0], [3.0, 0.5, 4.5, 2.0]]
 
@@ -152,13 +154,23 @@ def conditions(args: argparse.Namespace, noise_std: float) -> dict:
     }
 
 
-def judge(run_dir: Path, truth, protocols: dict, references: dict) -> dict:
+def judge(
+    run_dir: Path, truth, protocols: dict, references: dict, mismatch_filter: float | None
+) -> dict:
     """The run's controller on the true process; beside it both PIs of its identified
     plant and the true optimum, run once per process (``references`` keeps them: every
     seed of a process identifies the same plant from the same record)."""
     cfg = load_run_config(run_dir / CONFIG_FILE)
     identified = make_plant(cfg.plant)
     controller = Controller.load(run_dir)
+    if mismatch_filter is not None:  # in the internal model it was trained in, this filter
+        trained = controller.model
+        spec = StructureSpec(
+            trim_gain=trained.trim_gain,
+            trim_band=trained.trim_band,
+            mismatch_filter=mismatch_filter,
+        )
+        controller.model = make_internal_model(identified, spec)
     true = replace_limits(truth, identified)
     key = (tuple(identified.num), tuple(identified.den), identified.delay)
     first = key not in references
@@ -229,6 +241,9 @@ def main() -> None:
     parser.add_argument("--parallel", type=int, default=2, help="trainings at a time")
     parser.add_argument("--train-only", action="store_true")
     parser.add_argument("--markdown", type=Path)
+    parser.add_argument(
+        "--mismatch-filter", type=float, help="judge every controller with this filter [samples]"
+    )
     args = parser.parse_args()
     out = args.out.resolve()
     jobs = {}
@@ -256,14 +271,16 @@ def main() -> None:
     references: dict = {}
     for (name, variant, _seed), run_dir in runs.items():
         noise = args.noise_std if args.noise_std is not None else residual_std(out / name)
-        rows = judge(run_dir, true_plant(name), conditions(args, noise), references)
+        rows = judge(
+            run_dir, true_plant(name), conditions(args, noise), references, args.mismatch_filter
+        )
         results.setdefault((name, variant), []).append(rows)
     text = table(results)
     print(text)
     raw = {f"{p}/{v}": rows for (p, v), rows in results.items()}
-    (out / "results.json").write_text(json.dumps(raw, indent=2))
-    if args.markdown:
+    if args.markdown:  # the table, and every figure beside it as JSON
         args.markdown.write_text(text + "\n")
+        args.markdown.with_suffix(".json").write_text(json.dumps(raw, indent=2))
 
 
 if __name__ == "__main__":

@@ -146,7 +146,6 @@ def test_the_command_writes_the_plant_the_report_and_the_figure(
     assert (out / "fit.png").stat().st_size > 10_000
     command = output.strip().splitlines()[-1]
     assert command.startswith("python -m procrl.train ")
-    assert "structure.mismatch_filter=1" in shlex.split(command)
     assert shlex.split(command)[-2:] == ["setpoint.low=0", "setpoint.high=4"]
 
 
