@@ -4,12 +4,14 @@ What it measures
     For each example process of :mod:`procrl.identification.example` (a second-order lag
     with a zero, an FOPDT with a fractional dead time): a step test with noise of
     ``--noise`` of the output's span, ``procrl.identify`` on it, then for each seed two
-    trainings by the command identify prints (``family``: over the identified
-    uncertainty family, ``plant.randomize`` from plant.yaml) and variants of it: on the
-    identified nominal alone (``nominal``, ``plant.randomize.*=null``), over the family
-    with the internal model's mismatch filtered (``family_filter1``,
-    ``structure.mismatch_filter=1``), over the family under measurement noise of the
-    fit's residual std (``family_noise``, ``env.noise_std``). Every shipped
+    trainings by the command identify prints (``printed``: over the identified
+    uncertainty family, ``plant.randomize`` from plant.yaml, trained on the unfiltered
+    mismatch and shipped with it filtered, ``structure.mismatch_filter=1
+    structure.training_mismatch_filter=0``) and variants of it, unfiltered unless
+    named: over the family (``family``), on the identified nominal alone (``nominal``,
+    ``plant.randomize.*=null``), filtered in training too (``family_filter1``), over
+    the family under measurement noise of the fit's residual std (``family_noise``,
+    ``env.noise_std``). Every shipped
     controller is then run on the **true** process beside the PI tuned on the
     identified model (procrl's tuning), the SIMC PI of the identified FOPDT, and the
     optimum that knows the true process, on:
@@ -70,11 +72,13 @@ from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.reports.comparison import compare
 from procrl.rl.controller import Controller
 
+UNFILTERED = "structure.mismatch_filter=0"
 VARIANTS = {  # overrides on the printed command; {noise}: the fit's residual std
-    "family": [],  # the printed command: over the identified family
-    "nominal": [f"plant.randomize.{k}=null" for k in RANDOMIZED],
-    "family_filter1": ["structure.mismatch_filter=1"],
-    "family_noise": ["env.noise_std={noise}"],
+    "printed": [],  # over the identified family, trained unfiltered, shipped filtered
+    "family": [UNFILTERED],
+    "nominal": [UNFILTERED, *(f"plant.randomize.{k}=null" for k in RANDOMIZED)],
+    "family_filter1": ["structure.training_mismatch_filter=1"],  # trained filtered too
+    "family_noise": [UNFILTERED, "env.noise_std={noise}"],
 }
 SCHEDULES = [[1.0, 4.0, 2.0, 5.0], [3.0, 0.5, 4.5, 2.0]]
 

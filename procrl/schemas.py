@@ -280,6 +280,7 @@ class InternalModelConfig:
     trim_gain: float = MISSING
     trim_band: float = MISSING
     mismatch_filter: float = MISSING
+    training_mismatch_filter: float | None = None
 
 
 @dataclass

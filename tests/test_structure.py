@@ -14,7 +14,7 @@ from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.networks import Dims, NetworkSpec
-from procrl.runtime import InternalModel
+from procrl.runtime import InternalModel, mismatch_smoothing
 
 NOMINAL = PlantSpec(**PAPER)
 SECOND_ORDER = PlantSpec(num=[0.1], den=[1, -1.2, 0.35], dt=1.0, u_min=-10.0, u_max=30.0)
@@ -209,6 +209,7 @@ def test_without_the_structure_the_same_actors_keep_an_offset():
         (dict(trim_band=0), "structure.trim_band must be a finite number > 0"),
         (dict(trim_band=math.inf), "structure.trim_band must be a finite number > 0"),
         (dict(trim_gain="fast"), "structure.trim_gain must be a finite number >= 0"),
+        (dict(training_mismatch_filter=-1), "structure.training_mismatch_filter must be"),
     ],
 )
 def test_bad_structure_settings_are_refused_naming_the_field(fields, message):
@@ -251,3 +252,33 @@ def test_the_command_line_refuses_an_unstable_model_with_one_line(tmp_path, monk
         len(lines) == 1 and "needs a stable model" in lines[0] and "Use structure=none" in lines[0]
     )
     assert not (tmp_path / "run").exists()
+
+
+def test_a_run_trains_on_one_mismatch_filter_and_ships_another(tmp_path):
+    """structure.training_mismatch_filter: the training env's filter alone; the
+    evaluations that choose the shipped controller, and the controller, use
+    structure.mismatch_filter."""
+    from conftest import compose_config
+    from procrl.config import Settings
+    from procrl.rl.pipeline import setup
+
+    cfg = compose_config(
+        tmp_path,
+        "debug=smoke",
+        "logger=none",
+        "structure.mismatch_filter=2",
+        "structure.training_mismatch_filter=0",
+    )
+    built = setup(cfg, Settings.from_config(cfg))
+    trained = [t for t in built.collector.env.transform if hasattr(t, "filtered")]
+    assert len(trained) == 1 and not trained[0].filtered
+    shipped = built.evaluator.controller(
+        built.actor, 0, {"validation": {"return": 0}, "test": {"return": 0}}
+    )
+    assert shipped.model.mismatch_filter == 2.0 == built.evaluator.model.mismatch_filter
+    same = setup(
+        compose_config(tmp_path, "debug=smoke", "logger=none", "structure.mismatch_filter=2"),
+        Settings.from_config(cfg),
+    )
+    (filtered,) = [t for t in same.collector.env.transform if hasattr(t, "filtered")]
+    assert filtered.filtered and filtered.smoothing == pytest.approx(mismatch_smoothing(2.0))

@@ -23,6 +23,9 @@ uncertainty:           # the training family: half-widths max(widen · confidenc
   gain: 0.05           # least half-width of the gain factor (relative)
   time_constant: 0.1   # least half-width of the time-constant factor (relative)
   dead_time: 0.5       # least half-width of the dead time [samples]
+mismatch_filter: 1.0   # the printed command's structure.mismatch_filter [samples]: the shipped
+                       # controller's low-pass on y - ŷ against the sensor's noise (its
+                       # training runs unfiltered: structure.training_mismatch_filter=0)
 setpoint:              # the set-points to train for, in deviations from the operating point
   low: null            # null: procrl.train's default (0 … 5)
   high: null

@@ -117,6 +117,8 @@ def train_command(out: Path, cfg: DictConfig) -> str:
         "procrl.train",
         f"hydra.searchpath=[file://{out}]",
         f"plant={PLANT_OPTION}",
+        f"structure.mismatch_filter={cfg.mismatch_filter:g}",
+        "structure.training_mismatch_filter=0",
     ]
     words += [
         f"setpoint.{k}={cfg.setpoint[k]}" for k in ("low", "high") if cfg.setpoint[k] is not None

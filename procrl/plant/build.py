@@ -37,11 +37,15 @@ def make_randomization(node: DictConfig, plant: PlantSpec) -> PlantRandomization
         raise ConfigError(str(error)) from None
 
 
-def make_structure(node: DictConfig, plant: PlantSpec) -> InternalModel | None:
+def make_structure(
+    node: DictConfig, plant: PlantSpec, *, training: bool = False
+) -> InternalModel | None:
     """The internal model of the ``structure`` config node around ``plant`` (its nominal
-    model, whatever family the env draws), or None for ``structure=none``."""
+    model, whatever family the env draws), or None for ``structure=none``; ``training``:
+    the training env's (``structure.training_mismatch_filter``), else the shipped one."""
     try:
-        return make_internal_model(plant, build(node))
+        spec = build(node)
+        return make_internal_model(plant, spec.for_training() if training else spec)
     except ValueError as error:
         raise ConfigError(str(error)) from None
 

@@ -25,7 +25,7 @@ batched torch form the env steps. ``tests/test_structure.py`` holds one against 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
@@ -57,12 +57,18 @@ class StructureSpec:
         ``τ``: the plant-model mismatch ``y - ŷ`` reaches the actor through a first-order
         low-pass of ``τ`` samples (the classical IMC filter: less gain on what the model
         gets wrong, slower disturbance rejection); 0: unfiltered, ``ê = sp - y + z``.
+        The filter of the shipped controller and of the evaluations that choose it.
+    training_mismatch_filter : float >= 0 or None
+        The filter of the training env alone (None: ``mismatch_filter``): an actor
+        trained on the unfiltered mismatch and shipped with a filter keeps its response
+        to set-points and steps and passes less of the sensor's noise on to ``u``.
     """
 
     kind: str = "internal_model"
     trim_gain: float = 0.05
     trim_band: float = 0.02
     mismatch_filter: float = 0.0
+    training_mismatch_filter: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in STRUCTURES:
@@ -77,6 +83,23 @@ class StructureSpec:
             if not (positive or (number and not strict and value == 0)):
                 bound = "> 0" if strict else ">= 0"
                 raise ValueError(f"structure.{name} must be a finite number {bound}, got {value!r}")
+        training = self.training_mismatch_filter
+        if training is not None and not (
+            isinstance(training, int | float)
+            and not isinstance(training, bool)
+            and math.isfinite(training)
+            and training >= 0
+        ):
+            raise ValueError(
+                "structure.training_mismatch_filter must be a finite number >= 0 or null, "
+                f"got {training!r}"
+            )
+
+    def for_training(self) -> StructureSpec:
+        """The structure the training env runs (``training_mismatch_filter`` applied)."""
+        if self.training_mismatch_filter is None:
+            return self
+        return replace(self, mismatch_filter=self.training_mismatch_filter)
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)

@@ -121,7 +121,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     elif hasattr(setpoints, "low"):
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
     spec = build(cfg.network)
-    model = make_structure(cfg.structure, plant)
+    model = make_structure(cfg.structure, plant)  # what evaluations choose and ship
     env = make_training_env(
         cfg,
         settings.env,
@@ -129,7 +129,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         setpoints,
         seed=settings.seed,
         padding=spec.window_padding,
-        model=model,
+        model=make_structure(cfg.structure, plant, training=True),
     )
     u_start = tuple(plant.u0) if hasattr(plant, "u0") else 0.0  # an ODE starts at u0
     dims = dims_from_env(env, *window_normalisation(plant, setpoints), u_start=u_start)

@@ -11,3 +11,5 @@ kind: internal_model  # the model and trim around the actor; none: structure=non
 trim_gain: 0.05   # k_z: trim per sample per unit of clipped error
 trim_band: 0.02   # b: the error is clipped to [-b, b] before it is integrated [y unit]
 mismatch_filter: 0.0  # τ: low-pass on the plant-model mismatch y - ŷ [samples]; 0 = none
+training_mismatch_filter: null  # τ of the training env alone; null: mismatch_filter (the
+                                # shipped controller's and its evaluations')
