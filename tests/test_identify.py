@@ -146,6 +146,8 @@ def test_the_command_writes_the_plant_the_report_and_the_figure(
     assert (out / "fit.png").stat().st_size > 10_000
     command = output.strip().splitlines()[-1]
     assert command.startswith("python -m procrl.train ")
+    words = shlex.split(command)  # trained on the raw mismatch, shipped with it filtered
+    assert {"structure.mismatch_filter=1", "structure.training_mismatch_filter=0"} <= set(words)
     assert shlex.split(command)[-2:] == ["setpoint.low=0", "setpoint.high=4"]
 
 
@@ -233,10 +235,13 @@ def test_the_printed_command_trains_from_another_directory(tmp_path, monkeypatch
         timeout=300,
     )
     assert done.returncode == 0, done.stderr
-    trained = yaml.safe_load((run_dir / "config.yaml").read_text())["plant"]
+    config = yaml.safe_load((run_dir / "config.yaml").read_text())
     written = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
-    assert trained["num"] == written["num"] and trained["randomize"] == written["randomize"]
-    assert (run_dir / "controller.pt").is_file()
+    assert config["plant"]["num"] == written["num"]
+    assert config["plant"]["randomize"] == written["randomize"]
+    from procrl import Controller
+
+    assert Controller.load(run_dir).model.mismatch_filter == 1.0  # as shipped
 
 
 def test_a_record_without_a_time_column_takes_its_period_from_dt(tmp_path) -> None:
