@@ -17,7 +17,8 @@ from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, summarize
 from procrl.plant.protocol import EVAL_ALPHA, TEST_SETPOINTS
-from procrl.reports.robustness import RobustnessGrid, heat_map, markdown, run_grid
+from procrl.reports.robustness import RobustnessGrid, markdown, run_grid
+from procrl.reports.robustness_maps import heat_map
 from procrl.rl.controller import Controller
 from procrl.rl.networks import Dims, NetworkSpec
 

@@ -254,6 +254,7 @@ def test_the_command_line_refuses_an_unstable_model_with_one_line(tmp_path, monk
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_a_run_trains_on_one_mismatch_filter_and_ships_another(tmp_path):
     """structure.training_mismatch_filter: the training env's filter alone; the
     evaluations that choose the shipped controller, and the controller, use

@@ -56,7 +56,7 @@ class LagModel:
         descending powers of ``z`` and of equal length (``num[0] = 0``: strictly proper)."""
         n = self.delay_samples
         fraction = min(max(self.dead_time - n * self.dt, 0.0), self.dt)
-        if len(self.time_constants) == 1:  # the closed form of the same, 40× faster
+        if len(self.time_constants) == 1:  # the closed form of the same: µs, not ms
             pole = math.exp(-self.dt / self.time_constants[0])
             late = math.exp(-(self.dt - fraction) / self.time_constants[0])
             num = np.array([0.0, self.gain * (1.0 - late), self.gain * (late - pole)])
