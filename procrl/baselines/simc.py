@@ -68,7 +68,17 @@ def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
     tau_c : float > 0 or None
         Desired closed-loop time constant [time unit]; default the effective dead time.
     """
-    gain, fitted_dead_time, time_constant = fit_fopdt(plant)
+    return simc_from_fopdt(*fit_fopdt(plant), plant, tau_c)
+
+
+def simc_from_fopdt(
+    gain: float,
+    fitted_dead_time: float,
+    time_constant: float,
+    plant: PlantSpec,
+    tau_c: float | None = None,
+) -> PIController:
+    """:func:`simc_pi` from an FOPDT fit already made (:func:`fit_fopdt`'s tuple)."""
     if gain < 0:
         raise ValueError(f"simc_pi needs a direct-acting plant (gain > 0), got gain {gain}")
     dead_time = fitted_dead_time + plant.period / 2  # the hold's half period

@@ -17,7 +17,7 @@ import hydra
 import matplotlib
 from omegaconf import DictConfig, OmegaConf
 
-from procrl.baselines.simc import fit_fopdt, simc_pi
+from procrl.baselines.simc import fit_fopdt, simc_from_fopdt
 from procrl.cli import check_overrides
 from procrl.files import CONF_DIR
 from procrl.identification.fit import identify
@@ -81,8 +81,8 @@ def run(cfg: DictConfig) -> dict:
 
 
 def _report(cfg, record, fit, nominal, ranges, uncertainty, started) -> dict:
-    simc = simc_pi(nominal)
     gain, dead_time, time_constant = fit_fopdt(nominal)
+    simc = simc_from_fopdt(gain, dead_time, time_constant, nominal)
     return {
         "procrl": version("procrl"),
         "data": record.summary(),

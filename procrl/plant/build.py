@@ -25,7 +25,7 @@ from procrl.runtime import InternalModel
 
 def make_plant(node: DictConfig) -> PlantSpec:
     """The nominal plant of a ``plant`` config node (its ``randomize`` ranges aside)."""
-    return build(_without_family(node))
+    return build(_plant_arguments(node))
 
 
 def make_randomization(node: DictConfig, plant: PlantSpec) -> PlantRandomization | None:
@@ -53,7 +53,7 @@ def make_structure(
 NOT_ARGUMENTS = ("randomize", "identification")  # keys of a plant node PlantSpec does not take
 
 
-def _without_family(node: DictConfig) -> DictConfig:
+def _plant_arguments(node: DictConfig) -> DictConfig:
     if not any(key in node for key in NOT_ARGUMENTS):
         return node
     copy = node.copy()
