@@ -86,6 +86,13 @@ class InternalModel:
         The sign of the model's static gain: which way a bound "pushes further".
     mismatch_filter : float >= 0
         ``τ``, the time constant of the mismatch's low-pass [samples]; 0: none.
+    mismatch_channel : bool
+        The actor also sees the plant-model mismatch ``y_t - ŷ_t`` as a third feature of
+        each sample, ``(ŷ_t, ê_t, y_t - ŷ_t)``: a model error apart from a set-point step.
+    trim_rest_gain : float >= 0
+        ``k_r``: while the loop rests (``|y_t - y_{t-1}| <= trim_band`` and the set-point
+        unchanged) the trim also integrates the whole error, ``z += k_r (sp_t - y_t)``:
+        a sustained offset goes at that rate, not at the band's ``k_z b``; 0: off.
     """
 
     def __init__(
@@ -101,6 +108,8 @@ class InternalModel:
         u_max: float,
         direction: float,
         mismatch_filter: float = 0.0,
+        mismatch_channel: bool = False,
+        trim_rest_gain: float = 0.0,
     ) -> None:
         self.a, self.b, self.c, self.d = (
             np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (a, b, c, d)
@@ -121,6 +130,12 @@ class InternalModel:
                 f"got {mismatch_filter!r}"
             )
         self.mismatch_filter = float(mismatch_filter)
+        self.mismatch_channel = bool(mismatch_channel)
+        if not (math.isfinite(trim_rest_gain) and trim_rest_gain >= 0):
+            raise ValueError(
+                f"structure.trim_rest_gain must be a number >= 0, got {trim_rest_gain!r}"
+            )
+        self.trim_rest_gain = float(trim_rest_gain)
         self.smoothing = mismatch_smoothing(self.mismatch_filter)
         self.trim_gain, self.trim_band = float(trim_gain), float(trim_band)
         self.u_min, self.u_max, self.direction = float(u_min), float(u_max), float(direction)
@@ -138,6 +153,8 @@ class InternalModel:
             "u_max": self.u_max,
             "direction": self.direction,
             "mismatch_filter": self.mismatch_filter,
+            **({"mismatch_channel": True} if self.mismatch_channel else {}),
+            **({"trim_rest_gain": self.trim_rest_gain} if self.trim_rest_gain else {}),
         }
 
     @classmethod
@@ -150,6 +167,7 @@ class InternalModel:
         self.trim = 0.0
         self.u_last = 0.0
         self.mismatch = 0.0  # m_{t-1}, the filtered y - ŷ of the last sample
+        self.previous = (math.nan, math.nan)  # (y_{t-1}, sp_{t-1}): none before the start
 
     @property
     def y_model(self) -> float:
@@ -160,12 +178,17 @@ class InternalModel:
         """``m_t``: the filtered mismatch with the measured ``y_t``."""
         return self.mismatch + self.smoothing * (float(y) - self.y_model - self.mismatch)
 
-    def features(self, *, y: float, setpoint: float) -> tuple[float, float]:
-        """``(ŷ_t, ê_t)``: what the actor's window holds for the measured ``y_t``."""
+    def features(self, *, y: float, setpoint: float) -> tuple[float, ...]:
+        """``(ŷ_t, ê_t)`` (and ``y_t - ŷ_t`` with the mismatch channel): what the actor's
+        window holds for the measured ``y_t``."""
         y_model = self.y_model
         if not self.mismatch_filter:
-            return y_model, float(setpoint) - float(y) + self.trim
-        return y_model, float(setpoint) - y_model - self._mismatch(y) + self.trim
+            error = float(setpoint) - float(y) + self.trim
+        else:
+            error = float(setpoint) - y_model - self._mismatch(y) + self.trim
+        if self.mismatch_channel:
+            return y_model, error, float(y) - y_model
+        return y_model, error
 
     def advance(self, *, y: float, setpoint: float, u: float) -> None:
         """After ``u_t`` (clipped) was applied for the sample that measured ``y_t``."""
@@ -178,7 +201,15 @@ class InternalModel:
         if not pushing:
             band = self.trim_band
             self.trim += self.trim_gain * min(max(error, -band), band)
+            if self.trim_rest_gain and self._resting(float(y), float(setpoint)):
+                self.trim += self.trim_rest_gain * error
+        self.previous = (float(y), float(setpoint))
         self.hold(u)
+
+    def _resting(self, y: float, setpoint: float) -> bool:
+        """The loop at rest: ``y`` within the band of the last sample, the set-point held."""
+        y_last, setpoint_last = self.previous
+        return abs(y - y_last) <= self.trim_band and setpoint == setpoint_last
 
     def hold(self, u: float) -> None:
         """The model moved on an applied input ``u`` without a trustworthy ``y`` (a
@@ -193,6 +224,7 @@ class InternalModel:
         self.x = np.linalg.solve(identity - self.a, self.b[:, 0] * float(u))
         self.u_last = float(u)
         self.mismatch = float(y) - self.y_model
+        self.previous = (math.nan, math.nan)
 
 
 class MultiLoopModel:
@@ -333,6 +365,14 @@ class MultiLoopModel:
         self.x = np.linalg.solve(identity - self.a, self.b @ (u - self.u_ref))
         self.u_last = u.copy()
         self.mismatch = np.asarray(y, float) - self.y_model
+
+
+def model_features(model: InternalModel | MultiLoopModel | Mapping | None) -> int:
+    """Features per sample the internal model adds beyond ``(ŷ, ê)`` per output: 1 with
+    the mismatch channel (a model, or its recorded dict), else 0."""
+    if isinstance(model, Mapping):
+        return int(bool(model.get("mismatch_channel", False)))
+    return int(bool(getattr(model, "mismatch_channel", False)))
 
 
 def model_from_dict(fields: Mapping[str, Any]) -> InternalModel | MultiLoopModel:
@@ -499,7 +539,7 @@ class OnnxController:
         model: InternalModel | MultiLoopModel | None = None,
     ) -> None:
         self.n_features, self.n_u = int(dims.get("n_features", 2)), int(dims.get("n_u", 1))
-        self.vector = self.n_u > 1 or self.n_features > 2
+        self.vector = self.n_u > 1 or self.n_features - model_features(model) > 2
         self.state = StateWindow(
             int(dims["window"]),
             int(dims["d_a"]),
@@ -730,6 +770,7 @@ def _check(path: Path, metadata: dict[str, str], session: Any) -> tuple[dict[str
         u_min = np.broadcast_to(np.asarray(dims["u_min"], dtype=float), (n_u,))
         u_max = np.broadcast_to(np.asarray(dims["u_max"], dtype=float), (n_u,))
         signals = _json(metadata.get(META_SIGNALS))
+        channels = model_features(_json(metadata.get(META_STRUCTURE)))
         if signals is not None:
             n_y, n_aux = len(signals["y"]), len(signals["y_aux"])
             names_fit = len(signals["u"]) == n_u and 2 * n_y + n_aux == n_features
@@ -742,7 +783,7 @@ def _check(path: Path, metadata: dict[str, str], session: Any) -> tuple[dict[str
         raise ValueError(
             f"{path} has {META_PADDING}={padding!r}; this procrl knows {', '.join(PADDINGS)}"
         )
-    vector = n_u > 1 or n_features > 2
+    vector = n_u > 1 or n_features - channels > 2
     if window < 1 or d_a < 0 or n_u < 1 or n_features < 2 or (vector and signals is None):
         raise ValueError(
             f"{path} holds no controller this procrl steps (dims {dims}"

@@ -45,6 +45,9 @@ def _check(
         raise ValueError(f"{field} must be {expected}{bound}, got {value!r}")
 
 
+VALIDATE_ON = ("nominal", "family")
+
+
 @dataclass
 class TrainSettings:
     """The ``train`` section: budget, evaluation and checkpoint cadence, output."""
@@ -56,8 +59,16 @@ class TrainSettings:
     num_threads: int  # torch threads
     progress: bool  # tqdm progress bar
     baselines: bool  # at the end: the shipped controller vs tuned PI and optimum
+    # where the shipped controller is chosen: the validation set-points on the nominal
+    # plant, or on it and on every corner of plant.randomize (its mean return)
+    validate_on: str = "nominal"
 
     def __post_init__(self) -> None:
+        if self.validate_on not in VALIDATE_ON:
+            raise ValueError(
+                f"train.validate_on must be one of {', '.join(VALIDATE_ON)}, got "
+                f"{self.validate_on!r}"
+            )
         for name in (
             "total_frames",
             "eval_every_frames",
@@ -159,12 +170,23 @@ class LoggerConfig:
 
 
 @dataclass
+class LeanConfig:
+    """``plant.randomize.lean``: per range, the draws' lean toward its low (-1) or high
+    (1) end; 0 uniform (:class:`procrl.plant.family.PlantRandomization`)."""
+
+    gain: float = 0.0
+    time_constant: float = 0.0
+    delay: float = 0.0
+
+
+@dataclass
 class RandomizeConfig:
     """``plant.randomize``: the ranges of the family drawn per copy (null: nominal)."""
 
     gain: list[float] | None = None
     time_constant: list[float] | None = None
     delay: list[int] | None = None
+    lean: LeanConfig = field(default_factory=LeanConfig)
 
 
 @dataclass
@@ -257,6 +279,7 @@ class RecurrentNetworkConfig:
     num_layers: int = MISSING
     activation: str = MISSING
     actor: str = MISSING
+    critic_sees_plant: bool = False
 
 
 @dataclass
@@ -269,6 +292,7 @@ class MLPNetworkConfig:
     num_layers: int = MISSING
     activation: str = MISSING
     actor: str = MISSING
+    critic_sees_plant: bool = False
 
 
 @dataclass
@@ -281,6 +305,8 @@ class InternalModelConfig:
     trim_band: float = MISSING
     mismatch_filter: float = MISSING
     training_mismatch_filter: float | None = None
+    mismatch_channel: bool = False
+    trim_rest_gain: float = 0.0
 
 
 @dataclass

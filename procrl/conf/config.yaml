@@ -52,6 +52,8 @@ train:
   num_threads: 1                 # torch threads; the LSTM update is fastest on one here
   progress: true                 # tqdm progress bar
   baselines: true                # at the end: best controller vs tuned PI and optimum
+  validate_on: nominal           # choose the shipped controller on the nominal plant, or
+                                 # family: on it and every corner of plant.randomize
 
 hydra:
   run:

@@ -337,10 +337,13 @@ def _check(ctrl: Controller, path: Path) -> float:
 
 
 def _siso_inputs(dims, generator: torch.Generator) -> list[torch.Tensor]:
-    """A random window of ``(y, sp - y)`` (outputs around the set-points) and inputs."""
+    """A random window of ``(y, sp - y)`` (outputs around the set-points) and inputs;
+    with the mismatch channel a third feature of the same size."""
     y = 5 * dims.y_scale * torch.rand(1, dims.window, 1, generator=generator) - dims.y_scale
     sp = dims.y_scale * torch.rand(1, 1, 1, generator=generator)
-    inputs = [torch.cat([y, sp - y], dim=-1)]
+    extra = dims.n_features - 2
+    mismatch = dims.y_scale * (2 * torch.rand(1, dims.window, extra, generator=generator) - 1)
+    inputs = [torch.cat([y, sp - y, mismatch], dim=-1)]
     if dims.d_a:
         span = dims.u_max - dims.u_min
         inputs.append(dims.u_min + span * torch.rand(1, dims.d_a, 1, generator=generator))

@@ -90,8 +90,9 @@ def make_training_env(
             randomize=make_randomization(cfg.plant, plant),
             padding=padding,
             model=model,
+            privileged=bool(cfg.network.get("critic_sees_plant", False)),
         )
-    except ValueError as error:  # the window or alpha
+    except ValueError as error:  # the window, alpha or a critic that cannot see the plant
         raise ConfigError(str(error)) from None
 
 

@@ -37,6 +37,7 @@ def make_env(
     seed: int | None = None,
     padding: str = "same",
     model: InternalModel | None = None,
+    privileged: bool = False,
 ) -> TransformedEnv:
     """The plant of batch ``[num_envs]`` with the eq. 9 state, the eq. 13 reward and a time limit.
 
@@ -65,6 +66,9 @@ def make_env(
         The window before the start (``NetworkSpec.window_padding`` of the controller).
     model : InternalModel or None
         The internal-model structure around the actor (``procrl.plant.structure``), or none.
+    privileged : bool
+        Also observe each copy's drawn plant and unmeasured loads (``plant_parameters``,
+        :class:`procrl.plant.process.ProcessEnv`), for a critic that sees them.
     """
     # num_envs and max_steps are checked where the config is read (procrl.config.
     # EnvSettings), the window and alpha by make_state_transforms.
@@ -85,6 +89,7 @@ def make_env(
         disturbances=disturbances,
         randomize=randomize,
         seed=seed,
+        **({"privileged": True} if privileged else {}),
     )
     return TransformedEnv(
         base,
@@ -107,6 +112,11 @@ def make_process(
             "plant.randomize draws a family of SISO transfer functions; this plant is "
             f"a {type(plant).__name__}: leave plant.randomize unset"
         )
+    if options.get("privileged") and not isinstance(plant, PlantSpec):
+        raise ValueError(
+            "network.critic_sees_plant shows the critic each copy's drawn transfer "
+            f"function; this plant is a {type(plant).__name__}: set network.critic_sees_plant=false"
+        )
     if isinstance(plant, ODESpec):
         return ODEPlant(plant, setpoints, **options)
     return LTIPlant(plant, setpoints, randomize=randomize, **options)
@@ -125,11 +135,14 @@ def make_eval_env(
     seed: int = 0,
     padding: str = "same",
     model: InternalModel | None = None,
+    plants: PlantRandomization | None = None,
 ) -> TransformedEnv:
     """One plant copy per set-point, from rest, scored with the protocol's fixed ``alpha``.
 
     ``setpoint_values`` holds one number per copy (a constant set-point), or one sequence
-    per copy (a change schedule, each value held ``hold`` samples).
+    per copy (a change schedule, each value held ``hold`` samples). ``plants``: the
+    copies' own plants around ``plant`` (a :class:`procrl.plant.family.PlantCells`);
+    None: every copy on ``plant``.
     """
     schedules, changing = episode_schedules(setpoint_values, getattr(plant, "n_y", 1))
     if changing:
@@ -148,6 +161,7 @@ def make_eval_env(
         seed=seed,
         padding=padding,
         model=model,
+        randomize=plants,
     )
 
 
@@ -160,6 +174,7 @@ def make_protocol_env(
     seed: int = 0,
     padding: str = "same",
     model: InternalModel | None = None,
+    plants: PlantRandomization | None = None,
 ) -> TransformedEnv:
     """:func:`make_eval_env` for a :class:`procrl.plant.protocol.Protocol`: one copy per episode."""
     return make_eval_env(
@@ -174,4 +189,5 @@ def make_protocol_env(
         seed=seed,
         padding=padding,
         model=model,
+        plants=plants,
     )

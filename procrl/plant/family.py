@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import control
@@ -18,6 +18,7 @@ if TYPE_CHECKING:
 
 
 RANDOMIZED = ("gain", "time_constant", "delay")
+PARAMETERS = 3  # what a copy's critic may see of its plant: log gain, log τ factor, dead time
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,12 @@ class PlantRandomization:
         Range of the factor on every pole's time constant at the same static gain.
     delay : [low, high] of int, or None
         Range of samples of dead time added (negative: removed).
+    lean : dict of str to float in [-1, 1]
+        Per range, how the draws lean toward one end (``plant.randomize.lean.gain=-1``):
+        the density on ``[low, high]`` is linear, ``1 + lean (2 x - 1)`` on ``x`` in
+        ``[0, 1]``; 0 is uniform, -1 puts three quarters of the draws in the lower half
+        (mean at a third of the range), 1 the same at the upper end. On the dead time
+        the integers get those weights at their centres.
 
     See :meth:`PlantSpec.perturbed` for what each factor does.
     """
@@ -40,12 +47,14 @@ class PlantRandomization:
     gain: tuple[float, float] | None = None
     time_constant: tuple[float, float] | None = None
     delay: tuple[int, int] | None = None
+    lean: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def from_config(cls, ranges: dict | None, plant: PlantSpec) -> PlantRandomization | None:
         """The ranges of ``plant.randomize`` (empty: None, the nominal plant), refused when
         one of them can give a plant that is unstable or improper."""
         ranges = {k: v for k, v in (ranges or {}).items() if v is not None}
+        lean = {k: v for k, v in (ranges.pop("lean", None) or {}).items() if v}
         if not ranges:
             return None
         unknown = sorted(set(ranges) - set(RANDOMIZED))
@@ -55,7 +64,7 @@ class PlantRandomization:
                 f"{', '.join(RANDOMIZED)}"
             )
         parsed = {name: _range(name, value) for name, value in ranges.items()}
-        family = cls(**parsed)
+        family = cls(**parsed, lean=_lean(lean, parsed))
         family.check(plant)
         return family
 
@@ -78,22 +87,111 @@ class PlantRandomization:
                     f"({', '.join(f'{k}={v}' for k, v in corner.items())}): {error}"
                 ) from None
 
-    def sample(self, plant: PlantSpec, count: int, rng: torch.Generator) -> list[PlantSpec]:
-        """``count`` plants of the family, drawn with ``rng``."""
+    def draw(self, count: int, rng: torch.Generator) -> dict[str, list]:
+        """``count`` draws of each range, with ``rng``: name → one value per copy."""
         draws = {}
         for name in ("gain", "time_constant"):
             bounds = getattr(self, name)
             if bounds is not None:
                 low, high = bounds
-                draws[name] = (low + (high - low) * torch.rand(count, generator=rng)).tolist()
+                unit = _leaning(torch.rand(count, generator=rng), self.lean.get(name, 0.0))
+                draws[name] = (low + (high - low) * unit).tolist()
         if self.delay is not None:
             low, high = self.delay
-            draws["delay"] = torch.randint(low, high + 1, (count,), generator=rng).tolist()
+            lean = self.lean.get("delay", 0.0)
+            if lean:
+                weights = self.delay_weights()
+                chosen = torch.multinomial(weights, count, replacement=True, generator=rng)
+                draws["delay"] = (low + chosen).tolist()
+            else:
+                draws["delay"] = torch.randint(low, high + 1, (count,), generator=rng).tolist()
+        return draws
+
+    def delay_weights(self) -> torch.Tensor:
+        """The probability of each dead time ``low … high`` (uniform unless it leans)."""
+        low, high = self.delay
+        centres = (torch.arange(high - low + 1, dtype=torch.float64) + 0.5) / (high - low + 1)
+        weights = 1 + self.lean.get("delay", 0.0) * (2 * centres - 1)
+        return weights / weights.sum()
+
+    def sample(self, plant: PlantSpec, count: int, rng: torch.Generator) -> list[PlantSpec]:
+        """``count`` plants of the family, drawn with ``rng``."""
+        return self.plants(plant, self.draw(count, rng))
+
+    @staticmethod
+    def plants(plant: PlantSpec, draws: dict[str, list]) -> list[PlantSpec]:
+        """The plants of :meth:`draw`'s values."""
+        count = len(next(iter(draws.values())))
         return [plant.perturbed(**{k: v[i] for k, v in draws.items()}) for i in range(count)]
+
+    @staticmethod
+    def parameters(draws: dict[str, list]) -> torch.Tensor:
+        """``[count, 3]``: each copy's log gain factor, log time-constant factor and dead
+        time added (zero for a range not drawn): what an asymmetric critic sees."""
+        count = len(next(iter(draws.values())))
+        columns = [
+            torch.tensor(draws[name], dtype=torch.float64).log()
+            if name in draws
+            else torch.zeros(count, dtype=torch.float64)
+            for name in ("gain", "time_constant")
+        ]
+        delay = draws.get("delay", [0] * count)
+        columns.append(torch.tensor(delay, dtype=torch.float64))
+        return torch.stack(columns, -1).float()
 
     @property
     def most_delay(self) -> int:
         return 0 if self.delay is None else max(self.delay[1], 0)
+
+
+@dataclass(frozen=True)
+class PlantCells(PlantRandomization):
+    """Given plants of a family, copy ``i`` of a batch on ``cells[i]`` at every reset (the
+    validation over a family's corners): a :class:`PlantRandomization` that draws nothing.
+
+    ``cells``: :meth:`PlantSpec.perturbed` arguments, one dict per copy.
+    """
+
+    cells: tuple[dict, ...] = ()
+
+    def corners(self) -> list[dict]:
+        return [dict(cell) for cell in self.cells]
+
+    def draw(self, count: int, rng: torch.Generator) -> dict[str, list]:
+        if count != len(self.cells):
+            raise ValueError(f"{len(self.cells)} plant cells cannot fill {count} copies")
+        neutral = {"gain": 1.0, "time_constant": 1.0, "delay": 0}
+        names = [name for name in RANDOMIZED if any(name in cell for cell in self.cells)]
+        return {name: [cell.get(name, neutral[name]) for cell in self.cells] for name in names}
+
+    @property
+    def most_delay(self) -> int:
+        return max([0, *(cell.get("delay", 0) for cell in self.cells)])
+
+
+def _leaning(unit: torch.Tensor, lean: float) -> torch.Tensor:
+    """Uniform draws on ``[0, 1]`` mapped to the density ``1 + lean (2 x - 1)`` (the
+    inverse of its distribution function ``x + lean (x² - x)``)."""
+    if not lean:
+        return unit
+    b = 1 - lean
+    return (torch.sqrt(b * b + 4 * lean * unit) - b) / (2 * lean)
+
+
+def _lean(lean: dict, ranges: dict) -> dict[str, float]:
+    for name, value in lean.items():
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if name not in RANDOMIZED or not (number and -1 <= value <= 1):
+            raise ValueError(
+                f"plant.randomize.lean.{name} must be a number in [-1, 1] for one of "
+                f"{', '.join(RANDOMIZED)}, got {value!r}"
+            )
+        if name not in ranges:
+            raise ValueError(
+                f"plant.randomize.lean.{name} leans a range that is not drawn: set "
+                f"plant.randomize.{name} too"
+            )
+    return {name: float(value) for name, value in lean.items()}
 
 
 def _range(name: str, value: object) -> tuple:

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import torch
 
 from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
-from procrl.plant.family import PlantRandomization, companion
+from procrl.plant.family import PARAMETERS, PlantRandomization, companion
 from procrl.plant.process import ProcessEnv, bounds
 from procrl.plant.setpoints import SetpointSchedule
 
@@ -52,11 +52,16 @@ class LTIPlant(ProcessEnv):
         disturbances: Disturbances = NO_DISTURBANCES,
         randomize: PlantRandomization | None = None,
         seed: int | None = None,
+        privileged: bool = False,
     ) -> None:
         # horizon comes checked from procrl.config.EnvSettings or the protocol, the
         # disturbances by their own class, randomize from PlantRandomization.from_config
         super().__init__(
-            setpoints, horizon=horizon, batch_size=batch_size, disturbances=disturbances
+            setpoints,
+            horizon=horizon,
+            batch_size=batch_size,
+            disturbances=disturbances,
+            privileged=privileged,
         )
         if disturbances.load_step:
             raise ValueError(
@@ -83,12 +88,15 @@ class LTIPlant(ProcessEnv):
         scale = getattr(plant, "y_scale", None)
         self.y_scale = None if scale is None else torch.as_tensor(scale, dtype=torch.float32)
         self._bounded = not plant.is_stable
+        self._drawn = torch.zeros(*self.batch_size, PARAMETERS)  # nominal: all zero
         self._make_spec()
         self.set_seed(torch.seed() % 2**32 if seed is None else seed)
 
     def _draw_plants(self, copies: list[int]) -> None:
         """New plants of the family for ``copies`` (flat indices of the batch)."""
-        drawn = self.randomize.sample(self.plant, len(copies), self.rng)
+        draws = self.randomize.draw(len(copies), self.rng)
+        drawn = self.randomize.plants(self.plant, draws)
+        self._drawn.view(-1, PARAMETERS)[copies] = self.randomize.parameters(draws)
         for copy, plant in zip(copies, drawn, strict=True):
             matrices = companion(plant, self._order)
             for name, m in zip(("_a_t", "_b_t", "_c_t", "_d_t"), matrices, strict=True):
@@ -99,6 +107,9 @@ class LTIPlant(ProcessEnv):
         if self.randomize is not None:
             self._draw_plants(chosen.reshape(-1).nonzero().flatten().tolist())
         return torch.zeros(*self.batch_size, self.n_x), torch.zeros(*self.batch_size, self.n_u)
+
+    def _plant_parameters(self) -> torch.Tensor:
+        return self._drawn.clone()
 
     def _advance(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         x = _times(x, self._a_t) + _times(u, self._b_t)

@@ -16,7 +16,11 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
+from procrl.plant.family import PARAMETERS
 from procrl.plant.setpoints import SetpointSchedule
+
+
+PLANT_KEY = "plant_parameters"  # the privileged observation of an asymmetric critic
 
 
 class ProcessEnv(EnvBase):
@@ -36,6 +40,12 @@ class ProcessEnv(EnvBase):
         ``x``        ``[*B, n_x]``      process state ``x_t``
         ``t``        ``[*B, 1]``        sample index ``t`` since reset (int64)
         ============ ================== ==================================================
+
+    With ``privileged``, also ``plant_parameters`` ``[*B, 3 + n_y + n_u]``: what no
+    deployed controller measures, for an asymmetric critic (``network.critic_sees_plant``)
+    — each copy's drawn plant (log gain factor, log time-constant factor, dead time
+    added; zeros for the nominal plant), then the unmeasured loads acting at ``t`` on each
+    output and each input (fixed and random steps).
 
     Action
         ``action`` ``[*B, n_u]``: the inputs ``u_t``, each clipped to its own
@@ -64,8 +74,10 @@ class ProcessEnv(EnvBase):
         horizon: int,
         batch_size: Sequence[int],
         disturbances: Disturbances = NO_DISTURBANCES,
+        privileged: bool = False,
     ) -> None:
         super().__init__(batch_size=torch.Size(batch_size))
+        self.privileged = privileged
         self.setpoints = setpoints
         self.horizon = horizon
         self.disturbances = disturbances
@@ -93,6 +105,23 @@ class ProcessEnv(EnvBase):
         """Further observation keys of state ``x`` (their specs set by the subclass)."""
         return {}
 
+    def _plant_parameters(self) -> torch.Tensor:
+        """Each copy's drawn plant, ``[*B, PARAMETERS]`` (a subclass with a family sets them)."""
+        return torch.zeros(*self.batch_size, PARAMETERS)
+
+    def _loads(self, t: torch.Tensor) -> torch.Tensor:
+        """The unmeasured steps acting at sample ``t``: ``[*B, n_y + n_u]``."""
+        d, steps = self.disturbances, self._steps
+        output = d.output_step * (t >= d.output_step_time).float()
+        applied = d.input_step * (t >= d.input_step_time).float()
+        if self.random_steps[0]:
+            output = output + steps[..., 0:1] * (t >= steps[..., 1:2])
+        if self.random_steps[1]:
+            applied = applied + steps[..., 2:3] * (t >= steps[..., 3:4])
+        return torch.cat(
+            [output.expand(*t.shape[:-1], self.n_y), applied.expand(*t.shape[:-1], self.n_u)], -1
+        )
+
     # -- the shared machinery ------------------------------------------------------------
 
     def _make_spec(self) -> None:
@@ -109,6 +138,9 @@ class ProcessEnv(EnvBase):
             t=Unbounded((*batch, 1), dtype=torch.int64),
             shape=batch,
         )
+        if self.privileged:
+            size = PARAMETERS + self.n_y + self.n_u
+            self.observation_spec[PLANT_KEY] = Unbounded((*batch, size))
         self.action_spec = Bounded(low.clone(), high.clone(), (*batch, self.n_u))
         self.reward_spec = Unbounded((*batch, 1))
         self.done_spec = Composite(
@@ -186,6 +218,11 @@ class ProcessEnv(EnvBase):
         (``u_plant`` reached the process), never done."""
         y, y_true = self._output(x, u_plant, t)
         done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
+        if self.privileged:
+            hidden = torch.cat([self._plant_parameters(), self._loads(t)], -1)
+            extra = {PLANT_KEY: hidden}
+        else:
+            extra = {}
         return TensorDict(
             x=x,
             y=y,
@@ -194,6 +231,7 @@ class ProcessEnv(EnvBase):
             u_last=u,
             t=t,
             **self._observe(x),
+            **extra,
             done=done,
             terminated=done.clone(),
             batch_size=self.batch_size,

@@ -38,6 +38,7 @@ from procrl.runtime import BOUND_TOLERANCE, InternalModel, MultiLoopModel, misma
 
 STRUCTURES = ("internal_model", "none")
 Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY, MISMATCH_KEY = "y_model", "trim", "x_model", "mismatch"
+PREVIOUS_KEY = "y_setpoint_last"  # (y_{t-1}, sp_{t-1}) for the resting trim
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,15 @@ class StructureSpec:
         The filter of the training env alone (None: ``mismatch_filter``): an actor
         trained on the unfiltered mismatch and shipped with a filter keeps its response
         to set-points and steps and passes less of the sensor's noise on to ``u``.
+    mismatch_channel : bool
+        The actor's window also holds the plant-model mismatch ``y - ŷ`` as its own
+        feature, ``(ŷ, ê, y - ŷ)`` a sample, so that it can tell a model error from a
+        set-point step (one loop only).
+    trim_rest_gain : float >= 0
+        ``k_r``: while the loop rests (the measured ``y`` moved at most ``trim_band``
+        since the last sample and the set-point held) the trim also integrates the whole
+        error, ``z += k_r (sp - y)``, so a sustained offset goes at that rate instead of
+        the band's ``k_z b`` (one loop only); 0: off.
     """
 
     kind: str = "internal_model"
@@ -69,13 +79,20 @@ class StructureSpec:
     trim_band: float = 0.02
     mismatch_filter: float = 0.0
     training_mismatch_filter: float | None = None
+    mismatch_channel: bool = False
+    trim_rest_gain: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in STRUCTURES:
             raise ValueError(
                 f"structure.kind must be one of {', '.join(STRUCTURES)}, got {self.kind!r}"
             )
-        checks = (("trim_gain", False), ("trim_band", True), ("mismatch_filter", False))
+        checks = (
+            ("trim_gain", False),
+            ("trim_band", True),
+            ("mismatch_filter", False),
+            ("trim_rest_gain", False),
+        )
         for name, strict in checks:
             value = getattr(self, name)
             number = isinstance(value, int | float) and not isinstance(value, bool)
@@ -83,6 +100,10 @@ class StructureSpec:
             if not (positive or (number and not strict and value == 0)):
                 bound = "> 0" if strict else ">= 0"
                 raise ValueError(f"structure.{name} must be a finite number {bound}, got {value!r}")
+        if not isinstance(self.mismatch_channel, bool):
+            raise ValueError(
+                f"structure.mismatch_channel must be true or false, got {self.mismatch_channel!r}"
+            )
         training = self.training_mismatch_filter
         if training is not None and not (
             isinstance(training, int | float)
@@ -117,6 +138,12 @@ def make_internal_model(
     if spec is None or spec.kind == "none":
         return None
     if not isinstance(plant, PlantSpec):
+        for name, value in (("mismatch_channel", "false"), ("trim_rest_gain", "0")):
+            if getattr(spec, name):
+                raise ValueError(
+                    f"structure.{name} is for one loop; this plant has several "
+                    f"({type(plant).__name__}): set structure.{name}={value}"
+                )
         return _multi_loop_model(plant, spec)
     radius = plant.spectral_radius
     if not radius < 1.0:
@@ -142,6 +169,8 @@ def make_internal_model(
         u_max=plant.u_max,
         direction=1.0 if gain > 0 else -1.0,
         mismatch_filter=spec.mismatch_filter,
+        mismatch_channel=spec.mismatch_channel,
+        trim_rest_gain=spec.trim_rest_gain,
     )
 
 
@@ -193,6 +222,7 @@ class InternalModelTransform(Transform):
     writes the ``(ŷ_t, ê_t)`` tuple the window stacks (``ye``, ``[*B, 1, 2]``).
 
     Keys it adds to the observation (each copy's own, carried from step to step):
+    With the mismatch channel the tuple is ``(ŷ_t, ê_t, y_t - ŷ_t)`` (``[*B, 1, 3]``).
     ``x_model`` ``[*B, n_x]`` (the model's state ``x̂_t``), ``y_model`` ``[*B, 1]``
     (``ŷ_t``), ``trim`` ``[*B, 1]`` (``z_t``). It reads ``y``, ``setpoint`` and the
     applied input ``u_last`` of the plant. No TorchRL transform runs a model beside
@@ -215,6 +245,10 @@ class InternalModelTransform(Transform):
         self.u_min, self.u_max, self.direction = model.u_min, model.u_max, model.direction
         self.tolerance = BOUND_TOLERANCE * (model.u_max - model.u_min)
         self.filtered = model.mismatch_filter > 0
+        self.channel = bool(getattr(model, "mismatch_channel", False))
+        self.rest_gain = float(getattr(model, "trim_rest_gain", 0.0))
+        if self.rest_gain:
+            self.out_keys = [*self.out_keys, PREVIOUS_KEY]
         self.smoothing = mismatch_smoothing(model.mismatch_filter)
         # several loops, or a model around an operating point: one constant per output
         # and input, as float32 tensors (the SISO model keeps its plain numbers)
@@ -239,7 +273,8 @@ class InternalModelTransform(Transform):
             error = td.get("setpoint") - y_model - mismatch + trim
         else:
             error = td.get("setpoint") - y + trim
-        parts = [y_model, error] + ([td.get(self.aux_key)] if self.aux_key else [])
+        parts = [y_model, error] + ([y - y_model] if self.channel else [])
+        parts += [td.get(self.aux_key)] if self.aux_key else []
         td.set(self.out_keys[0], torch.cat(parts, dim=-1).unsqueeze(-2))
         td.set(Y_MODEL_KEY, y_model)
         td.set(TRIM_KEY, trim)
@@ -255,6 +290,9 @@ class InternalModelTransform(Transform):
         y_model = self._y_model(x, u)
         zeros = torch.zeros_like(y_model)
         self._features(tensordict_reset, y_model, zeros, zeros)
+        if self.rest_gain:  # no last sample yet: never resting at the first
+            nan = torch.full_like(y_model, float("nan"))
+            tensordict_reset.set(PREVIOUS_KEY, torch.cat([nan, nan], -1))
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -271,6 +309,12 @@ class InternalModelTransform(Transform):
             if not self.multi
             else torch.maximum(torch.minimum(error, band), -band)
         )
+        if self.rest_gain:
+            y, setpoint = tensordict.get("y"), tensordict.get("setpoint")
+            last = tensordict.get(PREVIOUS_KEY)
+            resting = ((y - last[..., :1]).abs() <= band) & (setpoint == last[..., 1:])
+            increment = increment + torch.where(resting, self.rest_gain * error, 0.0)
+            next_tensordict.set(PREVIOUS_KEY, torch.cat([y, setpoint], -1))
         trim = torch.where(pushing, trim, trim + increment)
         u_model = u - self.u_ref if self.multi else u
         x = tensordict.get(X_MODEL_KEY) @ self._a_t + u_model @ self._b_t
@@ -291,7 +335,7 @@ class InternalModelTransform(Transform):
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         y_spec = observation_spec["y"]
         batch, n_y = y_spec.shape[:-1], self.n_y
-        features = 2 * n_y
+        features = (3 if self.channel else 2) * n_y
         if self.aux_key:
             features += observation_spec[self.aux_key].shape[-1]
         observation_spec[self.out_keys[0]] = Unbounded((*batch, 1, features), dtype=y_spec.dtype)
@@ -299,4 +343,6 @@ class InternalModelTransform(Transform):
         observation_spec[TRIM_KEY] = Unbounded((*batch, n_y), dtype=y_spec.dtype)
         observation_spec[X_MODEL_KEY] = Unbounded((*batch, self.n_x), dtype=y_spec.dtype)
         observation_spec[MISMATCH_KEY] = Unbounded((*batch, n_y), dtype=y_spec.dtype)
+        if self.rest_gain:
+            observation_spec[PREVIOUS_KEY] = Unbounded((*batch, 2), dtype=y_spec.dtype)
         return observation_spec

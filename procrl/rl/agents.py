@@ -11,6 +11,7 @@ from torchrl.modules import (
     ValueOperator,
 )
 
+from procrl.plant.process import PLANT_KEY
 from procrl.plant.transforms import U_HISTORY_KEY, WINDOW_KEY, policy_keys
 from procrl.rl.networks import Dims, NetworkSpec
 
@@ -35,7 +36,9 @@ def dims_from_env(
         u_min, u_max = float(low.min()), float(high.max())
     else:
         u_min, u_max = tuple(low.tolist()), tuple(high.tolist())
+    plant = observation[PLANT_KEY].shape[-1] if PLANT_KEY in observation else 0
     return Dims(
+        n_plant=plant,
         window=window[-2],
         n_features=window[-1],
         d_a=d_a,
@@ -68,13 +71,15 @@ def make_critic(spec: NetworkSpec, dims: Dims) -> TensorDictSequential:
     The critic's state encoding (its RNN over the window, a function of ``s_t`` alone)
     is written to ``state_encoding`` and read by the value head with ``u_t`` and the past
     inputs: the paper's critic, its final hidden state and the action into one
-    feed-forward layer.
+    feed-forward layer. An asymmetric critic (``network.critic_sees_plant``) also reads
+    each copy's ``plant_parameters`` there.
     """
     critic = spec.make_critic(dims)
     history = [U_HISTORY_KEY] if dims.d_a > 0 else []
+    plant = [PLANT_KEY] if spec.critic_sees_plant else []
     return TensorDictSequential(
         TensorDictModule(critic.state_encoder, in_keys=[WINDOW_KEY], out_keys=[STATE_ENCODING_KEY]),
-        ValueOperator(critic.value_head, in_keys=["action", STATE_ENCODING_KEY, *history]),
+        ValueOperator(critic.value_head, in_keys=["action", STATE_ENCODING_KEY, *history, *plant]),
     )
 
 

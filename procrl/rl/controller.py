@@ -17,6 +17,7 @@ from procrl.runtime import (
     StateWindow,
     checked_sample,
     model_from_dict,
+    model_features,
 )
 
 
@@ -53,7 +54,7 @@ class Controller:
         self.spec, self.dims = spec, dims
         self.metadata = dict(metadata or {})
         self.model = model
-        self.vector = dims.n_u > 1 or dims.n_features > 2
+        self.vector = dims.n_u > 1 or dims.n_features - model_features(model) > 2
         self.state = StateWindow(
             dims.window,
             dims.d_a,

@@ -9,6 +9,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers import RandomSampler
 from torchrl.envs import EnvBase
 
+from procrl.plant.process import PLANT_KEY
 from procrl.plant.transforms import policy_keys
 
 _STEP_KEYS = ("action",)
@@ -46,12 +47,14 @@ def make_replay_buffer(*, size: int, batch_size: int) -> TensorDictReplayBuffer:
 
 
 def transitions(batch: TensorDictBase, d_a: int, reward_scale: float = 1.0) -> TensorDictBase:
-    """The entries of a collected batch that the losses read, flattened to transitions.
+    """The entries of a collected batch that the losses read, flattened to transitions
+    (with each copy's ``plant_parameters`` where the env observes them, for an
+    asymmetric critic).
 
     The stored reward is multiplied by ``reward_scale`` (the critic then learns ``Q`` in
     smaller units; the ordering of policies is unchanged).
     """
-    keys = policy_keys(d_a)
+    keys = policy_keys(d_a) + ([PLANT_KEY] if PLANT_KEY in batch.keys() else [])
     selected = batch.select(*keys, *_STEP_KEYS, *(("next", k) for k in (*keys, *_NEXT_KEYS)))
     if reward_scale != 1.0:
         selected["next", "reward"] = selected["next", "reward"] * reward_scale

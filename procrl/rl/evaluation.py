@@ -5,11 +5,13 @@ from __future__ import annotations
 import copy
 from dataclasses import replace
 
+import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
 from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.env import make_protocol_env
+from procrl.plant.family import PlantCells
 from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.plant.protocol import TEST, VALIDATION, Protocol
 from procrl.plant.spec import PlantSpec
@@ -19,6 +21,9 @@ from procrl.rl.controller import Controller
 from procrl.rl.logs import RunLogger
 from procrl.rl.networks import Dims, NetworkSpec
 from procrl.runtime import InternalModel
+
+
+FAMILY_VALIDATION = "validation_family"  # the validation episodes on the family's corners
 
 
 class Evaluator:
@@ -33,6 +38,10 @@ class Evaluator:
     13 plant copies: one rollout's Python overhead instead of two (0.26–0.33 s against
     0.47–0.63 s an evaluation here, ``benchmarks/evaluation_cost.py``;
     a default run makes 41).
+
+    With ``family_cells`` (``train.validate_on=family``) the validation set-points also
+    run on each of those plants (the corners of ``plant.randomize``), and the validation
+    return that chooses the shipped controller is the mean over them and the nominal.
     """
 
     def __init__(
@@ -45,6 +54,7 @@ class Evaluator:
         dt: float,
         model: InternalModel | None = None,
         protocols: tuple[Protocol, Protocol] = (VALIDATION, TEST),
+        family_cells: list[dict] | None = None,
     ) -> None:
         windows = dict(d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding, model=model)
         base_validation, test = protocols
@@ -70,6 +80,12 @@ class Evaluator:
                 (make_protocol_env(plant, validation, **windows), {"validation": slice(None)}),
                 (make_protocol_env(plant, test, **windows), {"test": slice(None)}),
             ]
+        if family_cells:  # the validation set-points again on every given plant
+            points = list(validation.setpoints)
+            cells = [cell for cell in family_cells for _ in points]
+            on_cells = replace(validation, setpoints=points * len(family_cells))
+            env = make_protocol_env(plant, on_cells, **windows, plants=PlantCells(cells=cells))
+            self.protocol_envs.append((env, {FAMILY_VALIDATION: slice(None)}))
         self.spec, self.dims, self.dt, self.model = spec, dims, dt, model
         self.validation, self.test = base_validation, test
         self.scales = {
@@ -85,7 +101,13 @@ class Evaluator:
             rollout = evaluate_policy(env, policy, self.test.steps)
             rollouts.update({name: rollout[rows] for name, rows in protocols.items()})
         per_episode = {name: episode_metrics(r, **self.scales) for name, r in rollouts.items()}
-        report = {name: summarize(per_episode[name]) for name in ("validation", "test")}
+        family = per_episode.pop(FAMILY_VALIDATION, None)
+        report = {}
+        if family is not None:  # the choice over the nominal plant and the family's corners
+            report["validation_nominal"] = summarize(per_episode["validation"])
+            nominal = per_episode["validation"]
+            per_episode["validation"] = {k: torch.cat([v, family[k]]) for k, v in nominal.items()}
+        report.update({name: summarize(per_episode[name]) for name in ("validation", "test")})
         report["test_episodes"] = {k: v.tolist() for k, v in per_episode["test"].items()}
         return report, rollouts
 

@@ -67,6 +67,10 @@ class NetworkSpec:
         What the actor's last layer produces: the input itself (the paper's; offset-free
         inside ``structure=internal_model``) or the gains of a velocity-form PI step
         (offset-free on its own; needs ``state.d_a >= 1``).
+    critic_sees_plant : bool
+        An asymmetric actor-critic: the critic's value head also reads each training
+        copy's drawn plant and unmeasured loads (``plant_parameters``), which the actor,
+        like any deployed controller, never sees. The critic is used in training only.
     """
 
     kind: str = "recurrent"
@@ -75,6 +79,7 @@ class NetworkSpec:
     num_layers: int = 1
     activation: str = "relu"
     actor: str = "absolute"
+    critic_sees_plant: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in NETWORKS:
@@ -88,6 +93,10 @@ class NetworkSpec:
         if self.actor not in ACTOR_OUTPUTS:
             raise ValueError(
                 f"network.actor must be one of {sorted(ACTOR_OUTPUTS)}, got {self.actor!r}"
+            )
+        if not isinstance(self.critic_sees_plant, bool):
+            raise ValueError(
+                f"network.critic_sees_plant must be true or false, got {self.critic_sees_plant!r}"
             )
         for name in ("hidden_size", "num_layers"):
             value = getattr(self, name)
@@ -127,6 +136,7 @@ class Dims:
     y_scale: float | tuple[float, ...] = 1.0
     y_offset: float | tuple[float, ...] = 0.0
     u_start: float | tuple[float, ...] = 0.0  # the inputs before the start (an ODE's u0)
+    n_plant: int = 0  # the critic's privileged features (plant_parameters); 0: none
 
     def __post_init__(self) -> None:
         for name, size in (
@@ -146,6 +156,7 @@ class Dims:
         """The fields a controller file records (``y_offset`` and ``u_start`` only when
         set, so a SISO controller's file reads as before)."""
         fields = asdict(self)
+        del fields["n_plant"]  # the critic's, in training only: no controller reads it
         for name in ("y_offset", "u_start"):
             if fields[name] == 0.0:
                 del fields[name]
@@ -276,18 +287,34 @@ class RecurrentActor(nn.Module):
 
 
 class _ValueHead(nn.Module):
-    """The critic's last stage: ``[state encoding, scaled u_t, scaled past inputs]`` → ``Q``."""
+    """The critic's last stage: ``[state encoding, scaled u_t, scaled past inputs]`` (and
+    the copy's ``plant_parameters`` for an asymmetric critic) → ``Q``."""
 
     def __init__(self, dims: Dims, net: nn.Sequential) -> None:
         super().__init__()
         self.scaling = _Scaling(dims)
         self.net = net
+        self.has_history = dims.d_a > 0
 
     def forward(
-        self, action: torch.Tensor, encoding: torch.Tensor, u_history: torch.Tensor | None = None
+        self, action: torch.Tensor, encoding: torch.Tensor, *rest: torch.Tensor
     ) -> torch.Tensor:
+        # rest: u_history when d_a > 0, then plant_parameters when the critic sees them
+        u_history = rest[0] if self.has_history and rest else None
+        plant = [p for p in (rest[1:] if self.has_history else rest) if p is not None]
         u = [self.scaling.u_to_unit(action), *_flat_inputs(self.scaling, u_history)]
-        return self.net(torch.cat([encoding, *u], dim=-1))
+        return self.net(torch.cat([encoding, *u, *plant], dim=-1))
+
+
+def _critic_inputs(dims: Dims, spec: NetworkSpec) -> int:
+    """The value head's inputs beside the state encoding: ``u_t``, the past inputs and,
+    for an asymmetric critic, the privileged features."""
+    if spec.critic_sees_plant and not dims.n_plant:
+        raise ValueError(
+            "network.critic_sees_plant needs the env to observe plant_parameters "
+            "(make_env(..., privileged=True))"
+        )
+    return (dims.d_a + 1) * dims.n_u + (dims.n_plant if spec.critic_sees_plant else 0)
 
 
 class RecurrentCritic(nn.Module):
@@ -301,7 +328,7 @@ class RecurrentCritic(nn.Module):
     def __init__(self, dims: Dims, spec: NetworkSpec) -> None:
         super().__init__()
         self.state_encoder = _RecurrentEncoder(dims, spec)
-        inputs = spec.hidden_size + (dims.d_a + 1) * dims.n_u
+        inputs = spec.hidden_size + _critic_inputs(dims, spec)
         self.value_head = _ValueHead(dims, _mlp(inputs, 1, spec, hidden_layers=1))
 
     def forward(
@@ -354,7 +381,7 @@ class MLPCritic(nn.Module):
         super().__init__()
         self.state_encoder = _FlatWindow(dims)
         state_size = dims.window * dims.n_features
-        net = _mlp(state_size + (dims.d_a + 1) * dims.n_u, 1, spec, spec.num_layers)
+        net = _mlp(state_size + _critic_inputs(dims, spec), 1, spec, spec.num_layers)
         self.value_head = _ValueHead(dims, net)
 
     def forward(

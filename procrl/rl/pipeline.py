@@ -29,6 +29,7 @@ from procrl.plant.build import (
     check_setpoint_range,
     make_plant,
     make_protocols,
+    make_randomization,
     make_structure,
     make_training_env,
     setpoint_range,
@@ -159,7 +160,9 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         buffer=make_replay_buffer(size=algo.buffer_size, batch_size=algo.batch_size),
         policy=policy,
         actor=actor.module,
-        evaluator=make_evaluator(settings, plant, spec, dims, model, setpoints),
+        evaluator=make_evaluator(
+            settings, plant, spec, dims, model, setpoints, family=validation_family(cfg, plant)
+        ),
         d_a=cfg.state.d_a,
         average=make_policy_average(
             actor.module, algo.policy_average, warmup=algo.policy_average_warmup
@@ -186,6 +189,7 @@ def make_evaluator(
     dims: Dims,
     model: object,
     setpoints: object = None,
+    family: list[dict] | None = None,
 ) -> Evaluator:
     """The greedy evaluation on the validation protocol (with the training's noise and
     fixed disturbance) and the public test (the paper's, or one placed in the training
@@ -199,7 +203,22 @@ def make_evaluator(
         dt=plant.period,
         model=model,
         protocols=make_protocols(plant, setpoints),
+        family_cells=family,
     )
+
+
+def validation_family(cfg: DictConfig, plant: PlantSpec) -> list[dict] | None:
+    """The plants ``train.validate_on=family`` validates on beside the nominal: the
+    corners of ``plant.randomize`` (None: validation on the nominal plant alone)."""
+    if cfg.train.get("validate_on", "nominal") != "family":
+        return None
+    family = make_randomization(cfg.plant, plant) if isinstance(plant, PlantSpec) else None
+    if family is None:
+        raise ConfigError(
+            "train.validate_on=family validates on the corners of plant.randomize, and "
+            "this plant has no family: set plant.randomize.* or train.validate_on=nominal"
+        )
+    return family.corners()
 
 
 def make_policy_average(

@@ -11,3 +11,4 @@ hidden_size: 150   # units of the LSTM, actor and critic each (> 0)
 num_layers: 1      # stacked LSTM layers (> 0)
 activation: relu   # relu, tanh, elu or silu: the critic head's layers
 actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output
+critic_sees_plant: false  # true: the critic also reads each copy's drawn plant and loads (training only)

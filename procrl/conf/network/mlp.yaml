@@ -9,3 +9,4 @@ hidden_size: 256   # units of each hidden layer (> 0)
 num_layers: 2      # stacked hidden layers (> 0)
 activation: relu   # relu, tanh, elu or silu: the critic head's and the MLP's layers
 actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output
+critic_sees_plant: false  # true: the critic also reads each copy's drawn plant and loads (training only)
