@@ -11,7 +11,8 @@ What it measures
     named: over the family (``family``), on the identified nominal alone (``nominal``,
     ``plant.randomize.*=null``), filtered in training too (``family_filter1``), over
     the family under measurement noise of the fit's residual std (``family_noise``,
-    ``env.noise_std``). Every shipped
+    ``env.noise_std``), with ``experiment=robust``'s asymmetric critic and mismatch
+    channel (``robust``). Every shipped
     controller is then run on the **true** process beside the PI tuned on the
     identified model (procrl's tuning), the SIMC PI of the identified FOPDT, and the
     optimum that knows the true process, on:
@@ -79,6 +80,9 @@ VARIANTS = {  # overrides on the printed command; {noise}: the fit's residual st
     "nominal": [UNFILTERED, *(f"plant.randomize.{k}=null" for k in RANDOMIZED)],
     "family_filter1": ["structure.training_mismatch_filter=1"],  # trained filtered too
     "family_noise": [UNFILTERED, "env.noise_std={noise}"],
+    # experiment=robust's levers on the printed command: the asymmetric critic and the
+    # mismatch channel (its family is the identified one, not the paper plant's)
+    "robust": ["network.critic_sees_plant=true", "structure.mismatch_channel=true"],
 }
 SCHEDULES = [[1.0, 4.0, 2.0, 5.0], [3.0, 0.5, 4.5, 2.0]]
 

@@ -24,7 +24,8 @@ How to run
     trains what ``--out`` (``outputs/results/robust``) lacks, two trainings at a time
     (4–8 min each on a 2-core CPU; ``--parallel 1`` for the training times alone),
     then judges each run (about a minute each). A recipe's runs are in
-    ``<out>/<recipe>/<seed>``.
+    ``<out>/<recipe>/<seed>``. ``--cells RECIPE …`` adds a table of every cell of those
+    recipes, seed by seed.
 """
 
 from __future__ import annotations
@@ -80,6 +81,9 @@ RECIPES = {  # overrides on python -m procrl.train
         "structure.trim_rest_gain=0.05",
         "train.validate_on=family",
     ],
+    "robust_validate": ["experiment=robust", "train.validate_on=family"],
+    "robust_long": ["experiment=robust", "train.total_frames=60000"],
+    "robust_window": ["experiment=robust", "state.d_y=6", "state.d_a=6"],
     "asymmetric_mismatch": [
         *FAMILY,
         *STEPS,
@@ -115,9 +119,21 @@ def train(run_dir: Path, overrides: list[str]) -> float | None:
     return wall
 
 
+JUDGED = "robust_grid.json"  # a run's figures, kept in its folder: judged once
+
+
 def judge(run_dir: Path, references: dict) -> dict:
     """The run's controller on the grid, the steps, the noise and the nominal plant;
-    the PI's and the optimum's figures are computed once and kept in ``references``."""
+    the PI's and the optimum's figures are computed once and kept in ``references``.
+    A run judged before is read from its ``robust_grid.json``."""
+    if (run_dir / JUDGED).is_file():
+        return json.loads((run_dir / JUDGED).read_text())
+    result = _judge(run_dir, references)
+    (run_dir / JUDGED).write_text(json.dumps(result, indent=2))
+    return result
+
+
+def _judge(run_dir: Path, references: dict) -> dict:
     plant = make_plant(load_run_config(run_dir / CONFIG_FILE).plant)
     controller = Controller.load(run_dir)
     if "pi" not in references:  # every recipe's nominal plant is the paper's: one tuning
@@ -185,6 +201,26 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def cell_table(results: dict, recipe: str) -> str:
+    """Every cell for ``recipe``: the PI's return, and each seed's return and its gap to
+    the PI [% of the PI's return; + is worse]."""
+    runs = {seed: result for (r, seed), (result, _) in results.items() if r == recipe}
+    seeds = sorted(runs)
+    header = " | ".join(f"seed {s} | vs PI" for s in seeds)
+    lines = [
+        f"| {recipe}: cell | PI | {header} |",
+        "|---|---|" + "---|---|" * len(seeds),
+    ]
+    for cell in runs[seeds[0]]["cells"]:
+        pi = runs[seeds[0]]["cells"][cell]["pi"]
+        parts = []
+        for seed in seeds:
+            value = runs[seed]["cells"][cell]["procrl"]
+            parts.append(f"{value:.2f} | {100 * (pi - value) / abs(pi):+.1f} %")
+        lines.append(f"| {cell.replace('time constant', 'τ')} | {pi:.2f} | {' | '.join(parts)} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/results/robust"))
@@ -193,6 +229,7 @@ def main() -> None:
     parser.add_argument("--parallel", type=int, default=2, help="trainings at a time")
     parser.add_argument("--train-only", action="store_true")
     parser.add_argument("--markdown", type=Path)
+    parser.add_argument("--cells", nargs="*", default=[], help="recipes to list cell by cell")
     args = parser.parse_args()
     out = args.out.resolve()
     jobs = {
@@ -206,7 +243,7 @@ def main() -> None:
         return
     references: dict = {}
     results = {key: (judge(jobs[key][0], references), walls[key]) for key in jobs}
-    text = table(results)
+    text = "\n\n".join([table(results), *(cell_table(results, r) for r in args.cells)])
     print(text)
     if args.markdown:
         args.markdown.write_text(text + "\n")

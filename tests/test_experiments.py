@@ -52,7 +52,7 @@ def test_each_claim_sweeps_its_arms_over_five_seeds(tmp_path, claim):
     # the claims are the paper's: its actor (u itself, which the memoryless arm's d_a = 0
     # can feed) on the nominal plant
     assert cfg.network.actor == "absolute"
-    assert all(v is None for v in cfg.plant.randomize.values())
+    assert all(cfg.plant.randomize[k] is None for k in ("gain", "time_constant", "delay"))
     bigger = compose_config(tmp_path, f"experiment={claim}", "network.hidden_size=150")
     assert bigger.network.hidden_size == 150 and bigger.train.total_frames == 30_000
 

@@ -69,7 +69,7 @@ def test_a_bad_lean_is_refused_naming_it(lean, message):
 
 
 def test_a_lean_on_a_range_not_drawn_is_refused():
-    with pytest.raises(ValueError, match="set plant.randomize.delay too"):
+    with pytest.raises(ValueError, match=r"set plant\.randomize\.delay too"):
         PlantRandomization.from_config({"gain": [0.8, 1.2], "lean": {"delay": -1}}, NOMINAL)
 
 
@@ -114,7 +114,7 @@ def test_on_the_nominal_plant_the_mismatch_channel_stays_zero():
 def test_the_mismatch_channel_is_refused_on_several_loops():
     from conftest import _column
 
-    with pytest.raises(ValueError, match="structure.mismatch_channel=false"):
+    with pytest.raises(ValueError, match=r"structure\.mismatch_channel=false"):
         make_internal_model(_column(), StructureSpec(mismatch_channel=True))
 
 
@@ -173,11 +173,13 @@ def test_the_critic_reads_each_copys_own_plant_and_the_actor_none():
     td = env.reset()
     td["action"] = torch.full((4, 1), 3.0)
     parameters = td[PLANT_KEY].clone().requires_grad_(True)
-    batch = TensorDict(
-        {k: td[k] for k in (*policy_keys(2), "action")}, batch_size=[4]
-    ).set(PLANT_KEY, parameters)
+    batch = TensorDict({k: td[k] for k in (*policy_keys(2), "action")}, batch_size=[4]).set(
+        PLANT_KEY, parameters
+    )
     q = critic(batch)["state_action_value"]
-    (jacobian,) = torch.autograd.grad(q.sum(), parameters, retain_graph=True)  # dQ_i / dp_j is zero for i != j
+    (jacobian,) = torch.autograd.grad(
+        q.sum(), parameters, retain_graph=True
+    )  # dQ_i / dp_j is zero for i != j
     assert (jacobian.abs().sum(-1) > 0).all()  # every copy's own parameters move its Q
     for copy in range(4):
         (own,) = torch.autograd.grad(q[copy, 0], parameters, retain_graph=True)
@@ -193,8 +195,12 @@ def test_a_critic_that_sees_the_plant_is_refused_on_an_ode_plant(tmp_path, monke
 
     code, out = run_main(
         cli,
-        [f"hydra.run.dir={tmp_path / 'run'}", "experiment=cstr", "debug=smoke",
-         "network.critic_sees_plant=true"],
+        [
+            f"hydra.run.dir={tmp_path / 'run'}",
+            "experiment=cstr",
+            "debug=smoke",
+            "network.critic_sees_plant=true",
+        ],
         monkeypatch,
         capsys,
     )
@@ -289,3 +295,50 @@ def test_the_resting_trim_steps_as_the_runtime_and_removes_an_offset_faster():
     assert np.abs(np.diff(banded[0], axis=1)).max() <= 0.05 * 0.02 + 1e-7  # capped: k_z b
     assert banded[1] > 0.5  # a quarter of set-point 4 left after 120 samples
     assert resting[1] < 0.05  # the resting trim took the offset away
+
+
+def test_validation_on_the_family_scores_the_nominal_and_every_corner():
+    from procrl.rl.evaluation import Evaluator
+
+    family = PlantRandomization.from_config({"gain": [0.75, 1.25], "delay": [-1, 1]}, NOMINAL)
+    corners = family.corners()
+    assert len(corners) == 4
+    model = make_internal_model(NOMINAL, StructureSpec())
+    env = make_eval_env(NOMINAL, [1.0], model=model)
+    dims = dims_from_env(env, 5.0)
+    spec = NetworkSpec(hidden_size=8)
+    kwargs = dict(spec=spec, dims=dims, dt=1.0, model=model)
+    nominal = Evaluator(NOMINAL, **kwargs)
+    on_family = Evaluator(NOMINAL, **kwargs, family_cells=corners)
+    policy = make_actor(spec, dims, env)
+    torch.manual_seed(0)
+    report, _ = on_family.evaluate(policy)
+    plain, _ = nominal.evaluate(policy)
+    assert report["test"]["return"] == plain["test"]["return"]  # the test: nominal plant
+    assert report["validation_nominal"]["return"] == plain["validation"]["return"]
+    # the validation return is the mean over the nominal plant and the 4 corners
+    per_plant = [plain["validation"]["return"]]
+    for corner in corners:
+        cell = NOMINAL.perturbed(**corner)
+        alone = Evaluator(cell, **kwargs).evaluate(policy)[0]["validation"]["return"]
+        per_plant.append(alone)
+    assert report["validation"]["return"] == pytest.approx(np.mean(per_plant), rel=1e-5)
+    assert len(set(np.round(per_plant, 3))) == 5  # five different plants
+
+
+def test_experiment_robust_is_the_default_trained_for_the_family_with_both_levers(tmp_path):
+    from conftest import compose_config
+
+    robust = compose_config(tmp_path, "experiment=robust")
+    default = compose_config(tmp_path)
+    assert robust.network.critic_sees_plant and robust.structure.mismatch_channel
+    assert list(robust.plant.randomize.gain) == [0.75, 1.25]
+    assert list(robust.plant.randomize.time_constant) == [0.7, 1.3]
+    assert list(robust.plant.randomize.delay) == [-1, 1]
+    assert (robust.env.random_output_step, robust.env.random_input_step) == (0.5, 1.4)
+    assert not default.network.critic_sees_plant and not default.structure.mismatch_channel
+    assert default.plant.randomize.gain is None and default.train.validate_on == "nominal"
+    # everything else is the default's: the budget, the networks, the reward
+    assert robust.train.total_frames == default.train.total_frames
+    assert robust.network.hidden_size == default.network.hidden_size
+    assert list(robust.reward.alpha) == list(default.reward.alpha)

@@ -56,7 +56,8 @@ def test_default_config_is_the_papers_setup(tmp_path, overrides):
     # internal model, experiment=paper is the paper's method: the actor alone
     assert cfg.network.actor == "absolute" and cfg.warm_start is None
     assert cfg.structure.kind == ("none" if overrides else "internal_model")
-    assert all(v is None for v in cfg.plant.randomize.values())  # the nominal plant
+    ranges = ("gain", "time_constant", "delay")
+    assert all(cfg.plant.randomize[k] is None for k in ranges)  # the nominal plant
     # the default budget is 200 episodes, the paper's (experiment=paper) 300
     episodes = 300 if overrides else 200
     assert cfg.train.total_frames == episodes * cfg.env.max_steps

@@ -19,7 +19,6 @@ from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.family import PARAMETERS
 from procrl.plant.setpoints import SetpointSchedule
 
-
 PLANT_KEY = "plant_parameters"  # the privileged observation of an asymmetric critic
 
 

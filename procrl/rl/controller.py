@@ -16,8 +16,8 @@ from procrl.runtime import (
     InternalModel,
     StateWindow,
     checked_sample,
-    model_from_dict,
     model_features,
+    model_from_dict,
 )
 
 

@@ -54,7 +54,7 @@ def transitions(batch: TensorDictBase, d_a: int, reward_scale: float = 1.0) -> T
     The stored reward is multiplied by ``reward_scale`` (the critic then learns ``Q`` in
     smaller units; the ordering of policies is unchanged).
     """
-    keys = policy_keys(d_a) + ([PLANT_KEY] if PLANT_KEY in batch.keys() else [])
+    keys = policy_keys(d_a) + ([PLANT_KEY] if PLANT_KEY in batch.keys() else [])  # noqa: SIM118
     selected = batch.select(*keys, *_STEP_KEYS, *(("next", k) for k in (*keys, *_NEXT_KEYS)))
     if reward_scale != 1.0:
         selected["next", "reward"] = selected["next", "reward"] * reward_scale

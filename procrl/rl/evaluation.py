@@ -22,7 +22,6 @@ from procrl.rl.logs import RunLogger
 from procrl.rl.networks import Dims, NetworkSpec
 from procrl.runtime import InternalModel
 
-
 FAMILY_VALIDATION = "validation_family"  # the validation episodes on the family's corners
 
 
