@@ -238,7 +238,9 @@ def test_the_printed_command_trains_from_another_directory(tmp_path, monkeypatch
     config = yaml.safe_load((run_dir / "config.yaml").read_text())
     written = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
     assert config["plant"]["num"] == written["num"]
-    assert config["plant"]["randomize"] == written["randomize"]
+    drawn = {k: v for k, v in config["plant"]["randomize"].items() if k != "lean"}
+    assert drawn == written["randomize"]  # the identified ranges, drawn uniformly
+    assert not any(config["plant"]["randomize"]["lean"].values())
     from procrl import Controller
 
     assert Controller.load(run_dir).model.mismatch_filter == 1.0  # as shipped
