@@ -21,7 +21,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override, OverrideType, ValueType
 from hydra.errors import HydraException, MissingConfigException
 from omegaconf import DictConfig, ListConfig, OmegaConf
-from omegaconf.errors import ValidationError
+from omegaconf.errors import ConfigTypeError, ValidationError
 
 import procrl.schemas  # noqa: F401  (stores the typed schemas the YAML options extend)
 from procrl.files import CONF_DIR
@@ -141,6 +141,7 @@ _EXPECTED = {
     "bool": "true or false",
     "ListConfig, list or tuple": "a list, e.g. [0.05]",
     "Optional": "a value (null is not allowed here)",
+    "Cannot merge DictConfig": "a section: set its keys one by one, as {key}.<name>=<value>",
 }
 
 
@@ -162,10 +163,10 @@ def _wrong_type(cfg: DictConfig, override: Override) -> str | None:
     for value, text in zip(values, texts, strict=True):
         try:  # into the composed config itself, as hydra merges the overrides in turn
             OmegaConf.update(cfg, override.key_or_group, value, merge=True)
-        except ValidationError as error:
+        except (ValidationError, ConfigTypeError) as error:  # a wrong type; a list for a section
             reason = str(error).splitlines()[0]
             expected = next((w for k, w in _EXPECTED.items() if k in reason), None)
-            what = f"expected {expected}" if expected else reason
+            what = f"expected {expected.format(key=override.key_or_group)}" if expected else reason
             return f"{override.key_or_group}={text}: {what} ({reason})"
     return None
 

@@ -342,3 +342,18 @@ def test_experiment_robust_is_the_default_trained_for_the_family_with_both_lever
     assert robust.train.total_frames == default.train.total_frames
     assert robust.network.hidden_size == default.network.hidden_size
     assert list(robust.reward.alpha) == list(default.reward.alpha)
+
+
+def test_a_list_for_the_lean_is_refused_with_the_keys_to_set(tmp_path, monkeypatch, capsys):
+    from conftest import run_main
+    from procrl.train import cli
+
+    code, out = run_main(
+        cli,
+        [f"hydra.run.dir={tmp_path / 'run'}", "debug=smoke", "plant.randomize.lean=[-1,-1,-1]"],
+        monkeypatch,
+        capsys,
+    )
+    assert code == 2
+    assert "set its keys one by one, as plant.randomize.lean.<name>=<value>" in out
+    assert not (tmp_path / "run").exists()
