@@ -12,8 +12,9 @@ What it measures
     * ``disturbance``: the constant set-points with an unmeasured step on every output
       at sample 100 (``--output-step``, in units of the outputs' scale) and one on the
       applied input at sample 60 (``--input-step``, in units of the input's scale); or,
-      for an ODE plant, a step of ``--load-size`` on its parameter ``--load`` at sample
-      100 (e.g. ``--load feed_temperature --load-size 2`` on the CSTR);
+      for an ODE plant, one condition per ``--load NAME=SIZE``: a step of ``SIZE`` on
+      its parameter ``NAME`` at sample 100 (e.g. ``--load feed_temperature=2
+      --load feed_concentration=-0.035`` on the CSTR);
     * ``noise``: the constant set-points with Gaussian noise on the measured outputs
       (``--noise``, in units of the outputs' scale).
 
@@ -21,12 +22,14 @@ What it measures
     optimum (mean ± 95 % t-interval over seeds for procrl), how many seeds beat the PI,
     procrl's share of the way from the PI to the optimum (``(R - R_PI) / (R_opt -
     R_PI)``, 50 % is halfway), and the worst steady-state error of procrl and the PI
-    (scaled units; the mean ``|sp - y|`` over an episode's last 30 samples).
+    (scaled units; the mean ``|sp - y|`` over an episode's last 30 samples); then each
+    seed's return and worst steady-state error.
 
 How to run
     ``python benchmarks/plant_conditions.py outputs/results/woodberry/{0,1,2}`` and
     ``python benchmarks/plant_conditions.py outputs/results/cstr/{0,1,2} --noise 0.1
-    --load feed_temperature --load-size 2`` (minutes; the CSTR's optimum takes longest).
+    --load feed_temperature=2 --load feed_concentration=0.035 --load
+    feed_concentration=-0.035`` (minutes; the CSTR's optimum takes longest).
     ``--markdown FILE`` also writes the table there. ``--trim-band B`` and
     ``--mismatch-filter T`` run every controller inside the internal model with that
     trim band or mismatch filter instead of the one it was trained with (the rest kept),
@@ -62,20 +65,39 @@ def conditions(test: Protocol, plant, args: argparse.Namespace) -> dict[str, Pro
     return {
         "constant": base,
         "changes": replace(test, setpoints=schedules, figure_episodes=[0]),
-        "disturbance": replace(
-            base, name="disturbance", load=args.load, load_size=args.load_size, load_time=100
-        )
-        if args.load
-        else replace(
-            base,
-            name="disturbance",
-            disturbance_size=args.output_step * scale_y,
-            disturbance_time=100,
-            input_disturbance_size=args.input_step * scale_u,
-            input_disturbance_time=60,
+        **(
+            {
+                f"{load} {size:+g}": replace(
+                    base, name="disturbance", load=load, load_size=size, load_time=100
+                )
+                for load, size in args.load
+            }
+            if args.load
+            else {
+                "disturbance": replace(
+                    base,
+                    name="disturbance",
+                    disturbance_size=args.output_step * scale_y,
+                    disturbance_time=100,
+                    input_disturbance_size=args.input_step * scale_u,
+                    input_disturbance_time=60,
+                )
+            }
         ),
         "noise": replace(base, name="noise", noise_std=args.noise * scale_y),
     }
+
+
+def _load(text: str) -> tuple[str, float]:
+    name, equals, size = text.partition("=")
+    try:
+        if not (name and equals):
+            raise ValueError
+        return name, float(size)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--load takes NAME=SIZE (e.g. feed_temperature=2), got {text!r}"
+        ) from None
 
 
 def _is_schedule(value, n_y: int) -> bool:
@@ -98,8 +120,14 @@ def main() -> None:
     parser.add_argument("--output-step", type=float, default=0.3)
     parser.add_argument("--input-step", type=float, default=0.1)
     parser.add_argument("--noise", type=float, default=0.02)
-    parser.add_argument("--load", default=None, help="an ODE parameter the disturbance steps")
-    parser.add_argument("--load-size", type=float, default=0.0)
+    parser.add_argument(
+        "--load",
+        action="append",
+        type=_load,
+        default=[],
+        metavar="NAME=SIZE",
+        help="a step of SIZE on the ODE parameter NAME at sample 100 (repeat for more)",
+    )
     parser.add_argument("--markdown", type=Path, default=None)
     parser.add_argument("--trim-band", type=float, default=None, help="the trim band to run with")
     parser.add_argument("--mismatch-filter", type=float, default=None, help="its filter [samples]")
@@ -107,7 +135,7 @@ def main() -> None:
     run_cfg = load_run_config(args.runs[0] / CONFIG_FILE)
     plant = make_plant(run_cfg.plant)
     validation, test = make_protocols(plant, build(run_cfg.setpoint))
-    rows = []
+    rows, seeds = [], []
     for name, protocol in conditions(test, plant, args).items():
         returns, pi_return, optimum_return, ss = [], None, None, {RL: [], PI: []}
         for k, run in enumerate(args.runs):
@@ -146,11 +174,19 @@ def main() -> None:
             f"{ahead} of {len(returns)} | {100 * min(share):.0f}–{100 * max(share):.0f} % | "
             f"{max(ss[RL]):.4f} | {max(ss[PI]):.4f} |"
         )
+        seeds.append(
+            f"| {name} | {', '.join(f'{r:.2f}' for r in returns)} | "
+            f"{', '.join(f'{e:.4f}' for e in ss[RL])} | {max(ss[PI]):.4f} |"
+        )
     header = (
         "| condition | procrl return | PI | optimum | seeds ahead of PI | PI → optimum "
         "| worst ss err procrl | worst ss err PI |\n|---|---|---|---|---|---|---|---|"
     )
-    table = "\n".join([header, *rows])
+    by_seed = (
+        "| condition | procrl return by seed | worst ss err by seed | worst ss err PI |\n"
+        "|---|---|---|---|"
+    )
+    table = "\n".join([header, *rows, "", by_seed, *seeds])
     print(table)
     if args.markdown is not None:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)

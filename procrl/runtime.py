@@ -18,6 +18,7 @@ Examples
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -367,6 +368,181 @@ class MultiLoopModel:
         self.mismatch = np.asarray(y, float) - self.y_model
 
 
+def rk4(rhs, x, u, dt: float, substeps: int, **params):
+    """``x`` after ``dt``, ``substeps`` classical Runge-Kutta steps with ``u`` (and the
+    keyword ``params`` of ``rhs``) held: arithmetic alone, so one definition steps a torch
+    batch (the env, the internal model in training) and a numpy state (this runtime)."""
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = rhs(x, u, **params)
+        k2 = rhs(x + 0.5 * h * k1, u, **params)
+        k3 = rhs(x + 0.5 * h * k2, u, **params)
+        k4 = rhs(x + h * k3, u, **params)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def function_path(function) -> str:
+    """``module:name`` of a module-level function, as an :class:`ODEModel` records it."""
+    return f"{function.__module__}:{function.__qualname__}"
+
+
+def import_function(path: str):
+    """The function ``module:name`` names (the right-hand side of an :class:`ODEModel`);
+    an error that says how to make it importable if it is not."""
+    module_name, _, name = str(path).partition(":")
+    try:
+        function = getattr(importlib.import_module(module_name), name)
+    except (ImportError, AttributeError, ValueError) as error:
+        raise ValueError(
+            f"this controller's internal model integrates the right-hand side {path!r}, "
+            f"which cannot be imported here ({error}): install the package that holds it "
+            "(pip install procrl), or copy its module onto the Python path"
+        ) from None
+    if not callable(function):
+        raise ValueError(f"{path!r} is not a function f(x, u)")
+    return function
+
+
+class ODEModel(MultiLoopModel):
+    """The internal-model structure with the plant's own nonlinear right-hand side as
+    the model (numpy, float64): ``x̂`` is the process state in its own units, moved by
+    ``substeps`` RK4 steps a sample under the applied input, and ``ŷ`` its tracked
+    states. The trims and the anti-windup are :class:`MultiLoopModel`'s.
+
+    The right-hand side is recorded by name (``module:function``) with its nominal
+    parameters, and imported when the model is built: it must take numpy arrays as well
+    as torch tensors (``procrl.plant.cstr`` shows how), and be importable where the
+    controller runs.
+
+    Parameters
+    ----------
+    rhs : str
+        ``module:function`` of ``f(x, u, **parameters) -> dx/dt``.
+    parameters : dict
+        The right-hand side's nominal keyword parameters.
+    x_start : list of float
+        The state the model starts from (the plant's start: the steady state of ``u_ref``).
+    tracked : list of int
+        The indices of the tracked states in ``x``.
+    sample_time : float
+        The sampling period [the time unit of ``f``].
+    substeps : int
+        RK4 steps per sample.
+    trim_gain, trim_band, u_min, u_max, pairs, direction, y_scale, u_ref, mismatch_filter
+        As :class:`MultiLoopModel` (``y_ref``: the tracked states of ``x_start``).
+    """
+
+    def __init__(
+        self,
+        *,
+        rhs: str,
+        parameters: Mapping[str, float],
+        x_start,
+        tracked,
+        sample_time: float,
+        substeps: int,
+        trim_gain: float,
+        trim_band: float,
+        u_min,
+        u_max,
+        pairs,
+        direction,
+        y_scale,
+        u_ref,
+        mismatch_filter: float = 0.0,
+    ) -> None:
+        self.rhs, self.parameters = str(rhs), {k: float(v) for k, v in parameters.items()}
+        self._function = import_function(self.rhs)
+        self.x_start = np.asarray(x_start, dtype=np.float64)
+        self.tracked = np.asarray(tracked, dtype=int)
+        self.sample_time, self.substeps = float(sample_time), int(substeps)
+        n_x, n_u, n_y = self.x_start.size, len(u_ref), self.tracked.size
+        # MultiLoopModel's checks and trims, on a linear stand-in of the right shapes
+        super().__init__(
+            a=np.zeros((n_x, n_x)),
+            b=np.zeros((n_x, n_u)),
+            c=np.zeros((n_y, n_x)),
+            d=np.zeros((n_y, n_u)),
+            trim_gain=trim_gain,
+            trim_band=trim_band,
+            u_min=u_min,
+            u_max=u_max,
+            pairs=pairs,
+            direction=direction,
+            y_scale=y_scale,
+            y_ref=self.x_start[self.tracked],
+            u_ref=u_ref,
+            mismatch_filter=mismatch_filter,
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """What a controller file records (JSON-able)."""
+        return {
+            "kind": "ode_model",
+            "rhs": self.rhs,
+            "parameters": dict(self.parameters),
+            "x_start": self.x_start.tolist(),
+            "tracked": self.tracked.tolist(),
+            "sample_time": self.sample_time,
+            "substeps": self.substeps,
+            **{name: getattr(self, name).tolist() for name in _ODE_ARRAYS},
+            "pairs": [list(p) for p in self.pairs],
+            "trim_gain": self.trim_gain,
+            "trim_band": self.trim_band,
+            "mismatch_filter": self.mismatch_filter,
+        }
+
+    def reset(self) -> None:
+        """Model at its start state under ``u_ref``, every trim zero."""
+        super().reset()
+        self.x = self.x_start.copy()
+
+    @property
+    def y_model(self) -> np.ndarray:
+        return self.x[self.tracked]
+
+    def step_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The model's state one sample after ``x`` under the held input ``u``."""
+        return rk4(
+            self._function,
+            x,
+            np.asarray(u, float),
+            self.sample_time,
+            self.substeps,
+            **self.parameters,
+        )
+
+    def hold(self, u) -> None:
+        """The model moved on an applied input ``u``; the trim stays."""
+        u = np.asarray(u, float)
+        self.x = self.step_state(self.x, u)
+        self.u_last = u.copy()
+
+    def rest(self, u, y) -> None:
+        """The model at its steady state under ``u`` (Newton's method from the present
+        state, on the sampled map), with the plant at rest at ``y``; the trims stay."""
+        u = np.asarray(u, float)
+        x = self.x.copy()
+        for _ in range(50):
+            residual = self.step_state(x, u) - x
+            if np.all(np.abs(residual) <= 1e-10 * (1 + np.abs(x))):
+                break
+            jacobian = np.empty((x.size, x.size))
+            for k in range(x.size):
+                h = 1e-6 * max(1.0, abs(x[k]))
+                shifted = x.copy()
+                shifted[k] += h
+                jacobian[:, k] = (self.step_state(shifted, u) - shifted - residual) / h
+            x = x - np.linalg.solve(jacobian, residual)
+        self.x = x
+        self.u_last = u.copy()
+        self.mismatch = np.asarray(y, float) - self.y_model
+
+
+_ODE_ARRAYS = ("u_min", "u_max", "direction", "y_scale", "u_ref")
+
+
 def model_features(model: InternalModel | MultiLoopModel | Mapping | None) -> int:
     """Features per sample the internal model adds beyond ``(ŷ, ê)`` per output: 1 with
     the mismatch channel (a model, or its recorded dict), else 0."""
@@ -380,6 +556,8 @@ def model_from_dict(fields: Mapping[str, Any]) -> InternalModel | MultiLoopModel
     tells which class)."""
     if fields.get("kind") == "multi_loop_model":
         return MultiLoopModel.from_dict(fields)
+    if fields.get("kind") == "ode_model":
+        return ODEModel.from_dict(fields)
     return InternalModel.from_dict(fields)
 
 

@@ -92,6 +92,7 @@ class EnvSettings:
     disturbance_time: int  # sample at which it steps in
     random_output_step: float  # per episode, a step in [-s, s] at a random sample [y unit]
     random_input_step: float  # the same on the applied input [u unit]
+    random_loads: bool = False  # per episode, a step on each parameter of plant.loads
 
     def __post_init__(self) -> None:
         _check("env", "num_envs", self.num_envs, int, 1)
@@ -101,6 +102,7 @@ class EnvSettings:
         _check("env", "disturbance_time", self.disturbance_time, int, 0)
         _check("env", "random_output_step", self.random_output_step, float, 0.0)
         _check("env", "random_input_step", self.random_input_step, float, 0.0)
+        _check("env", "random_loads", self.random_loads, bool)
 
 
 @dataclass
@@ -247,6 +249,7 @@ class ODEPlantConfig:
     substeps: int = 10
     y_scale: list[float] = MISSING
     u_scale: list[float] = MISSING
+    loads: dict[str, float] = field(default_factory=dict)  # parameter: largest step (±)
 
 
 @dataclass
@@ -307,6 +310,7 @@ class InternalModelConfig:
     training_mismatch_filter: float | None = None
     mismatch_channel: bool = False
     trim_rest_gain: float = 0.0
+    model: str = "linearised"
 
 
 @dataclass

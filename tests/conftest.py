@@ -204,8 +204,9 @@ VECTOR_PLANTS = {
 
 
 def vector_controller(name: str, structure: str, seed: int = 0):
-    """A small untrained controller of the column or the reactor (structure ``none`` or
-    ``internal_model``), its plant, and a 2-copy env of 80 samples it steps in."""
+    """A small untrained controller of the column or the reactor (structure ``none``,
+    ``internal_model``, or for the reactor ``nonlinear``: the internal model its own
+    right-hand side), its plant, and a 2-copy env of 80 samples it steps in."""
     import torch
 
     from procrl.plant.build import window_normalisation
@@ -219,7 +220,10 @@ def vector_controller(name: str, structure: str, seed: int = 0):
 
     make_plant, (low, high), schedules = VECTOR_PLANTS[name]
     plant = make_plant()
-    model = make_internal_model(plant, StructureSpec(kind=structure))
+    if structure == "nonlinear":  # the ODE plant's own right-hand side as its model
+        model = make_internal_model(plant, StructureSpec(model="nonlinear"))
+    else:
+        model = make_internal_model(plant, StructureSpec(kind=structure))
     env = make_env(
         plant,
         SetpointSequences(schedules, hold=40),

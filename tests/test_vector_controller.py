@@ -13,9 +13,16 @@ from conftest import vector_run
 from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy
 
+PAIRS = [
+    ("woodberry", "none"),
+    ("woodberry", "internal_model"),
+    ("cstr", "none"),
+    ("cstr", "internal_model"),
+    ("cstr", "nonlinear"),
+]
 
-@pytest.mark.parametrize("structure", ["none", "internal_model"])
-@pytest.mark.parametrize("name", ["woodberry", "cstr"])
+
+@pytest.mark.parametrize(("name", "structure"), PAIRS)
 def test_stepping_the_controller_gives_the_env_rollout(name, structure):
     plant, env, controller = build(name, structure)
     with torch.no_grad():
@@ -53,8 +60,7 @@ def test_a_vector_controller_names_what_it_reads():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("structure", ["none", "internal_model"])
-@pytest.mark.parametrize("name", ["woodberry", "cstr"])
+@pytest.mark.parametrize(("name", "structure"), PAIRS)
 def test_the_exported_controller_steps_as_the_torch_one(tmp_path, name, structure):
     from procrl.deploy.export import export
     from procrl.runtime import OnnxController

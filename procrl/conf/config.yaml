@@ -43,6 +43,7 @@ env:
   disturbance_time: 100  # sample at which the disturbance steps in
   random_output_step: 0.0  # per episode, an unmeasured output step in [-s, s] at a random sample
   random_input_step: 0.0   # the same on the applied input [u unit]; 0 = off
+  random_loads: false      # per episode, a step in [-s, s] on each parameter of plant.loads (ODE)
 
 train:
   total_frames: 40000            # 200 episodes × 200 steps (the paper: 300, experiment=paper)

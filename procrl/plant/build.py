@@ -86,7 +86,7 @@ def make_training_env(
             alpha=list(cfg.reward.alpha),
             max_steps=env.max_steps,
             seed=seed,
-            disturbances=Disturbances.from_env(env),
+            disturbances=Disturbances.from_env(env, getattr(plant, "loads", ())),
             randomize=make_randomization(cfg.plant, plant),
             padding=padding,
             model=model,

@@ -31,6 +31,10 @@ class Disturbances:
         An unmeasured step of ``load_step`` on the parameter ``load`` of an ODE plant's
         right-hand side (e.g. the CSTR's ``feed_temperature`` [K]) from the move of sample
         ``load_step_time`` on; 0: off.
+    random_loads : tuple of (str, float)
+        Per copy and episode, on each named parameter of an ODE plant's right-hand side
+        a step of a size drawn uniformly in ``[-s, s]`` at a sample drawn uniformly in
+        the episode (``env.random_loads``: the plant's ``plant.loads``); empty: off.
 
     The config spells these ``env.noise_std``, ``env.disturbance_size``/``_time`` and
     ``env.random_*_step`` for training (:meth:`from_env`), and ``protocol.*`` for an
@@ -47,6 +51,7 @@ class Disturbances:
     load: str | None = None
     load_step: float = 0.0
     load_step_time: int = 0
+    random_loads: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         for name in (
@@ -73,27 +78,40 @@ class Disturbances:
                 f"a load step of {self.load_step} needs the name of the parameter it steps "
                 "(protocol.load, e.g. feed_temperature)"
             )
+        loads = tuple((str(name), float(size)) for name, size in self.random_loads)
+        for name, size in loads:
+            if not (math.isfinite(size) and size > 0):
+                raise ValueError(f"a random load step on {name} needs a size > 0, got {size!r}")
+        object.__setattr__(self, "random_loads", loads)
         for name in ("output_step_time", "input_step_time", "load_step_time"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"disturbance {name} must be an integer >= 0, got {value!r}")
 
     @classmethod
-    def from_env(cls, env: object) -> Disturbances:
+    def from_env(cls, env: object, loads: tuple[tuple[str, float], ...] = ()) -> Disturbances:
         """The training episodes' disturbances from the checked ``env`` settings
-        (:class:`procrl.config.EnvSettings`)."""
+        (:class:`procrl.config.EnvSettings`); ``loads``: the plant's load steps
+        (``plant.loads``), drawn with ``env.random_loads``."""
+        if getattr(env, "random_loads", False) and not loads:
+            raise ValueError(
+                "env.random_loads=true steps the parameters listed in plant.loads, and this "
+                "plant lists none: give plant.loads (an ODE plant's {parameter: largest "
+                "step}) or set env.random_loads=false"
+            )
         return cls(
             noise_std=env.noise_std,
             output_step=env.disturbance_size,
             output_step_time=env.disturbance_time,
             random_output_step=env.random_output_step,
             random_input_step=env.random_input_step,
+            random_loads=tuple(loads) if getattr(env, "random_loads", False) else (),
         )
 
     @property
     def fixed(self) -> Disturbances:
         """These without the random per-episode steps (what a fixed protocol keeps)."""
-        return replace(self, random_output_step=0.0, random_input_step=0.0)
+        return replace(self, random_output_step=0.0, random_input_step=0.0, random_loads=())
 
     @property
     def none(self) -> bool:
@@ -106,7 +124,7 @@ class Disturbances:
             self.random_input_step,
             self.load_step,
         )
-        return self.noise_std == 0 and not any(sizes)
+        return self.noise_std == 0 and not any(sizes) and not self.random_loads
 
 
 NO_DISTURBANCES = Disturbances()

@@ -7,7 +7,8 @@ its parameters beside it (``_partial_: true``), as ``conf/plant/cstr.yaml`` does
 :func:`procrl.plant.cstr.cstr`. The env integrates it by a fixed-step classical
 Runge-Kutta (RK4) over the whole batch at once, ``substeps`` steps per sample, with the
 input held over the sample (zero-order hold). No TorchRL or torch integrator steps a
-batch at a fixed step without Python per copy, hence the few lines of RK4 here.
+batch at a fixed step without Python per copy, hence the few lines of RK4
+(:func:`procrl.runtime.rk4`, shared with the nonlinear internal model).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from __future__ import annotations
 import functools
 import inspect
 import itertools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import control
@@ -28,24 +29,10 @@ from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.process import ProcessEnv, bounds
 from procrl.plant.setpoints import SetpointSchedule
 from procrl.plant.spec import numbers_per
+from procrl.runtime import rk4
 
 Y_AUX_KEY = "y_aux"  # measured outputs without a set-point, [*B, n_aux]
 ODE_STATE_LIMIT = 1e6  # a state beyond this, or not finite, stops the episode with an error
-
-
-def rk4(
-    rhs: Callable, x: torch.Tensor, u: torch.Tensor, dt: float, substeps: int, **params
-) -> torch.Tensor:
-    """``x`` after ``dt``, ``substeps`` classical Runge-Kutta steps with ``u`` (and the
-    keyword ``params`` of ``rhs``) held."""
-    h = dt / substeps
-    for _ in range(substeps):
-        k1 = rhs(x, u, **params)
-        k2 = rhs(x + 0.5 * h * k1, u, **params)
-        k3 = rhs(x + 0.5 * h * k2, u, **params)
-        k4 = rhs(x + h * k3, u, **params)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return x
 
 
 def _names(name: str, value: object, expected: int | None = None) -> tuple[str, ...]:
@@ -93,6 +80,10 @@ class ODESpec:
     y_scale, u_scale : list of float > 0
         The size of one unit of tracking error per tracked output and of input move per
         input in the reward.
+    loads : dict of str to float > 0
+        The upsets the process meets: parameters of the right-hand side and the largest
+        step of each (either sign), e.g. ``{feed_temperature: 3.0}`` [the parameter's
+        unit]; ``env.random_loads`` trains on them.
     """
 
     rhs: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -109,6 +100,7 @@ class ODESpec:
     start: str = "steady"
     y_scale: float | Sequence[float] = 1.0
     u_scale: float | Sequence[float] = 1.0
+    loads: Mapping[str, float] = field(default_factory=dict)
     _x_start: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -153,6 +145,7 @@ class ODESpec:
         )
         for name, value in fields.items():
             object.__setattr__(self, name, value)
+        object.__setattr__(self, "loads", self._checked_loads())
         self._check_timing()
         for j, (low, high, start) in enumerate(zip(self.u_min, self.u_max, self.u0, strict=True)):
             if not low < high:
@@ -171,6 +164,24 @@ class ODESpec:
         if self.start == "steady":
             self._check_start_stable()
         self._check_one_sample()
+
+    def _checked_loads(self) -> tuple[tuple[str, float], ...]:
+        """``plant.loads`` as ``((parameter, size), ...)``, each a parameter of the
+        right-hand side with a size > 0."""
+        loads = self.loads
+        if isinstance(loads, tuple):  # already checked (a replace() copy)
+            return loads
+        if not isinstance(loads, Mapping):
+            raise ValueError(
+                f"plant.loads must map parameters of plant.rhs to step sizes, got {loads!r}"
+            )
+        checked = []
+        for name, size in loads.items():
+            self.parameter("plant.loads", str(name))
+            if isinstance(size, bool) or not isinstance(size, int | float) or not size > 0:
+                raise ValueError(f"plant.loads.{name} must be a step size > 0, got {size!r}")
+            checked.append((str(name), float(size)))
+        return tuple(checked)
 
     def _check_timing(self) -> None:
         value = self.sample_time
@@ -395,6 +406,13 @@ class ODEPlant(ProcessEnv):
         self.register_buffer("_x_start", torch.tensor(plant.x_start, dtype=torch.float32))
         self.register_buffer("_u_start", torch.tensor(plant.u0, dtype=torch.float32))
         self._load = self._load_base(disturbances)
+        # random load steps: per copy, each parameter's size and sample, drawn at reset
+        self._random_loads = [
+            (name, plant.parameter("env.random_loads", name))
+            for name, _ in disturbances.random_loads
+        ]
+        self._load_sizes = torch.tensor([size for _, size in disturbances.random_loads])
+        self._load_steps = torch.zeros(*self.batch_size, 2 * len(self._random_loads))
         self._make_spec()
         if self._aux:
             self.observation_spec[Y_AUX_KEY] = Unbounded((*self.batch_size, len(self._aux)))
@@ -402,6 +420,8 @@ class ODEPlant(ProcessEnv):
 
     def _initial_state(self, chosen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         batch = self.batch_size
+        if self._random_loads:
+            self._draw_loads(chosen)
         return (
             self._x_start.expand(*batch, self.n_x).clone(),
             self._u_start.expand(*batch, self.n_u).clone(),
@@ -413,11 +433,25 @@ class ODEPlant(ProcessEnv):
             return None
         return self.plant.parameter("protocol.load", disturbances.load)
 
+    def _draw_loads(self, chosen: torch.Tensor) -> None:
+        """New random load steps (a size in ``[-s, s]`` and a sample per parameter) for
+        the ``chosen`` copies."""
+        shape = (*self.batch_size, len(self._random_loads))
+        sizes = self._load_sizes * (2 * torch.rand(shape, generator=self.rng) - 1)
+        starts = torch.randint(0, self.horizon, shape, generator=self.rng).float()
+        drawn = torch.cat([sizes, starts], -1)
+        self._load_steps = torch.where(chosen.unsqueeze(-1), drawn, self._load_steps)
+
     def _advance(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         params = {}
         if self._load is not None:  # the load steps in for the move of its sample on
             started = self._t_move >= self.disturbances.load_step_time
             params[self.disturbances.load] = self._load + self.disturbances.load_step * started
+        count = len(self._random_loads)
+        for k, (name, nominal) in enumerate(self._random_loads):
+            started = self._t_move >= self._load_steps[..., count + k : count + k + 1]
+            step = self._load_steps[..., k : k + 1] * started
+            params[name] = params.get(name, nominal) + step
         x = rk4(self.plant.rhs, x, u, self.plant.sample_time, self.plant.substeps, **params)
         if not bool(torch.isfinite(x).all()) or bool(x.abs().max() > ODE_STATE_LIMIT):
             raise FloatingPointError(

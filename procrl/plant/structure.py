@@ -24,6 +24,7 @@ batched torch form the env steps. ``tests/test_structure.py`` holds one against 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, replace
 
@@ -34,9 +35,19 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
 from procrl.plant.spec import PlantSpec
-from procrl.runtime import BOUND_TOLERANCE, InternalModel, MultiLoopModel, mismatch_smoothing
+from procrl.runtime import (
+    BOUND_TOLERANCE,
+    InternalModel,
+    MultiLoopModel,
+    ODEModel,
+    function_path,
+    import_function,
+    mismatch_smoothing,
+    rk4,
+)
 
 STRUCTURES = ("internal_model", "none")
+MODELS = ("linearised", "nonlinear")  # an ODE plant's internal model
 Y_MODEL_KEY, TRIM_KEY, X_MODEL_KEY, MISMATCH_KEY = "y_model", "trim", "x_model", "mismatch"
 PREVIOUS_KEY = "y_setpoint_last"  # (y_{t-1}, sp_{t-1}) for the resting trim
 
@@ -81,6 +92,7 @@ class StructureSpec:
     training_mismatch_filter: float | None = None
     mismatch_channel: bool = False
     trim_rest_gain: float = 0.0
+    model: str = "linearised"
 
     def __post_init__(self) -> None:
         if self.kind not in STRUCTURES:
@@ -100,6 +112,10 @@ class StructureSpec:
             if not (positive or (number and not strict and value == 0)):
                 bound = "> 0" if strict else ">= 0"
                 raise ValueError(f"structure.{name} must be a finite number {bound}, got {value!r}")
+        if self.model not in MODELS:
+            raise ValueError(
+                f"structure.model must be one of {', '.join(MODELS)}, got {self.model!r}"
+            )
         if not isinstance(self.mismatch_channel, bool):
             raise ValueError(
                 f"structure.mismatch_channel must be true or false, got {self.mismatch_channel!r}"
@@ -137,6 +153,11 @@ def make_internal_model(
     output ``i`` paired with input ``i``."""
     if spec is None or spec.kind == "none":
         return None
+    if spec.model == "nonlinear" and not hasattr(plant, "rhs"):
+        raise ValueError(
+            f"structure.model=nonlinear runs an ODE plant's right-hand side beside it; this "
+            f"plant ({type(plant).__name__}) is linear: set structure.model=linearised"
+        )
     if not isinstance(plant, PlantSpec):
         for name, value in (("mismatch_channel", "false"), ("trim_rest_gain", "0")):
             if getattr(spec, name):
@@ -175,7 +196,9 @@ def make_internal_model(
 
 
 def _multi_loop_model(plant, spec: StructureSpec) -> MultiLoopModel:
-    """The :class:`MultiLoopModel` of a transfer-function matrix or an ODE plant."""
+    """The :class:`MultiLoopModel` of a transfer-function matrix or an ODE plant (an
+    :class:`ODEModel` with ``structure.model=nonlinear``; the direction of each loop is
+    its linearisation's at the start)."""
     if hasattr(plant, "linearised"):  # an ODE: its linearisation at the start
         linear = plant.linearised()
         a, b, c, d = (np.asarray(m, dtype=float) for m in (linear.A, linear.B, linear.C, linear.D))
@@ -199,6 +222,8 @@ def _multi_loop_model(plant, spec: StructureSpec) -> MultiLoopModel:
     direction = [1.0 if gain[i, j] > 0 else -1.0 for i, j in pairs]
     if any(gain[i, j] == 0 for i, j in pairs):
         raise ValueError(f"structure=internal_model: a paired channel has no static gain ({gain})")
+    if spec.model == "nonlinear":
+        return _ode_model(plant, spec, pairs, direction)
     return MultiLoopModel(
         a=a,
         b=b,
@@ -217,6 +242,58 @@ def _multi_loop_model(plant, spec: StructureSpec) -> MultiLoopModel:
     )
 
 
+def _ode_model(plant, spec: StructureSpec, pairs, direction) -> ODEModel:
+    """The :class:`ODEModel` of an ODE plant, its right-hand side checked to be
+    importable by name and to give on numpy arrays what it gives on torch tensors."""
+    rhs = plant.rhs
+    function = rhs.func if isinstance(rhs, functools.partial) else rhs
+    path = function_path(function)
+    try:
+        imported = import_function(path)
+    except ValueError:
+        imported = None
+    if imported is not function:
+        raise ValueError(
+            f"structure.model=nonlinear records plant.rhs by name, and {path!r} does not "
+            "import back as the same function: define it at the top level of an "
+            "importable module"
+        )
+    parameters = {k: float(v) for k, v in plant.parameters.items()}
+    model = ODEModel(
+        rhs=path,
+        parameters=parameters,
+        x_start=list(plant.x_start),
+        tracked=[plant.states.index(name) for name in plant.tracked],
+        sample_time=plant.sample_time,
+        substeps=plant.substeps,
+        trim_gain=spec.trim_gain,
+        trim_band=spec.trim_band,
+        u_min=list(plant.u_min),
+        u_max=list(plant.u_max),
+        pairs=pairs,
+        direction=direction,
+        y_scale=list(plant.y_scale),
+        u_ref=list(plant.u0),
+        mismatch_filter=spec.mismatch_filter,
+    )
+    x, u = np.asarray(plant.x_start, float), np.asarray(plant.u0, float)
+    try:
+        on_numpy = np.asarray(function(x[None], u[None], **parameters), dtype=float)
+    except Exception as error:  # any failure means: not written for numpy arrays
+        on_numpy = error
+    on_torch = plant.derivative(x, u)
+    if isinstance(on_numpy, Exception) or not np.allclose(
+        on_numpy.reshape(-1), on_torch, rtol=1e-9, atol=1e-12
+    ):
+        raise ValueError(
+            f"structure.model=nonlinear runs plant.rhs ({path}) on numpy arrays in the "
+            f"controller's runtime, and on numpy it gives {on_numpy!r} where torch gives "
+            f"{on_torch.tolist()}: write it with the array's own library, as "
+            "procrl.plant.cstr does, or set structure.model=linearised"
+        )
+    return model
+
+
 class InternalModelTransform(Transform):
     """The internal model and trim of every plant copy, stepped in one batched product;
     writes the ``(ŷ_t, ê_t)`` tuple the window stacks (``ye``, ``[*B, 1, 2]``).
@@ -225,8 +302,9 @@ class InternalModelTransform(Transform):
     With the mismatch channel the tuple is ``(ŷ_t, ê_t, y_t - ŷ_t)`` (``[*B, 1, 3]``).
     ``x_model`` ``[*B, n_x]`` (the model's state ``x̂_t``), ``y_model`` ``[*B, 1]``
     (``ŷ_t``), ``trim`` ``[*B, 1]`` (``z_t``). It reads ``y``, ``setpoint`` and the
-    applied input ``u_last`` of the plant. No TorchRL transform runs a model beside
-    the env, hence this one.
+    applied input ``u_last`` of the plant. With an :class:`ODEModel` ``x_model`` is the
+    model's process state, stepped by the plant's right-hand side and RK4 over the batch.
+    No TorchRL transform runs a model beside the env, hence this one.
     """
 
     def __init__(
@@ -253,6 +331,12 @@ class InternalModelTransform(Transform):
         # several loops, or a model around an operating point: one constant per output
         # and input, as float32 tensors (the SISO model keeps its plain numbers)
         self.multi = isinstance(model, MultiLoopModel)
+        self.ode = isinstance(model, ODEModel)
+        if self.ode:  # the right-hand side steps the batch, as the plant's RK4 does
+            self.rhs = functools.partial(import_function(model.rhs), **model.parameters)
+            self.sample_time, self.substeps = model.sample_time, model.substeps
+            self.register_buffer("_x_start", torch.as_tensor(model.x_start, dtype=torch.float32))
+            self.tracked = torch.as_tensor(model.tracked)
         if self.multi:
             paired = model.paired_input
             as_tensor = lambda v: torch.as_tensor(np.asarray(v), dtype=torch.float32)  # noqa: E731
@@ -285,7 +369,10 @@ class InternalModelTransform(Transform):
     ) -> TensorDictBase:
         # every copy from rest; TorchRL keeps the old values of copies not being reset
         u = tensordict_reset.get("u_last")
-        x = u.new_zeros(*u.shape[:-1], self.n_x)
+        if self.ode:
+            x = self._x_start.expand(*u.shape[:-1], self.n_x).clone()
+        else:
+            x = u.new_zeros(*u.shape[:-1], self.n_x)
         tensordict_reset.set(X_MODEL_KEY, x)
         y_model = self._y_model(x, u)
         zeros = torch.zeros_like(y_model)
@@ -316,8 +403,11 @@ class InternalModelTransform(Transform):
             increment = increment + torch.where(resting, self.rest_gain * error, 0.0)
             next_tensordict.set(PREVIOUS_KEY, torch.cat([y, setpoint], -1))
         trim = torch.where(pushing, trim, trim + increment)
-        u_model = u - self.u_ref if self.multi else u
-        x = tensordict.get(X_MODEL_KEY) @ self._a_t + u_model @ self._b_t
+        if self.ode:
+            x = rk4(self.rhs, tensordict.get(X_MODEL_KEY), u, self.sample_time, self.substeps)
+        else:
+            u_model = u - self.u_ref if self.multi else u
+            x = tensordict.get(X_MODEL_KEY) @ self._a_t + u_model @ self._b_t
         next_tensordict.set(X_MODEL_KEY, x)
         mismatch = tensordict.get(MISMATCH_KEY)
         self._features(next_tensordict, self._y_model(x, u), trim, mismatch)
@@ -325,6 +415,8 @@ class InternalModelTransform(Transform):
 
     def _y_model(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """``ŷ = C x̂ + D u`` (around the operating point for a :class:`MultiLoopModel`)."""
+        if self.ode:
+            return x[..., self.tracked]
         if not self.multi:
             return x @ self._c_t + u @ self._d_t
         return self.y_ref + x @ self._c_t + (u - self.u_ref) @ self._d_t

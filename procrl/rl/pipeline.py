@@ -194,7 +194,8 @@ def make_evaluator(
     """The greedy evaluation on the validation protocol (with the training's noise and
     fixed disturbance) and the public test (the paper's, or one placed in the training
     set-points' range for another kind of plant)."""
-    disturbances = Disturbances.from_env(settings.env)  # the Evaluator keeps the fixed part
+    # the Evaluator keeps the fixed part
+    disturbances = Disturbances.from_env(settings.env, getattr(plant, "loads", ()))
     return Evaluator(
         plant,
         disturbances=disturbances,

@@ -33,3 +33,6 @@ sample_time: 0.1            # [min]
 substeps: 4                 # RK4 steps per sample
 y_scale: [0.01]             # reward: one unit of tracking error [mol/L]
 u_scale: [7.0]              # reward: one unit of input move, the Tc span [K]
+loads:                      # the feed upsets it meets: parameter of rhs -> largest step (±)
+  feed_temperature: 3.0     # [K]
+  feed_concentration: 0.05  # [mol/L]

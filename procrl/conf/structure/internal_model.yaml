@@ -14,4 +14,5 @@ trim_rest_gain: 0.0  # k_r: while y rests (moved <= b) at a held set-point, z +=
 mismatch_filter: 0.0  # τ: low-pass on the plant-model mismatch y - ŷ [samples]; 0 = none
 training_mismatch_filter: null  # τ of the training env alone; null: mismatch_filter (the
                                 # shipped controller's and its evaluations')
+model: linearised  # an ODE plant's model: linearised at the start, or nonlinear (its rhs)
 mismatch_channel: false  # true: the window also holds y - ŷ, (ŷ, ê, y - ŷ) a sample (one loop)
