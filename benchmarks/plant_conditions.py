@@ -32,7 +32,8 @@ How to run
     feed_concentration=-0.035`` (minutes; the CSTR's optimum takes longest).
     ``--markdown FILE`` also writes the table there. ``--trim-band B`` and
     ``--mismatch-filter T`` run every controller inside the internal model with that
-    trim band or mismatch filter instead of the one it was trained with (the rest kept),
+    trim band or mismatch filter instead of the one it was trained with (the rest kept,
+    its model too), ``--model-aux`` with the window's ``y_aux`` from its nonlinear model,
     as ``procrl.evaluate structure=internal_model structure.trim_band=B
     structure.mismatch_filter=T`` does.
 """
@@ -55,6 +56,7 @@ from procrl.plant.protocol import Protocol
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.reports.comparison import compare
 from procrl.rl.controller import Controller
+from procrl.runtime import ODEModel
 
 
 def conditions(test: Protocol, plant, args: argparse.Namespace) -> dict[str, Protocol]:
@@ -131,6 +133,9 @@ def main() -> None:
     parser.add_argument("--markdown", type=Path, default=None)
     parser.add_argument("--trim-band", type=float, default=None, help="the trim band to run with")
     parser.add_argument("--mismatch-filter", type=float, default=None, help="its filter [samples]")
+    parser.add_argument(
+        "--model-aux", action="store_true", help="the window's y_aux from the nonlinear model"
+    )
     args = parser.parse_args()
     run_cfg = load_run_config(args.runs[0] / CONFIG_FILE)
     plant = make_plant(run_cfg.plant)
@@ -140,9 +145,11 @@ def main() -> None:
         returns, pi_return, optimum_return, ss = [], None, None, {RL: [], PI: []}
         for k, run in enumerate(args.runs):
             controller = Controller.load(run)
-            if args.trim_band is not None or args.mismatch_filter is not None:
+            if args.trim_band is not None or args.mismatch_filter is not None or args.model_aux:
                 trained = controller.model
                 spec = StructureSpec(
+                    model="nonlinear" if isinstance(trained, ODEModel) else "linearised",
+                    model_aux=args.model_aux,
                     trim_gain=trained.trim_gain,
                     trim_band=trained.trim_band if args.trim_band is None else args.trim_band,
                     mismatch_filter=trained.mismatch_filter

@@ -431,6 +431,12 @@ class ODEModel(MultiLoopModel):
         RK4 steps per sample.
     trim_gain, trim_band, u_min, u_max, pairs, direction, y_scale, u_ref, mismatch_filter
         As :class:`MultiLoopModel` (``y_ref``: the tracked states of ``x_start``).
+    aux : list of int
+        The indices in ``x`` of the measured states without a set-point (``y_aux``).
+    model_aux : bool
+        The window's ``y_aux`` features are the model's (``x̂[aux]``), not the measured
+        ones: on the nominal plant the same, under an unmeasured load the actor rests
+        where the model does, so its rest map is the one it learnt.
     """
 
     def __init__(
@@ -451,8 +457,11 @@ class ODEModel(MultiLoopModel):
         y_scale,
         u_ref,
         mismatch_filter: float = 0.0,
+        aux=(),
+        model_aux: bool = False,
     ) -> None:
         self.rhs, self.parameters = str(rhs), {k: float(v) for k, v in parameters.items()}
+        self.aux, self.model_aux = np.asarray(aux, dtype=int), bool(model_aux)
         self._function = import_function(self.rhs)
         self.x_start = np.asarray(x_start, dtype=np.float64)
         self.tracked = np.asarray(tracked, dtype=int)
@@ -484,6 +493,8 @@ class ODEModel(MultiLoopModel):
             "parameters": dict(self.parameters),
             "x_start": self.x_start.tolist(),
             "tracked": self.tracked.tolist(),
+            "aux": self.aux.tolist(),
+            **({"model_aux": True} if self.model_aux else {}),
             "sample_time": self.sample_time,
             "substeps": self.substeps,
             **{name: getattr(self, name).tolist() for name in _ODE_ARRAYS},
@@ -501,6 +512,11 @@ class ODEModel(MultiLoopModel):
     @property
     def y_model(self) -> np.ndarray:
         return self.x[self.tracked]
+
+    @property
+    def aux_model(self) -> np.ndarray:
+        """The model's measured states without a set-point, ``x̂[aux]``."""
+        return self.x[self.aux]
 
     def step_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The model's state one sample after ``x`` under the held input ``u``."""
@@ -636,6 +652,8 @@ class StateWindow:
             (y, setpoint - y) if model is None else model.features(y=y, setpoint=setpoint)
         )
         aux = [] if y_aux is None else [np.asarray(y_aux, dtype=np.float64)]
+        if aux and getattr(model, "model_aux", False):  # the model's, not the measured
+            aux = [model.aux_model]
         return np.concatenate([first, second, *aux])
 
     def push(self, *, y, setpoint, model=None, y_aux=None) -> None:

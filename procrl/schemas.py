@@ -311,6 +311,7 @@ class InternalModelConfig:
     mismatch_channel: bool = False
     trim_rest_gain: float = 0.0
     model: str = "linearised"
+    model_aux: bool = False
 
 
 @dataclass

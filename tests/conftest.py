@@ -206,7 +206,8 @@ VECTOR_PLANTS = {
 def vector_controller(name: str, structure: str, seed: int = 0):
     """A small untrained controller of the column or the reactor (structure ``none``,
     ``internal_model``, or for the reactor ``nonlinear``: the internal model its own
-    right-hand side), its plant, and a 2-copy env of 80 samples it steps in."""
+    right-hand side, ``nonlinear_aux``: and the window's T the model's), its plant, and
+    a 2-copy env of 80 samples it steps in."""
     import torch
 
     from procrl.plant.build import window_normalisation
@@ -220,8 +221,9 @@ def vector_controller(name: str, structure: str, seed: int = 0):
 
     make_plant, (low, high), schedules = VECTOR_PLANTS[name]
     plant = make_plant()
-    if structure == "nonlinear":  # the ODE plant's own right-hand side as its model
-        model = make_internal_model(plant, StructureSpec(model="nonlinear"))
+    if structure.startswith("nonlinear"):  # the ODE plant's right-hand side as its model
+        aux = structure == "nonlinear_aux"  # ... and the window's T the model's
+        model = make_internal_model(plant, StructureSpec(model="nonlinear", model_aux=aux))
     else:
         model = make_internal_model(plant, StructureSpec(kind=structure))
     env = make_env(

@@ -20,7 +20,7 @@ from procrl.plant.lti import PlantSpec
 from procrl.plant.ode import ODEPlant, ODESpec
 from procrl.plant.setpoints import FixedSetpoints, PiecewiseConstantSetpoints
 from procrl.plant.structure import StructureSpec, make_internal_model
-from procrl.runtime import ODEModel, model_from_dict
+from procrl.runtime import ODEModel, StateWindow, model_from_dict
 
 SETPOINTS = PiecewiseConstantSetpoints(0.85, 0.91)
 PAPER_PLANT = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
@@ -32,25 +32,29 @@ def spec() -> ODESpec:
     return ODESpec(**CSTR, loads=LOADS)
 
 
-def numpy_loop(model: ODEModel, ys, setpoints, us) -> dict[str, list]:
-    """The nonlinear model stepped by hand, one sample at a time, in float64."""
+def numpy_loop(model: ODEModel, ys, temperatures, setpoints, us) -> dict[str, list]:
+    """The nonlinear model stepped by hand, one sample at a time, in float64: each
+    sample's window features (as the runtime's ``StateWindow`` builds them), trim and
+    model state."""
     model.reset()
-    out = {"y_model": [], "error": [], "trim": [], "x": []}
-    for y, sp, u in zip(ys, setpoints, us, strict=True):
-        y_model, error = model.features(y=[y], setpoint=[sp])
-        out["y_model"].append(float(y_model[0]))
-        out["error"].append(float(error[0]))
+    out = {"features": [], "trim": [], "x": []}
+    for y, temperature, sp, u in zip(ys, temperatures, setpoints, us, strict=True):
+        sample = StateWindow.features([y], [sp], model, [temperature])
+        out["features"].append(sample)
         out["trim"].append(float(model.trim[0]))
         out["x"].append(model.x.copy())
         model.advance(y=[y], setpoint=[sp], u=[u])
     return out
 
 
-def test_the_nonlinear_model_steps_as_a_numpy_loop_on_every_copy(spec):
+@pytest.mark.parametrize("model_aux", [False, True])
+def test_the_nonlinear_model_steps_as_a_numpy_loop_on_every_copy(spec, model_aux):
     """Three copies under a feed 2 K warmer from sample 10 (so y and ŷ part), with
     inputs that stair-step, swing through both bounds and sit at one: the batched torch
-    model, its trim and features match the runtime's numpy model sample by sample."""
-    model = make_internal_model(spec, StructureSpec(model="nonlinear", trim_band=2.0))
+    model, its trim and the window's features (T measured, or the model's with
+    ``model_aux``) match the runtime's numpy model sample by sample."""
+    structure = StructureSpec(model="nonlinear", trim_band=2.0, model_aux=model_aux)
+    model = make_internal_model(spec, structure)
     assert isinstance(model, ODEModel)
     setpoints = [0.86, 0.90, 0.88]
     load = Disturbances(load="feed_temperature", load_step=2.0, load_step_time=10)
@@ -69,19 +73,21 @@ def test_the_nonlinear_model_steps_as_a_numpy_loop_on_every_copy(spec):
     mismatch = 0.0
     for c in range(3):
         ys = [float(s["y"][c, 0]) for s in steps]
+        temperatures = [float(s["y_aux"][c, 0]) for s in steps]
         applied = [float(s["next", "u_last"][c, 0]) for s in steps]
-        expected = numpy_loop(copy.deepcopy(model), ys, [setpoints[c]] * 60, applied)
-        got = {
-            "y_model": [float(s["y_model"][c, 0]) for s in steps],
-            "error": [float(s["ye"][c, 0, 1]) for s in steps],
-            "trim": [float(s["trim"][c, 0]) for s in steps],
-        }
-        np.testing.assert_allclose(got["y_model"], expected["y_model"], rtol=0, atol=2e-6)
-        np.testing.assert_allclose(got["error"], expected["error"], rtol=0, atol=2e-6)
-        np.testing.assert_allclose(got["trim"], expected["trim"], rtol=0, atol=2e-6)
+        expected = numpy_loop(copy.deepcopy(model), ys, temperatures, [setpoints[c]] * 60, applied)
+        features = np.stack([s["ye"][c, 0].double().numpy() for s in steps])  # (ŷ, ê, T)
+        want = np.stack(expected["features"])
+        np.testing.assert_allclose(features[:, :2], want[:, :2], rtol=0, atol=2e-6)
+        np.testing.assert_allclose(features[:, 2], want[:, 2], rtol=2e-6)
+        trim = [float(s["trim"][c, 0]) for s in steps]
+        np.testing.assert_allclose(trim, expected["trim"], rtol=0, atol=2e-6)
         x_model = np.stack([s["x_model"][c].double().numpy() for s in steps])
         np.testing.assert_allclose(x_model, np.stack(expected["x"]), rtol=2e-6)
-        mismatch = max(mismatch, max(abs(a - b) for a, b in zip(ys, got["y_model"], strict=True)))
+        mismatch = max(mismatch, float(np.max(np.abs(np.asarray(ys) - features[:, 0]))))
+        # the temperature the window holds: the measured one, or the model's
+        source = x_model[:, 1] if model_aux else np.asarray(temperatures)
+        np.testing.assert_allclose(features[:, 2], source, rtol=1e-6)
     assert mismatch > 5e-3  # the load parts plant and model, so the check has teeth
 
 
@@ -120,6 +126,8 @@ def test_a_right_hand_side_the_runtime_cannot_run_is_refused():
         make_internal_model(PAPER_PLANT, StructureSpec(model="nonlinear"))
     with pytest.raises(ValueError, match=r"structure\.model must be one of"):
         StructureSpec(model="exact")
+    with pytest.raises(ValueError, match=r"set structure\.model=nonlinear too"):
+        StructureSpec(model_aux=True)
 
 
 def test_random_feed_upsets_step_each_parameter_once_an_episode_per_copy(spec):

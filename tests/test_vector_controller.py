@@ -19,6 +19,7 @@ PAIRS = [
     ("cstr", "none"),
     ("cstr", "internal_model"),
     ("cstr", "nonlinear"),
+    ("cstr", "nonlinear_aux"),
 ]
 
 

@@ -93,6 +93,7 @@ class StructureSpec:
     mismatch_channel: bool = False
     trim_rest_gain: float = 0.0
     model: str = "linearised"
+    model_aux: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in STRUCTURES:
@@ -115,6 +116,13 @@ class StructureSpec:
         if self.model not in MODELS:
             raise ValueError(
                 f"structure.model must be one of {', '.join(MODELS)}, got {self.model!r}"
+            )
+        if not isinstance(self.model_aux, bool):
+            raise ValueError(f"structure.model_aux must be true or false, got {self.model_aux!r}")
+        if self.model_aux and self.model != "nonlinear":
+            raise ValueError(
+                "structure.model_aux=true gives the actor the nonlinear model's states: "
+                "set structure.model=nonlinear too"
             )
         if not isinstance(self.mismatch_channel, bool):
             raise ValueError(
@@ -275,6 +283,8 @@ def _ode_model(plant, spec: StructureSpec, pairs, direction) -> ODEModel:
         y_scale=list(plant.y_scale),
         u_ref=list(plant.u0),
         mismatch_filter=spec.mismatch_filter,
+        aux=[plant.states.index(name) for name in plant.aux_names],
+        model_aux=spec.model_aux,
     )
     x, u = np.asarray(plant.x_start, float), np.asarray(plant.u0, float)
     try:
@@ -337,6 +347,7 @@ class InternalModelTransform(Transform):
             self.sample_time, self.substeps = model.sample_time, model.substeps
             self.register_buffer("_x_start", torch.as_tensor(model.x_start, dtype=torch.float32))
             self.tracked = torch.as_tensor(model.tracked)
+            self.model_aux = torch.as_tensor(model.aux) if model.model_aux else None
         if self.multi:
             paired = model.paired_input
             as_tensor = lambda v: torch.as_tensor(np.asarray(v), dtype=torch.float32)  # noqa: E731
@@ -358,7 +369,10 @@ class InternalModelTransform(Transform):
         else:
             error = td.get("setpoint") - y + trim
         parts = [y_model, error] + ([y - y_model] if self.channel else [])
-        parts += [td.get(self.aux_key)] if self.aux_key else []
+        if self.aux_key and self.ode and self.model_aux is not None:
+            parts += [td.get(X_MODEL_KEY)[..., self.model_aux]]  # the model's y_aux
+        elif self.aux_key:
+            parts += [td.get(self.aux_key)]
         td.set(self.out_keys[0], torch.cat(parts, dim=-1).unsqueeze(-2))
         td.set(Y_MODEL_KEY, y_model)
         td.set(TRIM_KEY, trim)

@@ -15,4 +15,5 @@ mismatch_filter: 0.0  # τ: low-pass on the plant-model mismatch y - ŷ [samples
 training_mismatch_filter: null  # τ of the training env alone; null: mismatch_filter (the
                                 # shipped controller's and its evaluations')
 model: linearised  # an ODE plant's model: linearised at the start, or nonlinear (its rhs)
+model_aux: false   # nonlinear: the window's y_aux (the CSTR's T) from the model, not measured
 mismatch_channel: false  # true: the window also holds y - ŷ, (ŷ, ê, y - ŷ) a sample (one loop)
