@@ -239,3 +239,34 @@ def test_experiment_cstr_composes_its_model_and_upsets(tmp_path):
         make_structure(
             compose_config(tmp_path, "experiment=cstr", "structure.model=x").structure, plant
         )
+
+
+def test_the_structure_is_set_in_each_output_s_scale_on_the_column(spec):
+    """The column with xB measured in tenths (its numerators, set-points and scale ×10):
+    one setting of the trim gives the same trim in the outputs' scales, sample by
+    sample, through the trim's band; and the paper plant's structure is its default."""
+    from conftest import WOOD_BERRY
+    from procrl.plant.mimo import TransferMatrix
+
+    column = TransferMatrix(**WOOD_BERRY)
+    num = [list(row) for row in WOOD_BERRY["num"]]
+    num[1] = [[10 * c for c in channel] for channel in num[1]]
+    tenths = TransferMatrix(**{**WOOD_BERRY, "num": num, "y_scale": [1.0, 10.0]})
+    structure = StructureSpec(trim_gain=0.2, trim_band=0.05)
+    u = 0.6 * torch.sin(torch.arange(60.0) / 5).reshape(1, 60, 1).expand(1, 60, 2)
+    trims = []
+    for plant, setpoint in ((column, [0.5, -0.4]), (tenths, [0.5, -4.0])):
+        env = make_env(
+            plant,
+            FixedSetpoints([setpoint]),
+            num_envs=1,
+            max_steps=60,
+            model=make_internal_model(plant, structure),
+        )
+        trims.append(torch.stack([s["trim"][0] for s in rollout_with_inputs(env, u)]))
+    scaled = trims[1] / torch.tensor([1.0, 10.0])
+    torch.testing.assert_close(scaled, trims[0], rtol=1e-5, atol=1e-6)
+    changes = (trims[0][1:] - trims[0][:-1]).abs()
+    assert float(changes.max()) == pytest.approx(0.2 * 0.05, rel=1e-5)  # the band bites
+    default = make_internal_model(PAPER_PLANT, StructureSpec())
+    assert (default.trim_gain, default.trim_band, default.mismatch_filter) == (0.05, 0.02, 0.0)
