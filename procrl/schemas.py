@@ -308,6 +308,7 @@ class InternalModelConfig:
     trim_band: float = MISSING
     mismatch_filter: float = MISSING
     training_mismatch_filter: float | None = None
+    training_trim_band: float | None = None
     mismatch_channel: bool = False
     trim_rest_gain: float = 0.0
     model: str = "linearised"

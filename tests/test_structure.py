@@ -283,3 +283,22 @@ def test_a_run_trains_on_one_mismatch_filter_and_ships_another(tmp_path):
     )
     (filtered,) = [t for t in same.collector.env.transform if hasattr(t, "filtered")]
     assert filtered.filtered and filtered.smoothing == pytest.approx(mismatch_smoothing(2.0))
+
+
+def test_a_run_trains_inside_one_trim_band_and_ships_another(tmp_path):
+    """structure.training_trim_band: the training env's trim band alone (in the outputs'
+    scale: the reactor's 0.02 is 0.0002 mol/L); the evaluations and the shipped
+    controller use structure.trim_band."""
+    from conftest import compose_config
+    from procrl.config import Settings
+    from procrl.rl.pipeline import setup
+
+    overrides = ["experiment=cstr", "debug=smoke", "logger=none", "structure.trim_band=0.1"]
+    cfg = compose_config(tmp_path, *overrides, "structure.training_trim_band=0.02")
+    built = setup(cfg, Settings.from_config(cfg))
+    (trained,) = [t for t in built.collector.env.transform if hasattr(t, "filtered")]
+    torch.testing.assert_close(trained.trim_band, torch.tensor([0.0002]))
+    shipped = built.evaluator.controller(
+        built.actor, 0, {"validation": {"return": 0}, "test": {"return": 0}}
+    )
+    assert shipped.model.trim_band == 0.1 == built.evaluator.model.trim_band

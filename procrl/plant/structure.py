@@ -74,6 +74,10 @@ class StructureSpec:
         The filter of the training env alone (None: ``mismatch_filter``): an actor
         trained on the unfiltered mismatch and shipped with a filter keeps its response
         to set-points and steps and passes less of the sensor's noise on to ``u``.
+    training_trim_band : float > 0 or None
+        The trim's band in the training env alone (None: ``trim_band``): an actor trained
+        inside a narrow trim, which winds up little in the transients it learns from,
+        and shipped inside a wider one that removes an offset faster.
     mismatch_channel : bool
         The actor's window also holds the plant-model mismatch ``y - ŷ`` as its own
         feature, ``(ŷ, ê, y - ŷ)`` a sample, so that it can tell a model error from a
@@ -90,6 +94,7 @@ class StructureSpec:
     trim_band: float = 0.02
     mismatch_filter: float = 0.0
     training_mismatch_filter: float | None = None
+    training_trim_band: float | None = None
     mismatch_channel: bool = False
     trim_rest_gain: float = 0.0
     model: str = "linearised"
@@ -128,6 +133,16 @@ class StructureSpec:
             raise ValueError(
                 f"structure.mismatch_channel must be true or false, got {self.mismatch_channel!r}"
             )
+        band = self.training_trim_band
+        if band is not None and not (
+            isinstance(band, int | float)
+            and not isinstance(band, bool)
+            and math.isfinite(band)
+            and band > 0
+        ):
+            raise ValueError(
+                f"structure.training_trim_band must be a finite number > 0 or null, got {band!r}"
+            )
         training = self.training_mismatch_filter
         if training is not None and not (
             isinstance(training, int | float)
@@ -141,10 +156,14 @@ class StructureSpec:
             )
 
     def for_training(self) -> StructureSpec:
-        """The structure the training env runs (``training_mismatch_filter`` applied)."""
-        if self.training_mismatch_filter is None:
-            return self
-        return replace(self, mismatch_filter=self.training_mismatch_filter)
+        """The structure the training env runs (``training_mismatch_filter`` and
+        ``training_trim_band`` applied)."""
+        changes = {}
+        if self.training_mismatch_filter is not None:
+            changes["mismatch_filter"] = self.training_mismatch_filter
+        if self.training_trim_band is not None:
+            changes["trim_band"] = self.training_trim_band
+        return replace(self, **changes) if changes else self
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
