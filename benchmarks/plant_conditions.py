@@ -149,7 +149,7 @@ def main() -> None:
                 trained = controller.model
                 spec = StructureSpec(
                     model="nonlinear" if isinstance(trained, ODEModel) else "linearised",
-                    model_aux=args.model_aux,
+                    model_aux=args.model_aux or bool(getattr(trained, "model_aux", False)),
                     trim_gain=trained.trim_gain,
                     trim_band=trained.trim_band if args.trim_band is None else args.trim_band,
                     mismatch_filter=trained.mismatch_filter

@@ -229,16 +229,18 @@ def test_the_reactor_is_offset_free_under_each_feed_step_with_a_random_actor(
 
 
 def test_experiment_cstr_composes_its_model_and_upsets(tmp_path):
+    """experiment=cstr: the nonlinear model with the model's T in the window, trained
+    inside the band 0.02 and shipped inside 0.1; the plant lists its feed upsets."""
     cfg = compose_config(tmp_path, "experiment=cstr")
     plant = make_plant(cfg.plant)
     assert dict(plant.loads) == {"feed_temperature": 3.0, "feed_concentration": 0.05}
-    assert isinstance(make_structure(cfg.structure, plant), ODEModel) == (
-        cfg.structure.model == "nonlinear"
-    )
+    shipped = make_structure(cfg.structure, plant)
+    trained = make_structure(cfg.structure, plant, training=True)
+    assert isinstance(shipped, ODEModel) and shipped.model_aux
+    assert (shipped.trim_band, trained.trim_band) == (0.1, 0.02)
     with pytest.raises(ConfigError, match=r"structure\.model must be one of"):
-        make_structure(
-            compose_config(tmp_path, "experiment=cstr", "structure.model=x").structure, plant
-        )
+        bad = compose_config(tmp_path, "experiment=cstr", "structure.model=x")
+        make_structure(bad.structure, plant)
 
 
 def test_the_structure_is_set_in_each_output_s_scale_on_the_column(spec):
