@@ -249,13 +249,7 @@ def _multi_loop_model(plant, spec: StructureSpec) -> MultiLoopModel:
     direction = [1.0 if gain[i, j] > 0 else -1.0 for i, j in pairs]
     if any(gain[i, j] == 0 for i, j in pairs):
         raise ValueError(f"structure=internal_model: a paired channel has no static gain ({gain})")
-    if spec.model == "nonlinear":
-        return _ode_model(plant, spec, pairs, direction)
-    return MultiLoopModel(
-        a=a,
-        b=b,
-        c=c,
-        d=d,
+    loops = dict(  # the trims and their anti-windup, whichever model runs beside
         trim_gain=spec.trim_gain,
         trim_band=spec.trim_band,
         u_min=list(plant.u_min),
@@ -263,13 +257,15 @@ def _multi_loop_model(plant, spec: StructureSpec) -> MultiLoopModel:
         pairs=pairs,
         direction=direction,
         y_scale=list(plant.y_scale),
-        y_ref=y_ref,
         u_ref=u_ref,
         mismatch_filter=spec.mismatch_filter,
     )
+    if spec.model == "nonlinear":
+        return _ode_model(plant, spec, loops)
+    return MultiLoopModel(a=a, b=b, c=c, d=d, y_ref=y_ref, **loops)
 
 
-def _ode_model(plant, spec: StructureSpec, pairs, direction) -> ODEModel:
+def _ode_model(plant, spec: StructureSpec, loops: dict) -> ODEModel:
     """The :class:`ODEModel` of an ODE plant, its right-hand side checked to be
     importable by name and to give on numpy arrays what it gives on torch tensors."""
     rhs = plant.rhs
@@ -293,17 +289,9 @@ def _ode_model(plant, spec: StructureSpec, pairs, direction) -> ODEModel:
         tracked=[plant.states.index(name) for name in plant.tracked],
         sample_time=plant.sample_time,
         substeps=plant.substeps,
-        trim_gain=spec.trim_gain,
-        trim_band=spec.trim_band,
-        u_min=list(plant.u_min),
-        u_max=list(plant.u_max),
-        pairs=pairs,
-        direction=direction,
-        y_scale=list(plant.y_scale),
-        u_ref=list(plant.u0),
-        mismatch_filter=spec.mismatch_filter,
         aux=[plant.states.index(name) for name in plant.aux_names],
         model_aux=spec.model_aux,
+        **loops,
     )
     x, u = np.asarray(plant.x_start, float), np.asarray(plant.u0, float)
     try:
