@@ -62,8 +62,13 @@ class TrainSettings:
     # where the shipped controller is chosen: the validation set-points on the nominal
     # plant, or on it and on every corner of plant.randomize (its mean return)
     validate_on: str = "nominal"
+    # wall seconds of the training loop after which the run stops by itself, evaluates,
+    # checkpoints and ships its best validated controller as any run does; None: no limit
+    time_budget_s: float | None = None
 
     def __post_init__(self) -> None:
+        if self.time_budget_s is not None:
+            _check("train", "time_budget_s", self.time_budget_s, float, 0, strict=True)
         if self.validate_on not in VALIDATE_ON:
             raise ValueError(
                 f"train.validate_on must be one of {', '.join(VALIDATE_ON)}, got "

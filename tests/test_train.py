@@ -483,3 +483,31 @@ def test_a_run_tunes_its_pi_once_and_records_the_gains_it_was_judged_with(tmp_pa
     comparison = metrics["comparison"]
     assert comparison["simc_gains"]["kp"] == pytest.approx(3.71, abs=0.01)  # the paper plant
     assert set(comparison["gap_to_simc_pct"]) == set(comparison["mean"])
+
+
+def test_a_time_budget_stops_the_run_and_ships_its_best_controller(tmp_path, monkeypatch, capsys):
+    """train.time_budget_s: the run stops by itself long before train.total_frames,
+    evaluates the actor it has, checkpoints (resume= continues it) and ships the best
+    validated controller; the summary and metrics.json say it stopped on the budget."""
+    from procrl.train import cli
+
+    argv = [
+        "debug=smoke",
+        "logger=none",
+        "train.total_frames=1000000",
+        "train.time_budget_s=2",
+        f"run_dir={tmp_path}",
+    ]
+    code, out = run_main(cli, argv, monkeypatch, capsys)
+    assert code == 0, out
+    assert "stopped      on the time budget (train.time_budget_s=2)" in out
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["stopped_on"] == "time_budget" and metrics["time_budget_s"] == 2.0
+    assert 0 < metrics["frames"] < 1_000_000 and metrics["wall_time_s"] >= 2.0
+    shipped = Controller.load(tmp_path)
+    assert shipped.metadata["frames"] <= metrics["frames"]
+    assert (tmp_path / "checkpoint.pt").is_file()
+    refused = ["debug=smoke", "train.time_budget_s=0", f"run_dir={tmp_path / 'refused'}"]
+    code, out = run_main(cli, refused, monkeypatch, capsys)
+    assert code == 2 and "train.time_budget_s must be a finite number > 0, got 0" in out
+    assert not (tmp_path / "refused").exists()

@@ -55,6 +55,8 @@ train:
   baselines: true                # at the end: best controller vs tuned PI and optimum
   validate_on: nominal           # choose the shipped controller on the nominal plant, or
                                  # family: on it and every corner of plant.randomize
+  time_budget_s: null            # stop by itself after this many seconds of training (the
+                                 # loop; setup and the final comparison aside); null: none
 
 hydra:
   run:

@@ -255,7 +255,7 @@ def _loop(
 ) -> dict:
     train_settings = s.settings.train
     total, started = train_settings.total_frames, time.perf_counter()
-    first_frames, report = progress.frames, {}
+    first_frames, report, stopped_on_budget, evaluated = progress.frames, {}, False, None
     bar = tqdm(
         total=total, initial=progress.frames, disable=not train_settings.progress, unit="frame"
     )
@@ -275,6 +275,7 @@ def _loop(
                 if figure:
                     progress.next_figure += train_settings.figure_every_frames
                 report = evaluate_and_keep_best(s, progress, logger, figure=figure)
+                evaluated = progress.frames
             logger.scalars(scalars, progress.frames)
             if progress.frames >= progress.next_checkpoint:
                 progress.next_checkpoint += train_settings.checkpoint_every_frames
@@ -282,6 +283,12 @@ def _loop(
                 save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
             bar.update(batch.numel())
             bar.set_postfix(_progress_fields(scalars, progress), refresh=False)
+            budget = train_settings.time_budget_s
+            if budget is not None and time.perf_counter() - started >= budget:
+                if evaluated != progress.frames:  # judge the actor as it is now
+                    report = evaluate_and_keep_best(s, progress, logger, figure=True)
+                stopped_on_budget = True
+                break
             if received:
                 logger.flush()
                 save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
@@ -294,7 +301,8 @@ def _loop(
         report = s.evaluator.evaluate(s.greedy_policy)[0]
     save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
     s.evaluator.controller(s.shipped, progress.frames, report).save(s.run_dir / FINAL_FILE)
-    metrics = finish(cfg, s, progress, report, time.perf_counter() - started, judge)
+    wall = time.perf_counter() - started
+    metrics = finish(cfg, s, progress, report, wall, judge, stopped_on_budget)
     logger.hparams(
         OmegaConf.to_container(cfg, resolve=True),
         {f"{label}_return": metrics["best"][label]["return"] for label in ("validation", "test")},
@@ -324,9 +332,16 @@ def _log_to_file(path: Path) -> logging.Handler:
 
 
 def finish(
-    cfg: DictConfig, s: Setup, progress: Progress, report: dict, wall: float, judge: Judge | None
+    cfg: DictConfig,
+    s: Setup,
+    progress: Progress,
+    report: dict,
+    wall: float,
+    judge: Judge | None,
+    stopped_on_budget: bool = False,
 ) -> dict:
-    """The run's figures: final and best controllers, and the baselines; metrics.json."""
+    """The run's figures: final and best controllers, and the baselines; metrics.json
+    (``stopped_on``: ``time_budget`` when ``train.time_budget_s`` ended the run)."""
     best = Controller.load(s.run_dir / BEST_FILE)
     metrics = {
         "frames": progress.frames,
@@ -337,6 +352,9 @@ def finish(
         "run_dir": str(s.run_dir),
         "procrl": {"version": procrl.__version__, "commit": s.commit},
     }
+    if stopped_on_budget:
+        metrics["stopped_on"] = "time_budget"
+        metrics["time_budget_s"] = s.settings.train.time_budget_s
     if s.settings.train.baselines and judge is not None:
         metrics["comparison"] = judge(best, s.plant, s.tuned_pi(), s.run_dir, s.evaluator.test)
     if s.pi is not None:  # tuned once (warm start or comparison): what evaluations reuse
@@ -353,6 +371,12 @@ def summary(metrics: dict) -> str:
         f"{metrics['wall_time_s']:.0f} s",
         f"  outputs      {run_dir}",
     ]
+    if metrics.get("stopped_on") == "time_budget":
+        rows.insert(
+            1,
+            f"  stopped      on the time budget (train.time_budget_s="
+            f"{metrics['time_budget_s']:g}) before train.total_frames",
+        )
     for label in ("final", "best"):
         m = metrics[label]
         rows.append(
