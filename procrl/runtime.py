@@ -429,8 +429,10 @@ class ODEModel(MultiLoopModel):
         The sampling period [the time unit of ``f``].
     substeps : int
         RK4 steps per sample.
-    trim_gain, trim_band, u_min, u_max, pairs, direction, y_scale, u_ref, mismatch_filter
-        As :class:`MultiLoopModel` (``y_ref``: the tracked states of ``x_start``).
+    **loops
+        :class:`MultiLoopModel`'s ``trim_gain``, ``trim_band``, ``u_min``, ``u_max``,
+        ``pairs``, ``direction``, ``y_scale``, ``u_ref``, ``mismatch_filter`` (its
+        ``y_ref``: the tracked states of ``x_start``).
     aux : list of int
         The indices in ``x`` of the measured states without a set-point (``y_aux``).
     model_aux : bool
@@ -448,17 +450,9 @@ class ODEModel(MultiLoopModel):
         tracked,
         sample_time: float,
         substeps: int,
-        trim_gain: float,
-        trim_band: float,
-        u_min,
-        u_max,
-        pairs,
-        direction,
-        y_scale,
-        u_ref,
-        mismatch_filter: float = 0.0,
         aux=(),
         model_aux: bool = False,
+        **loops: Any,
     ) -> None:
         self.rhs, self.parameters = str(rhs), {k: float(v) for k, v in parameters.items()}
         self.aux, self.model_aux = np.asarray(aux, dtype=int), bool(model_aux)
@@ -466,24 +460,12 @@ class ODEModel(MultiLoopModel):
         self.x_start = np.asarray(x_start, dtype=np.float64)
         self.tracked = np.asarray(tracked, dtype=int)
         self.sample_time, self.substeps = float(sample_time), int(substeps)
-        n_x, n_u, n_y = self.x_start.size, len(u_ref), self.tracked.size
-        # MultiLoopModel's checks and trims, on a linear stand-in of the right shapes
-        super().__init__(
-            a=np.zeros((n_x, n_x)),
-            b=np.zeros((n_x, n_u)),
-            c=np.zeros((n_y, n_x)),
-            d=np.zeros((n_y, n_u)),
-            trim_gain=trim_gain,
-            trim_band=trim_band,
-            u_min=u_min,
-            u_max=u_max,
-            pairs=pairs,
-            direction=direction,
-            y_scale=y_scale,
-            y_ref=self.x_start[self.tracked],
-            u_ref=u_ref,
-            mismatch_filter=mismatch_filter,
-        )
+        n_x, n_u, n_y = self.x_start.size, len(loops["u_ref"]), self.tracked.size
+        # MultiLoopModel's checks and trims (``loops``: its keywords but the matrices and
+        # y_ref), on a linear stand-in of the right shapes
+        shapes = ((n_x, n_x), (n_x, n_u), (n_y, n_x), (n_y, n_u))
+        a, b, c, d = (np.zeros(shape) for shape in shapes)
+        super().__init__(a=a, b=b, c=c, d=d, y_ref=self.x_start[self.tracked], **loops)
 
     def as_dict(self) -> dict[str, Any]:
         """What a controller file records (JSON-able)."""

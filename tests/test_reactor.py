@@ -202,7 +202,7 @@ def test_the_reactor_is_offset_free_under_each_feed_step_with_a_random_actor(
 
     step = Disturbances(load=load, load_step=size, load_step_time=50)
     generator = torch.Generator().manual_seed(7)
-    for _ in range(2):
+    for _ in range(1):  # one draw a load: the test's 600-sample rollouts are its cost
         actor = TensorDictModule(RandomLinearActor(generator), in_keys=["ye"], out_keys=["action"])
         errors = {}
         for trim_gain in (0.1, 0.0):

@@ -133,27 +133,16 @@ class StructureSpec:
             raise ValueError(
                 f"structure.mismatch_channel must be true or false, got {self.mismatch_channel!r}"
             )
-        band = self.training_trim_band
-        if band is not None and not (
-            isinstance(band, int | float)
-            and not isinstance(band, bool)
-            and math.isfinite(band)
-            and band > 0
-        ):
-            raise ValueError(
-                f"structure.training_trim_band must be a finite number > 0 or null, got {band!r}"
-            )
-        training = self.training_mismatch_filter
-        if training is not None and not (
-            isinstance(training, int | float)
-            and not isinstance(training, bool)
-            and math.isfinite(training)
-            and training >= 0
-        ):
-            raise ValueError(
-                "structure.training_mismatch_filter must be a finite number >= 0 or null, "
-                f"got {training!r}"
-            )
+        for name, strict in (("training_mismatch_filter", False), ("training_trim_band", True)):
+            value = getattr(self, name)  # the training env's own, or None: the shipped one
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if value is not None and not (
+                number and math.isfinite(value) and (value > 0 or (not strict and value == 0))
+            ):
+                bound = "> 0" if strict else ">= 0"
+                raise ValueError(
+                    f"structure.{name} must be a finite number {bound} or null, got {value!r}"
+                )
 
     def for_training(self) -> StructureSpec:
         """The structure the training env runs (``training_mismatch_filter`` and
