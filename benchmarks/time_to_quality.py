@@ -1,20 +1,23 @@
-"""Wall time until the greedy policy beats the tuned PI and comes within 5 % of the
-model-based optimum.
+"""Training seconds and frames until the greedy policy beats the tuned PI, comes 70 % of
+the way from the PI to the model-based optimum, and within 5 % and 3 % of the optimum.
 
 For each seed it runs the real CLI (``python -m procrl.train seed=<s> [overrides]``),
-then reads the run's TensorBoard events: the first ``eval/test_return`` above the PI's
-public-test return, and the first at or above ``optimum × 1.05`` (returns are
-negative), with their wall time since the process started. The optimum is procrl's own
-SOCP controller, the PI the one ``procrl.baselines.pi.tune_pi`` tunes on that plant, both on the
-public test protocol. ``--runs`` reads finished runs instead (times then count from
-their first evaluation).
+one run after another so that each has the machine to itself, with greedy evaluations
+every ``--every`` frames. It then reads the run's TensorBoard events: ``eval/test_return``
+(the run's public test) and ``time/training_s`` (the loop's seconds without its
+evaluations) at each evaluation, and the run's own comparison (``metrics.json``: the
+tuned PI and the optimum on the same test protocol). ``--runs`` reads finished runs
+instead. Returns are negative: "within 5 %" is a return at or above ``optimum × 1.05``.
 
-Run: ``python benchmarks/time_to_quality.py --seeds 0 1 2 [-- hydra overrides…]``
+Run: ``python benchmarks/time_to_quality.py --seeds 0 1 2 [-- hydra overrides…]``,
+e.g. ``-- experiment=woodberry`` for the column.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import statistics
 import subprocess
 import sys
@@ -22,114 +25,102 @@ import tempfile
 import time
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from procrl.baselines.optimum import OptimalController
-from procrl.baselines.pi import PIController, tune_pi
-from procrl.baselines.reference import rollout_controllers
-from procrl.files import CONF_DIR
-from procrl.plant.build import make_plant
-from procrl.plant.env import make_eval_env
-from procrl.plant.metrics import episode_metrics, summarize
-from procrl.plant.protocol import TEST_SETPOINTS, TUNING_SETPOINTS
+from procrl.baselines.reference import OPTIMUM, PI
+
+# (label, the return to reach given the optimum's and the PI's)
+TARGETS = (
+    ("PI", lambda optimum, pi: pi),
+    ("70 %", lambda optimum, pi: pi + 0.7 * (optimum - pi)),
+    ("5 %", lambda optimum, pi: optimum * 1.05),
+    ("3 %", lambda optimum, pi: optimum * 1.03),
+)
 
 
-def reference_returns(overrides: list[str]) -> tuple[float, float]:
-    """The optimum's and the tuned PI's public-test returns on the plant the overrides
-    give (the paper's by default: -13.73 and -15.37)."""
-    plant_overrides = [o for o in overrides if o.startswith("plant")]
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        plant = make_plant(compose("config", overrides=plant_overrides).plant)
-    pi = tune_pi(plant, TUNING_SETPOINTS)
-    scores = []
-    for make in (
-        lambda: OptimalController(plant),
-        lambda: PIController(pi.kp, pi.ki, plant.u_min, plant.u_max),  # one per episode
-    ):
-        env = make_eval_env(plant, TEST_SETPOINTS)
-        rollout = rollout_controllers(env, [make() for _ in TEST_SETPOINTS])
-        scores.append(summarize(episode_metrics(rollout))["return"])
-    return scores[0], scores[1]
+def references(run_dir: Path) -> tuple[float, float]:
+    """The optimum's and the tuned PI's test returns from the run's own comparison."""
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    if "comparison" not in metrics:
+        raise SystemExit(f"{run_dir} has no comparison: train it with train.baselines=true")
+    mean = metrics["comparison"]["mean"]
+    return mean[OPTIMUM]["return"], mean[PI]["return"]
 
 
-def first_at(events: list, threshold: float, started: float, strictly: bool = False):
-    """``(seconds since started, frames)`` of the first evaluation at (or above) the
-    threshold, or ``(nan, None)``."""
-    hit = next(
-        (e for e in events if e.value > threshold or (not strictly and e.value == threshold)), None
-    )
-    return ((hit.wall_time - started), hit.step) if hit else (float("nan"), None)
-
-
-def read_run(run_dir: Path, seed: int, started: float | None, threshold: float, pi: float) -> dict:
-    events = EventAccumulator(str(run_dir / "tensorboard")).Reload().Scalars("eval/test_return")
-    started = events[0].wall_time if started is None else started
-    to_quality, frames = first_at(events, threshold, started)
-    to_pi, pi_frames = first_at(events, pi, started, strictly=True)
-    return {
+def read_run(run_dir: Path, seed: int | str) -> dict:
+    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0}).Reload()
+    tests = events.Scalars("eval/test_return")
+    training_s = {e.step: e.value for e in events.Scalars("time/training_s")}
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    optimum, pi = references(run_dir)
+    row = {
         "seed": seed,
-        "time_to_pi_s": to_pi,
-        "pi_frames": pi_frames,
-        "time_to_quality_s": to_quality,
-        "frames": frames,
-        "best_test_return": max(e.value for e in events),
-        "final_test_return": events[-1].value,
-        "wall_time_s": events[-1].wall_time - started,
+        "optimum": optimum,
+        "pi": pi,
+        "best_test": max(e.value for e in tests),
+        "shipped_test": metrics["best"]["test"]["return"],
+        "shipped_frames": metrics["best"]["frames"],
+        "frames": metrics["frames"],
+        "training_s": training_s.get(metrics["frames"], float("nan")),
+        "loop_s": metrics["wall_time_s"],
         "run_dir": str(run_dir),
     }
+    for label, target in TARGETS:
+        threshold = target(optimum, pi)
+        # strictly ahead of the PI; at or above the other thresholds
+        hit = next((e for e in tests if e.value > threshold or (label != "PI" and e.value == threshold)), None)
+        row[label] = (training_s.get(hit.step, float("nan")), hit.step) if hit else (math.nan, None)
+    return row
 
 
-def run_seed(seed: int, overrides: list[str], threshold: float, pi: float) -> dict:
+def run_seed(seed: int, overrides: list[str], every: int) -> dict:
     run_dir = Path(tempfile.mkdtemp(prefix=f"procrl-ttq-{seed}-"))
     command = [sys.executable, "-m", "procrl.train", f"seed={seed}", f"hydra.run.dir={run_dir}"]
-    started = time.time()
-    subprocess.run([*command, "train.progress=false", *overrides], check=True, cwd=run_dir)
-    row = read_run(run_dir, seed, started, threshold, pi)
-    row["wall_time_s"] = time.time() - started
+    command += ["train.progress=false", f"train.eval_every_frames={every}", *overrides]
+    started = time.perf_counter()
+    subprocess.run(command, check=True, cwd=run_dir)
+    row = read_run(run_dir, seed)
+    row["process_s"] = time.perf_counter() - started
     return row
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--within", type=float, default=0.05, help="fraction of the optimum")
+    parser.add_argument("--every", type=int, default=1000, help="frames between evaluations")
     parser.add_argument(
         "--runs", type=Path, nargs="+", help="finished run dirs to read instead of training"
     )
     parser.add_argument("overrides", nargs="*", help="hydra overrides passed to procrl.train")
     args = parser.parse_args()
-    optimum, pi = reference_returns(args.overrides)
-    threshold = optimum * (1 + args.within)
-    print(
-        f"optimum {optimum:.3f}; target return >= {threshold:.3f}; tuned PI {pi:.3f}; "
-        f"overrides {args.overrides}"
-    )
     if args.runs:
-        rows = [read_run(d, i, None, threshold, pi) for i, d in enumerate(args.runs)]
+        rows = [read_run(d, d.name) for d in args.runs]
     else:
-        rows = [run_seed(seed, args.overrides, threshold, pi) for seed in args.seeds]
-    header = (
-        "seed",
-        "to beat PI [s]",
-        "at frames",
-        "to quality [s]",
-        "at frames",
-        "best",
-        "final",
-        "wall [s]",
-    )
-    widths = (4, 14, 9, 14, 9, 8, 8, 8)
-    print(" ".join(f"{h:>{w}}" for h, w in zip(header, widths, strict=True)))
+        rows = [run_seed(seed, args.overrides, args.every) for seed in args.seeds]
+    print(f"overrides {args.overrides}; evaluations every {args.every} frames")
+    print("seconds: the training loop's, evaluations left out; (frames) at the first evaluation")
+    header = ["seed", "optimum", "PI", *(f"to {label}" for label, _ in TARGETS)]
+    header += ["shipped", "gap", "training s", "loop s", "process s"]
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
     for r in rows:
-        print(
-            f"{r['seed']:>4} {r['time_to_pi_s']:>14.1f} {r['pi_frames']!s:>9} "
-            f"{r['time_to_quality_s']:>14.1f} {r['frames']!s:>9} "
-            f"{r['best_test_return']:>8.2f} {r['final_test_return']:>8.2f} {r['wall_time_s']:>8.1f}"
-        )
-    # a seed that never reached the target counts as infinitely slow
-    times = [t if t == t else float("inf") for t in (r["time_to_quality_s"] for r in rows)]
-    print(f"median time to quality: {statistics.median(times):.1f} s (inf/nan: never reached)")
+        cells = [str(r["seed"]), f"{r['optimum']:.2f}", f"{r['pi']:.2f}"]
+        for label, _ in TARGETS:
+            seconds, frames = r[label]
+            cells.append(f"{seconds:.0f} s ({frames})" if frames is not None else "never")
+        gap = 100 * (r["optimum"] - r["shipped_test"]) / abs(r["optimum"])
+        cells += [
+            f"{r['shipped_test']:.2f} @ {r['shipped_frames']}",
+            f"{gap:.1f} %",
+            f"{r['training_s']:.0f}",
+            f"{r['loop_s']:.0f}",
+            f"{r['process_s']:.0f}" if "process_s" in r else "-",
+        ]
+        print("| " + " | ".join(cells) + " |")
+    for label, _ in TARGETS:
+        # a seed that never reached the target counts as infinitely slow
+        times = [r[label][0] if r[label][1] is not None else math.inf for r in rows]
+        print(f"median training seconds to {label}: {statistics.median(times):.1f}")
 
 
 if __name__ == "__main__":

@@ -256,6 +256,7 @@ def _loop(
     train_settings = s.settings.train
     total, started = train_settings.total_frames, time.perf_counter()
     first_frames, report, stopped_on_budget, evaluated = progress.frames, {}, False, None
+    evaluating_s = 0.0  # the loop's seconds in greedy evaluations (time/training_s leaves them out)
     bar = tqdm(
         total=total, initial=progress.frames, disable=not train_settings.progress, unit="frame"
     )
@@ -274,8 +275,11 @@ def _loop(
                 figure = progress.frames >= progress.next_figure or progress.frames >= total
                 if figure:
                     progress.next_figure += train_settings.figure_every_frames
+                evaluation_started = time.perf_counter()
                 report = evaluate_and_keep_best(s, progress, logger, figure=figure)
+                evaluating_s += time.perf_counter() - evaluation_started
                 evaluated = progress.frames
+            scalars["time/training_s"] = time.perf_counter() - started - evaluating_s
             logger.scalars(scalars, progress.frames)
             if progress.frames >= progress.next_checkpoint:
                 progress.next_checkpoint += train_settings.checkpoint_every_frames
