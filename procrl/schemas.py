@@ -65,10 +65,15 @@ class TrainSettings:
     # wall seconds of the training loop after which the run stops by itself, evaluates,
     # checkpoints and ships its best validated controller as any run does; None: no limit
     time_budget_s: float | None = None
+    # frames without a better validation return after which the run stops by itself
+    # and ships its best validated controller; None: it runs its total_frames
+    plateau_frames: int | None = None
 
     def __post_init__(self) -> None:
         if self.time_budget_s is not None:
             _check("train", "time_budget_s", self.time_budget_s, float, 0, strict=True)
+        if self.plateau_frames is not None:
+            _check("train", "plateau_frames", self.plateau_frames, int, 1)
         if self.validate_on not in VALIDATE_ON:
             raise ValueError(
                 f"train.validate_on must be one of {', '.join(VALIDATE_ON)}, got "

@@ -511,3 +511,33 @@ def test_a_time_budget_stops_the_run_and_ships_its_best_controller(tmp_path, mon
     code, out = run_main(cli, refused, monkeypatch, capsys)
     assert code == 2 and "train.time_budget_s must be a finite number > 0, got 0" in out
     assert not (tmp_path / "refused").exists()
+
+
+def test_a_validation_plateau_stops_the_run_and_ships_its_best_controller(
+    tmp_path, monkeypatch, capsys
+):
+    """train.plateau_frames: with no update (all frames random), the greedy policy and its
+    validation return never change, so the run stops plateau_frames after its first
+    evaluation, ships that evaluation's controller and says why it stopped."""
+    from procrl.train import cli
+
+    argv = [
+        "debug=smoke",
+        "logger=none",
+        "train.total_frames=100000",
+        "train.eval_every_frames=100",
+        "train.plateau_frames=300",
+        "algo.init_random_frames=100000",
+        f"run_dir={tmp_path}",
+    ]
+    code, out = run_main(cli, argv, monkeypatch, capsys)
+    assert code == 0, out
+    assert "stopped      on a plateau: no better validation return in train.plateau_frames=300" in out
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["stopped_on"] == "plateau" and metrics["plateau_frames"] == 300
+    assert metrics["frames"] == 400 and metrics["updates"] == 0
+    assert Controller.load(tmp_path).metadata["frames"] == 100
+    refused = ["debug=smoke", "train.plateau_frames=0", f"run_dir={tmp_path / 'refused'}"]
+    code, out = run_main(cli, refused, monkeypatch, capsys)
+    assert code == 2 and "train.plateau_frames" in out and "got 0" in out
+    assert not (tmp_path / "refused").exists()

@@ -57,6 +57,8 @@ train:
                                  # family: on it and every corner of plant.randomize
   time_budget_s: null            # stop by itself after this many seconds of training (the
                                  # loop; setup and the final comparison aside); null: none
+  plateau_frames: null           # stop by itself after this many frames without a better
+                                 # validation return; null: run total_frames
 
 hydra:
   run:

@@ -42,6 +42,7 @@ class Progress:
     next_figure: int = 0
     next_checkpoint: int = 0
     best_validation_return: float = -math.inf
+    best_frames: int = 0  # the frame of the best validation return
     latest_validation_return: float = math.nan
     episode_return: float = math.nan
 

@@ -153,6 +153,7 @@ def evaluate_and_keep_best(
     improved = progress.latest_validation_return > progress.best_validation_return
     if improved:
         progress.best_validation_return = progress.latest_validation_return
+        progress.best_frames = progress.frames
         s.evaluator.controller(s.shipped, progress.frames, report).save(s.run_dir / BEST_FILE)
     log.info(
         "frames %d: validation return %.3f, test return %.3f%s",
@@ -255,7 +256,7 @@ def _loop(
 ) -> dict:
     train_settings = s.settings.train
     total, started = train_settings.total_frames, time.perf_counter()
-    first_frames, report, stopped_on_budget, evaluated = progress.frames, {}, False, None
+    first_frames, report, stopped_on, evaluated = progress.frames, {}, None, None
     evaluating_s = 0.0  # the loop's seconds in greedy evaluations (time/training_s leaves them out)
     bar = tqdm(
         total=total, initial=progress.frames, disable=not train_settings.progress, unit="frame"
@@ -287,12 +288,16 @@ def _loop(
                 save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
             bar.update(batch.numel())
             bar.set_postfix(_progress_fields(scalars, progress), refresh=False)
-            budget = train_settings.time_budget_s
+            budget, plateau = train_settings.time_budget_s, train_settings.plateau_frames
             if budget is not None and time.perf_counter() - started >= budget:
                 if evaluated != progress.frames:  # judge the actor as it is now
                     report = evaluate_and_keep_best(s, progress, logger, figure=True)
-                stopped_on_budget = True
+                stopped_on = "time_budget"
                 break
+            if plateau is not None and evaluated == progress.frames < total:
+                if progress.frames - progress.best_frames >= plateau:
+                    stopped_on = "plateau"
+                    break
             if received:
                 logger.flush()
                 save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
@@ -306,7 +311,7 @@ def _loop(
     save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
     s.evaluator.controller(s.shipped, progress.frames, report).save(s.run_dir / FINAL_FILE)
     wall = time.perf_counter() - started
-    metrics = finish(cfg, s, progress, report, wall, judge, stopped_on_budget)
+    metrics = finish(cfg, s, progress, report, wall, judge, stopped_on)
     logger.hparams(
         OmegaConf.to_container(cfg, resolve=True),
         {f"{label}_return": metrics["best"][label]["return"] for label in ("validation", "test")},
@@ -342,10 +347,11 @@ def finish(
     report: dict,
     wall: float,
     judge: Judge | None,
-    stopped_on_budget: bool = False,
+    stopped_on: str | None = None,
 ) -> dict:
     """The run's figures: final and best controllers, and the baselines; metrics.json
-    (``stopped_on``: ``time_budget`` when ``train.time_budget_s`` ended the run)."""
+    (``stopped_on``: ``time_budget`` when ``train.time_budget_s`` ended the run,
+    ``plateau`` when ``train.plateau_frames`` did)."""
     best = Controller.load(s.run_dir / BEST_FILE)
     metrics = {
         "frames": progress.frames,
@@ -356,9 +362,12 @@ def finish(
         "run_dir": str(s.run_dir),
         "procrl": {"version": procrl.__version__, "commit": s.commit},
     }
-    if stopped_on_budget:
-        metrics["stopped_on"] = "time_budget"
+    if stopped_on == "time_budget":
+        metrics["stopped_on"] = stopped_on
         metrics["time_budget_s"] = s.settings.train.time_budget_s
+    elif stopped_on == "plateau":
+        metrics["stopped_on"] = stopped_on
+        metrics["plateau_frames"] = s.settings.train.plateau_frames
     if s.settings.train.baselines and judge is not None:
         metrics["comparison"] = judge(best, s.plant, s.tuned_pi(), s.run_dir, s.evaluator.test)
     if s.pi is not None:  # tuned once (warm start or comparison): what evaluations reuse
@@ -380,6 +389,12 @@ def summary(metrics: dict) -> str:
             1,
             f"  stopped      on the time budget (train.time_budget_s="
             f"{metrics['time_budget_s']:g}) before train.total_frames",
+        )
+    elif metrics.get("stopped_on") == "plateau":
+        rows.insert(
+            1,
+            f"  stopped      on a plateau: no better validation return in "
+            f"train.plateau_frames={metrics['plateau_frames']} frames",
         )
     for label in ("final", "best"):
         m = metrics[label]
