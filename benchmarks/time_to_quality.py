@@ -9,7 +9,7 @@ evaluations) at each evaluation, and the run's own comparison (``metrics.json``:
 tuned PI and the optimum on the same test protocol). ``--runs`` reads finished runs
 instead. Returns are negative: "within 5 %" is a return at or above ``optimum × 1.05``.
 
-Run: ``python benchmarks/time_to_quality.py --seeds 0 1 2 [-- hydra overrides…]``,
+Run: ``python benchmarks/time_to_quality.py --seeds 0 1 2 [--out DIR] [-- hydra overrides…]``,
 e.g. ``-- experiment=woodberry`` for the column.
 """
 
@@ -68,13 +68,20 @@ def read_run(run_dir: Path, seed: int | str) -> dict:
     for label, target in TARGETS:
         threshold = target(optimum, pi)
         # strictly ahead of the PI; at or above the other thresholds
-        hit = next((e for e in tests if e.value > threshold or (label != "PI" and e.value == threshold)), None)
+        hit = next(
+            (e for e in tests if e.value > threshold or (label != "PI" and e.value == threshold)),
+            None,
+        )
         row[label] = (training_s.get(hit.step, float("nan")), hit.step) if hit else (math.nan, None)
     return row
 
 
-def run_seed(seed: int, overrides: list[str], every: int) -> dict:
-    run_dir = Path(tempfile.mkdtemp(prefix=f"procrl-ttq-{seed}-"))
+def run_seed(seed: int, overrides: list[str], every: int, out: Path | None) -> dict:
+    if out is None:
+        run_dir = Path(tempfile.mkdtemp(prefix=f"procrl-ttq-{seed}-"))
+    else:
+        run_dir = (out / str(seed)).resolve()
+        run_dir.mkdir(parents=True, exist_ok=False)  # never mixes two runs' events
     command = [sys.executable, "-m", "procrl.train", f"seed={seed}", f"hydra.run.dir={run_dir}"]
     command += ["train.progress=false", f"train.eval_every_frames={every}", *overrides]
     started = time.perf_counter()
@@ -91,12 +98,13 @@ def main() -> None:
     parser.add_argument(
         "--runs", type=Path, nargs="+", help="finished run dirs to read instead of training"
     )
+    parser.add_argument("--out", type=Path, help="keep the runs in OUT/<seed> (default: temp dirs)")
     parser.add_argument("overrides", nargs="*", help="hydra overrides passed to procrl.train")
     args = parser.parse_args()
     if args.runs:
         rows = [read_run(d, d.name) for d in args.runs]
     else:
-        rows = [run_seed(seed, args.overrides, args.every) for seed in args.seeds]
+        rows = [run_seed(seed, args.overrides, args.every, args.out) for seed in args.seeds]
     print(f"overrides {args.overrides}; evaluations every {args.every} frames")
     print("seconds: the training loop's, evaluations left out; (frames) at the first evaluation")
     header = ["seed", "optimum", "PI", *(f"to {label}" for label, _ in TARGETS)]

@@ -532,7 +532,9 @@ def test_a_validation_plateau_stops_the_run_and_ships_its_best_controller(
     ]
     code, out = run_main(cli, argv, monkeypatch, capsys)
     assert code == 0, out
-    assert "stopped      on a plateau: no better validation return in train.plateau_frames=300" in out
+    assert (
+        "stopped      on a plateau: no better validation return in train.plateau_frames=300" in out
+    )
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["stopped_on"] == "plateau" and metrics["plateau_frames"] == 300
     assert metrics["frames"] == 400 and metrics["updates"] == 0

@@ -294,10 +294,10 @@ def _loop(
                     report = evaluate_and_keep_best(s, progress, logger, figure=True)
                 stopped_on = "time_budget"
                 break
-            if plateau is not None and evaluated == progress.frames < total:
-                if progress.frames - progress.best_frames >= plateau:
-                    stopped_on = "plateau"
-                    break
+            on_plateau = plateau is not None and progress.frames - progress.best_frames >= plateau
+            if on_plateau and evaluated == progress.frames < total:
+                stopped_on = "plateau"
+                break
             if received:
                 logger.flush()
                 save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
