@@ -1,6 +1,7 @@
 # procrl training configuration. The defaults are the paper's setup: plant eq. 15,
-# integer set-points 0…5, LSTM with 150 units, d_y = d_a = 2, alpha = [0.01, 0.005];
-# the budget is 200 episodes × 200 steps (experiment=paper: the paper's 300).
+# integer set-points 0…5, LSTM actor and critic, d_y = d_a = 2, alpha = [0.01, 0.005],
+# at recipe=quick: 64 units, 150 episodes × 200 steps (recipe=full: the paper's 150 units
+# and 200 episodes; experiment=paper: the paper's 300).
 # train, env and algo are checked by procrl.config before any work starts.
 defaults:
   - training_schema       # the typed keys (procrl.schemas)
@@ -13,6 +14,7 @@ defaults:
   - exploration: gaussian
   - logger: tensorboard
   - _self_
+  - recipe: quick          # network size, actor learning rate and frames: quick or full
   - variant: null          # an arm of the paper's claims (conf/experiment/claim_*.yaml)
   - experiment: null
   - hparams_search: null
@@ -46,7 +48,7 @@ env:
   random_loads: false      # per episode, a step in [-s, s] on each parameter of plant.loads (ODE)
 
 train:
-  total_frames: 40000            # 200 episodes × 200 steps (the paper: 300, experiment=paper)
+  total_frames: 40000            # frames in all; the recipe sets it (quick 30 000, full 40 000)
   eval_every_frames: 1000        # greedy evaluation on validation and test protocols
   figure_every_frames: 10000     # ... with the tracking figure in TensorBoard (and the last)
   checkpoint_every_frames: 20000 # frames between checkpoints (what resume= continues from)

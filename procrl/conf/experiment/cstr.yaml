@@ -1,5 +1,6 @@
 # @package _global_
 defaults:
+  - override /recipe: full  # the recipe its results were measured with
   - override /plant: cstr
   - override /setpoint: steps
 # The exothermic CSTR (plant=cstr): Ca tracked in [0.85, 0.91] mol/L (steady states

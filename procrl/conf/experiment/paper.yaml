@@ -1,5 +1,6 @@
 # @package _global_
 defaults:
+  - override /recipe: full  # the recipe its results were measured with
   - override /structure: none
 # The paper's method as published: the actor alone (structure=none), its output the input
 # itself (u = tanh(affine(h)), the default network.actor=absolute), trained on the

@@ -1,4 +1,6 @@
 # @package _global_
+defaults:
+  - override /recipe: full  # the recipe its results were measured with
 # Trained for the model's error: the default (the paper's actor inside the internal-model
 # structure) trained over a family of plants around the nominal one, with what helps a
 # controller that never sees which plant it is on:

@@ -1,5 +1,6 @@
 # @package _global_
 defaults:
+  - override /recipe: full  # the recipe its results were measured with
   - override /plant: woodberry
   - override /setpoint: steps
 # The Wood–Berry column (plant=woodberry): both compositions tracked, each set-point
