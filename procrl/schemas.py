@@ -357,6 +357,16 @@ class OUExplorationConfig:
 
 
 @dataclass
+class RecipeConfig:
+    """``recipe=quick|full``: what the recurrent networks' width, DDPG's actor learning
+    rate and ``train.total_frames`` read (``${recipe.…}``); checked where they land."""
+
+    hidden_size: int = MISSING
+    lr_actor: float = MISSING
+    total_frames: int = MISSING
+
+
+@dataclass
 class TrainingConfig:
     """The primary training config (``conf/config.yaml``); the groups' nodes are typed by
     the schema their chosen option extends."""
@@ -377,6 +387,7 @@ class TrainingConfig:
     network: Any = MISSING
     structure: Any = MISSING
     exploration: Any = MISSING
+    recipe: RecipeConfig = field(default_factory=RecipeConfig)
 
 
 # (group, name, schema): a YAML option names its schema first in its defaults list

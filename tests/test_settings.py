@@ -13,7 +13,7 @@ from procrl.config import AlgoSettings, ConfigError, EnvSettings, Settings, Trai
 
 def test_the_default_config_gives_typed_settings(tmp_path):
     settings = Settings.from_config(compose_config(tmp_path))
-    assert settings.train.total_frames == 40_000 and settings.train.progress is True
+    assert settings.train.total_frames == 30_000 and settings.train.progress is True
     assert settings.env.num_envs == 8 and settings.env.max_steps == 200
     assert settings.algo.batch_size == 64 and settings.algo.policy_average == 0.999
     assert settings.seed == 0
@@ -40,7 +40,7 @@ def test_the_default_config_gives_typed_settings(tmp_path):
 def test_a_bad_value_names_its_field_and_what_is_expected(tmp_path, section, values, message):
     cfg = compose_config(tmp_path)
     name = {TrainSettings: "train", EnvSettings: "env", AlgoSettings: "algo"}[section]
-    fields = {**OmegaConf.to_container(cfg[name]), **values}
+    fields = {**OmegaConf.to_container(cfg[name], resolve=True), **values}
     fields.pop("loss", None)
     with pytest.raises(ValueError, match=re.escape(message)):
         section(**fields)

@@ -44,23 +44,31 @@ def options() -> list[tuple[str, str]]:
     ]
 
 
-@pytest.mark.parametrize("overrides", [(), ("experiment=paper",)])
-def test_default_config_is_the_papers_setup(tmp_path, overrides):
+# (overrides, LSTM units, actor learning rate, episodes of 200 steps)
+RECIPES = [
+    ((), 64, 1e-3, 150),  # recipe=quick
+    (("recipe=full",), 150, 3e-4, 200),
+    (("experiment=paper",), 150, 3e-4, 300),  # the paper's network and budget
+]
+
+
+@pytest.mark.parametrize(("overrides", "units", "lr_actor", "episodes"), RECIPES)
+def test_default_config_is_the_papers_setup(tmp_path, overrides, units, lr_actor, episodes):
     cfg = config(tmp_path, *overrides)
     assert list(cfg.plant.num) == [0.05] and list(cfg.plant.den) == [1, -0.86, 0, 0]
     assert (cfg.setpoint.low, cfg.setpoint.high, cfg.setpoint.integer) == (0, 5, True)
-    assert cfg.network.hidden_size == 150 and cfg.network.cell == "lstm"
+    assert cfg.network.hidden_size == units and cfg.network.cell == "lstm"
+    assert cfg.algo.lr_actor == lr_actor
     assert (cfg.state.d_y, cfg.state.d_a) == (2, 2)
     assert list(cfg.reward.alpha) == [0.01, 0.005]
     # the paper's actor (it outputs u itself) in both; procrl's default puts it inside the
     # internal model, experiment=paper is the paper's method: the actor alone
     assert cfg.network.actor == "absolute" and cfg.warm_start is None
-    assert cfg.structure.kind == ("none" if overrides else "internal_model")
+    assert cfg.structure.kind == ("none" if "experiment=paper" in overrides else "internal_model")
     ranges = ("gain", "time_constant", "delay")
     assert all(cfg.plant.randomize[k] is None for k in ranges)  # the nominal plant
-    # the default budget is 200 episodes, the paper's (experiment=paper) 300
-    episodes = 300 if overrides else 200
     assert cfg.train.total_frames == episodes * cfg.env.max_steps
+    assert cfg.exploration.annealing_frames == cfg.train.total_frames  # the noise anneals over it
 
 
 # options that need more than themselves: the reactor's set-points in its reachable range

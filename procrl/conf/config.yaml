@@ -48,7 +48,7 @@ env:
   random_loads: false      # per episode, a step in [-s, s] on each parameter of plant.loads (ODE)
 
 train:
-  total_frames: 40000            # frames in all; the recipe sets it (quick 30 000, full 40 000)
+  total_frames: ${recipe.total_frames}  # frames in all: the recipe's (quick 30 000, full 40 000)
   eval_every_frames: 1000        # greedy evaluation on validation and test protocols
   figure_every_frames: 10000     # ... with the tracking figure in TensorBoard (and the last)
   checkpoint_every_frames: 20000 # frames between checkpoints (what resume= continues from)

@@ -3,7 +3,7 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-lr_actor: 3.0e-4             # Adam learning rate of the actor, with the actor average below
+lr_actor: ${recipe.lr_actor}  # Adam learning rate of the actor (the recipe's), with its average below
 lr_critic: 1.0e-3            # Adam learning rate of the critic
 grad_clip: 10.0              # max gradient norm per network
 frames_per_batch: 200        # collected per iteration, all plant copies together

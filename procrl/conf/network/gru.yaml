@@ -6,7 +6,7 @@ defaults:
 _target_: procrl.rl.networks.NetworkSpec
 kind: recurrent    # recurrent (LSTM or GRU over the window) or mlp (network=mlp)
 cell: gru          # lstm or gru
-hidden_size: 150   # units of the GRU, actor and critic each (> 0)
+hidden_size: ${recipe.hidden_size}  # units of the GRU, actor and critic each (> 0): the recipe's
 num_layers: 1      # stacked GRU layers (> 0)
 activation: relu   # relu, tanh, elu or silu: the critic head's layers
 actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output

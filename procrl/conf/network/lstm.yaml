@@ -1,4 +1,5 @@
-# The paper's networks: one LSTM layer of 150 units for actor and critic, ReLU in the
+# The paper's networks: one LSTM layer for actor and critic (the paper's 150 units with
+# recipe=full, 64 with the default recipe=quick), ReLU in the
 # critic head; the actor's output the input itself, as the paper's (procrl.rl.networks).
 defaults:
   - recurrent_schema  # the typed keys (procrl.schemas)
@@ -7,7 +8,7 @@ defaults:
 _target_: procrl.rl.networks.NetworkSpec
 kind: recurrent    # recurrent (LSTM or GRU over the window) or mlp (network=mlp)
 cell: lstm         # lstm or gru
-hidden_size: 150   # units of the LSTM, actor and critic each (> 0)
+hidden_size: ${recipe.hidden_size}  # units of the LSTM, actor and critic each (> 0): the recipe's
 num_layers: 1      # stacked LSTM layers (> 0)
 activation: relu   # relu, tanh, elu or silu: the critic head's layers
 actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output
