@@ -514,7 +514,12 @@ def test_a_time_budget_stops_the_run_and_ships_its_best_controller(tmp_path, mon
     assert 0 < metrics["frames"] < 1_000_000 and metrics["wall_time_s"] >= 2.0
     shipped = Controller.load(tmp_path)
     assert shipped.metadata["frames"] <= metrics["frames"]
-    assert (tmp_path / "checkpoint.pt").is_file()
+    # the noise annealed over the budget, not over the million frames never collected
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    sigma = float(state["exploration"]["sigma"])
+    sigma_init, sigma_end = 0.05 * 40, 0.005 * 40  # the paper plant: u in [-10, 30]
+    assert sigma < sigma_end + 0.2 * (sigma_init - sigma_end), sigma
+    assert state["progress"]["annealed_frames"] > 10 * metrics["frames"]
     refused = ["debug=smoke", "train.time_budget_s=0", f"run_dir={tmp_path / 'refused'}"]
     code, out = run_main(cli, refused, monkeypatch, capsys)
     assert code == 2 and "train.time_budget_s must be a finite number > 0, got 0" in out
@@ -551,3 +556,21 @@ def test_a_validation_plateau_stops_the_run_and_ships_its_best_controller(
     code, out = run_main(cli, refused, monkeypatch, capsys)
     assert code == 2 and "train.plateau_frames" in out and "got 0" in out
     assert not (tmp_path / "refused").exists()
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "ou"])
+def test_the_noise_set_at_a_frame_count_is_where_its_anneal_gets_frame_by_frame(tmp_path, kind):
+    """set_annealed (what a time budget anneals by): the Gaussian's sigma and the OU
+    process's factor after N frames in one call equal TorchRL's N single steps, and
+    stay at the end value past the annealing frames."""
+    from procrl.rl.agents import noise_module, noise_sigma, set_annealed
+
+    cfg = config(tmp_path, "debug=smoke", f"exploration={kind}", "exploration.annealing_frames=500")
+    stepped, jumped = (noise_module(setup(cfg).policy) for _ in range(2))
+    start, done = noise_sigma(stepped), 0
+    for frames in (1, 137, 499, 10_000):
+        stepped.step(frames - done)
+        set_annealed(jumped, frames)
+        done = frames
+        assert noise_sigma(jumped) == pytest.approx(noise_sigma(stepped), rel=1e-5)
+    assert noise_sigma(jumped) < 0.5 * start

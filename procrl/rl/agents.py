@@ -158,6 +158,17 @@ def noise_module(policy: TensorDictSequential):
     return next(m for m in policy.module if hasattr(m, "step"))
 
 
+def set_annealed(noise, frames: int) -> None:
+    """Put the exploration noise where its linear anneal is after ``frames`` frames, in
+    one step: TorchRL's ``step(frames)`` decays frame by frame, about 50 µs each here,
+    which a jump of thousands (a time budget's) cannot afford."""
+    fraction = min(frames / noise.annealing_num_steps, 1.0)
+    if isinstance(noise, OrnsteinUhlenbeckProcessModule):  # buffers: no gradient
+        noise.eps.copy_(noise.eps_init + (noise.eps_end - noise.eps_init) * fraction)
+    else:
+        noise.sigma.copy_(noise.sigma_init + (noise.sigma_end - noise.sigma_init) * fraction)
+
+
 def noise_sigma(noise) -> float:
     """The exploration noise's current scale in input units, as logged (``train/sigma``):
     the Gaussian's standard deviation, or the Ornstein-Uhlenbeck process's driving

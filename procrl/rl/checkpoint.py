@@ -43,6 +43,7 @@ class Progress:
     next_checkpoint: int = 0
     best_validation_return: float = -math.inf
     best_frames: int = 0  # the frame of the best validation return
+    annealed_frames: int = 0  # frames the exploration noise has annealed over
     latest_validation_return: float = math.nan
     episode_return: float = math.nan
 

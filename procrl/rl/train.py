@@ -39,7 +39,7 @@ from procrl.files import (
 )
 from procrl.plant.protocol import Protocol
 from procrl.plant.spec import PlantSpec
-from procrl.rl.agents import noise_module, noise_sigma
+from procrl.rl.agents import noise_module, noise_sigma, set_annealed
 from procrl.rl.checkpoint import (
     Progress,
     TrainingInterrupted,
@@ -110,7 +110,24 @@ def check_finite(s: Setup, progress: Progress, losses: dict[str, float]) -> None
         )
 
 
-def learn(s: Setup, batch: TensorDictBase, progress: Progress) -> dict[str, float]:
+def anneal(s: Setup, progress: Progress, frames: int, budget_used: float | None) -> None:
+    """Anneal the exploration noise over ``frames`` more collected frames or, under
+    ``train.time_budget_s``, as far as the budget's used fraction ``budget_used`` when
+    that is further along: a run the budget stops ends at the small noise, as a run
+    that reaches its ``total_frames`` does."""
+    noise = noise_module(s.policy)
+    target = progress.annealed_frames + frames
+    if budget_used is None:
+        noise.step(frames)  # TorchRL's per-frame linear decay
+    else:
+        target = max(target, math.floor(min(budget_used, 1.0) * noise.annealing_num_steps))
+        set_annealed(noise, target)
+    progress.annealed_frames = target
+
+
+def learn(
+    s: Setup, batch: TensorDictBase, progress: Progress, budget_used: float | None = None
+) -> dict[str, float]:
     """Store a collected batch, anneal the noise, and run the updates it pays for."""
     algo = s.settings.algo
     progress.frames += batch.numel()
@@ -118,8 +135,8 @@ def learn(s: Setup, batch: TensorDictBase, progress: Progress) -> dict[str, floa
     if done.any():
         progress.episode_return = batch["next", "episode_reward"][done].mean().item()
     s.buffer.extend(transitions(batch, s.d_a, algo.reward_scale))
+    anneal(s, progress, batch.numel(), budget_used)
     noise = noise_module(s.policy)
-    noise.step(batch.numel())
     scalars = {
         "train/step_reward": batch["next", "reward"].mean().item(),
         "train/sigma": noise_sigma(noise),
@@ -266,8 +283,10 @@ def _loop(
         stack.callback(logger.flush)
         stack.callback(s.collector.shutdown)
         stack.callback(bar.close)
+        budget = train_settings.time_budget_s
         for batch in s.collector if progress.frames < total else ():
-            scalars = learn(s, batch, progress)
+            used = None if budget is None else (time.perf_counter() - started) / budget
+            scalars = learn(s, batch, progress, used)
             elapsed = time.perf_counter() - started
             scalars["time/fps"] = (progress.frames - first_frames) / elapsed
             scalars["time/updates_per_s"] = progress.updates / elapsed
@@ -288,7 +307,7 @@ def _loop(
                 save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
             bar.update(batch.numel())
             bar.set_postfix(_progress_fields(scalars, progress), refresh=False)
-            budget, plateau = train_settings.time_budget_s, train_settings.plateau_frames
+            plateau = train_settings.plateau_frames
             if budget is not None and time.perf_counter() - started >= budget:
                 if evaluated != progress.frames:  # judge the actor as it is now
                     report = evaluate_and_keep_best(s, progress, logger, figure=True)
