@@ -13,7 +13,7 @@ from procrl.config import AlgoSettings, ConfigError, EnvSettings, Settings, Trai
 
 def test_the_default_config_gives_typed_settings(tmp_path):
     settings = Settings.from_config(compose_config(tmp_path))
-    assert settings.train.total_frames == 30_000 and settings.train.progress is True
+    assert settings.train.total_frames == 40_000 and settings.train.progress is True
     assert settings.env.num_envs == 8 and settings.env.max_steps == 200
     assert settings.algo.batch_size == 64 and settings.algo.policy_average == 0.999
     assert settings.seed == 0

@@ -46,8 +46,8 @@ def options() -> list[tuple[str, str]]:
 
 # (overrides, LSTM units, actor learning rate, episodes of 200 steps)
 RECIPES = [
-    ((), 64, 1e-3, 150),  # recipe=quick
-    (("recipe=full",), 150, 3e-4, 200),
+    ((), 150, 3e-4, 200),  # recipe=full
+    (("recipe=quick",), 64, 1e-3, 150),
     (("experiment=paper",), 150, 3e-4, 300),  # the paper's network and budget
 ]
 

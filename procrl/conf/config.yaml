@@ -1,7 +1,7 @@
 # procrl training configuration. The defaults are the paper's setup: plant eq. 15,
-# integer set-points 0…5, LSTM actor and critic, d_y = d_a = 2, alpha = [0.01, 0.005],
-# at recipe=quick: 64 units, 150 episodes × 200 steps (recipe=full: the paper's 150 units
-# and 200 episodes; experiment=paper: the paper's 300).
+# integer set-points 0…5, LSTM actor and critic of 150 units, d_y = d_a = 2,
+# alpha = [0.01, 0.005]; the budget is 200 episodes × 200 steps (recipe=full;
+# experiment=paper: the paper's 300; recipe=quick: 64 units, 150 episodes).
 # train, env and algo are checked by procrl.config before any work starts.
 defaults:
   - training_schema       # the typed keys (procrl.schemas)
@@ -14,7 +14,7 @@ defaults:
   - exploration: gaussian
   - logger: tensorboard
   - _self_
-  - recipe: quick          # network size, actor learning rate and frames: quick or full
+  - recipe: full           # network width, actor learning rate and frames: full or quick
   - variant: null          # an arm of the paper's claims (conf/experiment/claim_*.yaml)
   - experiment: null
   - hparams_search: null
