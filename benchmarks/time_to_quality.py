@@ -7,7 +7,8 @@ every ``--every`` frames. It then reads the run's TensorBoard events: ``eval/tes
 (the run's public test) and ``time/training_s`` (the loop's seconds without its
 evaluations) at each evaluation, and the run's own comparison (``metrics.json``: the
 tuned PI and the optimum on the same test protocol). ``--runs`` reads finished runs
-instead. Returns are negative: "within 5 %" is a return at or above ``optimum × 1.05``.
+instead; ``--plateau P`` replays where ``train.plateau_frames=P`` would have stopped
+each run. Returns are negative: "within 5 %" is a return at or above ``optimum × 1.05``.
 
 Run: ``python benchmarks/time_to_quality.py --seeds 0 1 2 [--out DIR] [-- hydra overrides…]``,
 e.g. ``-- experiment=woodberry`` for the column.
@@ -76,6 +77,26 @@ def read_run(run_dir: Path, seed: int | str) -> dict:
     return row
 
 
+def plateau_stop(run_dir: Path, plateau: int) -> tuple[int, float, int, float]:
+    """Where ``train.plateau_frames=plateau`` would have stopped this run, replayed over
+    its validation returns (a stop changes nothing before it): ``(frames, training
+    seconds, frames of the controller it ships, that controller's test return)``."""
+    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0}).Reload()
+    validation = {e.step: e.value for e in events.Scalars("eval/return")}
+    test = {e.step: e.value for e in events.Scalars("eval/test_return")}
+    training_s = {e.step: e.value for e in events.Scalars("time/training_s")}
+    frames = sorted(validation)
+    best, best_frames, stop = -math.inf, frames[0], None
+    for f in frames:
+        if validation[f] > best:
+            best, best_frames = validation[f], f
+        if f - best_frames >= plateau and f < frames[-1]:
+            stop = f
+            break
+    seconds = math.nan if stop is None else training_s.get(stop, math.nan)
+    return stop, seconds, best_frames, test[best_frames]
+
+
 def run_seed(seed: int, overrides: list[str], every: int, out: Path | None) -> dict:
     if out is None:
         run_dir = Path(tempfile.mkdtemp(prefix=f"procrl-ttq-{seed}-"))
@@ -99,6 +120,9 @@ def main() -> None:
         "--runs", type=Path, nargs="+", help="finished run dirs to read instead of training"
     )
     parser.add_argument("--out", type=Path, help="keep the runs in OUT/<seed> (default: temp dirs)")
+    parser.add_argument(
+        "--plateau", type=int, nargs="*", default=[], help="replay train.plateau_frames=P"
+    )
     parser.add_argument("overrides", nargs="*", help="hydra overrides passed to procrl.train")
     args = parser.parse_args()
     if args.runs:
@@ -125,6 +149,14 @@ def main() -> None:
             f"{r['process_s']:.0f}" if "process_s" in r else "-",
         ]
         print("| " + " | ".join(cells) + " |")
+    for r in rows:
+        for plateau in args.plateau:
+            stop, seconds, shipped, test = plateau_stop(Path(r["run_dir"]), plateau)
+            where = "never stops" if stop is None else f"stops at {stop} frames ({seconds:.0f} s)"
+            print(
+                f"seed {r['seed']}: train.plateau_frames={plateau} {where} and ships frame "
+                f"{shipped}, test {test:.2f}"
+            )
     for label, _ in TARGETS:
         # a seed that never reached the target counts as infinitely slow
         times = [r[label][0] if r[label][1] is not None else math.inf for r in rows]
