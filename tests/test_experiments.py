@@ -96,3 +96,24 @@ def test_td3_inherits_ddpgs_algo_settings_and_overrides_only_its_own(tmp_path):
 def test_each_packaged_algo_config_passes_the_settings_check(tmp_path, algo):
     settings = Settings.from_config(compose_config(tmp_path, f"algo={algo}"))
     assert settings.algo.batch_size == 64 and settings.algo.lr_critic == 1e-3
+
+
+@pytest.mark.parametrize("recipe", ["full", "quick"])
+def test_a_recipe_sets_the_recurrent_width_ddpgs_actor_rate_and_frames_and_nothing_else(
+    tmp_path, recipe
+):
+    """recipe=full|quick: the LSTM's and GRU's width, DDPG's actor learning rate and
+    train.total_frames (with the noise's anneal); the MLP and TD3 keep their own; the
+    experiments measured with recipe=full name it, and the command line's recipe wins."""
+    width, rate, frames = {"full": (150, 3e-4, 40_000), "quick": (64, 1e-3, 30_000)}[recipe]
+    for network in ("lstm", "gru"):
+        cfg = compose_config(tmp_path, f"recipe={recipe}", f"network={network}")
+        assert cfg.network.hidden_size == width and cfg.algo.lr_actor == rate
+        assert cfg.train.total_frames == cfg.exploration.annealing_frames == frames
+    other = compose_config(tmp_path, f"recipe={recipe}", "network=mlp", "algo=td3")
+    assert (other.network.hidden_size, other.algo.lr_actor) == (256, 1e-4)
+    for experiment in ("woodberry", "cstr", "robust"):
+        measured = compose_config(tmp_path, f"experiment={experiment}")
+        assert measured.network.hidden_size == 150 and measured.train.total_frames == 40_000
+    chosen = compose_config(tmp_path, "experiment=woodberry", f"recipe={recipe}")
+    assert chosen.network.hidden_size == width and chosen.algo.lr_actor == rate

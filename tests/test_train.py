@@ -514,12 +514,14 @@ def test_a_time_budget_stops_the_run_and_ships_its_best_controller(tmp_path, mon
     assert 0 < metrics["frames"] < 1_000_000 and metrics["wall_time_s"] >= 2.0
     shipped = Controller.load(tmp_path)
     assert shipped.metadata["frames"] <= metrics["frames"]
-    # the noise annealed over the budget, not over the million frames never collected
+    # the noise annealed by the budget's seconds (test_a_time_budget_anneals_the_noise…),
+    # at least as far as the frames collected, and the checkpoint holds where it is
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
-    sigma = float(state["exploration"]["sigma"])
+    annealed = state["progress"]["annealed_frames"]
+    assert annealed >= metrics["frames"]
     sigma_init, sigma_end = 0.05 * 40, 0.005 * 40  # the paper plant: u in [-10, 30]
-    assert sigma < sigma_end + 0.2 * (sigma_init - sigma_end), sigma
-    assert state["progress"]["annealed_frames"] > 10 * metrics["frames"]
+    expected = sigma_init + (sigma_end - sigma_init) * min(annealed / 1_000_000, 1.0)
+    assert float(state["exploration"]["sigma"]) == pytest.approx(expected, rel=1e-5)
     refused = ["debug=smoke", "train.time_budget_s=0", f"run_dir={tmp_path / 'refused'}"]
     code, out = run_main(cli, refused, monkeypatch, capsys)
     assert code == 2 and "train.time_budget_s must be a finite number > 0, got 0" in out
@@ -574,3 +576,27 @@ def test_the_noise_set_at_a_frame_count_is_where_its_anneal_gets_frame_by_frame(
         done = frames
         assert noise_sigma(jumped) == pytest.approx(noise_sigma(stepped), rel=1e-5)
     assert noise_sigma(jumped) < 0.5 * start
+
+
+def test_a_time_budget_anneals_the_noise_by_the_budgets_used_fraction(tmp_path):
+    """anneal: by the frames collected without a budget; with one, as far as the used
+    fraction of it when that is further along (never past the end, never back)."""
+    from procrl.rl.agents import noise_module, noise_sigma
+    from procrl.rl.train import anneal
+
+    cfg = config(tmp_path, "debug=smoke", "exploration.annealing_frames=10000")
+    s, progress = setup(cfg), Progress()
+    noise = noise_module(s.policy)
+    start, end = noise_sigma(noise), 0.005 * 40
+
+    def at(frames: int) -> float:
+        return start + (end - start) * min(frames / 10_000, 1.0)
+
+    anneal(s, progress, 100, None)
+    assert progress.annealed_frames == 100 and noise_sigma(noise) == pytest.approx(at(100))
+    anneal(s, progress, 100, 0.5)  # half the budget used: half the anneal
+    assert progress.annealed_frames == 5000 and noise_sigma(noise) == pytest.approx(at(5000))
+    anneal(s, progress, 100, 0.1)  # frames further along than the budget's fraction
+    assert progress.annealed_frames == 5100 and noise_sigma(noise) == pytest.approx(at(5100))
+    anneal(s, progress, 100, 3.0)  # past the budget: the end of the anneal
+    assert progress.annealed_frames == 10_000 and noise_sigma(noise) == pytest.approx(end)
