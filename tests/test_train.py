@@ -585,18 +585,17 @@ def test_a_time_budget_anneals_the_noise_by_the_budgets_used_fraction(tmp_path):
     from procrl.rl.train import anneal
 
     cfg = config(tmp_path, "debug=smoke", "exploration.annealing_frames=10000")
-    s, progress = setup(cfg), Progress()
-    noise = noise_module(s.policy)
+    noise, progress = noise_module(setup(cfg).policy), Progress()
     start, end = noise_sigma(noise), 0.005 * 40
 
     def at(frames: int) -> float:
         return start + (end - start) * min(frames / 10_000, 1.0)
 
-    anneal(s, progress, 100, None)
+    anneal(noise, progress, 100, None)
     assert progress.annealed_frames == 100 and noise_sigma(noise) == pytest.approx(at(100))
-    anneal(s, progress, 100, 0.5)  # half the budget used: half the anneal
+    anneal(noise, progress, 100, 0.5)  # half the budget used: half the anneal
     assert progress.annealed_frames == 5000 and noise_sigma(noise) == pytest.approx(at(5000))
-    anneal(s, progress, 100, 0.1)  # frames further along than the budget's fraction
+    anneal(noise, progress, 100, 0.1)  # frames further along than the budget's fraction
     assert progress.annealed_frames == 5100 and noise_sigma(noise) == pytest.approx(at(5100))
-    anneal(s, progress, 100, 3.0)  # past the budget: the end of the anneal
+    anneal(noise, progress, 100, 3.0)  # past the budget: the end of the anneal
     assert progress.annealed_frames == 10_000 and noise_sigma(noise) == pytest.approx(end)

@@ -23,18 +23,14 @@ from tqdm import tqdm
 import procrl
 from procrl.baselines.decentralised import pi_record
 from procrl.baselines.pi import PIController
-from procrl.baselines.reference import RL
 from procrl.config import ConfigError, Settings
 from procrl.files import (
     BEST_FILE,
     CHECKPOINT_FILE,
-    COMPARISON_DIR,
     CONFIG_FILE,
     FINAL_FILE,
     LOG_FILE,
     METRICS_FILE,
-    REPORT_TABLE_FILE,
-    TENSORBOARD_DIR,
     write_text_atomic,
 )
 from procrl.plant.protocol import Protocol
@@ -53,6 +49,7 @@ from procrl.rl.controller import Controller
 from procrl.rl.data import transitions
 from procrl.rl.logs import RunLogger
 from procrl.rl.pipeline import Setup, setup
+from procrl.rl.summary import stop_record, summary
 
 log = logging.getLogger("procrl.train")  # the command's name, as the log lines say
 
@@ -110,12 +107,11 @@ def check_finite(s: Setup, progress: Progress, losses: dict[str, float]) -> None
         )
 
 
-def anneal(s: Setup, progress: Progress, frames: int, budget_used: float | None) -> None:
-    """Anneal the exploration noise over ``frames`` more collected frames or, under
+def anneal(noise, progress: Progress, frames: int, budget_used: float | None) -> None:
+    """Anneal the exploration ``noise`` over ``frames`` more collected frames or, under
     ``train.time_budget_s``, as far as the budget's used fraction ``budget_used`` when
     that is further along: a run the budget stops ends at the small noise, as a run
     that reaches its ``total_frames`` does."""
-    noise = noise_module(s.policy)
     target = progress.annealed_frames + frames
     if budget_used is None:
         noise.step(frames)  # TorchRL's per-frame linear decay
@@ -135,8 +131,8 @@ def learn(
     if done.any():
         progress.episode_return = batch["next", "episode_reward"][done].mean().item()
     s.buffer.extend(transitions(batch, s.d_a, algo.reward_scale))
-    anneal(s, progress, batch.numel(), budget_used)
     noise = noise_module(s.policy)
+    anneal(noise, progress, batch.numel(), budget_used)
     scalars = {
         "train/step_reward": batch["next", "reward"].mean().item(),
         "train/sigma": noise_sigma(noise),
@@ -307,15 +303,11 @@ def _loop(
                 save_checkpoint(s.run_dir / CHECKPOINT_FILE, progress, s.checkpoint_modules())
             bar.update(batch.numel())
             bar.set_postfix(_progress_fields(scalars, progress), refresh=False)
-            plateau = train_settings.plateau_frames
-            if budget is not None and time.perf_counter() - started >= budget:
+            elapsed = time.perf_counter() - started
+            stopped_on = early_stop(train_settings, progress, elapsed, evaluated == progress.frames)
+            if stopped_on is not None:
                 if evaluated != progress.frames:  # judge the actor as it is now
                     report = evaluate_and_keep_best(s, progress, logger, figure=True)
-                stopped_on = "time_budget"
-                break
-            on_plateau = plateau is not None and progress.frames - progress.best_frames >= plateau
-            if on_plateau and evaluated == progress.frames < total:
-                stopped_on = "plateau"
                 break
             if received:
                 logger.flush()
@@ -337,6 +329,20 @@ def _loop(
     )
     logger.close()
     return metrics
+
+
+def early_stop(train_settings, progress: Progress, elapsed: float, evaluated: bool) -> str | None:
+    """Why the run stops before its ``total_frames`` after this batch, or None: its
+    ``train.time_budget_s`` is spent, or (just ``evaluated``) its validation return has
+    not improved for ``train.plateau_frames``."""
+    budget, plateau = train_settings.time_budget_s, train_settings.plateau_frames
+    if budget is not None and elapsed >= budget:
+        return "time_budget"
+    if progress.frames >= train_settings.total_frames:
+        return None  # the run ends on its frames
+    if evaluated and plateau is not None and progress.frames - progress.best_frames >= plateau:
+        return "plateau"
+    return None
 
 
 def _progress_fields(scalars: dict[str, float], progress: Progress) -> dict[str, str]:
@@ -381,64 +387,10 @@ def finish(
         "run_dir": str(s.run_dir),
         "procrl": {"version": procrl.__version__, "commit": s.commit},
     }
-    if stopped_on == "time_budget":
-        metrics["stopped_on"] = stopped_on
-        metrics["time_budget_s"] = s.settings.train.time_budget_s
-    elif stopped_on == "plateau":
-        metrics["stopped_on"] = stopped_on
-        metrics["plateau_frames"] = s.settings.train.plateau_frames
+    metrics.update(stop_record(stopped_on, s.settings.train))
     if s.settings.train.baselines and judge is not None:
         metrics["comparison"] = judge(best, s.plant, s.tuned_pi(), s.run_dir, s.evaluator.test)
     if s.pi is not None:  # tuned once (warm start or comparison): what evaluations reuse
         metrics["pi"] = pi_record(s.pi)
     write_text_atomic(s.run_dir / METRICS_FILE, json.dumps(metrics, indent=2))
     return metrics
-
-
-def summary(metrics: dict) -> str:
-    """The few lines a user reads at the end of a run."""
-    run_dir = Path(metrics["run_dir"])
-    rows = [
-        f"procrl: trained {metrics['frames']} frames, {metrics['updates']} updates in "
-        f"{metrics['wall_time_s']:.0f} s",
-        f"  outputs      {run_dir}",
-    ]
-    if metrics.get("stopped_on") == "time_budget":
-        rows.insert(
-            1,
-            f"  stopped      on the time budget (train.time_budget_s="
-            f"{metrics['time_budget_s']:g}) before train.total_frames",
-        )
-    elif metrics.get("stopped_on") == "plateau":
-        rows.insert(
-            1,
-            f"  stopped      on a plateau: no better validation return in "
-            f"train.plateau_frames={metrics['plateau_frames']} frames",
-        )
-    for label in ("final", "best"):
-        m = metrics[label]
-        rows.append(
-            f"  {label:<12} validation return {m['validation']['return']:.2f}, test return "
-            f"{m['test']['return']:.2f} (IAE {m['test']['iae']:.2f}, TV {m['test']['tv']:.1f})"
-        )
-    if metrics["best"].get("frames") is not None:
-        rows.append(
-            f"  shipped      {BEST_FILE}: the best validation return, at frame "
-            f"{metrics['best']['frames']} of {metrics['frames']}"
-        )
-    if "comparison" in metrics:
-        gaps = metrics["comparison"]
-        simc = gaps.get("gap_to_simc_pct", {}).get(RL)
-        simc = f", SIMC PI {simc:+.1f} %" if simc is not None else ""
-        rows.append(
-            f"  best vs      optimum {gaps['gap_to_optimum_pct'][RL]:+.1f} %, "
-            f"tuned PI {gaps['gap_to_pi_pct'][RL]:+.1f} %{simc} (return; + is worse, "
-            f"see {run_dir / COMPARISON_DIR / REPORT_TABLE_FILE})"
-        )
-    else:
-        rows.append("  best vs      baselines not computed (train.baselines=false)")
-    rows += [
-        f"  controller   Controller.load({str(run_dir)!r})",
-        f"  tensorboard  tensorboard --logdir {run_dir / TENSORBOARD_DIR}",
-    ]
-    return "\n".join(rows)
