@@ -39,52 +39,57 @@ TARGETS = (
 )
 
 
-def references(run_dir: Path) -> tuple[float, float]:
+def references(metrics: dict, run_dir: Path) -> tuple[float, float]:
     """The optimum's and the tuned PI's test returns from the run's own comparison."""
-    metrics = json.loads((run_dir / "metrics.json").read_text())
     if "comparison" not in metrics:
         raise SystemExit(f"{run_dir} has no comparison: train it with train.baselines=true")
     mean = metrics["comparison"]["mean"]
     return mean[OPTIMUM]["return"], mean[PI]["return"]
 
 
-def read_run(run_dir: Path, seed: int | str) -> dict:
+def evaluations(run_dir: Path) -> dict[str, dict[int, float]]:
+    """The run's validation and test returns and training seconds, by frame, at each
+    evaluation (TensorBoard events, read once)."""
     events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0}).Reload()
-    tests = events.Scalars("eval/test_return")
-    training_s = {e.step: e.value for e in events.Scalars("time/training_s")}
+    keys = {"validation": "eval/return", "test": "eval/test_return", "seconds": "time/training_s"}
+    return {name: {e.step: e.value for e in events.Scalars(key)} for name, key in keys.items()}
+
+
+def read_run(run_dir: Path, seed: int | str) -> dict:
+    series = evaluations(run_dir)
+    tests, training_s = series["test"], series["seconds"]
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    optimum, pi = references(run_dir)
+    optimum, pi = references(metrics, run_dir)
     row = {
         "seed": seed,
         "optimum": optimum,
         "pi": pi,
-        "best_test": max(e.value for e in tests),
         "shipped_test": metrics["best"]["test"]["return"],
         "shipped_frames": metrics["best"]["frames"],
-        "frames": metrics["frames"],
-        "training_s": training_s.get(metrics["frames"], float("nan")),
+        "training_s": training_s.get(metrics["frames"], math.nan),
         "loop_s": metrics["wall_time_s"],
-        "run_dir": str(run_dir),
+        "series": series,
     }
     for label, target in TARGETS:
         threshold = target(optimum, pi)
         # strictly ahead of the PI; at or above the other thresholds
         hit = next(
-            (e for e in tests if e.value > threshold or (label != "PI" and e.value == threshold)),
+            (
+                f
+                for f, r in sorted(tests.items())
+                if r > threshold or (label != "PI" and r == threshold)
+            ),
             None,
         )
-        row[label] = (training_s.get(hit.step, float("nan")), hit.step) if hit else (math.nan, None)
+        row[label] = (training_s.get(hit, math.nan), hit) if hit is not None else (math.nan, None)
     return row
 
 
-def plateau_stop(run_dir: Path, plateau: int) -> tuple[int, float, int, float]:
-    """Where ``train.plateau_frames=plateau`` would have stopped this run, replayed over
-    its validation returns (a stop changes nothing before it): ``(frames, training
+def plateau_stop(series: dict, plateau: int) -> tuple[int | None, float, int, float]:
+    """Where ``train.plateau_frames=plateau`` would have stopped a run, replayed over its
+    validation returns (a stop changes nothing before it): ``(frames or None, training
     seconds, frames of the controller it ships, that controller's test return)``."""
-    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0}).Reload()
-    validation = {e.step: e.value for e in events.Scalars("eval/return")}
-    test = {e.step: e.value for e in events.Scalars("eval/test_return")}
-    training_s = {e.step: e.value for e in events.Scalars("time/training_s")}
+    validation = series["validation"]
     frames = sorted(validation)
     best, best_frames, stop = -math.inf, frames[0], None
     for f in frames:
@@ -93,8 +98,8 @@ def plateau_stop(run_dir: Path, plateau: int) -> tuple[int, float, int, float]:
         if f - best_frames >= plateau and f < frames[-1]:
             stop = f
             break
-    seconds = math.nan if stop is None else training_s.get(stop, math.nan)
-    return stop, seconds, best_frames, test[best_frames]
+    seconds = math.nan if stop is None else series["seconds"].get(stop, math.nan)
+    return stop, seconds, best_frames, series["test"][best_frames]
 
 
 def run_seed(seed: int, overrides: list[str], every: int, out: Path | None) -> dict:
@@ -151,7 +156,7 @@ def main() -> None:
         print("| " + " | ".join(cells) + " |")
     for r in rows:
         for plateau in args.plateau:
-            stop, seconds, shipped, test = plateau_stop(Path(r["run_dir"]), plateau)
+            stop, seconds, shipped, test = plateau_stop(r["series"], plateau)
             where = "never stops" if stop is None else f"stops at {stop} frames ({seconds:.0f} s)"
             print(
                 f"seed {r['seed']}: train.plateau_frames={plateau} {where} and ships frame "
