@@ -22,7 +22,8 @@ from procrl.config import ConfigError
 from procrl.files import CONF_DIR, HYDRA_DIR, LOG_FILE, remove_unused_run_dir
 from procrl.reports.comparison import judge_run
 from procrl.rl.checkpoint import ResumeError, TrainingInterrupted, resume_config
-from procrl.rl.train import TrainingDiverged, summary, train
+from procrl.rl.summary import summary
+from procrl.rl.train import TrainingDiverged, train
 
 __all__ = ["cli", "main"]
 
