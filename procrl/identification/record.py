@@ -34,12 +34,36 @@ class Record:
         Sampling period [time unit].
     source : str
         Where the record came from (a file name), for reports.
+    segments : tuple of (start, stop)
+        The record's contiguous runs of samples, ``u[start:stop]``, in order: a gap in
+        the log (missing rows, empty cells) ends one and starts the next; the fit
+        restarts its simulation at each. Empty: one segment, the whole record.
+    u_name, y_name : str
+        The columns the input and output were read from (the plant's tag names).
+    u_unit, y_unit, time_unit : str
+        Their units where the header says them (``Temp [°C]``, ``OP (%)``; a time column
+        of date-times is in seconds), else "".
+    notes : tuple of str
+        What the reader changed on the way (duplicates dropped, jitter read at the
+        median period), each one line for the user.
     """
 
     u: np.ndarray
     y: np.ndarray
     dt: float
     source: str = ""
+    segments: tuple[tuple[int, int], ...] = ()
+    u_name: str = "u"
+    y_name: str = "y"
+    u_unit: str = ""
+    y_unit: str = ""
+    time_unit: str = ""
+    notes: tuple[str, ...] = ()
+
+    @property
+    def runs(self) -> tuple[tuple[int, int], ...]:
+        """``segments``, or the whole record as one when it has none."""
+        return self.segments or ((0, self.samples),)
 
     @property
     def samples(self) -> int:
