@@ -58,9 +58,10 @@ class Uncertainty:
     def ranges(self, fit: Identification) -> dict:
         """``plant.randomize``: factors on the gain and time constant, dead-time samples."""
         model, std, scale = fit.model, fit.std, self.widen * self.confidence
-        gain = max(scale * std["gain"] / abs(model.gain), self.gain)
-        tau = max(scale * std["time_constant"] / model.time_constants[0], self.time_constant)
-        dead = max(scale * std["dead_time"] / model.dt, self.dead_time)
+        # plain floats: numpy's scalars have no YAML form
+        gain = float(max(scale * std["gain"] / abs(model.gain), self.gain))
+        tau = float(max(scale * std["time_constant"] / model.time_constants[0], self.time_constant))
+        dead = float(max(scale * std["dead_time"] / model.dt, self.dead_time))
         shift = math.floor(dead + 0.5)
         removable = model.delay_samples  # more would make θ negative: a plant ahead of u
         return {
