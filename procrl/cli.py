@@ -11,9 +11,12 @@ closest key that exists, or the key and the type its schema expects, and exit 2.
 from __future__ import annotations
 
 import difflib
+import shutil
 import sys
+import tempfile
 import warnings
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
@@ -28,6 +31,53 @@ from procrl.files import CONF_DIR
 
 # hydra's flags that choose another config: its keys are not procrl's to check
 CONFIG_FLAGS = {"--config-name", "-cn", "--config-path", "-cp", "--config-dir", "-cd"}
+IDENTIFIED = "identified"  # the plant option procrl.identify writes
+PLANT_FILE_SUFFIXES = (".yaml", ".yml")
+
+
+class PlantFileError(ValueError):
+    """A ``plant=<file>`` argument that names no readable plant file."""
+
+
+def plant_file_arguments(args: Sequence[str]) -> list[str]:
+    """``args`` with ``plant=<path>.yaml`` spelt as hydra takes a plant option from a
+    file: ``hydra.searchpath=[file://<root>] plant=<name>`` for ``<root>/plant/<name>.yaml``
+    (where procrl.identify writes it, its set-points in ``<root>/plant_setpoints/``).
+
+    Hydra loads a group's options from search-path folders only, and has no override for
+    a single file; a file outside a ``plant/`` folder is copied into one in a temporary
+    folder (the run's ``.hydra/config.yaml`` keeps what it held).
+    """
+    out, roots = [], []
+    for arg in args:
+        key, _, value = arg.partition("=")
+        if key != "plant" or not value.endswith(PLANT_FILE_SUFFIXES):
+            out.append(arg)
+            continue
+        path = Path(value).expanduser()
+        if not path.is_file():
+            raise PlantFileError(
+                f"plant={value}: no such file; give the plant file procrl.identify wrote "
+                f"(<its out>/plant/{IDENTIFIED}.yaml) or a plant option's name"
+            )
+        path = path.resolve()
+        if path.parent.name == "plant":
+            roots.append(path.parent.parent)
+        else:
+            root = Path(tempfile.mkdtemp(prefix="procrl-plant-"))
+            (root / "plant").mkdir()
+            shutil.copyfile(path, root / "plant" / f"{path.stem}.yaml")
+            roots.append(root)
+        out.append(f"plant={path.stem}")
+    if not roots:
+        return out
+    paths = [f"file://{root}" for root in roots]
+    for i, arg in enumerate(out):
+        if arg.startswith("hydra.searchpath="):
+            given = arg.partition("=")[2].strip().removeprefix("[").removesuffix("]")
+            out[i] = "hydra.searchpath=[" + ",".join([*filter(None, [given]), *paths]) + "]"
+            return out
+    return [*out, f"hydra.searchpath=[{','.join(paths)}]"]
 
 
 def _keys(node: DictConfig | ListConfig, prefix: str = "") -> Iterator[str]:
@@ -126,6 +176,13 @@ def _missing_option(error: MissingConfigException, choices: list[str]) -> str:
     text = str(error).split("\nConfig search path")[0].strip()
     group = text.partition("Available options in '")[2].partition("'")[0]
     asked = next((c for c in choices if c.startswith(f"{group}=")), None)
+    if asked == f"plant={IDENTIFIED}":
+        newest = sorted(Path("outputs/identify").glob(f"*/*/plant/{IDENTIFIED}.yaml"))
+        example = str(newest[-1]) if newest else f"<identify's out>/plant/{IDENTIFIED}.yaml"
+        return (
+            f"plant={IDENTIFIED} is the file procrl.identify wrote: give its path, "
+            f"plant={example} (procrl.identify prints the whole command)"
+        )
     if not group or asked is None or not error.options:
         return " ".join(text.split())
     options = sorted(o for o in error.options if not o.endswith("_schema"))  # schemas.py's
@@ -222,8 +279,17 @@ def one_line_warnings(prog: str) -> None:
 def check_overrides(prog: str, config_name: str, args: Sequence[str]) -> None:
     """Exit 2 with procrl's one-line message when an override names a key the config
     lacks or gives a value of the wrong type; from here on, warnings print one line each
-    (:func:`one_line_warnings`)."""
+    (:func:`one_line_warnings`). A ``plant=<file>.yaml`` in ``sys.argv`` is respelt for
+    hydra (:func:`plant_file_arguments`)."""
     one_line_warnings(prog)
+    given = list(args)
+    try:
+        args = plant_file_arguments(given)
+    except PlantFileError as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        sys.exit(2)
+    if args != given and sys.argv[1:] == given:  # hydra.main reads sys.argv
+        sys.argv[1:] = args
     message = override_problem(config_name, args)
     if message is not None:
         print(f"{prog}: {message}", file=sys.stderr)

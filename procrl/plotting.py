@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 from matplotlib.figure import Figure
 from tensordict import TensorDictBase
+
+if TYPE_CHECKING:  # a sibling of the runtime: its type only
+    from procrl.runtime import OperatingPoint
 
 ZOOM = 40  # samples shown for constant set-points
 
@@ -18,6 +22,7 @@ def tracking_figure(
     title: str = "",
     y_names: Sequence[str] | None = None,
     u_names: Sequence[str] | None = None,
+    operating_point: OperatingPoint | None = None,
 ) -> Figure:
     """Tracking (left) and input (right) of each controller in ``rollouts`` for ``episodes``.
 
@@ -25,7 +30,10 @@ def tracking_figure(
     every controller is drawn on the same axes, one colour per episode, one line style
     per controller. A plant with several outputs or inputs gets one axis per output
     (left column) and per input (right column), labelled ``y_names`` and ``u_names``.
+    With an ``operating_point`` the rollouts' deviations are drawn in the plant's units,
+    the axes labelled with its signals' names and units.
     """
+    y0, u0 = (operating_point.y, operating_point.u) if operating_point else (0.0, 0.0)
     first = next(iter(rollouts.values()))
     n_y, n_u = first["setpoint"].shape[-1], first["next", "u_last"].shape[-1]
     rows = max(n_y, n_u)
@@ -43,21 +51,25 @@ def tracking_figure(
             setpoints = rollout["setpoint"][i]
             constant = bool((setpoints == setpoints[:1]).all())
             name = (
-                "sp=" + ",".join(f"{v:g}" for v in setpoints[0].tolist())
+                "sp=" + ",".join(f"{v + y0:g}" for v in setpoints[0].tolist())
                 if constant
                 else f"episode {i}"
             )
             for out in range(n_y):
                 start = float(rollout["y_true"][i, 0, out])  # the output at t = 0
-                y = [start, *rollout["next", "y_true"][i, :, out].tolist()]
+                y = [y0 + v for v in (start, *rollout["next", "y_true"][i, :, out].tolist())]
                 axes[out, 0].plot(time, y, style, color=colour, label=f"{label}, {name}")
                 if k == 0:
-                    sp = setpoints[:, out].tolist()
+                    sp = [y0 + v for v in setpoints[:, out].tolist()]
                     axes[out, 0].step(time[:-1], sp, where="post", color=colour, lw=0.8, alpha=0.5)
             for inp in range(n_u):
-                u = rollout["next", "u_last"][i, :, inp].tolist()
+                u = [u0 + v for v in rollout["next", "u_last"][i, :, inp].tolist()]
                 axes[inp, 1].step(time[:-1], u, style, where="post", color=colour)
-    xlabel = f"time (sampling period dt = {dt:g})"
+    time_unit = operating_point.time_unit if operating_point is not None else ""
+    unit = f" [{time_unit}]" if time_unit else ""
+    xlabel = f"time{unit} (sampling period dt = {dt:g})"
+    if operating_point is not None:
+        y_names, u_names = [operating_point.label("y")], [operating_point.label("u")]
     for out in range(n_y):
         label = "output y" if y_names is None else f"output {y_names[out]}"
         axes[out, 0].set(ylabel=label)

@@ -18,10 +18,12 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +32,10 @@ import numpy as np
 # What procrl.export writes and this module reads (kept here: procrl.files imports torch).
 ONNX_FILE = "controller.onnx"  # the exported controller in a run directory
 FORMAT = "procrl.onnx_controller"
-VERSION = 3  # 3: several outputs and inputs (procrl.signals); 2 adds procrl.structure
-READS = ("1", "2", "3")
+# 4: the plant's units (procrl.operating_point); 3: several outputs and inputs
+# (procrl.signals); 2 adds procrl.structure
+VERSION = 4
+READS = ("1", "2", "3", "4")
 INPUT_WINDOW, INPUT_HISTORY, OUTPUT = "window", "u_history", "u"
 PADDINGS = ("rest", "same")
 # metadata_props of the ONNX model: every value a string (JSON where not plain text)
@@ -51,8 +55,96 @@ META_PI = "procrl.pi"  # JSON {"kp", "ki"}: the PI tuned on the training plant
 META_PLANT = "procrl.plant"  # JSON of the run's plant config (for the record)
 META_STRUCTURE = "procrl.structure"  # JSON of the internal model's as_dict(), absent: none
 META_SIGNALS = "procrl.signals"  # JSON {"y", "y_aux", "u"}: the plant's names (several loops)
+# JSON of OperatingPoint.as_dict(): the plant's units the controller speaks; absent: deviations
+META_OPERATING_POINT = "procrl.operating_point"
 INSTALL_HINT = "pip install 'procrl[deploy]' (or: pip install numpy onnxruntime)"
 BOUND_TOLERANCE = 1e-6  # an input this close to a bound [actuator spans] sits at it
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """The operating point a plant's model is written around, and the units of its
+    signals: a controller with one speaks the plant's units at its interface.
+
+    The model, the window, the networks and the internal model work in deviations from
+    the operating point; ``step`` takes the measured output and the set-point in the
+    plant's units (``y``, ``setpoint``: PV and SP) and returns the input in the plant's
+    units (``u``: OP), ``u = u_op + u_deviation``.
+
+    Parameters
+    ----------
+    u, y : float
+        The input and output at the operating point [u unit], [y unit].
+    u_name, y_name : str
+        The signals' names (the record's columns or tags, e.g. ``FIC101.OP``).
+    u_unit, y_unit, time_unit : str
+        Their units ("" where unknown).
+
+    Examples
+    --------
+    >>> point = OperatingPoint(u=40.0, y=60.0, u_unit="%", y_unit="m3/h")
+    >>> point.deviation(y=62.0, setpoint=62.5)
+    (2.0, 2.5)
+    >>> point.plant_u(-1.5)
+    38.5
+    """
+
+    u: float = 0.0
+    y: float = 0.0
+    u_name: str = "u"
+    y_name: str = "y"
+    u_unit: str = ""
+    y_unit: str = ""
+    time_unit: str = ""
+
+    def __post_init__(self) -> None:
+        for name in ("u", "y"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"operating_point.{name} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"operating_point.{name} must be finite, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        for name in ("u_name", "y_name", "u_unit", "y_unit", "time_unit"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(
+                    f"operating_point.{name} must be text, got {getattr(self, name)!r}"
+                )
+
+    @classmethod
+    def from_dict(cls, fields: Mapping[str, Any] | None) -> OperatingPoint | None:
+        """The point of a plant file, controller file or ONNX metadata (None: none)."""
+        if fields is None:
+            return None
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(fields) - known)
+        if unknown:
+            raise ValueError(
+                f"operating_point has keys {unknown} this procrl does not know "
+                f"(it takes {sorted(known)})"
+            )
+        return cls(**dict(fields))
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def deviation(self, *, y, setpoint):
+        """``(y - y_op, setpoint - y_op)``: the measured sample as the model sees it."""
+        return y - self.y, setpoint - self.y
+
+    def plant_u(self, u):
+        """``u_op + u``: the input in the plant's units."""
+        return u + self.u
+
+    def label(self, signal: str) -> str:
+        """``"FIC101.PV [m3/h]"``: a signal's name with its unit, for tables and figures."""
+        name, unit = (self.y_name, self.y_unit) if signal == "y" else (self.u_name, self.u_unit)
+        return f"{name} [{unit}]" if unit else name
+
+
+def operating_point_of(controller: Any) -> OperatingPoint | None:
+    """The operating point a controller speaks (None: it works in deviations)."""
+    return getattr(controller, "operating_point", None)
 
 
 class InternalModel:
@@ -706,6 +798,10 @@ class OnnxController:
     model : InternalModel or MultiLoopModel, optional
         The internal-model structure the controller was trained in (``procrl.structure``
         in the metadata): the window then holds ``(ŷ, ê)`` instead of ``(y, sp - y)``.
+    operating_point : OperatingPoint, optional
+        The plant's operating point and units (``procrl.operating_point``): ``step``,
+        ``resume``, ``hold``, ``clip``, ``u_min``/``u_max``, ``setpoint_range`` and
+        ``tuned_pi`` then speak the plant's units; the graph runs in deviations.
     """
 
     def __init__(
@@ -715,6 +811,7 @@ class OnnxController:
         window_padding: str,
         metadata: Mapping[str, str] | None = None,
         model: InternalModel | MultiLoopModel | None = None,
+        operating_point: OperatingPoint | None = None,
     ) -> None:
         self.n_features, self.n_u = int(dims.get("n_features", 2)), int(dims.get("n_u", 1))
         self.vector = self.n_u > 1 or self.n_features - model_features(model) > 2
@@ -731,13 +828,23 @@ class OnnxController:
         self.window_padding = window_padding
         self.metadata = dict(metadata or {})
         self.model = model
+        if operating_point is not None and self.vector:
+            raise ValueError(
+                "an operating point is a one-loop controller's: this one has "
+                f"{self.n_u} input(s) and {self.n_features} features a sample"
+            )
+        self.operating_point = operating_point
+        self._point = operating_point or OperatingPoint()  # zeros: deviations are the units
         if self.vector:  # one bound per input
-            self.u_min = np.broadcast_to(np.asarray(dims["u_min"], float), (self.n_u,)).copy()
-            self.u_max = np.broadcast_to(np.asarray(dims["u_max"], float), (self.n_u,)).copy()
+            low = np.broadcast_to(np.asarray(dims["u_min"], float), (self.n_u,)).copy()
+            high = np.broadcast_to(np.asarray(dims["u_max"], float), (self.n_u,)).copy()
         else:
-            self.u_min, self.u_max = float(dims["u_min"]), float(dims["u_max"])
+            low, high = float(dims["u_min"]), float(dims["u_max"])
         # the torch controller clamps its float32 output with bounds cast to float32
-        self._bounds = np.float32(self.u_min), np.float32(self.u_max)
+        self._bounds = np.float32(low), np.float32(high)
+        self._deviation_bounds = low, high
+        # the actuator's limits in the plant's units
+        self.u_min, self.u_max = self._point.plant_u(low), self._point.plant_u(high)
         # The graph reads the state's arrays and writes u in place (an I/O binding: no
         # copies, no feed dict per call).
         self._u_array = np.zeros((1, self.n_u), dtype=np.float32)
@@ -775,6 +882,12 @@ class OnnxController:
             return np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)
         return min(max(float(u), self.u_min), self.u_max)
 
+    def _clip_deviation(self, u):
+        low, high = self._deviation_bounds
+        if self.vector:
+            return np.clip(np.asarray(u, dtype=float), low, high)
+        return min(max(float(u), low), high)
+
     def resume(self, *, y, setpoint, u, keep_model: bool = False, y_aux=None) -> None:
         """Take over a loop that holds ``y`` at input ``u`` (after a fault, a fallback or
         manual mode): the window as if this sample had held for all of it, the past
@@ -795,7 +908,9 @@ class OnnxController:
             self._check_finite("resume", y, setpoint)
             if not math.isfinite(u):
                 raise ValueError(f"OnnxController.resume needs a finite u, got u={u}")
-        u = self.clip(u)
+            y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
+            u = u - self._point.u
+        u = self._clip_deviation(u)
         if self.model is not None and not keep_model:
             self.model.rest(u, y)
         self.state.resume(y=y, setpoint=setpoint, u=u, model=self.model, y_aux=y_aux)
@@ -804,7 +919,7 @@ class OnnxController:
         """A sample the controller did not choose, with ``u`` applied (a sensor fault
         held it): the internal model moves on ``u``, the trim and the window stay."""
         if self.model is not None and np.all(np.isfinite(u)):
-            self.model.hold(self.clip(u))
+            self.model.hold(self._clip_deviation(u - self._point.u))
 
     def step(self, *, y, setpoint, y_aux=None):
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``: numbers
@@ -816,6 +931,7 @@ class OnnxController:
             )
         else:
             self._check_finite("step", y, setpoint)
+            y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
         self.state.push(y=y, setpoint=setpoint, model=self.model, y_aux=y_aux)
         self.session.run_with_iobinding(self._binding)
         clipped = np.clip(self._u_array[0], *self._bounds)
@@ -823,7 +939,7 @@ class OnnxController:
         self.state.record(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
-        return u_value
+        return u_value if self.vector else self._point.plant_u(u_value)
 
     @staticmethod
     def _check_finite(method: str, y: float, setpoint: float) -> None:
@@ -835,8 +951,8 @@ class OnnxController:
     @property
     def setpoint_range(self) -> tuple[float, float] | None:
         """The set-points ``(low, high)`` the controller was trained for, the same for
-        every tracked output (None if the file does not say: exported without the run's
-        config)."""
+        every tracked output, in the plant's units (None if the file does not say:
+        exported without the run's config)."""
         value = _json(self.metadata.get(META_SETPOINT_RANGE))
         return None if value is None else (float(value[0]), float(value[1]))
 
@@ -853,7 +969,8 @@ class OnnxController:
         return float(value["kp"]), float(value["ki"])
 
     def tuned_pi(self) -> PIController | DecentralisedPI | None:
-        """The PI that training tuned, with this controller's input bounds (or None)."""
+        """The PI that training tuned, with this controller's input bounds and units (or
+        None)."""
         gains = self.pi_gains
         if gains is None:
             return None
@@ -862,7 +979,7 @@ class OnnxController:
             return DecentralisedPI(
                 gains["pairs"], gains["kp"], gains["ki"], self.u_min, self.u_max, u_start
             )
-        return PIController(*gains, self.u_min, self.u_max)
+        return PIController(*gains, self.u_min, self.u_max, u_start=self._point.u)
 
     @classmethod
     def load(cls, path: str | Path, *, threads: int = 1) -> OnnxController:
@@ -905,11 +1022,13 @@ class OnnxController:
         structure = _json(metadata.get(META_STRUCTURE))
         try:
             model = None if structure is None else model_from_dict(structure)
+            point = OperatingPoint.from_dict(_json(metadata.get(META_OPERATING_POINT)))
+            return cls(session, dims, padding, metadata, model, point)
         except (TypeError, ValueError, KeyError) as error:
             raise ValueError(
-                f"{path} has a broken {META_STRUCTURE} entry ({error}): export the run again"
+                f"{path} has a broken {META_STRUCTURE} or {META_OPERATING_POINT} entry "
+                f"({error}): export the run again"
             ) from None
-        return cls(session, dims, padding, metadata, model)
 
 
 def _json(text: str | None) -> Any:
@@ -991,8 +1110,8 @@ def _check(path: Path, metadata: dict[str, str], session: Any) -> tuple[dict[str
 
 
 def _check_gain(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
-        raise ValueError(f"PI gain {name} must be a number >= 0, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"PI gain {name} must be a finite number, got {value!r}")
     return float(value)
 
 
@@ -1000,33 +1119,45 @@ class PIController:
     """Discrete PI in velocity form, saturated without windup.
 
     ``u_t = clip(u_{t-1} + kp (e_t - e_{t-1}) + ki e_t, u_min, u_max)``, ``e = sp - y``,
-    from ``u_{-1} = 0`` and ``e_{-1} = 0`` (so ``u_0 = (kp + ki) e_0``: the proportional
-    kick on the first error, as a positional PI ``kp e_t + ki Σ e`` would give). The
-    integrator is the clipped ``u_{t-1}`` itself, hence no windup.
+    from ``u_{-1} = u_start`` and ``e_{-1} = 0`` (so ``u_0 = u_start + (kp + ki) e_0``:
+    the proportional kick on the first error, as a positional PI ``kp e_t + ki Σ e``
+    would give). The integrator is the clipped ``u_{t-1}`` itself, hence no windup.
 
     Parameters
     ----------
-    kp : float >= 0
-        Proportional gain [u unit / y unit].
-    ki : float >= 0
+    kp : float
+        Proportional gain [u unit / y unit]; negative for a reverse-acting process (a
+        negative gain), with ``ki`` of the same sign.
+    ki : float
         Integral gain per sample [u unit / (y unit · sample)].
     u_min, u_max : float, u_min < u_max
         Actuator limits [u unit].
+    u_start : float
+        The input at rest before the first sample [u unit]: 0 in deviations, the
+        operating point's input in the plant's units.
     """
 
-    def __init__(self, kp: float, ki: float, u_min: float, u_max: float) -> None:
+    def __init__(
+        self, kp: float, ki: float, u_min: float, u_max: float, *, u_start: float = 0.0
+    ) -> None:
         self.kp, self.ki = _check_gain("kp", kp), _check_gain("ki", ki)
+        if self.kp * self.ki < 0:
+            raise ValueError(
+                f"PI gains kp = {kp} and ki = {ki} have opposite signs: both follow the "
+                "sign of the process gain"
+            )
         if not u_min < u_max:
             raise ValueError(f"PI u_min = {u_min} must be below u_max = {u_max}")
         self.u_min, self.u_max = float(u_min), float(u_max)
+        self.u_start = float(u_start)
         self.reset()
 
     def __repr__(self) -> str:
         return f"PIController(kp={self.kp:.4g}, ki={self.ki:.4g})"
 
     def reset(self) -> None:
-        """Plant at rest: ``u_{-1} = 0``, ``e_{-1} = 0``."""
-        self._u_last, self._error_last = 0.0, 0.0
+        """Plant at rest: ``u_{-1} = u_start``, ``e_{-1} = 0``."""
+        self._u_last, self._error_last = self.u_start, 0.0
 
     def track(self, *, y: float, setpoint: float, u: float) -> None:
         """Record a sample where another law applied ``u``: the next :meth:`step`

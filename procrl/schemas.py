@@ -218,6 +218,10 @@ class PlantConfig:
     # the identification.json procrl.identify fitted this plant in (null: a typed plant);
     # procrl.evaluate protocol=robustness also drifts over the region it records
     identification: str | None = None
+    # the point num/den/u_min/u_max are deviations from, and the signals' names and units
+    # (procrl.runtime.OperatingPoint: u, y, u_name, y_name, u_unit, y_unit, time_unit);
+    # set-points, the controller, serve and the figures then speak the plant's units
+    operating_point: dict[str, Any] | None = None
 
 
 @dataclass

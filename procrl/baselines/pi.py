@@ -88,7 +88,8 @@ def tune_pi(
     Parameters
     ----------
     plant : PlantSpec
-        The process; its steady-state gain must be positive (direct acting).
+        The process, direct acting (a positive steady-state gain) or reverse acting
+        (negative: the gains then come out negative, as the process gain's sign).
     setpoints : sequence of float
         Set-points of the tuning episodes [y unit], each one episode from rest.
     alpha : list of float
@@ -105,13 +106,14 @@ def tune_pi(
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"tune_pi steps must be an integer >= 1 [samples], got {steps!r}")
     gain = plant.steady_state_gain
-    if not gain > 0:
-        raise ValueError(f"tune_pi needs a direct-acting plant (gain > 0), got gain {gain}")
-    scale = 1.0 if math.isinf(gain) else 1.0 / gain
+    if not (gain != 0 and not math.isnan(gain)):
+        raise ValueError(f"tune_pi needs a plant with a non-zero gain, got gain {gain}")
+    sign = math.copysign(1.0, gain)  # a reverse-acting process needs negative gains
+    scale = sign if math.isinf(gain) else 1.0 / gain
 
     def cost(gains: np.ndarray) -> np.ndarray:
         gains = np.atleast_2d(gains)
-        if np.any(gains < 0):
+        if np.any(sign * gains < 0):
             return np.full(len(gains), np.inf)
         returns = simulate_pi_returns(
             plant, gains[:, 0], gains[:, 1], setpoints, alpha=alpha, steps=steps
@@ -127,13 +129,14 @@ def tune_pi(
 def _grid_then_refine(
     cost: Callable[[np.ndarray], np.ndarray], scale: float, starts: int
 ) -> np.ndarray:
-    """``(kp, ki)`` minimising ``cost``: a grid ``kp ∈ [0, 4/K]``, ``ki ∈ (0, 1/K]``, then
-    Nelder-Mead from its ``starts`` best points, keeping the best result."""
+    """``(kp, ki)`` minimising ``cost``: a grid ``kp ∈ [0, 4/K]``, ``ki ∈ (0, 1/K]`` (``scale
+    = 1/K``, negative for a reverse-acting process), then Nelder-Mead from its ``starts``
+    best points, keeping the best result."""
     kp_grid = scale * np.linspace(0.0, 4.0, _GRID_POINTS)
     ki_grid = scale * np.linspace(1.0 / (_GRID_POINTS - 1), 1.0, _GRID_POINTS)
     grid = np.stack(np.meshgrid(kp_grid, ki_grid, indexing="ij"), -1).reshape(-1, 2)
     best_points = grid[np.argsort(cost(grid))[:starts]]
-    options = {"xatol": 1e-4 * scale, "fatol": 1e-6}
+    options = {"xatol": 1e-4 * abs(scale), "fatol": 1e-6}
     refined = [
         minimize(lambda g: float(cost(g)[0]), start, method="Nelder-Mead", options=options)
         for start in best_points

@@ -19,6 +19,8 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, StepCounter
 from tqdm import tqdm
 
+from procrl.runtime import operating_point_of
+
 # The names of the controllers in every comparison's tables and figures.
 RL, PI, OPTIMUM = "procrl", "PI (tuned)", "optimum (knows the plant)"
 
@@ -55,6 +57,8 @@ def rollout_controllers(
     controllers : sequence of controller objects, length ``copies``
         Each with ``reset()`` and ``step(*, y, setpoint) -> u`` [u unit]; reset first.
         With one output and one input they take and return numbers, otherwise arrays.
+        One with an ``operating_point`` (a controller file of an identified plant) is
+        driven in the plant's units, the env's deviations moved by that point.
     progress : str or None
         The label of a bar of the episode's steps on stderr, shown when stderr is a
         terminal (for controllers that take seconds, as the optimum does); None: no bar.
@@ -73,6 +77,8 @@ def rollout_controllers(
         )
     for controller in controllers:
         controller.reset()
+    # a controller that speaks a plant's units gets them; the env runs in deviations
+    points = [operating_point_of(controller) for controller in controllers]
     action_shape = env.action_spec.shape
 
     scalar = env.observation_spec["y"].shape[-1] == 1 and action_shape[-1] == 1
@@ -84,8 +90,11 @@ def rollout_controllers(
         else:  # one array per copy
             y = list(tensordict["y"].reshape(copies, -1).double().numpy())
             setpoint = list(tensordict["setpoint"].reshape(copies, -1).double().numpy())
-        pairs = zip(controllers, y, setpoint, strict=True)
-        actions = [controller.step(y=y_t, setpoint=sp_t) for controller, y_t, sp_t in pairs]
+        pairs = zip(controllers, points, y, setpoint, strict=True)
+        actions = [
+            c.step(y=y_t + p.y, setpoint=sp_t + p.y) - p.u if p else c.step(y=y_t, setpoint=sp_t)
+            for c, p, y_t, sp_t in pairs
+        ]
         action = torch.as_tensor(np.asarray(actions, dtype=np.float32))
         tensordict["action"] = action.reshape(action_shape)
         return tensordict

@@ -64,7 +64,7 @@ def simc_pi(plant: PlantSpec, tau_c: float | None = None) -> PIController:
     Parameters
     ----------
     plant : PlantSpec
-        A stable, direct-acting process.
+        A stable process; reverse acting (a negative gain) gives negative gains.
     tau_c : float > 0 or None
         Desired closed-loop time constant [time unit]; default the effective dead time.
     """
@@ -78,9 +78,10 @@ def simc_from_fopdt(
     plant: PlantSpec,
     tau_c: float | None = None,
 ) -> PIController:
-    """:func:`simc_pi` from an FOPDT fit already made (:func:`fit_fopdt`'s tuple)."""
-    if gain < 0:
-        raise ValueError(f"simc_pi needs a direct-acting plant (gain > 0), got gain {gain}")
+    """:func:`simc_pi` from an FOPDT fit already made (:func:`fit_fopdt`'s tuple); the
+    gains take the sign of the process ``gain``."""
+    if not (gain != 0 and math.isfinite(gain)):
+        raise ValueError(f"simc_pi needs a finite, non-zero process gain, got {gain}")
     dead_time = fitted_dead_time + plant.period / 2  # the hold's half period
     if tau_c is None:
         tau_c = dead_time

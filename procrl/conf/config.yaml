@@ -7,6 +7,7 @@ defaults:
   - training_schema       # the typed keys (procrl.schemas)
   - plant: paper
   - setpoint: paper
+  - optional plant_setpoints: ${plant}  # a plant file's own set-points (procrl.identify's)
   - reward: paper
   - network: lstm
   - structure: internal_model

@@ -26,7 +26,7 @@ uncertainty:           # the training family: half-widths max(widen · confidenc
 mismatch_filter: 1.0   # the printed command's structure.mismatch_filter [samples]: the shipped
                        # controller's low-pass on y - ŷ against the sensor's noise (its
                        # training runs unfiltered: structure.training_mismatch_filter=0)
-setpoint:              # the set-points to train for, in deviations from the operating point
-  low: null            # null: procrl.train's default (0 … 5)
-  high: null
+setpoint:              # the set-points to train for, in the record's units of y
+  low: null            # null: the PV's range in the record, widened by 10 % of its span
+  high: null           # on each side (within what the actuator's limits hold)
 out: outputs/identify/${now:%Y-%m-%d}/${now:%H-%M-%S}  # where the files go

@@ -56,6 +56,7 @@ from procrl.runtime import (
     META_DIMS,
     META_FORMAT,
     META_NETWORK,
+    META_OPERATING_POINT,
     META_PADDING,
     META_PI,
     META_PLANT,
@@ -167,6 +168,11 @@ def metadata(ctrl: Controller, source: Path) -> dict[str, str]:
         META_SHA256: hashlib.sha256(source.read_bytes()).hexdigest(),
         META_TRAINING: json.dumps(ctrl.metadata, default=str),
         **({} if ctrl.model is None else {META_STRUCTURE: json.dumps(ctrl.model.as_dict())}),
+        **(
+            {}
+            if ctrl.operating_point is None
+            else {META_OPERATING_POINT: json.dumps(ctrl.operating_point.as_dict())}
+        ),
     }
 
 

@@ -112,13 +112,15 @@ class SimulatedPlant:
 
     ``y`` is the measured output (a number) of a plant of one loop; of several, or of
     an ODE plant, ``measured`` holds every measured output (the tracked ones, then those
-    without a set-point) and ``u`` every input.
+    without a set-point) and ``u`` every input. A plant with an operating point (an
+    identified one) is served in its units: ``y`` and ``u`` are the PV and the OP, its
+    model steps their deviations.
     """
 
     def __init__(self, cfg: DictConfig) -> None:
         import torch
 
-        from procrl.plant.build import make_plant
+        from procrl.plant.build import make_operating_point, make_plant
         from procrl.plant.disturbances import Disturbances
         from procrl.plant.env import make_process
         from procrl.plant.setpoints import PiecewiseConstantSetpoints
@@ -142,10 +144,12 @@ class SimulatedPlant:
             seed=int(cfg.seed),
         )
         self.state = self.env.reset()
+        point = None if self.vector else make_operating_point(cfg.plant)
+        self._y0, self._u0 = (point.y, point.u) if point is not None else (0.0, 0.0)
         u0 = getattr(self.spec, "u0", None)  # an ODE plant starts at rest at u0
-        self.u = [float(v) for v in u0] if u0 is not None else [0.0] * self.n_u
-        self.u_min = _per_input(self.spec.u_min, self.n_u)
-        self.u_max = _per_input(self.spec.u_max, self.n_u)
+        self.u = [float(v) for v in u0] if u0 is not None else [self._u0] * self.n_u
+        self.u_min = [v + self._u0 for v in _per_input(self.spec.u_min, self.n_u)]
+        self.u_max = [v + self._u0 for v in _per_input(self.spec.u_max, self.n_u)]
 
     @property
     def names(self) -> dict[str, list[str]]:
@@ -161,12 +165,12 @@ class SimulatedPlant:
 
     @property
     def y(self) -> float:
-        return float(self.state["y"][0])
+        return float(self.state["y"][0]) + self._y0
 
     @property
     def measured(self) -> list[float]:
         """Every measured output: the tracked ones, then those without a set-point."""
-        values = self.state["y"].tolist()
+        values = [v + self._y0 for v in self.state["y"].tolist()]
         if self.n_aux:
             values += self.state["y_aux"].tolist()
         return [float(v) for v in values]
@@ -174,7 +178,7 @@ class SimulatedPlant:
     @property
     def y_start(self) -> list[float]:
         """The tracked outputs now (the start, before any step)."""
-        return [float(v) for v in self.state["y"].tolist()]
+        return [float(v) + self._y0 for v in self.state["y"].tolist()]
 
     @property
     def sample(self) -> int:
@@ -188,7 +192,7 @@ class SimulatedPlant:
             min(max(float(v), low), high)
             for v, low, high in zip(u, self.u_min, self.u_max, strict=True)
         ]
-        self.state.set("action", torch.tensor(self.u))
+        self.state.set("action", torch.tensor([v - self._u0 for v in self.u]))
         self.state = self.env.step(self.state)["next"]
         return self.measured
 
@@ -460,7 +464,7 @@ def _serve_arguments(identifiers: dict[str, list[str]], names, index: int) -> st
 def _describe(plant: SimulatedPlant) -> str:
     spec = plant.spec
     if not plant.vector:
-        bounds = f"u in [{spec.u_min}, {spec.u_max}]"
+        bounds = f"u in [{plant.u_min[0]:g}, {plant.u_max[0]:g}]"  # the plant's units
         return f"G(z) = {list(spec.num)} / {list(spec.den)} (dt {spec.period:g}, {bounds})"
     names = plant.names
     inputs = ", ".join(

@@ -7,6 +7,7 @@ trains on it. Bad data is refused before anything is written: exit 2, one line.
 from __future__ import annotations
 
 import json
+import math
 import shlex
 import sys
 import time
@@ -22,11 +23,13 @@ from procrl.cli import check_overrides
 from procrl.files import CONF_DIR
 from procrl.identification.fit import identify
 from procrl.identification.plant_file import (
-    PLANT_OPTION,
     Uncertainty,
+    default_setpoints,
     nominal_plant,
+    operating_point,
     plant_config,
     plant_yaml,
+    setpoint_yaml,
     write_plant,
 )
 from procrl.identification.record import DataError, check_record, read_csv
@@ -53,31 +56,52 @@ def run(cfg: DictConfig) -> dict:
         validation_fraction=cfg.validation_fraction,
         max_dead_time=cfg.max_dead_time,
     )
-    if fit.model.gain < 0:
-        raise DataError(
-            f"data={record.source}: the process is reverse acting (gain {fit.model.gain:.4g}); "
-            "procrl's baselines take direct-acting processes: record u with its sign flipped "
-            "(and u_min, u_max as -u_max, -u_min)"
-        )
     try:
         uncertainty = Uncertainty(**OmegaConf.to_container(cfg.uncertainty))
         nominal = nominal_plant(fit, record, cfg.u_min, cfg.u_max)
         ranges = uncertainty.ranges(fit)
         PlantRandomization.from_config(ranges, nominal)
+        point = operating_point(fit, record)
     except (TypeError, ValueError) as error:
         raise DataError(str(error)) from None
+    setpoints = _setpoints(cfg, fit, record)
     out = Path(cfg.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    config = plant_config(nominal, ranges, out / REPORT_FILE)
-    path = write_plant(out, plant_yaml(fit, record, config, uncertainty))
+    config = plant_config(nominal, ranges, out / REPORT_FILE, point)
+    path, setpoint_file = write_plant(
+        out, plant_yaml(fit, record, config, uncertainty), setpoint_yaml(*setpoints, point)
+    )
     report = _report(cfg, record, fit, nominal, ranges, uncertainty, started)
+    report["operating_point"] = point.as_dict()
+    report["setpoints"] = {"low": setpoints[0], "high": setpoints[1]}
     (out / REPORT_FILE).write_text(json.dumps(report, indent=2) + "\n")
     matplotlib.use("Agg")
     from procrl.identification.figure import fit_figure  # matplotlib's backend chosen first
 
     fit_figure(record, fit).savefig(out / FIGURE_FILE, dpi=110)
-    report["files"] = [str(path), str(out / REPORT_FILE), str(out / FIGURE_FILE)]
+    report["files"] = [str(p) for p in (path, setpoint_file, out / REPORT_FILE, out / FIGURE_FILE)]
+    report["plant_file"] = str(path)
     return report
+
+
+def _setpoints(cfg: DictConfig, fit, record) -> tuple[float, float]:
+    """The set-points to train for [y unit]: ``setpoint.low/high`` where given, else the
+    PV's range in the record widened (:func:`default_setpoints`)."""
+    low, high = default_setpoints(fit, record, cfg.u_min, cfg.u_max)
+    given = {k: cfg.setpoint[k] for k in ("low", "high") if cfg.setpoint[k] is not None}
+    for key, value in given.items():
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise DataError(
+                f"setpoint.{key} must be a number in {record.y_name}'s units, got {value!r}"
+            )
+    low, high = float(given.get("low", low)), float(given.get("high", high))
+    if not low < high:
+        raise DataError(f"setpoint.low = {low:g} must be below setpoint.high = {high:g}")
+    return low, high
 
 
 def _report(cfg, record, fit, nominal, ranges, uncertainty, started) -> dict:
@@ -86,7 +110,7 @@ def _report(cfg, record, fit, nominal, ranges, uncertainty, started) -> dict:
     return {
         "procrl": version("procrl"),
         "data": record.summary(),
-        "operating_point": {"u": record.u0, "y": fit.y0},
+        "operating_point": {"u": record.u0, "y": float(fit.y0)},
         "u_limits": [float(cfg.u_min), float(cfg.u_max)],
         **fit.as_dict(),
         "plant": {
@@ -109,19 +133,16 @@ def _report(cfg, record, fit, nominal, ranges, uncertainty, started) -> dict:
     }
 
 
-def train_command(out: Path, cfg: DictConfig) -> str:
-    """The ``procrl.train`` line that trains on the identified plant, from any folder."""
+def train_command(plant_file: Path, cfg: DictConfig) -> str:
+    """The ``procrl.train`` line that trains on the identified plant, from any folder:
+    the plant file by its absolute path (its set-points lie beside it)."""
     words = [
         "python",
         "-m",
         "procrl.train",
-        f"hydra.searchpath=[file://{out}]",
-        f"plant={PLANT_OPTION}",
+        f"plant={plant_file}",
         f"structure.mismatch_filter={cfg.mismatch_filter:g}",
         "structure.training_mismatch_filter=0",
-    ]
-    words += [
-        f"setpoint.{k}={cfg.setpoint[k]}" for k in ("low", "high") if cfg.setpoint[k] is not None
     ]
     return shlex.join(words)
 
@@ -144,9 +165,17 @@ def main(cfg: DictConfig) -> None:
         f"{std['time_constant']:.2g}, θ = {values['dead_time']:.4g} ± {std['dead_time']:.2g}; "
         f"SIMC PI kp {report['simc_pi']['kp']:.4g}, ki {report['simc_pi']['ki']:.4g}"
     )
+    point, setpoints = report["operating_point"], report["setpoints"]
+    y_unit = f" {point['y_unit']}" if point["y_unit"] else ""
+    u_unit = f" {point['u_unit']}" if point["u_unit"] else ""
+    print(
+        f"  operating point {point['u_name']} = {point['u']:g}{u_unit}, {point['y_name']} = "
+        f"{point['y']:.4g}{y_unit}; set-points trained for {setpoints['low']:g} … "
+        f"{setpoints['high']:g}{y_unit}: the controller takes and returns these units"
+    )
     for path in report["files"]:
         print(f"  written: {path}")
-    print(train_command(Path(cfg.out).resolve(), cfg))
+    print(train_command(Path(report["plant_file"]), cfg))
 
 
 def cli() -> None:

@@ -1,6 +1,7 @@
 """An identified model as the plant config ``procrl.train`` takes: the sampled model in
-``z`` at its nominal, the actuator limits in deviations from the operating point, and
-``plant.randomize`` ranges from the fit's confidence region."""
+``z`` at its nominal, the actuator limits in deviations from the operating point, the
+operating point and the record's units (what the controller speaks), ``plant.randomize``
+ranges from the fit's confidence region; beside it, the set-points to train for."""
 
 from __future__ import annotations
 
@@ -8,13 +9,19 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from procrl.identification.fit import Identification
 from procrl.identification.record import Record
 from procrl.plant.spec import PlantSpec
+from procrl.runtime import OperatingPoint
 
 PLANT_OPTION = "identified"  # the plant group option: plant=identified
+# the group whose option of the plant's name sets its training set-points (config.yaml's
+# ``optional plant_setpoints: ${plant}``)
+SETPOINTS_GROUP = "plant_setpoints"
+SETPOINT_MARGIN = 0.1  # the trained set-points reach this share of the PV's span beyond it
 
 
 @dataclass(frozen=True)
@@ -85,7 +92,57 @@ def nominal_plant(fit: Identification, record: Record, u_min: float, u_max: floa
     )
 
 
-def plant_config(nominal: PlantSpec, randomize: dict, identification: Path) -> dict:
+def operating_point(fit: Identification, record: Record) -> OperatingPoint:
+    """The record's operating point (its first input and the fitted output there) with
+    the names and units of its columns."""
+    return OperatingPoint(
+        u=record.u0,
+        y=float(fit.y0),
+        u_name=record.u_name,
+        y_name=record.y_name,
+        u_unit=record.u_unit,
+        y_unit=record.y_unit,
+        time_unit=record.time_unit,
+    )
+
+
+def default_setpoints(
+    fit: Identification, record: Record, u_min: float, u_max: float
+) -> tuple[float, float]:
+    """The set-points to train for [y unit]: the span of the model's output over the
+    record (the PV's range without its noise), widened by :data:`SETPOINT_MARGIN` of that
+    span on each side, within what the process holds at steady state inside the
+    actuator's limits."""
+    low, high = float(np.min(fit.simulated)), float(np.max(fit.simulated))
+    margin = SETPOINT_MARGIN * max(high - low, 1e-9)
+    gain = fit.model.gain
+    reach = sorted(fit.y0 + gain * (u - record.u0) for u in (u_min, u_max))
+    low, high = max(low - margin, reach[0]), min(high + margin, reach[1])
+    digits = max(0, 3 - math.floor(math.log10(max(high - low, 1e-12))))
+    return round(low, digits), round(high, digits)
+
+
+def setpoint_yaml(low: float, high: float, point: OperatingPoint) -> str:
+    """The set-point option beside the plant option: what ``plant=<its file>`` trains
+    for unless ``setpoint.low/high=`` say otherwise."""
+    unit = f" [{point.y_unit}]" if point.y_unit else ""
+    return "\n".join(
+        [
+            "# @package setpoint",
+            f"# The set-points {point.y_name} is trained for{unit}, in the record's units:",
+            f"# its range in the record widened by {SETPOINT_MARGIN:.0%} of its span on each side",
+            "# (procrl.identify; override with setpoint.low=, setpoint.high=).",
+            f"low: {low!r}",
+            f"high: {high!r}",
+            "integer: false",
+            "",
+        ]
+    )
+
+
+def plant_config(
+    nominal: PlantSpec, randomize: dict, identification: Path, point: OperatingPoint
+) -> dict:
     """The plant group option's keys (after its defaults list)."""
     return {
         "_target_": "procrl.plant.spec.PlantSpec",
@@ -98,6 +155,7 @@ def plant_config(nominal: PlantSpec, randomize: dict, identification: Path) -> d
         "allow_unstable": False,
         "randomize": randomize,
         "identification": str(identification),
+        "operating_point": point.as_dict(),
     }
 
 
@@ -112,7 +170,11 @@ def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: U
         f"#   K = {model.gain:.4g} ± {std['gain']:.2g}, τ = {taus} "
         f"(± {std['time_constant']:.2g}), θ = {model.dead_time:.4g} ± {std['dead_time']:.2g}",
         "# sampled by zero-order hold, in deviations from the operating point",
-        f"#   u = {record.u0:g}, y = {fit.y0:.4g}: set-points and limits are relative to it.",
+        f"#   {record.u_name} = {record.u0:g}, {record.y_name} = {fit.y0:.4g} "
+        "(operating_point): num, den,",
+        f"#   u_min and u_max are relative to it (the actuator's {config['u_min'] + record.u0:g} "
+        f"… {config['u_max'] + record.u0:g});",
+        "#   the controller, set-points, serve and the figures speak the record's units.",
         f"# randomize: the confidence region (± {uncertainty.confidence:g} σ) widened "
         f"{uncertainty.widen:g}×, at least",
         f"#   ± {uncertainty.gain:g} (gain), ± {uncertainty.time_constant:g} (time constant), "
@@ -127,11 +189,15 @@ def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: U
     )
 
 
-def write_plant(folder: Path, text: str) -> Path:
-    """``<folder>/plant/identified.yaml``: hydra finds a group's options in a ``plant/``
-    folder of a search-path entry, so ``hydra.searchpath=[file://<folder>]
-    plant=identified`` trains on it."""
+def write_plant(folder: Path, text: str, setpoints: str) -> tuple[Path, Path]:
+    """``<folder>/plant/identified.yaml`` and its set-points
+    ``<folder>/plant_setpoints/identified.yaml``: hydra finds a group's options in a
+    folder of that name of a search-path entry, so ``plant=<folder>/plant/identified.yaml``
+    (procrl.cli's spelling of ``hydra.searchpath=[file://<folder>] plant=identified``)
+    trains on both."""
     path = folder / "plant" / f"{PLANT_OPTION}.yaml"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-    return path
+    companion = folder / SETPOINTS_GROUP / f"{PLANT_OPTION}.yaml"
+    for target, content in ((path, text), (companion, setpoints)):
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(content)
+    return path, companion

@@ -17,10 +17,10 @@ from procrl.plant.family import PlantRandomization
 from procrl.plant.mimo import TransferMatrix
 from procrl.plant.ode import ODESpec
 from procrl.plant.protocol import TEST, VALIDATION, Protocol, range_protocols
-from procrl.plant.setpoints import SetpointSchedule
+from procrl.plant.setpoints import PiecewiseConstantSetpoints, SetpointSchedule
 from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import make_internal_model
-from procrl.runtime import InternalModel
+from procrl.runtime import InternalModel, OperatingPoint
 
 
 def make_plant(node: DictConfig) -> PlantSpec:
@@ -50,7 +50,33 @@ def make_structure(
         raise ConfigError(str(error)) from None
 
 
-NOT_ARGUMENTS = ("randomize", "identification")  # keys of a plant node PlantSpec does not take
+# keys of a plant node PlantSpec does not take: the model is in deviations from its point
+NOT_ARGUMENTS = ("randomize", "identification", "operating_point")
+
+
+def make_operating_point(node: DictConfig) -> OperatingPoint | None:
+    """The ``plant.operating_point`` of a plant node: the plant's units (None: its model's
+    variables are the plant's own, as for the paper's plant)."""
+    fields = OmegaConf.to_container(node, resolve=True).get("operating_point")
+    try:
+        return OperatingPoint.from_dict(fields)
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"plant.{error}") from None
+
+
+def training_setpoints(
+    setpoints: SetpointSchedule, point: OperatingPoint | None
+) -> SetpointSchedule:
+    """The ``setpoint`` schedule as the env draws it: given in the plant's units, taken in
+    deviations from the operating point's output."""
+    if point is None:
+        return setpoints
+    if not isinstance(setpoints, PiecewiseConstantSetpoints):
+        raise ConfigError(
+            f"a plant with an operating point takes set-points in a range (setpoint=uniform, "
+            f"paper or steps), got {type(setpoints).__name__}"
+        )
+    return setpoints.relative_to(point.y)
 
 
 def _plant_arguments(node: DictConfig) -> DictConfig:
@@ -161,10 +187,13 @@ def window_normalisation(
 
 
 def make_protocols(
-    plant: PlantSpec | TransferMatrix | ODESpec, setpoints: SetpointSchedule
+    plant: PlantSpec | TransferMatrix | ODESpec,
+    setpoints: SetpointSchedule,
+    point: OperatingPoint | None = None,
 ) -> tuple[Protocol, Protocol]:
     """The validation and test protocols of a run: the paper's for a SISO transfer
-    function, :func:`procrl.plant.protocol.range_protocols` of the set-point range else."""
-    if isinstance(plant, PlantSpec):
+    function in its own variables, :func:`procrl.plant.protocol.range_protocols` of the
+    set-point range (in deviations) for one with an operating point and for the others."""
+    if isinstance(plant, PlantSpec) and point is None:
         return VALIDATION, TEST
-    return range_protocols(*setpoint_range(setpoints), plant.n_y)
+    return range_protocols(*setpoint_range(setpoints), getattr(plant, "n_y", 1))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 
@@ -60,15 +61,27 @@ class PiecewiseConstantSetpoints(SetpointSchedule):
             raise ValueError(f"setpoint.min_hold must be >= 1 [samples], got {min_hold}")
         self.low, self.high = float(low), float(high)
         self.integer, self.changes, self.min_hold = bool(integer), int(changes), int(min_hold)
+        self.origin = 0.0  # the plant unit's value of this schedule's zero
 
     @property
     def magnitude(self) -> float:
         return max(abs(self.low), abs(self.high))
 
+    def relative_to(self, origin: float) -> PiecewiseConstantSetpoints:
+        """This schedule, given in a plant's units, in deviations from the operating
+        point's output ``origin``: ``low - origin … high - origin``, integer draws the
+        plant unit's integers (59, 60, …) less ``origin``."""
+        shifted = copy.copy(self)
+        shifted.low, shifted.high = self.low - origin, self.high - origin
+        shifted.origin = self.origin + float(origin)
+        return shifted
+
     def _values(self, shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
         if self.integer:
-            low, high = math.ceil(self.low), math.floor(self.high)
-            return torch.randint(low, high + 1, shape, generator=generator).float()
+            low = math.ceil(self.low + self.origin - 1e-9)
+            high = math.floor(self.high + self.origin + 1e-9)
+            drawn = torch.randint(low, high + 1, shape, generator=generator).double()
+            return (drawn - self.origin).float()
         return self.low + (self.high - self.low) * torch.rand(shape, generator=generator)
 
     def sample(

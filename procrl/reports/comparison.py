@@ -24,6 +24,7 @@ from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy
+from procrl.runtime import OperatingPoint
 
 COLUMNS = ("return", "iae", "tv", "ss_err", "overshoot", "settling_time")
 # each reference's gap in a report, and its column's title
@@ -92,7 +93,7 @@ def compare(
 def simc_of(plant: object) -> PIController | None:
     """The SIMC PI of ``plant``'s FOPDT fit (:func:`procrl.baselines.simc.simc_pi`), or
     None where the rule has no FOPDT to work from (several loops, an ODE, an unstable or
-    reverse-acting plant)."""
+    integrating plant)."""
     if not isinstance(plant, PlantSpec):
         return None
     try:
@@ -130,10 +131,17 @@ def markdown_table(report: dict) -> str:
 
 
 def write_report(
-    report: dict, rollouts: dict, directory: Path, *, dt: float, plant: object = None
+    report: dict,
+    rollouts: dict,
+    directory: Path,
+    *,
+    dt: float,
+    plant: object = None,
+    operating_point: OperatingPoint | None = None,
 ) -> list[Path]:
-    """The report's figures, table and tracking figure (its protocol's figure episodes)
-    in ``directory``; returns the paths."""
+    """The report's figures, table and tracking figure (its protocol's figure episodes,
+    in the plant's units where it has an ``operating_point``) in ``directory``; returns
+    the paths."""
     directory.mkdir(parents=True, exist_ok=True)
     metrics, table, figure_path = (
         directory / n for n in (REPORT_METRICS_FILE, REPORT_TABLE_FILE, REPORT_FIGURE_FILE)
@@ -143,7 +151,14 @@ def write_report(
     table.write_text(markdown_table(report) + "\n")
     name = report["protocol"]["name"]
     names = {k: getattr(plant, k, None) for k in ("y_names", "u_names")}
-    figure = tracking_figure(rollouts, episodes, dt=dt, title=f"protocol '{name}'", **names)
+    figure = tracking_figure(
+        rollouts,
+        episodes,
+        dt=dt,
+        title=f"protocol '{name}'",
+        operating_point=operating_point,
+        **names,
+    )
     figure.savefig(figure_path, dpi=120)
     return [metrics, table, figure_path]
 
@@ -162,7 +177,14 @@ def judge_run(
     mean figures, the gaps and the PIs' gains."""
     simc = simc_of(plant)
     report, rollouts = compare(controller, plant, protocol, pi=pi, simc=simc)
-    write_report(report, rollouts, run_dir / COMPARISON_DIR, dt=plant.period, plant=plant)
+    write_report(
+        report,
+        rollouts,
+        run_dir / COMPARISON_DIR,
+        dt=plant.period,
+        plant=plant,
+        operating_point=controller.operating_point,
+    )
     return {
         "mean": {label: c["mean"] for label, c in report["controllers"].items()},
         "gap_to_optimum_pct": report["gap_to_optimum_pct"],

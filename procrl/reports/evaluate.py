@@ -43,7 +43,7 @@ from procrl.baselines.pi import recorded_gains, run_pi, tune_pi
 from procrl.cli import check_overrides
 from procrl.config import ConfigError, build, load_run_config
 from procrl.files import CONF_DIR, CONFIG_FILE, HYDRA_DIR, TENSORBOARD_DIR, remove_unused_run_dir
-from procrl.plant.build import make_plant, make_protocols, make_structure
+from procrl.plant.build import make_plant, make_protocols, make_structure, training_setpoints
 from procrl.plant.protocol import TEST_SETPOINTS, Protocol, register_configs, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
@@ -61,6 +61,7 @@ from procrl.reports.robustness import markdown as robustness_markdown
 from procrl.reports.robustness import write as write_robustness
 from procrl.rl.controller import Controller
 from procrl.rl.logs import RunLogger
+from procrl.runtime import OperatingPoint
 
 register_configs()  # the protocol group, before hydra composes evaluate.yaml
 register_config()  # and its robustness option
@@ -126,10 +127,15 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
     _note_bounds(controller, plant)
     if not isinstance(plant, PlantSpec):
         return _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_dir)
+    point = controller.operating_point
+    if point is not None and not grid:
+        protocol = _in_deviations(protocol, point, run_cfg, plant)
     pi = None
     if cfg.baselines.pi:
         setpoints = run_cfg.setpoint if run_cfg is not None else {}
         low_high = (setpoints.get("low"), setpoints.get("high"))
+        if point is not None and None not in low_high:  # the plant's units: to deviations
+            low_high = tuple(v - point.y for v in low_high)
         if training_plant is None:  # a bare controller file: the PI of the plant given
             _say("tuning the PI on the plant given")
             pi = tune_pi(plant, tuning_setpoints(*low_high))
@@ -173,17 +179,47 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
     if simc is not None:
         report["simc_gains"] = {"kp": simc.kp, "ki": simc.ki}
-    paths = write_report(report, rollouts, output_dir, dt=plant.period)
+    if point is not None:
+        report["operating_point"] = point.as_dict()
+    paths = write_report(report, rollouts, output_dir, dt=plant.period, operating_point=point)
     if (run_dir / TENSORBOARD_DIR).is_dir():
         logger = RunLogger(run_dir)
         step = int(controller.metadata.get("frames", 0))
         logger.text(f"evaluate/{protocol.name}", markdown_table(report))
         episodes = protocol.figure_episodes
-        figure = tracking_figure(rollouts, episodes, dt=plant.period, title=protocol.name)
+        figure = tracking_figure(
+            rollouts, episodes, dt=plant.period, title=protocol.name, operating_point=point
+        )
         logger.figure(f"evaluate/{protocol.name}", figure, step)
         logger.close()
     report["files"] = [str(p) for p in paths]
     return report
+
+
+def _in_deviations(
+    protocol: Protocol, point: OperatingPoint, run_cfg: DictConfig | None, plant: PlantSpec
+) -> Protocol:
+    """The protocol of a controller that speaks a plant's units, as the simulation in
+    deviations runs it: the run's own test (placed in its training set-points) unless
+    ``protocol.setpoints`` names others, given in the plant's units."""
+    if list(protocol.setpoints) != list(TEST_SETPOINTS):
+        shifted = [_shift(v, -point.y) for v in protocol.setpoints]
+        return replace(protocol, setpoints=shifted)
+    if run_cfg is None:
+        raise EvaluationError(
+            "a controller in a plant's units is evaluated from its run directory, or on "
+            "set-points given in those units (protocol.setpoints=[...])"
+        )
+    setpoints = training_setpoints(build(run_cfg.setpoint), point)
+    _, test = make_protocols(plant, setpoints, point)
+    return replace(protocol, setpoints=test.setpoints, figure_episodes=test.figure_episodes)
+
+
+def _shift(value, by: float):
+    """A set-point, or a schedule of them, moved by ``by``."""
+    if isinstance(value, list | tuple):
+        return [_shift(v, by) for v in value]
+    return float(value) + by
 
 
 def _identified_region(run_cfg: DictConfig | None) -> dict | None:

@@ -14,6 +14,7 @@ from procrl.files import BEST_FILE, write_atomic
 from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
 from procrl.runtime import (
     InternalModel,
+    OperatingPoint,
     StateWindow,
     checked_sample,
     model_features,
@@ -27,13 +28,18 @@ def save_atomic(obj: object, path: str | Path) -> None:
 
 
 FORMAT = "procrl.controller"
-VERSION = 2  # 2 adds "structure" (the internal model); files of version 1 have none
-READS = (1, 2)
+# 3 adds "operating_point" (the plant's units), 2 "structure" (the internal model)
+VERSION = 3
+READS = (1, 2, 3)
 
 
 class Controller:
     """The trained actor with the window and input history that training built for it,
     and the internal model and trim it was trained in (``model``; None: the actor alone).
+
+    A controller of a plant with an operating point (an identified plant) speaks the
+    plant's units: ``step(y=<PV>, setpoint=<SP>)`` returns the OP, within ``u_min`` …
+    ``u_max``; inside, everything runs in deviations from :attr:`operating_point`.
 
     Examples
     --------
@@ -49,12 +55,17 @@ class Controller:
         dims: Dims,
         metadata: dict | None = None,
         model: InternalModel | None = None,
+        operating_point: OperatingPoint | None = None,
     ) -> None:
         self.actor = actor.eval()
         self.spec, self.dims = spec, dims
         self.metadata = dict(metadata or {})
         self.model = model
         self.vector = dims.n_u > 1 or dims.n_features - model_features(model) > 2
+        if operating_point is not None and self.vector:
+            raise ValueError("an operating point is a one-loop controller's")
+        self.operating_point = operating_point
+        self._point = operating_point or OperatingPoint()  # zeros: deviations are the units
         self.state = StateWindow(
             dims.window,
             dims.d_a,
@@ -72,6 +83,16 @@ class Controller:
     @property
     def d_a(self) -> int:
         return self.dims.d_a
+
+    @property
+    def u_min(self):
+        """The actuator's lower limit in the plant's units (one per input)."""
+        return self._point.plant_u(self.dims.u_min) if not self.vector else self.dims.u_min
+
+    @property
+    def u_max(self):
+        """The actuator's upper limit in the plant's units (one per input)."""
+        return self._point.plant_u(self.dims.u_max) if not self.vector else self.dims.u_max
 
     def reset(self) -> None:
         """Plant at rest: history cleared, past inputs zero (the model at rest, no trim)."""
@@ -92,6 +113,7 @@ class Controller:
             raise ValueError(
                 f"Controller.step needs finite numbers, got y={y}, setpoint={setpoint}"
             )
+        y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
         self.state.push(y=y, setpoint=setpoint, model=self.model)
         # copies (float32): the state's arrays move on in place at the next sample
         inputs = [torch.tensor(self.state.window)]
@@ -103,7 +125,7 @@ class Controller:
         self.state.record(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
-        return u_value
+        return self._point.plant_u(u_value)
 
     def _step_vector(self, y, setpoint, y_aux) -> np.ndarray:
         y, setpoint, y_aux = checked_sample(
@@ -133,6 +155,10 @@ class Controller:
                 "metadata": self.metadata,
                 # None: the actor alone (files without the key were trained so)
                 "structure": None if self.model is None else self.model.as_dict(),
+                # None: deviations are the plant's units (files without the key)
+                "operating_point": (
+                    None if self.operating_point is None else self.operating_point.as_dict()
+                ),
             },
             path,
         )
@@ -191,4 +217,8 @@ class Controller:
             model = None if structure is None else model_from_dict(structure)
         except (TypeError, ValueError) as error:
             raise ValueError(f"{path}: its internal model cannot be read ({error})") from None
-        return cls(actor, spec, dims, content.get("metadata"), model)
+        try:
+            point = OperatingPoint.from_dict(content.get("operating_point"))
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{path}: its operating point cannot be read ({error})") from None
+        return cls(actor, spec, dims, content.get("metadata"), model, point)

@@ -20,7 +20,7 @@ from procrl.plotting import tracking_figure
 from procrl.rl.controller import Controller
 from procrl.rl.logs import RunLogger
 from procrl.rl.networks import Dims, NetworkSpec
-from procrl.runtime import InternalModel
+from procrl.runtime import InternalModel, OperatingPoint
 
 FAMILY_VALIDATION = "validation_family"  # the validation episodes on the family's corners
 
@@ -54,7 +54,9 @@ class Evaluator:
         model: InternalModel | None = None,
         protocols: tuple[Protocol, Protocol] = (VALIDATION, TEST),
         family_cells: list[dict] | None = None,
+        operating_point: OperatingPoint | None = None,
     ) -> None:
+        self.operating_point = operating_point  # the shipped controller's units
         windows = dict(d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding, model=model)
         base_validation, test = protocols
         validation = replace(
@@ -125,6 +127,7 @@ class Evaluator:
                 self.test.figure_episodes,
                 dt=self.dt,
                 title=title,
+                operating_point=self.operating_point,
                 **self.names,
             )
             logger.figure("eval/tracking", plot, frames)
@@ -138,7 +141,9 @@ class Evaluator:
             "test_return": report["test"]["return"],
         }
         model = copy.deepcopy(self.model)
-        return Controller(copy.deepcopy(actor), self.spec, self.dims, metadata, model)
+        return Controller(
+            copy.deepcopy(actor), self.spec, self.dims, metadata, model, self.operating_point
+        )
 
     def report(self, controller: Controller) -> dict:
         """The report of a saved controller, run through the same envs."""

@@ -27,12 +27,14 @@ from procrl.config import ConfigError, Settings, build
 from procrl.files import source_commit
 from procrl.plant.build import (
     check_setpoint_range,
+    make_operating_point,
     make_plant,
     make_protocols,
     make_randomization,
     make_structure,
     make_training_env,
     setpoint_range,
+    training_setpoints,
     window_normalisation,
 )
 from procrl.plant.disturbances import Disturbances
@@ -42,6 +44,7 @@ from procrl.rl.agents import dims_from_env, make_actor, make_critic, noise_modul
 from procrl.rl.data import make_collector, make_replay_buffer
 from procrl.rl.evaluation import Evaluator
 from procrl.rl.losses import Objective, Optimizers, make_optimizers
+from procrl.runtime import OperatingPoint
 
 if TYPE_CHECKING:
     from torchrl.envs import EnvBase
@@ -116,11 +119,12 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     """
     train, algo = settings.train, settings.algo
     plant = make_plant(cfg.plant)
-    setpoints = build(cfg.setpoint)
+    point = make_operating_point(cfg.plant)
+    setpoints = training_setpoints(build(cfg.setpoint), point)  # in deviations
     if not isinstance(plant, PlantSpec):
         check_setpoint_range(plant, *setpoint_range(setpoints))
     elif hasattr(setpoints, "low"):
-        warn_unreachable_setpoints(plant, setpoints.low, setpoints.high)
+        warn_unreachable_setpoints(plant, setpoints.low, setpoints.high, point)
     spec = build(cfg.network)
     model = make_structure(cfg.structure, plant)  # what evaluations choose and ship
     env = make_training_env(
@@ -161,7 +165,14 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         policy=policy,
         actor=actor.module,
         evaluator=make_evaluator(
-            settings, plant, spec, dims, model, setpoints, family=validation_family(cfg, plant)
+            settings,
+            plant,
+            spec,
+            dims,
+            model,
+            setpoints,
+            family=validation_family(cfg, plant),
+            point=point,
         ),
         d_a=cfg.state.d_a,
         average=make_policy_average(
@@ -190,10 +201,11 @@ def make_evaluator(
     model: object,
     setpoints: object = None,
     family: list[dict] | None = None,
+    point: OperatingPoint | None = None,
 ) -> Evaluator:
     """The greedy evaluation on the validation protocol (with the training's noise and
     fixed disturbance) and the public test (the paper's, or one placed in the training
-    set-points' range for another kind of plant)."""
+    set-points' range for another kind of plant or one with an operating ``point``)."""
     # the Evaluator keeps the fixed part
     disturbances = Disturbances.from_env(settings.env, getattr(plant, "loads", ()))
     return Evaluator(
@@ -203,8 +215,9 @@ def make_evaluator(
         dims=dims,
         dt=plant.period,
         model=model,
-        protocols=make_protocols(plant, setpoints),
+        protocols=make_protocols(plant, setpoints, point),
         family_cells=family,
+        operating_point=point,
     )
 
 
@@ -269,16 +282,21 @@ def check_actor_direction(spec: NetworkSpec, plant: PlantSpec) -> None:
         )
 
 
-def warn_unreachable_setpoints(plant: PlantSpec, low: float, high: float) -> None:
-    """Warn when a set-point needs a steady-state input beyond the actuator limits."""
+def warn_unreachable_setpoints(
+    plant: PlantSpec, low: float, high: float, point: OperatingPoint | None = None
+) -> None:
+    """Warn when a set-point needs a steady-state input beyond the actuator limits
+    (``low``, ``high`` in deviations; the message in the plant's units)."""
     gain = plant.steady_state_gain
     if not math.isfinite(gain) or gain == 0:
         return
     reachable = sorted((gain * plant.u_min, gain * plant.u_max))
     if low < reachable[0] - 1e-9 or high > reachable[1] + 1e-9:
+        y0, u0 = (point.y, point.u) if point is not None else (0.0, 0.0)
         warnings.warn(
-            f"set-points in [{low}, {high}] but at steady state the plant reaches only "
-            f"[{reachable[0]:.3g}, {reachable[1]:.3g}] with u in [{plant.u_min}, {plant.u_max}] "
-            f"(gain {gain:.3g}): those set-points cannot be tracked without offset",
+            f"set-points in [{low + y0:g}, {high + y0:g}] but at steady state the plant "
+            f"reaches only [{reachable[0] + y0:.4g}, {reachable[1] + y0:.4g}] with u in "
+            f"[{plant.u_min + u0:g}, {plant.u_max + u0:g}] (gain {gain:.3g}): those "
+            "set-points cannot be tracked without offset",
             stacklevel=2,
         )
