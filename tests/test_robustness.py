@@ -4,6 +4,7 @@ and the optimum recomputed per cell."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, summarize
 from procrl.plant.protocol import EVAL_ALPHA, TEST_SETPOINTS
+from procrl.reports import robustness
 from procrl.reports.robustness import RobustnessGrid, markdown, run_grid
 from procrl.reports.robustness_maps import heat_map
 from procrl.rl.controller import Controller
@@ -92,6 +94,39 @@ def test_the_grid_runs_every_cell_and_the_steps_and_lists_what_cannot_run():
     assert table.count("\n| ") == 4 and "not run: gain ×0.75" in table
     figure = heat_map(result)
     assert len(figure.axes) == 3  # two dead-time panels and the colour bar
+
+
+def test_off_a_terminal_the_grid_says_its_cells_first_then_a_line_per_tenth(monkeypatch, capsys):
+    """A log (CI, a file) gets no bar: the plan with the number of cells, the first cell's
+    time with the estimate of the rest, a line per tenth of the cells and the total. Each
+    episode takes a second of a clock that only the stand-in for the simulation moves."""
+    clock = [0.0]
+
+    def one_second_an_episode(controller, plant, protocol, **references):
+        clock[0] += len(protocol.setpoints)
+        return {"controllers": {RL: {"mean": dict.fromkeys(robustness.COLUMNS, 0.0)}}}, {}
+
+    monkeypatch.setattr(robustness, "compare", one_second_an_episode)
+    monkeypatch.setattr(robustness, "time", SimpleNamespace(monotonic=lambda: clock[0]))
+    grid = RobustnessGrid(delays=[-3, -1, 0, 1])  # -3: more than the plant's dead time
+    run_grid(untrained_controller(), PlantSpec(**PAPER), grid, pi=None, optimum_horizon=30)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0] == (
+        "robustness: 27 cells of the drift grid (8 episodes each; 9 more cannot be simulated) "
+        "and 2 steps (1 episode each), 200 samples an episode, for procrl, the optimum "
+        "(horizon 30); an estimate of the time after the first cell"
+    )
+    # 26 cells of 8 s and 2 steps of 1 s to go
+    first = "cell 1/29 (gain ×0.75, time constant ×0.7, dead time -1) in 8 s"
+    assert lines[1] == f"robustness: {first}: about 3 min 30 s for the rest"
+    assert lines[2] == (
+        "robustness: cell 3/29 (gain ×0.75, time constant ×1.3, dead time -1), 24 s in, "
+        "ETA 3 min 14 s"
+    )
+    assert [line.split(" (")[0] for line in lines[3:-1]] == [
+        f"robustness: cell {k}/29" for k in range(6, 29, 3)
+    ]
+    assert lines[-1] == "robustness: 29 cells in 3 min 38 s"
 
 
 def heat_map_of(gaps: dict[tuple[float, float, int], float | None]) -> dict:

@@ -18,6 +18,9 @@ and input's scale (``scaled_output_step``, ``scaled_input_step``).
 from __future__ import annotations
 
 import json
+import math
+import sys
+import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -121,15 +124,110 @@ class RobustnessGrid:
         ]
 
 
-def _progress(total: int, progress: bool | None) -> tqdm:
-    """A bar of the cells on stderr (None: when stderr is a terminal): minutes with the
-    optimum on, a receding-horizon program per step."""
-    return tqdm(
-        total=total,
-        unit="cell",
-        desc="robustness",
-        disable=None if progress is None else not progress,
+@dataclass(frozen=True)
+class _Run:
+    """One cell or step of a grid: a plant on a protocol, and where it lies in the grid."""
+
+    name: str
+    plant: object
+    protocol: Protocol
+    where: dict = field(default_factory=dict)
+
+    @property
+    def weight(self) -> int:
+        """What its time grows with (the optimum's programs): episodes × samples."""
+        return len(self.protocol.setpoints) * self.protocol.steps
+
+
+class _Progress:
+    """What a grid is doing, on stderr: its runs take minutes with the optimum on (a
+    receding-horizon program per step). A plan first (the runs, their episodes, the
+    controllers), the first run's time as an estimate of the rest, then a bar with an ETA
+    on a terminal, or else a line every tenth of the runs, so that a log shows it moving
+    without a line per run. ``progress``: None, the bar only when stderr is a terminal;
+    True, the bar always; False, silent."""
+
+    def __init__(self, name: str, plan: str, runs: list[_Run], progress: bool | None):
+        self.name, self.runs, self.total = name, runs, len(runs)
+        self.weight = sum(run.weight for run in runs)
+        self.shown = progress is not False
+        self._say(plan)
+        self.bar = tqdm(
+            total=self.total,
+            unit="cell",
+            desc=name,
+            disable=None if progress is None else not progress,
+        )
+        self.lines = self.shown and self.bar.disable  # no bar: a log
+        self.every = max(1, math.ceil(self.total / 10))
+        self.done = self.done_weight = 0
+        self.started = time.monotonic()
+
+    def __enter__(self) -> _Progress:
+        return self
+
+    def __exit__(self, *_) -> None:
+        self.bar.close()
+
+    def each(self):
+        """Every run, counted once the loop's body has run it."""
+        for run in self.runs:
+            self.bar.set_postfix_str(run.name)  # the cell running, for the minute it runs
+            yield run
+            self._count(run)
+
+    def _count(self, run: _Run) -> None:
+        self.done += 1
+        self.done_weight += run.weight
+        self.bar.update()
+        elapsed = time.monotonic() - self.started
+        rest = elapsed / max(self.done_weight, 1) * (self.weight - self.done_weight)
+        where = f"cell {self.done}/{self.total} ({run.name})"
+        if self.done == self.total:
+            if self.lines:  # a bar shows its own total
+                self._say(f"{self.total} cells in {duration(elapsed)}")
+        elif self.done == 1:
+            self._say(f"{where} in {duration(elapsed)}: about {duration(rest)} for the rest")
+        elif self.lines and self.done % self.every == 0:
+            self._say(f"{where}, {duration(elapsed)} in, ETA {duration(rest)}")
+
+    def _say(self, text: str) -> None:
+        if self.shown:  # beside the bar, not through it
+            tqdm.write(f"{self.name}: {text}", file=sys.stderr)
+
+
+def duration(seconds: float) -> str:
+    """``42 s``, ``7 min 05 s``, ``1 h 02 min``: a time as a log's reader takes it in."""
+    seconds = round(seconds)
+    if seconds < 60:
+        return f"{seconds} s"
+    if seconds < 3600:
+        return f"{seconds // 60} min {seconds % 60:02d} s"
+    return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
+
+
+def _plan(
+    cells: int, cell_test: Protocol, steps: list[Protocol], skipped: int, controllers: list[str]
+) -> str:
+    """The start line: how many cells, of how many episodes, for which controllers."""
+    cannot = f"; {skipped} more cannot be simulated" if skipped else ""
+    text = f"{cells} cells of the drift grid ({_episodes(cell_test)} each{cannot})"
+    if steps:
+        text += f" and {len(steps)} steps ({_episodes(steps[0])} each)"
+    return (
+        f"{text}, {cell_test.steps} samples an episode, for {', '.join(controllers)}; "
+        "an estimate of the time after the first cell"
     )
+
+
+def _episodes(protocol: Protocol) -> str:
+    count = len(protocol.setpoints)
+    return f"{count} episode{'s' if count != 1 else ''}"
+
+
+def _controllers(pi, simc, optimum_horizon: int | None) -> list[str]:
+    names = [RL, *([PI] if pi is not None else []), *([SIMC] if simc is not None else [])]
+    return names + ([f"the optimum (horizon {optimum_horizon})"] if optimum_horizon else [])
 
 
 def cell_name(gain: float, time_constant: float, delay: int) -> str:
@@ -148,30 +246,29 @@ def run_grid(
 ) -> dict:
     """Every cell of ``grid`` and its step disturbances: the mean figures per controller
     (the PIs keep their nominal gains) and the cell's plant; cells whose dead time cannot
-    be removed are listed apart. ``progress``: a bar of the cells on stderr (None: when
-    stderr is a terminal)."""
+    be removed are listed apart. ``progress``: what it is doing on stderr, the plan, an
+    estimate and a bar of the cells on a terminal or lines in a log (:class:`_Progress`;
+    None: the bar when stderr is a terminal, False: silent)."""
     references = {"pi": pi, "simc": simc, "optimum_horizon": optimum_horizon}
-    rows, skipped = [], []
-    cells, steps = list(grid.cells()), list(grid.steps())
-    with _progress(len(cells) + len(steps), progress) as bar:
-        for gain, time_constant, delay in cells:
-            name = cell_name(gain, time_constant, delay)
-            bar.set_postfix_str(name, refresh=False)
-            try:
-                cell = plant.perturbed(gain=gain, time_constant=time_constant, delay=delay)
-            except ValueError as error:
-                skipped.append(f"{name}: {error}")
-                bar.update()
-                continue
-            report, _ = compare(controller, cell, TEST, **references)
-            where = {"gain": gain, "time_constant": time_constant, "delay": delay}
-            rows.append(_row(name, report, cell, **where))
-            bar.update()
-        for protocol in steps:
-            bar.set_postfix_str(protocol.name, refresh=False)
-            report, _ = compare(controller, plant, protocol, **references)
-            rows.append(_row(protocol.name, report, plant))
-            bar.update()
+    cells, skipped = [], []
+    for gain, time_constant, delay in grid.cells():
+        name = cell_name(gain, time_constant, delay)
+        try:
+            cell = plant.perturbed(gain=gain, time_constant=time_constant, delay=delay)
+        except ValueError as error:
+            skipped.append(f"{name}: {error}")
+            continue
+        where = {"gain": gain, "time_constant": time_constant, "delay": delay}
+        cells.append(_Run(name, cell, TEST, where))
+    steps = grid.steps()
+    plan = _plan(len(cells), TEST, steps, len(skipped), _controllers(pi, simc, optimum_horizon))
+    rows = []
+    if cells or steps:
+        runs = cells + [_Run(p.name, plant, p) for p in steps]
+        with _Progress(grid.name, plan, runs, progress) as bar:
+            for run in bar.each():
+                report, _ = compare(controller, run.plant, run.protocol, **references)
+                rows.append(_row(run.name, report, run.plant, **run.where))
     if not rows:
         raise ValueError(
             "protocol=robustness has nothing to run: no cell of the grid can be simulated "
@@ -259,27 +356,23 @@ def run_vector_grid(
         )
         if size
     ]
-    rows, skipped = [], []
-    with _progress(len(cells) + len(steps), progress) as bar:
-        for name, where, cell in cells:
-            bar.set_postfix_str(name, refresh=False)
-            if isinstance(cell, str):
-                skipped.append(f"{name}: {cell}")
+    skipped = [f"{name}: {cell}" for name, _, cell in cells if isinstance(cell, str)]
+    built = [_Run(n, c, test, w) for n, w, c in cells if not isinstance(c, str)]
+    plan = _plan(len(built), test, steps, len(skipped), _controllers(pi, None, optimum_horizon))
+    rows = []
+    runs = built + [_Run(p.name, plant, p) for p in steps]
+    with _Progress(grid.name, plan, runs, progress) as bar:
+        for run in bar.each():
+            try:
+                report, _ = compare(
+                    controller, run.plant, run.protocol, pi=pi, optimum_horizon=optimum_horizon
+                )
+            except FloatingPointError as error:  # a drifted ODE that runs away
+                if not run.where:  # a step on the nominal plant: a fault, not a drift
+                    raise
+                skipped.append(f"{run.name}: {error}")
             else:
-                try:
-                    report, _ = compare(
-                        controller, cell, test, pi=pi, optimum_horizon=optimum_horizon
-                    )
-                except FloatingPointError as error:  # a drifted ODE that runs away
-                    skipped.append(f"{name}: {error}")
-                else:
-                    rows.append(_means(name, report, **where))
-            bar.update()
-        for protocol in steps:
-            bar.set_postfix_str(protocol.name, refresh=False)
-            report, _ = compare(controller, plant, protocol, pi=pi, optimum_horizon=optimum_horizon)
-            rows.append(_means(protocol.name, report))
-            bar.update()
+                rows.append(_means(run.name, report, **run.where))
     return {"grid": asdict(grid), "cells": rows, "skipped": skipped}
 
 
