@@ -18,12 +18,10 @@ Examples
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +59,6 @@ INSTALL_HINT = "pip install 'procrl[deploy]' (or: pip install numpy onnxruntime)
 BOUND_TOLERANCE = 1e-6  # an input this close to a bound [actuator spans] sits at it
 
 
-@dataclass(frozen=True)
 class OperatingPoint:
     """The operating point a plant's model is written around, and the units of its
     signals: a controller with one speaks the plant's units at its interface.
@@ -89,44 +86,63 @@ class OperatingPoint:
     38.5
     """
 
-    u: float = 0.0
-    y: float = 0.0
-    u_name: str = "u"
-    y_name: str = "y"
-    u_unit: str = ""
-    y_unit: str = ""
-    time_unit: str = ""
+    # a plain class, not a dataclass: this module also runs loaded from its file alone
+    FIELDS = ("u", "y", "u_name", "y_name", "u_unit", "y_unit", "time_unit")
+    __slots__ = FIELDS
 
-    def __post_init__(self) -> None:
-        for name in ("u", "y"):
-            value = getattr(self, name)
+    def __init__(
+        self,
+        u: float = 0.0,
+        y: float = 0.0,
+        u_name: str = "u",
+        y_name: str = "y",
+        u_unit: str = "",
+        y_unit: str = "",
+        time_unit: str = "",
+    ) -> None:
+        for name, value in (("u", u), ("y", y)):
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ValueError(f"operating_point.{name} must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise ValueError(f"operating_point.{name} must be finite, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        for name in ("u_name", "y_name", "u_unit", "y_unit", "time_unit"):
-            if not isinstance(getattr(self, name), str):
-                raise ValueError(
-                    f"operating_point.{name} must be text, got {getattr(self, name)!r}"
-                )
+        texts = (u_name, y_name, u_unit, y_unit, time_unit)
+        for name, value in zip(self.FIELDS[2:], texts, strict=True):
+            if not isinstance(value, str):
+                raise ValueError(f"operating_point.{name} must be text, got {value!r}")
+        for name, value in zip(self.FIELDS, (float(u), float(y), *texts), strict=True):
+            object.__setattr__(self, name, value)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("an OperatingPoint does not change: make another")
+
+    def __reduce__(self):  # copies and pickles through __init__ (the attributes are fixed)
+        return (OperatingPoint, tuple(self.as_dict().values()))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, OperatingPoint) and self.as_dict() == other.as_dict()
+
+    def __hash__(self) -> int:
+        return hash(tuple(self.as_dict().values()))
+
+    def __repr__(self) -> str:
+        fields = ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items())
+        return f"OperatingPoint({fields})"
 
     @classmethod
     def from_dict(cls, fields: Mapping[str, Any] | None) -> OperatingPoint | None:
         """The point of a plant file, controller file or ONNX metadata (None: none)."""
         if fields is None:
             return None
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(fields) - known)
+        unknown = sorted(set(fields) - set(cls.FIELDS))
         if unknown:
             raise ValueError(
                 f"operating_point has keys {unknown} this procrl does not know "
-                f"(it takes {sorted(known)})"
+                f"(it takes {list(cls.FIELDS)})"
             )
         return cls(**dict(fields))
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        return {name: getattr(self, name) for name in self.FIELDS}
 
     def deviation(self, *, y, setpoint):
         """``(y - y_op, setpoint - y_op)``: the measured sample as the model sees it."""

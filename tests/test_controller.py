@@ -225,7 +225,7 @@ def test_a_saved_controller_keeps_its_internal_model(tmp_path):
     ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS, model=copy.deepcopy(MODEL))
     ctrl.save(tmp_path / "c.pt")
     content = torch.load(tmp_path / "c.pt", weights_only=True)
-    assert content["version"] == 2 and content["structure"]["trim_band"] == 0.02
+    assert content["version"] == 3 and content["structure"]["trim_band"] == 0.02
     loaded = Controller.load(tmp_path / "c.pt")
     assert loaded.model.as_dict() == MODEL.as_dict()
     for y in (0.0, 0.0, 0.0, 0.4, 1.3, 2.2, 2.9, 3.2):
@@ -246,7 +246,7 @@ def test_a_version_1_file_loads_as_it_was_trained_without_a_model(tmp_path):
     assert loaded.model is None
     for y in (0.0, 0.7, 1.9):
         assert loaded.step(y=y, setpoint=2.0) == ctrl.step(y=y, setpoint=2.0)
-    content["version"] = 3
-    torch.save(content, tmp_path / "v3.pt")
-    with pytest.raises(ValueError, match="format version 3; this procrl reads versions 1, 2"):
-        Controller.load(tmp_path / "v3.pt")
+    content["version"] = 4
+    torch.save(content, tmp_path / "v4.pt")
+    with pytest.raises(ValueError, match="format version 4; this procrl reads versions 1, 2, 3"):
+        Controller.load(tmp_path / "v4.pt")

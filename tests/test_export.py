@@ -125,7 +125,7 @@ def test_the_file_holds_the_graph_alone_and_what_the_runtime_needs(fresh):
     assert shapes == {"window": [1, 3, 2], "u_history": [1, 2, 1], "u": [1, 1]}
     meta = {p.key: p.value for p in model.metadata_props}
     ctrl = Controller.load(run)
-    assert meta["procrl.format"] == FORMAT and meta["procrl.format_version"] == "3"
+    assert meta["procrl.format"] == FORMAT and meta["procrl.format_version"] == "4"
     assert "procrl.structure" not in meta  # the actor alone
     assert json.loads(meta["procrl.dims"]) == ctrl.dims.as_dict()
     assert json.loads(meta["procrl.network"]) == ctrl.spec.as_dict()
@@ -336,7 +336,7 @@ def test_a_file_that_is_not_onnx_is_a_value_error(tmp_path):
     ("change", "message"),
     [
         ({"procrl.format": "someone.else"}, "not a procrl controller"),
-        ({"procrl.format_version": "4"}, "format version 4"),
+        ({"procrl.format_version": "5"}, "format version 5"),
         ({"procrl.window_padding": "mirror"}, "window_padding='mirror'"),
         ({"procrl.dims": "{"}, "broken procrl metadata"),
         ({"procrl.dims": json.dumps({"window": 4, "d_a": 0, "u_min": 0, "u_max": 1})}, "graph"),
