@@ -51,7 +51,7 @@ def tracking_figure(
             setpoints = rollout["setpoint"][i]
             constant = bool((setpoints == setpoints[:1]).all())
             name = (
-                "sp=" + ",".join(f"{v + y0:g}" for v in setpoints[0].tolist())
+                "sp=" + ",".join(f"{v + y0:.4g}" for v in setpoints[0].tolist())
                 if constant
                 else f"episode {i}"
             )

@@ -44,7 +44,7 @@ from procrl.cli import check_overrides
 from procrl.config import ConfigError, build, load_run_config
 from procrl.files import CONF_DIR, CONFIG_FILE, HYDRA_DIR, TENSORBOARD_DIR, remove_unused_run_dir
 from procrl.plant.build import make_plant, make_protocols, make_structure, training_setpoints
-from procrl.plant.protocol import TEST_SETPOINTS, Protocol, register_configs, tuning_setpoints
+from procrl.plant.protocol import TEST, TEST_SETPOINTS, Protocol, register_configs, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.reports.comparison import compare, markdown_table, simc_of, write_report
@@ -128,7 +128,10 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
     if not isinstance(plant, PlantSpec):
         return _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_dir)
     point = controller.operating_point
-    if point is not None and not grid:
+    cell_test = TEST
+    if point is not None and grid:
+        protocol, cell_test = _grid_in_deviations(protocol, point, run_cfg, plant)
+    elif point is not None:
         protocol = _in_deviations(protocol, point, run_cfg, plant)
     pi = None
     if cfg.baselines.pi:
@@ -151,7 +154,13 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
     if grid:
         try:
             result = run_grid(
-                controller, plant, protocol, pi=pi, simc=simc, optimum_horizon=horizon
+                controller,
+                plant,
+                protocol,
+                pi=pi,
+                simc=simc,
+                optimum_horizon=horizon,
+                test=cell_test,
             )
             ranges = _identified_region(run_cfg)
             if ranges is not None:
@@ -163,11 +172,14 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
                     pi=pi,
                     simc=simc,
                     optimum_horizon=horizon,
+                    test=cell_test,
                 )
                 result["identified_region"] = {"ranges": ranges, **region}
         except ValueError as error:
             raise EvaluationError(str(error)) from None
         result["run"] = str(run_dir)
+        if point is not None:  # the grid's step_setpoint is in deviations from it
+            result["operating_point"] = point.as_dict()
         paths = write_robustness(result, output_dir)
         return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
     report, rollouts = compare(
@@ -213,6 +225,26 @@ def _in_deviations(
     setpoints = training_setpoints(build(run_cfg.setpoint), point)
     _, test = make_protocols(plant, setpoints, point)
     return replace(protocol, setpoints=test.setpoints, figure_episodes=test.figure_episodes)
+
+
+def _grid_in_deviations(
+    grid: RobustnessGrid, point: OperatingPoint, run_cfg: DictConfig | None, plant: PlantSpec
+) -> tuple[RobustnessGrid, Protocol]:
+    """The drift grid of a controller in a plant's units: each cell on the run's own test,
+    the steps at ``step_setpoint`` (the plant's units; the middle of the trained range
+    where it lies outside it)."""
+    test = _in_deviations(Protocol(), point, run_cfg, plant)
+    values = [v for s in test.setpoints for v in (s if isinstance(s, list) else [s])]
+    low, high = min(values), max(values)
+    setpoint = grid.step_setpoint - point.y
+    if not low <= setpoint <= high:
+        setpoint = round((low + high) / 2, 6)
+        _say(
+            f"the steps at set-point {setpoint + point.y:g} (protocol.step_setpoint="
+            f"{grid.step_setpoint:g} lies outside the trained {low + point.y:g} … "
+            f"{high + point.y:g})"
+        )
+    return replace(grid, step_setpoint=setpoint), test
 
 
 def _shift(value, by: float):

@@ -107,9 +107,10 @@ class RobustnessGrid:
     def cells(self) -> list[tuple[float, float, int]]:
         return [(g, f, k) for k in self.delays for g in self.gains for f in self.time_constants]
 
-    def steps(self) -> list[Protocol]:
-        """The step-disturbance protocols (one episode each)."""
-        base = replace(TEST, setpoints=[self.step_setpoint], figure_episodes=[0])
+    def steps(self, test: Protocol = TEST) -> list[Protocol]:
+        """The step-disturbance protocols (one episode each) on ``test``'s length and
+        scoring, at ``step_setpoint``."""
+        base = replace(test, setpoints=[self.step_setpoint], figure_episodes=[0])
         return [
             replace(
                 base,
@@ -243,12 +244,15 @@ def run_grid(
     simc: PIController | None = None,
     optimum_horizon: int | None = 30,
     progress: bool | None = None,
+    test: Protocol = TEST,
 ) -> dict:
     """Every cell of ``grid`` and its step disturbances: the mean figures per controller
     (the PIs keep their nominal gains) and the cell's plant; cells whose dead time cannot
     be removed are listed apart. ``progress``: what it is doing on stderr, the plan, an
     estimate and a bar of the cells on a terminal or lines in a log (:class:`_Progress`;
-    None: the bar when stderr is a terminal, False: silent)."""
+    None: the bar when stderr is a terminal, False: silent). ``test``: each cell's
+    set-points (the public test; a run's own, placed in its training range, for a plant
+    with an operating point)."""
     references = {"pi": pi, "simc": simc, "optimum_horizon": optimum_horizon}
     cells, skipped = [], []
     for gain, time_constant, delay in grid.cells():
@@ -259,9 +263,9 @@ def run_grid(
             skipped.append(f"{name}: {error}")
             continue
         where = {"gain": gain, "time_constant": time_constant, "delay": delay}
-        cells.append(_Run(name, cell, TEST, where))
-    steps = grid.steps()
-    plan = _plan(len(cells), TEST, steps, len(skipped), _controllers(pi, simc, optimum_horizon))
+        cells.append(_Run(name, cell, test, where))
+    steps = grid.steps(test)
+    plan = _plan(len(cells), test, steps, len(skipped), _controllers(pi, simc, optimum_horizon))
     rows = []
     if cells or steps:
         runs = cells + [_Run(p.name, plant, p) for p in steps]
