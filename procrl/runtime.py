@@ -892,6 +892,12 @@ class OnnxController:
         if self.model is not None:
             self.model.reset()
 
+    @property
+    def u_rest(self):
+        """The input at rest before the first sample, as :meth:`reset` assumes it, in the
+        plant's units: the operating point's, or the start inputs (an ODE's ``u0``)."""
+        return self.state.u_start.copy() if self.vector else self._point.u
+
     def clip(self, u):
         """``u`` inside the input bounds (a number for one input, an array for several)."""
         if self.vector:

@@ -148,7 +148,7 @@ class Supervisor:
         self.u_min, self.u_max = controller.u_min, controller.u_max
         self.u_applied = self._clip(u_start) if finite(u_start) else None  # else: unknown
         # what the controller continues from when nothing was applied: its start inputs
-        self._u_rest = self._clip(controller.state.u_start if controller.vector else 0.0)
+        self._u_rest = self._clip(controller.u_rest)
         self._aux = controller.vector and bool(controller.signals["y_aux"])  # reads y_aux
         controller.reset()
         self._fresh = start == "rest"  # False: the next good sample resumes the controller

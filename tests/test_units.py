@@ -1,0 +1,248 @@
+"""Engineering units: a plant with an operating point trains in deviations and speaks
+its own units at every interface (the controller file and ``Controller``, the ONNX file
+and ``OnnxController``, ``serve`` against ``plant_server``); reverse-acting PIs; the
+plant file by its path."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import run_main
+from procrl import Controller
+from procrl.plant.setpoints import PiecewiseConstantSetpoints
+from procrl.plant.spec import PlantSpec
+from procrl.plant.structure import StructureSpec, make_internal_model
+from procrl.rl.networks import Dims, NetworkSpec
+from procrl.runtime import OperatingPoint, PIController
+
+DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-40.0, u_max=60.0, y_scale=5.0)
+SPEC = NetworkSpec(hidden_size=8, actor="absolute")
+POINT = OperatingPoint(u=40.0, y=60.3, u_name="FIC101.OP", y_name="FIC101.PV", u_unit="%")
+# the process the offset record comes from: 0.8 e^{-3 s} / (15 s + 1), around OP 40 %
+TRUE = dict(num=[0.8], den=[15.0, 1.0], dt=None, sample_time=1.0, delay=3)
+
+
+def _pair() -> tuple[Controller, Controller]:
+    """The same weights and internal model, in the plant's units and in deviations."""
+    torch.manual_seed(0)
+    plant = PlantSpec(num=[0.05], den=[1.0, -0.94], dt=1.0, u_min=-40.0, u_max=60.0)
+    model = make_internal_model(plant, StructureSpec())
+    actor = SPEC.make_actor(DIMS)
+    plant_units = Controller(actor, SPEC, DIMS, model=copy.deepcopy(model), operating_point=POINT)
+    deviations = Controller(copy.deepcopy(actor), SPEC, DIMS, model=copy.deepcopy(model))
+    return plant_units, deviations
+
+
+def test_a_controller_with_an_operating_point_writes_the_deviation_inputs_plus_its_op():
+    plant_units, deviations = _pair()
+    assert (plant_units.u_min, plant_units.u_max) == (0.0, 100.0)
+    assert (deviations.u_min, deviations.u_max) == (-40.0, 60.0)
+    for y in (60.3, 60.8, 61.9, 62.4, 61.7):
+        u = plant_units.step(y=y, setpoint=62.0)
+        u_dev = deviations.step(y=y - POINT.y, setpoint=62.0 - POINT.y)
+        assert abs(u - (u_dev + POINT.u)) < 1e-9
+        assert 0.0 <= u <= 100.0
+
+
+def test_the_controller_file_keeps_the_operating_point(tmp_path):
+    plant_units, _ = _pair()
+    plant_units.save(tmp_path / "c.pt")
+    loaded = Controller.load(tmp_path / "c.pt")
+    assert loaded.operating_point == POINT
+    plant_units.reset()
+    for y in (60.3, 61.0):
+        assert loaded.step(y=y, setpoint=61.5) == plant_units.step(y=y, setpoint=61.5)
+    content = torch.load(tmp_path / "c.pt", weights_only=True)
+    content["operating_point"] = {**POINT.as_dict(), "offset": 1}
+    torch.save(content, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match=r"operating point cannot be read.*offset"):
+        Controller.load(tmp_path / "bad.pt")
+
+
+def test_an_operating_point_refuses_what_is_not_a_number():
+    with pytest.raises(ValueError, match=r"operating_point\.y must be finite"):
+        OperatingPoint(u=1.0, y=float("nan"))
+    with pytest.raises(ValueError, match=r"operating_point\.u must be a number"):
+        OperatingPoint.from_dict({"u": "40 %", "y": 1.0})
+    assert POINT.label("y") == "FIC101.PV" and POINT.label("u") == "FIC101.OP [%]"
+
+
+def test_a_reverse_acting_pi_has_negative_gains_and_starts_at_the_op():
+    pi = PIController(-2.0, -0.5, 0.0, 100.0, u_start=40.0)
+    assert pi.step(y=60.0, setpoint=60.0) == 40.0  # at rest at the operating point
+    assert pi.step(y=60.0, setpoint=61.0) < 40.0  # more output wants less input
+    with pytest.raises(ValueError, match="opposite signs"):
+        PIController(2.0, -0.5, 0.0, 100.0)
+
+
+def test_set_points_in_the_plants_units_draw_its_integers_in_deviations():
+    schedule = PiecewiseConstantSetpoints(58.0, 63.0, integer=True).relative_to(60.3)
+    assert (schedule.low, schedule.high) == pytest.approx((-2.3, 2.7))
+    draws = schedule.sample(torch.Size([400]), 1, 1, torch.Generator().manual_seed(0))
+    values = set(np.round(draws.numpy().ravel() + 60.3, 6).tolist())
+    assert values == {58.0, 59.0, 60.0, 61.0, 62.0, 63.0}
+
+
+def test_a_plant_file_path_is_respelt_as_hydra_takes_it(tmp_path):
+    from procrl.cli import PlantFileError, plant_file_arguments
+
+    option = tmp_path / "out" / "plant" / "identified.yaml"
+    option.parent.mkdir(parents=True)
+    option.write_text("num: [1]\n")
+    args = plant_file_arguments([f"plant={option}", "seed=1"])
+    assert args == ["plant=identified", "seed=1", f"hydra.searchpath=[file://{tmp_path / 'out'}]"]
+    loose = tmp_path / "my_plant.yaml"
+    loose.write_text("num: [1]\n")
+    args = plant_file_arguments([f"plant={loose}", "hydra.searchpath=[pkg://x]"])
+    assert args[0] == "plant=my_plant"
+    root = args[1].removeprefix("hydra.searchpath=[pkg://x,file://").removesuffix("]")
+    assert (Path(root) / "plant" / "my_plant.yaml").read_text() == "num: [1]\n"
+    with pytest.raises(PlantFileError, match="no such file"):
+        plant_file_arguments([f"plant={tmp_path / 'none.yaml'}"])
+
+
+def test_plant_identified_alone_names_the_path_to_give(monkeypatch, capsys, tmp_path):
+    from procrl.train import cli
+
+    code, out = run_main(
+        cli, ["plant=identified", "debug=smoke"], monkeypatch, capsys, cwd=tmp_path
+    )
+    assert code == 2 and len(out.strip().splitlines()) == 1
+    assert "give its path, plant=<identify's out>/plant/identified.yaml" in out
+
+
+# --- end to end: an offset record, identified, trained, driven in the plant's units -------
+
+
+def offset_record(path: Path, samples: int = 900, seed: int = 1) -> Path:
+    """A historian export of the true process around OP 40 %, PV 60.3 (limits 0–100 %)."""
+    from procrl.identification.example import simulate
+
+    rng = np.random.default_rng(seed)
+    plant = PlantSpec(**TRUE, u_min=-40.0, u_max=60.0)
+    u = np.repeat(rng.uniform(30.0, 55.0, size=-(-samples // 45)), 45)[:samples]
+    u[:45] = 40.0
+    y = 60.3 + simulate(plant, u - 40.0) + rng.normal(0.0, 0.03, samples)
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["Timestamp", "FIC101.OP", "FIC101.PV"])
+        for k in range(samples):
+            stamp = np.datetime64("2026-12-01T08:00:00") + np.timedelta64(k, "s")
+            writer.writerow([str(stamp).replace("T", " "), f"{u[k]:.4f}", f"{y[k]:.4f}"])
+    return path
+
+
+@pytest.fixture(scope="module")
+def offset_run(tmp_path_factory) -> Path:
+    """The offset record identified as exported, its printed command trained with
+    ``debug=smoke`` and exported, in subprocesses as a user runs them."""
+    folder = tmp_path_factory.mktemp("offset")
+    data = offset_record(folder / "historian.csv")
+    identified = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "procrl.identify",
+            f"data={data}",
+            "time=Timestamp",
+            "u=FIC101.OP",
+            "y=FIC101.PV",
+            "u_min=0",
+            "u_max=100",
+            f"out={folder / 'model'}",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    command = identified.stdout.strip().splitlines()[-1].split()
+    assert command[:3] == ["python", "-m", "procrl.train"] and command[3].startswith("plant=/")
+    run = folder / "run"
+    subprocess.run(
+        [sys.executable, *command[1:], "debug=smoke", f"hydra.run.dir={run}", "seed=0"],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd="/",  # the printed command works from any folder
+    )
+    subprocess.run(
+        [sys.executable, "-m", "procrl.export", f"run={run}"], check=True, capture_output=True
+    )
+    return run
+
+
+@pytest.mark.slow
+def test_the_offset_record_trains_a_controller_that_speaks_its_units(offset_run):
+    """The identified plant file holds the operating point and the tags; the controller
+    file, ``Controller`` and ``OnnxController`` take the PV and return the OP."""
+    from procrl.runtime import OnnxController
+
+    torch_ctrl, onnx_ctrl = Controller.load(offset_run), OnnxController.load(offset_run)
+    point = torch_ctrl.operating_point
+    assert point.u == 40.0 and abs(point.y - 60.3) < 0.05
+    assert (point.u_name, point.y_name, point.time_unit) == ("FIC101.OP", "FIC101.PV", "s")
+    assert onnx_ctrl.operating_point == point
+    assert (
+        (torch_ctrl.u_min, torch_ctrl.u_max) == (0.0, 100.0) == (onnx_ctrl.u_min, onnx_ctrl.u_max)
+    )
+    low, high = onnx_ctrl.setpoint_range
+    assert 55.0 < low < 60.3 < high < 75.0  # the PV's range in the record, widened
+    deviations = copy.deepcopy(torch_ctrl)
+    deviations.operating_point, deviations._point = None, OperatingPoint()
+    for y in np.linspace(60.3, 63.0, 12):
+        u = torch_ctrl.step(y=float(y), setpoint=62.0)
+        u_dev = deviations.step(y=float(y) - point.y, setpoint=62.0 - point.y)
+        assert abs(u - (u_dev + point.u)) < 1e-9
+        assert abs(onnx_ctrl.step(y=float(y), setpoint=62.0) - u) < 1e-4
+    pi = onnx_ctrl.tuned_pi()
+    assert pi is not None and pi.kp > 0 and pi.u_start == 40.0
+
+
+@pytest.mark.slow
+def test_evaluate_tables_and_figures_of_a_controller_in_plant_units(offset_run, tmp_path):
+    """The comparison's figure is drawn in the plant's units; the report names them."""
+    import json
+
+    run = Path(shutil.copytree(offset_run, tmp_path / "run"))
+    result = subprocess.run(
+        [sys.executable, "-m", "procrl.evaluate", f"run={run}", "baselines.optimum=false"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr
+    (report_file,) = run.glob("evaluation/test-*/metrics.json")
+    report = json.loads(report_file.read_text())
+    assert report["operating_point"]["y_name"] == "FIC101.PV"
+    setpoints = report["protocol"]["setpoints"]
+    assert all(-6.0 < (v[0] if isinstance(v, list) else v) < 15.0 for v in setpoints)
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_serve_drives_the_identified_plant_server_in_its_units(offset_run, tmp_path):
+    """``plant_server plant=<the identified file>`` serves the PV and takes the OP; serve
+    resumes from the OP the plant holds (40 %), writes inside 0–100 %, and its log
+    replays through ``OnnxController`` in the same units."""
+    from test_serve import free_port, plant_server, replay, samples, serve
+
+    plant_file = offset_run.parent / "model" / "plant" / "identified.yaml"
+    port, log = free_port(), tmp_path / "log"
+    settings = ("security=none", "wait_for_client=true", f"plant={plant_file}")
+    with plant_server(port, *settings, setpoint=61.5):
+        result = serve(offset_run, port, log, "security=none", "steps=60")
+    assert result.returncode == 0, result.stderr
+    rows = samples(log)
+    first = next(row for row in rows if row["source"] == "rl")
+    assert "resumed" in first["events"] and first["u_before"] == 40.0
+    assert abs(first["y"] - 60.3) < 0.05  # the plant at rest at its operating point
+    assert all(0.0 <= row["u"] <= 100.0 for row in rows if row["u"] is not None)
+    assert replay(rows, offset_run) <= 1e-6
