@@ -8,10 +8,16 @@ defaults:
   - _self_
 
 data: ???              # the CSV of the record, with a header row
-time: time             # its time column (uniform, increasing); null: none, give dt
-u: u                   # its input column [u unit]
-y: y                   # its output column [y unit]
+time: time             # its time column (numbers or ISO 8601 date-times); null: none, give dt
+u: u                   # its input column, by the header's text: 'u="FIC101.OP (%)"' [u unit]
+y: y                   # its output column, likewise: 'y="Temp [°C]"' [y unit]
 dt: null               # the sampling period where there is no time column [time unit]
+encoding: null         # the file's text encoding; null: UTF-8 (a BOM or none), else cp1252
+sep: null              # the separator (, ; or tab); null: the one that splits the header most
+decimal: null          # the decimal mark (. or ,); null: a comma where ; or tab separates 1,5
+jitter: 0.25           # a time step within ±jitter of the median period is one period
+gap: 1.5               # a time step over gap periods is a gap: the record splits there
+min_segment: 10        # a piece between gaps shorter than this is dropped [samples]
 u_min: ???             # the actuator's limits [u unit]: known, not identified
 u_max: ???
 model: fopdt           # fopdt: K e^(-θs)/(τs+1); sopdt: two lags; auto: the better held-out fit

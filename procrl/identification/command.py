@@ -48,7 +48,19 @@ def run(cfg: DictConfig) -> dict:
                 f"{key}= is required: python -m {PROG} data=<csv> u_min=<low> u_max=<high>"
             )
     started = time.perf_counter()
-    record = read_csv(cfg.data, time=cfg.time, u=cfg.u, y=cfg.y, dt=cfg.dt)
+    record = read_csv(
+        cfg.data,
+        time=cfg.time,
+        u=cfg.u,
+        y=cfg.y,
+        dt=cfg.dt,
+        encoding=cfg.encoding,
+        sep=cfg.sep,
+        decimal=cfg.decimal,
+        jitter=cfg.jitter,
+        gap=cfg.gap,
+        min_segment=cfg.min_segment,
+    )
     check_record(record, cfg.u_min, cfg.u_max)
     fit = identify(
         record,
