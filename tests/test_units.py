@@ -246,3 +246,48 @@ def test_serve_drives_the_identified_plant_server_in_its_units(offset_run, tmp_p
     assert abs(first["y"] - 60.3) < 0.05  # the plant at rest at its operating point
     assert all(0.0 <= row["u"] <= 100.0 for row in rows if row["u"] is not None)
     assert replay(rows, offset_run) <= 1e-6
+
+
+@pytest.mark.slow
+def test_a_reverse_acting_record_is_identified_trained_and_judged_with_its_sign(tmp_path):
+    """A cooling valve (gain -0.6): identified with its sign, the printed command trains
+    on it, and the run's PIs (tuned and SIMC) have negative gains."""
+    import json
+
+    from procrl.identification.example import simulate, write_csv
+
+    rng = np.random.default_rng(4)
+    plant = PlantSpec(num=[-0.6], den=[8.0, 1.0], dt=None, sample_time=1.0, delay=2)
+    u = np.repeat(rng.uniform(20.0, 70.0, size=20), 40)
+    u[:40] = 50.0
+    y = 35.0 + simulate(plant, u - 50.0) + rng.normal(0.0, 0.05, u.size)
+    data = write_csv(tmp_path / "cooling.csv", u, y)
+    out = [f"out={tmp_path / 'model'}"]
+    identified = subprocess.run(
+        [sys.executable, "-m", "procrl.identify", f"data={data}", "u_min=0", "u_max=100", *out],
+        capture_output=True,
+        text=True,
+    )
+    assert identified.returncode == 0, identified.stderr
+    report = json.loads((tmp_path / "model" / "identification.json").read_text())
+    assert report["parameters"]["gain"] == pytest.approx(-0.6, rel=0.05)
+    assert report["simc_pi"]["kp"] < 0 and report["simc_pi"]["ki"] < 0
+    command = identified.stdout.strip().splitlines()[-1].split()
+    run = tmp_path / "run"
+    trained = subprocess.run(
+        [
+            sys.executable,
+            *command[1:],
+            "debug=smoke",
+            "train.baselines=true",
+            f"hydra.run.dir={run}",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert trained.returncode == 0, trained.stderr
+    comparison = json.loads((run / "metrics.json").read_text())["comparison"]
+    assert comparison["pi_gains"]["kp"] < 0 and comparison["pi_gains"]["ki"] < 0
+    assert comparison["simc_gains"]["kp"] < 0 and comparison["simc_gains"]["ki"] < 0
+    pi = comparison["mean"]["PI (tuned)"]
+    assert pi["ss_err"] < 0.05  # the PI with its sign right settles on every set-point
