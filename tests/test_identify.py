@@ -148,7 +148,10 @@ def test_the_command_writes_the_plant_the_report_and_the_figure(
     assert command.startswith("python -m procrl.train ")
     words = shlex.split(command)  # trained on the raw mismatch, shipped with it filtered
     assert {"structure.mismatch_filter=1", "structure.training_mismatch_filter=0"} <= set(words)
-    assert shlex.split(command)[-2:] == ["setpoint.low=0", "setpoint.high=4"]
+    assert f"plant={out / 'plant' / 'identified.yaml'}" in words  # by its path, from anywhere
+    setpoints = yaml.safe_load((out / "plant_setpoints" / "identified.yaml").read_text())
+    assert setpoints == {"low": 0.0, "high": 4.0, "integer": False}  # the record's units
+    assert plant["operating_point"]["u"] == 5.0 and plant["operating_point"]["y_name"] == "y"
 
 
 BAD = {
