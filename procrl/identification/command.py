@@ -67,6 +67,8 @@ def run(cfg: DictConfig) -> dict:
         kind=cfg.model,
         validation_fraction=cfg.validation_fraction,
         max_dead_time=cfg.max_dead_time,
+        drift=cfg.drift,
+        progress=lambda line: print(f"{PROG}: {line}", flush=True),
     )
     try:
         uncertainty = Uncertainty(**OmegaConf.to_container(cfg.uncertainty))
@@ -177,6 +179,12 @@ def main(cfg: DictConfig) -> None:
         f"{std['time_constant']:.2g}, θ = {values['dead_time']:.4g} ± {std['dead_time']:.2g}; "
         f"SIMC PI kp {report['simc_pi']['kp']:.4g}, ki {report['simc_pi']['ki']:.4g}"
     )
+    trend = report["drift"]
+    if trend["slope"] is not None:
+        verdict = "kept" if trend["kept"] else "not significant, left out"
+        print(f"  drift {trend['slope']:.3g} ± {trend['std']:.2g} per time unit ({verdict})")
+    if report["whiteness"]["warning"] is not None:
+        print(f"{PROG}: warning: {report['whiteness']['warning']}", file=sys.stderr)
     point, setpoints = report["operating_point"], report["setpoints"]
     y_unit = f" {point['y_unit']}" if point["y_unit"] else ""
     u_unit = f" {point['u_unit']}" if point["u_unit"] else ""

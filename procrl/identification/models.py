@@ -19,6 +19,9 @@ from scipy.linalg import expm
 from scipy.signal import lfilter, ss2tf
 
 KINDS = ("fopdt", "sopdt")
+# Two lags closer than this share of the slower are sampled by matrix exponentials: their
+# partial fractions cancel (to about 1e-13 of the gain at this share)
+DISTINCT_LAGS = 1e-2
 
 
 @dataclass(frozen=True)
@@ -57,10 +60,11 @@ class LagModel:
         n = self.delay_samples
         fraction = min(max(self.dead_time - n * self.dt, 0.0), self.dt)
         if len(self.time_constants) == 1:  # the closed form of the same: µs, not ms
-            pole = math.exp(-self.dt / self.time_constants[0])
-            late = math.exp(-(self.dt - fraction) / self.time_constants[0])
-            num = np.array([0.0, self.gain * (1.0 - late), self.gain * (late - pole)])
-            den = np.array([1.0, -pole, 0.0])
+            num, den = _first_order(self.gain, self.time_constants[0], self.dt, fraction)
+            return (num[:-1], den[:-1], n) if fraction == 0.0 else (num, den, n)
+        slow, fast = self.time_constants
+        if slow - fast > DISTINCT_LAGS * slow:
+            num, den = _two_lags(self.gain, slow, fast, self.dt, fraction)
             return (num[:-1], den[:-1], n) if fraction == 0.0 else (num, den, n)
         a, b, c = _lag_state_space(self.gain, self.time_constants)
         order = a.shape[0]
@@ -88,6 +92,35 @@ class LagModel:
         """The model as an engineer writes it."""
         lags = " ".join(f"({tau:.4g} s + 1)" for tau in self.time_constants)
         return f"G(s) = {self.gain:.4g} e^(-{self.dead_time:.4g} s) / {lags}"
+
+
+def _first_order(gain: float, tau: float, dt: float, fraction: float):
+    """``K / (τ s + 1)`` held over a period whose input arrives ``fraction`` late:
+    ``(num, den)`` in descending powers of ``z``, of length 3."""
+    pole = math.exp(-dt / tau)
+    late = math.exp(-(dt - fraction) / tau)
+    num = np.array([0.0, gain * (1.0 - late), gain * (late - pole)])
+    return num, np.array([1.0, -pole, 0.0])
+
+
+def _two_lags(gain: float, slow: float, fast: float, dt: float, fraction: float):
+    """``K / ((τ1 s + 1)(τ2 s + 1))`` as the sum of its partial fractions
+    ``K τi / (τ1 - τ2) / (τi s + 1)`` (signed), each sampled in closed form: the same
+    model as the matrix exponentials, without them (a fit evaluates it thousands of times)."""
+    (b1, b2), p = _held(gain * slow / (slow - fast), slow, dt, fraction)
+    (c1, c2), q = _held(-gain * fast / (slow - fast), fast, dt, fraction)
+    # (b1 z + b2) / (z (z + p)) + (c1 z + c2) / (z (z + q)), p and q the negated poles
+    num = np.array([0.0, b1 + c1, b2 + c2 + b1 * q + c1 * p, b2 * q + c2 * p])
+    return num, np.array([1.0, p + q, p * q, 0.0])
+
+
+def _held(gain: float, tau: float, dt: float, fraction: float):
+    """``((b1, b2), -pole)`` of :func:`_first_order`, ``1 - late`` and ``late - pole``
+    through ``expm1``: their digits survive where ``Δ ≪ τ`` (the partial fractions'
+    sum cancels the leading ones)."""
+    late = math.exp(-(dt - fraction) / tau)
+    b1 = -gain * math.expm1(-(dt - fraction) / tau)
+    return (b1, -gain * late * math.expm1(-fraction / tau)), -math.exp(-dt / tau)
 
 
 def _lag_state_space(gain: float, time_constants: tuple[float, ...]):
