@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from procrl.identification import models, search
+from procrl.identification import search
 from procrl.identification.command import cli
 from procrl.identification.example import step_test, true_plant, write_csv
 from procrl.identification.fit import identify
@@ -170,21 +170,26 @@ def test_a_model_whose_output_is_not_finite_is_refused_in_one_line(monkeypatch) 
     assert "\n" not in str(refused.value)
 
 
-def test_two_lags_sample_as_their_matrix_exponentials(monkeypatch) -> None:
-    rng = np.random.default_rng(0)
-    cases = [LagModel(rng.normal(), (8.0, 3.0), rng.uniform(0, 6), 0.7) for _ in range(5)]
-    cases += [LagModel(1.0, (40.0, 39.0), 1.25, 0.1), LagModel(-2.0, (5.0, 0.01), 0.0, 1.0)]
-    closed = [model.simulate(np.ones(300)) for model in cases]
-    monkeypatch.setattr(models, "DISTINCT_LAGS", math.inf)  # every pair by expm
-    for model, response in zip(cases, closed, strict=True):
-        np.testing.assert_allclose(response, model.simulate(np.ones(300)), atol=1e-12)
+@pytest.mark.parametrize("fast", [3.0, 7.999, 8.0, 0.001])
+def test_two_lags_sample_as_their_step_response_equal_close_or_far(fast) -> None:
+    """The closed form keeps its digits where the partial fractions cancel (close lags)
+    and where they do not exist (equal lags)."""
+    model = LagModel(gain=-1.5, time_constants=(8.0, fast), dead_time=2.3, dt=0.25)
+    t = np.maximum(0.25 * np.arange(400) - 2.3, 0.0)
+    if fast == 8.0:
+        shape = 1 - np.exp(-t / 8.0) * (1 + t / 8.0)
+    else:
+        shape = 1 - (8.0 * np.exp(-t / 8.0) - fast * np.exp(-t / fast)) / (8.0 - fast)
+    expected = -1.5 * shape
+    tolerance = 1e-9 if fast == 7.999 else 1e-12  # the reference's own cancellation
+    np.testing.assert_allclose(model.simulate(np.ones(400)), expected, atol=tolerance)
 
 
 def test_a_long_record_announces_its_search() -> None:
     u, y = fopdt_record(samples=12_000)
     lines = []
     identify(Record(u=u, y=y, dt=1.0), drift=False, progress=lines.append)
-    assert len(lines) == 1 and lines[0].startswith("12,000 samples, up to 14 candidate fits")
+    assert len(lines) == 1 and lines[0].startswith("12,000 samples, about 14 candidate fits")
     identify(Record(u=u[:5000], y=y[:5000], dt=1.0), drift=False, progress=lines.append)
     assert len(lines) == 1
 

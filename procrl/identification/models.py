@@ -6,7 +6,9 @@ continuous process sampled by zero-order hold, its dead time any real number of 
 modified z-transform has it: the input held over a period reaches the lag in two parts,
 ``u_{k-n-1}`` for the first ``δ`` and ``u_{k-n}`` for the rest, so the discrete model is
 ``z^{-n}`` times a transfer function with one extra numerator term. python-control's
-``sample_system`` has no dead time, hence the few lines of matrix exponentials here.
+``sample_system`` has no dead time, hence the few closed forms here (a fit evaluates
+them thousands of times: microseconds each, where matrix exponentials take a
+millisecond).
 """
 
 from __future__ import annotations
@@ -15,13 +17,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
-from scipy.signal import lfilter, ss2tf
+from scipy.signal import lfilter
 
 KINDS = ("fopdt", "sopdt")
-# Two lags closer than this share of the slower are sampled by matrix exponentials: their
-# partial fractions cancel (to about 1e-13 of the gain at this share)
-DISTINCT_LAGS = 1e-2
 
 
 @dataclass(frozen=True)
@@ -59,28 +57,11 @@ class LagModel:
         descending powers of ``z`` and of equal length (``num[0] = 0``: strictly proper)."""
         n = self.delay_samples
         fraction = min(max(self.dead_time - n * self.dt, 0.0), self.dt)
-        if len(self.time_constants) == 1:  # the closed form of the same: µs, not ms
+        if len(self.time_constants) == 1:
             num, den = _first_order(self.gain, self.time_constants[0], self.dt, fraction)
             return (num[:-1], den[:-1], n) if fraction == 0.0 else (num, den, n)
-        slow, fast = self.time_constants
-        if slow - fast > DISTINCT_LAGS * slow:
-            num, den = _two_lags(self.gain, slow, fast, self.dt, fraction)
-            return (num[:-1], den[:-1], n) if fraction == 0.0 else (num, den, n)
-        a, b, c = _lag_state_space(self.gain, self.time_constants)
-        order = a.shape[0]
-        phi, gamma_late = _hold(a, b, self.dt - fraction)  # u_{k-n} over the last Δ - δ
-        _, gamma_early = _hold(a, b, fraction)  # u_{k-n-1} over the first δ
-        gamma_early = phi @ gamma_early  # ... carried through the rest of the period
-        phi = expm(a * self.dt)
-        # states [x; w] with w_k = u_{k-n-1}: x+ = Φ x + Γ_early w + Γ_late u, w+ = u
-        a_d = np.block([[phi, gamma_early], [np.zeros((1, order)), np.zeros((1, 1))]])
-        b_d = np.vstack([gamma_late, np.ones((1, 1))])
-        c_d = np.hstack([c, np.zeros((1, 1))])
-        num, den = ss2tf(a_d, b_d, c_d, np.zeros((1, 1)))
-        num, den = np.asarray(num, dtype=float).ravel(), np.asarray(den, dtype=float).ravel()
-        if abs(den[-1]) < 1e-14 and abs(num[-1]) < 1e-14:  # δ = 0: the extra state is idle
-            num, den = num[:-1], den[:-1]
-        return num, den, n
+        num, den = _two_lags(self.gain, *self.time_constants, self.dt, fraction)
+        return (num[:-1], den[:-1], n) if fraction == 0.0 else (num, den, n)
 
     def simulate(self, u: np.ndarray) -> np.ndarray:
         """The output's deviation for the input's deviation ``u`` from rest [y unit]."""
@@ -104,43 +85,25 @@ def _first_order(gain: float, tau: float, dt: float, fraction: float):
 
 
 def _two_lags(gain: float, slow: float, fast: float, dt: float, fraction: float):
-    """``K / ((τ1 s + 1)(τ2 s + 1))`` as the sum of its partial fractions
-    ``K τi / (τ1 - τ2) / (τi s + 1)`` (signed), each sampled in closed form: the same
-    model as the matrix exponentials, without them (a fit evaluates it thousands of times)."""
-    (b1, b2), p = _held(gain * slow / (slow - fast), slow, dt, fraction)
-    (c1, c2), q = _held(-gain * fast / (slow - fast), fast, dt, fraction)
-    # (b1 z + b2) / (z (z + p)) + (c1 z + c2) / (z (z + q)), p and q the negated poles
-    num = np.array([0.0, b1 + c1, b2 + c2 + b1 * q + c1 * p, b2 * q + c2 * p])
-    return num, np.array([1.0, p + q, p * q, 0.0])
+    """``K / ((τ1 s + 1)(τ2 s + 1))`` held over a period whose input arrives ``fraction``
+    late: ``(num, den)`` of length 4, the numerator the denominator times the pulse
+    response ``h_k = S(kΔ - δ) - S((k-1)Δ - δ)`` (``S`` the step response), which it
+    cuts off after three terms."""
+    p, q = math.exp(-dt / slow), math.exp(-dt / fast)
+    (r1, h1), (r2, _), (r3, _) = (_step(k * dt - fraction, slow, fast) for k in (1, 2, 3))
+    h = [gain * h1, gain * (r1 - r2), gain * (r2 - r3)]
+    num = [0.0, h[0], h[1] - (p + q) * h[0], h[2] - (p + q) * h[1] + p * q * h[0]]
+    return np.array(num), np.array([1.0, -(p + q), p * q, 0.0])
 
 
-def _held(gain: float, tau: float, dt: float, fraction: float):
-    """``((b1, b2), -pole)`` of :func:`_first_order`, ``1 - late`` and ``late - pole``
-    through ``expm1``: their digits survive where ``Δ ≪ τ`` (the partial fractions'
-    sum cancels the leading ones)."""
-    late = math.exp(-(dt - fraction) / tau)
-    b1 = -gain * math.expm1(-(dt - fraction) / tau)
-    return (b1, -gain * late * math.expm1(-fraction / tau)), -math.exp(-dt / tau)
-
-
-def _lag_state_space(gain: float, time_constants: tuple[float, ...]):
-    """``A, B, C`` of ``K / Π (τ_i s + 1)``: the lags in series."""
-    taus = np.asarray(time_constants, dtype=float)
-    order = taus.size
-    a = np.diag(-1.0 / taus)
-    for i in range(1, order):  # lag i is driven by lag i-1's state
-        a[i, i - 1] = 1.0 / taus[i]
-    b = np.zeros((order, 1))
-    b[0, 0] = gain / taus[0]
-    c = np.zeros((1, order))
-    c[0, -1] = 1.0
-    return a, b, c
-
-
-def _hold(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(e^{A h}, ∫_0^h e^{A s} ds B)``: one matrix exponential of the augmented matrix."""
-    order = a.shape[0]
-    augmented = np.zeros((order + 1, order + 1))
-    augmented[:order, :order], augmented[:order, order:] = a * h, b * h
-    exponential = expm(augmented)
-    return exponential[:order, :order], exponential[:order, order:]
+def _step(t: float, slow: float, fast: float) -> tuple[float, float]:
+    """``(1 - S(t), S(t))`` of ``1 / ((τ1 s + 1)(τ2 s + 1))`` at ``t > 0``, each to full
+    precision for equal, close and far lags: ``1 - S = e^{-s} (1 + s φ(x))`` with
+    ``s = t / τ2``, ``x = t / τ2 - t / τ1`` and ``φ(x) = (e^x - 1) / x`` (the partial
+    fractions' divided difference without their cancellation)."""
+    s, x = t / fast, t / fast - t / slow
+    if x > 1.0:  # far apart: the partial fractions lose nothing
+        rest = (slow * math.exp(-t / slow) - fast * math.exp(-s)) / (slow - fast)
+        return rest, 1.0 - rest
+    phi = math.expm1(x) / x if x > 0.0 else 1.0
+    return math.exp(-s) * (1.0 + s * phi), -math.expm1(-s) - s * math.exp(-s) * phi

@@ -25,12 +25,14 @@ def autocorrelation(residuals: np.ndarray, runs, lags: int) -> tuple[np.ndarray,
     """``(r, pairs)``: the normalised autocorrelation at lags ``0 … lags`` of the
     residuals, each run's products within it, and how many products each lag has."""
     centred = residuals - residuals.mean()
-    power = float(centred @ centred) or 1.0
+    # products summed, not BLAS's dot: on a loaded machine its threads on long vectors
+    # take milliseconds a call where the sum takes microseconds
+    power = float(np.sum(centred * centred)) or 1.0
     r, pairs = np.zeros(lags + 1), np.zeros(lags + 1)
     for start, stop in runs:
         part = centred[start:stop]
         for k in range(min(lags, part.size - 1) + 1):
-            r[k] += float(part[: part.size - k] @ part[k:])
+            r[k] += float(np.sum(part[: part.size - k] * part[k:]))
             pairs[k] += part.size - k
     return r / power, pairs
 

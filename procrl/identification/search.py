@@ -57,15 +57,28 @@ class Search:
         self, kind: str, delays, *, drift: bool, start: Candidate | None = None
     ) -> Candidate:
         """The best fit over the whole dead times ``delays``, then its fractional part
-        where it pays (:data:`FRACTION_AIC_GAIN`)."""
-        fits = [
-            self.fit(kind, n, fractional=False, drift=drift, start=start)
+        where it pays (:data:`FRACTION_AIC_GAIN`).
+
+        The screen's candidates are fitted, then their neighbours beside the best in
+        turn while one does better: the screen's ARX fit is biased by output noise
+        (slow poles read fast, dead times long), the output-error fit is not.
+        """
+        tried = {
+            n: self.fit(kind, n, fractional=False, drift=drift, start=start)
             for n in self.screen(delays, drift)
-        ]
-        fits = [f for f in fits if f is not None]
-        if not fits:
-            raise DataError(f"data={self.record.source}: no {kind} model fits the record")
-        whole = min(fits, key=lambda f: f.aic)
+        }
+        whole = None
+        while True:
+            fits = [f for f in tried.values() if f is not None]
+            if not fits:
+                raise DataError(f"data={self.record.source}: no {kind} model fits the record")
+            best = min(fits, key=lambda f: f.aic)
+            if best is whole:
+                break
+            whole, n = best, best.model.delay_samples
+            for m in (n - 1, n + 1):
+                if m in delays and m not in tried:
+                    tried[m] = self.fit(kind, m, fractional=False, drift=drift, start=start)
         n = whole.model.delay_samples
         # the fraction of θ in [n - 1, n + 1): either side of the best whole number
         candidates = [
@@ -78,19 +91,40 @@ class Search:
         return whole
 
     def screen(self, delays, drift: bool, keep: int = 4) -> list[int]:
-        """The whole dead times worth an output-error fit: the ``keep`` best of a
-        first-order ARX fit's one-step error (linear least squares, milliseconds each)
-        and their neighbours; every one of ``delays`` when there are few."""
+        """The whole dead times worth an output-error fit: the ``keep`` best by the
+        simulated error of a first-order model from an instrumental-variable ARX fit
+        (linear least squares and one simulation, milliseconds each) and their
+        neighbours; every one of ``delays`` when there are few."""
         if len(delays) <= 3 * keep:
             return list(delays)
-        errors = []
-        for n in delays:
-            previous, past, y, k = self.data.lagged(n)
-            columns = [previous, past, np.ones(y.size)] + ([k] if drift else [])
-            _, sse, *_ = np.linalg.lstsq(np.column_stack(columns), y, rcond=None)
-            errors.append(float(sse[0]) if sse.size else 0.0)
+        errors = [self.screen_error(n, drift) for n in delays]
         best = [delays[i] for i in np.argsort(errors)[:keep]]
         return sorted({m for n in best for m in (n - 1, n, n + 1) if m in delays})
+
+    def screen_error(self, n: int, drift: bool) -> float:
+        """The squared output error of ``y[k] = a y[k-1] + b u[k-n-1] + c (+ d k)`` fitted
+        with ``u[k-n-2]`` for ``y[k-1]`` as its instrument: unlike the least-squares
+        ARX fit, not biased by output noise towards a fast pole and a long dead time."""
+        previous, past, y, k = self.data.lagged(n)
+        _, earlier, _, _ = self.data.lagged(n + 1)
+        extra = [np.ones(y.size)] + ([k] if drift else [])
+        regressors = np.column_stack([previous, past, *extra])
+        instruments = np.column_stack([earlier, past, *extra])
+        try:
+            a, b, c, *d = np.linalg.solve(instruments.T @ regressors, instruments.T @ y)
+        except np.linalg.LinAlgError:
+            return math.inf
+        pole = float(np.clip(a, 0.05, 0.995))
+        model = LagModel(
+            gain=float(b) / (1.0 - pole),
+            time_constants=(-self.record.dt / math.log(pole),),
+            dead_time=n * self.record.dt,
+            dt=self.record.dt,
+        )
+        target = self.data.y - c / (1.0 - pole) - (d[0] / (1.0 - pole) * self.time if d else 0.0)
+        error = target - self.data.response(model, target)
+        sse = float(np.sum(error * error))
+        return sse if math.isfinite(sse) else math.inf
 
     def fit(self, kind: str, n: int, *, fractional: bool, drift: bool, start) -> Candidate | None:
         """Least squares of the output error with the dead time in ``[n, n + 1]`` periods
@@ -176,7 +210,7 @@ def progress_bar(
     total = sum(fits.values())
     seconds = sum(count * SECONDS_PER_SAMPLE[kind] for kind, count in fits.items())
     announce(
-        f"{record.samples:,} samples, up to {total} candidate fits, about "
+        f"{record.samples:,} samples, about {total} candidate fits, about "
         f"{seconds * record.samples:.0f} s"
     )
     return tqdm(total=total, file=sys.stderr, disable=None, unit="fit", leave=False)

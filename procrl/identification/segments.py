@@ -75,9 +75,9 @@ class Segments:
             moved = model.simulate(self.u[start:stop])
             shape = rest[: stop - start]
             end = stop - start if fitted is None or start >= fitted else min(stop, fitted) - start
-            level = float((target[start : start + end] - moved[:end]) @ shape[:end]) / float(
-                shape[:end] @ shape[:end]
-            )
+            fitted_shape = shape[:end]  # products summed: BLAS's dot is slow under load
+            level = float(np.sum((target[start : start + end] - moved[:end]) * fitted_shape))
+            level /= float(np.sum(fitted_shape * fitted_shape))
             out[start:stop] = moved + level * shape
         return out
 
