@@ -10,12 +10,14 @@ What it measures
     * Calibration: ``--records`` noisy records (400 samples, 2 % noise, the whole record
       fitted) of the FOPDT process, whose structure the model has: the share whose
       reported ``gain ± 2σ`` holds the true gain (95 % is ideal; the target 90–99 %).
-    * Time: the fit of a 1 000-sample record in process (median of 5), and the whole
-      command ``python -m procrl.identify`` as a user runs it (imports, fit, files).
+    * Time: for step tests of ``--sizes`` samples (1 000, 10 000 and 100 000), models
+      ``fopdt`` and ``auto`` (drift=auto, the default): the fit in process (median of
+      3 below 10 000 samples, else one), and the whole command ``python -m
+      procrl.identify`` as a user runs it (imports, reading, fit, files, figure).
 
 How to run
-    ``python benchmarks/identification.py`` (about a minute); ``--seeds 0 1 2``,
-    ``--noise 0.01``, ``--records 50``.
+    ``python benchmarks/identification.py`` (one or two minutes on 2 cores);
+    ``--seeds 0 1 2``, ``--noise 0.01``, ``--records 50``, ``--sizes 1000 10000``.
 """
 
 from __future__ import annotations
@@ -72,14 +74,29 @@ def calibration(records: int) -> str:
     return f"calibration: the true gain inside ±2σ in {inside} of {records} records ({share:.0f} %)"
 
 
-def timing() -> list[str]:
-    u, y = step_test(true_plant("second_order_zero"), noise=0.02, seed=0)
-    record = Record(u=u, y=y, dt=1.0)
-    seconds = []
-    for _ in range(5):
-        start = time.perf_counter()
-        identify(record)
-        seconds.append(time.perf_counter() - start)
+def timing(sizes: list[int]) -> list[str]:
+    lines = [
+        "| samples | model | fit in process [s] | python -m procrl.identify [s] |",
+        "|---|---|---|---|",
+    ]
+    for samples in sizes:
+        u, y = step_test(true_plant("second_order_zero"), samples=samples, noise=0.02, seed=0)
+        record = Record(u=u, y=y, dt=1.0)
+        for model in ("fopdt", "auto"):
+            seconds = []
+            for _ in range(3 if samples < 10_000 else 1):
+                start = time.perf_counter()
+                identify(record, kind=model)
+                seconds.append(time.perf_counter() - start)
+            command = _command(u, y, model)
+            lines.append(
+                f"| {samples:,} | {model} | {statistics.median(seconds):.2f} | {command:.1f} |"
+            )
+    return lines
+
+
+def _command(u, y, model: str) -> float:
+    """Wall-clock seconds of ``python -m procrl.identify`` on the record, as a user runs it."""
     with tempfile.TemporaryDirectory() as folder:
         data = write_csv(Path(folder) / "step.csv", u, y)
         start = time.perf_counter()
@@ -91,16 +108,13 @@ def timing() -> list[str]:
                 f"data={data}",
                 f"u_min={U_MIN:g}",
                 f"u_max={U_MAX:g}",
+                f"model={model}",
                 f"out={folder}/out",
             ],
             check=True,
             capture_output=True,
         )
-        command = time.perf_counter() - start
-    return [
-        f"fit of 1 000 samples: {statistics.median(seconds):.3f} s (median of 5)",
-        f"python -m procrl.identify, 1 000 samples: {command:.1f} s (wall)",
-    ]
+        return time.perf_counter() - start
 
 
 def main() -> None:
@@ -108,10 +122,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--noise", type=float, default=0.01, help="noise std / output span")
     parser.add_argument("--records", type=int, default=50)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000])
     args = parser.parse_args()
     print("\n".join(accuracy(args.seeds, args.noise)))
     print(calibration(args.records))
-    print("\n".join(timing()))
+    print("\n".join(timing(args.sizes)))
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ from procrl.identification.segments import Segments
 FRACTION_AIC_GAIN = 4.0
 PROGRESS_SAMPLES = 10_000  # longer records announce their search and show its progress
 # seconds per candidate fit per sample on a 2-core machine (benchmarks/identification.py)
-SECONDS_PER_SAMPLE = {"fopdt": 2e-6, "sopdt": 6e-6}
+SECONDS_PER_SAMPLE = {"fopdt": 1.5e-6, "sopdt": 1.5e-6}
 NUMERIC_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)
 
 
