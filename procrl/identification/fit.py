@@ -31,7 +31,7 @@ DRIFT_SIGNIFICANCE = 3.0  # drift=auto keeps a trend beyond this many standard e
 # ... that moves the output over the fitted part by more than this share of its span
 # (below it a noiseless record's rounding would pass for a trend)
 DRIFT_RESOLUTION = 1e-6
-DRIFT_MODES = {True: True, False: False, "true": True, "false": False, "auto": "auto"}
+DRIFT_MODES = {"true": True, "false": False, "auto": "auto"}
 
 
 def identify(
@@ -71,17 +71,7 @@ def identify(
         In one line, for a record or option the fit cannot use, and for any numeric
         failure inside it.
     """
-    if kind not in (*KINDS, "auto"):
-        raise DataError(f"model={kind} is not a model procrl fits: give fopdt, sopdt or auto")
-    if not 0.0 <= validation_fraction <= 0.5:
-        raise DataError(f"validation_fraction must lie in [0, 0.5], got {validation_fraction}")
-    mode = DRIFT_MODES.get(drift.lower() if isinstance(drift, str) else drift)
-    if mode is None:
-        raise DataError(f"drift must be true, false or auto, got {drift!r}")
-    estimation = record.samples - round(validation_fraction * record.samples)
-    most = max_dead_time if max_dead_time is not None else min(estimation // 5, 100)
-    if isinstance(most, bool) or not isinstance(most, int) or most < 0:
-        raise DataError(f"max_dead_time must be a whole number of samples >= 0, got {most!r}")
+    mode, estimation, most = _options(record, kind, validation_fraction, max_dead_time, drift)
     kinds = KINDS if kind == "auto" else (kind,)
     try:
         fits = _identify(record, kinds, estimation, most, mode, progress)
@@ -100,6 +90,22 @@ def identify(
     return min(fits, key=lambda f: f.aic)
 
 
+def _options(record: Record, kind, validation_fraction, max_dead_time, drift):
+    """``(drift mode, estimation samples, longest dead time)``, or the option's refusal."""
+    if kind not in (*KINDS, "auto"):
+        raise DataError(f"model={kind} is not a model procrl fits: give fopdt, sopdt or auto")
+    if not 0.0 <= validation_fraction <= 0.5:
+        raise DataError(f"validation_fraction must lie in [0, 0.5], got {validation_fraction}")
+    known = isinstance(drift, bool | str) and str(drift).lower() in DRIFT_MODES
+    if not known:
+        raise DataError(f"drift must be true, false or auto, got {drift!r}")
+    estimation = record.samples - round(validation_fraction * record.samples)
+    most = max_dead_time if max_dead_time is not None else min(estimation // 5, 100)
+    if isinstance(most, bool) or not isinstance(most, int) or most < 0:
+        raise DataError(f"max_dead_time must be a whole number of samples >= 0, got {most!r}")
+    return DRIFT_MODES[str(drift).lower()], estimation, most
+
+
 def _identify(record, kinds, estimation, most, mode, progress) -> list[Identification]:
     """The fits of ``kinds`` that the record supports (the first refusal when none)."""
     data = Segments.of(record)
@@ -114,7 +120,8 @@ def _identify(record, kinds, estimation, most, mode, progress) -> list[Identific
         start, fopdt = _choose(search, data, "fopdt", range(most + 1), mode, None, "fopdt" in kinds)
         results = [fopdt] if fopdt is not None else []
         if "sopdt" in kinds:
-            delays = range(start.model.delay_samples + 2)  # the fopdt's θ and above
+            # two lags read part of a dead time as lag: up to one sample over the fopdt's
+            delays = range(start.model.delay_samples + 2)
             results.append(_choose(search, data, "sopdt", delays, mode, start, True)[1])
     finally:
         if bar is not None:

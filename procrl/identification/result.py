@@ -111,48 +111,18 @@ def nrmse_fit(y: np.ndarray, simulated: np.ndarray) -> float:
 
 
 def judge(best: Candidate, data: Segments, record: Record, estimation: int, mode) -> Identification:
-    """The fit's covariance (central-difference Jacobian at the optimum, residual variance
-    ``SSE / (N - p)``), its NRMSE on both parts and its residuals' whiteness."""
-    model, bias, trend = best.model, best.bias, best.drift
-    names = PARAMETERS[model.kind]
-    order = len(model.time_constants)
-    x = np.array(
-        [model.gain, *model.time_constants, model.dead_time, bias] + ([best.slope] if trend else [])
-    )
-    time = np.arange(data.samples, dtype=float)
-    head = data.head(estimation)
-
-    def simulate(p: np.ndarray, part: Segments, fitted: int | None = None) -> np.ndarray:
-        lag = LagModel(
-            gain=float(p[0]),
-            time_constants=tuple(float(tau) for tau in p[1 : 1 + order]),
-            dead_time=max(float(p[1 + order]), 0.0),
-            dt=record.dt,
-        )
-        level = p[2 + order] + p[3 + order] * time[: part.samples] if trend else p[2 + order]
-        return level + part.response(lag, part.y - level, fitted)
-
-    steps = np.maximum(np.abs(x) * 1e-5, 1e-7)
-    if not best.fractional:
-        # a whole dead time was chosen: its uncertainty is still the fit's sensitivity to it
-        steps[1 + order] = max(steps[1 + order], 1e-3 * record.dt)
-    jacobian = np.column_stack(
-        [
-            (simulate(x + e, head) - simulate(x - e, head)) / (2 * h)
-            for e, h in ((np.eye(x.size)[i] * steps[i], steps[i]) for i in range(x.size))
-        ]
-    )
-    residuals = head.y - simulate(x, head)
-    dof = max(estimation - x.size - head.levels, 1)
-    variance = float(residuals @ residuals) / dof
-    covariance = variance * np.linalg.pinv(jacobian.T @ jacobian)
+    """The fit's covariance (:func:`_covariance`), its NRMSE on both parts and its
+    residuals' whiteness; ``mode`` the drift option it was fitted under."""
+    model, trend, head = best.model, best.drift, data.head(estimation)
+    x, simulate = _parameters(best, data)
+    whole = None if best.fractional else 1 + len(model.time_constants)  # θ's index in x
+    covariance, residuals, variance = _covariance(simulate, x, head, whole, record.dt)
     deviations = np.sqrt(np.maximum(np.diag(covariance), 0.0)).tolist()
     if not all(math.isfinite(v) for v in [*deviations, variance, best.aic]):
         raise DataError(
             f"data={record.source}: the {model.kind} fit's covariance is not finite (the "
             "parameters cannot be told apart); move the input further or for longer"
         )
-    std = dict(zip([*names, "bias"], deviations, strict=False))
     simulated = simulate(x, data, estimation)
     validation = (
         nrmse_fit(data.y[estimation:], simulated[estimation:])
@@ -169,8 +139,8 @@ def judge(best: Candidate, data: Segments, record: Record, estimation: int, mode
     )
     return Identification(
         model=model,
-        y0=bias,
-        std=std,
+        y0=best.bias,
+        std=dict(zip([*PARAMETERS[model.kind], "bias"], deviations, strict=False)),
         covariance=covariance,
         fit_estimation=nrmse_fit(head.y, simulated[:estimation]),
         fit_validation=validation,
@@ -183,3 +153,49 @@ def judge(best: Candidate, data: Segments, record: Record, estimation: int, mode
         whiteness=whiteness(residuals, head.runs),
         segments=len(data.runs),
     )
+
+
+def _parameters(best: Candidate, data: Segments):
+    """``(x, simulate)``: the fit's parameters ``[K, τ…, θ, bias, (slope)]`` and the
+    output they give over a part of the record (its later segments' levels fitted to
+    its samples before ``fitted``)."""
+    model, trend = best.model, best.drift
+    order = len(model.time_constants)
+    x = np.array(
+        [model.gain, *model.time_constants, model.dead_time, best.bias]
+        + ([best.slope] if trend else [])
+    )
+    time = np.arange(data.samples, dtype=float)
+
+    def simulate(p: np.ndarray, part: Segments, fitted: int | None = None) -> np.ndarray:
+        lag = LagModel(
+            gain=float(p[0]),
+            time_constants=tuple(float(tau) for tau in p[1 : 1 + order]),
+            dead_time=max(float(p[1 + order]), 0.0),
+            dt=model.dt,
+        )
+        level = p[2 + order] + p[3 + order] * time[: part.samples] if trend else p[2 + order]
+        return level + part.response(lag, part.y - level, fitted)
+
+    return x, simulate
+
+
+def _covariance(simulate, x: np.ndarray, head: Segments, whole: int | None, dt: float):
+    """``(covariance, residuals, variance)`` over the estimation part ``head``: the
+    central-difference Jacobian at the optimum and the residual variance
+    ``SSE / (N - p)``, ``p`` the parameters and the later segments' levels; ``whole``
+    the index of a dead time fixed at a whole number of samples."""
+    steps = np.maximum(np.abs(x) * 1e-5, 1e-7)
+    if whole is not None:
+        # a whole dead time was chosen: its uncertainty is still the fit's sensitivity to it
+        steps[whole] = max(steps[whole], 1e-3 * dt)
+    jacobian = np.column_stack(
+        [
+            (simulate(x + e, head) - simulate(x - e, head)) / (2 * h)
+            for e, h in ((np.eye(x.size)[i] * steps[i], steps[i]) for i in range(x.size))
+        ]
+    )
+    residuals = head.y - simulate(x, head)
+    dof = max(head.samples - x.size - head.levels, 1)
+    variance = float(residuals @ residuals) / dof
+    return variance * np.linalg.pinv(jacobian.T @ jacobian), residuals, variance
