@@ -23,9 +23,9 @@ u_max: ???
 model: fopdt           # fopdt: K e^(-θs)/(τs+1); sopdt: two lags; auto: the better held-out fit
 validation_fraction: 0.3  # share of the record's end held out from the fit, judged on it
 max_dead_time: null    # longest dead time tried [samples]; null: a fifth of the record, <= 100
-drift: auto            # a linear trend in y fitted with the model (a disturbance: not in the
+drift: auto            # a linear trend in y fitted with the model (a disturbance, not in the
                        # plant file): true, false, or auto: kept where over 3 standard errors
-                       # and Akaike's criterion improves (records drift; most records, not)
+                       # and Akaike's criterion improves; a record without one: the plain fit
 uncertainty:           # the training family: half-widths max(widen · confidence · σ, floor)
   confidence: 2.0      # standard errors either side of the estimate (about 95 %)
   widen: 2.0           # factor on that region (σ holds the noise, not the model's structure)
