@@ -47,7 +47,7 @@ from procrl.runtime import OperatingPoint
 
 U0, Y0, U_MIN, U_MAX = 40.0, 60.3, 0.0, 100.0  # the true operating point and actuator [%]
 FRACTIONAL_DEAD_TIME = 0.5  # the true dead time is 3.5 s: half a sample beyond the delay
-STEPS, SS = 300, 30  # episode length and the samples of its steady state
+STEPS, SS = 400, 30  # episode length and the samples of its steady state
 
 
 def historian_export(path: Path, samples: int, noise: float, seed: int) -> Path:
@@ -152,6 +152,7 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=1500)
     parser.add_argument("--noise", type=float, default=0.01)
     args = parser.parse_args()
+    args.out = args.out.resolve()  # the training runs from / (the printed command works anywhere)
     args.out.mkdir(parents=True, exist_ok=True)
     run = args.run or identify_and_train(args.out, args)
     ctrl = Controller.load(run)
@@ -170,7 +171,7 @@ def main() -> None:
     conditions = {
         "constant": [([sp] * STEPS, {}) for sp in constant],
         "changes": [
-            (np.repeat([low + f * span for f in schedule], 75).tolist(), {})
+            (np.repeat([low + f * span for f in schedule], 100).tolist(), {})
             for schedule in ((0.3, 0.8, 0.2, 0.6), (0.7, 0.25, 0.9, 0.4))
         ],
         "output_step": [([middle] * STEPS, {"output_step": 0.1 * span})],

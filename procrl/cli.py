@@ -69,6 +69,7 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
             shutil.copyfile(path, root / "plant" / f"{path.stem}.yaml")
             roots.append(root)
         out.append(f"plant={path.stem}")
+        at = len(out) - 1  # beside it: hydra's flags (--cfg job) may follow the overrides
     if not roots:
         return out
     paths = [f"file://{root}" for root in roots]
@@ -77,7 +78,7 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
             given = arg.partition("=")[2].strip().removeprefix("[").removesuffix("]")
             out[i] = "hydra.searchpath=[" + ",".join([*filter(None, [given]), *paths]) + "]"
             return out
-    return [*out, f"hydra.searchpath=[{','.join(paths)}]"]
+    return [*out[:at], f"hydra.searchpath=[{','.join(paths)}]", *out[at:]]
 
 
 def _keys(node: DictConfig | ListConfig, prefix: str = "") -> Iterator[str]:

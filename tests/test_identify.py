@@ -146,9 +146,17 @@ def test_the_command_writes_the_plant_the_report_and_the_figure(
     assert (out / "fit.png").stat().st_size > 10_000
     command = output.strip().splitlines()[-1]
     assert command.startswith("python -m procrl.train ")
-    words = shlex.split(command)  # trained on the raw mismatch, shipped with it filtered
-    assert {"structure.mismatch_filter=1", "structure.training_mismatch_filter=0"} <= set(words)
-    assert f"plant={out / 'plant' / 'identified.yaml'}" in words  # by its path, from anywhere
+    words = shlex.split(command)
+    assert words[3:] == [f"plant={out / 'plant' / 'identified.yaml'}"]  # by its path, anywhere
+    structure = yaml.safe_load(
+        (out / "plant_structure" / "identified_internal_model.yaml").read_text()
+    )
+    # trained on the raw mismatch, shipped with it filtered; the trim's band on the PV's span
+    assert structure == {
+        "trim_band": 0.016,
+        "mismatch_filter": 1.0,
+        "training_mismatch_filter": 0.0,
+    }
     setpoints = yaml.safe_load((out / "plant_setpoints" / "identified.yaml").read_text())
     assert setpoints == {"low": 0.0, "high": 4.0, "integer": False}  # the record's units
     assert plant["operating_point"]["u"] == 5.0 and plant["operating_point"]["y_name"] == "y"

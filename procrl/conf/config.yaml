@@ -11,6 +11,7 @@ defaults:
   - reward: paper
   - network: lstm
   - structure: internal_model
+  - optional plant_structure: ${plant}_${structure}  # a plant file's own structure settings
   - algo: ddpg
   - exploration: gaussian
   - logger: tensorboard

@@ -1,8 +1,11 @@
 # procrl identification: python -m procrl.identify data=<csv> u_min=<low> u_max=<high>
 # Fits a lag with dead time to a record of the plant's input and output by output error,
 # and writes into out/: plant/identified.yaml (the plant config procrl.train takes, with
-# plant.randomize from the fit's confidence region), identification.json and fit.png;
-# then prints the procrl.train command that trains on it.
+# its operating point and units, and plant.randomize from the fit's confidence region),
+# plant_setpoints/identified.yaml (the set-points to train for, in the record's units),
+# plant_structure/identified_internal_model.yaml (the trim and mismatch filter),
+# identification.json and fit.png; then prints the procrl.train command that trains on
+# it (plant=<out>/plant/identified.yaml, from any folder).
 defaults:
   - hydra_settings  # hydra writes nothing: identify writes only into out/
   - _self_
@@ -32,9 +35,11 @@ uncertainty:           # the training family: half-widths max(widen · confidenc
   gain: 0.05           # least half-width of the gain factor (relative)
   time_constant: 0.1   # least half-width of the time-constant factor (relative)
   dead_time: 0.5       # least half-width of the dead time [samples]
-mismatch_filter: 1.0   # the printed command's structure.mismatch_filter [samples]: the shipped
+mismatch_filter: 1.0   # structure.mismatch_filter of plant_structure/ [samples]: the shipped
                        # controller's low-pass on y - ŷ against the sensor's noise (its
                        # training runs unfiltered: structure.training_mismatch_filter=0)
+trim_band: null        # structure.trim_band of plant_structure/ [y unit]; null: 0.004 of the
+                       # set-points' span (the paper plant's 0.02 on 0 … 5)
 setpoint:              # the set-points to train for, in the record's units of y
   low: null            # null: the PV's range in the record, widened by 10 % of its span
   high: null           # on each side (within what the actuator's limits hold)

@@ -30,6 +30,7 @@ from procrl.identification.plant_file import (
     plant_config,
     plant_yaml,
     setpoint_yaml,
+    structure_yaml,
     write_plant,
 )
 from procrl.identification.record import DataError, check_record, read_csv
@@ -82,9 +83,13 @@ def run(cfg: DictConfig) -> dict:
     out = Path(cfg.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     config = plant_config(nominal, ranges, out / REPORT_FILE, point)
-    path, setpoint_file = write_plant(
-        out, plant_yaml(fit, record, config, uncertainty), setpoint_yaml(*setpoints, point)
+    written = write_plant(
+        out,
+        plant_yaml(fit, record, config, uncertainty),
+        setpoint_yaml(*setpoints, point),
+        structure_yaml(*setpoints, cfg.mismatch_filter, cfg.trim_band),
     )
+    path = written[0]
     report = _report(cfg, record, fit, nominal, ranges, uncertainty, started)
     report["operating_point"] = point.as_dict()
     report["setpoints"] = {"low": setpoints[0], "high": setpoints[1]}
@@ -93,7 +98,7 @@ def run(cfg: DictConfig) -> dict:
     from procrl.identification.figure import fit_figure  # matplotlib's backend chosen first
 
     fit_figure(record, fit).savefig(out / FIGURE_FILE, dpi=110)
-    report["files"] = [str(p) for p in (path, setpoint_file, out / REPORT_FILE, out / FIGURE_FILE)]
+    report["files"] = [str(p) for p in (*written, out / REPORT_FILE, out / FIGURE_FILE)]
     report["plant_file"] = str(path)
     return report
 
@@ -147,18 +152,10 @@ def _report(cfg, record, fit, nominal, ranges, uncertainty, started) -> dict:
     }
 
 
-def train_command(plant_file: Path, cfg: DictConfig) -> str:
+def train_command(plant_file: Path) -> str:
     """The ``procrl.train`` line that trains on the identified plant, from any folder:
-    the plant file by its absolute path (its set-points lie beside it)."""
-    words = [
-        "python",
-        "-m",
-        "procrl.train",
-        f"plant={plant_file}",
-        f"structure.mismatch_filter={cfg.mismatch_filter:g}",
-        "structure.training_mismatch_filter=0",
-    ]
-    return shlex.join(words)
+    the plant file by its absolute path (its set-points and structure lie beside it)."""
+    return shlex.join(["python", "-m", "procrl.train", f"plant={plant_file}"])
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="identify")
@@ -195,7 +192,7 @@ def main(cfg: DictConfig) -> None:
     )
     for path in report["files"]:
         print(f"  written: {path}")
-    print(train_command(Path(report["plant_file"]), cfg))
+    print(train_command(Path(report["plant_file"])))
 
 
 def cli() -> None:

@@ -21,7 +21,12 @@ PLANT_OPTION = "identified"  # the plant group option: plant=identified
 # the group whose option of the plant's name sets its training set-points (config.yaml's
 # ``optional plant_setpoints: ${plant}``)
 SETPOINTS_GROUP = "plant_setpoints"
+# and the group whose option ``<plant>_internal_model`` sets the structure's settings for
+# it (``optional plant_structure: ${plant}_${structure}``: structure=none takes none)
+STRUCTURE_GROUP = "plant_structure"
 SETPOINT_MARGIN = 0.1  # the trained set-points reach this share of the PV's span beyond it
+# the trim's band per unit of the trained set-points' span: the paper plant's 0.02 on 0…5
+TRIM_BAND_PER_SPAN = 0.004
 
 
 @dataclass(frozen=True)
@@ -140,6 +145,29 @@ def setpoint_yaml(low: float, high: float, point: OperatingPoint) -> str:
     )
 
 
+def structure_yaml(low: float, high: float, mismatch_filter: float, trim_band: float | None) -> str:
+    """The structure's settings beside the plant option, for ``structure=internal_model``:
+    the trim's band in the PV's units (:data:`TRIM_BAND_PER_SPAN` of the set-points'
+    span unless given), and the mismatch filter the shipped controller runs (trained
+    unfiltered)."""
+    band = trim_band if trim_band is not None else TRIM_BAND_PER_SPAN * (high - low)
+    return "\n".join(
+        [
+            "# @package structure",
+            "# The internal-model structure's settings for this plant (procrl.identify; every",
+            "# structure.<key>= overrides): the trim integrates the error clipped to",
+            f"# ±trim_band, {TRIM_BAND_PER_SPAN:g} of the set-points' span; the shipped "
+            "controller low-passes the",
+            "# plant-model mismatch over mismatch_filter samples against the sensor's noise",
+            "# (its training runs unfiltered).",
+            f"trim_band: {float(f'{band:.4g}')!r}",
+            f"mismatch_filter: {float(mismatch_filter)!r}",
+            "training_mismatch_filter: 0.0",
+            "",
+        ]
+    )
+
+
 def plant_config(
     nominal: PlantSpec, randomize: dict, identification: Path, point: OperatingPoint
 ) -> dict:
@@ -189,15 +217,19 @@ def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: U
     )
 
 
-def write_plant(folder: Path, text: str, setpoints: str) -> tuple[Path, Path]:
-    """``<folder>/plant/identified.yaml`` and its set-points
-    ``<folder>/plant_setpoints/identified.yaml``: hydra finds a group's options in a
-    folder of that name of a search-path entry, so ``plant=<folder>/plant/identified.yaml``
-    (procrl.cli's spelling of ``hydra.searchpath=[file://<folder>] plant=identified``)
-    trains on both."""
-    path = folder / "plant" / f"{PLANT_OPTION}.yaml"
-    companion = folder / SETPOINTS_GROUP / f"{PLANT_OPTION}.yaml"
-    for target, content in ((path, text), (companion, setpoints)):
+def write_plant(folder: Path, text: str, setpoints: str, structure: str) -> list[Path]:
+    """``<folder>/plant/identified.yaml``, its set-points
+    ``<folder>/plant_setpoints/identified.yaml`` and its structure's settings
+    ``<folder>/plant_structure/identified_internal_model.yaml``: hydra finds a group's
+    options in a folder of that name of a search-path entry, so
+    ``plant=<folder>/plant/identified.yaml`` (procrl.cli's spelling of
+    ``hydra.searchpath=[file://<folder>] plant=identified``) trains on all three."""
+    files = [
+        (folder / "plant" / f"{PLANT_OPTION}.yaml", text),
+        (folder / SETPOINTS_GROUP / f"{PLANT_OPTION}.yaml", setpoints),
+        (folder / STRUCTURE_GROUP / f"{PLANT_OPTION}_internal_model.yaml", structure),
+    ]
+    for target, content in files:
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_text(content)
-    return path, companion
+    return [target for target, _ in files]
