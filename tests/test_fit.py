@@ -54,6 +54,15 @@ def test_one_segment_is_the_fit_of_the_record_without_segments() -> None:
     np.testing.assert_array_equal(one.simulated, plain.simulated)
 
 
+def test_a_segment_shorter_than_the_dead_time_is_fitted() -> None:
+    u, _ = step_test(true_plant("fopdt_fractional"), samples=600, seed=3)
+    model = LagModel(gain=0.35, time_constants=(7.0,), dead_time=6.5, dt=1.0)
+    y = 2.0 + model.simulate(u - u[0])
+    fit = identify(Record(u=u, y=y, dt=1.0, segments=((0, 300), (300, 304), (304, 600))))
+    assert fit.model.dead_time == pytest.approx(6.5, abs=0.01)
+    assert model.simulate(np.ones(4)).tolist() == [0.0] * 4  # the input never arrives
+
+
 def test_segments_that_do_not_cover_the_record_are_refused_in_one_line() -> None:
     u, y = fopdt_record(samples=600)
     with pytest.raises(DataError, match="do not cover"):

@@ -66,7 +66,8 @@ class LagModel:
     def simulate(self, u: np.ndarray) -> np.ndarray:
         """The output's deviation for the input's deviation ``u`` from rest [y unit]."""
         num, den, n = self.discrete()
-        shifted = np.concatenate([np.zeros(n), u[: u.size - n]]) if n else u
+        # a record shorter than the dead time: the input never arrives
+        shifted = np.concatenate([np.zeros(min(n, u.size)), u[: max(u.size - n, 0)]]) if n else u
         return lfilter(num, den, shifted)
 
     def describe(self) -> str:
