@@ -35,6 +35,8 @@ How to run
     ``python benchmarks/identified_plant.py --out outputs/results/identified --seeds 0 1 2``
     trains what its folder lacks (two trainings at a time; 4–8 min each on a 2-core
     CPU), then judges; ``--markdown FILE`` writes the table there too.
+    ``--model {fopdt,sopdt,auto}`` is the model ``procrl.identify`` fits (default: its
+    own, ``auto``; a fresh ``--out`` per model: an identified folder is reused as it is).
     ``--mismatch-filter T`` judges every controller inside its internal model with the
     mismatch filter ``T`` instead of the one it was trained with, as ``procrl.evaluate
     structure=internal_model structure.mismatch_filter=T`` does.
@@ -87,8 +89,9 @@ VARIANTS = {  # overrides on the printed command; {noise}: the fit's residual st
 SCHEDULES = [[1.0, 4.0, 2.0, 5.0], [3.0, 0.5, 4.5, 2.0]]
 
 
-def identify(name: str, folder: Path, noise: float, seed: int) -> str:
-    """Write the process's step test, identify it; return the printed train command."""
+def identify(name: str, folder: Path, noise: float, seed: int, model: str | None = None) -> str:
+    """Write the process's step test, identify it (``model=``: fopdt, sopdt or auto;
+    None: identify's default); return the printed train command."""
     saved = folder / "train_command.txt"
     if saved.is_file():  # identified already: its runs may be training from it
         return saved.read_text().strip()
@@ -104,6 +107,7 @@ def identify(name: str, folder: Path, noise: float, seed: int) -> str:
             f"u_min={U_MIN:g}",
             f"u_max={U_MAX:g}",
             f"out={folder / 'model'}",
+            *([f"model={model}"] if model else []),
         ],
         capture_output=True,
         text=True,
@@ -243,6 +247,12 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--noise", type=float, default=0.02, help="record noise / output span")
     parser.add_argument("--record-seed", type=int, default=0)
+    parser.add_argument(
+        "--model",
+        default=None,
+        choices=["fopdt", "sopdt", "auto"],
+        help="the model procrl.identify fits (its model=; default: identify's, auto)",
+    )
     parser.add_argument("--output-step", type=float, default=1.0)
     parser.add_argument("--input-step", type=float, default=2.0)
     parser.add_argument("--noise-std", type=float, help="default: the fit's residual std")
@@ -256,7 +266,7 @@ def main() -> None:
     out = args.out.resolve()
     jobs = {}
     for name in args.plants:
-        command = identify(name, out / name, args.noise, args.record_seed)
+        command = identify(name, out / name, args.noise, args.record_seed, args.model)
         for variant in args.variants:
             for seed in args.seeds:
                 run_dir = out / name / variant / str(seed)

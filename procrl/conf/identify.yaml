@@ -23,7 +23,7 @@ gap: 1.5               # a time step over gap periods is a gap: the record split
 min_segment: 10        # a piece between gaps shorter than this is dropped [samples]
 u_min: ???             # the actuator's limits [u unit]: known, not identified
 u_max: ???
-model: fopdt           # fopdt: K e^(-θs)/(τs+1); sopdt: two lags; auto: the better held-out fit
+model: auto            # auto: fopdt or sopdt, the better held-out fit; fopdt: K e^(-θs)/(τs+1); sopdt: two lags
 validation_fraction: 0.3  # share of the record's end held out from the fit, judged on it
 max_dead_time: null    # longest dead time tried [samples]; null: a fifth of the record, <= 100
 drift: auto            # a linear trend in y fitted with the model (a disturbance, not in the
