@@ -171,6 +171,8 @@ def main(cfg: DictConfig) -> None:
     held = f", held out {fits['validation']:.1f} %" if fits["validation"] is not None else ""
     std, values = report["std"], report["parameters"]
     print(f"{PROG}: {report['description']}  (fit {fits['estimation']:.1f} %{held})")
+    for note in report["data"].get("notes", []):  # what the reader changed, as it read
+        print(f"  read: {note}")
     print(
         f"  K = {values['gain']:.4g} ± {std['gain']:.2g}, τ = {values['time_constant']:.4g} ± "
         f"{std['time_constant']:.2g}, θ = {values['dead_time']:.4g} ± {std['dead_time']:.2g}; "
