@@ -97,6 +97,12 @@ def run_main(entry, argv: list[str], monkeypatch, capsys, *, cwd=None) -> tuple[
     """A command's entry point (``procrl.train.cli``, …) run in this process with
     ``argv`` (in ``cwd``), as the shell would start it: its exit status (0 when it
     returns) and what it printed."""
+    code, out, err = run_apart(entry, argv, monkeypatch, capsys, cwd=cwd)
+    return code, out + err
+
+
+def run_apart(entry, argv: list[str], monkeypatch, capsys, *, cwd=None) -> tuple[int, str, str]:
+    """:func:`run_main` with what the command printed on stdout and on stderr apart."""
     monkeypatch.setattr(sys, "argv", ["procrl", *argv])
     if cwd is not None:
         monkeypatch.chdir(cwd)
@@ -106,7 +112,7 @@ def run_main(entry, argv: list[str], monkeypatch, capsys, *, cwd=None) -> tuple[
     except SystemExit as stopped:
         code = stopped.code
     captured = capsys.readouterr()
-    return code, captured.out + captured.err
+    return code, captured.out, captured.err
 
 
 def compose_config(run_dir, *overrides: str, config_name: str = "config", hydra: bool = False):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import run_apart
 from procrl.identification import search
 from procrl.identification.command import cli
 from procrl.identification.example import step_test, true_plant, write_csv
@@ -204,15 +205,8 @@ def test_a_long_record_announces_its_search() -> None:
 
 
 def _cli(argv, monkeypatch, capsys) -> tuple[int, str, str]:
-    """procrl.identify in process: its exit status, stdout and stderr apart."""
-    monkeypatch.setattr("sys.argv", ["procrl", *argv])
-    try:
-        cli()
-        code = 0
-    except SystemExit as stopped:
-        code = stopped.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
+    """procrl.identify in process, as the shell starts it: exit status, stdout, stderr."""
+    return run_apart(cli, argv, monkeypatch, capsys)
 
 
 def test_identify_prints_the_drift_and_one_warning_line(tmp_path, monkeypatch, capsys) -> None:

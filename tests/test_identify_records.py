@@ -14,6 +14,7 @@ from datetime import datetime, timedelta
 import numpy as np
 import pytest
 
+from conftest import run_apart
 from procrl.identification.command import cli
 from procrl.identification.models import LagModel
 
@@ -171,14 +172,7 @@ def write_record(folder, case: Case):
 
 def run_cli(argv, monkeypatch, capsys) -> tuple[int, str, str]:
     """procrl.identify in process, as the shell starts it: exit status, stdout, stderr."""
-    monkeypatch.setattr("sys.argv", ["procrl", *argv])
-    try:
-        cli()
-        code = 0
-    except SystemExit as stopped:
-        code = stopped.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
+    return run_apart(cli, argv, monkeypatch, capsys)
 
 
 CASES = generated_cases()
