@@ -57,6 +57,10 @@ META_SIGNALS = "procrl.signals"  # JSON {"y", "y_aux", "u"}: the plant's names (
 META_OPERATING_POINT = "procrl.operating_point"
 INSTALL_HINT = "pip install 'procrl[deploy]' (or: pip install numpy onnxruntime)"
 BOUND_TOLERANCE = 1e-6  # an input this close to a bound [actuator spans] sits at it
+# An absolute actor taking over a loop (resume) writes first the input the plant holds,
+# then hands over to its own output with the difference decaying over this many
+# samples (e^{-k/T}): a DCS's output tracking on the switch to automatic.
+TRACKING_SAMPLES = 10.0
 
 
 class OperatingPoint:
@@ -861,6 +865,12 @@ class OnnxController:
         self._deviation_bounds = low, high
         # the actuator's limits in the plant's units
         self.u_min, self.u_max = self._point.plant_u(low), self._point.plant_u(high)
+        network = _json(self.metadata.get(META_NETWORK)) or {}
+        # a velocity actor moves from the held input by itself; an absolute one is tracked
+        self.tracks = network.get("actor", "absolute") == "absolute"
+        self._decay = math.exp(-1.0 / TRACKING_SAMPLES)
+        self._held = None  # the input to write at the first step after a resume
+        self._bump = 0.0  # held input minus the actor's, decaying
         # The graph reads the state's arrays and writes u in place (an I/O binding: no
         # copies, no feed dict per call).
         self._u_array = np.zeros((1, self.n_u), dtype=np.float32)
@@ -889,6 +899,7 @@ class OnnxController:
         """Plant at rest: history cleared, past inputs the start's (the model at rest, no
         trim)."""
         self.state.reset()
+        self._held, self._bump = None, 0.0
         if self.model is not None:
             self.model.reset()
 
@@ -919,7 +930,11 @@ class OnnxController:
 
         With the internal model, the model is set to its rest state at ``u`` (unless
         ``keep_model``: it followed every input the plant got, through :meth:`hold`)
-        and the trim is kept, so the window holds ``(ŷ, sp - y + z)``."""
+        and the trim is kept, so the window holds ``(ŷ, sp - y + z)``.
+
+        An absolute actor (:attr:`tracks`) is tracked: the next :meth:`step` returns
+        ``u`` itself, and later ones the actor's output plus the difference of that first
+        sample, decaying over :data:`TRACKING_SAMPLES` samples."""
         if self.vector:
             y, setpoint, y_aux = checked_sample(
                 "OnnxController.resume", self.n_features, y, setpoint, y_aux
@@ -933,6 +948,7 @@ class OnnxController:
             y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
             u = u - self._point.u
         u = self._clip_deviation(u)
+        self._held, self._bump = (u if self.tracks else None), 0.0
         if self.model is not None and not keep_model:
             self.model.rest(u, y)
         self.state.resume(y=y, setpoint=setpoint, u=u, model=self.model, y_aux=y_aux)
@@ -958,10 +974,24 @@ class OnnxController:
         self.session.run_with_iobinding(self._binding)
         clipped = np.clip(self._u_array[0], *self._bounds)
         u_value = clipped.astype(np.float64) if self.vector else float(clipped[0])
+        u_value = self._tracked(u_value)
         self.state.record(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
         return u_value if self.vector else self._point.plant_u(u_value)
+
+    def _tracked(self, u):
+        """The actor's ``u`` (deviations) after a resume: the held input at the first
+        step, then ``u`` plus the first step's difference, decaying."""
+        if self._held is not None:
+            self._bump, self._held = self._held - u, None
+        elif not np.any(self._bump):
+            return u
+        else:
+            self._bump = self._bump * self._decay
+            if np.all(np.abs(self._bump) < 1e-9 * (self._bounds[1] - self._bounds[0])):
+                self._bump = 0.0 * self._bump
+        return self._clip_deviation(u + self._bump)
 
     @staticmethod
     def _check_finite(method: str, y: float, setpoint: float) -> None:

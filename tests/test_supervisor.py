@@ -28,7 +28,7 @@ from procrl.plant.lti import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.controller import Controller
 from procrl.rl.networks import Dims, NetworkSpec
-from procrl.runtime import FORMAT, ONNX_FILE, OnnxController, PIController
+from procrl.runtime import FORMAT, ONNX_FILE, TRACKING_SAMPLES, OnnxController, PIController
 
 KP, KI = 2.0, 0.5  # the PI the actor steps like, and the run's tuned PI
 U_MIN, U_MAX = -10.0, 30.0
@@ -399,8 +399,12 @@ def test_a_non_finite_controller_input_is_held_or_replaced_by_the_pi(tmp_path, f
     expected = 2.0 if fallback == "hold" else pi_step(2.0, 4.0, -1.0)
     assert decision.u == pytest.approx(expected, abs=1e-12)
     assert math.isfinite(sup.u_applied)
-    back = good(sup, 9.0)  # resumed: the window all (9, -6)
-    assert back.source == "rl" and back.events == ["resumed"] and back.u == 3.0
+    held = sup.u_applied
+    back = good(sup, 9.0)  # resumed: the window all (9, -6), the held input written first
+    assert back.source == "rl" and back.events == ["resumed"] and back.u == held
+    later = good(sup, 9.0)  # then sqrt(9) with the difference decaying (output tracking)
+    decay = math.exp(-1.0 / TRACKING_SAMPLES)
+    assert later.u == pytest.approx(3.0 + (held - 3.0) * decay, abs=1e-9)
 
 
 # --- starting -----------------------------------------------------------------------------

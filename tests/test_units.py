@@ -203,6 +203,10 @@ def test_the_offset_record_trains_a_controller_that_speaks_its_units(offset_run)
         u_dev = deviations.step(y=float(y) - point.y, setpoint=62.0 - point.y)
         assert abs(u - (u_dev + point.u)) < 1e-9
         assert abs(onnx_ctrl.step(y=float(y), setpoint=62.0) - u) < 1e-4
+    # taking over a loop that holds 40 % (serve's bumpless start): 40 % is the first write
+    onnx_ctrl.reset()
+    onnx_ctrl.resume(y=60.5, setpoint=61.0, u=40.0)
+    assert onnx_ctrl.tracks and onnx_ctrl.step(y=60.5, setpoint=61.0) == 40.0
 
 
 @pytest.mark.slow
@@ -241,6 +245,7 @@ def test_serve_drives_the_identified_plant_server_in_its_units(offset_run, tmp_p
     rows = samples(log)
     first = next(row for row in rows if row["source"] == "rl")
     assert "resumed" in first["events"] and first["u_before"] == 40.0
+    assert first["u"] == 40.0  # bumpless: the first write is the OP the plant holds
     assert abs(first["y"] - 60.3) < 0.05  # the plant at rest at its operating point
     assert all(0.0 <= row["u"] <= 100.0 for row in rows if row["u"] is not None)
     assert replay(rows, offset_run) <= 1e-6
