@@ -17,13 +17,15 @@ What it measures
       at the PV, and its distance from the OP the plant holds;
     * per condition, the largest steady-state error ``|sp - y|`` (the last 30 samples of
       each episode or, for changes, of each held set-point): constant set-points across
-      the trained range, set-point changes, an unmeasured output step and a load step on
-      the input (the target: below 0.01, offset-free).
+      the trained range (400 samples), set-point changes (four values of the trained
+      range held 150 samples each, ten time constants), an unmeasured output step of a
+      tenth of the trained range and a load step of 5 % on the input, both at sample 150
+      of 400 (the target: below 0.01, offset-free).
 
 How to run
     ``python benchmarks/engineering_units.py --out outputs/results/units`` (one training
-    by the printed command: 6–7 minutes on 2 cores); ``--run <run dir>`` judges a
-    trained one.
+    by the printed command: 6–7 minutes on 2 cores alone); ``--run <run dir>`` judges
+    a trained one.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from procrl.runtime import OperatingPoint
 U0, Y0, U_MIN, U_MAX = 40.0, 60.3, 0.0, 100.0  # the true operating point and actuator [%]
 FRACTIONAL_DEAD_TIME = 0.5  # the true dead time is 3.5 s: half a sample beyond the delay
 STEPS, SS = 400, 30  # episode length and the samples of its steady state
+HOLD = 150  # samples each set-point of a change schedule holds: 10 time constants
 
 
 def historian_export(path: Path, samples: int, noise: float, seed: int) -> Path:
@@ -171,7 +174,7 @@ def main() -> None:
     conditions = {
         "constant": [([sp] * STEPS, {}) for sp in constant],
         "changes": [
-            (np.repeat([low + f * span for f in schedule], 100).tolist(), {})
+            (np.repeat([low + f * span for f in schedule], HOLD).tolist(), {})
             for schedule in ((0.3, 0.8, 0.2, 0.6), (0.7, 0.25, 0.9, 0.4))
         ],
         "output_step": [([middle] * STEPS, {"output_step": 0.1 * span})],
