@@ -272,3 +272,12 @@ def test_a_record_without_a_time_column_takes_its_period_from_dt(tmp_path) -> No
     assert read_csv(timed).dt == 1.0
     with pytest.raises(DataError, match="disagrees with the time column"):
         read_csv(timed, dt=2.0)
+
+
+def test_identify_imports_no_torch() -> None:
+    """The command starts in seconds: the record, the fit, the plant file and SIMC need
+    no torch (a family's ranges are checked without drawing one)."""
+    code = "import sys, procrl.identify; print('torch' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "False"

@@ -1,5 +1,8 @@
 """Families of plants around a nominal one: the ranges of ``plant.randomize``, and the
-common-size realisation that lets a batch of different plants step together."""
+common-size realisation that lets a batch of different plants step together.
+
+torch is imported where a family is drawn, not with the module: ``procrl.identify``
+checks a family's ranges here and imports no torch (it starts in seconds)."""
 
 from __future__ import annotations
 
@@ -10,10 +13,11 @@ from typing import TYPE_CHECKING
 
 import control
 import numpy as np
-import torch
 from scipy.signal import tf2ss
 
 if TYPE_CHECKING:
+    import torch
+
     from procrl.plant.spec import PlantSpec
 
 
@@ -89,6 +93,8 @@ class PlantRandomization:
 
     def draw(self, count: int, rng: torch.Generator) -> dict[str, list]:
         """``count`` draws of each range, with ``rng``: name → one value per copy."""
+        import torch
+
         draws = {}
         for name in ("gain", "time_constant"):
             bounds = getattr(self, name)
@@ -109,6 +115,8 @@ class PlantRandomization:
 
     def delay_weights(self) -> torch.Tensor:
         """The probability of each dead time ``low … high`` (uniform unless it leans)."""
+        import torch
+
         low, high = self.delay
         centres = (torch.arange(high - low + 1, dtype=torch.float64) + 0.5) / (high - low + 1)
         weights = 1 + self.lean.get("delay", 0.0) * (2 * centres - 1)
@@ -128,6 +136,8 @@ class PlantRandomization:
     def parameters(draws: dict[str, list]) -> torch.Tensor:
         """``[count, 3]``: each copy's log gain factor, log time-constant factor and dead
         time added (zero for a range not drawn): what an asymmetric critic sees."""
+        import torch
+
         count = len(next(iter(draws.values())))
         columns = [
             torch.tensor(draws[name], dtype=torch.float64).log()
@@ -172,6 +182,8 @@ class PlantCells(PlantRandomization):
 def _leaning(unit: torch.Tensor, lean: float) -> torch.Tensor:
     """Uniform draws on ``[0, 1]`` mapped to the density ``1 + lean (2 x - 1)`` (the
     inverse of its distribution function ``x + lean (x² - x)``)."""
+    import torch
+
     if not lean:
         return unit
     b = 1 - lean
