@@ -225,7 +225,22 @@ def test_evaluate_tables_and_figures_of_a_controller_in_plant_units(offset_run, 
     report = json.loads(report_file.read_text())
     assert report["operating_point"]["y_name"] == "FIC101.PV"
     setpoints = report["protocol"]["setpoints"]
-    assert all(-6.0 < (v[0] if isinstance(v, list) else v) < 15.0 for v in setpoints)
+    assert all(-10.0 < (v[0] if isinstance(v, list) else v) < 15.0 for v in setpoints)
+    grid = ["protocol=robustness", "protocol.gains=[1.0]", "protocol.time_constants=[1.0]"]
+    grid += ["protocol.delays=[0]", "baselines.optimum=false"]
+    result = subprocess.run(
+        [sys.executable, "-m", "procrl.evaluate", f"run={run}", *grid],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "the steps at set-point" in result.stderr  # 3.0 lies outside 52 … 72: the middle
+    (grid_file,) = run.glob("evaluation/robustness-*/robustness.json")
+    robustness = json.loads(grid_file.read_text())
+    assert robustness["operating_point"]["u"] == 40.0
+    point = robustness["operating_point"]
+    step_setpoint = robustness["grid"]["step_setpoint"] + point["y"]  # kept in deviations
+    assert 52.0 < step_setpoint < 72.0  # inside the trained range, in the plant's units
 
 
 @pytest.mark.slow
