@@ -27,6 +27,8 @@ from procrl.runtime import OperatingPoint, PIController
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-40.0, u_max=60.0, y_scale=5.0)
 SPEC = NetworkSpec(hidden_size=8, actor="absolute")
 POINT = OperatingPoint(u=40.0, y=60.3, u_name="FIC101.OP", y_name="FIC101.PV", u_unit="%")
+# the evaluations' baselines that take no seconds of tuning or cone programs
+FAST_BASELINES = ("baselines.optimum=false", "baselines.pi=false")
 # the process the offset record comes from: 0.8 e^{-3 s} / (15 s + 1), around OP 40 %
 TRUE = dict(num=[0.8], den=[15.0, 1.0], dt=None, sample_time=1.0, delay=3)
 
@@ -216,7 +218,7 @@ def test_evaluate_tables_and_figures_of_a_controller_in_plant_units(offset_run, 
 
     run = Path(shutil.copytree(offset_run, tmp_path / "run"))
     result = subprocess.run(
-        [sys.executable, "-m", "procrl.evaluate", f"run={run}", "baselines.optimum=false"],
+        [sys.executable, "-m", "procrl.evaluate", f"run={run}", *FAST_BASELINES],
         capture_output=True,
         text=True,
     )
@@ -227,7 +229,7 @@ def test_evaluate_tables_and_figures_of_a_controller_in_plant_units(offset_run, 
     setpoints = report["protocol"]["setpoints"]
     assert all(-10.0 < (v[0] if isinstance(v, list) else v) < 15.0 for v in setpoints)
     grid = ["protocol=robustness", "protocol.gains=[1.0]", "protocol.time_constants=[1.0]"]
-    grid += ["protocol.delays=[0]", "baselines.optimum=false"]
+    grid += ["protocol.delays=[0]", *FAST_BASELINES]
     result = subprocess.run(
         [sys.executable, "-m", "procrl.evaluate", f"run={run}", *grid],
         capture_output=True,
