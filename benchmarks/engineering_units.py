@@ -81,7 +81,7 @@ def true_plant() -> PlantSpec:
 
 
 def identify_and_train(out: Path, args: argparse.Namespace) -> Path:
-    data = historian_export(out / "historian.csv", args.samples, args.noise, args.seed)
+    data = historian_export(out / "historian.csv", args.samples, args.noise, args.record_seed)
     words = [sys.executable, "-m", "procrl.identify", f"data={data}", "time=Timestamp"]
     words += ["u=FIC101.OP", "y=FIC101.PV", f"u_min={U_MIN:g}", f"u_max={U_MAX:g}"]
     done = subprocess.run(
@@ -151,7 +151,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/results/units"))
     parser.add_argument("--run", type=Path, default=None, help="a trained run to judge")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="the training's seed")
+    parser.add_argument("--record-seed", type=int, default=0, help="the step test's noise")
     parser.add_argument("--samples", type=int, default=1500)
     parser.add_argument("--noise", type=float, default=0.01)
     args = parser.parse_args()
