@@ -18,7 +18,7 @@ from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics, summarize
 from procrl.plant.protocol import EVAL_ALPHA, TEST_SETPOINTS
-from procrl.reports import robustness
+from procrl.reports import grid_progress, robustness
 from procrl.reports.robustness import RobustnessGrid, markdown, run_grid
 from procrl.reports.robustness_maps import heat_map
 from procrl.rl.controller import Controller
@@ -107,7 +107,7 @@ def test_off_a_terminal_the_grid_says_its_cells_first_then_a_line_per_tenth(monk
         return {"controllers": {RL: {"mean": dict.fromkeys(robustness.COLUMNS, 0.0)}}}, {}
 
     monkeypatch.setattr(robustness, "compare", one_second_an_episode)
-    monkeypatch.setattr(robustness, "time", SimpleNamespace(monotonic=lambda: clock[0]))
+    monkeypatch.setattr(grid_progress, "time", SimpleNamespace(monotonic=lambda: clock[0]))
     grid = RobustnessGrid(delays=[-3, -1, 0, 1])  # -3: more than the plant's dead time
     run_grid(untrained_controller(), PlantSpec(**PAPER), grid, pi=None, optimum_horizon=30)
     lines = capsys.readouterr().err.splitlines()
