@@ -32,6 +32,9 @@ from procrl.files import CONF_DIR
 # hydra's flags that choose another config: its keys are not procrl's to check
 CONFIG_FLAGS = {"--config-name", "-cn", "--config-path", "-cp", "--config-dir", "-cd"}
 IDENTIFIED = "identified"  # the plant option procrl.identify writes
+# the groups a plant file's own set-points and structure settings lie in, beside plant/
+# (conf/config.yaml: optional plant_setpoints: ${plant}, plant_structure: ${plant}_${structure})
+SETPOINTS, STRUCTURES = "plant_setpoints", "plant_structure"
 PLANT_FILE_SUFFIXES = (".yaml", ".yml")
 
 
@@ -40,45 +43,82 @@ class PlantFileError(ValueError):
 
 
 def plant_file_arguments(args: Sequence[str]) -> list[str]:
-    """``args`` with ``plant=<path>.yaml`` spelt as hydra takes a plant option from a
-    file: ``hydra.searchpath=[file://<root>] plant=<name>`` for ``<root>/plant/<name>.yaml``
-    (where procrl.identify writes it, its set-points in ``<root>/plant_setpoints/``).
+    """``args`` with ``plant=<path>.yaml`` (or a sweep, ``-m plant=a.yaml,b.yaml``) spelt
+    as hydra takes a plant option from a file: ``hydra.searchpath=['file://<root>']
+    plant=<name>`` for ``<root>/plant/<name>.yaml``, where procrl.identify writes it with
+    its set-points in ``<root>/plant_setpoints/`` and its structure's settings in
+    ``<root>/plant_structure/``. The file's folder is searched before any other.
 
     Hydra loads a group's options from search-path folders only, and has no override for
-    a single file; a file outside a ``plant/`` folder is copied into one in a temporary
-    folder (the run's ``.hydra/config.yaml`` keeps what it held).
+    a single file. A file it cannot take as it lies (outside a ``plant/`` folder, ending
+    ``.yml``, named as one of procrl's own plants, or one of several named alike) is
+    copied, with the files beside it, into a temporary folder under a name of its own
+    (the run's ``.hydra/config.yaml`` keeps what it held).
     """
-    out, roots = [], []
+    out, roots, at = [], [], None
     for arg in args:
         key, _, value = arg.partition("=")
-        if key != "plant" or not value.endswith(PLANT_FILE_SUFFIXES):
+        # a sweep's files, unless the whole value names one (a comma in its path)
+        files = [value] if Path(value).expanduser().is_file() else value.split(",")
+        if key != "plant" or not all(f.endswith(PLANT_FILE_SUFFIXES) for f in files):
             out.append(arg)
             continue
-        path = Path(value).expanduser()
-        if not path.is_file():
-            raise PlantFileError(
-                f"plant={value}: no such file; give the plant file procrl.identify wrote "
-                f"(<its out>/plant/{IDENTIFIED}.yaml) or a plant option's name"
-            )
-        path = path.resolve()
-        if path.parent.name == "plant":
-            roots.append(path.parent.parent)
-        else:
-            root = Path(tempfile.mkdtemp(prefix="procrl-plant-"))
-            (root / "plant").mkdir()
-            shutil.copyfile(path, root / "plant" / f"{path.stem}.yaml")
+        names = []
+        for count, file in enumerate(files):
+            path = Path(file).expanduser()
+            if not path.is_file():
+                raise PlantFileError(
+                    f"plant={file}: no such file; give the plant file procrl.identify wrote "
+                    f"(<its out>/plant/{IDENTIFIED}.yaml) or a plant option's name"
+                )
+            root, name = _plant_root(path.resolve(), count if len(files) > 1 else None)
             roots.append(root)
-        out.append(f"plant={path.stem}")
-        at = len(out) - 1  # beside it: hydra's flags (--cfg job) may follow the overrides
+            names.append(name)
+        at = len(out) if at is None else at
+        out.append(f"plant={','.join(names)}")
     if not roots:
         return out
-    paths = [f"file://{root}" for root in roots]
+    paths = [f"'file://{root}'" for root in dict.fromkeys(roots)]  # quoted: any path
     for i, arg in enumerate(out):
         if arg.startswith("hydra.searchpath="):
             given = arg.partition("=")[2].strip().removeprefix("[").removesuffix("]")
-            out[i] = "hydra.searchpath=[" + ",".join([*filter(None, [given]), *paths]) + "]"
+            out[i] = "hydra.searchpath=[" + ",".join([*paths, *filter(None, [given])]) + "]"
             return out
+    # beside the plant: hydra's flags (--cfg job) may follow the overrides
     return [*out[:at], f"hydra.searchpath=[{','.join(paths)}]", *out[at:]]
+
+
+def _plant_root(path: Path, index: int | None) -> tuple[Path, str]:
+    """The search-path folder and the option name of the plant file at ``path``: its own
+    ``plant/`` folder's parent, or a temporary copy (with the files beside it)."""
+    own = {p.stem for p in (CONF_DIR / "plant").glob("*.yaml")}
+    if (
+        path.parent.name == "plant"
+        and path.suffix == ".yaml"
+        and path.stem not in own
+        and index is None
+    ):
+        return path.parent.parent, path.stem
+    name = f"{path.stem}_{index}" if index is not None else path.stem
+    if name in own:
+        name = f"{name}_file"
+    root = Path(tempfile.mkdtemp(prefix="procrl-plant-"))
+    companions = {"plant": path}
+    if path.parent.name == "plant":
+        beside = path.parent.parent
+        companions[SETPOINTS] = beside / SETPOINTS / f"{path.stem}.yaml"
+        for structure in (beside / STRUCTURES).glob(f"{path.stem}_*.yaml"):
+            kind = structure.stem.removeprefix(f"{path.stem}_")
+            companions[(STRUCTURES, kind)] = structure
+    for group, source in companions.items():
+        if not source.is_file():
+            continue
+        folder, target = (
+            (group, name) if isinstance(group, str) else (group[0], f"{name}_{group[1]}")
+        )
+        (root / folder).mkdir(exist_ok=True)
+        shutil.copyfile(source, root / folder / f"{target}.yaml")
+    return root, name
 
 
 def _keys(node: DictConfig | ListConfig, prefix: str = "") -> Iterator[str]:

@@ -956,8 +956,13 @@ class OnnxController:
     def hold(self, u) -> None:
         """A sample the controller did not choose, with ``u`` applied (a sensor fault
         held it): the internal model moves on ``u``, the trim and the window stay."""
-        if self.model is not None and np.all(np.isfinite(u)):
-            self.model.hold(self._clip_deviation(u - self._point.u))
+        if not np.all(np.isfinite(u)):
+            return
+        held = self._clip_deviation(u - self._point.u)
+        if self._held is not None:  # resumed, not yet stepped: the next write is this one
+            self._held = held
+        if self.model is not None:
+            self.model.hold(held)
 
     def step(self, *, y, setpoint, y_aux=None):
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``: numbers

@@ -97,17 +97,39 @@ def test_set_points_in_the_plants_units_draw_its_integers_in_deviations():
 def test_a_plant_file_path_is_respelt_as_hydra_takes_it(tmp_path):
     from procrl.cli import PlantFileError, plant_file_arguments
 
-    option = tmp_path / "out" / "plant" / "identified.yaml"
-    option.parent.mkdir(parents=True)
-    option.write_text("num: [1]\n")
-    args = plant_file_arguments([f"plant={option}", "seed=1"])
-    assert args == [f"hydra.searchpath=[file://{tmp_path / 'out'}]", "plant=identified", "seed=1"]
-    loose = tmp_path / "my_plant.yaml"
-    loose.write_text("num: [1]\n")
-    args = plant_file_arguments([f"plant={loose}", "hydra.searchpath=[pkg://x]"])
-    assert args[0] == "plant=my_plant"
-    root = args[1].removeprefix("hydra.searchpath=[pkg://x,file://").removesuffix("]")
-    assert (Path(root) / "plant" / "my_plant.yaml").read_text() == "num: [1]\n"
+    out = tmp_path / "out (1)"
+    for folder, name in (("plant", "identified"), ("plant_setpoints", "identified")):
+        (out / folder).mkdir(parents=True)
+        (out / folder / f"{name}.yaml").write_text(f"# {folder}\n")
+    option = out / "plant" / "identified.yaml"
+    args = plant_file_arguments([f"plant={option}", "seed=1", "--cfg", "job"])
+    assert args == [
+        f"hydra.searchpath=['file://{out}']",
+        "plant=identified",
+        "seed=1",
+        "--cfg",
+        "job",
+    ]
+    # a file outside a plant/ folder, or named as one of procrl's plants: copied apart,
+    # the files beside it too, its folder searched first
+    for loose, name in (
+        (tmp_path / "my_plant.yaml", "my_plant"),
+        (out / "plant" / "paper.yaml", "paper_file"),
+    ):
+        loose.write_text("num: [1]\n")
+        args = plant_file_arguments([f"plant={loose}", "hydra.searchpath=[pkg://x]"])
+        root = Path(args[1].removeprefix("hydra.searchpath=['file://").partition("'")[0])
+        assert args[0] == f"plant={name}" and args[1].endswith(",pkg://x]")
+        assert (root / "plant" / f"{name}.yaml").read_text() == "num: [1]\n"
+    # a sweep over two identified plants: each its own name and set-points
+    other = tmp_path / "other" / "plant" / "identified.yaml"
+    other.parent.mkdir(parents=True)
+    other.write_text("num: [2]\n")
+    args = plant_file_arguments([f"plant={option},{other}"])
+    assert args[1] == "plant=identified_0,identified_1"
+    roots = [Path(r.strip("'").removeprefix("file://")) for r in args[0][18:-1].split(",")]
+    assert (roots[0] / "plant_setpoints" / "identified_0.yaml").read_text() == "# plant_setpoints\n"
+    assert (roots[1] / "plant" / "identified_1.yaml").read_text() == "num: [2]\n"
     with pytest.raises(PlantFileError, match="no such file"):
         plant_file_arguments([f"plant={tmp_path / 'none.yaml'}"])
 
@@ -209,6 +231,9 @@ def test_the_offset_record_trains_a_controller_that_speaks_its_units(offset_run)
     onnx_ctrl.reset()
     onnx_ctrl.resume(y=60.5, setpoint=61.0, u=40.0)
     assert onnx_ctrl.tracks and onnx_ctrl.step(y=60.5, setpoint=61.0) == 40.0
+    onnx_ctrl.resume(y=60.5, setpoint=61.0, u=40.0)
+    onnx_ctrl.hold(55.0)  # a sample held over before the first step: that input is the one
+    assert onnx_ctrl.step(y=60.5, setpoint=61.0) == 55.0
 
 
 @pytest.mark.slow
@@ -243,6 +268,18 @@ def test_evaluate_tables_and_figures_of_a_controller_in_plant_units(offset_run, 
     point = robustness["operating_point"]
     step_setpoint = robustness["grid"]["step_setpoint"] + point["y"]  # kept in deviations
     assert 52.0 < step_setpoint < 72.0  # inside the trained range, in the plant's units
+    # another plant's operating point would bias every sample: refused in one line
+    other = tmp_path / "other" / "plant" / "identified.yaml"
+    other.parent.mkdir(parents=True)
+    text = (offset_run.parent / "model" / "plant" / "identified.yaml").read_text()
+    other.write_text(text.replace("u: 40.0", "u: 45.0"))
+    result = subprocess.run(
+        [sys.executable, "-m", "procrl.evaluate", f"run={run}", f"plant={other}"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert "is not the controller's" in result.stderr
 
 
 @pytest.mark.slow

@@ -12,18 +12,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from procrl.cli import SETPOINTS, STRUCTURES
 from procrl.identification.fit import Identification
 from procrl.identification.record import Record
 from procrl.plant.spec import PlantSpec
 from procrl.runtime import OperatingPoint
 
 PLANT_OPTION = "identified"  # the plant group option: plant=identified
-# the group whose option of the plant's name sets its training set-points (config.yaml's
-# ``optional plant_setpoints: ${plant}``)
-SETPOINTS_GROUP = "plant_setpoints"
-# and the group whose option ``<plant>_internal_model`` sets the structure's settings for
-# it (``optional plant_structure: ${plant}_${structure}``: structure=none takes none)
-STRUCTURE_GROUP = "plant_structure"
+# the groups whose options of the plant's name set its training set-points and (as
+# ``<plant>_internal_model``: structure=none takes none) its structure's settings
+SETPOINTS_GROUP, STRUCTURE_GROUP = SETPOINTS, STRUCTURES
 SETPOINT_MARGIN = 0.1  # the trained set-points reach this share of the PV's span beyond it
 # the trim's band per unit of the trained set-points' span: the paper plant's 0.02 on 0…5
 TRIM_BAND_PER_SPAN = 0.004

@@ -43,11 +43,22 @@ from procrl.baselines.pi import recorded_gains, run_pi, tune_pi
 from procrl.cli import check_overrides
 from procrl.config import ConfigError, build, load_run_config
 from procrl.files import CONF_DIR, CONFIG_FILE, HYDRA_DIR, TENSORBOARD_DIR, remove_unused_run_dir
-from procrl.plant.build import make_plant, make_protocols, make_structure, training_setpoints
+from procrl.plant.build import (
+    make_plant,
+    make_protocols,
+    make_structure,
+)
 from procrl.plant.protocol import TEST, TEST_SETPOINTS, Protocol, register_configs, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.reports.comparison import compare, markdown_table, simc_of, write_report
+from procrl.reports.plant_units import (
+    UnitsError,
+    check_units,
+    grid_in_deviations,
+    in_deviations,
+    shifted,
+)
 from procrl.reports.robustness import (
     RobustnessGrid,
     region_grid,
@@ -61,7 +72,6 @@ from procrl.reports.robustness import markdown as robustness_markdown
 from procrl.reports.robustness import write as write_robustness
 from procrl.rl.controller import Controller
 from procrl.rl.logs import RunLogger
-from procrl.runtime import OperatingPoint
 
 register_configs()  # the protocol group, before hydra composes evaluate.yaml
 register_config()  # and its robustness option
@@ -127,12 +137,17 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
     _note_bounds(controller, plant)
     if not isinstance(plant, PlantSpec):
         return _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_dir)
-    point = controller.operating_point
-    cell_test = TEST
-    if point is not None and grid:
-        protocol, cell_test = _grid_in_deviations(protocol, point, run_cfg, plant)
-    elif point is not None:
-        protocol = _in_deviations(protocol, point, run_cfg, plant)
+    point, cell_test = controller.operating_point, TEST
+    try:
+        check_units(point, plant_node(cfg, run_cfg, overrides))
+        if point is not None and grid:
+            protocol, cell_test, note = grid_in_deviations(protocol, point, run_cfg, plant)
+            if note is not None:
+                _say(note)
+        elif point is not None:
+            protocol = in_deviations(protocol, point, run_cfg, plant)
+    except UnitsError as error:
+        raise EvaluationError(str(error)) from None
     pi = None
     if cfg.baselines.pi:
         setpoints = run_cfg.setpoint if run_cfg is not None else {}
@@ -206,52 +221,6 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         logger.close()
     report["files"] = [str(p) for p in paths]
     return report
-
-
-def _in_deviations(
-    protocol: Protocol, point: OperatingPoint, run_cfg: DictConfig | None, plant: PlantSpec
-) -> Protocol:
-    """The protocol of a controller that speaks a plant's units, as the simulation in
-    deviations runs it: the run's own test (placed in its training set-points) unless
-    ``protocol.setpoints`` names others, given in the plant's units."""
-    if list(protocol.setpoints) != list(TEST_SETPOINTS):
-        shifted = [_shift(v, -point.y) for v in protocol.setpoints]
-        return replace(protocol, setpoints=shifted)
-    if run_cfg is None:
-        raise EvaluationError(
-            "a controller in a plant's units is evaluated from its run directory, or on "
-            "set-points given in those units (protocol.setpoints=[...])"
-        )
-    setpoints = training_setpoints(build(run_cfg.setpoint), point)
-    _, test = make_protocols(plant, setpoints, point)
-    return replace(protocol, setpoints=test.setpoints, figure_episodes=test.figure_episodes)
-
-
-def _grid_in_deviations(
-    grid: RobustnessGrid, point: OperatingPoint, run_cfg: DictConfig | None, plant: PlantSpec
-) -> tuple[RobustnessGrid, Protocol]:
-    """The drift grid of a controller in a plant's units: each cell on the run's own test,
-    the steps at ``step_setpoint`` (the plant's units; the middle of the trained range
-    where it lies outside it)."""
-    test = _in_deviations(Protocol(), point, run_cfg, plant)
-    values = [v for s in test.setpoints for v in (s if isinstance(s, list) else [s])]
-    low, high = min(values), max(values)
-    setpoint = grid.step_setpoint - point.y
-    if not low <= setpoint <= high:
-        setpoint = round((low + high) / 2, 6)
-        _say(
-            f"the steps at set-point {setpoint + point.y:g} (protocol.step_setpoint="
-            f"{grid.step_setpoint:g} lies outside the trained {low + point.y:g} … "
-            f"{high + point.y:g})"
-        )
-    return replace(grid, step_setpoint=setpoint), test
-
-
-def _shift(value, by: float):
-    """A set-point, or a schedule of them, moved by ``by``."""
-    if isinstance(value, list | tuple):
-        return [_shift(v, by) for v in value]
-    return float(value) + by
 
 
 def _identified_region(run_cfg: DictConfig | None) -> dict | None:
@@ -333,10 +302,11 @@ def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
         return [np.atleast_1d(np.asarray(v, dtype=float)).tolist() for v in (low, high)]
 
     if bounds(plant.u_min, plant.u_max) != bounds(controller.dims.u_min, controller.dims.u_max):
-        print(
+        u0 = controller.operating_point.u if controller.operating_point is not None else 0.0
+        print(  # in the plant's units, as the user gave them
             f"procrl.evaluate: note: the controller was trained for inputs in "
-            f"[{controller.dims.u_min}, {controller.dims.u_max}], the plant allows "
-            f"[{plant.u_min}, {plant.u_max}]",
+            f"[{shifted(controller.dims.u_min, u0)}, {shifted(controller.dims.u_max, u0)}], "
+            f"the plant allows [{shifted(plant.u_min, u0)}, {shifted(plant.u_max, u0)}]",
             file=sys.stderr,
         )
 

@@ -16,7 +16,7 @@ from procrl.baselines.pi import PIController, run_pi
 from procrl.baselines.reference import PI, RL
 from procrl.config import load_run_config
 from procrl.files import BEST_FILE, CONFIG_FILE, HYDRA_DIR, ROBUSTNESS_STEM
-from procrl.plant.build import make_plant
+from procrl.plant.build import make_operating_point, make_plant
 from procrl.plant.protocol import TEST, Protocol, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import ZOOM
@@ -41,8 +41,11 @@ def _training(run: Run) -> tuple[PlantSpec, tuple[float, ...]]:
     try:
         config = load_run_config(path)
         low_high = config.get("setpoint") or {}
-        setpoints = tuning_setpoints(low_high.get("low"), low_high.get("high"))
-        return make_plant(config.plant), setpoints
+        low, high = low_high.get("low"), low_high.get("high")
+        point = make_operating_point(config.plant)
+        if point is not None and low is not None and high is not None:  # to deviations
+            low, high = low - point.y, high - point.y
+        return make_plant(config.plant), tuning_setpoints(low, high)
     except (OmegaConfBaseException, ValueError, TypeError, AttributeError) as error:
         raise ValueError(
             f"{path} holds no training plant ({type(error).__name__}: {error}): give the "
