@@ -137,9 +137,7 @@ def bumpless_first_write(run: Path) -> float:
     """The first input serve's supervisor writes on the plant at rest at OP 40 %."""
     from procrl.runtime import OnnxController
 
-    if not (run / "controller.onnx").is_file():
-        subprocess.run([sys.executable, "-m", "procrl.export", f"run={run}"], check=True)
-    ctrl = OnnxController.load(run)
+    ctrl = OnnxController.load(run)  # exported by main
     supervisor = Supervisor(
         ctrl, y_range=(0.0, 200.0), setpoint_range=ctrl.setpoint_range, u_start=U0
     )

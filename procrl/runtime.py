@@ -870,7 +870,7 @@ class OnnxController:
         self.tracks = network.get("actor", "absolute") == "absolute"
         self._decay = math.exp(-1.0 / TRACKING_SAMPLES)
         self._held = None  # the input to write at the first step after a resume
-        self._bump = 0.0  # held input minus the actor's, decaying
+        self._bump = None  # held input minus the actor's, decaying; None: not tracking
         # The graph reads the state's arrays and writes u in place (an I/O binding: no
         # copies, no feed dict per call).
         self._u_array = np.zeros((1, self.n_u), dtype=np.float32)
@@ -899,7 +899,7 @@ class OnnxController:
         """Plant at rest: history cleared, past inputs the start's (the model at rest, no
         trim)."""
         self.state.reset()
-        self._held, self._bump = None, 0.0
+        self._held, self._bump = None, None
         if self.model is not None:
             self.model.reset()
 
@@ -948,7 +948,7 @@ class OnnxController:
             y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
             u = u - self._point.u
         u = self._clip_deviation(u)
-        self._held, self._bump = (u if self.tracks else None), 0.0
+        self._held, self._bump = (u if self.tracks else None), None
         if self.model is not None and not keep_model:
             self.model.rest(u, y)
         self.state.resume(y=y, setpoint=setpoint, u=u, model=self.model, y_aux=y_aux)
@@ -979,7 +979,8 @@ class OnnxController:
         self.session.run_with_iobinding(self._binding)
         clipped = np.clip(self._u_array[0], *self._bounds)
         u_value = clipped.astype(np.float64) if self.vector else float(clipped[0])
-        u_value = self._tracked(u_value)
+        if self._held is not None or self._bump is not None:  # after a resume only
+            u_value = self._tracked(u_value)
         self.state.record(u_value)
         if self.model is not None:
             self.model.advance(y=y, setpoint=setpoint, u=u_value)
@@ -990,13 +991,12 @@ class OnnxController:
         step, then ``u`` plus the first step's difference, decaying."""
         if self._held is not None:
             self._bump, self._held = self._held - u, None
-        elif not np.any(self._bump):
-            return u
         else:
             self._bump = self._bump * self._decay
-            if np.all(np.abs(self._bump) < 1e-9 * (self._bounds[1] - self._bounds[0])):
-                self._bump = 0.0 * self._bump
-        return self._clip_deviation(u + self._bump)
+        tracked = self._clip_deviation(u + self._bump)
+        if np.all(np.abs(self._bump) < 1e-9 * (self._bounds[1] - self._bounds[0])):
+            self._bump = None  # handed over
+        return tracked
 
     @staticmethod
     def _check_finite(method: str, y: float, setpoint: float) -> None:

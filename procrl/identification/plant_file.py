@@ -19,9 +19,6 @@ from procrl.plant.spec import PlantSpec
 from procrl.runtime import OperatingPoint
 
 PLANT_OPTION = "identified"  # the plant group option: plant=identified
-# the groups whose options of the plant's name set its training set-points and (as
-# ``<plant>_internal_model``: structure=none takes none) its structure's settings
-SETPOINTS_GROUP, STRUCTURE_GROUP = SETPOINTS, STRUCTURES
 SETPOINT_MARGIN = 0.1  # the trained set-points reach this share of the PV's span beyond it
 # the trim's band per unit of the trained set-points' span: the paper plant's 0.02 on 0…5
 TRIM_BAND_PER_SPAN = 0.004
@@ -224,8 +221,8 @@ def write_plant(folder: Path, text: str, setpoints: str, structure: str) -> list
     ``hydra.searchpath=[file://<folder>] plant=identified``) trains on all three."""
     files = [
         (folder / "plant" / f"{PLANT_OPTION}.yaml", text),
-        (folder / SETPOINTS_GROUP / f"{PLANT_OPTION}.yaml", setpoints),
-        (folder / STRUCTURE_GROUP / f"{PLANT_OPTION}_internal_model.yaml", structure),
+        (folder / SETPOINTS / f"{PLANT_OPTION}.yaml", setpoints),
+        (folder / STRUCTURES / f"{PLANT_OPTION}_internal_model.yaml", structure),
     ]
     for target, content in files:
         target.parent.mkdir(parents=True, exist_ok=True)

@@ -57,7 +57,7 @@ from procrl.reports.plant_units import (
     check_units,
     grid_in_deviations,
     in_deviations,
-    shifted,
+    shift,
 )
 from procrl.reports.robustness import (
     RobustnessGrid,
@@ -305,8 +305,8 @@ def _note_bounds(controller: Controller, plant: PlantSpec) -> None:
         u0 = controller.operating_point.u if controller.operating_point is not None else 0.0
         print(  # in the plant's units, as the user gave them
             f"procrl.evaluate: note: the controller was trained for inputs in "
-            f"[{shifted(controller.dims.u_min, u0)}, {shifted(controller.dims.u_max, u0)}], "
-            f"the plant allows [{shifted(plant.u_min, u0)}, {shifted(plant.u_max, u0)}]",
+            f"[{shift(controller.dims.u_min, u0)}, {shift(controller.dims.u_max, u0)}], "
+            f"the plant allows [{shift(plant.u_min, u0)}, {shift(plant.u_max, u0)}]",
             file=sys.stderr,
         )
 

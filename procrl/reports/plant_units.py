@@ -60,7 +60,7 @@ def grid_in_deviations(
 
 
 def shift(value, by: float):
-    """A set-point, or a schedule of them, moved by ``by``."""
+    """A set-point, a schedule of them or a bound (one per input), moved by ``by``."""
     if isinstance(value, list | tuple):
         return [shift(v, by) for v in value]
     return float(value) + by
@@ -80,10 +80,3 @@ def check_units(point: OperatingPoint | None, node: DictConfig) -> None:
             f"({point.u_name} = {point.u:g}, {point.y_name} = {point.y:g}): evaluate on the "
             "run's own plant, with plant.<field>= overrides for a drifted one"
         )
-
-
-def shifted(value, by: float):
-    """A bound (a number, or one per input) moved by ``by``, for a message."""
-    if isinstance(value, list | tuple):
-        return [v + by for v in value]
-    return value + by
