@@ -218,6 +218,13 @@ class PlantConfig:
     # the identification.json procrl.identify fitted this plant in (null: a typed plant);
     # procrl.evaluate protocol=robustness also drifts over the region it records
     identification: str | None = None
+
+
+@dataclass
+class IdentifiedPlantConfig(PlantConfig):
+    """``plant=<out>/plant/identified.yaml``: a transfer function procrl.identify fitted,
+    in deviations from the record's operating point."""
+
     # the point num/den/u_min/u_max are deviations from, and the signals' names and units
     # (procrl.runtime.OperatingPoint: u, y, u_name, y_name, u_unit, y_unit, time_unit);
     # set-points, the controller, serve and the figures then speak the plant's units
@@ -401,6 +408,7 @@ SCHEMAS = (
     ("reward", "schema", RewardConfig),
     ("logger", "schema", LoggerConfig),
     ("plant", "schema", PlantConfig),
+    ("plant", "identified_schema", IdentifiedPlantConfig),
     ("plant", "mimo_schema", TransferMatrixConfig),
     ("plant", "ode_schema", ODEPlantConfig),
     ("setpoint", "constant_schema", ConstantSetpointConfig),

@@ -203,7 +203,7 @@ def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: U
         f"#   ± {uncertainty.gain:g} (gain), ± {uncertainty.time_constant:g} (time constant), "
         f"± {uncertainty.dead_time:g} samples (procrl.identify's uncertainty.*).",
         "defaults:",
-        "  - schema  # the typed keys (procrl.schemas)",
+        "  - identified_schema  # the typed keys (procrl.schemas)",
         "  - _self_",
         "",
     ]
