@@ -91,7 +91,7 @@ def run(cfg: DictConfig) -> dict:
     )
     path = written[0]
     report = _report(cfg, record, fit, nominal, ranges, uncertainty, started)
-    report["operating_point"] = point.as_dict()
+    report["operating_point"] = point.as_dict()  # the record's u, y, their names and units
     report["setpoints"] = {"low": setpoints[0], "high": setpoints[1]}
     (out / REPORT_FILE).write_text(json.dumps(report, indent=2) + "\n")
     matplotlib.use("Agg")
@@ -129,7 +129,6 @@ def _report(cfg, record, fit, nominal, ranges, uncertainty, started) -> dict:
     return {
         "procrl": version("procrl"),
         "data": record.summary(),
-        "operating_point": {"u": record.u0, "y": float(fit.y0)},
         "u_limits": [float(cfg.u_min), float(cfg.u_max)],
         **fit.as_dict(),
         "plant": {
