@@ -167,6 +167,35 @@ def operating_point_of(controller: Any) -> OperatingPoint | None:
     return getattr(controller, "operating_point", None)
 
 
+def prediction(a, b, c, d, paired_input) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """The Smith predictor's view of a linear model: for each output ``i`` the horizon
+    ``h_i`` (its paired channel's samples of dead time: the leading zero Markov
+    parameters ``C_i B_j + D_ij, C_i A B_j, …``) and the matrices of
+    ``ŷ(t + h | t) = P x̂_t + Q u_{t-1}``, the model's output ``h_i`` samples ahead from
+    the inputs already applied (the inputs still to come held at ``u_{t-1}``: only
+    other loops' inputs, which reach output ``i`` sooner, are assumed).
+
+    ``P_i = C_i A^h``, ``Q_i = C_i (I + A + … + A^{h-1}) B + D_i``; ``h = 0`` gives
+    ``P = C``, ``Q = D``: the model's output now."""
+    a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (a, b, c, d))
+    n_x = a.shape[0]
+    horizons, rows_p, rows_q = [], [], []
+    for i, j in enumerate(paired_input):
+        markov, power = [c[i] @ b[:, j] + d[i, j]], np.eye(n_x)
+        for _ in range(n_x):
+            power = power @ a
+            markov.append(c[i] @ power @ b[:, j])
+        scale = max(abs(m) for m in markov)
+        h = next(k for k, m in enumerate(markov) if abs(m) > 1e-9 * scale) if scale else 0
+        power, total = np.eye(n_x), np.zeros((n_x, n_x))
+        for _ in range(h):
+            total, power = total + power, power @ a
+        horizons.append(int(h))
+        rows_p.append(c[i] @ power)
+        rows_q.append(c[i] @ total @ b + d[i])
+    return horizons, np.array(rows_p), np.array(rows_q)
+
+
 class InternalModel:
     """The internal-model (IMC) structure around a controller: the nominal model beside
     the plant and an integral trim, stepped one sample at a time (numpy, float64).
@@ -206,6 +235,12 @@ class InternalModel:
         ``k_r``: while the loop rests (``|y_t - y_{t-1}| <= trim_band`` and the set-point
         unchanged) the trim also integrates the whole error, ``z += k_r (sp_t - y_t)``:
         a sustained offset goes at that rate, not at the band's ``k_z b``; 0: off.
+    predict : bool
+        The actor sees the model's output over its dead time instead of now (the Smith
+        predictor's): ``(ŷ(t + h | t), ê_t)`` with ``ŷ(t + h | t)`` from the inputs
+        already applied (:func:`prediction`) and
+        ``ê_t = sp_t - ŷ(t + h | t) - (y_t - ŷ_t) + z_t`` (the filtered mismatch ``m_t``
+        for ``y_t - ŷ_t`` with ``mismatch_filter``). At rest the prediction is ``ŷ``.
     """
 
     def __init__(
@@ -223,6 +258,7 @@ class InternalModel:
         mismatch_filter: float = 0.0,
         mismatch_channel: bool = False,
         trim_rest_gain: float = 0.0,
+        predict: bool = False,
     ) -> None:
         self.a, self.b, self.c, self.d = (
             np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (a, b, c, d)
@@ -249,6 +285,11 @@ class InternalModel:
                 f"structure.trim_rest_gain must be a number >= 0, got {trim_rest_gain!r}"
             )
         self.trim_rest_gain = float(trim_rest_gain)
+        if not isinstance(predict, bool):
+            raise ValueError(f"structure.predict must be true or false, got {predict!r}")
+        self.predict = predict
+        (self.horizon,), p, q = prediction(self.a, self.b, self.c, self.d, [0])
+        self._prediction = p[0], float(q[0, 0])
         self.smoothing = mismatch_smoothing(self.mismatch_filter)
         self.trim_gain, self.trim_band = float(trim_gain), float(trim_band)
         self.u_min, self.u_max, self.direction = float(u_min), float(u_max), float(direction)
@@ -268,6 +309,7 @@ class InternalModel:
             "mismatch_filter": self.mismatch_filter,
             **({"mismatch_channel": True} if self.mismatch_channel else {}),
             **({"trim_rest_gain": self.trim_rest_gain} if self.trim_rest_gain else {}),
+            **({"predict": True} if self.predict else {}),
         }
 
     @classmethod
@@ -287,6 +329,13 @@ class InternalModel:
         """``ŷ_t``, the model's output for the inputs applied so far."""
         return float(self.c[0] @ self.x + self.d[0, 0] * self.u_last)
 
+    @property
+    def y_predicted(self) -> float:
+        """``ŷ(t + h | t)``: the model's output :attr:`horizon` samples ahead, from the
+        inputs applied so far (``ŷ_t`` for a model without dead time)."""
+        p, q = self._prediction
+        return float(p @ self.x + q * self.u_last)
+
     def _mismatch(self, y: float) -> float:
         """``m_t``: the filtered mismatch with the measured ``y_t``."""
         return self.mismatch + self.smoothing * (float(y) - self.y_model - self.mismatch)
@@ -299,9 +348,13 @@ class InternalModel:
             error = float(setpoint) - float(y) + self.trim
         else:
             error = float(setpoint) - y_model - self._mismatch(y) + self.trim
+        shown = y_model
+        if self.predict:  # the same error, against the output the next input meets
+            shown = self.y_predicted
+            error -= shown - y_model
         if self.mismatch_channel:
-            return y_model, error, float(y) - y_model
-        return y_model, error
+            return shown, error, float(y) - y_model
+        return shown, error
 
     def advance(self, *, y: float, setpoint: float, u: float) -> None:
         """After ``u_t`` (clipped) was applied for the sample that measured ``y_t``."""
@@ -368,6 +421,9 @@ class MultiLoopModel:
         Each output's scale, and the operating point of a linearised model.
     mismatch_filter : float >= 0
         As :class:`InternalModel`.
+    predict : bool
+        As :class:`InternalModel`, each output predicted over its paired channel's dead
+        time (:attr:`horizon`; the column's 1 and 3 samples).
     """
 
     def __init__(
@@ -387,6 +443,7 @@ class MultiLoopModel:
         y_ref,
         u_ref,
         mismatch_filter: float = 0.0,
+        predict: bool = False,
     ) -> None:
         self.a, self.b, self.c, self.d = (
             np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (a, b, c, d)
@@ -407,6 +464,11 @@ class MultiLoopModel:
         self.smoothing = mismatch_smoothing(self.mismatch_filter)
         self.paired_input = np.array([j for _, j in sorted(self.pairs)])
         self._tolerance = BOUND_TOLERANCE * (self.u_max - self.u_min)
+        if not isinstance(predict, bool):
+            raise ValueError(f"structure.predict must be true or false, got {predict!r}")
+        self.predict = predict
+        horizon, p, q = prediction(self.a, self.b, self.c, self.d, self.paired_input)
+        self.horizon, self._prediction = horizon, (p, q)
         self.reset()
 
     def as_dict(self) -> dict[str, Any]:
@@ -419,6 +481,7 @@ class MultiLoopModel:
             "trim_gain": self.trim_gain,
             "trim_band": self.trim_band,
             "mismatch_filter": self.mismatch_filter,
+            **({"predict": True} if self.predict else {}),
         }
 
     @classmethod
@@ -436,14 +499,26 @@ class MultiLoopModel:
     def y_model(self) -> np.ndarray:
         return self.y_ref + self.c @ self.x + self.d @ (self.u_last - self.u_ref)
 
+    @property
+    def y_predicted(self) -> np.ndarray:
+        """``ŷ(t + h_i | t)`` of each output (:func:`prediction`)."""
+        p, q = self._prediction
+        return self.y_ref + p @ self.x + q @ (self.u_last - self.u_ref)
+
     def features(self, *, y, setpoint) -> tuple[np.ndarray, np.ndarray]:
-        """``(ŷ_t, ê_t)`` per output for the measured ``y_t``."""
+        """``(ŷ_t, ê_t)`` per output for the measured ``y_t`` (with :attr:`predict`,
+        ``(ŷ(t + h | t), ê_t - ŷ(t + h | t) + ŷ_t)``)."""
         y, setpoint = np.asarray(y, float), np.asarray(setpoint, float)
         y_model = self.y_model
         if not self.mismatch_filter:
-            return y_model, setpoint - y + self.trim
-        mismatch = self.mismatch + self.smoothing * (y - y_model - self.mismatch)
-        return y_model, setpoint - y_model - mismatch + self.trim
+            error = setpoint - y + self.trim
+        else:
+            mismatch = self.mismatch + self.smoothing * (y - y_model - self.mismatch)
+            error = setpoint - y_model - mismatch + self.trim
+        if not self.predict:
+            return y_model, error
+        shown = self.y_predicted
+        return shown, error - (shown - y_model)
 
     def advance(self, *, y, setpoint, u) -> None:
         """After ``u_t`` (clipped) was applied for the sample that measured ``y_t``."""
@@ -578,6 +653,9 @@ class ODEModel(MultiLoopModel):
         shapes = ((n_x, n_x), (n_x, n_u), (n_y, n_x), (n_y, n_u))
         a, b, c, d = (np.zeros(shape) for shape in shapes)
         super().__init__(a=a, b=b, c=c, d=d, y_ref=self.x_start[self.tracked], **loops)
+        # an ODE plant acts on its input at once: no input is in flight, nothing to carry
+        # the state over, and the prediction is the model's output now
+        self.horizon = [0] * n_y
 
     def as_dict(self) -> dict[str, Any]:
         """What a controller file records (JSON-able)."""
@@ -596,6 +674,7 @@ class ODEModel(MultiLoopModel):
             "trim_gain": self.trim_gain,
             "trim_band": self.trim_band,
             "mismatch_filter": self.mismatch_filter,
+            **({"predict": True} if self.predict else {}),
         }
 
     def reset(self) -> None:
@@ -606,6 +685,10 @@ class ODEModel(MultiLoopModel):
     @property
     def y_model(self) -> np.ndarray:
         return self.x[self.tracked]
+
+    @property
+    def y_predicted(self) -> np.ndarray:
+        return self.y_model
 
     @property
     def aux_model(self) -> np.ndarray:

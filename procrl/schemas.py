@@ -328,6 +328,7 @@ class InternalModelConfig:
     trim_gain: float = MISSING
     trim_band: float = MISSING
     mismatch_filter: float = MISSING
+    predict: bool = False
     training_mismatch_filter: float | None = None
     training_trim_band: float | None = None
     mismatch_channel: bool = False

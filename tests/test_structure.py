@@ -26,22 +26,27 @@ DEFAULT = StructureSpec()
 def numpy_loop(model: InternalModel, ys, setpoints, us) -> dict[str, list[float]]:
     """The structure stepped by hand, one sample at a time, in float64."""
     model.reset()
-    out = {"y_model": [], "error": [], "trim": []}
+    out = {"y_model": [], "shown": [], "error": [], "trim": []}
     for y, sp, u in zip(ys, setpoints, us, strict=True):
-        y_model, error = model.features(y=y, setpoint=sp)
-        out["y_model"].append(y_model)
+        shown, error = model.features(y=y, setpoint=sp)
+        out["y_model"].append(model.y_model)
+        out["shown"].append(shown)
         out["error"].append(error)
         out["trim"].append(model.trim)
         model.advance(y=y, setpoint=sp, u=u)
     return out
 
 
+@pytest.mark.parametrize("predict", [False, True])
 @pytest.mark.parametrize("mismatch_filter", [0.0, 4.0])
 @pytest.mark.parametrize("plant", [NOMINAL, NOMINAL.perturbed(gain=1.25, delay=1), SECOND_ORDER])
-def test_the_batched_transform_steps_as_a_numpy_loop_on_every_copy(plant, mismatch_filter):
+def test_the_batched_transform_steps_as_a_numpy_loop_on_every_copy(plant, mismatch_filter, predict):
     """Four copies, the model of the nominal plant beside a possibly drifted one, inputs
-    that sit at both bounds (the trim's anti-windup) and come off them again."""
-    spec = StructureSpec(trim_gain=0.2, trim_band=0.3, mismatch_filter=mismatch_filter)
+    that sit at both bounds (the trim's anti-windup) and come off them again; the window
+    with the model's output now or predicted over its dead time."""
+    spec = StructureSpec(
+        trim_gain=0.2, trim_band=0.3, mismatch_filter=mismatch_filter, predict=predict
+    )
     model = make_internal_model(NOMINAL, spec)
     setpoints = [3.0, -2.0, 5.0, 2.0]
     env = make_eval_env(plant, setpoints, max_steps=80, model=model, d_y=2, d_a=2)
@@ -60,9 +65,11 @@ def test_the_batched_transform_steps_as_a_numpy_loop_on_every_copy(plant, mismat
         applied = [float(s["next", "u_last"][copy, 0]) for s in steps]
         expected = numpy_loop(model, ys, [setpoints[copy]] * 80, applied)
         got_y_model = [float(s["y_model"][copy, 0]) for s in steps]
+        got_shown = [float(s["ye"][copy, 0, 0]) for s in steps]
         got_error = [float(s["ye"][copy, 0, 1]) for s in steps]
         got_trim = [float(s["trim"][copy, 0]) for s in steps]
         np.testing.assert_allclose(got_y_model, expected["y_model"], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(got_shown, expected["shown"], rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(got_error, expected["error"], rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(got_trim, expected["trim"], rtol=1e-5, atol=1e-6)
     for copy in (1, 2):  # at a bound: frozen while the error pushes further, else moving
@@ -152,6 +159,10 @@ def settle(plants: list[PlantSpec], actor, structure: StructureSpec, steps: int 
 TRIMS = {  # fast enough to settle within the simulation
     "trim": StructureSpec(trim_gain=0.5, trim_band=0.5),
     "trim-filtered": StructureSpec(trim_gain=0.2, trim_band=1.0, mismatch_filter=3.0),
+    "trim-predicted": StructureSpec(trim_gain=0.5, trim_band=0.5, predict=True),
+    "trim-filtered-predicted": StructureSpec(
+        trim_gain=0.2, trim_band=1.0, mismatch_filter=3.0, predict=True
+    ),
 }
 
 

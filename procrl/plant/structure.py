@@ -87,6 +87,11 @@ class StructureSpec:
         since the last sample and the set-point held) the trim also integrates the whole
         error, ``z += k_r (sp - y)``, so a sustained offset goes at that rate instead of
         the band's ``k_z b`` (one loop only); 0: off.
+    predict : bool
+        The actor sees the model's output over its dead time, ``ŷ(t + h | t)`` from the
+        inputs already applied, and the error against it (the Smith predictor's
+        feedback) instead of the output now; ``h`` is each output's dead time in the
+        model (:func:`procrl.runtime.prediction`).
     """
 
     kind: str = "internal_model"
@@ -99,6 +104,7 @@ class StructureSpec:
     trim_rest_gain: float = 0.0
     model: str = "linearised"
     model_aux: bool = False
+    predict: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in STRUCTURES:
@@ -129,6 +135,8 @@ class StructureSpec:
                 "structure.model_aux=true gives the actor the nonlinear model's states: "
                 "set structure.model=nonlinear too"
             )
+        if not isinstance(self.predict, bool):
+            raise ValueError(f"structure.predict must be true or false, got {self.predict!r}")
         if not isinstance(self.mismatch_channel, bool):
             raise ValueError(
                 f"structure.mismatch_channel must be true or false, got {self.mismatch_channel!r}"
@@ -208,6 +216,7 @@ def make_internal_model(
         mismatch_filter=spec.mismatch_filter,
         mismatch_channel=spec.mismatch_channel,
         trim_rest_gain=spec.trim_rest_gain,
+        predict=spec.predict,
     )
 
 
@@ -248,6 +257,7 @@ def _multi_loop_model(plant, spec: StructureSpec) -> MultiLoopModel:
         y_scale=list(plant.y_scale),
         u_ref=u_ref,
         mismatch_filter=spec.mismatch_filter,
+        predict=spec.predict,
     )
     if spec.model == "nonlinear":
         return _ode_model(plant, spec, loops)
@@ -324,6 +334,12 @@ class InternalModelTransform(Transform):
         for name in ("a", "b", "c", "d"):  # transposed: rows of copies step as x @ A^T
             matrix = torch.as_tensor(getattr(model, name).T, dtype=torch.float32)
             self.register_buffer(f"_{name}_t", matrix.contiguous())
+        # the prediction over the dead time, ŷ(t+h|t) = P x̂ + Q u (runtime.prediction)
+        self.predict = bool(getattr(model, "predict", False)) and not isinstance(model, ODEModel)
+        p, q = model._prediction
+        for name, matrix in (("p", p), ("q", q)):
+            matrix = torch.as_tensor(np.atleast_2d(matrix).T, dtype=torch.float32)
+            self.register_buffer(f"_{name}_t", matrix.contiguous())
         self.n_x, self.n_y = model.a.shape[0], model.c.shape[0]
         self.trim_gain, self.trim_band = model.trim_gain, model.trim_band
         self.u_min, self.u_max, self.direction = model.u_min, model.u_max, model.direction
@@ -357,14 +373,19 @@ class InternalModelTransform(Transform):
     def _features(
         self, td: TensorDictBase, y_model: torch.Tensor, trim: torch.Tensor, mismatch: torch.Tensor
     ) -> None:
-        """``ye`` from ``ŷ_t``, ``z_t`` and the filtered mismatch before this sample ``m_{t-1}``."""
+        """``ye`` from ``ŷ_t``, ``z_t`` and the filtered mismatch before this sample ``m_{t-1}``
+        (with the prediction: ``ŷ(t+h|t)`` and the error against it)."""
         y = td.get("y")
         if self.filtered:
             mismatch = mismatch + self.smoothing * (y - y_model - mismatch)
             error = td.get("setpoint") - y_model - mismatch + trim
         else:
             error = td.get("setpoint") - y + trim
-        parts = [y_model, error] + ([y - y_model] if self.channel else [])
+        shown = y_model
+        if self.predict:
+            shown = self._y_predicted(td.get(X_MODEL_KEY), td.get("u_last"))
+            error = error - (shown - y_model)
+        parts = [shown, error] + ([y - y_model] if self.channel else [])
         if self.aux_key and self.ode and self.model_aux is not None:
             parts += [td.get(X_MODEL_KEY)[..., self.model_aux]]  # the model's y_aux
         elif self.aux_key:
@@ -430,6 +451,12 @@ class InternalModelTransform(Transform):
         if not self.multi:
             return x @ self._c_t + u @ self._d_t
         return self.y_ref + x @ self._c_t + (u - self.u_ref) @ self._d_t
+
+    def _y_predicted(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """``ŷ(t + h | t) = P x̂ + Q u_{t-1}`` (around the operating point for several loops)."""
+        if not self.multi:
+            return x @ self._p_t + u @ self._q_t
+        return self.y_ref + x @ self._p_t + (u - self.u_ref) @ self._q_t
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         return next_tensordict  # everything happens in _step and _reset
