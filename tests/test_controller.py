@@ -204,14 +204,19 @@ def test_step_refuses_non_finite_measurements():
 MODEL = make_internal_model(PlantSpec(**PAPER), StructureSpec())
 
 
-def test_with_the_internal_model_step_returns_the_envs_rollout_on_a_drifted_plant():
-    """The window holds (ŷ, sp - y + z) as the env's transform builds it: the controller
-    stepped on the rollout's measurements gives the rollout's inputs (float32 env against
-    the float64 model: to 1e-5 of the range)."""
+PREDICTED = make_internal_model(PlantSpec(**PAPER), StructureSpec(predict=True))
+
+
+@pytest.mark.parametrize("model", [MODEL, PREDICTED], ids=["now", "predicted"])
+def test_with_the_internal_model_step_returns_the_envs_rollout_on_a_drifted_plant(model):
+    """The window holds (ŷ, sp - y + z) as the env's transform builds it (or the
+    prediction over the dead time and the error against it): the controller stepped on
+    the rollout's measurements gives the rollout's inputs in closed loop (float32 env
+    against the float64 model: to 1e-5 of the range)."""
     torch.manual_seed(0)
-    ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS, model=copy.deepcopy(MODEL))
+    ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS, model=copy.deepcopy(model))
     drifted = PlantSpec(**PAPER).perturbed(gain=1.25)
-    env = make_eval_env(drifted, [3.0], d_y=2, d_a=2, padding="same", model=MODEL)
+    env = make_eval_env(drifted, [3.0], d_y=2, d_a=2, padding="same", model=model)
     policy = TensorDictModule(ctrl.actor, in_keys=policy_keys(2), out_keys=["action"])
     with torch.no_grad():
         rollout = env.rollout(120, policy, break_when_any_done=False)
@@ -221,13 +226,14 @@ def test_with_the_internal_model_step_returns_the_envs_rollout_on_a_drifted_plan
     assert ctrl.model.trim == pytest.approx(float(rollout["next", "trim"][0, -1, 0]), abs=1e-6)
 
 
-def test_a_saved_controller_keeps_its_internal_model(tmp_path):
-    ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS, model=copy.deepcopy(MODEL))
+@pytest.mark.parametrize("model", [MODEL, PREDICTED], ids=["now", "predicted"])
+def test_a_saved_controller_keeps_its_internal_model(tmp_path, model):
+    ctrl = Controller(ABSOLUTE.make_actor(DIMS), ABSOLUTE, DIMS, model=copy.deepcopy(model))
     ctrl.save(tmp_path / "c.pt")
     content = torch.load(tmp_path / "c.pt", weights_only=True)
     assert content["version"] == 3 and content["structure"]["trim_band"] == 0.02
     loaded = Controller.load(tmp_path / "c.pt")
-    assert loaded.model.as_dict() == MODEL.as_dict()
+    assert loaded.model.as_dict() == model.as_dict()
     for y in (0.0, 0.0, 0.0, 0.4, 1.3, 2.2, 2.9, 3.2):
         assert loaded.step(y=y, setpoint=3.0) == ctrl.step(y=y, setpoint=3.0)
     assert loaded.model.trim == ctrl.model.trim != 0

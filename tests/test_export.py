@@ -35,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNTIME_FILE = ROOT / "procrl" / "runtime.py"
 TOLERANCE = 1e-5  # |u_onnx - u_torch| [u unit], at every step
 MODEL = make_internal_model(PlantSpec(**PAPER), StructureSpec())
+PREDICTED = make_internal_model(PlantSpec(**PAPER), StructureSpec(predict=True))
 FRESH = {  # fresh actors: network, d_y, d_a, internal model
     "velocity-lstm": (NetworkSpec(hidden_size=8, actor="velocity"), 2, 2, None),
     "absolute-gru-no-history": (
@@ -44,6 +45,7 @@ FRESH = {  # fresh actors: network, d_y, d_a, internal model
         None,
     ),
     "absolute-lstm-internal-model": (NetworkSpec(hidden_size=8, actor="absolute"), 2, 2, MODEL),
+    "absolute-lstm-predicted": (NetworkSpec(hidden_size=8, actor="absolute"), 2, 2, PREDICTED),
     # a longer window and input history; the feed-forward actor
     "velocity-gru-dy4-da3": (NetworkSpec(cell="gru", hidden_size=8, actor="velocity"), 4, 3, None),
     "absolute-mlp": (NetworkSpec(kind="mlp", hidden_size=8, actor="absolute"), 2, 2, None),
@@ -188,6 +190,18 @@ def test_the_internal_model_travels_in_the_file_and_the_runtime_steps_it(fresh):
     drifted = PlantSpec(**PAPER).perturbed(gain=1.25)
     assert closed_loop(ctrl, runtime, drifted) < TOLERANCE
     assert runtime.model.trim == pytest.approx(ctrl.model.trim) and ctrl.model.trim != 0
+
+
+def test_the_prediction_travels_in_the_file_and_the_runtime_steps_it(fresh):
+    """A controller trained on the model's output over its dead time: the graph reads
+    the same window in the runtime, on the nominal and on a drifted plant."""
+    run = fresh["absolute-lstm-predicted"]
+    meta = {p.key: p.value for p in onnx.load(run / ONNX_FILE).metadata_props}
+    assert json.loads(meta["procrl.structure"])["predict"] is True
+    ctrl, runtime = Controller.load(run), OnnxController.load(run)
+    assert runtime.model.predict and runtime.model.horizon == 2
+    for plant in (PlantSpec(**PAPER), PlantSpec(**PAPER).perturbed(gain=1.25, delay=1)):
+        assert closed_loop(ctrl, runtime, plant) < TOLERANCE
 
 
 def test_resume_rests_the_model_at_the_held_input_and_keeps_the_trim(fresh):

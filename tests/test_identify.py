@@ -141,7 +141,8 @@ def test_the_command_writes_the_plant_the_report_and_the_figure(
     plant = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
     assert (plant["u_min"], plant["u_max"]) == (-15.0, 25.0)  # in deviations from u = 5
     low, high = plant["randomize"]["gain"]
-    assert low < 1 < high and plant["randomize"]["delay"] == [-1, 1]
+    # the dead time is told apart from its neighbours (σ ≪ 1 sample): no whole-sample shift
+    assert low < 1 < high and plant["randomize"]["delay"] == [0, 0]
     assert plant["identification"] == str(out / "identification.json")
     assert (out / "fit.png").stat().st_size > 10_000
     command = output.strip().splitlines()[-1]
@@ -281,3 +282,25 @@ def test_identify_imports_no_torch() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize(
+    ("sigma", "floor", "delay"),
+    [
+        (0.05, 0.0, [0, 0]),  # 4σ = 0.2 sample: the neighbours are told apart
+        (0.3, 0.0, [-1, 1]),  # 4σ = 1.2: the fit cannot tell θ ± 1 from θ
+        (66.0, 0.0, [-1, 1]),  # barely determined: at most the robustness grid's ±1
+        (float("nan"), 0.0, [-1, 1]),  # no standard error at all: the widest
+        (0.05, 1.0, [-1, 1]),  # uncertainty.dead_time=1 keeps them whatever the fit
+    ],
+)
+def test_the_dead_time_family_is_sized_by_the_record(sigma, floor, delay) -> None:
+    from types import SimpleNamespace
+
+    from procrl.identification.plant_file import Uncertainty
+
+    model = SimpleNamespace(gain=2.0, time_constants=(10.0,), dt=1.0, delay_samples=4)
+    fit = SimpleNamespace(model=model, std={"gain": 0.01, "time_constant": 0.1, "dead_time": sigma})
+    assert Uncertainty(dead_time=floor).ranges(fit)["delay"] == delay
+    model.delay_samples = 0  # no whole sample to remove: a plant ahead of its input
+    assert Uncertainty(dead_time=floor).ranges(fit)["delay"] == [0, delay[1]]

@@ -34,7 +34,8 @@ uncertainty:           # the training family: half-widths max(widen · confidenc
   widen: 2.0           # factor on that region (σ holds the noise, not the model's structure)
   gain: 0.05           # least half-width of the gain factor (relative)
   time_constant: 0.1   # least half-width of the time-constant factor (relative)
-  dead_time: 0.5       # least half-width of the dead time [samples]
+  dead_time: 0.0       # least half-width of the dead time [samples]; whole samples
+                       # (at most ±1) join the family only where it reaches them
 mismatch_filter: 1.0   # structure.mismatch_filter of plant_structure/ [samples]: the shipped
                        # controller's low-pass on y - ŷ against the sensor's noise (its
                        # training runs unfiltered: structure.training_mismatch_filter=0)

@@ -22,6 +22,7 @@ PLANT_OPTION = "identified"  # the plant group option: plant=identified
 SETPOINT_MARGIN = 0.1  # the trained set-points reach this share of the PV's span beyond it
 # the trim's band per unit of the trained set-points' span: the paper plant's 0.02 on 0…5
 TRIM_BAND_PER_SPAN = 0.004
+MOST_DEAD_TIME_SHIFT = 1  # the training family's widest dead-time change [samples]
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,13 @@ class Uncertainty:
     """How the fit's confidence region becomes the training family.
 
     Each half-width is ``max(widen · confidence · σ, floor)``, relative to the nominal
-    for the gain and the (slowest) time constant, in samples for the dead time.
+    for the gain and the (slowest) time constant, in samples for the dead time. The
+    nominal model holds the fitted dead time, fraction of a sample included; the family
+    adds whole samples to it, a neighbour ``±k`` only where the dead time's half-width
+    reaches ``k`` (the fit cannot tell it from the estimate), and at most
+    :data:`MOST_DEAD_TIME_SHIFT` (the robustness grid's ±1): a fit whose dead time is
+    barely determined (a second lag trading off with it) does not make the family
+    span dozens of samples.
 
     Parameters
     ----------
@@ -42,14 +49,15 @@ class Uncertainty:
     gain, time_constant : float >= 0
         Least relative half-widths of the gain and time-constant factors.
     dead_time : float >= 0
-        Least half-width of the dead time [samples].
+        Least half-width of the dead time [samples]: 1 keeps the ±1-sample neighbours
+        in the family whatever the fit says; 0 (default) lets the record decide.
     """
 
     confidence: float = 2.0
     widen: float = 2.0
     gain: float = 0.05
     time_constant: float = 0.1
-    dead_time: float = 0.5
+    dead_time: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("confidence", "widen", "gain", "time_constant", "dead_time"):
@@ -68,8 +76,9 @@ class Uncertainty:
         # plain floats: numpy's scalars have no YAML form
         gain = float(max(scale * std["gain"] / abs(model.gain), self.gain))
         tau = float(max(scale * std["time_constant"] / model.time_constants[0], self.time_constant))
-        dead = float(max(scale * std["dead_time"] / model.dt, self.dead_time))
-        shift = math.floor(dead + 0.5)
+        sigma = std["dead_time"] / model.dt
+        dead = float(max(scale * sigma if math.isfinite(sigma) else math.inf, self.dead_time))
+        shift = math.floor(min(dead, MOST_DEAD_TIME_SHIFT) + 1e-9)
         removable = model.delay_samples  # more would make θ negative: a plant ahead of u
         return {
             "gain": [round(max(1.0 - gain, 0.05), 4), round(1.0 + gain, 4)],
