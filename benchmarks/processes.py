@@ -104,7 +104,24 @@ VARIANTS = {  # overrides on the printed command
     "predict": ["structure.predict=true"],
     "no_predict": ["structure.predict=false"],
     "window": ["structure.predict=false", "state.d_a={window}"],
+    # the exploration noise against the input the set-points need, as on the paper plant
+    "explore": [
+        "structure.predict=true",
+        "exploration.sigma_init={sigma_init}",
+        "exploration.sigma_end={sigma_end}",
+    ],
 }
+PAPER_SPAN_PER_NEED = 40.0 / (5.0 / (0.05 / 0.14))  # its actuator over its set-points' input
+
+
+def exploration(folder: Path) -> dict[str, str]:
+    """The default σ (0.05, 0.005 of the actuator span) scaled to the input swing the
+    identified set-points need, as the paper plant's actuator is to its own."""
+    report = json.loads((folder / "model" / "identification.json").read_text())
+    low, high = report["setpoints"]["low"], report["setpoints"]["high"]
+    need = (high - low) / abs(report["parameters"]["gain"])
+    share = min(1.0, PAPER_SPAN_PER_NEED * need / (U_MAX - U_MIN))
+    return {"sigma_init": f"{0.05 * share:.4g}", "sigma_end": f"{0.005 * share:.4g}"}
 
 
 def step_test(process: Process, path: Path, noise: float, seed: int) -> Path:
@@ -206,7 +223,8 @@ def main() -> None:
         command = identify(name, out / name, args.noise, args.record_seed)
         window = math.ceil(PROCESSES[name].dead_time) + 1  # the inputs in flight, and one
         for variant in args.variants:
-            overrides = [o.format(window=window) for o in VARIANTS[variant]]
+            scaled = exploration(out / name)
+            overrides = [o.format(window=window, **scaled) for o in VARIANTS[variant]]
             for seed in args.seeds:
                 run_dir = out / name / variant / str(seed)
                 jobs[(name, variant, seed)] = (command, run_dir, [*overrides, f"seed={seed}"])
