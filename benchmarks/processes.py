@@ -159,22 +159,31 @@ def identify(name: str, folder: Path, noise: float, seed: int) -> str:
 
 
 def conditions(cfg, process: Process, noise_std: float) -> dict:
-    """The five conditions in the identified range, in deviations."""
+    """The five conditions in the identified range, in deviations; on a process slower
+    than ``τ + θ = 20`` samples every episode, hold and step time stretched in proportion."""
     point = make_operating_point(cfg.plant)
     low, high = cfg.setpoint.low - point.y, cfg.setpoint.high - point.y
     _, test = range_protocols(low, high, 1)
     constant = [s for s in test.setpoints if not isinstance(s, list)]
     schedules = [s for s in test.setpoints if isinstance(s, list)]
     needed = (high - low) / abs(process.gain)
-    base = replace(test, setpoints=constant, figure_episodes=[])
+    stretch = max(1.0, (process.time_constant + process.dead_time) / 20.0)
+    at = lambda samples: round(samples * stretch)  # noqa: E731
+    base = replace(test, setpoints=constant, figure_episodes=[], steps=at(200))
     return {
         "constant": replace(base, name="constant"),
-        "changes": replace(base, name="changes", setpoints=schedules, hold=50),
+        "changes": replace(base, name="changes", setpoints=schedules, hold=at(50)),
         "output_step": replace(
-            base, name="output_step", disturbance_size=0.2 * (high - low), disturbance_time=100
+            base,
+            name="output_step",
+            disturbance_size=0.2 * (high - low),
+            disturbance_time=at(100),
         ),
         "load_step": replace(
-            base, name="load_step", input_disturbance_size=0.1 * needed, input_disturbance_time=60
+            base,
+            name="load_step",
+            input_disturbance_size=0.1 * needed,
+            input_disturbance_time=at(60),
         ),
         "noise": replace(base, name="noise", noise_std=noise_std),
     }, (low, high)

@@ -164,7 +164,7 @@ class StateConfig:
     """``state``: eq. 9's window, ``(y, sp - y)`` at ``t - d_y … t`` and ``u_{t-1} … u_{t-d_a}``."""
 
     d_y: int = MISSING
-    d_a: int = MISSING
+    d_a: int | None = None  # None: what the plant's dead time needs (window_inputs)
 
 
 @dataclass
@@ -328,7 +328,7 @@ class InternalModelConfig:
     trim_gain: float = MISSING
     trim_band: float = MISSING
     mismatch_filter: float = MISSING
-    predict: bool = False
+    predict: bool = True
     training_mismatch_filter: float | None = None
     training_trim_band: float | None = None
     mismatch_channel: bool = False

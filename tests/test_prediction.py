@@ -39,7 +39,7 @@ def test_the_paper_plant_is_predicted_two_samples_ahead_as_by_hand():
 def test_the_error_is_the_smith_predictors_and_the_trim_is_unchanged():
     """``ê = sp - ŷ(t+h|t) - (y - ŷ) + z``: the measured output corrected by what the
     model still has on its way; the trim integrates ``sp - y`` as without prediction."""
-    now = make_internal_model(PlantSpec(**PAPER), StructureSpec())
+    now = make_internal_model(PlantSpec(**PAPER), StructureSpec(predict=False))
     ahead = make_internal_model(PlantSpec(**PAPER), PREDICT)
     for t, u_t in enumerate(INPUTS[:20]):
         y, setpoint = 0.3 * t - 1.0, 3.0  # a plant off its model: a mismatch y - ŷ
@@ -108,7 +108,7 @@ def test_the_reactor_acts_at_once_so_its_prediction_is_its_output_now():
     spec = ODESpec(**CSTR_FIELDS, rhs=cstr)
     structure = StructureSpec(predict=True, model="nonlinear")
     model = make_internal_model(spec, structure)
-    plain = make_internal_model(spec, StructureSpec(model="nonlinear"))
+    plain = make_internal_model(spec, StructureSpec(model="nonlinear", predict=False))
     assert model.horizon == [0]
     for u in (300.0, 301.5, 299.0):
         for m in (model, plain):
@@ -124,3 +124,21 @@ def test_the_reactor_acts_at_once_so_its_prediction_is_its_output_now():
 def test_predict_must_be_a_boolean():
     with pytest.raises(ValueError, match=r"structure\.predict must be true or false, got 'yes'"):
         StructureSpec(predict="yes")
+
+
+def test_the_default_window_holds_what_the_plant_s_dead_time_needs():
+    """``state.d_a=null``: every input in flight without the prediction (the paper
+    plant's 2, a fractional 4.5 samples' 5, the column's longest channel's 7), the
+    paper's 2 with it (the prediction holds them); a number given is kept."""
+    from procrl.plant.build import window_inputs
+
+    num, den, delay = LagModel(gain=0.8, time_constants=(15.0,), dead_time=4.5, dt=1.0).discrete()
+    fopdt = PlantSpec(num=list(num[1:]), den=list(den), dt=1.0, delay=delay, u_min=-40, u_max=60)
+    paper, column = PlantSpec(**PAPER), TransferMatrix(**WOOD_BERRY)
+    plain = StructureSpec(predict=False)
+    for plant, without, predicted in ((paper, 2, 2), (fopdt, 5, 2), (column, 7, 7)):
+        assert window_inputs(None, plant, None) == without
+        assert window_inputs(None, plant, make_internal_model(plant, plain)) == without
+        assert window_inputs(None, plant, make_internal_model(plant, PREDICT)) == predicted
+    assert window_inputs(6, fopdt, make_internal_model(fopdt, PREDICT)) == 6
+    assert window_inputs(0, paper, None) == 0

@@ -74,7 +74,7 @@ def test_a_lean_on_a_range_not_drawn_is_refused():
 
 
 def test_the_mismatch_channel_is_y_minus_the_model_output_on_a_drifted_plant():
-    spec = StructureSpec(mismatch_channel=True)
+    spec = StructureSpec(mismatch_channel=True, predict=False)
     model = make_internal_model(NOMINAL, spec)
     drifted = NOMINAL.perturbed(gain=1.25, time_constant=0.7, delay=-1)
     setpoints = [1.0, 3.0, 5.0]

@@ -19,6 +19,7 @@ from conftest import PAPER, compose_config, run_main
 from procrl import Controller
 from procrl.config import Settings
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONF_DIR, FINAL_FILE, LOG_FILE, METRICS_FILE
+from procrl.plant.build import make_plant, make_structure, window_inputs
 from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.transforms import policy_keys
@@ -59,7 +60,10 @@ def test_default_config_is_the_papers_setup(tmp_path, overrides, units, lr_actor
     assert (cfg.setpoint.low, cfg.setpoint.high, cfg.setpoint.integer) == (0, 5, True)
     assert cfg.network.hidden_size == units and cfg.network.cell == "lstm"
     assert cfg.algo.lr_actor == lr_actor
-    assert (cfg.state.d_y, cfg.state.d_a) == (2, 2)
+    # d_a from the plant's dead time: the paper's two inputs in flight, predicted or not
+    plant = make_plant(cfg.plant)
+    assert cfg.state.d_y == 2 and cfg.state.d_a is None
+    assert window_inputs(None, plant, make_structure(cfg.structure, plant)) == 2
     assert list(cfg.reward.alpha) == [0.01, 0.005]
     # the paper's actor (it outputs u itself) in both; procrl's default puts it inside the
     # internal model, experiment=paper is the paper's method: the actor alone

@@ -209,8 +209,10 @@ def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: U
         "#   the controller, set-points, serve and the figures speak the record's units.",
         f"# randomize: the confidence region (± {uncertainty.confidence:g} σ) widened "
         f"{uncertainty.widen:g}×, at least",
-        f"#   ± {uncertainty.gain:g} (gain), ± {uncertainty.time_constant:g} (time constant), "
-        f"± {uncertainty.dead_time:g} samples (procrl.identify's uncertainty.*).",
+        f"#   ± {uncertainty.gain:g} (gain), ± {uncertainty.time_constant:g} (time constant); "
+        "whole samples of dead time",
+        f"#   where that region reaches them (at most ± {MOST_DEAD_TIME_SHIFT}; procrl.identify's "
+        "uncertainty.*).",
         "defaults:",
         "  - identified_schema  # the typed keys (procrl.schemas)",
         "  - _self_",

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 
+import control
 import numpy as np
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl.envs import TransformedEnv
@@ -89,6 +90,30 @@ def _plant_arguments(node: DictConfig) -> DictConfig:
     return copy
 
 
+PAPER_D_A = 2  # the paper's past inputs: the inputs in flight of its plant
+
+
+def window_inputs(d_a: int | None, plant, model) -> int:
+    """``state.d_a``, or for ``null`` what the plant's dead time needs: with the
+    prediction over the dead time (``structure.predict``) of one loop the paper's
+    :data:`PAPER_D_A` (the prediction holds the inputs in flight), else every input
+    still in flight, ``max(deg a_ij) - 1`` over the plant's discrete channels
+    ``b_ij(z) / a_ij(z)`` (dead time included; the paper plant's 2, an FOPDT with 4.5
+    samples of dead time 5, the column's 7), at least :data:`PAPER_D_A`."""
+    if d_a is not None:
+        return d_a
+    if isinstance(plant, PlantSpec) and getattr(model, "predict", False):
+        return PAPER_D_A
+    if isinstance(plant, PlantSpec):
+        channels = [plant.system]
+    elif isinstance(plant, TransferMatrix):
+        channels = [plant.channel(i, j) for i in range(plant.n_y) for j in range(plant.n_u)]
+    else:  # an ODE acts on its input at once
+        return PAPER_D_A
+    orders = [len(np.trim_zeros(np.ravel(control.tfdata(g)[1]), "f")) - 1 for g in channels]
+    return max(PAPER_D_A, max(orders) - 1)
+
+
 def make_training_env(
     cfg: DictConfig,
     env: EnvSettings,
@@ -98,17 +123,19 @@ def make_training_env(
     seed: int,
     padding: str,
     model: InternalModel | None,
+    d_a: int,
 ) -> TransformedEnv:
     """The training env of a config: ``env.num_envs`` copies of ``plant`` (drawn from its
-    ``plant.randomize`` family), with the config's window (``state.*``), reward
-    (``reward.alpha``) and disturbances (``env.*``)."""
+    ``plant.randomize`` family), with the config's window (``state.d_y``, ``d_a`` past
+    inputs: :func:`window_inputs`), reward (``reward.alpha``) and disturbances
+    (``env.*``)."""
     try:
         return make_env(
             plant,
             setpoints,
             num_envs=env.num_envs,
             d_y=cfg.state.d_y,
-            d_a=cfg.state.d_a,
+            d_a=d_a,
             alpha=list(cfg.reward.alpha),
             max_steps=env.max_steps,
             seed=seed,

@@ -33,6 +33,7 @@ from procrl.plant.build import (
     make_randomization,
     make_structure,
     make_training_env,
+    window_inputs,
     setpoint_range,
     training_setpoints,
     window_normalisation,
@@ -127,6 +128,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         warn_unreachable_setpoints(plant, setpoints.low, setpoints.high, point)
     spec = build(cfg.network)
     model = make_structure(cfg.structure, plant)  # what evaluations choose and ship
+    d_a = window_inputs(cfg.state.d_a, plant, model)
     env = make_training_env(
         cfg,
         settings.env,
@@ -135,6 +137,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
         seed=settings.seed,
         padding=spec.window_padding,
         model=make_structure(cfg.structure, plant, training=True),
+        d_a=d_a,
     )
     u_start = tuple(plant.u0) if hasattr(plant, "u0") else 0.0  # an ODE starts at u0
     dims = dims_from_env(env, *window_normalisation(plant, setpoints), u_start=u_start)
@@ -174,7 +177,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             family=validation_family(cfg, plant),
             point=point,
         ),
-        d_a=cfg.state.d_a,
+        d_a=d_a,
         average=make_policy_average(
             actor.module, algo.policy_average, warmup=algo.policy_average_warmup
         ),

@@ -11,7 +11,7 @@ kind: internal_model  # the model and trim around the actor; none: structure=non
 trim_gain: 0.05   # k_z: trim per sample per unit of clipped error
 trim_band: 0.02   # b: the error is clipped to [-b, b] before it is integrated [units of y_scale]
 trim_rest_gain: 0.0  # k_r: while y rests (moved <= b) at a held set-point, z += k_r (sp - y)
-predict: false    # the window holds ŷ(t+h|t), the model's output over its dead time h, and
+predict: true     # the window holds ŷ(t+h|t), the model's output over its dead time h, and
                   # the error against it (the Smith predictor's), instead of ŷ_t
 mismatch_filter: 0.0  # τ: low-pass on the plant-model mismatch y - ŷ [samples]; 0 = none
 training_mismatch_filter: null  # τ of the training env alone; null: mismatch_filter (the
