@@ -33,9 +33,9 @@ from procrl.plant.build import (
     make_randomization,
     make_structure,
     make_training_env,
-    window_inputs,
     setpoint_range,
     training_setpoints,
+    window_inputs,
     window_normalisation,
 )
 from procrl.plant.disturbances import Disturbances
