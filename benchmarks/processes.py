@@ -104,6 +104,7 @@ VARIANTS = {  # overrides on the printed command
     "predict": ["structure.predict=true"],
     "no_predict": ["structure.predict=false"],
     "window": ["structure.predict=false", "state.d_a={window}"],
+    "predict_window": ["structure.predict=true", "state.d_a={window}"],
     # the exploration noise against the input the set-points need, as on the paper plant
     "explore": [
         "structure.predict=true",
