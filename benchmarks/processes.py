@@ -13,13 +13,17 @@ What it measures
     tuned on the identified model, the SIMC PI of the identified FOPDT and the optimum
     that knows the true process, on:
 
-    * ``constant``: 6 constant set-points drawn in the identified set-point range;
+    * ``constant``: 6 constant set-points drawn in the identified set-point range, 200
+      samples from rest;
     * ``changes``: 2 schedules of 4 set-points, 50 samples each;
     * ``output_step``: the constant set-points, an unmeasured output step of 20 % of the
       set-point range at sample 100;
     * ``load_step``: the same with a step of 10 % of the needed input on the applied
       input at sample 60;
     * ``noise``: the constant set-points with measurement noise of the fit's residual std.
+
+    On a process slower than ``τ + θ = 20`` samples every length, hold and step time
+    is stretched by ``(τ + θ) / 20``: each loop gets the same time to settle.
 
     The table: per process, variant and condition each seed's mean return, the PIs' and
     the optimum's, the gaps of the seeds' mean (% of their return), the seeds ahead of
@@ -29,8 +33,9 @@ How to run
     ``python benchmarks/processes.py --out outputs/results/processes --seeds 0``
     trains what its folder lacks (``--parallel`` at a time; 5–10 min each on a 2-core
     CPU), then judges; ``--processes`` picks some, ``--variants`` the arms
-    (``printed``, ``no_predict``: the window of ``(ŷ, ê)`` now, ``window``: no
-    prediction and a window of past inputs over the dead time), ``--markdown FILE``
+    (``printed``; ``predict``; ``no_predict``: the window of ``(ŷ, ê)`` now; ``window``:
+    no prediction and ``⌈θ⌉ + 1`` past inputs; ``predict_window``: both; ``explore``:
+    the exploration noise scaled to the input the set-points need), ``--markdown FILE``
     writes the table there too.
 """
 
