@@ -56,27 +56,24 @@ FAMILY = [
     "plant.randomize.delay=[-1,1]",
 ]
 STEPS = ["env.random_output_step=0.5", "env.random_input_step=1.4"]
+FULL = "structure=internal_model_full"  # the structure's keys beyond the default's
 RECIPES = {  # overrides on python -m procrl.train
     "default": [],
     "robust": ["experiment=robust"],
     "family": [*FAMILY, *STEPS],
     "family_window": [*FAMILY, *STEPS, "state.d_y=6", "state.d_a=6"],
     "family_trim": [*FAMILY, *STEPS, "structure.trim_band=0.1"],
-    "family_rest": [*FAMILY, *STEPS, "structure.trim_rest_gain=0.05"],
+    "family_rest": [*FAMILY, *STEPS, FULL, "structure.trim_rest_gain=0.05"],
     "family_filter": [*FAMILY, *STEPS, "structure.mismatch_filter=2"],
-    "rest": ["structure.trim_rest_gain=0.05"],
+    "rest": [FULL, "structure.trim_rest_gain=0.05"],
     "family_validate": [*FAMILY, *STEPS, "train.validate_on=family"],
     "asymmetric": [*FAMILY, *STEPS, "network.critic_sees_plant=true"],
-    "mismatch": [*FAMILY, *STEPS, "structure.mismatch_channel=true"],
-    "weighted": [
-        *FAMILY,
-        *STEPS,
-        *(f"plant.randomize.lean.{k}=-1" for k in ("gain", "time_constant", "delay")),
-    ],
+    "mismatch": [*FAMILY, *STEPS, FULL, "structure.mismatch_channel=true"],
     "combined": [
         *FAMILY,
         *STEPS,
         "network.critic_sees_plant=true",
+        FULL,
         "structure.mismatch_channel=true",
         "structure.trim_rest_gain=0.05",
         "train.validate_on=family",
@@ -88,6 +85,7 @@ RECIPES = {  # overrides on python -m procrl.train
         *FAMILY,
         *STEPS,
         "network.critic_sees_plant=true",
+        FULL,
         "structure.mismatch_channel=true",
     ],
 }

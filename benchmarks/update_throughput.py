@@ -39,7 +39,7 @@ def procrl_setup(hidden: int, batch: int, cell: str):
     overrides = [
         "run_dir=/tmp/procrl-update-benchmark",
         f"network.hidden_size={hidden}",
-        f"network.cell={cell}",
+        f"network={cell}",  # lstm or gru
         f"algo.batch_size={batch}",
     ]
     fill = ["algo.init_random_frames=2000", "algo.frames_per_batch=2000"]

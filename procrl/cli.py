@@ -10,6 +10,7 @@ closest key that exists, or the key and the type its schema expects, and exit 2.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import shutil
 import sys
@@ -26,7 +27,7 @@ from hydra.errors import HydraException, MissingConfigException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigTypeError, ValidationError
 
-import procrl.schemas  # noqa: F401  (stores the typed schemas the YAML options extend)
+import procrl.schemas  # stores the typed schemas the YAML options extend
 from procrl.files import CONF_DIR
 
 # hydra's flags that choose another config: its keys are not procrl's to check
@@ -36,6 +37,43 @@ IDENTIFIED = "identified"  # the plant option procrl.identify writes
 # (conf/config.yaml: optional plant_setpoints: ${plant}, plant_structure: ${plant}_${structure})
 SETPOINTS, STRUCTURES = "plant_setpoints", "plant_structure"
 PLANT_FILE_SUFFIXES = (".yaml", ".yml")
+FULL_STRUCTURE = "internal_model_full"  # the structure option with every key of the structure
+
+# Keys the training config no longer has (a key and every key below it), with what
+# replaces each: the message names the new spelling, or why there is none.
+RETIRED_KEYS = {
+    "recipe.hidden_size": "the recipe sets network.hidden_size: set that",
+    "recipe.lr_actor": "the recipe sets algo.lr_actor: set that",
+    "recipe.total_frames": "the recipe sets train.total_frames: set that",
+    "exploration.annealing_frames": "the noise anneals over the run's train.total_frames",
+    "algo.policy_average_warmup": (
+        "the actor's average always warms its decay up (algo.policy_average=0: no average)"
+    ),
+    "train.num_threads": (
+        "a run trains on one torch thread (two measured slower, docs/experiments.md); "
+        "two runs side by side use two cores"
+    ),
+    "train.figure_every_frames": (
+        "the tracking figure comes with every tenth evaluation (train.eval_every_frames) "
+        "and the last"
+    ),
+    "env.disturbance_size": (
+        "training steps the output at random, env.random_output_step; an evaluation's "
+        "fixed step is procrl.evaluate's protocol.disturbance_size"
+    ),
+    "env.disturbance_time": (
+        "training steps the output at random samples, env.random_output_step; an "
+        "evaluation's fixed step is procrl.evaluate's protocol.disturbance_time"
+    ),
+    "plant.randomize.lean": (
+        "a family's draws are uniform over each range of plant.randomize (a leant family "
+        "measured no gain, docs/experiments.md)"
+    ),
+    "plant.identification": "procrl.identify writes it into the plant file it fits",
+    "network.activation": (
+        "the critic's layers are ReLU (tanh and SiLU measured worse, docs/experiments.md)"
+    ),
+}
 
 
 class PlantFileError(ValueError):
@@ -71,6 +109,7 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
                     f"plant={file}: no such file; give the plant file procrl.identify wrote "
                     f"(<its out>/plant/{IDENTIFIED}.yaml) or a plant option's name"
                 )
+            _check_structure(path, args)
             root, name = _plant_root(path.resolve(), count if len(files) > 1 else None)
             roots.append(root)
             names.append(name)
@@ -86,6 +125,32 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
             return out
     # beside the plant: hydra's flags (--cfg job) may follow the overrides
     return [*out[:at], f"hydra.searchpath=[{','.join(paths)}]", *out[at:]]
+
+
+def _check_structure(path: Path, args: Sequence[str]) -> None:
+    """Refuse ``structure=internal_model_full`` beside a plant file with its own structure
+    settings: those are read for ``structure=internal_model`` (their name) and already
+    hold every key of the structure. Refuse settings that set keys beyond the default's
+    without naming their schema (procrl.identify's before 0.16.0), saying what to add."""
+    own = path.parent.parent / STRUCTURES / f"{path.stem}_internal_model.yaml"
+    if path.parent.name != "plant" or not own.is_file():
+        return
+    if f"structure={FULL_STRUCTURE}" in args:
+        raise PlantFileError(
+            f"structure={FULL_STRUCTURE} would leave out {own}, the structure settings of "
+            f"plant={path}; they hold every key of the structure: leave structure= out and "
+            "set structure.<key>= as with any option"
+        )
+    settings = OmegaConf.load(own)
+    default = {f.name for f in dataclasses.fields(procrl.schemas.InternalModelConfig)}
+    beyond = sorted(set(settings) - default - {"defaults"})
+    if beyond and "defaults" not in settings:
+        raise PlantFileError(
+            f"{own} sets structure.{beyond[0]}, a key beyond structure=internal_model's, "
+            f"without naming its schema: add the lines 'defaults:', '  - /structure/"
+            f"{FULL_STRUCTURE}_schema@_here_' and '  - _self_' below its '# @package "
+            "structure' line (procrl.identify writes them), or run procrl.identify again"
+        )
 
 
 def _plant_root(path: Path, index: int | None) -> tuple[Path, str]:
@@ -195,6 +260,9 @@ def override_problem(config_name: str, args: Sequence[str]) -> str | None:
         GlobalHydra.instance().clear()
     for key in changes:
         if not _exists(cfg, key):
+            retired = _retired(key)
+            if retired is not None:
+                return f"{key!r} is not a key of the config: {retired}"
             elsewhere = _option_with(config_name, key, choices)
             if elsewhere is not None:
                 chosen = _chosen(config_name, key.split(".")[0], choices)
@@ -210,6 +278,14 @@ def override_problem(config_name: str, args: Sequence[str]) -> str | None:
                 f"config needs a leading '+', e.g. +{key}=…)"
             )
     return next(filter(None, (_wrong_type(cfg, o) for o in values)), None)
+
+
+def _retired(key: str) -> str | None:
+    """What replaces a key the config no longer has (:data:`RETIRED_KEYS`), or None."""
+    return next(
+        (why for old, why in RETIRED_KEYS.items() if key == old or key.startswith(f"{old}.")),
+        None,
+    )
 
 
 def _missing_option(error: MissingConfigException, choices: list[str]) -> str:

@@ -26,6 +26,7 @@ __all__ = [
     "TrainSettings",
     "build",
     "load_run_config",
+    "retire",
 ]
 
 
@@ -77,14 +78,54 @@ def _retarget(node: object) -> None:
             _retarget(node._get_node(index))
 
 
+# Keys a run's config.yaml of procrl 0.15.0 or earlier may hold that procrl no longer has
+# (:func:`retire`), with the value that trains as procrl does now (None: any value does:
+# the key set no more than how the run recorded itself, or its value is in another key).
+_RETIRED: dict[str, object] = {
+    "recipe": None,  # network.hidden_size, algo.lr_actor and train.total_frames hold it
+    "train.figure_every_frames": None,
+    "train.num_threads": None,  # speed, not what is learnt
+    "env.disturbance_size": 0.0,
+    "env.disturbance_time": None,
+    "algo.policy_average_warmup": True,
+    "exploration.annealing_frames": "train.total_frames",
+    "plant.randomize.lean": {},
+}
+
+
+def retire(cfg: DictConfig) -> list[str]:
+    """Remove from a run's untyped ``config.yaml`` the keys procrl no longer has; return
+    those among them (``key=value``) whose value procrl does not train with: a resumed
+    run would go on otherwise than it began. Its controllers evaluate as they were."""
+    changed = []
+    for key, value in _RETIRED.items():
+        section, _, name = key.rpartition(".")
+        node = OmegaConf.select(cfg, section) if section else cfg
+        if not isinstance(node, DictConfig) or name not in node:
+            continue
+        held = OmegaConf.to_container(node, resolve=True)[name]
+        if value == "train.total_frames":
+            value = OmegaConf.select(cfg, "train.total_frames")
+        elif key == "algo.policy_average_warmup" and not cfg.algo.get("policy_average"):
+            value = held  # no average to warm up
+        elif isinstance(value, dict):
+            held = {k: v for k, v in (held or {}).items() if v}  # a range leant by 0: uniform
+        if value is not None and held != value:
+            changed.append(f"{key}={held!r}")
+        node.pop(name)
+    return changed
+
+
 def load_run_config(path: str | Path) -> DictConfig:
-    """A run folder's ``config.yaml``, its builders' names brought to today's modules and
-    typed by the training schema, as a composed config is.
+    """A run folder's ``config.yaml``, its builders' names brought to today's modules, the
+    keys procrl no longer has left out (:func:`retire`), typed by the training schema, as
+    a composed config is.
 
     Raises :class:`ConfigError` naming the key when the file holds one the schema does not
     know or a value of the wrong type (a run of another procrl version)."""
     cfg = OmegaConf.load(path)
     _retarget(cfg)
+    retire(cfg)
     try:
         return OmegaConf.merge(OmegaConf.structured(TrainingConfig), cfg)
     except ConfigKeyError as error:

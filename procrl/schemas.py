@@ -54,9 +54,7 @@ class TrainSettings:
 
     total_frames: int  # collected frames (plant steps over all copies)
     eval_every_frames: int  # greedy evaluation on validation and test
-    figure_every_frames: int  # ... with the tracking figure in TensorBoard
     checkpoint_every_frames: int
-    num_threads: int  # torch threads
     progress: bool  # tqdm progress bar
     baselines: bool  # at the end: the shipped controller vs tuned PI and optimum
     # where the shipped controller is chosen: the validation set-points on the nominal
@@ -82,9 +80,7 @@ class TrainSettings:
         for name in (
             "total_frames",
             "eval_every_frames",
-            "figure_every_frames",
             "checkpoint_every_frames",
-            "num_threads",
         ):
             _check("train", name, getattr(self, name), int, 1)
         for name in ("progress", "baselines"):
@@ -93,13 +89,11 @@ class TrainSettings:
 
 @dataclass
 class EnvSettings:
-    """The ``env`` section: plant copies, episode length, measurement noise, disturbance."""
+    """The ``env`` section: plant copies, episode length, measurement noise, random steps."""
 
     num_envs: int  # plant copies stepped together
     max_steps: int  # episode length T [samples]
     noise_std: float  # Gaussian noise on the measured y [y unit]
-    disturbance_size: float  # step output disturbance [y unit]
-    disturbance_time: int  # sample at which it steps in
     random_output_step: float  # per episode, a step in [-s, s] at a random sample [y unit]
     random_input_step: float  # the same on the applied input [u unit]
     random_loads: bool = False  # per episode, a step on each parameter of plant.loads
@@ -108,8 +102,6 @@ class EnvSettings:
         _check("env", "num_envs", self.num_envs, int, 1)
         _check("env", "max_steps", self.max_steps, int, 1)
         _check("env", "noise_std", self.noise_std, float, 0.0)
-        _check("env", "disturbance_size", self.disturbance_size, float, -math.inf)
-        _check("env", "disturbance_time", self.disturbance_time, int, 0)
         _check("env", "random_output_step", self.random_output_step, float, 0.0)
         _check("env", "random_input_step", self.random_input_step, float, 0.0)
         _check("env", "random_loads", self.random_loads, bool)
@@ -129,7 +121,6 @@ class AlgoSettings:
     buffer_size: int  # replay capacity [transitions]
     reward_scale: float  # rewards are stored multiplied by this
     policy_average: float  # EMA decay of the evaluated and shipped actor (0: off)
-    policy_average_warmup: bool  # decay min(d, (1 + n) / (10 + n)) after n updates
 
     def __post_init__(self) -> None:
         for name in ("lr_actor", "lr_critic", "grad_clip", "reward_scale"):
@@ -143,7 +134,6 @@ class AlgoSettings:
             raise ValueError(
                 f"algo.policy_average must be a number in [0, 1), got {self.policy_average!r}"
             )
-        _check("algo", "policy_average_warmup", self.policy_average_warmup, bool, 0)
         if self.buffer_size < self.batch_size:
             raise ValueError(
                 f"algo.buffer_size = {self.buffer_size} must be at least algo.batch_size = "
@@ -182,23 +172,12 @@ class LoggerConfig:
 
 
 @dataclass
-class LeanConfig:
-    """``plant.randomize.lean``: per range, the draws' lean toward its low (-1) or high
-    (1) end; 0 uniform (:class:`procrl.plant.family.PlantRandomization`)."""
-
-    gain: float = 0.0
-    time_constant: float = 0.0
-    delay: float = 0.0
-
-
-@dataclass
 class RandomizeConfig:
     """``plant.randomize``: the ranges of the family drawn per copy (null: nominal)."""
 
     gain: list[float] | None = None
     time_constant: list[float] | None = None
     delay: list[int] | None = None
-    lean: LeanConfig = field(default_factory=LeanConfig)
 
 
 @dataclass
@@ -215,9 +194,6 @@ class PlantConfig:
     u_max: float = MISSING
     allow_unstable: bool = False
     randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
-    # the identification.json procrl.identify fitted this plant in (null: a typed plant);
-    # procrl.evaluate protocol=robustness also drifts over the region it records
-    identification: str | None = None
 
 
 @dataclass
@@ -225,6 +201,9 @@ class IdentifiedPlantConfig(PlantConfig):
     """``plant=<out>/plant/identified.yaml``: a transfer function procrl.identify fitted,
     in deviations from the record's operating point."""
 
+    # the identification.json procrl.identify fitted this plant in; procrl.evaluate
+    # protocol=robustness also drifts over the region it records
+    identification: str | None = None
     # the point num/den/u_min/u_max are deviations from, and the signals' names and units
     # (procrl.runtime.OperatingPoint: u, y, u_name, y_name, u_unit, y_unit, time_unit);
     # set-points, the controller, serve and the figures then speak the plant's units
@@ -294,40 +273,56 @@ class SetpointStepsConfig(ConstantSetpointConfig):
 
 @dataclass
 class RecurrentNetworkConfig:
-    """``network`` of ``kind: recurrent`` (:class:`procrl.rl.networks.NetworkSpec`)."""
+    """``network=lstm`` (:class:`procrl.rl.networks.NetworkSpec`): the paper's LSTM over the
+    window, ReLU in the critic's head (``NetworkSpec``'s own ``kind``, ``cell`` and
+    ``activation``); ``hidden_size`` is the recipe's (``conf/recipe``) unless set."""
 
     _target_: str = "procrl.rl.networks.NetworkSpec"
-    kind: str = "recurrent"
-    cell: str = MISSING
     hidden_size: int = MISSING
     num_layers: int = MISSING
-    activation: str = MISSING
     actor: str = MISSING
     critic_sees_plant: bool = False
 
 
 @dataclass
+class GRUNetworkConfig(RecurrentNetworkConfig):
+    """``network=gru``: the same with a GRU cell."""
+
+    cell: str = "gru"
+
+
+@dataclass
 class MLPNetworkConfig:
-    """``network`` of ``kind: mlp``: feed-forward, so without a recurrent cell."""
+    """``network=mlp``: feed-forward, so without a recurrent cell."""
 
     _target_: str = "procrl.rl.networks.NetworkSpec"
     kind: str = "mlp"
     hidden_size: int = MISSING
     num_layers: int = MISSING
-    activation: str = MISSING
     actor: str = MISSING
     critic_sees_plant: bool = False
 
 
 @dataclass
 class InternalModelConfig:
-    """``structure=internal_model`` (:class:`procrl.plant.structure.StructureSpec`)."""
+    """``structure=internal_model`` (:class:`procrl.plant.structure.StructureSpec`): the
+    model, the trim and the mismatch filter; ``StructureSpec``'s other fields keep their
+    defaults (:class:`InternalModelFullConfig` holds them)."""
 
     _target_: str = "procrl.plant.structure.StructureSpec"
     kind: str = "internal_model"
     trim_gain: float = MISSING
     trim_band: float = MISSING
     mismatch_filter: float = MISSING
+
+
+@dataclass
+class InternalModelFullConfig(InternalModelConfig):
+    """``structure=internal_model_full``, and the structure of a config whose defaults list
+    names this schema (``experiment=cstr``, ``experiment=robust``, the structure file
+    procrl.identify writes beside its plant): every field of ``StructureSpec``. Merged
+    over ``structure=internal_model`` it adds these keys with their defaults."""
+
     training_mismatch_filter: float | None = None
     training_trim_band: float | None = None
     mismatch_channel: bool = False
@@ -352,7 +347,6 @@ class GaussianExplorationConfig:
     _partial_: bool = True
     sigma_init: float = MISSING
     sigma_end: float = MISSING
-    annealing_frames: int = MISSING
 
 
 @dataclass
@@ -364,17 +358,6 @@ class OUExplorationConfig:
     sigma: float = MISSING
     theta: float = MISSING
     eps_end: float = MISSING
-    annealing_frames: int = MISSING
-
-
-@dataclass
-class RecipeConfig:
-    """``recipe=quick|full``: what the recurrent networks' width, DDPG's actor learning
-    rate and ``train.total_frames`` read (``${recipe.…}``); checked where they land."""
-
-    hidden_size: int = MISSING
-    lr_actor: float = MISSING
-    total_frames: int = MISSING
 
 
 @dataclass
@@ -398,7 +381,6 @@ class TrainingConfig:
     network: Any = MISSING
     structure: Any = MISSING
     exploration: Any = MISSING
-    recipe: RecipeConfig = field(default_factory=RecipeConfig)
 
 
 # (group, name, schema): a YAML option names its schema first in its defaults list
@@ -414,8 +396,10 @@ SCHEMAS = (
     ("setpoint", "constant_schema", ConstantSetpointConfig),
     ("setpoint", "steps_schema", SetpointStepsConfig),
     ("network", "recurrent_schema", RecurrentNetworkConfig),
+    ("network", "gru_schema", GRUNetworkConfig),
     ("network", "mlp_schema", MLPNetworkConfig),
     ("structure", "internal_model_schema", InternalModelConfig),
+    ("structure", "internal_model_full_schema", InternalModelFullConfig),
     ("structure", "none_schema", NoStructureConfig),
     ("exploration", "gaussian_schema", GaussianExplorationConfig),
     ("exploration", "ou_schema", OUExplorationConfig),

@@ -23,6 +23,23 @@ from procrl.cli import override_problem
         (["setpoint.changes=2"], "a key of setpoint=steps, not of setpoint=paper"),
         (["network=mlp", "network.cell=gru"], "a key of network=gru, not of network=mlp"),
         (["structure=none", "structure.trim_gain=0.1"], "not of structure=none"),
+        # the structure's settings beyond the default's: its full option
+        (
+            ["structure.mismatch_channel=true"],
+            "a key of structure=internal_model_full, not of structure=internal_model",
+        ),
+        (["structure.training_trim_band=0.02"], "choose structure=internal_model_full"),
+        (["network.kind=mlp"], "a key of network=mlp, not of network=lstm"),
+        # a key the config no longer has: what replaces it
+        (["recipe.hidden_size=64"], "the recipe sets network.hidden_size: set that"),
+        (["recipe.total_frames=100"], "the recipe sets train.total_frames"),
+        (["exploration.annealing_frames=100"], "anneals over the run's train.total_frames"),
+        (["train.num_threads=2"], "one torch thread"),
+        (["train.figure_every_frames=100"], "every tenth evaluation"),
+        (["algo.policy_average_warmup=false"], "always warms its decay up"),
+        (["env.disturbance_size=0.5"], "env.random_output_step"),
+        (["plant.randomize.lean.gain=-1"], "uniform over each range of plant.randomize"),
+        (["network.activation=tanh"], "ReLU"),
     ],
 )
 def test_a_mistyped_key_or_option_is_named_with_the_closest_one(args, message):
@@ -40,6 +57,11 @@ def test_a_mistyped_key_or_option_is_named_with_the_closest_one(args, message):
         ["-m", "seed=0,1,2", "'reward.alpha=[0.01,0.005],[]'".strip("'")],
         ["hparams_search=optuna", "hydra.sweeper.n_trials=3"],
         ["experiment=paper", "reward.alpha=[]"],
+        # the structure's other keys: its full option, or a config whose defaults name them
+        ["structure=internal_model_full", "structure.trim_rest_gain=0.05"],
+        ["experiment=robust", "structure.trim_rest_gain=0.05"],
+        ["experiment=cstr", "structure.model=linearised", "structure.training_trim_band=0.1"],
+        ["network=gru", "network.cell=gru"],
     ],
 )
 def test_overrides_of_existing_keys_pass(args):

@@ -6,7 +6,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from conftest import compose_config
-from procrl.config import Settings
+from procrl.config import Settings, build
 from procrl.plant.protocol import EVAL_ALPHA
 from procrl.plant.transforms import InputIncrementPenalty
 from procrl.rl.pipeline import setup
@@ -31,7 +31,7 @@ CLAIMS = {
 def test_each_arm_sets_what_its_claim_varies_and_nothing_else(tmp_path, arm):
     cfg = compose_config(tmp_path, f"variant={arm}")
     kind, d_y, d_a, alpha = ARMS[arm]
-    assert (cfg.network.kind, cfg.state.d_y, cfg.state.d_a) == (kind, d_y, d_a)
+    assert (build(cfg.network).kind, cfg.state.d_y, cfg.state.d_a) == (kind, d_y, d_a)
     assert list(cfg.reward.alpha) == alpha
     # the budget, plant and algorithm are the defaults for every arm
     default = compose_config(tmp_path)
@@ -75,16 +75,12 @@ def test_arms_train_on_their_reward_and_are_scored_with_the_fixed_alpha(tmp_path
 def test_td3_inherits_ddpgs_algo_settings_and_overrides_only_its_own(tmp_path):
     ddpg = OmegaConf.to_container(compose_config(tmp_path).algo)
     td3 = OmegaConf.to_container(compose_config(tmp_path, "algo=td3").algo)
-    overridden = {"lr_actor", "policy_average", "policy_average_warmup", "loss"}
+    overridden = {"lr_actor", "policy_average", "loss"}
     assert set(td3) == set(ddpg)
     assert {k: td3[k] for k in set(td3) - overridden} == {
         k: ddpg[k] for k in set(ddpg) - overridden
     }
-    assert (td3["lr_actor"], td3["policy_average"], td3["policy_average_warmup"]) == (
-        1e-4,
-        0.0,
-        False,
-    )
+    assert (td3["lr_actor"], td3["policy_average"]) == (1e-4, 0.0)
     loss = td3["loss"]
     assert loss["_target_"] == "procrl.rl.losses.make_td3_loss"
     assert loss["policy_delay"] == 2
@@ -103,13 +99,13 @@ def test_a_recipe_sets_the_recurrent_width_ddpgs_actor_rate_and_frames_and_nothi
     tmp_path, recipe
 ):
     """recipe=full|quick: the LSTM's and GRU's width, DDPG's actor learning rate and
-    train.total_frames (with the noise's anneal); the MLP and TD3 keep their own; the
+    train.total_frames (which the noise anneals over); the MLP and TD3 keep their own; the
     experiments measured with recipe=full name it, and the command line's recipe wins."""
     width, rate, frames = {"full": (150, 3e-4, 40_000), "quick": (64, 1e-3, 30_000)}[recipe]
     for network in ("lstm", "gru"):
         cfg = compose_config(tmp_path, f"recipe={recipe}", f"network={network}")
         assert cfg.network.hidden_size == width and cfg.algo.lr_actor == rate
-        assert cfg.train.total_frames == cfg.exploration.annealing_frames == frames
+        assert cfg.train.total_frames == frames
     other = compose_config(tmp_path, f"recipe={recipe}", "network=mlp", "algo=td3")
     assert (other.network.hidden_size, other.algo.lr_actor) == (256, 1e-4)
     for experiment in ("woodberry", "cstr", "robust"):

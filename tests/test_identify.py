@@ -153,6 +153,7 @@ def test_the_command_writes_the_plant_the_report_and_the_figure(
     )
     # trained on the raw mismatch, shipped with it filtered; the trim's band on the PV's span
     assert structure == {
+        "defaults": ["/structure/internal_model_full_schema@_here_", "_self_"],  # every key
         "trim_band": 0.016,
         "mismatch_filter": 1.0,
         "training_mismatch_filter": 0.0,
@@ -249,9 +250,8 @@ def test_the_printed_command_trains_from_another_directory(tmp_path, monkeypatch
     config = yaml.safe_load((run_dir / "config.yaml").read_text())
     written = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
     assert config["plant"]["num"] == written["num"]
-    drawn = {k: v for k, v in config["plant"]["randomize"].items() if k != "lean"}
-    assert drawn == written["randomize"]  # the identified ranges, drawn uniformly
-    assert not any(config["plant"]["randomize"]["lean"].values())
+    assert config["plant"]["randomize"] == written["randomize"]  # the identified ranges
+    assert config["structure"]["training_mismatch_filter"] == 0.0  # trained unfiltered
     from procrl import Controller
 
     assert Controller.load(run_dir).model.mismatch_filter == 1.0  # as shipped

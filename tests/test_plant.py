@@ -361,22 +361,14 @@ def test_training_disturbances_come_from_the_env_settings_and_evaluation_keeps_t
         num_envs=2,
         max_steps=50,
         noise_std=0.1,
-        disturbance_size=0.5,
-        disturbance_time=20,
         random_output_step=0.3,
         random_input_step=1.0,
     )
     drawn = Disturbances.from_env(env)
-    assert drawn == Disturbances(
-        noise_std=0.1,
-        output_step=0.5,
-        output_step_time=20,
-        random_output_step=0.3,
-        random_input_step=1.0,
-    )
-    assert drawn.fixed == Disturbances(noise_std=0.1, output_step=0.5, output_step_time=20)
+    assert drawn == Disturbances(noise_std=0.1, random_output_step=0.3, random_input_step=1.0)
+    assert drawn.fixed == Disturbances(noise_std=0.1)  # training steps at random only
     assert not drawn.none and Disturbances().none
-    # a step's sample alone (env.disturbance_time with no size) acts on nothing
+    # a step's sample alone (a protocol's disturbance_time with no size) acts on nothing
     assert Disturbances(output_step_time=100, input_step_time=5).none
 
 

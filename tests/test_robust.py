@@ -1,5 +1,5 @@
-"""Training for the model's error: the family's lean, the mismatch channel, the
-asymmetric critic, and a run that uses all three, exported and run without torch."""
+"""Training for the model's error: the family's draws, the mismatch channel, the
+asymmetric critic, and a run that uses them all, exported and run without torch."""
 
 from __future__ import annotations
 
@@ -27,50 +27,18 @@ FAMILY = {"gain": [0.75, 1.25], "time_constant": [0.7, 1.3], "delay": [-1, 1]}
 SETPOINTS = PiecewiseConstantSetpoints(low=0.0, high=5.0, integer=True)
 
 
-def test_a_leaning_family_draws_toward_the_end_it_leans_to():
-    lean = {"gain": -1.0, "time_constant": 1.0, "delay": -1.0}
-    family = PlantRandomization.from_config({**FAMILY, "lean": lean}, NOMINAL)
-    draws = family.draw(40_000, torch.Generator().manual_seed(0))
-    gain, tau, delay = (np.asarray(draws[k]) for k in ("gain", "time_constant", "delay"))
-    # density 1 + lean (2x - 1): mean at a third (lean -1) or two thirds (lean 1) of the
-    # range, three quarters of the draws in the half it leans to
-    assert gain.mean() == pytest.approx(0.75 + 0.5 / 3, abs=0.003)
-    assert np.mean(gain < 1.0) == pytest.approx(0.75, abs=0.01)
-    assert tau.mean() == pytest.approx(0.7 + 0.6 * 2 / 3, abs=0.004)
-    assert gain.min() >= 0.75 and gain.max() <= 1.25 and tau.min() >= 0.7 and tau.max() <= 1.3
-    # the dead times -1, 0, 1 weigh 1 + lean (2c - 1) at their centres c = 1/6, 1/2, 5/6
-    np.testing.assert_allclose(family.delay_weights(), [5 / 9, 3 / 9, 1 / 9])
-    counts = [np.mean(delay == k) for k in (-1, 0, 1)]
-    np.testing.assert_allclose(counts, [5 / 9, 3 / 9, 1 / 9], atol=0.01)
-
-
-def test_no_lean_draws_exactly_as_a_uniform_family():
-    leaning = PlantRandomization.from_config({**FAMILY, "lean": {"gain": 0.0}}, NOMINAL)
-    plain = PlantRandomization.from_config(FAMILY, NOMINAL)
-    assert leaning == plain
-    first, second = (f.draw(50, torch.Generator().manual_seed(3)) for f in (leaning, plain))
-    assert first == second
+def test_a_family_draws_each_range_uniformly():
+    family = PlantRandomization.from_config(FAMILY, NOMINAL)
+    draws = family.draw(50, torch.Generator().manual_seed(3))
     reference = torch.Generator().manual_seed(3)
     expected = (0.75 + 0.5 * torch.rand(50, generator=reference)).tolist()
-    assert first["gain"] == expected
+    assert draws["gain"] == expected
+    assert set(draws["delay"]) == {-1, 0, 1}
 
 
-@pytest.mark.parametrize(
-    ("lean", "message"),
-    [
-        ({"gain": 2.0}, "lean.gain must be a number in \\[-1, 1\\]"),
-        ({"pole": 0.5}, "lean.pole must be a number"),
-        ({"gain": True}, "lean.gain must be a number"),
-    ],
-)
-def test_a_bad_lean_is_refused_naming_it(lean, message):
-    with pytest.raises(ValueError, match=message):
-        PlantRandomization.from_config({**FAMILY, "lean": lean}, NOMINAL)
-
-
-def test_a_lean_on_a_range_not_drawn_is_refused():
-    with pytest.raises(ValueError, match=r"set plant\.randomize\.delay too"):
-        PlantRandomization.from_config({"gain": [0.8, 1.2], "lean": {"delay": -1}}, NOMINAL)
+def test_a_range_procrl_does_not_draw_is_refused_naming_the_ranges():
+    with pytest.raises(ValueError, match=r"plant\.randomize\.lean is not a range procrl draws"):
+        PlantRandomization.from_config({**FAMILY, "lean": {"gain": -1.0}}, NOMINAL)
 
 
 def test_the_mismatch_channel_is_y_minus_the_model_output_on_a_drifted_plant():
@@ -210,8 +178,8 @@ def test_a_critic_that_sees_the_plant_is_refused_on_an_ode_plant(tmp_path, monke
 
 ROBUST_OVERRIDES = (
     *(f"plant.randomize.{k}=[{v[0]},{v[1]}]" for k, v in FAMILY.items()),
-    "plant.randomize.lean.gain=-0.5",
     "network.critic_sees_plant=true",
+    "structure=internal_model_full",
     "structure.mismatch_channel=true",
     "env.random_output_step=0.5",
 )
@@ -219,7 +187,7 @@ ROBUST_OVERRIDES = (
 
 @pytest.fixture(scope="module")
 def asymmetric_run(tmp_path_factory):
-    """A smoke run over the leaning family with the asymmetric critic and the mismatch
+    """A smoke run over the family with the asymmetric critic and the mismatch
     channel, exported, once per test run."""
     return built_once(
         tmp_path_factory,
@@ -336,7 +304,7 @@ def test_experiment_robust_is_the_default_trained_for_the_family_with_both_lever
     assert list(robust.plant.randomize.time_constant) == [0.7, 1.3]
     assert list(robust.plant.randomize.delay) == [-1, 1]
     assert (robust.env.random_output_step, robust.env.random_input_step) == (0.5, 1.4)
-    assert not default.network.critic_sees_plant and not default.structure.mismatch_channel
+    assert not default.network.critic_sees_plant and "mismatch_channel" not in default.structure
     assert default.plant.randomize.gain is None and default.train.validate_on == "nominal"
     # everything else is the default's: the budget, the networks, the reward
     assert robust.train.total_frames == default.train.total_frames
@@ -344,16 +312,16 @@ def test_experiment_robust_is_the_default_trained_for_the_family_with_both_lever
     assert list(robust.reward.alpha) == list(default.reward.alpha)
 
 
-def test_a_list_for_the_lean_is_refused_with_the_keys_to_set(tmp_path, monkeypatch, capsys):
+def test_a_list_for_the_family_is_refused_with_the_keys_to_set(tmp_path, monkeypatch, capsys):
     from conftest import run_main
     from procrl.train import cli
 
     code, out = run_main(
         cli,
-        [f"hydra.run.dir={tmp_path / 'run'}", "debug=smoke", "plant.randomize.lean=[-1,-1,-1]"],
+        [f"hydra.run.dir={tmp_path / 'run'}", "debug=smoke", "plant.randomize=[-1,-1,-1]"],
         monkeypatch,
         capsys,
     )
     assert code == 2
-    assert "set its keys one by one, as plant.randomize.lean.<name>=<value>" in out
+    assert "set its keys one by one, as plant.randomize.<name>=<value>" in out
     assert not (tmp_path / "run").exists()

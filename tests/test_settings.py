@@ -23,14 +23,14 @@ def test_the_default_config_gives_typed_settings(tmp_path):
     ("section", "values", "message"),
     [
         (TrainSettings, {"total_frames": 0}, "train.total_frames must be an integer >= 1, got 0"),
-        (TrainSettings, {"num_threads": 1.5}, "train.num_threads must be an integer"),
+        (TrainSettings, {"eval_every_frames": 1.5}, "train.eval_every_frames must be an integer"),
         (TrainSettings, {"baselines": "yes"}, "train.baselines must be true or false"),
         (EnvSettings, {"num_envs": True}, "env.num_envs must be an integer"),
         (EnvSettings, {"noise_std": -0.1}, "env.noise_std must be a finite number >= 0"),
         (
             EnvSettings,
-            {"disturbance_size": float("inf")},
-            "env.disturbance_size must be a finite number, got inf",
+            {"random_output_step": float("inf")},
+            "env.random_output_step must be a finite number >= 0.0, got inf",
         ),
         (AlgoSettings, {"lr_actor": 0}, "algo.lr_actor must be a finite number > 0"),
         (AlgoSettings, {"policy_average": 1.0}, "algo.policy_average must be a number in [0, 1)"),
@@ -60,8 +60,8 @@ def test_a_key_this_procrl_does_not_have_is_named(tmp_path):
     with pytest.raises(ValueError, match=r"algo.n_steps is not a setting of procrl .*lr_actor"):
         Settings.from_config(cfg)
     untyped = compose_dict(tmp_path)  # a config built by hand, not composed by hydra
-    del untyped["train"]["num_threads"]
-    with pytest.raises(ValueError, match=r"train\.num_threads is missing"):
+    del untyped["train"]["progress"]
+    with pytest.raises(ValueError, match=r"train\.progress is missing"):
         Settings.from_config(OmegaConf.create(untyped))
 
 
@@ -81,7 +81,7 @@ def compose_dict(tmp_path) -> dict:
         ("exploration.sigma_init=[0.1]", "exploration.sigma_init"),
         ("setpoint.integer=maybe", "setpoint.integer"),
         ("logger.tensorboard=sometimes", "logger.tensorboard"),
-        ("~train.num_threads", "train.num_threads"),
+        ("~train.progress", "train.progress"),
         ("algo.n_steps=3", "algo.n_steps"),
         ("network=mlp network.cell=gru", "network.cell"),
         ("structure=none structure.trim_gain=0.1", "structure.trim_gain"),
@@ -109,6 +109,57 @@ def test_a_run_config_is_typed_by_the_schema_when_it_is_read(tmp_path):
     path.write_text(OmegaConf.to_yaml(cfg))
     with pytest.raises(ConfigError, match=r"train\.total_frames"):
         load_run_config(path)
+
+
+# what a run's config.yaml of procrl 0.15.0 held that procrl no longer has, as written
+OLD_KEYS = {
+    "recipe": {"hidden_size": 150, "lr_actor": 3e-4, "total_frames": 40_000},
+    "train": {"figure_every_frames": 10_000, "num_threads": 1},
+    "env": {"disturbance_size": 0.0, "disturbance_time": 100},
+    "algo": {"policy_average_warmup": True},
+    "exploration": {"annealing_frames": 40_000},
+    "plant": {"randomize": {"lean": {"gain": 0.0, "time_constant": 0.0, "delay": 0.0}}},
+    "network": {"kind": "recurrent", "cell": "lstm", "activation": "relu"},
+}
+
+
+def test_a_run_config_of_an_earlier_version_loads_without_the_keys_procrl_dropped(tmp_path):
+    """A 0.15.0 run's config.yaml evaluates and resumes: the keys procrl no longer has
+    are left out where they held what procrl now does; a value it no longer trains with
+    is named (resume refuses it)."""
+    from omegaconf import OmegaConf
+
+    from procrl.config import build, load_run_config, retire
+    from procrl.rl.checkpoint import ResumeError, resume_config
+    from procrl.rl.networks import NetworkSpec
+
+    cfg = OmegaConf.merge(OmegaConf.create(compose_dict(tmp_path)), OLD_KEYS)
+    path = tmp_path / "config.yaml"
+    path.write_text(OmegaConf.to_yaml(cfg))
+    loaded = load_run_config(path)
+    assert "recipe" not in loaded and "num_threads" not in loaded.train
+    assert "lean" not in loaded.plant.randomize and "annealing_frames" not in loaded.exploration
+    assert build(loaded.network) == NetworkSpec(hidden_size=150)
+    assert retire(OmegaConf.load(path)) == []  # it trains on as it began
+    changed = OmegaConf.merge(
+        cfg,
+        {
+            "plant": {"randomize": {"gain": [0.8, 1.2], "lean": {"gain": -1.0}}},
+            "exploration": {"annealing_frames": 20_000},
+            "env": {"disturbance_size": 0.5},
+        },
+    )
+    assert retire(changed.copy()) == [
+        "env.disturbance_size=0.5",
+        "exploration.annealing_frames=20000",
+        "plant.randomize.lean={'gain': -1.0}",
+    ]
+    path.write_text(OmegaConf.to_yaml(changed))
+    with pytest.raises(ResumeError, match=r"trained with env\.disturbance_size=0\.5, a setting"):
+        resume_config(tmp_path)
+    assert load_run_config(path).plant.randomize.gain == [0.8, 1.2]  # it still evaluates
+    td3 = OmegaConf.merge(cfg, {"algo": {"policy_average": 0.0, "policy_average_warmup": False}})
+    assert retire(td3) == []  # no average to warm up
 
 
 def test_a_run_config_of_the_flat_package_names_todays_builders(tmp_path):

@@ -267,6 +267,7 @@ def test_a_run_trains_on_one_mismatch_filter_and_ships_another(tmp_path):
         tmp_path,
         "debug=smoke",
         "logger=none",
+        "structure=internal_model_full",
         "structure.mismatch_filter=2",
         "structure.training_mismatch_filter=0",
     )

@@ -17,7 +17,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from conftest import PAPER, compose_config, run_main
 from procrl import Controller
-from procrl.config import Settings
+from procrl.config import Settings, build
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONF_DIR, FINAL_FILE, LOG_FILE, METRICS_FILE
 from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
@@ -57,7 +57,7 @@ def test_default_config_is_the_papers_setup(tmp_path, overrides, units, lr_actor
     cfg = config(tmp_path, *overrides)
     assert list(cfg.plant.num) == [0.05] and list(cfg.plant.den) == [1, -0.86, 0, 0]
     assert (cfg.setpoint.low, cfg.setpoint.high, cfg.setpoint.integer) == (0, 5, True)
-    assert cfg.network.hidden_size == units and cfg.network.cell == "lstm"
+    assert cfg.network.hidden_size == units and build(cfg.network).cell == "lstm"
     assert cfg.algo.lr_actor == lr_actor
     assert (cfg.state.d_y, cfg.state.d_a) == (2, 2)
     assert list(cfg.reward.alpha) == [0.01, 0.005]
@@ -68,7 +68,6 @@ def test_default_config_is_the_papers_setup(tmp_path, overrides, units, lr_actor
     ranges = ("gain", "time_constant", "delay")
     assert all(cfg.plant.randomize[k] is None for k in ranges)  # the nominal plant
     assert cfg.train.total_frames == episodes * cfg.env.max_steps
-    assert cfg.exploration.annealing_frames == cfg.train.total_frames  # the noise anneals over it
 
 
 # options that need more than themselves: the reactor's set-points in its reachable range
@@ -280,7 +279,6 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         "network.hidden_size=8",
         "algo.lr_actor=5e-4",
         "train.eval_every_frames=100",
-        "train.figure_every_frames=200",
     )
     assert result.returncode == 0, result.stderr
     assert "Controller.load" in result.stdout and "tensorboard --logdir" in result.stdout
@@ -300,10 +298,10 @@ def test_cli_trains_with_overrides_and_writes_tensorboard_checkpoint_and_control
         "time/fps",
     ):
         assert tag in tags, tag
-    # every 100 frames (each batch); the figure at the first evaluation, then at the
-    # first evaluation past each multiple of 200 frames, and at the last
+    # every 100 frames (each batch); the figure at the first evaluation, then at every
+    # tenth (none in 400 frames), and at the last
     assert [e.step for e in events.Scalars("eval/return")] == [100, 200, 300, 400]
-    assert [e.step for e in events.Images("eval/tracking")] == [100, 200, 400]
+    assert [e.step for e in events.Images("eval/tracking")] == [100, 400]
     assert (tmp_path / CHECKPOINT_FILE).is_file()
     ctrl = Controller.load(tmp_path / BEST_FILE)
     assert ctrl.spec.hidden_size == 8
@@ -564,11 +562,12 @@ def test_a_validation_plateau_stops_the_run_and_ships_its_best_controller(
 def test_the_noise_set_at_a_frame_count_is_where_its_anneal_gets_frame_by_frame(tmp_path, kind):
     """set_annealed (what a time budget anneals by): the Gaussian's sigma and the OU
     process's factor after N frames in one call equal TorchRL's N single steps, and
-    stay at the end value past the annealing frames."""
+    stay at the end value past the annealing frames: the run's train.total_frames."""
     from procrl.rl.agents import noise_module, noise_sigma, set_annealed
 
-    cfg = config(tmp_path, "debug=smoke", f"exploration={kind}", "exploration.annealing_frames=500")
+    cfg = config(tmp_path, "debug=smoke", f"exploration={kind}", "train.total_frames=500")
     stepped, jumped = (noise_module(setup(cfg).policy) for _ in range(2))
+    assert stepped.annealing_num_steps == 500
     start, done = noise_sigma(stepped), 0
     for frames in (1, 137, 499, 10_000):
         stepped.step(frames - done)
@@ -584,7 +583,7 @@ def test_a_time_budget_anneals_the_noise_by_the_budgets_used_fraction(tmp_path):
     from procrl.rl.agents import noise_module, noise_sigma
     from procrl.rl.train import anneal
 
-    cfg = config(tmp_path, "debug=smoke", "exploration.annealing_frames=10000")
+    cfg = config(tmp_path, "debug=smoke", "train.total_frames=10000")
     noise, progress = noise_module(setup(cfg).policy), Progress()
     start, end = noise_sigma(noise), 0.005 * 40
 

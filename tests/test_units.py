@@ -132,6 +132,19 @@ def test_a_plant_file_path_is_respelt_as_hydra_takes_it(tmp_path):
     assert (roots[1] / "plant" / "identified_1.yaml").read_text() == "num: [2]\n"
     with pytest.raises(PlantFileError, match="no such file"):
         plant_file_arguments([f"plant={tmp_path / 'none.yaml'}"])
+    # its structure settings are read for structure=internal_model and hold every key:
+    # the full option would leave them out
+    (out / "plant_structure").mkdir()
+    (out / "plant_structure" / "identified_internal_model.yaml").write_text("# structure\n")
+    with pytest.raises(PlantFileError, match="leave structure= out"):
+        plant_file_arguments([f"plant={option}", "structure=internal_model_full"])
+    assert plant_file_arguments([f"plant={option}", "structure=none"])[1] == "plant=identified"
+    # one written before its defaults named the structure's schema: what to add
+    (out / "plant_structure" / "identified_internal_model.yaml").write_text(
+        "# @package structure\ntrim_band: 0.02\ntraining_mismatch_filter: 0.0\n"
+    )
+    with pytest.raises(PlantFileError, match="training_mismatch_filter, a key beyond"):
+        plant_file_arguments([f"plant={option}"])
 
 
 def test_plant_identified_alone_names_the_path_to_give(monkeypatch, capsys, tmp_path):

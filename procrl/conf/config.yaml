@@ -9,14 +9,14 @@ defaults:
   - setpoint: paper
   - optional plant_setpoints: ${plant}  # a plant file's own set-points (procrl.identify's)
   - reward: paper
-  - network: lstm
+  - recipe: full           # network width, actor learning rate and frames: full or quick
+  - network: lstm          # (after the recipe: network=mlp and algo=td3 keep their own)
   - structure: internal_model
   - optional plant_structure: ${plant}_${structure}  # a plant file's own structure settings
   - algo: ddpg
   - exploration: gaussian
   - logger: tensorboard
   - _self_
-  - recipe: full           # network width, actor learning rate and frames: full or quick
   - variant: null          # an arm of the paper's claims (conf/experiment/claim_*.yaml)
   - experiment: null
   - hparams_search: null
@@ -43,18 +43,15 @@ env:
   num_envs: 8            # plant copies stepped together by the collector
   max_steps: 200         # episode length T [samples]; truncated, not terminated
   noise_std: 0.0         # Gaussian noise on the measured y [y unit]; 0 = off
-  disturbance_size: 0.0  # step output disturbance [y unit]; 0 = off
-  disturbance_time: 100  # sample at which the disturbance steps in
   random_output_step: 0.0  # per episode, an unmeasured output step in [-s, s] at a random sample
   random_input_step: 0.0   # the same on the applied input [u unit]; 0 = off
   random_loads: false      # per episode, a step in [-s, s] on each parameter of plant.loads (ODE)
 
 train:
-  total_frames: ${recipe.total_frames}  # frames in all: the recipe's (quick 30 000, full 40 000)
-  eval_every_frames: 1000        # greedy evaluation on validation and test protocols
-  figure_every_frames: 10000     # ... with the tracking figure in TensorBoard (and the last)
+  # total_frames: frames in all, the recipe's (full 40 000, quick 30 000)
+  eval_every_frames: 1000        # greedy evaluation on validation and test protocols, every
+                                 # tenth (and the last) with the tracking figure in TensorBoard
   checkpoint_every_frames: 20000 # frames between checkpoints (what resume= continues from)
-  num_threads: 1                 # torch threads; the LSTM update is fastest on one here
   progress: true                 # tqdm progress bar
   baselines: true                # at the end: best controller vs tuned PI and optimum
   validate_on: nominal           # choose the shipped controller on the nominal plant, or

@@ -36,9 +36,9 @@ class Disturbances:
         a step of a size drawn uniformly in ``[-s, s]`` at a sample drawn uniformly in
         the episode (``env.random_loads``: the plant's ``plant.loads``); empty: off.
 
-    The config spells these ``env.noise_std``, ``env.disturbance_size``/``_time`` and
-    ``env.random_*_step`` for training (:meth:`from_env`), and ``protocol.*`` for an
-    evaluation (:attr:`procrl.plant.protocol.Protocol.disturbances`).
+    The config spells these ``env.noise_std``, ``env.random_*_step`` and
+    ``env.random_loads`` for training (:meth:`from_env`: no fixed step), and
+    ``protocol.*`` for an evaluation (:attr:`procrl.plant.protocol.Protocol.disturbances`).
     """
 
     noise_std: float = 0.0
@@ -101,8 +101,6 @@ class Disturbances:
             )
         return cls(
             noise_std=env.noise_std,
-            output_step=env.disturbance_size,
-            output_step_time=env.disturbance_time,
             random_output_step=env.random_output_step,
             random_input_step=env.random_input_step,
             random_loads=tuple(loads) if getattr(env, "random_loads", False) else (),

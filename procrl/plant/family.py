@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import control
@@ -37,13 +37,7 @@ class PlantRandomization:
     time_constant : [low, high] of float > 0, or None
         Range of the factor on every pole's time constant at the same static gain.
     delay : [low, high] of int, or None
-        Range of samples of dead time added (negative: removed).
-    lean : dict of str to float in [-1, 1]
-        Per range, how the draws lean toward one end (``plant.randomize.lean.gain=-1``):
-        the density on ``[low, high]`` is linear, ``1 + lean (2 x - 1)`` on ``x`` in
-        ``[0, 1]``; 0 is uniform, -1 puts three quarters of the draws in the lower half
-        (mean at a third of the range), 1 the same at the upper end. On the dead time
-        the integers get those weights at their centres.
+        Range of samples of dead time added (negative: removed), each integer alike.
 
     See :meth:`PlantSpec.perturbed` for what each factor does.
     """
@@ -51,14 +45,12 @@ class PlantRandomization:
     gain: tuple[float, float] | None = None
     time_constant: tuple[float, float] | None = None
     delay: tuple[int, int] | None = None
-    lean: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def from_config(cls, ranges: dict | None, plant: PlantSpec) -> PlantRandomization | None:
         """The ranges of ``plant.randomize`` (empty: None, the nominal plant), refused when
         one of them can give a plant that is unstable or improper."""
         ranges = {k: v for k, v in (ranges or {}).items() if v is not None}
-        lean = {k: v for k, v in (ranges.pop("lean", None) or {}).items() if v}
         if not ranges:
             return None
         unknown = sorted(set(ranges) - set(RANDOMIZED))
@@ -68,7 +60,7 @@ class PlantRandomization:
                 f"{', '.join(RANDOMIZED)}"
             )
         parsed = {name: _range(name, value) for name, value in ranges.items()}
-        family = cls(**parsed, lean=_lean(lean, parsed))
+        family = cls(**parsed)
         family.check(plant)
         return family
 
@@ -100,27 +92,12 @@ class PlantRandomization:
             bounds = getattr(self, name)
             if bounds is not None:
                 low, high = bounds
-                unit = _leaning(torch.rand(count, generator=rng), self.lean.get(name, 0.0))
+                unit = torch.rand(count, generator=rng)
                 draws[name] = (low + (high - low) * unit).tolist()
         if self.delay is not None:
             low, high = self.delay
-            lean = self.lean.get("delay", 0.0)
-            if lean:
-                weights = self.delay_weights()
-                chosen = torch.multinomial(weights, count, replacement=True, generator=rng)
-                draws["delay"] = (low + chosen).tolist()
-            else:
-                draws["delay"] = torch.randint(low, high + 1, (count,), generator=rng).tolist()
+            draws["delay"] = torch.randint(low, high + 1, (count,), generator=rng).tolist()
         return draws
-
-    def delay_weights(self) -> torch.Tensor:
-        """The probability of each dead time ``low … high`` (uniform unless it leans)."""
-        import torch
-
-        low, high = self.delay
-        centres = (torch.arange(high - low + 1, dtype=torch.float64) + 0.5) / (high - low + 1)
-        weights = 1 + self.lean.get("delay", 0.0) * (2 * centres - 1)
-        return weights / weights.sum()
 
     def sample(self, plant: PlantSpec, count: int, rng: torch.Generator) -> list[PlantSpec]:
         """``count`` plants of the family, drawn with ``rng``."""
@@ -177,33 +154,6 @@ class PlantCells(PlantRandomization):
     @property
     def most_delay(self) -> int:
         return max([0, *(cell.get("delay", 0) for cell in self.cells)])
-
-
-def _leaning(unit: torch.Tensor, lean: float) -> torch.Tensor:
-    """Uniform draws on ``[0, 1]`` mapped to the density ``1 + lean (2 x - 1)`` (the
-    inverse of its distribution function ``x + lean (x² - x)``)."""
-    import torch
-
-    if not lean:
-        return unit
-    b = 1 - lean
-    return (torch.sqrt(b * b + 4 * lean * unit) - b) / (2 * lean)
-
-
-def _lean(lean: dict, ranges: dict) -> dict[str, float]:
-    for name, value in lean.items():
-        number = isinstance(value, int | float) and not isinstance(value, bool)
-        if name not in RANDOMIZED or not (number and -1 <= value <= 1):
-            raise ValueError(
-                f"plant.randomize.lean.{name} must be a number in [-1, 1] for one of "
-                f"{', '.join(RANDOMIZED)}, got {value!r}"
-            )
-        if name not in ranges:
-            raise ValueError(
-                f"plant.randomize.lean.{name} leans a range that is not drawn: set "
-                f"plant.randomize.{name} too"
-            )
-    return {name: float(value) for name, value in lean.items()}
 
 
 def _range(name: str, value: object) -> tuple:

@@ -86,12 +86,13 @@ def make_critic(spec: NetworkSpec, dims: Dims) -> TensorDictSequential:
 def make_gaussian_exploration(
     actor: TensorDictModule,
     env: EnvBase,
+    annealing_frames: int,
     *,
     sigma_init: float = 0.1,
     sigma_end: float = 0.01,
-    annealing_frames: int = 30_000,
 ) -> TensorDictSequential:
-    """The actor plus Gaussian noise, annealed linearly over ``annealing_frames``.
+    """The actor plus Gaussian noise, annealed linearly over ``annealing_frames`` (a
+    training run's ``train.total_frames``).
 
     ``sigma_init``/``sigma_end`` are fractions of the actuator range ``u_max - u_min``,
     so one setting carries over between plants. The noise is off under
@@ -117,13 +118,14 @@ def make_gaussian_exploration(
 def make_ou_exploration(
     actor: TensorDictModule,
     env: EnvBase,
+    annealing_frames: int,
     *,
     sigma: float = 0.1,
     theta: float = 0.15,
     eps_end: float = 0.1,
-    annealing_frames: int = 30_000,
 ) -> TensorDictSequential:
-    """The actor plus Ornstein-Uhlenbeck noise (``sigma`` as a fraction of the actuator range).
+    """The actor plus Ornstein-Uhlenbeck noise (``sigma`` as a fraction of the actuator
+    range), its factor annealed linearly from 1 to ``eps_end`` over ``annealing_frames``.
 
     The process restarts at every episode start (``is_init`` from ``InitTracker``).
     """
@@ -150,7 +152,7 @@ def _check_sigma(sigma_init: float, sigma_end: float, annealing_frames: int) -> 
             f"actuator range), got sigma_init={sigma_init}, sigma_end={sigma_end}"
         )
     if annealing_frames < 1:
-        raise ValueError(f"exploration.annealing_frames must be >= 1, got {annealing_frames}")
+        raise ValueError(f"the exploration's annealing frames must be >= 1, got {annealing_frames}")
 
 
 def noise_module(policy: TensorDictSequential):

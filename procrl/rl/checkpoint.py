@@ -15,16 +15,16 @@ import math
 import signal
 import threading
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from procrl.config import load_run_config
+from procrl.config import load_run_config, retire
 from procrl.files import BEST_FILE, CHECKPOINT_FILE, CONFIG_FILE
 from procrl.rl.controller import Controller, save_atomic
-from procrl.rl.networks import ACTOR_UNNAMED, Dims
+from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
 
 
 class ResumeError(ValueError):
@@ -133,6 +133,13 @@ def resume_config(run_dir: str | Path) -> DictConfig:
         raise ResumeError(
             f"resume={run_dir}: no {CONFIG_FILE} there; give the directory of a procrl.train run"
         )
+    changed = retire(OmegaConf.load(path))
+    if changed:
+        raise ResumeError(
+            f"resume={run_dir}: the run was trained with {changed[0]}, a setting procrl "
+            "no longer has, so it cannot go on as it began: start it anew (procrl.evaluate "
+            f"run={run_dir} still judges its controllers)"
+        )
     cfg = load_run_config(path)
     cfg.run_dir = str(run_dir)
     cfg.resume = str(run_dir)
@@ -156,6 +163,9 @@ def load_networks(
         raise ResumeError(f"init={run_dir}: no {CONFIG_FILE} there; give a procrl.train run dir")
     trained = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
     trained.setdefault("network", {}).setdefault("actor", ACTOR_UNNAMED)
+    # NetworkSpec's defaults for the fields a section leaves out (network=lstm names no cell)
+    spec = {f.name: f.default for f in fields(NetworkSpec) if f.default is not MISSING}
+    trained["network"], network = {**spec, **trained["network"]}, {**spec, **network}
     for section, here in (("network", network), ("state", state)):
         there = trained.get(section, {})
         differ = sorted(k for k in set(here) | set(there) if here.get(k) != there.get(k))

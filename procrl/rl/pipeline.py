@@ -143,7 +143,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     if cfg.get("warm_start") == "pi" and not cfg.get("init") and not start_frames:
         pi = tune_training_pi(plant, setpoints)  # before the loss copies the actor to its target
         start_from_tuned_pi(actor.module, pi, spec)
-    policy = build(cfg.exploration, actor, env)
+    policy = build(cfg.exploration, actor, env, train.total_frames)  # annealed over the run
     objective = build(cfg.algo.loss, actor, critic, env.action_spec_unbatched)
     collector = make_collector(
         env,
@@ -175,9 +175,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             point=point,
         ),
         d_a=cfg.state.d_a,
-        average=make_policy_average(
-            actor.module, algo.policy_average, warmup=algo.policy_average_warmup
-        ),
+        average=make_policy_average(actor.module, algo.policy_average, warmup=True),
         pi=pi,
     )
 

@@ -52,6 +52,12 @@ from procrl.rl.pipeline import Setup, setup
 from procrl.rl.summary import stop_record, summary
 
 log = logging.getLogger("procrl.train")  # the command's name, as the log lines say
+# torch threads of a run: the update is a chain of small LSTM kernels, which a second
+# thread splits for less than it costs (docs/experiments.md, *Time to a good controller*)
+TORCH_THREADS = 1
+# the tracking figure comes with every FIGURE_EVERY-th evaluation and the last (rendering
+# it into TensorBoard costs ~0.3 s, as much as the evaluation's rollouts)
+FIGURE_EVERY = 10
 
 # (the shipped controller, the run's config, its run dir) -> metrics["comparison"]
 Judge = Callable[[Controller, PlantSpec, PIController, Path, Protocol], dict]
@@ -159,8 +165,7 @@ def evaluate_and_keep_best(
 ) -> dict:
     """Greedy evaluation; the controller file is replaced when validation improves.
 
-    ``figure``: also log the tracking figure (rendering it into TensorBoard costs ~0.3 s,
-    the rollouts ~0.3 s; hence ``train.figure_every_frames``)."""
+    ``figure``: also log the tracking figure (:data:`FIGURE_EVERY`)."""
     report = s.evaluator.run(s.greedy_policy, logger, progress.frames, figure=figure)
     progress.latest_validation_return = report["validation"]["return"]
     improved = progress.latest_validation_return > progress.best_validation_return
@@ -230,7 +235,7 @@ def train(cfg: DictConfig, judge: Judge | None = None) -> dict:
     settings = check_config(cfg)
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     torch.manual_seed(settings.seed)
-    torch.set_num_threads(settings.train.num_threads)
+    torch.set_num_threads(TORCH_THREADS)
     s, progress, logger = start(cfg, settings)
     file_log = _log_to_file(s.run_dir / LOG_FILE)
     fine_tuning = bool(cfg.get("init")) and not cfg.get("resume")
@@ -290,7 +295,7 @@ def _loop(
                 progress.next_eval += train_settings.eval_every_frames
                 figure = progress.frames >= progress.next_figure or progress.frames >= total
                 if figure:
-                    progress.next_figure += train_settings.figure_every_frames
+                    progress.next_figure += FIGURE_EVERY * train_settings.eval_every_frames
                 evaluation_started = time.perf_counter()
                 report = evaluate_and_keep_best(s, progress, logger, figure=figure)
                 evaluating_s += time.perf_counter() - evaluation_started

@@ -3,7 +3,7 @@ defaults:
   - schema  # the typed keys (procrl.schemas)
   - _self_
 
-lr_actor: ${recipe.lr_actor}  # Adam learning rate of the actor (the recipe's), with its average below
+# lr_actor: Adam learning rate of the actor, with its average below: the recipe's
 lr_critic: 1.0e-3            # Adam learning rate of the critic
 grad_clip: 10.0              # max gradient norm per network
 frames_per_batch: 200        # collected per iteration, all plant copies together
@@ -12,8 +12,8 @@ updates_per_frame: 0.5       # gradient updates per collected frame
 batch_size: 64               # transitions per update
 buffer_size: 100000          # replay capacity [transitions]
 reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
-policy_average: 0.999        # EMA decay of the evaluated and shipped actor (0: the actor itself)
-policy_average_warmup: true  # decay min(policy_average, (1 + n) / (10 + n)) after n updates
+policy_average: 0.999        # EMA decay of the evaluated and shipped actor, min(policy_average,
+                             # (1 + n) / (10 + n)) after n updates (0: the actor itself)
 loss:
   _target_: procrl.rl.losses.make_ddpg_loss  # the loss builder (procrl.rl.losses)
   _partial_: true

@@ -6,7 +6,6 @@ defaults:
 
 lr_actor: 1.0e-4             # Adam learning rate of the actor
 policy_average: 0.0          # no EMA: the actor itself is evaluated and shipped
-policy_average_warmup: false # (no EMA to warm up)
 loss:
   _target_: procrl.rl.losses.make_td3_loss  # the loss builder (procrl.rl.losses)
   policy_noise: 0.05     # std of the target policy's smoothing noise [fraction of u range]

@@ -1,5 +1,6 @@
 # @package _global_
 defaults:
+  - /structure/internal_model_full_schema@structure  # the structure's keys beyond the default's
   - override /recipe: full  # the recipe its results were measured with
   - override /plant: cstr
   - override /setpoint: steps

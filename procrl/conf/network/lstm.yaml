@@ -1,15 +1,12 @@
-# The paper's networks: one LSTM layer for actor and critic (the paper's 150 units with
-# recipe=full, 64 with the default recipe=quick), ReLU in the
-# critic head; the actor's output the input itself, as the paper's (procrl.rl.networks).
+# The paper's networks: one LSTM layer for actor and critic, ReLU in the critic head; the
+# actor's output the input itself, as the paper's (procrl.rl.networks). Their width is
+# the recipe's (recipe=full: the paper's 150 units; recipe=quick: 64).
 defaults:
   - recurrent_schema  # the typed keys (procrl.schemas)
   - _self_
 
 _target_: procrl.rl.networks.NetworkSpec
-kind: recurrent    # recurrent (LSTM or GRU over the window) or mlp (network=mlp)
-cell: lstm         # lstm or gru
-hidden_size: ${recipe.hidden_size}  # units of the LSTM, actor and critic each (> 0): the recipe's
+# hidden_size: units of the LSTM, actor and critic each (> 0): the recipe's
 num_layers: 1      # stacked LSTM layers (> 0)
-activation: relu   # relu, tanh, elu or silu: the critic head's layers
 actor: absolute    # absolute: the paper's u = tanh(...); velocity: a PI-form output
 critic_sees_plant: false  # true: the critic also reads each copy's drawn plant and loads (training only)

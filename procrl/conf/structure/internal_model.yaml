@@ -1,7 +1,9 @@
 # The internal-model structure around the actor (procrl.plant.structure): the plant's nominal
 # model runs beside it on the applied input; the actor sees (ŷ, sp - y + z), where the
 # trim z integrates the error clipped to ±trim_band. Offset-free at every rest point
-# inside the input bounds, for any actor and any stable plant.
+# inside the input bounds, for any actor and any stable plant. The structure's other
+# settings (an ODE plant's nonlinear model, the training env's own filter and band, the
+# mismatch channel, the resting trim): structure=internal_model_full.
 defaults:
   - internal_model_schema  # the typed keys (procrl.schemas)
   - _self_
@@ -10,11 +12,4 @@ _target_: procrl.plant.structure.StructureSpec
 kind: internal_model  # the model and trim around the actor; none: structure=none
 trim_gain: 0.05   # k_z: trim per sample per unit of clipped error
 trim_band: 0.02   # b: the error is clipped to [-b, b] before it is integrated [units of y_scale]
-trim_rest_gain: 0.0  # k_r: while y rests (moved <= b) at a held set-point, z += k_r (sp - y)
 mismatch_filter: 0.0  # τ: low-pass on the plant-model mismatch y - ŷ [samples]; 0 = none
-training_mismatch_filter: null  # τ of the training env alone; null: mismatch_filter (the
-                                # shipped controller's and its evaluations')
-training_trim_band: null  # b of the training env alone; null: trim_band
-model: linearised  # an ODE plant's model: linearised at the start, or nonlinear (its rhs)
-model_aux: false   # nonlinear: the window's y_aux (the CSTR's T) from the model, not measured
-mismatch_channel: false  # true: the window also holds y - ŷ, (ŷ, ê, y - ŷ) a sample (one loop)
