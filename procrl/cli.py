@@ -5,7 +5,8 @@ it with ``+``, which for a typo (``netwrk.hidden_size=64``) is the wrong advice,
 value of the wrong type (``state.d_y=two``) with omegaconf's multi-line text, its
 ``HYDRA_FULL_ERROR`` hint and exit status 1. Hydra has no hook for either message, so
 the entry points check the overrides against the composed config first: they name the
-closest key that exists, or the key and the type its schema expects, and exit 2.
+closest key that exists, the option that has the key, what replaces a key the config no
+longer has, or the key and the type its schema expects, and exit 2.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigTypeError, ValidationError
 
 import procrl.schemas  # stores the typed schemas the YAML options extend
+from procrl.config import RETIRED_KEYS
 from procrl.files import CONF_DIR
 
 # hydra's flags that choose another config: its keys are not procrl's to check
@@ -38,42 +40,6 @@ IDENTIFIED = "identified"  # the plant option procrl.identify writes
 SETPOINTS, STRUCTURES = "plant_setpoints", "plant_structure"
 PLANT_FILE_SUFFIXES = (".yaml", ".yml")
 FULL_STRUCTURE = "internal_model_full"  # the structure option with every key of the structure
-
-# Keys the training config no longer has (a key and every key below it), with what
-# replaces each: the message names the new spelling, or why there is none.
-RETIRED_KEYS = {
-    "recipe.hidden_size": "the recipe sets network.hidden_size: set that",
-    "recipe.lr_actor": "the recipe sets algo.lr_actor: set that",
-    "recipe.total_frames": "the recipe sets train.total_frames: set that",
-    "exploration.annealing_frames": "the noise anneals over the run's train.total_frames",
-    "algo.policy_average_warmup": (
-        "the actor's average always warms its decay up (algo.policy_average=0: no average)"
-    ),
-    "train.num_threads": (
-        "a run trains on one torch thread (two measured slower, docs/experiments.md); "
-        "two runs side by side use two cores"
-    ),
-    "train.figure_every_frames": (
-        "the tracking figure comes with every tenth evaluation (train.eval_every_frames) "
-        "and the last"
-    ),
-    "env.disturbance_size": (
-        "training steps the output at random, env.random_output_step; an evaluation's "
-        "fixed step is procrl.evaluate's protocol.disturbance_size"
-    ),
-    "env.disturbance_time": (
-        "training steps the output at random samples, env.random_output_step; an "
-        "evaluation's fixed step is procrl.evaluate's protocol.disturbance_time"
-    ),
-    "plant.randomize.lean": (
-        "a family's draws are uniform over each range of plant.randomize (a leant family "
-        "measured no gain, docs/experiments.md)"
-    ),
-    "plant.identification": "procrl.identify writes it into the plant file it fits",
-    "network.activation": (
-        "the critic's layers are ReLU (tanh and SiLU measured worse, docs/experiments.md)"
-    ),
-}
 
 
 class PlantFileError(ValueError):

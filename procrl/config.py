@@ -1,5 +1,6 @@
 """The training config read once: its typed schema (:mod:`procrl.schemas`) applied to a
-run folder's config too, the checked settings of ``train``, ``env`` and ``algo``, and
+run folder's config too, the keys procrl no longer has (:data:`RETIRED_KEYS`,
+:func:`retire`), the checked settings of ``train``, ``env`` and ``algo``, and
 :func:`build`, which turns a builder's refusal into a :class:`ConfigError`.
 
 Every message names the field, the value and what is expected.
@@ -19,6 +20,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from procrl.schemas import AlgoSettings, EnvSettings, TrainingConfig, TrainSettings
 
 __all__ = [
+    "RETIRED_KEYS",
     "AlgoSettings",
     "ConfigError",
     "EnvSettings",
@@ -77,6 +79,42 @@ def _retarget(node: object) -> None:
         for index in range(len(node)):
             _retarget(node._get_node(index))
 
+
+# Keys the training config no longer has (a key and every key below it), with what
+# replaces each: the message names the new spelling, or why there is none.
+RETIRED_KEYS = {
+    "recipe.hidden_size": "the recipe sets network.hidden_size: set that",
+    "recipe.lr_actor": "the recipe sets algo.lr_actor: set that",
+    "recipe.total_frames": "the recipe sets train.total_frames: set that",
+    "exploration.annealing_frames": "the noise anneals over the run's train.total_frames",
+    "algo.policy_average_warmup": (
+        "the actor's average always warms its decay up (algo.policy_average=0: no average)"
+    ),
+    "train.num_threads": (
+        "a run trains on one torch thread (two measured slower, docs/experiments.md); "
+        "two runs side by side use two cores"
+    ),
+    "train.figure_every_frames": (
+        "the tracking figure comes with every tenth evaluation (train.eval_every_frames) "
+        "and the last"
+    ),
+    "env.disturbance_size": (
+        "training steps the output at random, env.random_output_step; an evaluation's "
+        "fixed step is procrl.evaluate's protocol.disturbance_size"
+    ),
+    "env.disturbance_time": (
+        "training steps the output at random samples, env.random_output_step; an "
+        "evaluation's fixed step is procrl.evaluate's protocol.disturbance_time"
+    ),
+    "plant.randomize.lean": (
+        "a family's draws are uniform over each range of plant.randomize (a leant family "
+        "measured no gain, docs/experiments.md)"
+    ),
+    "plant.identification": "procrl.identify writes it into the plant file it fits",
+    "network.activation": (
+        "the critic's layers are ReLU (tanh and SiLU measured worse, docs/experiments.md)"
+    ),
+}
 
 # Keys a run's config.yaml of procrl 0.15.0 or earlier may hold that procrl no longer has
 # (:func:`retire`), with the value that trains as procrl does now (None: any value does:

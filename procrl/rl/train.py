@@ -52,12 +52,8 @@ from procrl.rl.pipeline import Setup, setup
 from procrl.rl.summary import stop_record, summary
 
 log = logging.getLogger("procrl.train")  # the command's name, as the log lines say
-# torch threads of a run: the update is a chain of small LSTM kernels, which a second
-# thread splits for less than it costs (docs/experiments.md, *Time to a good controller*)
-TORCH_THREADS = 1
-# the tracking figure comes with every FIGURE_EVERY-th evaluation and the last (rendering
-# it into TensorBoard costs ~0.3 s, as much as the evaluation's rollouts)
-FIGURE_EVERY = 10
+TORCH_THREADS = 1  # a second thread splits the small LSTM kernels for less than it costs
+FIGURE_EVERY = 10  # evaluations a tracking figure (~0.3 s, as the rollouts), and the last
 
 # (the shipped controller, the run's config, its run dir) -> metrics["comparison"]
 Judge = Callable[[Controller, PlantSpec, PIController, Path, Protocol], dict]
