@@ -11,7 +11,6 @@ longer has, or the key and the type its schema expects, and exit 2.
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import shutil
 import sys
@@ -28,7 +27,7 @@ from hydra.errors import HydraException, MissingConfigException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigTypeError, ValidationError
 
-import procrl.schemas  # stores the typed schemas the YAML options extend
+import procrl.schemas  # noqa: F401  (stores the typed schemas the YAML options extend)
 from procrl.config import RETIRED_KEYS
 from procrl.files import CONF_DIR
 
@@ -75,7 +74,7 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
                     f"plant={file}: no such file; give the plant file procrl.identify wrote "
                     f"(<its out>/plant/{IDENTIFIED}.yaml) or a plant option's name"
                 )
-            _check_structure(path, args)
+            _check_structure(path)
             root, name = _plant_root(path.resolve(), count if len(files) > 1 else None)
             roots.append(root)
             names.append(name)
@@ -93,29 +92,17 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
     return [*out[:at], f"hydra.searchpath=[{','.join(paths)}]", *out[at:]]
 
 
-def _check_structure(path: Path, args: Sequence[str]) -> None:
-    """Refuse ``structure=internal_model_full`` beside a plant file with its own structure
-    settings: those are read for ``structure=internal_model`` (their name) and already
-    hold every key of the structure. Refuse settings that set keys beyond the default's
-    without naming their schema (procrl.identify's before 0.16.0), saying what to add."""
+def _check_structure(path: Path) -> None:
+    """Refuse a plant file's structure settings written for ``structure=internal_model``
+    alone (procrl.identify's before 0.16.0): they set a key beyond that option's without
+    naming the schema that has it, and ``structure=internal_model_full`` has none."""
     own = path.parent.parent / STRUCTURES / f"{path.stem}_internal_model.yaml"
-    if path.parent.name != "plant" or not own.is_file():
-        return
-    if f"structure={FULL_STRUCTURE}" in args:
+    full = own.with_name(f"{path.stem}_{FULL_STRUCTURE}.yaml")
+    if path.parent.name == "plant" and own.is_file() and not full.is_file():
         raise PlantFileError(
-            f"structure={FULL_STRUCTURE} would leave out {own}, the structure settings of "
-            f"plant={path}; they hold every key of the structure: leave structure= out and "
-            "set structure.<key>= as with any option"
-        )
-    settings = OmegaConf.load(own)
-    default = {f.name for f in dataclasses.fields(procrl.schemas.InternalModelConfig)}
-    beyond = sorted(set(settings) - default - {"defaults"})
-    if beyond and "defaults" not in settings:
-        raise PlantFileError(
-            f"{own} sets structure.{beyond[0]}, a key beyond structure=internal_model's, "
-            f"without naming its schema: add the lines 'defaults:', '  - /structure/"
-            f"{FULL_STRUCTURE}_schema@_here_' and '  - _self_' below its '# @package "
-            "structure' line (procrl.identify writes them), or run procrl.identify again"
+            f"{own} is the structure settings of an earlier procrl.identify: run "
+            f"procrl.identify again (it writes them for structure=internal_model and "
+            f"structure={FULL_STRUCTURE}, each naming the schema of every structure key)"
         )
 
 

@@ -318,10 +318,10 @@ class InternalModelConfig:
 
 @dataclass
 class InternalModelFullConfig(InternalModelConfig):
-    """``structure=internal_model_full``, and the structure of a config whose defaults list
-    names this schema (``experiment=cstr``, ``experiment=robust``, the structure file
-    procrl.identify writes beside its plant): every field of ``StructureSpec``. Merged
-    over ``structure=internal_model`` it adds these keys with their defaults."""
+    """``structure=internal_model_full`` (``experiment=cstr``, ``experiment=robust``), and
+    the structure files procrl.identify writes, which name it in their defaults list:
+    every field of ``StructureSpec``. Merged over ``structure=internal_model`` it adds
+    these keys at their defaults (and sets them back to those: a file names it first)."""
 
     training_mismatch_filter: float | None = None
     training_trim_band: float | None = None

@@ -1,5 +1,6 @@
 """The default training config holds the keys a user reads and sets; the structure's
-other settings come with the option or the files that use them, at the values measured."""
+other settings come with its full option, which the experiments and the identified
+plants' files use, at the values measured."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from omegaconf import OmegaConf
 from conftest import PAPER, compose_config
 from procrl.cli import plant_file_arguments
 from procrl.config import build
-from procrl.identification.plant_file import structure_yaml
+from procrl.identification.plant_file import structure_yaml, write_plant
 from procrl.plant.structure import StructureSpec
 
 MOST_KEYS = 60  # of python -m procrl.train --cfg job
@@ -72,22 +73,20 @@ def test_an_experiment_builds_the_structure_its_results_were_measured_with(
 
 
 def test_an_identified_plant_trains_unfiltered_and_ships_with_its_filter(tmp_path):
-    """The structure file procrl.identify writes beside its plant: its band and filter,
-    and the training env's filter 0, at every key of the structure."""
+    """The structure files procrl.identify writes beside its plant: its band and filter,
+    and the training env's filter 0, at every key of the structure, with either option,
+    and under experiment=robust's mismatch channel."""
     out = tmp_path / "out"
-    for folder in ("plant", "plant_structure"):
-        (out / folder).mkdir(parents=True)
     plant = {"_target_": "procrl.plant.spec.PlantSpec", **PAPER}
-    (out / "plant" / "identified.yaml").write_text(
-        "defaults:\n  - identified_schema\n  - _self_\n" + OmegaConf.to_yaml(plant)
-    )
-    (out / "plant_structure" / "identified_internal_model.yaml").write_text(
-        structure_yaml(0.0, 5.0, 1.0, None)
-    )
+    text = "defaults:\n  - identified_schema\n  - _self_\n" + OmegaConf.to_yaml(plant)
+    write_plant(out, text, "# @package setpoint\n", structure_yaml(0.0, 5.0, 1.0, None))
     args = plant_file_arguments([f"plant={out / 'plant' / 'identified.yaml'}"])
-    cfg = compose_config(tmp_path, *args)
-    spec = build(cfg.structure)
-    assert spec == StructureSpec(trim_band=0.02, mismatch_filter=1.0, training_mismatch_filter=0.0)
+    spec = StructureSpec(trim_band=0.02, mismatch_filter=1.0, training_mismatch_filter=0.0)
+    for structure in ("internal_model", "internal_model_full"):
+        cfg = compose_config(tmp_path, *args, f"structure={structure}")
+        assert build(cfg.structure) == spec, structure
     assert spec.for_training().mismatch_filter == 0.0
     channel = compose_config(tmp_path, *args, "structure.mismatch_channel=true")
-    assert build(channel.structure).mismatch_channel
+    assert build(channel.structure) == dataclasses.replace(spec, mismatch_channel=True)
+    robust = compose_config(tmp_path, *args, "experiment=robust")
+    assert build(robust.structure) == dataclasses.replace(spec, mismatch_channel=True)

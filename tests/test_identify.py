@@ -151,6 +151,8 @@ def test_the_command_writes_the_plant_the_report_and_the_figure(
     structure = yaml.safe_load(
         (out / "plant_structure" / "identified_internal_model.yaml").read_text()
     )
+    full = out / "plant_structure" / "identified_internal_model_full.yaml"  # the same
+    assert yaml.safe_load(full.read_text()) == structure
     # trained on the raw mismatch, shipped with it filtered; the trim's band on the PV's span
     assert structure == {
         "defaults": ["/structure/internal_model_full_schema@_here_", "_self_"],  # every key

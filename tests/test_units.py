@@ -132,19 +132,15 @@ def test_a_plant_file_path_is_respelt_as_hydra_takes_it(tmp_path):
     assert (roots[1] / "plant" / "identified_1.yaml").read_text() == "num: [2]\n"
     with pytest.raises(PlantFileError, match="no such file"):
         plant_file_arguments([f"plant={tmp_path / 'none.yaml'}"])
-    # its structure settings are read for structure=internal_model and hold every key:
-    # the full option would leave them out
+    # structure settings written for structure=internal_model alone (before 0.16.0): the
+    # keys beyond it name no schema, and structure=internal_model_full has none
     (out / "plant_structure").mkdir()
-    (out / "plant_structure" / "identified_internal_model.yaml").write_text("# structure\n")
-    with pytest.raises(PlantFileError, match="leave structure= out"):
-        plant_file_arguments([f"plant={option}", "structure=internal_model_full"])
-    assert plant_file_arguments([f"plant={option}", "structure=none"])[1] == "plant=identified"
-    # one written before its defaults named the structure's schema: what to add
-    (out / "plant_structure" / "identified_internal_model.yaml").write_text(
-        "# @package structure\ntrim_band: 0.02\ntraining_mismatch_filter: 0.0\n"
-    )
-    with pytest.raises(PlantFileError, match="training_mismatch_filter, a key beyond"):
+    old = out / "plant_structure" / "identified_internal_model.yaml"
+    old.write_text("# @package structure\ntrim_band: 0.02\ntraining_mismatch_filter: 0.0\n")
+    with pytest.raises(PlantFileError, match=r"run procrl\.identify again"):
         plant_file_arguments([f"plant={option}"])
+    old.with_name("identified_internal_model_full.yaml").write_text("# structure\n")
+    assert plant_file_arguments([f"plant={option}"])[1] == "plant=identified"
 
 
 def test_plant_identified_alone_names_the_path_to_give(monkeypatch, capsys, tmp_path):

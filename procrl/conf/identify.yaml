@@ -3,7 +3,7 @@
 # and writes into out/: plant/identified.yaml (the plant config procrl.train takes, with
 # its operating point and units, and plant.randomize from the fit's confidence region),
 # plant_setpoints/identified.yaml (the set-points to train for, in the record's units),
-# plant_structure/identified_internal_model.yaml (the trim and mismatch filter),
+# plant_structure/identified_internal_model{,_full}.yaml (the trim and mismatch filter),
 # identification.json and fit.png; then prints the procrl.train command that trains on
 # it (plant=<out>/plant/identified.yaml, from any folder).
 defaults:

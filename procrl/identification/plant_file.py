@@ -12,13 +12,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from procrl.cli import SETPOINTS, STRUCTURES
+from procrl.cli import FULL_STRUCTURE, SETPOINTS, STRUCTURES
 from procrl.identification.fit import Identification
 from procrl.identification.record import Record
 from procrl.plant.spec import PlantSpec
 from procrl.runtime import OperatingPoint
 
 PLANT_OPTION = "identified"  # the plant group option: plant=identified
+# the structure options a plant file's structure settings are written for (conf/config.yaml:
+# optional plant_structure: ${plant}_${structure}); experiment=robust chooses the full one
+STRUCTURE_OPTIONS = ("internal_model", FULL_STRUCTURE)
 SETPOINT_MARGIN = 0.1  # the trained set-points reach this share of the PV's span beyond it
 # the trim's band per unit of the trained set-points' span: the paper plant's 0.02 on 0…5
 TRIM_BAND_PER_SPAN = 0.004
@@ -141,10 +144,11 @@ def setpoint_yaml(low: float, high: float, point: OperatingPoint) -> str:
 
 
 def structure_yaml(low: float, high: float, mismatch_filter: float, trim_band: float | None) -> str:
-    """The structure's settings beside the plant option, for ``structure=internal_model``:
-    the trim's band in the PV's units (:data:`TRIM_BAND_PER_SPAN` of the set-points'
-    span unless given), and the mismatch filter the shipped controller runs (trained
-    unfiltered)."""
+    """The structure's settings beside the plant option, for ``structure=internal_model``
+    and ``structure=internal_model_full`` (every key of the structure, its schema named
+    first): the trim's band in the PV's units (:data:`TRIM_BAND_PER_SPAN` of the
+    set-points' span unless given), and the mismatch filter the shipped controller runs
+    (trained unfiltered)."""
     band = trim_band if trim_band is not None else TRIM_BAND_PER_SPAN * (high - low)
     return "\n".join(
         [
@@ -218,14 +222,15 @@ def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: U
 def write_plant(folder: Path, text: str, setpoints: str, structure: str) -> list[Path]:
     """``<folder>/plant/identified.yaml``, its set-points
     ``<folder>/plant_setpoints/identified.yaml`` and its structure's settings
-    ``<folder>/plant_structure/identified_internal_model.yaml``: hydra finds a group's
-    options in a folder of that name of a search-path entry, so
+    ``<folder>/plant_structure/identified_<option>.yaml`` for each of
+    :data:`STRUCTURE_OPTIONS` (hydra reads the one of the structure chosen): hydra finds a
+    group's options in a folder of that name of a search-path entry, so
     ``plant=<folder>/plant/identified.yaml`` (procrl.cli's spelling of
-    ``hydra.searchpath=[file://<folder>] plant=identified``) trains on all three."""
+    ``hydra.searchpath=[file://<folder>] plant=identified``) trains on all of them."""
     files = [
         (folder / "plant" / f"{PLANT_OPTION}.yaml", text),
         (folder / SETPOINTS / f"{PLANT_OPTION}.yaml", setpoints),
-        (folder / STRUCTURES / f"{PLANT_OPTION}_internal_model.yaml", structure),
+        *((folder / STRUCTURES / f"{PLANT_OPTION}_{o}.yaml", structure) for o in STRUCTURE_OPTIONS),
     ]
     for target, content in files:
         target.parent.mkdir(parents=True, exist_ok=True)

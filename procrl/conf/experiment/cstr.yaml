@@ -1,7 +1,7 @@
 # @package _global_
 defaults:
-  - /structure/internal_model_full_schema@structure  # the structure's keys beyond the default's
   - override /recipe: full  # the recipe its results were measured with
+  - override /structure: internal_model_full  # the structure's keys beyond the default's
   - override /plant: cstr
   - override /setpoint: steps
 # The exothermic CSTR (plant=cstr): Ca tracked in [0.85, 0.91] mol/L (steady states

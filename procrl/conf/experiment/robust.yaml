@@ -1,7 +1,7 @@
 # @package _global_
 defaults:
-  - /structure/internal_model_full_schema@structure  # the structure's keys beyond the default's
   - override /recipe: full  # the recipe its results were measured with
+  - override /structure: internal_model_full  # the structure's keys beyond the default's
 # Trained for the model's error: the default (the paper's actor inside the internal-model
 # structure) trained over a family of plants around the nominal one, with what helps a
 # controller that never sees which plant it is on:
