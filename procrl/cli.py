@@ -45,7 +45,7 @@ class PlantFileError(ValueError):
     """A ``plant=<file>`` argument that names no readable plant file."""
 
 
-def plant_file_arguments(args: Sequence[str]) -> list[str]:
+def plant_file_arguments(args: Sequence[str], *, structure: bool = False) -> list[str]:
     """``args`` with ``plant=<path>.yaml`` (or a sweep, ``-m plant=a.yaml,b.yaml``) spelt
     as hydra takes a plant option from a file: ``hydra.searchpath=['file://<root>']
     plant=<name>`` for ``<root>/plant/<name>.yaml``, where procrl.identify writes it with
@@ -56,7 +56,8 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
     a single file. A file it cannot take as it lies (outside a ``plant/`` folder, ending
     ``.yml``, named as one of procrl's own plants, or one of several named alike) is
     copied, with the files beside it, into a temporary folder under a name of its own
-    (the run's ``.hydra/config.yaml`` keeps what it held).
+    (the run's ``.hydra/config.yaml`` keeps what it held). ``structure``: the config reads
+    the plant file's structure settings too (:func:`_check_structure`).
     """
     out, roots, at = [], [], None
     for arg in args:
@@ -74,7 +75,8 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
                     f"plant={file}: no such file; give the plant file procrl.identify wrote "
                     f"(<its out>/plant/{IDENTIFIED}.yaml) or a plant option's name"
                 )
-            _check_structure(path)
+            if structure:
+                _check_structure(path)
             root, name = _plant_root(path.resolve(), count if len(files) > 1 else None)
             roots.append(root)
             names.append(name)
@@ -298,6 +300,15 @@ def _wrong_type(cfg: DictConfig, override: Override) -> str | None:
     return None
 
 
+def _reads(config_name: str, group: str) -> bool:
+    """Whether the primary config's defaults list names ``group`` (plant_structure:
+    procrl.train's, not procrl.plant_server's)."""
+    defaults = OmegaConf.load(CONF_DIR / f"{config_name}.yaml").get("defaults", [])
+    return any(
+        isinstance(e, DictConfig) and any(k.split()[-1] == group for k in e) for e in defaults
+    )
+
+
 def _chosen(config_name: str, group: str, choices: list[str]) -> str:
     """``group=option`` as the command line or the primary config's defaults choose it."""
     for choice in choices:
@@ -354,7 +365,7 @@ def check_overrides(prog: str, config_name: str, args: Sequence[str]) -> None:
     one_line_warnings(prog)
     given = list(args)
     try:
-        args = plant_file_arguments(given)
+        args = plant_file_arguments(given, structure=_reads(config_name, STRUCTURES))
     except PlantFileError as error:
         print(f"{prog}: {error}", file=sys.stderr)
         sys.exit(2)

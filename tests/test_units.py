@@ -138,9 +138,10 @@ def test_a_plant_file_path_is_respelt_as_hydra_takes_it(tmp_path):
     old = out / "plant_structure" / "identified_internal_model.yaml"
     old.write_text("# @package structure\ntrim_band: 0.02\ntraining_mismatch_filter: 0.0\n")
     with pytest.raises(PlantFileError, match=r"run procrl\.identify again"):
-        plant_file_arguments([f"plant={option}"])
+        plant_file_arguments([f"plant={option}"], structure=True)
+    assert plant_file_arguments([f"plant={option}"])[1] == "plant=identified"  # no structure
     old.with_name("identified_internal_model_full.yaml").write_text("# structure\n")
-    assert plant_file_arguments([f"plant={option}"])[1] == "plant=identified"
+    assert plant_file_arguments([f"plant={option}"], structure=True)[1] == "plant=identified"
 
 
 def test_plant_identified_alone_names_the_path_to_give(monkeypatch, capsys, tmp_path):
