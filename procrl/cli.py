@@ -5,7 +5,8 @@ it with ``+``, which for a typo (``netwrk.hidden_size=64``) is the wrong advice,
 value of the wrong type (``state.d_y=two``) with omegaconf's multi-line text, its
 ``HYDRA_FULL_ERROR`` hint and exit status 1. Hydra has no hook for either message, so
 the entry points check the overrides against the composed config first: they name the
-closest key that exists, or the key and the type its schema expects, and exit 2.
+closest key that exists, the option that has the key, what replaces a key the config no
+longer has, or the key and the type its schema expects, and exit 2.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigTypeError, ValidationError
 
 import procrl.schemas  # noqa: F401  (stores the typed schemas the YAML options extend)
+from procrl.config import RETIRED_KEYS
 from procrl.files import CONF_DIR
 
 # hydra's flags that choose another config: its keys are not procrl's to check
@@ -36,13 +38,14 @@ IDENTIFIED = "identified"  # the plant option procrl.identify writes
 # (conf/config.yaml: optional plant_setpoints: ${plant}, plant_structure: ${plant}_${structure})
 SETPOINTS, STRUCTURES = "plant_setpoints", "plant_structure"
 PLANT_FILE_SUFFIXES = (".yaml", ".yml")
+FULL_STRUCTURE = "internal_model_full"  # the structure option with every key of the structure
 
 
 class PlantFileError(ValueError):
     """A ``plant=<file>`` argument that names no readable plant file."""
 
 
-def plant_file_arguments(args: Sequence[str]) -> list[str]:
+def plant_file_arguments(args: Sequence[str], *, structure: bool = False) -> list[str]:
     """``args`` with ``plant=<path>.yaml`` (or a sweep, ``-m plant=a.yaml,b.yaml``) spelt
     as hydra takes a plant option from a file: ``hydra.searchpath=['file://<root>']
     plant=<name>`` for ``<root>/plant/<name>.yaml``, where procrl.identify writes it with
@@ -53,7 +56,8 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
     a single file. A file it cannot take as it lies (outside a ``plant/`` folder, ending
     ``.yml``, named as one of procrl's own plants, or one of several named alike) is
     copied, with the files beside it, into a temporary folder under a name of its own
-    (the run's ``.hydra/config.yaml`` keeps what it held).
+    (the run's ``.hydra/config.yaml`` keeps what it held). ``structure``: the config reads
+    the plant file's structure settings too (:func:`_check_structure`).
     """
     out, roots, at = [], [], None
     for arg in args:
@@ -71,6 +75,8 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
                     f"plant={file}: no such file; give the plant file procrl.identify wrote "
                     f"(<its out>/plant/{IDENTIFIED}.yaml) or a plant option's name"
                 )
+            if structure:
+                _check_structure(path)
             root, name = _plant_root(path.resolve(), count if len(files) > 1 else None)
             roots.append(root)
             names.append(name)
@@ -86,6 +92,20 @@ def plant_file_arguments(args: Sequence[str]) -> list[str]:
             return out
     # beside the plant: hydra's flags (--cfg job) may follow the overrides
     return [*out[:at], f"hydra.searchpath=[{','.join(paths)}]", *out[at:]]
+
+
+def _check_structure(path: Path) -> None:
+    """Refuse a plant file's structure settings written for ``structure=internal_model``
+    alone (procrl.identify's before 0.16.0): they set a key beyond that option's without
+    naming the schema that has it, and ``structure=internal_model_full`` has none."""
+    own = path.parent.parent / STRUCTURES / f"{path.stem}_internal_model.yaml"
+    full = own.with_name(f"{path.stem}_{FULL_STRUCTURE}.yaml")
+    if path.parent.name == "plant" and own.is_file() and not full.is_file():
+        raise PlantFileError(
+            f"{own} is the structure settings of an earlier procrl.identify: run "
+            f"procrl.identify again (it writes them for structure=internal_model and "
+            f"structure={FULL_STRUCTURE}, each naming the schema of every structure key)"
+        )
 
 
 def _plant_root(path: Path, index: int | None) -> tuple[Path, str]:
@@ -195,6 +215,9 @@ def override_problem(config_name: str, args: Sequence[str]) -> str | None:
         GlobalHydra.instance().clear()
     for key in changes:
         if not _exists(cfg, key):
+            retired = _retired(key)
+            if retired is not None:
+                return f"{key!r} is not a key of the config: {retired}"
             elsewhere = _option_with(config_name, key, choices)
             if elsewhere is not None:
                 chosen = _chosen(config_name, key.split(".")[0], choices)
@@ -210,6 +233,14 @@ def override_problem(config_name: str, args: Sequence[str]) -> str | None:
                 f"config needs a leading '+', e.g. +{key}=…)"
             )
     return next(filter(None, (_wrong_type(cfg, o) for o in values)), None)
+
+
+def _retired(key: str) -> str | None:
+    """What replaces a key the config no longer has (:data:`RETIRED_KEYS`), or None."""
+    return next(
+        (why for old, why in RETIRED_KEYS.items() if key == old or key.startswith(f"{old}.")),
+        None,
+    )
 
 
 def _missing_option(error: MissingConfigException, choices: list[str]) -> str:
@@ -269,6 +300,15 @@ def _wrong_type(cfg: DictConfig, override: Override) -> str | None:
     return None
 
 
+def _reads(config_name: str, group: str) -> bool:
+    """Whether the primary config's defaults list names ``group`` (plant_structure:
+    procrl.train's, not procrl.plant_server's)."""
+    defaults = OmegaConf.load(CONF_DIR / f"{config_name}.yaml").get("defaults", [])
+    return any(
+        isinstance(e, DictConfig) and any(k.split()[-1] == group for k in e) for e in defaults
+    )
+
+
 def _chosen(config_name: str, group: str, choices: list[str]) -> str:
     """``group=option`` as the command line or the primary config's defaults choose it."""
     for choice in choices:
@@ -325,7 +365,7 @@ def check_overrides(prog: str, config_name: str, args: Sequence[str]) -> None:
     one_line_warnings(prog)
     given = list(args)
     try:
-        args = plant_file_arguments(given)
+        args = plant_file_arguments(given, structure=_reads(config_name, STRUCTURES))
     except PlantFileError as error:
         print(f"{prog}: {error}", file=sys.stderr)
         sys.exit(2)

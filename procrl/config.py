@@ -1,5 +1,6 @@
 """The training config read once: its typed schema (:mod:`procrl.schemas`) applied to a
-run folder's config too, the checked settings of ``train``, ``env`` and ``algo``, and
+run folder's config too, the keys procrl no longer has (:data:`RETIRED_KEYS`,
+:func:`retire`), the checked settings of ``train``, ``env`` and ``algo``, and
 :func:`build`, which turns a builder's refusal into a :class:`ConfigError`.
 
 Every message names the field, the value and what is expected.
@@ -19,6 +20,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from procrl.schemas import AlgoSettings, EnvSettings, TrainingConfig, TrainSettings
 
 __all__ = [
+    "RETIRED_KEYS",
     "AlgoSettings",
     "ConfigError",
     "EnvSettings",
@@ -26,6 +28,7 @@ __all__ = [
     "TrainSettings",
     "build",
     "load_run_config",
+    "retire",
 ]
 
 
@@ -77,14 +80,90 @@ def _retarget(node: object) -> None:
             _retarget(node._get_node(index))
 
 
+# Keys the training config no longer has (a key and every key below it), with what
+# replaces each: the message names the new spelling, or why there is none.
+RETIRED_KEYS = {
+    "recipe.hidden_size": "the recipe sets network.hidden_size: set that",
+    "recipe.lr_actor": "the recipe sets algo.lr_actor: set that",
+    "recipe.total_frames": "the recipe sets train.total_frames: set that",
+    "exploration.annealing_frames": "the noise anneals over the run's train.total_frames",
+    "algo.policy_average_warmup": (
+        "the actor's average always warms its decay up (algo.policy_average=0: no average)"
+    ),
+    "train.num_threads": (
+        "a run trains on one torch thread (two measured slower, docs/experiments.md); "
+        "two runs side by side use two cores"
+    ),
+    "train.figure_every_frames": (
+        "the tracking figure comes with every tenth evaluation (train.eval_every_frames) "
+        "and the last"
+    ),
+    "env.disturbance_size": (
+        "training steps the output at random, env.random_output_step; an evaluation's "
+        "fixed step is procrl.evaluate's protocol.disturbance_size"
+    ),
+    "env.disturbance_time": (
+        "training steps the output at random samples, env.random_output_step; an "
+        "evaluation's fixed step is procrl.evaluate's protocol.disturbance_time"
+    ),
+    "plant.randomize.lean": (
+        "a family's draws are uniform over each range of plant.randomize (a leant family "
+        "measured no gain, docs/experiments.md)"
+    ),
+    "plant.identification": "procrl.identify writes it into the plant file it fits",
+    "network.activation": (
+        "the critic's layers are ReLU (tanh and SiLU measured worse, docs/experiments.md)"
+    ),
+}
+
+# Keys a run's config.yaml of procrl 0.15.0 or earlier may hold that procrl no longer has
+# (:func:`retire`), with the value that trains as procrl does now (None: any value does:
+# the key set no more than how the run recorded itself, or its value is in another key).
+_RETIRED: dict[str, object] = {
+    "recipe": None,  # network.hidden_size, algo.lr_actor and train.total_frames hold it
+    "train.figure_every_frames": None,
+    "train.num_threads": None,  # speed, not what is learnt
+    "env.disturbance_size": 0.0,
+    "env.disturbance_time": None,
+    "algo.policy_average_warmup": True,
+    "exploration.annealing_frames": "train.total_frames",
+    "plant.randomize.lean": {},
+}
+
+
+def retire(cfg: DictConfig) -> list[str]:
+    """Remove from a run's untyped ``config.yaml`` the keys procrl no longer has; return
+    those among them (``key=value``) whose value procrl does not train with: a resumed
+    run would go on otherwise than it began. Its controllers evaluate as they were."""
+    changed = []
+    for key, value in _RETIRED.items():
+        section, _, name = key.rpartition(".")
+        node = OmegaConf.select(cfg, section) if section else cfg
+        if not isinstance(node, DictConfig) or name not in node:
+            continue
+        held = OmegaConf.to_container(node, resolve=True)[name]
+        if value == "train.total_frames":
+            value = OmegaConf.select(cfg, "train.total_frames")
+        elif key == "algo.policy_average_warmup" and not cfg.algo.get("policy_average"):
+            value = held  # no average to warm up
+        elif isinstance(value, dict):
+            held = {k: v for k, v in (held or {}).items() if v}  # a range leant by 0: uniform
+        if value is not None and held != value:
+            changed.append(f"{key}={held!r}")
+        node.pop(name)
+    return changed
+
+
 def load_run_config(path: str | Path) -> DictConfig:
-    """A run folder's ``config.yaml``, its builders' names brought to today's modules and
-    typed by the training schema, as a composed config is.
+    """A run folder's ``config.yaml``, its builders' names brought to today's modules, the
+    keys procrl no longer has left out (:func:`retire`), typed by the training schema, as
+    a composed config is.
 
     Raises :class:`ConfigError` naming the key when the file holds one the schema does not
     know or a value of the wrong type (a run of another procrl version)."""
     cfg = OmegaConf.load(path)
     _retarget(cfg)
+    retire(cfg)
     try:
         return OmegaConf.merge(OmegaConf.structured(TrainingConfig), cfg)
     except ConfigKeyError as error:
