@@ -114,27 +114,6 @@ def window_inputs(d_a: int | None, plant, model) -> int:
     return max(PAPER_D_A, max(orders) - 1)
 
 
-# the paper plant's actuator span per input swing its set-points need: 40 / (5 / 0.357)
-PAPER_SPAN_PER_NEED = 40.0 / (5.0 / (0.05 / 0.14))
-
-
-def exploration_span(plant, setpoints: SetpointSchedule) -> float | None:
-    """The input span the exploration noise is a fraction of: the actuator's, or for
-    one loop whose actuator spans more than the paper plant's does against what its
-    set-points need (``(high - low) / |K|`` at steady state), that need times the
-    paper's ratio, :data:`PAPER_SPAN_PER_NEED` (2.86). So ``exploration.sigma_*`` moves
-    the output by the same share of the set-point range on every plant; the paper
-    plant's noise is its own. None: the actuator's (several inputs, an ODE, set-points
-    not drawn in a range)."""
-    low, high = getattr(setpoints, "low", None), getattr(setpoints, "high", None)
-    if not isinstance(plant, PlantSpec) or low is None or high is None or high <= low:
-        return None
-    gain = abs(plant.steady_state_gain)
-    if not (np.isfinite(gain) and gain > 0):
-        return None
-    return float(min(plant.u_max - plant.u_min, PAPER_SPAN_PER_NEED * (high - low) / gain))
-
-
 def make_training_env(
     cfg: DictConfig,
     env: EnvSettings,
