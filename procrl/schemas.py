@@ -314,7 +314,7 @@ class InternalModelConfig:
     trim_gain: float = MISSING
     trim_band: float = MISSING
     mismatch_filter: float = MISSING
-    predict: bool = True
+    predict: bool = False
 
 
 @dataclass

@@ -37,8 +37,8 @@ run_dir: ${hydra:runtime.output_dir}
 
 state:  # eq. 9: (y, sp - y) at t-d_y … t, and u_{t-1} … u_{t-d_a}
   d_y: 2  # past samples of (y, sp - y) beside the current one [samples, >= 0]
-  d_a: null  # past inputs u_{t-1} … u_{t-d_a} [samples, >= 0]; null: what the plant's
-             # dead time needs (2 with structure.predict; else every input in flight)
+  d_a: null  # past inputs u_{t-1} … u_{t-d_a} [samples, >= 0]; null: every input still in
+             # flight through the plant's dead time (the paper plant's 2; 2 with structure.predict)
 
 env:
   num_envs: 8            # plant copies stepped together by the collector

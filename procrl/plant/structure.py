@@ -104,7 +104,7 @@ class StructureSpec:
     trim_rest_gain: float = 0.0
     model: str = "linearised"
     model_aux: bool = False
-    predict: bool = True
+    predict: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in STRUCTURES:

@@ -12,6 +12,6 @@ _target_: procrl.plant.structure.StructureSpec
 kind: internal_model  # the model and trim around the actor; none: structure=none
 trim_gain: 0.05   # k_z: trim per sample per unit of clipped error
 trim_band: 0.02   # b: the error is clipped to [-b, b] before it is integrated [units of y_scale]
-predict: true     # the window holds ŷ(t+h|t), the model's output over its dead time h, and
-                  # the error against it (the Smith predictor's), instead of ŷ_t
+predict: false    # true: the window holds ŷ(t+h|t), the model's output over its dead time h,
+                  # and the error against it (the Smith predictor's), instead of ŷ_t
 mismatch_filter: 0.0  # τ: low-pass on the plant-model mismatch y - ŷ [samples]; 0 = none
