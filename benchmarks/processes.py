@@ -104,6 +104,11 @@ PROCESSES = {  # θ/τ: 0.1, 0.3, 0.6, 1.0 twice each
     "lag8_dead8": Process(gain=0.5, time_constant=8.0, dead_time=8.0, span_ratio=2.0),
     "lag5_dead5": Process(gain=0.7, time_constant=5.0, dead_time=5.0, span_ratio=12.0),
 }
+# the paper's plant 0.05 z^-3 / (1 - 0.86 z^-1): an FOPDT sampled by zero-order hold
+PAPER = Process(
+    gain=0.05 / 0.14, time_constant=-1.0 / math.log(0.86), dead_time=2.0, span_ratio=40 / 14
+)
+CHOICES = {**PROCESSES, "paper": PAPER}  # --processes paper: identified from its own record
 VARIANTS = {  # overrides on the printed command
     "printed": [],
     "predict": ["structure.predict=true"],
@@ -154,7 +159,7 @@ def identify(name: str, folder: Path, noise: float, seed: int) -> str:
     if saved.is_file():
         return saved.read_text().strip()
     folder.mkdir(parents=True, exist_ok=True)
-    data = step_test(PROCESSES[name], folder / "step_test.csv", noise, seed)
+    data = step_test(CHOICES[name], folder / "step_test.csv", noise, seed)
     words = [sys.executable, "-m", "procrl.identify", f"data={data}", "time=t", "u=OP", "y=PV"]
     words += [f"u_min={U_MIN:g}", f"u_max={U_MAX:g}", f"out={folder / 'model'}"]
     done = subprocess.run(words, capture_output=True, text=True, check=True)
@@ -224,7 +229,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/results/processes"))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--processes", nargs="+", default=list(PROCESSES), choices=PROCESSES)
+    parser.add_argument("--processes", nargs="+", default=list(PROCESSES), choices=CHOICES)
     parser.add_argument("--variants", nargs="+", default=["printed"], choices=list(VARIANTS))
     parser.add_argument("--noise", type=float, default=0.02, help="record noise / output swing")
     parser.add_argument("--record-seed", type=int, default=0)
@@ -236,7 +241,7 @@ def main() -> None:
     jobs = {}
     for name in args.processes:
         command = identify(name, out / name, args.noise, args.record_seed)
-        window = math.ceil(PROCESSES[name].dead_time) + 1  # the inputs in flight, and one
+        window = math.ceil(CHOICES[name].dead_time) + 1  # the inputs in flight, and one
         for variant in args.variants:
             scaled = exploration(out / name)
             overrides = [o.format(window=window, **scaled) for o in VARIANTS[variant]]
@@ -250,7 +255,7 @@ def main() -> None:
     results: dict = {}
     references: dict = {}
     for (name, variant, _seed), run_dir in runs.items():
-        rows = judge(run_dir, PROCESSES[name], references)
+        rows = judge(run_dir, CHOICES[name], references)
         results.setdefault((name, variant), []).append(rows)
     text = table(results)
     print(text)
