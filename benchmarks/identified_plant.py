@@ -181,6 +181,7 @@ def judge(
             trim_gain=trained.trim_gain,
             trim_band=trained.trim_band,
             mismatch_filter=mismatch_filter,
+            predict=trained.predict,
         )
         controller.model = make_internal_model(identified, spec)
     true = replace_limits(truth, identified)

@@ -142,3 +142,20 @@ def test_the_default_window_holds_what_the_plant_s_dead_time_needs():
         assert window_inputs(None, plant, make_internal_model(plant, PREDICT)) == predicted
     assert window_inputs(6, fopdt, make_internal_model(fopdt, PREDICT)) == 6
     assert window_inputs(0, paper, None) == 0
+
+
+def test_evaluate_keeps_the_trained_prediction_unless_the_command_line_sets_it():
+    """``procrl.evaluate structure=internal_model structure.mismatch_filter=2`` on an actor
+    trained on the prediction: its window is the prediction's, as in training."""
+    from omegaconf import OmegaConf
+
+    from procrl.reports.evaluate import _keeping_prediction
+
+    node = OmegaConf.create({"kind": "internal_model", "trim_gain": 0.05, "predict": False})
+    trained = make_internal_model(PlantSpec(**PAPER), PREDICT)
+    assert _keeping_prediction(node, trained, ["structure.mismatch_filter=2"]).predict is True
+    assert _keeping_prediction(node, trained, ["structure.predict=false"]).predict is False
+    assert _keeping_prediction(node, None, []).predict is False  # the actor alone
+    alone = OmegaConf.create({"kind": "none"})
+    assert "predict" not in _keeping_prediction(alone, trained, [])
+    assert node.predict is False  # the config given is not changed

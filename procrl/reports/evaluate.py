@@ -31,7 +31,7 @@ import hydra
 import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
 from procrl.baselines.decentralised import (
@@ -114,6 +114,18 @@ def plant_node(cfg: DictConfig, run_cfg: DictConfig | None, overrides: Sequence[
     return node
 
 
+def _keeping_prediction(node: DictConfig, trained, overrides: Sequence[str]) -> DictConfig:
+    """The ``structure`` to evaluate in, with the trained model's ``predict`` unless the
+    command line sets it: an actor trained on the prediction reads its window only."""
+    named = any(o.lstrip("+~").startswith("structure.predict") for o in overrides)
+    if named or trained is None or node.get("kind") != "internal_model":
+        return node
+    node = node.copy()
+    with open_dict(node):
+        node.predict = bool(getattr(trained, "predict", False))
+    return node
+
+
 def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -> dict:
     """Compare the run's controller with the PI and the optimum; write the report into
     ``output_dir`` (hydra's folder for the evaluation).
@@ -131,7 +143,8 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         training_plant = make_plant(run_cfg.plant) if run_cfg is not None else None
         plant = make_plant(plant_node(cfg, run_cfg, overrides))
         if cfg.get("structure") is not None:  # around the actor, instead of the trained one
-            controller.model = make_structure(cfg.structure, training_plant or plant)
+            node = _keeping_prediction(cfg.structure, controller.model, overrides)
+            controller.model = make_structure(node, training_plant or plant)
     except (FileNotFoundError, ValueError) as error:
         raise EvaluationError(str(error)) from None
     _note_bounds(controller, plant)
