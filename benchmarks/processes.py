@@ -33,10 +33,12 @@ How to run
     ``python benchmarks/processes.py --out outputs/results/processes --seeds 0``
     trains what its folder lacks (``--parallel`` at a time; 5–10 min each on a 2-core
     CPU), then judges; ``--processes`` picks some, ``--variants`` the arms
-    (``printed``; ``predict``; ``no_predict``: the window of ``(ŷ, ê)`` now; ``window``:
-    no prediction and ``⌈θ⌉ + 1`` past inputs; ``predict_window``: both; ``explore``:
-    the exploration noise scaled to the input the set-points need), ``--markdown FILE``
-    writes the table there too.
+    (``printed``: the default, every input in flight; ``paper_window``: the paper's two
+    past inputs; ``predict``: the prediction over the dead time with two; ``window``:
+    ``⌈θ⌉ + 1`` past inputs; ``predict_window``: both; ``neighbours``: the prediction
+    trained with the dead time ±1 sample; ``explore``: the prediction with the
+    exploration noise scaled to the input the set-points need), ``--noise`` the record's,
+    ``--markdown FILE`` writes the table there too.
 """
 
 from __future__ import annotations
@@ -109,12 +111,13 @@ PAPER = Process(
     gain=0.05 / 0.14, time_constant=-1.0 / math.log(0.86), dead_time=2.0, span_ratio=40 / 14
 )
 CHOICES = {**PROCESSES, "paper": PAPER}  # --processes paper: identified from its own record
-VARIANTS = {  # overrides on the printed command
+VARIANTS = {  # overrides on the printed command (the default: every input in flight)
     "printed": [],
-    "predict": ["structure.predict=true"],
-    "no_predict": ["structure.predict=false"],
-    "window": ["structure.predict=false", "state.d_a={window}"],
+    "paper_window": ["state.d_a=2"],  # the paper's two past inputs
+    "predict": ["structure.predict=true"],  # ŷ(t+h|t) and the paper's two past inputs
+    "window": ["state.d_a={window}"],  # ⌈θ⌉ + 1 past inputs
     "predict_window": ["structure.predict=true", "state.d_a={window}"],
+    "neighbours": ["structure.predict=true", "plant.randomize.delay=[-1,1]"],
     # the exploration noise against the input the set-points need, as on the paper plant
     "explore": [
         "structure.predict=true",
