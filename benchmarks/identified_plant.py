@@ -137,6 +137,13 @@ def train(command: str, run_dir: Path, overrides: list[str]) -> Path:
     return run_dir
 
 
+def train_all(jobs: dict, parallel: int) -> dict:
+    """Every job ``(command, run_dir, overrides)`` trained, ``parallel`` at a time:
+    ``{key: run_dir}``."""
+    with ThreadPoolExecutor(parallel) as pool:
+        return dict(zip(jobs, pool.map(lambda job: train(*job), jobs.values()), strict=True))
+
+
 def residual_std(folder: Path) -> float:
     """The identified model's residual std: the record's measurement noise, as the
     engineer knows it from the data."""
@@ -282,8 +289,7 @@ def main() -> None:
                         f"seed={seed}",
                     ],
                 )
-    with ThreadPoolExecutor(args.parallel) as pool:
-        runs = dict(zip(jobs, pool.map(lambda job: train(*job), jobs.values()), strict=True))
+    runs = train_all(jobs, args.parallel)
     if args.train_only:
         return
     results: dict = {}

@@ -49,14 +49,13 @@ import json
 import math
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from identified_plant import table, train
+from identified_plant import table, train_all
 
 from procrl.baselines.pi import tune_pi
 from procrl.baselines.reference import RL
@@ -251,8 +250,7 @@ def main() -> None:
             for seed in args.seeds:
                 run_dir = out / name / variant / str(seed)
                 jobs[(name, variant, seed)] = (command, run_dir, [*overrides, f"seed={seed}"])
-    with ThreadPoolExecutor(args.parallel) as pool:
-        runs = dict(zip(jobs, pool.map(lambda job: train(*job), jobs.values()), strict=True))
+    runs = train_all(jobs, args.parallel)
     if args.train_only:
         return
     results: dict = {}
