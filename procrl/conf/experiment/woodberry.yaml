@@ -17,3 +17,5 @@ setpoint:
 state:  # the window spans the longest dead time (7 samples, xB from the reflux)
   d_y: 7
   d_a: 7
+structure:  # and each output sees its model predicted over its paired dead time (1, 3)
+  predict: true
