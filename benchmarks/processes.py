@@ -37,7 +37,8 @@ How to run
     past inputs; ``predict``: the prediction over the dead time with two; ``window``:
     ``⌈θ⌉ + 1`` past inputs; ``predict_window``: both; ``neighbours``: the prediction
     trained with the dead time ±1 sample; ``explore``: the prediction with the
-    exploration noise scaled to the input the set-points need), ``--noise`` the record's,
+    exploration noise scaled to the input the set-points need; ``reward_span``: the
+    reward's scale against the set-points' span), ``--noise`` the record's,
     ``--markdown FILE`` writes the table there too.
 """
 
@@ -117,6 +118,8 @@ VARIANTS = {  # overrides on the printed command (the default: every input in fl
     "window": ["state.d_a={window}"],  # ⌈θ⌉ + 1 past inputs
     "predict_window": ["structure.predict=true", "state.d_a={window}"],
     "neighbours": ["structure.predict=true", "plant.randomize.delay=[-1,1]"],
+    # the reward's scale against the set-points' span, as on the paper plant (0.1 on 0 … 5)
+    "reward_span": ["algo.reward_scale={reward_scale}"],
     # the exploration noise against the input the set-points need, as on the paper plant
     "explore": [
         "structure.predict=true",
@@ -134,7 +137,11 @@ def exploration(folder: Path) -> dict[str, str]:
     low, high = report["setpoints"]["low"], report["setpoints"]["high"]
     need = (high - low) / abs(report["parameters"]["gain"])
     share = min(1.0, PAPER_SPAN_PER_NEED * need / (U_MAX - U_MIN))
-    return {"sigma_init": f"{0.05 * share:.4g}", "sigma_end": f"{0.005 * share:.4g}"}
+    return {
+        "sigma_init": f"{0.05 * share:.4g}",
+        "sigma_end": f"{0.005 * share:.4g}",
+        "reward_scale": f"{0.1 * 5.0 / (high - low):.3g}",
+    }
 
 
 def step_test(process: Process, path: Path, noise: float, seed: int) -> Path:
