@@ -7,7 +7,9 @@ The actor's window holds ``(ŷ_t, ê_t)`` instead of ``(y_t, sp_t - y_t)``, with
 
     ``z_{t+1} = z_t + k_z · clip(sp_t - y_t, -b, b)``,
 
-frozen while ``u_t`` sits at a bound and the error pushes further (anti-windup).
+frozen while ``u_t`` sits at a bound and the error pushes further (anti-windup). With
+``predict`` the window holds the model's output over its dead time, ``ŷ(t + h | t)``,
+and the error against it instead (the Smith predictor's; :func:`procrl.runtime.prediction`).
 
 Why it is offset-free: at a rest point of the loop with the input inside its bounds,
 ``z`` is constant, so ``clip(sp - y) = 0``, i.e. ``sp = y`` exactly, whatever the actor's
