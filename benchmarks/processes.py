@@ -130,9 +130,10 @@ VARIANTS = {  # overrides on the printed command (the default: every input in fl
 PAPER_SPAN_PER_NEED = 40.0 / (5.0 / (0.05 / 0.14))  # its actuator over its set-points' input
 
 
-def exploration(folder: Path) -> dict[str, str]:
-    """The default σ (0.05, 0.005 of the actuator span) scaled to the input swing the
-    identified set-points need, as the paper plant's actuator is to its own."""
+def scaled(folder: Path) -> dict[str, str]:
+    """The arms' values scaled to the identified set-points as the paper plant's are to
+    its own: σ (0.05, 0.005 of the actuator span) to the input swing they need, the
+    reward's scale (0.1 on a span of 5) to their span."""
     report = json.loads((folder / "model" / "identification.json").read_text())
     low, high = report["setpoints"]["low"], report["setpoints"]["high"]
     need = (high - low) / abs(report["parameters"]["gain"])
@@ -252,8 +253,8 @@ def main() -> None:
         command = identify(name, out / name, args.noise, args.record_seed)
         window = math.ceil(CHOICES[name].dead_time) + 1  # the inputs in flight, and one
         for variant in args.variants:
-            scaled = exploration(out / name)
-            overrides = [o.format(window=window, **scaled) for o in VARIANTS[variant]]
+            values = scaled(out / name)
+            overrides = [o.format(window=window, **values) for o in VARIANTS[variant]]
             for seed in args.seeds:
                 run_dir = out / name / variant / str(seed)
                 jobs[(name, variant, seed)] = (command, run_dir, [*overrides, f"seed={seed}"])
