@@ -37,8 +37,8 @@ How to run
     past inputs; ``predict``: the prediction over the dead time with two; ``window``:
     ``⌈θ⌉ + 1`` past inputs; ``predict_window``: both; ``neighbours``: the prediction
     trained with the dead time ±1 sample; ``explore``: the prediction with the
-    exploration noise scaled to the input the set-points need; ``reward_span``: the
-    reward's scale against the set-points' span), ``--noise`` the record's,
+    exploration noise scaled to the input the set-points need; ``reward_fixed``: the
+    paper plant's reward scale 0.1 whatever the set-points' span), ``--noise`` the record's,
     ``--markdown FILE`` writes the table there too.
 """
 
@@ -118,8 +118,8 @@ VARIANTS = {  # overrides on the printed command (the default: every input in fl
     "window": ["state.d_a={window}"],  # ⌈θ⌉ + 1 past inputs
     "predict_window": ["structure.predict=true", "state.d_a={window}"],
     "neighbours": ["structure.predict=true", "plant.randomize.delay=[-1,1]"],
-    # the reward's scale against the set-points' span, as on the paper plant (0.1 on 0 … 5)
-    "reward_span": ["algo.reward_scale={reward_scale}"],
+    # the paper plant's reward scale whatever the set-points' span (the default: 0.5 / span)
+    "reward_fixed": ["algo.reward_scale=0.1"],
     # the exploration noise against the input the set-points need, as on the paper plant
     "explore": [
         "structure.predict=true",
@@ -132,8 +132,7 @@ PAPER_SPAN_PER_NEED = 40.0 / (5.0 / (0.05 / 0.14))  # its actuator over its set-
 
 def scaled(folder: Path) -> dict[str, str]:
     """The arms' values scaled to the identified set-points as the paper plant's are to
-    its own: σ (0.05, 0.005 of the actuator span) to the input swing they need, the
-    reward's scale (0.1 on a span of 5) to their span."""
+    its own: σ (0.05, 0.005 of the actuator span) to the input swing they need."""
     report = json.loads((folder / "model" / "identification.json").read_text())
     low, high = report["setpoints"]["low"], report["setpoints"]["high"]
     need = (high - low) / abs(report["parameters"]["gain"])
@@ -141,7 +140,6 @@ def scaled(folder: Path) -> dict[str, str]:
     return {
         "sigma_init": f"{0.05 * share:.4g}",
         "sigma_end": f"{0.005 * share:.4g}",
-        "reward_scale": f"{0.1 * 5.0 / (high - low):.3g}",
     }
 
 

@@ -119,12 +119,14 @@ class AlgoSettings:
     updates_per_frame: float  # gradient updates per collected frame
     batch_size: int  # transitions per update
     buffer_size: int  # replay capacity [transitions]
-    reward_scale: float  # rewards are stored multiplied by this
+    reward_scale: float | None  # rewards are stored multiplied by this (None: derived)
     policy_average: float  # EMA decay of the evaluated and shipped actor (0: off)
 
     def __post_init__(self) -> None:
-        for name in ("lr_actor", "lr_critic", "grad_clip", "reward_scale"):
+        for name in ("lr_actor", "lr_critic", "grad_clip"):
             _check("algo", name, getattr(self, name), float, 0.0, strict=True)
+        if self.reward_scale is not None:
+            _check("algo", "reward_scale", self.reward_scale, float, 0.0, strict=True)
         for name in ("frames_per_batch", "batch_size", "buffer_size"):
             _check("algo", name, getattr(self, name), int, 1)
         _check("algo", "init_random_frames", self.init_random_frames, int, 0)

@@ -22,7 +22,7 @@ GAMMA = 0.95  # algo/ddpg.yaml's
 def trained_setup(tmp_path):
     cfg = compose_config(tmp_path, "debug=smoke")
     s = setup(cfg, Settings.from_config(cfg))
-    s.buffer.extend(transitions(next(iter(s.collector)), s.d_a, cfg.algo.reward_scale))
+    s.buffer.extend(transitions(next(iter(s.collector)), s.d_a, s.reward_scale))
     s.collector.shutdown()
     with torch.no_grad():  # targets apart from the trained networks, as after training
         for p in s.objective.loss.target_value_network_params.values(True, True):

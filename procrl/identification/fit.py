@@ -32,6 +32,11 @@ DRIFT_SIGNIFICANCE = 3.0  # drift=auto keeps a trend beyond this many standard e
 # (below it a noiseless record's rounding would pass for a trend)
 DRIFT_RESOLUTION = 1e-6
 DRIFT_MODES = {"true": True, "false": False, "auto": "auto"}
+# model=auto reads a second lag shorter than this many sampling periods as none: its
+# pole exp(-dt/τ2) < 5e-5 is not seen at the sampling period, and beside it the dead
+# time trades against the lag (an SOPDT's θ is then barely determined), where the FOPDT
+# pins it
+NEGLIGIBLE_LAG = 0.1
 
 
 def identify(
@@ -51,7 +56,8 @@ def identify(
     ----------
     kind : {"fopdt", "sopdt", "auto"}
         The model; ``auto``: the one with the better held-out fit (Akaike's criterion on
-        the estimation part when nothing is held out).
+        the estimation part when nothing is held out), the FOPDT where the SOPDT's second
+        lag is under :data:`NEGLIGIBLE_LAG` periods.
     validation_fraction : float in [0, 0.5]
         Share of the record's end held out from the fit.
     max_dead_time : int >= 0 or None
@@ -83,11 +89,17 @@ def identify(
             f"data={record.source}: the fit failed numerically ({reason}); check the "
             "record's units and scale, or give a shorter max_dead_time"
         ) from None
-    if len(fits) == 1 or validation_fraction == 0:
-        return fits[0] if len(fits) == 1 else min(fits, key=lambda f: f.aic)
-    if all(f.fit_validation is not None for f in fits):
-        return max(fits, key=lambda f: f.fit_validation)
-    return min(fits, key=lambda f: f.aic)
+    if len(fits) == 1:
+        return fits[0]
+    fopdt = next((f for f in fits if f.model.kind == "fopdt"), None)
+    if validation_fraction > 0 and all(f.fit_validation is not None for f in fits):
+        best = max(fits, key=lambda f: f.fit_validation)
+    else:
+        best = min(fits, key=lambda f: f.aic)
+    second_lag = best.model.time_constants[1:]
+    if fopdt is not None and second_lag and second_lag[0] < NEGLIGIBLE_LAG * record.dt:
+        return fopdt
+    return best
 
 
 def _options(record: Record, kind, validation_fraction, max_dead_time, drift):

@@ -46,6 +46,28 @@ def make_replay_buffer(*, size: int, batch_size: int) -> TensorDictReplayBuffer:
     )
 
 
+PAPER_REWARD_SCALE = 0.1  # the paper plant's, on its set-points 0 … 5
+PAPER_SETPOINT_SPAN = 5.0
+
+
+def reward_scale(given: float | None, plant, setpoints) -> float:
+    """``algo.reward_scale``, or for ``null`` the paper's :data:`PAPER_REWARD_SCALE` on
+    its set-points' span of :data:`PAPER_SETPOINT_SPAN` carried to this plant's span,
+    ``0.5 / (high - low)``: the reward is the tracking error in the output's own units,
+    so the critic's ``Q`` is then as large against the span as on the paper plant,
+    whatever the units (an identified process trained for 46.6 … 53.1 gets 0.077, one for
+    11.7 … 84.6 gets 0.0068). A plant whose reward is already in its own scales
+    (``plant.y_scale``: the column, the reactor) and set-points without a range keep the
+    paper's."""
+    if given is not None:
+        return float(given)
+    low, high = getattr(setpoints, "low", None), getattr(setpoints, "high", None)
+    if getattr(plant, "y_scale", None) is not None or low is None or high is None:
+        return PAPER_REWARD_SCALE
+    span = float(high) - float(low)
+    return PAPER_REWARD_SCALE * PAPER_SETPOINT_SPAN / span if span > 0 else PAPER_REWARD_SCALE
+
+
 def transitions(batch: TensorDictBase, d_a: int, reward_scale: float = 1.0) -> TensorDictBase:
     """The entries of a collected batch that the losses read, flattened to transitions
     (with each copy's ``plant_parameters`` where the env observes them, for an

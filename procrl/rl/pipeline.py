@@ -42,7 +42,7 @@ from procrl.plant.disturbances import Disturbances
 from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import policy_keys
 from procrl.rl.agents import dims_from_env, make_actor, make_critic, noise_module
-from procrl.rl.data import make_collector, make_replay_buffer
+from procrl.rl.data import make_collector, make_replay_buffer, reward_scale
 from procrl.rl.evaluation import Evaluator
 from procrl.rl.losses import Objective, Optimizers, make_optimizers
 from procrl.runtime import OperatingPoint
@@ -71,6 +71,7 @@ class Setup:
     actor: torch.nn.Module
     evaluator: Evaluator
     d_a: int
+    reward_scale: float  # stored rewards' factor: algo.reward_scale or derived (reward_scale)
     average: AveragedModel | None = None  # EMA of the actor: what is evaluated and shipped
     pi: PIController | None = None  # the tuned PI, once tuned (tuned_pi)
     commit: str = field(default_factory=source_commit)  # the source that builds and trains
@@ -178,6 +179,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             point=point,
         ),
         d_a=d_a,
+        reward_scale=reward_scale(algo.reward_scale, plant, setpoints),
         average=make_policy_average(actor.module, algo.policy_average, warmup=True),
         pi=pi,
     )

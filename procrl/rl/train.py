@@ -132,7 +132,7 @@ def learn(
     done = batch["next", "done"]
     if done.any():
         progress.episode_return = batch["next", "episode_reward"][done].mean().item()
-    s.buffer.extend(transitions(batch, s.d_a, algo.reward_scale))
+    s.buffer.extend(transitions(batch, s.d_a, s.reward_scale))
     noise = noise_module(s.policy)
     anneal(noise, progress, batch.numel(), budget_used)
     scalars = {

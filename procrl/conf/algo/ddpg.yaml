@@ -11,7 +11,8 @@ init_random_frames: 2000     # uniform random inputs before the policy takes ove
 updates_per_frame: 0.5       # gradient updates per collected frame
 batch_size: 64               # transitions per update
 buffer_size: 100000          # replay capacity [transitions]
-reward_scale: 0.1            # rewards are stored multiplied by this (Q in smaller units)
+reward_scale: null           # rewards are stored multiplied by this (Q in smaller units);
+                             # null: 0.5 / the set-points' span (the paper's 0.1 on 0 … 5)
 policy_average: 0.999        # EMA decay of the evaluated and shipped actor, min(policy_average,
                              # (1 + n) / (10 + n)) after n updates (0: the actor itself)
 loss:
