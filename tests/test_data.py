@@ -7,9 +7,13 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
+from conftest import compose_config
+from procrl.config import Settings
+from procrl.plant.build import make_plant
 from procrl.plant.env import make_env
-from procrl.plant.setpoints import FixedSetpoints
-from procrl.rl.data import make_collector, make_replay_buffer, transitions
+from procrl.plant.setpoints import FixedSetpoints, PiecewiseConstantSetpoints
+from procrl.rl.data import make_collector, make_replay_buffer, reward_scale, transitions
+from procrl.rl.pipeline import setup
 
 
 def batch(rewards: list[float], done_at: int) -> TensorDict:
@@ -61,6 +65,40 @@ def test_transitions_carry_the_input_history_and_scale_the_reward():
     assert stored["u_history"].flatten().tolist() == [0.0, 1.0]
     assert stored["next", "u_history"].flatten().tolist() == [1.0, 2.0]
     assert stored["next", "reward"].flatten().tolist() == pytest.approx([0.1, -0.2])
+
+
+@pytest.mark.parametrize(
+    ("low", "high", "expected"), [(0.0, 5.0, 0.1), (46.551, 53.084, 0.5 / 6.533), (-1.0, 1.0, 0.25)]
+)
+def test_the_reward_scale_is_the_papers_against_the_setpoints_span(low, high, expected):
+    cfg = compose_config(None, "debug=smoke")
+    plant = make_plant(cfg.plant)
+    assert reward_scale(None, plant, PiecewiseConstantSetpoints(low, high)) == pytest.approx(
+        expected, rel=1e-12
+    )
+    assert reward_scale(0.3, plant, PiecewiseConstantSetpoints(low, high)) == 0.3  # as given
+    assert reward_scale(None, plant, PiecewiseConstantSetpoints(2.0, 2.0)) == 0.1  # no span
+
+
+def test_a_plant_with_its_own_scales_keeps_the_papers_reward_scale():
+    column = make_plant(compose_config(None, "experiment=woodberry").plant)
+    assert reward_scale(None, column, PiecewiseConstantSetpoints(-1.0, 1.0)) == 0.1
+
+
+@pytest.mark.parametrize(
+    ("overrides", "expected"),
+    [((), 0.1), (("setpoint.low=0", "setpoint.high=10"), 0.05), (("algo.reward_scale=0.5",), 0.5)],
+)
+def test_training_stores_rewards_scaled_by_the_derived_factor(tmp_path, overrides, expected):
+    cfg = compose_config(tmp_path, "debug=smoke", *overrides)
+    s = setup(cfg, Settings.from_config(cfg))
+    batch = next(iter(s.collector))
+    s.collector.shutdown()
+    assert s.reward_scale == pytest.approx(expected, rel=1e-12)
+    stored = transitions(batch, s.d_a, s.reward_scale)
+    raw = batch["next", "reward"].reshape(-1)
+    assert torch.allclose(stored["next", "reward"].reshape(-1), expected * raw)
+    assert raw.abs().max() > 0
 
 
 def test_replay_buffer_draws_batches_uniformly_and_keeps_the_newest_transitions():

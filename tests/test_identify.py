@@ -17,7 +17,7 @@ from scipy.signal import lfilter
 from conftest import run_main
 from procrl.identification.command import cli
 from procrl.identification.example import simulate, step_test, true_plant, write_csv
-from procrl.identification.fit import identify
+from procrl.identification.fit import NEGLIGIBLE_LAG, identify
 from procrl.identification.models import LagModel
 from procrl.identification.record import MIN_SAMPLES, Record
 
@@ -84,6 +84,35 @@ def test_a_second_order_process_fitted_by_an_fopdt_keeps_its_gain() -> None:
     assert fopdt.fit_validation >= 90
     best = identify(Record(u=u, y=y, dt=1.0), kind="auto")
     assert best.fit_validation >= fopdt.fit_validation  # the better held-out fit is chosen
+
+
+def _lag_record(gain: float, lags: tuple, dead_time: float, seed: int) -> Record:
+    """A step test of ``gain e^{-θ s} / Π(τ s + 1)``: 25 levels held 40 samples, noise of
+    2 % of the output's swing."""
+    model = LagModel(gain=gain, time_constants=lags, dead_time=dead_time, dt=1.0)
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.uniform(-0.5, 0.5, 25), 40)
+    u[:40] = 0.0
+    clean = model.simulate(u)
+    return Record(u=u, y=clean + rng.normal(0.0, 0.02 * np.ptp(clean), u.size), dt=1.0)
+
+
+def test_auto_reads_a_negligible_second_lag_as_an_fopdt_with_its_dead_time_pinned() -> None:
+    """An FOPDT (θ = 6) whose two-lag fit has a second lag of 0.05 samples and a held-out
+    fit better in the third decimal: auto keeps the FOPDT, whose dead time is exact."""
+    record = _lag_record(2.0, (10.0,), 6.0, seed=0)
+    sopdt, fopdt = identify(record, kind="sopdt"), identify(record, kind="fopdt")
+    assert sopdt.model.time_constants[1] < NEGLIGIBLE_LAG
+    assert sopdt.fit_validation > fopdt.fit_validation  # the held-out fit alone: sopdt
+    best = identify(record, kind="auto")
+    assert best.model.kind == "fopdt" and best.model.dead_time == pytest.approx(6.0, abs=1e-6)
+    assert best.std["dead_time"] < 0.5
+
+
+def test_auto_keeps_a_second_lag_the_record_shows() -> None:
+    best = identify(_lag_record(1.0, (6.0, 3.0), 2.0, seed=0), kind="auto")
+    assert best.model.kind == "sopdt"
+    assert best.model.time_constants[1] == pytest.approx(3.0, rel=0.3)
 
 
 @pytest.mark.slow
