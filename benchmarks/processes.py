@@ -27,7 +27,11 @@ What it measures
 
     The table: per process, variant and condition each seed's mean return, the PIs' and
     the optimum's, the gaps of the seeds' mean (% of their return), the seeds ahead of
-    both PIs and the worst steady-state error (``benchmarks/identified_plant.py``'s).
+    both PIs and the worst steady-state error (``benchmarks/identified_plant.py``'s: the
+    last 30 samples of each episode, or of each held set-point, where a slow loop may
+    still be settling); then each seed's offset at rest: the largest ``|sp - y|`` over
+    the last 30 samples of the constant set-points, the output step and the load step
+    run on for ``20 (τ + θ)`` samples (at least 400) after their last change.
 
 How to run
     ``python benchmarks/processes.py --out outputs/results/processes --seeds 0``
@@ -208,6 +212,21 @@ def conditions(cfg, process: Process, noise_std: float) -> dict:
     }, (low, high)
 
 
+def rest_conditions(protocols: dict, process: Process) -> dict:
+    """The three noiseless conditions that end at rest, run on for ``20 (τ + θ)`` samples
+    (at least 400) after their last change: where the loop comes to rest, the offset."""
+    settle = max(400, round(20 * (process.time_constant + process.dead_time)))
+    rest = {}
+    for name in ("constant", "output_step", "load_step"):
+        protocol = protocols[name]
+        last = max(
+            protocol.disturbance_time if protocol.disturbance_size else 0,
+            protocol.input_disturbance_time if protocol.input_disturbance_size else 0,
+        )
+        rest[name] = replace(protocol, steps=last + settle)
+    return rest
+
+
 def judge(run_dir: Path, process: Process, references: dict) -> dict:
     """The run's controller on the true process beside both PIs of its identified plant
     and the optimum (computed once per process: every seed shares the record)."""
@@ -230,7 +249,24 @@ def judge(run_dir: Path, process: Process, references: dict) -> dict:
     for name, protocol in protocols.items():
         report, _ = compare(controller, truth, protocol, optimum_horizon=None)
         rows[name] = {RL: report["controllers"][RL]["mean"], **references[key][name]}
-    return rows
+    offsets = {}
+    for name, protocol in rest_conditions(protocols, process).items():
+        report, _ = compare(controller, truth, protocol, optimum_horizon=None)
+        offsets[name] = report["controllers"][RL]["mean"]["ss_err"]
+    return rows, offsets
+
+
+def offset_table(offsets: dict) -> str:
+    """Per process and variant, each seed's largest ``|sp - y|`` at rest (the last 30
+    samples of :func:`rest_conditions`' runs) and the condition it is in."""
+    lines = ["| process | training | offset at rest, per seed | worst in |", "|---|---|---|---|"]
+    for (process, variant), runs in offsets.items():
+        worst = [max(run.items(), key=lambda item: item[1]) for run in runs]
+        lines.append(
+            f"| {process} | {variant} | {', '.join(f'{v:.4f}' for _, v in worst)} | "
+            f"{', '.join(name for name, _ in worst)} |"
+        )
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -260,15 +296,20 @@ def main() -> None:
     if args.train_only:
         return
     results: dict = {}
+    offsets: dict = {}
     references: dict = {}
     for (name, variant, _seed), run_dir in runs.items():
-        rows = judge(run_dir, CHOICES[name], references)
+        rows, rest = judge(run_dir, CHOICES[name], references)
         results.setdefault((name, variant), []).append(rows)
-    text = table(results)
+        offsets.setdefault((name, variant), []).append(rest)
+    text = table(results) + "\n\n" + offset_table(offsets)
     print(text)
     if args.markdown:
         args.markdown.write_text(text + "\n")
-        raw = {f"{p}/{v}": rows for (p, v), rows in results.items()}
+        raw = {
+            f"{p}/{v}": {"conditions": rows, "offsets": offsets[(p, v)]}
+            for (p, v), rows in results.items()
+        }
         args.markdown.with_suffix(".json").write_text(json.dumps(raw, indent=2))
 
 
