@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from procrl.drift import monitor_for
+
 # What procrl.export writes and this module reads (kept here: procrl.files imports torch).
 ONNX_FILE = "controller.onnx"  # the exported controller in a run directory
 FORMAT = "procrl.onnx_controller"
@@ -931,6 +933,9 @@ class OnnxController:
         self.window_padding = window_padding
         self.metadata = dict(metadata or {})
         self.model = model
+        # whether the model still matches the plant (procrl.drift); control does not read it
+        training = _json(self.metadata.get(META_TRAINING)) or {}
+        self.drift = monitor_for(model, training.get("noise_std", 0.0))
         if operating_point is not None and self.vector:
             raise ValueError(
                 "an operating point is a one-loop controller's: this one has "
@@ -985,6 +990,8 @@ class OnnxController:
         self._held, self._bump = None, None
         if self.model is not None:
             self.model.reset()
+        if self.drift is not None:
+            self.drift.reset()
 
     @property
     def u_rest(self):
@@ -1031,6 +1038,8 @@ class OnnxController:
             y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
             u = u - self._point.u
         u = self._clip_deviation(u)
+        if self.drift is not None:  # the samples it did not control are a gap
+            self.drift.gap()
         self._held, self._bump = (u if self.tracks else None), None
         if self.model is not None and not keep_model:
             self.model.rest(u, y)
@@ -1042,6 +1051,8 @@ class OnnxController:
         if not np.all(np.isfinite(u)):
             return
         held = self._clip_deviation(u - self._point.u)
+        if self.drift is not None:
+            self.drift.gap()
         if self._held is not None:  # resumed, not yet stepped: the next write is this one
             self._held = held
         if self.model is not None:
@@ -1059,6 +1070,8 @@ class OnnxController:
             self._check_finite("step", y, setpoint)
             y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
         self.state.push(y=y, setpoint=setpoint, model=self.model, y_aux=y_aux)
+        if self.drift is not None:
+            self.drift.update(y=y, y_model=self.model.y_model, setpoint=setpoint)
         self.session.run_with_iobinding(self._binding)
         clipped = np.clip(self._u_array[0], *self._bounds)
         u_value = clipped.astype(np.float64) if self.vector else float(clipped[0])

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from procrl.drift import monitor_for
 from procrl.files import BEST_FILE, write_atomic
 from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
 from procrl.runtime import (
@@ -61,6 +62,8 @@ class Controller:
         self.spec, self.dims = spec, dims
         self.metadata = dict(metadata or {})
         self.model = model
+        # whether the model still matches the plant (procrl.drift); control does not read it
+        self.drift = monitor_for(model, self.metadata.get("noise_std", 0.0))
         self.vector = dims.n_u > 1 or dims.n_features - model_features(model) > 2
         if operating_point is not None and self.vector:
             raise ValueError("an operating point is a one-loop controller's")
@@ -99,6 +102,8 @@ class Controller:
         self.state.reset()
         if self.model is not None:
             self.model.reset()
+        if self.drift is not None:
+            self.drift.reset()
 
     def step(self, *, y, setpoint, y_aux=None):
         """The input ``u_t`` for the measured output ``y_t`` and set-point ``sp_t``.
@@ -115,6 +120,8 @@ class Controller:
             )
         y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
         self.state.push(y=y, setpoint=setpoint, model=self.model)
+        if self.drift is not None:
+            self.drift.update(y=y, y_model=self.model.y_model, setpoint=setpoint)
         # copies (float32): the state's arrays move on in place at the next sample
         inputs = [torch.tensor(self.state.window)]
         if self.dims.d_a:
@@ -132,6 +139,8 @@ class Controller:
             "Controller.step", self.dims.n_features, y, setpoint, y_aux
         )
         self.state.push(y=y, setpoint=setpoint, model=self.model, y_aux=y_aux)
+        if self.drift is not None:
+            self.drift.update(y=y, y_model=self.model.y_model, setpoint=setpoint)
         inputs = [torch.tensor(self.state.window)]
         if self.dims.d_a:
             inputs.append(torch.tensor(self.state.u_history))

@@ -55,8 +55,10 @@ class Evaluator:
         protocols: tuple[Protocol, Protocol] = (VALIDATION, TEST),
         family_cells: list[dict] | None = None,
         operating_point: OperatingPoint | None = None,
+        noise_std: float = 0.0,
     ) -> None:
         self.operating_point = operating_point  # the shipped controller's units
+        self.noise_std = noise_std  # the measurement noise trained or identified with
         windows = dict(d_y=dims.window - 1, d_a=dims.d_a, padding=spec.window_padding, model=model)
         base_validation, test = protocols
         validation = replace(
@@ -139,6 +141,7 @@ class Evaluator:
             "frames": frames,
             "validation_return": report["validation"]["return"],
             "test_return": report["test"]["return"],
+            "noise_std": self.noise_std,  # what the drift monitor's threshold reads
         }
         model = copy.deepcopy(self.model)
         return Controller(

@@ -7,6 +7,8 @@ config tree; every builder they call takes typed arguments.
 
 from __future__ import annotations
 
+import contextlib
+import json
 import logging
 import math
 import warnings
@@ -177,6 +179,7 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
             setpoints,
             family=validation_family(cfg, plant),
             point=point,
+            noise_std=measurement_noise(cfg, settings),
         ),
         d_a=d_a,
         reward_scale=reward_scale(algo.reward_scale, plant, setpoints),
@@ -205,6 +208,7 @@ def make_evaluator(
     setpoints: object = None,
     family: list[dict] | None = None,
     point: OperatingPoint | None = None,
+    noise_std: float = 0.0,
 ) -> Evaluator:
     """The greedy evaluation on the validation protocol (with the training's noise and
     fixed disturbance) and the public test (the paper's, or one placed in the training
@@ -221,7 +225,20 @@ def make_evaluator(
         protocols=make_protocols(plant, setpoints, point),
         family_cells=family,
         operating_point=point,
+        noise_std=noise_std,
     )
+
+
+def measurement_noise(cfg: DictConfig, settings: Settings) -> float:
+    """The measurement noise's std the controller is trained with (``env.noise_std``) or
+    its plant was identified with (the fit's residual std), whichever is larger."""
+    noise = float(settings.env.noise_std)
+    report = cfg.plant.get("identification")
+    if report:
+        # a moved or foreign report: the training noise alone
+        with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
+            noise = max(noise, float(json.loads(Path(report).read_text())["residual_std"]))
+    return noise
 
 
 def validation_family(cfg: DictConfig, plant: PlantSpec) -> list[dict] | None:
