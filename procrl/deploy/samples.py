@@ -12,6 +12,7 @@ import numpy as np
 
 from procrl.deploy.client import PROG
 from procrl.deploy.supervisor import (
+    MODEL_DRIFT,
     Decision,
     Reading,
 )
@@ -29,11 +30,12 @@ COLUMNS = (
     "written",  # 1 if u was written to the plant in this sample, else 0
     "source",  # rl, pi or hold
     "status",  # ok, or the sample's events joined by ';'
+    "drift",  # the drift monitor's statistic, z² of the model's gain error (procrl.drift)
 )
 # the columns that hold one value per output or input: for a controller of several
 # loops each becomes one column per signal, "<column>.<name>" (e.g. y.xD, u.R), and the
 # measured outputs without a set-point follow y as y_aux.<name>
-PER_OUTPUT = ("y", "setpoint_read", "setpoint")
+PER_OUTPUT = ("y", "setpoint_read", "setpoint", "drift")
 PER_INPUT = ("u_before", "u")
 
 
@@ -129,11 +131,12 @@ class SampleLog:
                 int(written),
                 decision.source,
                 decision.status,
+                *_cells(decision.drift, n_y),
             ]
         )
         for counter in (self._window, self.totals):
             counter[decision.source] += 1
-            counter["faults"] += decision.status not in ("ok", "resumed")
+            counter["faults"] += any(e not in ("resumed", MODEL_DRIFT) for e in decision.events)
         self._note_events(sample, decision)
         if elapsed >= self._next_report:
             self._next_report += self.report_every
@@ -141,11 +144,29 @@ class SampleLog:
             self._window.clear()
 
     def _note_events(self, sample: int, decision: Decision) -> None:
-        """Log each kind of fault when it starts and when it clears (not every sample)."""
+        """Log each kind of fault when it starts and when it clears (not every sample);
+        the drift monitor's flag when it rises and when the model matches again, which
+        a sample the controller did not act on says nothing of."""
         now = {e for e in decision.events if e != "resumed"}
+        if decision.source != "rl" and MODEL_DRIFT in self._events:
+            now.add(MODEL_DRIFT)  # not judged in this sample: as it was
         for event in sorted(now - self._events):
+            if event == MODEL_DRIFT:
+                log.warning(
+                    "sample %d: %s: the internal model no longer matches the plant (the "
+                    "last two set-point responses agree, docs/deploy.md); the controller "
+                    "acts as before",
+                    sample,
+                    event,
+                )
+                continue
             log.warning("sample %d: %s (%s, u=%s)", sample, event, decision.source, decision.u)
         for event in sorted(self._events - now):
+            if event == MODEL_DRIFT:
+                log.warning(
+                    "sample %d: %s cleared: the model matches the plant again", sample, event
+                )
+                continue
             log.warning("sample %d: %s cleared", sample, event)
         self._events = now
 

@@ -16,7 +16,10 @@ The rules, per sample:
   (``trained_range``): the PI acts until the output is back;
 - a set-point outside ``setpoint_range`` (what the controller was trained for): clip it;
 - otherwise the learned controller; a non-finite input from it: hold, or the PI;
-- every input is clipped to the controller's bounds and is finite.
+- every input is clipped to the controller's bounds and is finite;
+- when the controller's drift monitor (:mod:`procrl.drift`) finds that its internal
+  model no longer matches the plant, the sample says so (``model_drift``); the input
+  is the controller's all the same.
 
 The input the plant holds is read with every sample: when it is not the one last
 written (a restarted server, an operator's move), the loop continues from it
@@ -41,6 +44,7 @@ import numpy as np
 from procrl.runtime import DecentralisedPI, OnnxController, PIController
 
 RL, PI, HOLD = "rl", "pi", "hold"  # who chose the input of a sample
+MODEL_DRIFT = "model_drift"  # the sample's event while the drift monitor flags the model
 FALLBACKS = ("hold", "pi")
 # |u read - u written| within this fraction of the input span is the same input (a u
 # node of single precision rounds what was written)
@@ -88,6 +92,8 @@ class Decision:
     setpoint: Any = None  # the set-point used (clipped)
     u_before: Any = None  # the input the plant had before this sample
     events: list[str] = field(default_factory=list)
+    # the drift monitor's statistic after this sample, per output (None: not updated)
+    drift: Any = None
 
     @property
     def status(self) -> str:
@@ -198,6 +204,13 @@ class Supervisor:
             return self._fall_back(decision, y, setpoint, previous)
         self._fresh = True
         decision.u, decision.source = self._clip(u), RL
+        monitor = self.controller.drift
+        if monitor is not None:  # what it says of the model; the input stays the controller's
+            decision.drift = (
+                monitor.statistic.copy() if self.controller.vector else float(monitor.statistic[0])
+            )
+            if monitor.drifted.any():
+                decision.events.append(MODEL_DRIFT)
         return decision
 
     def applied(self, written: bool) -> None:
