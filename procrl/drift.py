@@ -189,9 +189,10 @@ class DriftMonitor:
         self.drifted = np.zeros(self.n_y, dtype=bool)
 
     def gap(self) -> None:
-        """Samples the loop did not control (a hold, a fault, manual mode): the response
-        under way and the levels are dropped; the last measured response and the flag
-        stay."""
+        """The internal model restarted (the loop resumed after samples whose inputs it
+        did not follow: manual mode, a write that failed): the response under way and
+        the levels are dropped; the last measured response and the flag stay. A sample
+        without a trustworthy ``y`` is simply not given to :meth:`update`."""
         self._m.clear()
         self._y.clear()
         self._setpoint, self._current = None, None
@@ -225,7 +226,7 @@ class DriftMonitor:
     def _start_response(self) -> None:
         if self._current is not None and np.any(np.isfinite(self._current.theta)):
             self._previous = self._current  # a response measured at rest
-        resting = len(self._y) > self.window and self._at_rest(self._previous_move())
+        resting = len(self._y) >= self.window and self._at_rest(self._previous_move())
         if not resting:
             self._current = None  # the loop was still moving: no baseline
             return

@@ -1038,7 +1038,7 @@ class OnnxController:
             y, setpoint = self._point.deviation(y=y, setpoint=setpoint)
             u = u - self._point.u
         u = self._clip_deviation(u)
-        if self.drift is not None:  # the samples it did not control are a gap
+        if self.drift is not None and not keep_model:  # the model restarts: a gap
             self.drift.gap()
         self._held, self._bump = (u if self.tracks else None), None
         if self.model is not None and not keep_model:
@@ -1051,8 +1051,6 @@ class OnnxController:
         if not np.all(np.isfinite(u)):
             return
         held = self._clip_deviation(u - self._point.u)
-        if self.drift is not None:
-            self.drift.gap()
         if self._held is not None:  # resumed, not yet stepped: the next write is this one
             self._held = held
         if self.model is not None:

@@ -293,6 +293,44 @@ def test_serve_settles_the_plant_and_its_log_replays_exactly(exported, certifica
     assert "accepting the server's certificate" not in log  # it was pinned
 
 
+DRIFT_STEPS = 640
+OPERATOR = (
+    "setpoint_changes=[{at: 30, value: 3}, {at: 160, value: 1}, {at: 290, value: 4}, "
+    "{at: 420, value: 0}, {at: 550, value: 5}]"
+)
+
+
+@pytest.mark.realtime
+def test_serve_logs_the_drift_statistic_and_flags_a_drifted_plant_once(paper_run, tmp_path):
+    """The default controller (the internal model) on the paper plant with its gain
+    × 0.75, noise of 1 % of the set-points' span, an operator's five set-point changes:
+    ``model_drift`` from the second response on, one warning on the console and in
+    serve.log; control is the controller's throughout. The nominal plant: no flag."""
+    logs = {}
+    for name, plant in (("drifted", ["plant.num=[0.0375]"]), ("nominal", [])):
+        port, log = free_port(), tmp_path / name
+        settings = ("security=none", "wait_for_client=true", "noise_std=0.05", OPERATOR)
+        with plant_server(port, *settings, *plant, setpoint=0.0):
+            result = serve(paper_run, port, log, "security=none", f"steps={DRIFT_STEPS}")
+        assert result.returncode == 0, result.stderr
+        logs[name] = (samples(log), result, (log / "serve.log").read_text())
+    rows, result, serve_log = logs["drifted"]
+    flagged = [int(row["sample"]) for row in rows if "model_drift" in row["events"]]
+    # not before two responses (the smoke controller moves the output little: when
+    # within those is benchmarks/drift_monitor.py's and test_drift's to say)
+    assert flagged and flagged[0] > 160, flagged[:3]
+    assert flagged == list(range(flagged[0], DRIFT_STEPS))  # it stays
+    assert all(row["source"] == RL and row["u"] is not None for row in rows)
+    statistic = [float(row["drift"]) for row in rows if row["drift"]]
+    assert len(statistic) == len(rows) and max(statistic) > 23.93
+    warning = "model_drift: the internal model no longer matches the plant"
+    assert serve_log.count(warning) == 1
+    assert warning in result.stdout + result.stderr
+    nominal, _, nominal_log = logs["nominal"]
+    assert not any("model_drift" in row["events"] for row in nominal)
+    assert "model_drift" not in nominal_log
+
+
 FAULTS = (
     "faults=[{at: 40, samples: 3, y: .nan}, {at: 60, samples: 2, y: 1000}, {at: 80, stall: 1.0}]"
 )
@@ -613,6 +651,10 @@ def test_a_run_without_its_onnx_file_names_the_export_command(tmp_path):
         (["initial_setpoint=abc"], "initial_setpoint='abc' must be a finite number"),
         (["steps=0"], "steps=0 must be a whole number >= 1"),
         (["disturbance.time=-2"], "disturbance.time=-2 must be a whole number >= 0"),
+        (["setpoint_changes=3"], "setpoint_changes=3 must be a list"),
+        (["setpoint_changes=[{at: 3}]"], "write {at: <sample>, value: <number>}"),
+        (["setpoint_changes=[{at: -3, value: 1}]"], "setpoint_changes[0].at=-3 must be a whole"),
+        (["setpoint_changes=[{at: 3, value: x}]"], "value='x' must be a finite"),
     ],
 )
 def test_bad_plant_server_settings_are_named(overrides, message):

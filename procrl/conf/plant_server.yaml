@@ -23,6 +23,9 @@ input_disturbance:         # a step added to every applied input from sample `ti
 # `y` is published instead of every measured output for `samples` samples; `stall` freezes the
 # server (no answers) for that many seconds.
 faults: []
+# Set-point changes the server writes itself, e.g. '[{at: 50, value: 3}, {at: 200, value: 1}]'
+# (a value for every tracked output, or a list of one per output): an operator on a bench.
+setpoint_changes: []
 wait_for_client: false     # true: the plant's clock starts at the first write to u
 steps: null                # plant samples to serve; null: until SIGINT or SIGTERM
 seed: 0                    # of the measurement noise

@@ -215,9 +215,12 @@ def _whole(name: str, value: Any, low: int) -> int:
     return value
 
 
-def check(cfg: DictConfig) -> tuple[list[Fault], Security, tuple[str, str] | None]:
+def check(
+    cfg: DictConfig,
+) -> tuple[list[Fault], Security, tuple[str, str] | None, list[tuple[int, list[float]]]]:
     """Every setting but the plant's own (``procrl.rl.pipeline.make_plant`` checks those),
-    before anything is built: the faults, the security and its credentials."""
+    before anything is built: the faults, the security and its credentials, the
+    set-point changes."""
     listed = OmegaConf.to_container(cfg.faults) if OmegaConf.is_list(cfg.faults) else None
     if listed is None:
         raise PlantServerError(
@@ -241,8 +244,29 @@ def check(cfg: DictConfig) -> tuple[list[Fault], Security, tuple[str, str] | Non
         _whole("steps", cfg.steps, 1)
     if not isinstance(cfg.wait_for_client, bool):
         raise PlantServerError(f"wait_for_client={cfg.wait_for_client!r} must be true or false")
+    changes = setpoint_changes(cfg)
     security = Security.from_config(OmegaConf.to_container(cfg.security, resolve=True))
-    return faults, security, credentials(security)
+    return faults, security, credentials(security), changes
+
+
+def setpoint_changes(cfg: DictConfig) -> list[tuple[int, list[float]]]:
+    """``setpoint_changes``: ``(sample, values)`` in time order, the set-point nodes
+    written by the server at those samples (an operator on a test bench)."""
+    node = cfg.get("setpoint_changes", [])
+    listed = OmegaConf.to_container(node) if OmegaConf.is_list(node) else None
+    if listed is None:
+        raise PlantServerError(
+            f"setpoint_changes={node!r} must be a list, e.g. '[{{at: 50, value: 3}}]'"
+        )
+    changes = []
+    for index, change in enumerate(listed):
+        where = f"setpoint_changes[{index}]"
+        if not isinstance(change, dict) or set(change) != {"at", "value"}:
+            raise PlantServerError(f"{where}={change!r}: write {{at: <sample>, value: <number>}}")
+        _whole(f"{where}.at", change["at"], 0)
+        values = change["value"] if isinstance(change["value"], list) else [change["value"]]
+        changes.append((change["at"], [_finite(f"{where}.value", v) for v in values]))
+    return sorted(changes, key=lambda change: change[0])
 
 
 async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> None:
@@ -250,7 +274,7 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
     from asyncua import Server, ua
 
     stop = stop or asyncio.Event()
-    faults, security, user = check(cfg)
+    faults, security, user, changes = check(cfg)
     plant = SimulatedPlant(cfg)
     server = Server(user_manager=_OneUser(*user) if user else None)
     await server.init()
@@ -272,6 +296,12 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
             nodes[group].append(node)
             if group != "measured":
                 await node.set_writable()
+    for at, values in changes:
+        if len(values) not in (1, len(nodes["setpoint"])):
+            raise PlantServerError(
+                f"setpoint_changes at {at}: {len(values)} values for "
+                f"{len(nodes['setpoint'])} tracked outputs: give one, or one per output"
+            )
     nodes[SAMPLE] = await folder.add_variable(
         ua.NodeId(SAMPLE, index), SAMPLE, ua.Variant(0, ua.VariantType.Int64)
     )
@@ -293,7 +323,7 @@ async def serve_plant(cfg: DictConfig, stop: asyncio.Event | None = None) -> Non
     if cfg.wait_for_client:
         await _first_input(server, nodes["u"], stop)
     try:
-        await _step_forever(cfg, plant, nodes, faults, cfg.period, stop)
+        await _step_forever(cfg, plant, nodes, (faults, changes), cfg.period, stop)
     finally:
         # asyncua's stop waits for its clients' sessions to time out (seconds): the
         # process ends anyway, which closes every connection at once
@@ -322,9 +352,10 @@ async def _first_input(server: Any, u_nodes: list[Any], stop: asyncio.Event) -> 
     server.unsubscribe_server_callback(CallbackType.PostWrite, on_write)
 
 
-async def _step_forever(cfg, plant, nodes, faults, period, stop) -> None:
+async def _step_forever(cfg, plant, nodes, events, period, stop) -> None:
     from asyncua import ua
 
+    faults, changes = events
     loop = asyncio.get_running_loop()
     tick, count = loop.time(), 0
     warned = False
@@ -356,6 +387,11 @@ async def _step_forever(cfg, plant, nodes, faults, period, stop) -> None:
                     measured = [fault.y] * len(measured)
                 elif fault.stall is not None and plant.sample == fault.at:
                     time.sleep(fault.stall)  # blocks the server's loop: nobody is answered
+        for at, values in changes:
+            if at == plant.sample:  # the operator moves the set-point(s)
+                values = values if len(values) > 1 else values * len(nodes["setpoint"])
+                for node, value in zip(nodes["setpoint"], values, strict=True):
+                    await node.write_value(ua.Variant(value, ua.VariantType.Double))
         for node, value in zip(nodes["measured"], measured, strict=True):
             await node.write_value(ua.Variant(value, ua.VariantType.Double))
         await nodes[SAMPLE].write_value(ua.Variant(plant.sample, ua.VariantType.Int64))
