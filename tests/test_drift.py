@@ -6,9 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from procrl.drift import GAIN_TOLERANCE, DriftMonitor, monitor_for, settling_samples
 from procrl.rl.controller import Controller
-from procrl.runtime import ONNX_FILE, InternalModel, OnnxController
+from procrl.runtime import DRIFT_GAIN_TOLERANCE as GAIN_TOLERANCE
+from procrl.runtime import (
+    ONNX_FILE,
+    DriftMonitor,
+    InternalModel,
+    OnnxController,
+    monitor_for,
+    settling_samples,
+)
 
 GAIN, POLE, DELAY = 0.05 / 0.14, 0.86, 2  # the paper plant 0.05 z^-3 / (1 - 0.86 z^-1)
 NOISE = 0.05  # 1 % of the set-points' span

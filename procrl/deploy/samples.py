@@ -30,7 +30,7 @@ COLUMNS = (
     "written",  # 1 if u was written to the plant in this sample, else 0
     "source",  # rl, pi or hold
     "status",  # ok, or the sample's events joined by ';'
-    "drift",  # the drift monitor's statistic, z² of the model's gain error (procrl.drift)
+    "drift",  # z² of the model's gain error (procrl.runtime.DriftMonitor's statistic)
 )
 # the columns that hold one value per output or input: for a controller of several
 # loops each becomes one column per signal, "<column>.<name>" (e.g. y.xD, u.R), and the

@@ -17,7 +17,7 @@ The rules, per sample:
 - a set-point outside ``setpoint_range`` (what the controller was trained for): clip it;
 - otherwise the learned controller; a non-finite input from it: hold, or the PI;
 - every input is clipped to the controller's bounds and is finite;
-- when the controller's drift monitor (:mod:`procrl.drift`) finds that its internal
+- when the controller's drift monitor (:class:`procrl.runtime.DriftMonitor`) finds that its internal
   model no longer matches the plant, the sample says so (``model_drift``); the input
   is the controller's all the same.
 

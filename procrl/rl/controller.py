@@ -10,7 +10,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from procrl.drift import monitor_for
 from procrl.files import BEST_FILE, write_atomic
 from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
 from procrl.runtime import (
@@ -20,6 +19,7 @@ from procrl.runtime import (
     checked_sample,
     model_features,
     model_from_dict,
+    monitor_for,
 )
 
 
@@ -62,7 +62,7 @@ class Controller:
         self.spec, self.dims = spec, dims
         self.metadata = dict(metadata or {})
         self.model = model
-        # whether the model still matches the plant (procrl.drift); control does not read it
+        # whether the model still matches the plant (DriftMonitor); control does not read it
         self.drift = monitor_for(model, self.metadata.get("noise_std", 0.0))
         self.vector = dims.n_u > 1 or dims.n_features - model_features(model) > 2
         if operating_point is not None and self.vector:
