@@ -177,3 +177,16 @@ def test_the_torch_and_the_onnx_controller_monitor_alike(paper_run) -> None:
             assert torch_controller.drift.estimate[0] == pytest.approx(-0.25, abs=0.05)
     np.testing.assert_allclose(seen["onnx"], seen["torch"], rtol=1e-3, atol=1e-6)
     assert GAIN_TOLERANCE < 0.25
+
+
+def test_each_output_of_several_is_judged_on_its_own() -> None:
+    """Two outputs, one set-point schedule: output 0's plant 30 % above its model, output
+    1's as modelled."""
+    sp = setpoints(1_500, seed=8)
+    y0, model0 = pi_loop(sp, gain=1.3, seed=9)
+    y1, model1 = pi_loop(sp, seed=10)
+    monitor = DriftMonitor(n_y=2, settle=23, noise_std=[NOISE, NOISE])
+    for t in range(sp.size):
+        monitor.update(y=[y0[t], y1[t]], y_model=[model0[t], model1[t]], setpoint=[sp[t], sp[t]])
+    assert monitor.drifted.tolist() == [True, False]
+    assert monitor.estimate[0] == pytest.approx(0.3, abs=0.05)
