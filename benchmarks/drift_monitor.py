@@ -90,7 +90,7 @@ def run_loop(truth: PlantSpec, sp: np.ndarray, noise: float, rng, controller=Non
             model.hold(u)
         else:
             u = controller.step(y=y, setpoint=sp[t])
-            flags[t] = bool(monitor.drifted.any())
+            flags[t] = monitor.flagged
         plant.advance(u + extra)
     return flags
 

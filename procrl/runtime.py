@@ -894,10 +894,10 @@ class _Ring:
     """The last ``size`` rows of ``n`` values, with their sum kept as they come (numpy:
     a deque of arrays would cost a conversion every sample)."""
 
-    def __init__(self, size: int, n: int) -> None:
+    def __init__(self, size: int, n: int, *, keep_sum: bool = True) -> None:
         self.rows = np.zeros((size, n))
         self.total = np.zeros(n)
-        self.size, self.count, self.next = size, 0, 0
+        self.size, self.count, self.next, self.keep_sum = size, 0, 0, keep_sum
 
     def __len__(self) -> int:
         return self.count
@@ -908,11 +908,13 @@ class _Ring:
         self.count, self.next = 0, 0
 
     def append(self, row: np.ndarray) -> None:
-        self.total += row - self.rows[self.next]
+        if self.keep_sum:
+            self.total += row - self.rows[self.next]
         self.rows[self.next] = row
         self.next = (self.next + 1) % self.size
-        self.count = min(self.count + 1, self.size)
-        if self.next == 0:  # once a turn, the sum afresh: no rounding carried for ever
+        if self.count < self.size:
+            self.count += 1
+        if self.keep_sum and self.next == 0:  # the sum afresh once a turn: no rounding kept
             self.total = self.rows.sum(axis=0)
 
     @property
@@ -1029,9 +1031,9 @@ class DriftMonitor:
 
     def reset(self) -> None:
         """No history: the next sample is the first of the loop."""
-        self._m = _Ring(self.window + 1, self.n_y)  # m_t, the last window + 1 samples
-        self._y = _Ring(self.window + 1, self.n_y)  # ŷ_t
-        self._changes = _Ring(DRIFT_NOISE_SAMPLES, self.n_y)  # m_t - m_{t-1}
+        # (m_t, ŷ_t) of the last window + 1 samples, and m_t - m_{t-1} of the last 500
+        self._levels_ring = _Ring(self.window + 1, 2 * self.n_y)
+        self._changes = _Ring(DRIFT_NOISE_SAMPLES, self.n_y, keep_sum=False)
         self._sigma, self._sigma_at = self.noise_std, -1
         self._setpoint: np.ndarray | None = None
         self._current: _Response | None = None
@@ -1040,46 +1042,54 @@ class DriftMonitor:
         self.statistic = np.zeros(self.n_y)  # the pooled z² (0: no two responses yet)
         self.estimate = np.full(self.n_y, np.nan)  # the pooled θ̄, K / K̂ - 1
         self.drifted = np.zeros(self.n_y, dtype=bool)
+        self.flagged = False  # any output's model flagged: drifted.any()
 
     def gap(self) -> None:
         """The internal model restarted (the loop resumed after samples whose inputs it
         did not follow: manual mode, a write that failed): the response under way and
         the levels are dropped; the last measured response and the flag stay. A sample
         without a trustworthy ``y`` is simply not given to :meth:`update`."""
-        self._m.clear()
-        self._y.clear()
+        self._levels_ring.clear()
         self._setpoint, self._current = None, None
 
     def update(self, *, y, y_model, setpoint) -> bool:
         """One sample of the loop: the measured ``y_t``, the model's ``ŷ_t`` and the
         set-point ``sp_t`` (numbers, or arrays of ``n_y``). Returns whether any output's
         model is flagged as drifted after it."""
-        y = np.atleast_1d(np.asarray(y, dtype=float))
-        y_model = np.atleast_1d(np.asarray(y_model, dtype=float))
-        setpoint = np.atleast_1d(np.asarray(setpoint, dtype=float))
-        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(y_model))):
-            return bool(self.drifted.any())  # a sample the loop did not trust
+        # a few numpy calls a sample: on arrays of one or two values each costs more than
+        # the arithmetic (the whole update stays within a fraction of the actor's step)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        y_model = np.asarray(y_model, dtype=float).reshape(-1)
+        setpoint = np.asarray(setpoint, dtype=float).reshape(-1)
+        if not math.isfinite(float(y.sum() + y_model.sum())):
+            return self.flagged  # a sample the loop did not trust
         mismatch = y - y_model
-        if len(self._m):
-            self._changes.append(mismatch - self._m.last)
-        if self._setpoint is not None and np.any(setpoint != self._setpoint):
+        ring = self._levels_ring
+        if ring.count:
+            self._changes.append(mismatch - ring.last[: self.n_y])
+        if self._setpoint is not None and (setpoint != self._setpoint).any():
             self._start_response()
         self._setpoint = setpoint
-        self._m.append(mismatch)
-        self._y.append(y_model)
+        ring.append(np.concatenate((mismatch, y_model)))
         self._t += 1
         if self._current is not None:
             self._measure(self._current)
-        return bool(self.drifted.any())
+        return self.flagged
+
+    def _model_output(self, *, last: bool) -> np.ndarray:
+        """``ŷ`` of the newest sample held, or of the oldest."""
+        ring = self._levels_ring
+        return (ring.last if last else ring.first)[self.n_y :]
 
     def _levels(self) -> tuple[np.ndarray, np.ndarray]:
         """The means of ``m`` and ``ŷ`` over the last :attr:`window` samples."""
-        return self._m.mean_but_first(), self._y.mean_but_first()
+        means = self._levels_ring.mean_but_first()
+        return means[: self.n_y], means[self.n_y :]
 
     def _start_response(self) -> None:
         if self._current is not None and np.any(np.isfinite(self._current.theta)):
             self._previous = self._current  # a response measured at rest
-        resting = len(self._y) >= self.window and self._at_rest(self._previous_move())
+        resting = self._levels_ring.count >= self.window and self._at_rest(self._previous_move())
         if not resting:
             self._current = None  # the loop was still moving: no baseline
             return
@@ -1090,18 +1100,18 @@ class DriftMonitor:
         """The model output's last move, what :meth:`_at_rest` measures rest against."""
         if self._previous is None:
             return np.zeros(self.n_y)
-        return self._y.last - self._previous.y_before
+        return self._model_output(last=True) - self._previous.y_before
 
     def _at_rest(self, move: np.ndarray) -> bool:
-        moving = np.abs(self._y.last - self._y.first)
+        moving = np.abs(self._model_output(last=True) - self._model_output(last=False))
         return bool(np.all(moving <= DRIFT_SETTLED * np.abs(move) + 4 * self._level_std()))
 
     def _noise(self) -> np.ndarray:
         """σ per output: the given one, or the loop's own where that is larger (read
-        again every :attr:`window` samples: a median is too dear for every sample)."""
+        again every 100 samples: a median is too dear for every sample)."""
         if len(self._changes) < 2 * self.window:
             return self.noise_std
-        if self._t - self._sigma_at >= self.window:
+        if self._t - self._sigma_at >= DRIFT_NOISE_SAMPLES // 5:
             changes = self._changes.values()
             spread = np.median(np.abs(changes - np.median(changes, axis=0)), axis=0)
             self._sigma = np.maximum(self.noise_std, DRIFT_MAD_TO_STD * spread / math.sqrt(2.0))
@@ -1114,13 +1124,14 @@ class DriftMonitor:
     def _measure(self, response: _Response) -> None:
         if self._t - response.start < max(self.settle, self.window):
             return
-        if self._t - response.measured_at < self.window and np.all(np.isfinite(response.theta)):
+        if self._t - response.measured_at < self.window:
             return  # measured at rest: read again once the levels have moved on a window
         m_after, y_after = self._levels()
         move = y_after - response.y_before
         level_std = self._level_std()
         at_rest = (
-            np.abs(self._y.last - self._y.first) <= DRIFT_SETTLED * np.abs(move) + 4 * level_std
+            np.abs(self._model_output(last=True) - self._model_output(last=False))
+            <= DRIFT_SETTLED * np.abs(move) + 4 * level_std
         )
         # a move within the levels' noise tells nothing about the gain
         informative = at_rest & (np.abs(move) > 10 * level_std) & (np.abs(move) > 0)
@@ -1138,6 +1149,7 @@ class DriftMonitor:
         known = np.isfinite(theta)
         matches = known & (np.abs(theta) < self.gain_tolerance)
         self.drifted = self.drifted & ~matches
+        self.flagged = bool(self.drifted.any())
         if self._previous is None:
             return
         before, v_before = self._previous.theta, self._previous.variance
@@ -1151,15 +1163,7 @@ class DriftMonitor:
         self.estimate = np.where(pair & agree, pooled, np.nan)
         flagged = pair & agree & (z2 > DRIFT_SIGNIFICANCE) & (np.abs(pooled) > self.gain_tolerance)
         self.drifted = self.drifted | flagged
-
-    def as_dict(self) -> dict[str, Any]:
-        """Its settings, for a controller file's metadata."""
-        return {
-            "settle": self.settle,
-            "noise_std": self.noise_std.tolist(),
-            "window": self.window,
-            "gain_tolerance": self.gain_tolerance,
-        }
+        self.flagged = bool(self.drifted.any())
 
 
 def checked_sample(who: str, n_features: int, y, setpoint, y_aux=None):

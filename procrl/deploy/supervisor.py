@@ -209,7 +209,7 @@ class Supervisor:
             decision.drift = (
                 monitor.statistic.copy() if self.controller.vector else float(monitor.statistic[0])
             )
-            if monitor.drifted.any():
+            if monitor.flagged:
                 decision.events.append(MODEL_DRIFT)
         return decision
 
