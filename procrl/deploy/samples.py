@@ -39,13 +39,15 @@ PER_OUTPUT = ("y", "setpoint_read", "setpoint", "drift")
 PER_INPUT = ("u_before", "u")
 
 
-def columns(signals: dict[str, list[str]] | None = None) -> list[str]:
+def columns(signals: dict[str, list[str]] | None = None, *, drift: bool = True) -> list[str]:
     """The header of ``samples.csv``: :data:`COLUMNS`, or for several loops (``signals``:
-    the names of ``OnnxController.signals``) one column per output and input."""
+    the names of ``OnnxController.signals``) one column per output and input; without
+    ``drift`` (a controller without an internal model to monitor) no ``drift`` column."""
+    kept = [c for c in COLUMNS if drift or c != "drift"]
     if signals is None:
-        return list(COLUMNS)
+        return kept
     header: list[str] = []
-    for column in COLUMNS:
+    for column in kept:
         if column in PER_OUTPUT:
             header += [f"{column}.{name}" for name in signals["y"]]
             if column == "y":
@@ -88,12 +90,18 @@ class SampleLog:
     the line a minute."""
 
     def __init__(
-        self, path: Path, report_every: float, signals: dict[str, list[str]] | None = None
+        self,
+        path: Path,
+        report_every: float,
+        signals: dict[str, list[str]] | None = None,
+        *,
+        drift: bool = True,
     ) -> None:
         self.path = path
         self._file = path.open("w", newline="", buffering=1)
         self._writer = csv.writer(self._file, lineterminator="\n")
-        self._writer.writerow(columns(signals))
+        self._writer.writerow(columns(signals, drift=drift))
+        self._drift = drift  # the controller's drift monitor's column
         # cells per output, extra measurement and input (None: one loop, one cell each)
         self._sizes = (
             (None, None, None)
@@ -131,7 +139,7 @@ class SampleLog:
                 int(written),
                 decision.source,
                 decision.status,
-                *_cells(decision.drift, n_y),
+                *(_cells(decision.drift, n_y) if self._drift else []),
             ]
         )
         for counter in (self._window, self.totals):

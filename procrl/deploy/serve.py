@@ -81,7 +81,12 @@ async def serve(
             u_start=u_start,
             start=settings.start,
         )
-        samples = SampleLog(run_dir / SAMPLES_FILE, settings.report_every, settings.signals)
+        samples = SampleLog(
+            run_dir / SAMPLES_FILE,
+            settings.report_every,
+            settings.signals,
+            drift=controller.drift is not None,
+        )
         started = (
             f"serving {settings.endpoint}: y {settings.y_nodes}, setpoint "
             f"{settings.setpoint_nodes}, u {settings.u_nodes}"
