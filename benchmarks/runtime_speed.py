@@ -8,7 +8,9 @@ What it measures
     from rest) on the paper plant, the loop closed by the torch controller, recorded
     once and replayed to both. One block is one episode (``reset`` and 200 steps);
     blocks of the two alternate, so a drift of the machine's speed hits both. It prints
-    the median per-call time of each and their ratio, and the largest difference of
+    the median per-call time of each and their ratio (and, for a controller with an
+    internal model, the ONNX step again with its drift monitor off, in the same
+    alternation: what the monitor costs), and the largest difference of
     their inputs over the replay. A run of a plant with several loops or an ODE plant
     (``experiment=woodberry``, ``experiment=cstr``) is replayed on its own test
     set-points (``procrl.plant.build.make_protocols``), its loop closed by the torch
@@ -141,11 +143,16 @@ def main() -> None:
         for samples in recorded[:2]:  # warm-up
             block(ctrl, samples)
             block(runtime, samples)
-        times: dict[str, list[float]] = {"torch": [], "onnx": []}
+        times: dict[str, list[float]] = {"torch": [], "onnx": [], "onnx_alone": []}
+        monitor = runtime.drift  # the drift monitor beside its internal model (or None)
         for _ in range(args.rounds):
             for samples in recorded:
                 times["torch"].append(block(ctrl, samples))
                 times["onnx"].append(block(runtime, samples))
+                if monitor is not None:  # the same controller with its monitor off
+                    runtime.drift = None
+                    times["onnx_alone"].append(block(runtime, samples))
+                    runtime.drift = monitor
     torch_s, onnx_s = (statistics.median(times[k]) for k in ("torch", "onnx"))
     print(
         f"run {run} ({ctrl.spec.kind} {ctrl.spec.cell if ctrl.spec.kind == 'recurrent' else ''}"
@@ -158,6 +165,12 @@ def main() -> None:
     print(f"Controller.step      median {torch_s * 1e6:8.1f} us per call")
     print(f"OnnxController.step  median {onnx_s * 1e6:8.1f} us per call")
     print(f"ratio (torch / onnx) {torch_s / onnx_s:8.1f}")
+    if times["onnx_alone"]:
+        alone = statistics.median(times["onnx_alone"])
+        print(
+            f"OnnxController.step without its drift monitor: median {alone * 1e6:.1f} us "
+            f"(the monitor: {(onnx_s - alone) * 1e6:.1f} us per call)"
+        )
     print(f"max |u_onnx - u_torch| over the replay: {worst:.3g}")
 
 
