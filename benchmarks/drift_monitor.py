@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import control
 import numpy as np
 
 from procrl.baselines.pi import tune_pi
@@ -39,22 +38,6 @@ from procrl.runtime import DriftMonitor
 PAPER = PlantSpec(num=[0.05], den=[1.0, -0.86, 0.0, 0.0], dt=1.0, u_min=-10.0, u_max=30.0)
 CORNERS = [(g, t, d) for g in (0.75, 1.25) for t in (0.7, 1.3) for d in (-1, 1)]
 CELLS = [*CORNERS, (0.8, 1.0, 0), (1.25, 1.0, 0), (1.0, 1.0, 1), (1.0, 1.3, 0)]
-
-
-class Simulated:
-    """A discrete plant stepped one sample at a time (its state space)."""
-
-    def __init__(self, plant: PlantSpec) -> None:
-        system = control.tf2ss(plant.system)
-        self.a, self.b, self.c, self.d = (np.asarray(m, float) for m in control.ssdata(system))
-        self.x = np.zeros(self.a.shape[0])
-
-    def output(self, u: float) -> float:
-        """``y_t`` before ``u_t`` acts (strictly proper plants: ``d = 0``)."""
-        return float(self.c[0] @ self.x + self.d[0, 0] * u)
-
-    def advance(self, u: float) -> None:
-        self.x = self.a @ self.x + self.b[:, 0] * u
 
 
 def setpoints(samples: int, rng: np.random.Generator) -> np.ndarray:
@@ -70,7 +53,8 @@ def setpoints(samples: int, rng: np.random.Generator) -> np.ndarray:
 def run_loop(truth: PlantSpec, sp: np.ndarray, noise: float, rng, controller=None, **steps):
     """The flags of every sample: the loop on ``truth``, its monitor on the nominal model.
     ``steps``: ``load=(t, size)``, ``output_step=(t, size)``."""
-    plant = Simulated(truth)
+    # the true plant stepped by its own state space (what the internal model runs)
+    plant = make_internal_model(truth, StructureSpec())
     if controller is None:
         model = make_internal_model(PAPER, StructureSpec())
         pi = tune_pi(PAPER)
@@ -82,7 +66,7 @@ def run_loop(truth: PlantSpec, sp: np.ndarray, noise: float, rng, controller=Non
     flags, u = np.zeros(sp.size, dtype=bool), 0.0
     for t in range(sp.size):
         extra = load[1] if load and t >= load[0] else 0.0
-        y = plant.output(u + extra) + rng.normal(0.0, noise)
+        y = plant.y_model + rng.normal(0.0, noise)  # before u_t acts: strictly proper
         y += output_step[1] if output_step and t >= output_step[0] else 0.0
         if controller is None:
             flags[t] = monitor.update(y=y, y_model=model.y_model, setpoint=sp[t])
@@ -91,7 +75,7 @@ def run_loop(truth: PlantSpec, sp: np.ndarray, noise: float, rng, controller=Non
         else:
             u = controller.step(y=y, setpoint=sp[t])
             flags[t] = monitor.flagged
-        plant.advance(u + extra)
+        plant.hold(u + extra)
     return flags
 
 

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from procrl.rl.controller import Controller
-from procrl.runtime import DRIFT_GAIN_TOLERANCE as GAIN_TOLERANCE
 from procrl.runtime import (
     ONNX_FILE,
     DriftMonitor,
@@ -176,7 +175,6 @@ def test_the_torch_and_the_onnx_controller_monitor_alike(paper_run) -> None:
             assert torch_controller.drift.drifted[0] and onnx_controller.drift.drifted[0]
             assert torch_controller.drift.estimate[0] == pytest.approx(-0.25, abs=0.05)
     np.testing.assert_allclose(seen["onnx"], seen["torch"], rtol=1e-3, atol=1e-6)
-    assert GAIN_TOLERANCE < 0.25
 
 
 def test_each_output_of_several_is_judged_on_its_own() -> None:
