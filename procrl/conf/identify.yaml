@@ -10,7 +10,11 @@ defaults:
   - hydra_settings  # hydra writes nothing: identify writes only into out/
   - _self_
 
-data: ???              # the CSV of the record, with a header row
+data: ???              # the CSV of the record, with a header row; or the samples.csv of a
+                       # procrl.serve run (its header tells): the loop's own log, in closed loop
+init: null             # the deployed controller's training run, to fine-tune on the new model
+                       # (its limits, set-points and operating point kept); null: the one the
+                       # serve run's folder names (.hydra/config.yaml's run=), or none
 time: time             # its time column (numbers or ISO 8601 date-times); null: none, give dt
 u: u                   # its input column, by the header's text: 'u="FIC101.OP (%)"' [u unit]
 y: y                   # its output column, likewise: 'y="Temp [°C]"' [y unit]
@@ -21,8 +25,8 @@ decimal: null          # the decimal mark (. or ,); null: a comma where ; or tab
 jitter: 0.25           # a time step within ±jitter of the median period is one period
 gap: 1.5               # a time step over gap periods is a gap: the record splits there
 min_segment: 10        # a piece between gaps shorter than this is dropped [samples]
-u_min: ???             # the actuator's limits [u unit]: known, not identified
-u_max: ???
+u_min: ???             # the actuator's limits [u unit]: known, not identified (with a
+u_max: ???             # deployed controller: its own)
 model: auto            # auto: fopdt or sopdt, the better held-out fit; fopdt: K e^(-θs)/(τs+1); sopdt: two lags
 validation_fraction: 0.3  # share of the record's end held out from the fit, judged on it
 max_dead_time: null    # longest dead time tried [samples]; null: a fifth of the record, <= 100

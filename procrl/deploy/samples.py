@@ -96,8 +96,10 @@ class SampleLog:
         signals: dict[str, list[str]] | None = None,
         *,
         drift: bool = True,
+        console: bool = True,
     ) -> None:
         self.path = path
+        self._console = console  # the line a minute (a simulated loop has none)
         self._file = path.open("w", newline="", buffering=1)
         self._writer = csv.writer(self._file, lineterminator="\n")
         self._writer.writerow(columns(signals, drift=drift))
@@ -146,7 +148,7 @@ class SampleLog:
             counter[decision.source] += 1
             counter["faults"] += any(e not in ("resumed", MODEL_DRIFT) for e in decision.events)
         self._note_events(sample, decision)
-        if elapsed >= self._next_report:
+        if self._console and elapsed >= self._next_report:
             self._next_report += self.report_every
             print(self._report_line(sample, reading, decision), flush=True)
             self._window.clear()

@@ -90,17 +90,21 @@ class Uncertainty:
         }
 
 
-def nominal_plant(fit: Identification, record: Record, u_min: float, u_max: float) -> PlantSpec:
+def nominal_plant(
+    fit: Identification, record: Record, u_min: float, u_max: float, *, u0: float | None = None
+) -> PlantSpec:
     """The identified model sampled at the record's period, in deviations: its input
-    ``u - u0`` within ``[u_min - u0, u_max - u0]``."""
+    ``u - u0`` within ``[u_min - u0, u_max - u0]`` (``u0``: the operating point's input,
+    the record's first by default)."""
+    u0 = record.u0 if u0 is None else u0
     num, den, delay = fit.model.discrete()
     return PlantSpec(
         num=[float(c) for c in num[1:]],  # num[0] = 0: the same degree as den, less one
         den=[float(c) for c in den],
         dt=record.dt,
         delay=delay,
-        u_min=u_min - record.u0,
-        u_max=u_max - record.u0,
+        u_min=u_min - u0,
+        u_max=u_max - u0,
     )
 
 
@@ -134,19 +138,25 @@ def default_setpoints(
     return round(low, digits), round(high, digits)
 
 
-def setpoint_yaml(low: float, high: float, point: OperatingPoint) -> str:
+def setpoint_yaml(
+    low: float, high: float, point: OperatingPoint, *, integer: bool = False, why: str = ""
+) -> str:
     """The set-point option beside the plant option: what ``plant=<its file>`` trains
-    for unless ``setpoint.low/high=`` say otherwise."""
+    for unless ``setpoint.low/high=`` say otherwise; ``integer``: whole set-points only
+    (a deployed controller's, kept for its fine-tune); ``why``: where they come from,
+    for the file's comment (default: the record's range widened)."""
+    widened = f"its range in the record widened by {SETPOINT_MARGIN:.0%} of its span on each side"
+    why = why or widened
     unit = f" [{point.y_unit}]" if point.y_unit else ""
     return "\n".join(
         [
             "# @package setpoint",
             f"# The set-points {point.y_name} is trained for{unit}, in the record's units:",
-            f"# its range in the record widened by {SETPOINT_MARGIN:.0%} of its span on each side",
+            f"# {why}",
             "# (procrl.identify; override with setpoint.low=, setpoint.high=).",
             f"low: {low!r}",
             f"high: {high!r}",
-            "integer: false",
+            f"integer: {'true' if integer else 'false'}",
             "",
         ]
     )
@@ -200,7 +210,7 @@ def plant_config(
 
 def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: Uncertainty) -> str:
     """The plant option's text: a header an engineer can read, then the config."""
-    model, std = fit.model, fit.std
+    model, std, point = fit.model, fit.std, config["operating_point"]
     taus = ", ".join(f"{t:.4g}" for t in model.time_constants)
     header = [
         f"# Identified by procrl.identify from {record.source} ({record.samples} samples every "
@@ -209,10 +219,10 @@ def plant_yaml(fit: Identification, record: Record, config: dict, uncertainty: U
         f"#   K = {model.gain:.4g} ± {std['gain']:.2g}, τ = {taus} "
         f"(± {std['time_constant']:.2g}), θ = {model.dead_time:.4g} ± {std['dead_time']:.2g}",
         "# sampled by zero-order hold, in deviations from the operating point",
-        f"#   {record.u_name} = {record.u0:g}, {record.y_name} = {fit.y0:.4g} "
+        f"#   {record.u_name} = {point['u']:g}, {record.y_name} = {point['y']:.4g} "
         "(operating_point): num, den,",
-        f"#   u_min and u_max are relative to it (the actuator's {config['u_min'] + record.u0:g} "
-        f"… {config['u_max'] + record.u0:g});",
+        f"#   u_min and u_max are relative to it (the actuator's {config['u_min'] + point['u']:g} "
+        f"… {config['u_max'] + point['u']:g});",
         "#   the controller, set-points, serve and the figures speak the record's units.",
         f"# randomize: the confidence region (± {uncertainty.confidence:g} σ) widened "
         f"{uncertainty.widen:g}×, at least",

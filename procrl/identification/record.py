@@ -171,8 +171,8 @@ def read_csv(
     if table.time is None:
         period, gaps = float(dt), np.zeros(max(table.u.size - 1, 0), dtype=bool)
     else:
-        period, gaps = _sampling(table, dt, jitter, gap)
-    u_kept, y_kept, segments = _segments(table, gaps, int(min_segment))
+        period, gaps = sampling(table, dt, jitter, gap)
+    u_kept, y_kept, segments, _ = split_at_gaps(table, gaps, int(min_segment))
     if table.problems:  # with what was read around them: an empty column explains a gap
         read = f" (read: {'; '.join(table.notes)})" if table.notes else ""
         raise DataError(f"data={path}: " + "; ".join(table.problems) + read)
@@ -207,9 +207,7 @@ def _check_options(dt: object, jitter: object, gap: object, min_segment: object)
         raise DataError("; ".join(wrong))
 
 
-def _sampling(
-    table: Table, dt: float | None, jitter: float, gap: float
-) -> tuple[float, np.ndarray]:
+def sampling(table: Table, dt: float | None, jitter: float, gap: float) -> tuple[float, np.ndarray]:
     """The period of ``table.time`` and which of its steps are gaps; the steps that are
     neither a period nor a gap, and a ``dt`` that disagrees with the period, are its
     problems (those that do not advance are the reader's)."""
@@ -250,11 +248,12 @@ def _sampling(
     return period, gaps
 
 
-def _segments(
+def split_at_gaps(
     table: Table, gaps: np.ndarray, min_segment: int
-) -> tuple[np.ndarray, np.ndarray, tuple[tuple[int, int], ...]]:
+) -> tuple[np.ndarray, np.ndarray, tuple[tuple[int, int], ...], np.ndarray]:
     """The samples of the pieces between gaps (a time step ``gaps``, a row without both
-    values) at least ``min_segment`` long, and their ``[start, stop)`` among them."""
+    values) at least ``min_segment`` long, their ``[start, stop)`` among them, and the
+    rows of the table they are."""
     valid = np.isfinite(table.u) & np.isfinite(table.y)
     piece = np.cumsum(np.r_[True, gaps | ~valid[:-1]])[valid]  # rising: in order
     _, first, length = np.unique(piece, return_index=True, return_counts=True)
@@ -278,7 +277,8 @@ def _segments(
     keep = np.repeat(long, length)
     stops = np.cumsum(length[long])
     segments = tuple((int(b - n), int(b)) for b, n in zip(stops, length[long], strict=True))
-    return table.u[valid][keep], table.y[valid][keep], segments
+    rows = np.flatnonzero(valid)[keep]
+    return table.u[rows], table.y[rows], segments, rows
 
 
 def check_record(record: Record, u_min: float, u_max: float) -> None:

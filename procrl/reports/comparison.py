@@ -13,10 +13,16 @@ from tensordict import TensorDictBase
 from procrl.baselines.decentralised import pi_record
 from procrl.baselines.mpc import RecedingHorizon
 from procrl.baselines.optimum import OptimalController
-from procrl.baselines.pi import PIController
+from procrl.baselines.pi import PIController, recorded_gains
 from procrl.baselines.reference import OPTIMUM, PI, RL, rollout_controllers
 from procrl.baselines.simc import SIMC, simc_pi
-from procrl.files import COMPARISON_DIR, REPORT_FIGURE_FILE, REPORT_METRICS_FILE, REPORT_TABLE_FILE
+from procrl.files import (
+    BEST_FILE,
+    COMPARISON_DIR,
+    REPORT_FIGURE_FILE,
+    REPORT_METRICS_FILE,
+    REPORT_TABLE_FILE,
+)
 from procrl.plant.env import make_protocol_env
 from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.plant.protocol import TEST, Protocol
@@ -28,11 +34,20 @@ from procrl.runtime import OperatingPoint
 
 COLUMNS = ("return", "iae", "tv", "ss_err", "overshoot", "settling_time")
 # each reference's gap in a report, and its column's title
-GAPS = {OPTIMUM: "gap_to_optimum_pct", PI: "gap_to_pi_pct", SIMC: "gap_to_simc_pct"}
+# a fine-tune's (train init=<run>) references beside them: the controller it started
+# from, as deployed (its own internal model), and the PI that run tuned, its gains kept
+DEPLOYED, DEPLOYED_PI = "procrl (deployed)", "PI (deployed gains)"
+GAPS = {
+    OPTIMUM: "gap_to_optimum_pct",
+    PI: "gap_to_pi_pct",
+    SIMC: "gap_to_simc_pct",
+    DEPLOYED_PI: "gap_to_deployed_pi_pct",
+}
 GAP_TITLES = {
     "gap_to_optimum_pct": "gap to optimum",
     "gap_to_pi_pct": "gap to PI",
     "gap_to_simc_pct": "gap to SIMC",
+    "gap_to_deployed_pi_pct": "gap to deployed PI",
 }
 
 
@@ -48,12 +63,14 @@ def compare(
     *,
     pi: PIController | None = None,
     simc: PIController | None = None,
+    others: dict[str, Controller | PIController] | None = None,
     optimum_horizon: int | None = 30,
     progress: bool = False,
 ) -> tuple[dict, dict[str, TensorDictBase]]:
-    """Run ``controller`` (and the tuned PI, the SIMC PI and the optimum, where given) on
-    ``protocol`` with ``plant``; ``progress``: a bar of the optimum's steps on a terminal
-    (a grid has its own bar).
+    """Run ``controller`` (and the tuned PI, the SIMC PI, the ``others`` by label and the
+    optimum, where given) on ``protocol`` with ``plant``; ``progress``: a bar of the
+    optimum's steps on a terminal (a grid has its own bar). A learned controller among
+    ``others`` runs in an env of its own window and internal model.
 
     Returns the report (per-episode and mean figures per controller, gaps to the optimum
     and to each PI in percent of their returns) and the rollouts by controller label.
@@ -72,6 +89,21 @@ def compare(
         rollouts[PI] = rollout_controllers(env, [copy.deepcopy(pi) for _ in range(episodes)])
     if simc is not None:
         rollouts[SIMC] = rollout_controllers(env, [copy.deepcopy(simc) for _ in range(episodes)])
+    for label, other in (others or {}).items():
+        if isinstance(other, Controller):
+            own = make_protocol_env(
+                plant,
+                protocol,
+                d_y=other.d_y,
+                d_a=other.d_a,
+                padding=other.spec.window_padding,
+                model=other.model,
+            )
+            rollouts[label] = evaluate_policy(own, controller_policy(other), protocol.steps)
+        else:
+            rollouts[label] = rollout_controllers(
+                env, [copy.deepcopy(other) for _ in range(episodes)]
+            )
     if optimum_horizon:
         optima = [make_optimum(plant, protocol.alpha, optimum_horizon) for _ in range(episodes)]
         rollouts[OPTIMUM] = rollout_controllers(env, optima, progress=OPTIMUM if progress else None)
@@ -169,14 +201,18 @@ def judge_run(
     pi: PIController,
     run_dir: Path,
     protocol: Protocol = TEST,
+    *,
+    deployed: Path | None = None,
 ) -> dict:
     """The end of a training run (``train.baselines``): its shipped ``controller`` against
     ``pi`` (the PI the run tuned on its plant), the SIMC PI of the plant's FOPDT fit and
-    the optimum on the run's test protocol (the public test of the paper plant). Writes
-    the report (:func:`write_report`) in the run's ``comparison/`` folder and returns the
-    mean figures, the gaps and the PIs' gains."""
+    the optimum on the run's test protocol (the public test of the paper plant); for a
+    fine-tune, also against the ``deployed`` run it started from (:func:`deployed_references`).
+    Writes the report (:func:`write_report`) in the run's ``comparison/`` folder and
+    returns the mean figures, the gaps and the PIs' gains."""
     simc = simc_of(plant)
-    report, rollouts = compare(controller, plant, protocol, pi=pi, simc=simc)
+    others = deployed_references(deployed, plant) if deployed is not None else {}
+    report, rollouts = compare(controller, plant, protocol, pi=pi, simc=simc, others=others)
     write_report(
         report,
         rollouts,
@@ -189,7 +225,21 @@ def judge_run(
         "mean": {label: c["mean"] for label, c in report["controllers"].items()},
         "gap_to_optimum_pct": report["gap_to_optimum_pct"],
         "gap_to_pi_pct": report["gap_to_pi_pct"],
-        **({"gap_to_simc_pct": report["gap_to_simc_pct"]} if simc is not None else {}),
+        **{k: report[k] for k in ("gap_to_simc_pct", "gap_to_deployed_pi_pct") if k in report},
         "pi_gains": pi_record(pi),
         **({"simc_gains": {"kp": simc.kp, "ki": simc.ki}} if simc is not None else {}),
     }
+
+
+def deployed_references(run: Path, plant: PlantSpec) -> dict[str, Controller | PIController]:
+    """What a fine-tune on ``plant`` (the re-identified model) is judged against beside
+    the PIs tuned on it: the shipped controller of the ``run`` it started from, with the
+    internal model it was deployed with, and the PI that run tuned (its gains, where its
+    ``metrics.json`` records them)."""
+    references: dict[str, Controller | PIController] = {
+        DEPLOYED: Controller.load(Path(run) / BEST_FILE)
+    }
+    gains = recorded_gains(Path(run))
+    if gains is not None:
+        references[DEPLOYED_PI] = PIController(gains["kp"], gains["ki"], plant.u_min, plant.u_max)
+    return references

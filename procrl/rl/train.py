@@ -22,7 +22,6 @@ from tqdm import tqdm
 
 import procrl
 from procrl.baselines.decentralised import pi_record
-from procrl.baselines.pi import PIController
 from procrl.config import ConfigError, Settings
 from procrl.files import (
     BEST_FILE,
@@ -33,8 +32,6 @@ from procrl.files import (
     METRICS_FILE,
     write_text_atomic,
 )
-from procrl.plant.protocol import Protocol
-from procrl.plant.spec import PlantSpec
 from procrl.rl.agents import noise_module, noise_sigma, set_annealed
 from procrl.rl.checkpoint import (
     Progress,
@@ -55,8 +52,9 @@ log = logging.getLogger("procrl.train")  # the command's name, as the log lines 
 TORCH_THREADS = 1  # a second thread splits the small LSTM kernels for less than it costs
 FIGURE_EVERY = 10  # evaluations a tracking figure (~0.3 s, as the rollouts), and the last
 
-# (the shipped controller, the run's config, its run dir) -> metrics["comparison"]
-Judge = Callable[[Controller, PlantSpec, PIController, Path, Protocol], dict]
+# (the shipped controller, its plant, the tuned PI, its run dir, the test protocol) ->
+# metrics["comparison"]; a fine-tune's (init=) also gets deployed=<that run dir>
+Judge = Callable[..., dict]
 
 
 class TrainingDiverged(RuntimeError):
@@ -390,7 +388,10 @@ def finish(
     }
     metrics.update(stop_record(stopped_on, s.settings.train))
     if s.settings.train.baselines and judge is not None:
-        metrics["comparison"] = judge(best, s.plant, s.tuned_pi(), s.run_dir, s.evaluator.test)
+        deployed = {"deployed": Path(cfg.init)} if cfg.get("init") else {}
+        metrics["comparison"] = judge(
+            best, s.plant, s.tuned_pi(), s.run_dir, s.evaluator.test, **deployed
+        )
     if s.pi is not None:  # tuned once (warm start or comparison): what evaluations reuse
         metrics["pi"] = pi_record(s.pi)
     write_text_atomic(s.run_dir / METRICS_FILE, json.dumps(metrics, indent=2))
