@@ -5,7 +5,9 @@ defaults:
   - hydra_settings
   - _self_
 
-run: ???                       # a run directory holding controller.onnx, or a .onnx file
+run: ???                       # a run directory holding controller.onnx, or a .onnx file;
+                               #   re-read on SIGHUP: a new controller taken over bumplessly
+watch: false                   # true: also re-read it when the file changes (no SIGHUP needed)
 endpoint: opc.tcp://localhost:4840/procrl/
 nodes:                         # OPC UA node ids; a list per key for several outputs/inputs,
                                #   in the order of the plant's names (e.g. [xD, xB])

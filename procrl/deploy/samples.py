@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import shlex
 from collections import Counter
 from datetime import datetime
 from pathlib import Path
@@ -13,9 +14,11 @@ import numpy as np
 from procrl.deploy.client import PROG
 from procrl.deploy.supervisor import (
     MODEL_DRIFT,
+    NOT_FAULTS,
     Decision,
     Reading,
 )
+from procrl.runtime import META_RUN
 
 SAMPLES_FILE = "samples.csv"  # one row per sample, in the serve run folder
 COLUMNS = (
@@ -85,6 +88,15 @@ def _short(value) -> str:
     return "[" + " ".join(f"{float(v):.4g}" for v in value) + "]"
 
 
+def identify_command(samples: Path, metadata: dict) -> str:
+    """The ``procrl.identify`` line that re-identifies the plant from the loop's log
+    ``samples``, for the fine-tune of the controller whose ONNX ``metadata`` names its
+    training run."""
+    run = metadata.get(META_RUN)
+    init = shlex.quote(f"init={run}") if run else "init=<the controller's training run>"
+    return f"{shlex.join(['python', '-m', 'procrl.identify', f'data={samples.resolve()}'])} {init}"
+
+
 class SampleLog:
     """``samples.csv`` (a row per sample, line-buffered: on disk as it is written) and
     the line a minute."""
@@ -97,9 +109,11 @@ class SampleLog:
         *,
         drift: bool = True,
         console: bool = True,
+        identify: str = "",
     ) -> None:
         self.path = path
         self._console = console  # the line a minute (a simulated loop has none)
+        self._identify = identify  # the command a drift warning names (identify_command)
         self._file = path.open("w", newline="", buffering=1)
         self._writer = csv.writer(self._file, lineterminator="\n")
         self._writer.writerow(columns(signals, drift=drift))
@@ -146,7 +160,7 @@ class SampleLog:
         )
         for counter in (self._window, self.totals):
             counter[decision.source] += 1
-            counter["faults"] += any(e not in ("resumed", MODEL_DRIFT) for e in decision.events)
+            counter["faults"] += any(e not in NOT_FAULTS for e in decision.events)
         self._note_events(sample, decision)
         if self._console and elapsed >= self._next_report:
             self._next_report += self.report_every
@@ -157,7 +171,7 @@ class SampleLog:
         """Log each kind of fault when it starts and when it clears (not every sample);
         the drift monitor's flag when it rises and when the model matches again, which
         a sample the controller did not act on says nothing of."""
-        now = {e for e in decision.events if e != "resumed"}
+        now = {e for e in decision.events if e not in NOT_FAULTS or e == MODEL_DRIFT}
         if decision.source != "rl" and MODEL_DRIFT in self._events:
             now.add(MODEL_DRIFT)  # not judged in this sample: as it was
         for event in sorted(now - self._events):
@@ -165,9 +179,10 @@ class SampleLog:
                 log.warning(
                     "sample %d: %s: the internal model no longer matches the plant (the "
                     "last two set-point responses agree, docs/deploy.md); the controller "
-                    "acts as before",
+                    "acts as before. Re-identify from this log: %s",
                     sample,
                     event,
+                    self._identify or f"python -m procrl.identify data={self.path.resolve()}",
                 )
                 continue
             log.warning("sample %d: %s (%s, u=%s)", sample, event, decision.source, decision.u)

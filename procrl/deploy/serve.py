@@ -24,6 +24,7 @@ reached at start, 2 for bad input (a setting, a node id, a certificate, credenti
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import signal
@@ -39,14 +40,17 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from procrl.deploy.client import PROG, UNREACHABLE, PlantClient, ServeError
+from procrl.deploy.handover import Handover
 from procrl.deploy.loop_settings import ServeSettings, load_controller
 from procrl.deploy.opcua import (
     OpcUaSettingsError,
     check_command_line,
     stop_on_signals,
 )
-from procrl.deploy.samples import SAMPLES_FILE, SampleLog
+from procrl.deploy.samples import SAMPLES_FILE, SampleLog, identify_command
 from procrl.deploy.supervisor import (
+    REFUSED,
+    REPLACED,
     Supervisor,
 )
 from procrl.files import CONF_DIR, HYDRA_DIR, remove_unused_run_dir
@@ -62,11 +66,17 @@ async def serve(
     controller: OnnxController,
     run_dir: Path,
     stop: asyncio.Event | None = None,
+    handover: Handover | None = None,
 ) -> Counter[str]:
     """Run the loop until ``settings.steps`` samples or ``stop``; returns the counts of
-    sources and faulty samples."""
+    sources and faulty samples. ``handover``: where a new controller comes from while
+    the loop runs (on SIGHUP, or its file watched)."""
     stop = stop or asyncio.Event()
     stop_on_signals(stop)
+    if handover is not None:
+        with contextlib.suppress(AttributeError, NotImplementedError, RuntimeError, ValueError):
+            # no SIGHUP on Windows, none outside the main thread: watch=true there
+            asyncio.get_running_loop().add_signal_handler(signal.SIGHUP, handover.request)
     plant = PlantClient(settings)
     await plant.connect()
     try:
@@ -86,6 +96,7 @@ async def serve(
             settings.report_every,
             settings.signals,
             drift=controller.drift is not None,
+            identify=identify_command(run_dir / SAMPLES_FILE, controller.metadata),
         )
         started = (
             f"serving {settings.endpoint}: y {settings.y_nodes}, setpoint "
@@ -96,7 +107,7 @@ async def serve(
         log.info("%s", started)
         print(f"{PROG}: {started}", flush=True)  # the console's log handler shows warnings only
         try:
-            await _run(settings, plant, supervisor, samples, stop)
+            await _run(settings, plant, supervisor, samples, stop, handover)
         finally:
             samples.close()
         if settings.safe_u is not None:
@@ -143,6 +154,7 @@ async def _run(
     supervisor: Supervisor,
     samples: SampleLog,
     stop: asyncio.Event,
+    handover: Handover | None = None,
 ) -> None:
     loop = asyncio.get_running_loop()
     start = tick = loop.time()
@@ -153,7 +165,10 @@ async def _run(
             return
         read_at, elapsed = datetime.now(UTC), loop.time() - start
         reading = await plant.read()
+        event = _take_over(supervisor, handover, sample) if handover is not None else None
         decision = supervisor.decide(reading)
+        if event is not None:
+            decision.events.append(event)
         # the held input is written again after a bad value (the plant may have lost
         # it, e.g. a restarted server), not while the connection itself is in trouble
         written = False
@@ -173,6 +188,26 @@ async def _run(
             return
         except TimeoutError:
             pass
+
+
+def _take_over(supervisor: Supervisor, handover: Handover, sample: int) -> str | None:
+    """The new controller file, where one is due, checked and taken over before this
+    sample (its event), or refused with the running one kept (its event); None: none."""
+    if not handover.due():
+        return None
+    new = handover.load(supervisor.controller)
+    if isinstance(new, str):
+        log.warning("sample %d: %s: %s; the running controller goes on", sample, REFUSED, new)
+        return REFUSED
+    supervisor.replace(new, new.tuned_pi())
+    log.warning(
+        "sample %d: %s: %s takes over from the input the plant holds (%s)",
+        sample,
+        REPLACED,
+        handover.path,
+        "unknown" if supervisor.u_applied is None else _shown(supervisor.u_applied),
+    )
+    return REPLACED
 
 
 def _forget_unstarted(run_dir: Path, handler: logging.Handler) -> None:
@@ -218,6 +253,9 @@ def main(cfg: DictConfig) -> None:
             )
         controller = load_controller(str(cfg.run))
         settings = ServeSettings.from_config(cfg, controller)
+        if not isinstance(cfg.watch, bool):
+            raise ServeError(f"watch={cfg.watch!r} must be true or false")
+        handover = Handover(cfg.run, watch=cfg.watch)
     except (ServeError, OpcUaSettingsError, OmegaConfBaseException) as error:
         remove_unused_run_dir(run_dir, {HYDRA_DIR})  # nothing happened: no folder left
         print(f"{PROG}: {error}", file=sys.stderr)
@@ -228,7 +266,7 @@ def main(cfg: DictConfig) -> None:
         sys.exit(0)
     handler = _setup_logging(run_dir)
     try:
-        totals = asyncio.run(serve(settings, controller, run_dir))
+        totals = asyncio.run(serve(settings, controller, run_dir, handover=handover))
     except KeyboardInterrupt:  # a signal while connecting: nothing was written
         _forget_unstarted(run_dir, handler)
         print(f"{PROG}: stopped while connecting; nothing written", file=sys.stderr)

@@ -45,6 +45,10 @@ from procrl.runtime import DecentralisedPI, OnnxController, PIController
 
 RL, PI, HOLD = "rl", "pi", "hold"  # who chose the input of a sample
 MODEL_DRIFT = "model_drift"  # the sample's event while the drift monitor flags the model
+# a new controller file taken over before the sample, or refused (procrl.deploy.handover)
+REPLACED, REFUSED = "controller_replaced", "controller_refused"
+# the events of a sample that are not faults (its reading and input are good)
+NOT_FAULTS = frozenset({"resumed", MODEL_DRIFT, REPLACED, REFUSED})
 FALLBACKS = ("hold", "pi")
 # |u read - u written| within this fraction of the input span is the same input (a u
 # node of single precision rounds what was written)
@@ -212,6 +216,19 @@ class Supervisor:
             if monitor.flagged:
                 decision.events.append(MODEL_DRIFT)
         return decision
+
+    def replace(
+        self, controller: OnnxController, pi: PIController | DecentralisedPI | None = None
+    ) -> None:
+        """Hand the loop to ``controller`` (checked by :func:`procrl.deploy.handover.mismatch`)
+        from the next sample: it resumes from the input the plant holds, its internal
+        model restarted at rest there, so its first input continues without a bump.
+        ``pi``: its tuned PI, the fallback from then on (None: the running one stays)."""
+        controller.reset()
+        self.controller = controller
+        self._u_rest = self._clip(controller.u_rest)
+        self._fresh = self._followed = False
+        self.pi = pi or self.pi
 
     def applied(self, written: bool) -> None:
         """Whether the input of the last :meth:`decide` reached the plant."""

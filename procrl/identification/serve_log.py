@@ -39,7 +39,11 @@ from procrl.identification.record import Record, sampling, split_at_gaps
 HEADER = ("time_utc", "elapsed_s", "sample", "u_before", "u", "written", "source", "status")
 # events of a sample whose reading and input can be trusted: the set-point clipped, the
 # PI acting outside the trained range, the controller resuming, the drift monitor's flag
-GOOD_EVENTS = frozenset({"ok", "setpoint_clipped", "y_outside_training", "resumed", "model_drift"})
+# (procrl.deploy.supervisor's names: identify does not import the loop's modules)
+GOOD_EVENTS = frozenset(
+    {"ok", "setpoint_clipped", "y_outside_training", "resumed", "model_drift"}
+    | {"controller_replaced", "controller_refused"}  # a hand-over (procrl.deploy.handover)
+)
 MIN_SETPOINT_CHANGES = 2  # responses in the log: one cannot tell the gain from a disturbance
 
 
@@ -97,9 +101,7 @@ def deployed_run(path: str | Path, init: str | Path | None = None) -> Deployed |
         if found is None:
             return None
         run, where = found, f"the serve run's run={found}"
-    run = run.resolve()
-    if run.suffix == ".onnx":
-        run = run.parent
+    run = _training_run(run.resolve())
     config = run / CONFIG_FILE
     if not (config.is_file() and (run / BEST_FILE).is_file()):
         raise DataError(
@@ -122,6 +124,21 @@ def deployed_run(path: str | Path, init: str | Path | None = None) -> Deployed |
         setpoint={k: cfg["setpoint"][k] for k in ("low", "high", "integer")},
         operating_point=point,
     )
+
+
+def _training_run(run: Path) -> Path:
+    """The training run of a run folder or an exported ``.onnx`` file: the folder it
+    lies in, or the one its metadata names (``procrl.source_run``) where onnxruntime
+    reads it."""
+    if run.suffix != ".onnx" or (run.parent / CONFIG_FILE).is_file():
+        return run.parent if run.suffix == ".onnx" else run
+    try:
+        from procrl.runtime import META_RUN, OnnxController
+
+        source = OnnxController.load(run).metadata.get(META_RUN)
+    except (ImportError, OSError, ValueError, RuntimeError):
+        source = None
+    return Path(source) if source else run.parent
 
 
 def _served(folder: Path) -> Path | None:
