@@ -1,8 +1,8 @@
 """``samples.csv`` of a ``procrl.serve`` run read as a record: the loop's own log, where
 the operator's set-point changes are the excitation (identification in closed loop).
 
-Recognised by its header (``time_utc``, ``elapsed_s``, ``sample``, ``u_before``,
-``written``, ``source``, ``status``). Per row, the input the plant held from that sample
+Recognised by its header (``time_utc``, ``elapsed_s``, ``sample``, ``written``,
+``source``, ``status``). Per row, the input the plant held from that sample
 to the next is ``u`` where it was written, else ``u_before`` (a failed write leaves the
 plant at that); ``y`` is the output read. A row is a gap where the loop did not act on
 the plant with a trusted reading: the held input (``source`` hold), a fault of the
@@ -34,9 +34,9 @@ from procrl.files import BEST_FILE, CONFIG_FILE, HYDRA_DIR
 from procrl.identification.reader import DataError, Table, at_lines, count
 from procrl.identification.record import Record, sampling, split_at_gaps
 
-# the columns a serve log has whatever its controller (the first three and the last of
-# procrl.deploy.samples.COLUMNS, without the per-signal ones)
-HEADER = ("time_utc", "elapsed_s", "sample", "u_before", "u", "written", "source", "status")
+# the columns a serve log has whatever its controller (procrl.deploy.samples.COLUMNS
+# without the per-signal ones, which a log of several loops names per signal)
+HEADER = ("time_utc", "elapsed_s", "sample", "written", "source", "status")
 # events of a sample whose reading and input can be trusted: the set-point clipped, the
 # PI acting outside the trained range, the controller resuming, the drift monitor's flag
 # (procrl.deploy.supervisor's names: identify does not import the loop's modules)
