@@ -18,6 +18,7 @@ import math
 import os
 import queue
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -326,9 +327,72 @@ def test_serve_logs_the_drift_statistic_and_flags_a_drifted_plant_once(paper_run
     warning = "model_drift: the internal model no longer matches the plant"
     assert serve_log.count(warning) == 1
     assert warning in result.stdout + result.stderr
+    # ... naming the next command: this log re-identified for this controller's run
+    command = f"python -m procrl.identify data={tmp_path / 'drifted' / 'samples.csv'}"
+    assert f"{command} init={paper_run.resolve()}" in serve_log
     nominal, _, nominal_log = logs["nominal"]
     assert not any("model_drift" in row["events"] for row in nominal)
     assert "model_drift" not in nominal_log
+
+
+def rows_written(log_dir: Path) -> int:
+    path = log_dir / "samples.csv"
+    return max(0, len(path.read_text().splitlines()) - 1) if path.is_file() else 0
+
+
+def wait_for_rows(log_dir: Path, rows: int, process: subprocess.Popen) -> None:
+    deadline = time.monotonic() + STARTUP_S
+    while rows_written(log_dir) < rows:
+        if process.poll() is not None or time.monotonic() > deadline:
+            pytest.fail(f"serve ended or stalled before {rows} samples: {process.communicate()}")
+        time.sleep(0.05)
+
+
+@pytest.mark.realtime
+def test_serve_hands_over_to_a_new_controller_on_sighup_and_refuses_a_bad_file(
+    paper_run, smoke_pi_run, tmp_path
+):
+    """The internal-model controller runs from a file; mid-loop the file is replaced by
+    the velocity actor and SIGHUP sent: it takes over at the next sample, its first input
+    within one PI step of the plant's (the tuned PI's whole action on the error then,
+    ``(kp + ki) |e|``), and settles the loop. Then a file that is no model, SIGHUP: it is
+    refused, said once, and the velocity actor goes on."""
+    deployed, port, log = tmp_path / "deployed.onnx", free_port(), tmp_path / "serve"
+    shutil.copy(paper_run / ONNX_FILE, deployed)
+    with plant_server(port, "security=none", "wait_for_client=true", setpoint=3.0):
+        process = subprocess.Popen(
+            serve_command(deployed, port, log, "security=none", "steps=500"),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        wait_for_rows(log, 150, process)
+        shutil.copy(smoke_pi_run / ONNX_FILE, tmp_path / "next.onnx")
+        os.replace(tmp_path / "next.onnx", deployed)  # as a deployment replaces a file
+        process.send_signal(signal.SIGHUP)
+        wait_for_rows(log, 300, process)
+        deployed.write_bytes(b"not a model")
+        process.send_signal(signal.SIGHUP)
+        stdout, stderr = process.communicate(timeout=120)
+    assert process.returncode == 0, stderr
+    rows = samples(log)
+    replaced = [k for k, row in enumerate(rows) if "controller_replaced" in row["events"]]
+    refused = [k for k, row in enumerate(rows) if "controller_refused" in row["events"]]
+    assert len(replaced) == 1 and len(refused) == 1 and 150 <= replaced[0] < 300 <= refused[0]
+    others = [(row["sample"], row["status"]) for row in rows if row["source"] != RL]
+    assert not others, others
+    k = replaced[0]
+    assert all(row["drift"] for row in rows[:k]) and not any(row["drift"] for row in rows[k:])
+    new = OnnxController.load(smoke_pi_run)
+    kp, ki = new.pi_gains
+    row = rows[k]
+    assert abs(row["u"] - row["u_before"]) <= (abs(kp) + abs(ki)) * abs(3.0 - row["y"]) + 1e-9
+    assert_settled(rows)
+    serve_log = (log / "serve.log").read_text()
+    assert serve_log.count("controller_replaced") == 1
+    assert serve_log.count("controller_refused") == 1 and "does not load" in serve_log
+    assert "controller_refused" in stdout + stderr
+    assert "faulty 0" in stdout
 
 
 FAULTS = (
