@@ -33,7 +33,7 @@ What it measures
 How to run
     ``python benchmarks/model_maintenance.py --out outputs/results/maintenance --run
     <default run>`` (every cell: 3–4 min each on a 2-core CPU); ``--cells corners``
-    for the 8 corners only, ``--cells 0.75,1.3,1`` for one; ``--markdown FILE`` writes
+    for the 8 corners only, ``--cells 0.75,1.3,1 0.8,1,0`` for some; ``--markdown FILE`` writes
     the tables there too. A cell's folder left from an earlier call is re-judged, not
     re-trained (delete it to start again).
 """
@@ -197,13 +197,16 @@ def nominal_flags(onnx: Path, run: Path, folder: Path, samples: int, seed: int) 
     return int(frame["status"].str.contains("model_drift").sum())
 
 
-def cells_of(text: str) -> list[tuple[float, float, int]]:
-    if text == "all":
-        return CELLS
-    if text == "corners":
-        return CORNERS
-    g, t, d = text.split(",")
-    return [(float(g), float(t), int(d))]
+def cells_of(texts: list[str]) -> list[tuple[float, float, int]]:
+    """``all``, ``corners``, or cells as ``gain,time_constant,dead_time``."""
+    cells = []
+    for text in texts:
+        if text in ("all", "corners"):
+            cells += CELLS if text == "all" else CORNERS
+            continue
+        g, t, d = text.split(",")
+        cells.append((float(g), float(t), int(d)))
+    return cells
 
 
 def main() -> None:
@@ -216,7 +219,7 @@ def main() -> None:
         required=True,
         help="the deployed default's run dirs, one per seed",
     )
-    parser.add_argument("--cells", default="all")
+    parser.add_argument("--cells", nargs="+", default=["all"])
     parser.add_argument("--samples", type=int, default=2000)
     parser.add_argument("--nominal-samples", type=int, default=20000)
     parser.add_argument("--markdown", type=Path)

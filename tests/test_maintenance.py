@@ -150,6 +150,50 @@ def test_the_good_events_are_the_supervisors_non_faults() -> None:
     assert {"ok", "setpoint_clipped", "y_outside_training"} == GOOD_EVENTS - NOT_FAULTS
 
 
+def test_a_carried_gain_makes_the_loop_on_a_scaled_plant_the_trained_loop(paper_run) -> None:
+    """``Dims.u_gain = c`` on a plant of c times the gain (its internal model too): the
+    outputs are the trained loop's on the trained plant, the inputs those over c."""
+    from dataclasses import replace
+
+    from procrl import Controller
+
+    trained = Controller.load(paper_run)
+    scaled = PAPER.perturbed(gain=0.8)
+    carried = replace(trained.dims, u_gain=0.8)
+    actor = trained.spec.make_actor(carried)
+    actor.load_state_dict(trained.actor.state_dict())
+    loops = {}
+    for name, plant, ctrl in (
+        (
+            "trained",
+            PAPER,
+            Controller(
+                trained.actor,
+                trained.spec,
+                trained.dims,
+                model=make_internal_model(PAPER, StructureSpec()),
+            ),
+        ),
+        (
+            "carried",
+            scaled,
+            Controller(
+                actor, trained.spec, carried, model=make_internal_model(scaled, StructureSpec())
+            ),
+        ),
+    ):
+        truth, ys, us = make_internal_model(plant, StructureSpec()), [], []
+        for k in range(150):
+            ys.append(truth.y_model)
+            us.append(ctrl.step(y=truth.y_model, setpoint=2.0 if k < 80 else 1.0))
+            truth.hold(us[-1])
+        loops[name] = (np.array(ys), np.array(us))
+    (y0, u0), (y1, u1) = loops["trained"], loops["carried"]
+    assert np.ptp(y0) > 1.0  # the loop moves
+    assert np.max(np.abs(y1 - y0)) < 1e-4
+    assert np.max(np.abs(u1 - u0 / 0.8)) < 1e-4
+
+
 # --- the hand-over ------------------------------------------------------------------------
 
 
@@ -235,7 +279,8 @@ def test_the_printed_fine_tune_starts_from_the_deployed_weights(
     after = torch.cat([p.flatten() for p in tuned.actor.parameters()])
     assert float((after - before).norm() / before.norm()) < 0.1  # a fresh start: ~1.4
     written = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
-    assert tuned.model.as_dict() != deployed.model.as_dict()
+    assert tuned.model.as_dict() != deployed.model.as_dict()  # the re-identified model
+    assert abs(tuned.dims.u_gain - 0.8) < 0.04  # the gain carried over (0.8 × 5 %)
     config = yaml.safe_load((run_dir / "config.yaml").read_text())
     assert config["plant"]["num"] == written["num"] and config["init"] == str(paper_run)
     metrics = json.loads((run_dir / "metrics.json").read_text())

@@ -224,3 +224,17 @@ def stop_on_signals() -> Iterator[list[str]]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def carried_gain(run_dir: Path, plant: object) -> float:
+    """``Dims.u_gain`` of a fine-tune of the run in ``run_dir`` on ``plant``: the ratio of
+    ``plant``'s static gain to the one the run's networks were trained for (its plant's,
+    over its own ``u_gain``); 1 where either plant is not one transfer function."""
+    from procrl.plant.build import make_plant  # the plant builders: not for checkpoints alone
+    from procrl.plant.spec import PlantSpec
+
+    trained = make_plant(load_run_config(Path(run_dir) / CONFIG_FILE).plant)
+    if not (isinstance(trained, PlantSpec) and isinstance(plant, PlantSpec)):
+        return 1.0
+    before = trained.steady_state_gain / Controller.load(Path(run_dir) / BEST_FILE).dims.u_gain
+    return float(plant.steady_state_gain / before)

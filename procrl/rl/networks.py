@@ -137,6 +137,11 @@ class Dims:
     y_offset: float | tuple[float, ...] = 0.0
     u_start: float | tuple[float, ...] = 0.0  # the inputs before the start (an ODE's u0)
     n_plant: int = 0  # the critic's privileged features (plant_parameters); 0: none
+    # The networks read and write the input as u · u_gain (one loop): a fine-tune
+    # (init=) on a plant whose static gain is c times the one its networks were trained
+    # on starts with u_gain = c, so the deployed actor, seeing the inputs it knows, makes
+    # the outputs it made: the loop on the new plant is the trained loop (gain only).
+    u_gain: float = 1.0
 
     def __post_init__(self) -> None:
         for name, size in (
@@ -160,6 +165,8 @@ class Dims:
         for name in ("y_offset", "u_start"):
             if fields[name] == 0.0:
                 del fields[name]
+        if fields["u_gain"] == 1.0:
+            del fields["u_gain"]
         return fields
 
     @property
@@ -189,14 +196,18 @@ class _Scaling(nn.Module):
         low, high = dims.u_low, dims.u_high
         self.u_mid = (high + low) / 2
         self.u_half = (high - low) / 2
+        self.u_gain = float(dims.u_gain)  # Dims.u_gain: 1 but in a fine-tune's networks
         self.y_scale = _constant(dims.y_scale)
         self.y_offset = _constant(dims.y_offset)
 
     def u_to_unit(self, u: torch.Tensor) -> torch.Tensor:
+        if self.u_gain != 1.0:
+            u = u * self.u_gain
         return (u - self.u_mid) / self.u_half
 
     def unit_to_u(self, unit: torch.Tensor) -> torch.Tensor:
-        return self.u_mid + self.u_half * unit
+        u = self.u_mid + self.u_half * unit
+        return u if self.u_gain == 1.0 else u / self.u_gain
 
     def window(self, window: torch.Tensor) -> torch.Tensor:
         if isinstance(self.y_offset, torch.Tensor):

@@ -12,7 +12,7 @@ import json
 import logging
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -44,6 +44,7 @@ from procrl.plant.disturbances import Disturbances
 from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import policy_keys
 from procrl.rl.agents import dims_from_env, make_actor, make_critic, noise_module
+from procrl.rl.checkpoint import carried_gain
 from procrl.rl.data import make_collector, make_replay_buffer, reward_scale
 from procrl.rl.evaluation import Evaluator
 from procrl.rl.losses import Objective, Optimizers, make_optimizers
@@ -144,6 +145,8 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     )
     u_start = tuple(plant.u0) if hasattr(plant, "u0") else 0.0  # an ODE starts at u0
     dims = dims_from_env(env, *window_normalisation(plant, setpoints), u_start=u_start)
+    if cfg.get("init") and cfg.get("init_gain") and spec.actor == "absolute":
+        dims = replace(dims, u_gain=carried_gain(Path(cfg.init), plant))
     actor, critic = make_networks(spec, dims, env, plant)
     pi = None
     if cfg.get("warm_start") == "pi" and not cfg.get("init") and not start_frames:
