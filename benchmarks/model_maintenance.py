@@ -2,8 +2,8 @@
 the plant re-identified from the loop's own log, the controller fine-tuned from itself.
 
 What it measures
-    The deployed controller is the default trained on the paper plant (``--run``; one
-    per seed, ``--runs`` for several), exported. For each drifted plant (the drift grid's
+    The deployed controller is the default trained on the paper plant (``--run``: one
+    run per seed of it), exported. For each drifted plant (the drift grid's
     8 corners: gain × 0.75 / 1.25, time constant × 0.7 / 1.3, dead time ± 1 sample; and
     gain × 0.8 and × 1.25 alone):
 
@@ -32,10 +32,12 @@ What it measures
 
 How to run
     ``python benchmarks/model_maintenance.py --out outputs/results/maintenance --run
-    <default run>`` (every cell: 3–4 min each on a 2-core CPU); ``--cells corners``
-    for the 8 corners only, ``--cells 0.75,1.3,1 0.8,1,0`` for some; ``--markdown FILE`` writes
-    the tables there too. A cell's folder left from an earlier call is re-judged, not
-    re-trained (delete it to start again).
+    <default run>`` (every cell: 3–4 min each on a 2-core CPU; ``--run`` several, one
+    per seed of the default); ``--cells corners`` for the 8 corners only, ``--cells
+    0.75,1.3,1 0.8,1,0`` for some; ``--markdown FILE`` writes the tables there too;
+    ``--overrides init_gain=false --arm no_gain`` fine-tunes without the carried gain,
+    beside the printed command's runs. A cell's folder left from an earlier call is
+    re-judged, not re-trained (delete it to start again).
 """
 
 from __future__ import annotations
@@ -136,10 +138,11 @@ def reidentify(log: Path, out: Path) -> tuple[dict, str]:
     return json.loads((out / "identification.json").read_text()), command
 
 
-def fine_tune(command: str, run_dir: Path) -> dict:
-    """The printed command into ``run_dir``: its wall clock and its frames."""
+def fine_tune(command: str, run_dir: Path, overrides: list[str]) -> dict:
+    """The printed command (and ``overrides``) into ``run_dir``: its wall clock and its
+    frames."""
     if not (run_dir / METRICS_FILE).is_file():
-        args = [sys.executable, *shlex.split(command)[1:]]  # "python" is this interpreter
+        args = [sys.executable, *shlex.split(command)[1:], *overrides]  # "python": this one
         args += [f"run_dir={run_dir}", "train.progress=false"]
         started = time.perf_counter()
         result = subprocess.run(args, capture_output=True, text=True, check=False)
@@ -223,6 +226,17 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=2000)
     parser.add_argument("--nominal-samples", type=int, default=20000)
     parser.add_argument("--markdown", type=Path)
+    parser.add_argument(
+        "--overrides",
+        nargs="*",
+        default=[],
+        help="added to the printed fine-tune command (e.g. init_gain=false)",
+    )
+    parser.add_argument(
+        "--arm",
+        default="fine_tune",
+        help="the fine-tune's folder name in each cell's (one per arm)",
+    )
     args = parser.parse_args()
     lines = [
         "| cell | seed | first flag (after 2nd change) | K error | θ (true) | fine-tune frames, s "
@@ -246,8 +260,8 @@ def main() -> None:
             report, command = reidentify(log, folder / "identify")
             k_error = 100 * (report["parameters"]["gain"] / truth.gain - 1)
             theta = report["parameters"]["dead_time"]
-            tuned = fine_tune(command, folder / "fine_tune")
-            rows, offsets = judge(folder / "fine_tune", run, truth)
+            tuned = fine_tune(command, folder / args.arm, args.overrides)
+            rows, offsets = judge(folder / args.arm, run, truth)
             ahead = sum(
                 rows[c][RL] > max(rows[c][DEPLOYED_PI], rows[c][PI], rows[c][SIMC])
                 for c in CONDITIONS
