@@ -35,7 +35,7 @@ How to run
     <default run>`` (every cell: 3–4 min each on a 2-core CPU; ``--run`` several, one
     per seed of the default); ``--cells corners`` for the 8 corners only, ``--cells
     0.75,1.3,1 0.8,1,0`` for some; ``--markdown FILE`` writes the tables there too;
-    ``--overrides +init_gain=false --arm no_gain`` fine-tunes without the carried gain,
+    ``--overrides init_gain=false --arm no_gain`` fine-tunes without the carried gain,
     beside the printed command's runs. A cell's folder left from an earlier call is
     re-judged, not re-trained (delete it to start again).
 """
@@ -230,7 +230,7 @@ def main() -> None:
         "--overrides",
         nargs="*",
         default=[],
-        help="added to the printed fine-tune command (e.g. +init_gain=false)",
+        help="added to the printed fine-tune command (e.g. init_gain=false)",
     )
     parser.add_argument(
         "--arm",

@@ -371,6 +371,7 @@ class TrainingConfig:
     seed: int = MISSING
     resume: str | None = None
     init: str | None = None
+    init_gain: bool = True
     warm_start: str | None = None
     run_dir: str = MISSING
     state: StateConfig = field(default_factory=StateConfig)

@@ -15,7 +15,7 @@ from procrl.config import build
 from procrl.identification.plant_file import structure_yaml, write_plant
 from procrl.plant.structure import StructureSpec
 
-MOST_KEYS = 60  # of python -m procrl.train --cfg job
+MOST_KEYS = 61  # of python -m procrl.train --cfg job
 BUILDER_KEYS = ("_target_", "_partial_")  # what hydra builds, not settings
 # experiment=cstr's: the reactor's nonlinear model and its T, trained inside the band
 # 0.02 and shipped inside 0.1
@@ -35,7 +35,7 @@ def leaves(node: object, prefix: str = "") -> list[str]:
     ]
 
 
-def test_the_default_config_has_at_most_60_keys(tmp_path):
+def test_the_default_config_has_at_most_61_keys(tmp_path):
     keys = leaves(OmegaConf.to_container(compose_config(tmp_path), resolve=False))
     assert len(keys) <= MOST_KEYS, f"{len(keys)} keys, at most {MOST_KEYS}: {', '.join(keys)}"
     assert "seed" in keys and "structure.trim_band" in keys and "network.hidden_size" in keys

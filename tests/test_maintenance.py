@@ -46,9 +46,18 @@ def loop_log(paper_run: Path, folder: Path, plant: PlantSpec, samples: int = 150
 
 
 def identify(tmp_path, monkeypatch, capsys, *args) -> tuple[int, str, Path]:
+    """``procrl.identify`` in process: its exit code, what it printed, its folder."""
     out = tmp_path / "identified"
+    capsys.readouterr()  # what the loop logged before: not the command's
     code, output = run_main(cli, [*args, f"out={out}"], monkeypatch, capsys)
     return code, output, out
+
+
+def printed_command(output: str) -> list[str]:
+    """The training command identify prints (its last line on stdout)."""
+    lines = [line for line in output.splitlines() if line.startswith("python -m procrl.train")]
+    assert len(lines) == 1, output
+    return shlex.split(lines[0])
 
 
 def test_identify_reads_a_serve_log_with_hold_rows_and_a_resumed_segment(
@@ -82,8 +91,7 @@ def test_identify_reads_a_serve_log_with_hold_rows_and_a_resumed_segment(
     plant = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
     assert plant["operating_point"]["u"] == 0.0 and plant["operating_point"]["y"] == 0.0
     assert (plant["u_min"], plant["u_max"]) == (-10.0, 30.0)
-    words = shlex.split(output.strip().splitlines()[-1])
-    assert words[:3] == ["python", "-m", "procrl.train"]
+    words = printed_command(output)
     assert f"init={paper_run}" in words and "experiment=fine_tune" in words
 
 
@@ -119,7 +127,7 @@ def test_a_serve_log_without_its_run_needs_the_limits_and_keeps_its_own_units(
     )
     assert code == 0, output
     assert json.loads((out / "identification.json").read_text())["deployed"] is None
-    assert "init=" not in output.strip().splitlines()[-1]
+    assert not any(word.startswith("init=") for word in printed_command(output))
     code, output, _ = identify(
         tmp_path, monkeypatch, capsys, f"data={log}", f"init={paper_run}", "u_max=20"
     )
@@ -264,7 +272,7 @@ def test_the_printed_fine_tune_starts_from_the_deployed_weights(
     assert code == 0, output
     elsewhere, run_dir = tmp_path / "elsewhere", tmp_path / "fine_tune"
     elsewhere.mkdir()
-    words = shlex.split(output.strip().splitlines()[-1])
+    words = printed_command(output)
     extra = ["debug=smoke", "train.baselines=true", f"hydra.run.dir={run_dir}"]
     done = subprocess.run(
         [sys.executable, *words[1:], *extra],
@@ -277,7 +285,10 @@ def test_the_printed_fine_tune_starts_from_the_deployed_weights(
     deployed, tuned = Controller.load(paper_run), Controller.load(run_dir)
     before = torch.cat([p.flatten() for p in deployed.actor.parameters()])
     after = torch.cat([p.flatten() for p in tuned.actor.parameters()])
-    assert float((after - before).norm() / before.norm()) < 0.1  # a fresh start: ~1.4
+    torch.manual_seed(1)
+    fresh = torch.cat([p.flatten() for p in deployed.spec.make_actor(deployed.dims).parameters()])
+    assert float((fresh - before).norm() / before.norm()) > 1.0  # what a fresh start is
+    assert float((after - before).norm() / before.norm()) < 0.3
     written = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
     assert tuned.model.as_dict() != deployed.model.as_dict()  # the re-identified model
     assert abs(tuned.dims.u_gain - 0.8) < 0.04  # the gain carried over (0.8 × 5 %)

@@ -28,9 +28,11 @@ seed: 0  # random seed of the run: torch (networks, exploration, replay) and the
 resume: null
 # Fine-tune a trained run on this config (e.g. a changed plant): init=<run dir> starts
 # from that run's actor and critic (and their targets); everything else starts anew.
-# The networks then read and write the input scaled by this plant's static gain over
-# the one they were trained for (docs/design.md, the carried gain; +init_gain=false: not).
 init: null
+# With init=: the networks read and write the input scaled by this plant's static gain
+# over the one they were trained for, so the fine-tune starts at the trained loop on a
+# plant whose gain moved (docs/design.md, the carried gain; the paper's actor, one loop).
+init_gain: true
 # Start the velocity actor (network.actor=velocity) at the PI tuned on the plant's model
 # (pi), or at fixed, sluggish PI gains (null). Ignored with init= and resume=.
 warm_start: null

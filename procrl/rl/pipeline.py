@@ -145,7 +145,6 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     )
     u_start = tuple(plant.u0) if hasattr(plant, "u0") else 0.0  # an ODE starts at u0
     dims = dims_from_env(env, *window_normalisation(plant, setpoints), u_start=u_start)
-    # the carried gain (docs/design.md); +init_gain=false, an ablation's switch, turns it off
     if cfg.get("init") and cfg.get("init_gain", True) and spec.actor == "absolute":
         dims = replace(dims, u_gain=carried_gain(Path(cfg.init), plant))
     actor, critic = make_networks(spec, dims, env, plant)
