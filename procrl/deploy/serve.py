@@ -14,7 +14,9 @@ The connection is asyncua's client with its supervisor's reconnection (exponenti
 back-off up to ``reconnect_max_delay``); procrl adds the sample clock, the read
 timeouts and the checks at start: every node exists and holds a number, the input
 nodes are writable. SIGINT and SIGTERM end the loop after the current sample, writing
-``safe_u`` if it is set. Imports no torch: on a target, procrl with numpy,
+``safe_u`` if it is set; SIGHUP (or ``watch=true`` and a changed file) reads the
+controller file again and hands the loop to it (:mod:`procrl.deploy.handover`). Imports
+no torch: on a target, procrl with numpy,
 onnxruntime, asyncua and hydra-core is enough.
 
 Exit codes: 0 when the loop ends (steps done or a signal), 1 when the server cannot be
@@ -163,9 +165,10 @@ async def _run(
         if stop.is_set():  # a signal during the start: not one more write
             log.warning("stopped by a signal before sample %d", sample)
             return
+        # a new controller file is loaded before the sample is read: the reading is fresh
+        event = _take_over(supervisor, handover, sample) if handover is not None else None
         read_at, elapsed = datetime.now(UTC), loop.time() - start
         reading = await plant.read()
-        event = _take_over(supervisor, handover, sample) if handover is not None else None
         decision = supervisor.decide(reading)
         if event is not None:
             decision.events.append(event)
