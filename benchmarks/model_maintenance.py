@@ -248,8 +248,9 @@ def main() -> None:
         "| cell | seed | condition | " + " | ".join((RL, *REFERENCES, OPTIMUM)) + " |",
         "|---|---|---|" + "---|" * (len(REFERENCES) + 2),
     ]
-    for seed, run in enumerate(args.run):
+    for run in args.run:
         run = run.resolve()
+        seed = int(load_run_config(run / CONFIG_FILE).seed)  # the deployed default's seed
         onnx = run / ONNX_FILE
         if not onnx.is_file():
             export(run)

@@ -238,3 +238,11 @@ def carried_gain(run_dir: Path, plant: object) -> float:
         return 1.0
     before = trained.steady_state_gain / Controller.load(Path(run_dir) / BEST_FILE).dims.u_gain
     return float(plant.steady_state_gain / before)
+
+
+def trained_window(run_dir: Path) -> int:
+    """The past inputs the networks of the run in ``run_dir`` read (``state.d_a`` as it
+    resolved there): a fine-tune with ``state.d_a=null`` keeps them, whatever dead time
+    the new plant has, since they fix the networks' shape; a dead time longer by ``k``
+    samples leaves its ``k`` oldest inputs in flight to the internal model's output."""
+    return int(Controller.load(Path(run_dir) / BEST_FILE).dims.d_a)

@@ -44,7 +44,7 @@ from procrl.plant.disturbances import Disturbances
 from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import policy_keys
 from procrl.rl.agents import dims_from_env, make_actor, make_critic, noise_module
-from procrl.rl.checkpoint import carried_gain
+from procrl.rl.checkpoint import carried_gain, trained_window
 from procrl.rl.data import make_collector, make_replay_buffer, reward_scale
 from procrl.rl.evaluation import Evaluator
 from procrl.rl.losses import Objective, Optimizers, make_optimizers
@@ -133,6 +133,8 @@ def setup(cfg: DictConfig, settings: Settings, start_frames: int = 0) -> Setup:
     spec = build(cfg.network)
     model = make_structure(cfg.structure, plant)  # what evaluations choose and ship
     d_a = window_inputs(cfg.state.d_a, plant, model)
+    if cfg.get("init") and cfg.state.d_a is None:  # the networks' shape is the trained run's
+        d_a = trained_window(Path(cfg.init))
     env = make_training_env(
         cfg,
         settings.env,
