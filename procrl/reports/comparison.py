@@ -75,14 +75,7 @@ def compare(
     Returns the report (per-episode and mean figures per controller, gaps to the optimum
     and to each PI in percent of their returns) and the rollouts by controller label.
     """
-    env = make_protocol_env(
-        plant,
-        protocol,
-        d_y=controller.d_y,
-        d_a=controller.d_a,
-        padding=controller.spec.window_padding,
-        model=controller.model,
-    )
+    env = controller_env(controller, plant, protocol)
     episodes = len(protocol.setpoints)
     rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}
     if pi is not None:
@@ -91,14 +84,7 @@ def compare(
         rollouts[SIMC] = rollout_controllers(env, [copy.deepcopy(simc) for _ in range(episodes)])
     for label, other in (others or {}).items():
         if isinstance(other, Controller):
-            own = make_protocol_env(
-                plant,
-                protocol,
-                d_y=other.d_y,
-                d_a=other.d_a,
-                padding=other.spec.window_padding,
-                model=other.model,
-            )
+            own = controller_env(other, plant, protocol)
             rollouts[label] = evaluate_policy(own, controller_policy(other), protocol.steps)
         else:
             rollouts[label] = rollout_controllers(
@@ -120,6 +106,18 @@ def compare(
         if reference in means:
             report[key] = {label: gap_percent(r, means[reference]) for label, r in means.items()}
     return report, rollouts
+
+
+def controller_env(controller: Controller, plant: PlantSpec, protocol: Protocol):
+    """The protocol's env on ``plant`` with ``controller``'s window and internal model."""
+    return make_protocol_env(
+        plant,
+        protocol,
+        d_y=controller.d_y,
+        d_a=controller.d_a,
+        padding=controller.spec.window_padding,
+        model=controller.model,
+    )
 
 
 def simc_of(plant: object) -> PIController | None:
