@@ -144,6 +144,10 @@ def test_a_log_of_several_loops_and_a_folder_without_a_run_are_refused(
         tmp_path, monkeypatch, capsys, f"data={several}", "u_min=0", "u_max=1"
     )
     assert code == 2 and "several loops" in output and "y.xD" in output
+    cut = tmp_path / "cut.csv"
+    cut.write_text("time_utc,elapsed_s,sample,written,source,status\n2026-01-01,0.0,0,1,rl,ok\n")
+    code, output, _ = identify(tmp_path, monkeypatch, capsys, f"data={cut}", "u_min=0", "u_max=1")
+    assert code == 2 and "without its column(s) y, u, u_before, setpoint" in output
     log = loop_log(paper_run, tmp_path / "serve", PAPER, samples=600)
     code, output, _ = identify(tmp_path, monkeypatch, capsys, f"data={log}", f"init={tmp_path}")
     assert code == 2 and "holds no trained run" in output

@@ -176,12 +176,22 @@ def read_serve_log(
         moved the set-point fewer than :data:`MIN_SETPOINT_CHANGES` times.
     """
     path = Path(path)
-    frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    try:
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as error:
+        reason = " ".join(str(error).split())
+        raise DataError(f"data={path}: not readable as serve's samples.csv ({reason})") from None
     several = [c for c in frame.columns if c.startswith(("y.", "u."))]
     if several:
         raise DataError(
             f"data={path} is the log of a controller of several loops ({', '.join(several)}): "
             "identify fits one input to one output"
+        )
+    missing = [c for c in ("y", "u", "u_before", "setpoint") if c not in frame.columns]
+    if missing:
+        raise DataError(
+            f"data={path} has serve's header without its column(s) {', '.join(missing)}: give "
+            "the samples.csv as serve wrote it"
         )
     number = {
         c: pd.to_numeric(frame[c], errors="coerce").to_numpy(float)
