@@ -287,10 +287,11 @@ def test_the_printed_fine_tune_starts_from_the_deployed_weights(
     )
     assert done.returncode == 0, done.stderr
     deployed, tuned = Controller.load(paper_run), Controller.load(run_dir)
-    before = torch.cat([p.flatten() for p in deployed.actor.parameters()])
-    after = torch.cat([p.flatten() for p in tuned.actor.parameters()])
+    before = torch.cat([p.detach().flatten() for p in deployed.actor.parameters()])
+    after = torch.cat([p.detach().flatten() for p in tuned.actor.parameters()])
     torch.manual_seed(1)
-    fresh = torch.cat([p.flatten() for p in deployed.spec.make_actor(deployed.dims).parameters()])
+    fresh = deployed.spec.make_actor(deployed.dims).parameters()
+    fresh = torch.cat([p.detach().flatten() for p in fresh])
     assert float((fresh - before).norm() / before.norm()) > 1.0  # what a fresh start is
     assert float((after - before).norm() / before.norm()) < 0.3
     written = yaml.safe_load((out / "plant" / "identified.yaml").read_text())
