@@ -30,6 +30,7 @@ import time
 import numpy as np
 
 from procrl.baselines.pi import tune_pi
+from procrl.deploy.simulation import operator_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.controller import Controller
@@ -38,16 +39,6 @@ from procrl.runtime import DriftMonitor
 PAPER = PlantSpec(num=[0.05], den=[1.0, -0.86, 0.0, 0.0], dt=1.0, u_min=-10.0, u_max=30.0)
 CORNERS = [(g, t, d) for g in (0.75, 1.25) for t in (0.7, 1.3) for d in (-1, 1)]
 CELLS = [*CORNERS, (0.8, 1.0, 0), (1.25, 1.0, 0), (1.0, 1.0, 1), (1.0, 1.3, 0)]
-
-
-def setpoints(samples: int, rng: np.random.Generator) -> np.ndarray:
-    sp, t, level = np.zeros(samples), 50, 0.0
-    while t < samples:
-        level = float(rng.choice([v for v in range(6) if v != level]))
-        hold = int(rng.integers(100, 251))
-        sp[t : t + hold] = level
-        t += hold
-    return sp
 
 
 def run_loop(truth: PlantSpec, sp: np.ndarray, noise: float, rng, controller=None, **steps):
@@ -100,7 +91,7 @@ def main() -> None:
         found = []
         for seed in args.seeds:
             rng = np.random.default_rng(seed)
-            sp = setpoints(args.samples, rng)
+            sp = operator_setpoints(args.samples, 0, 5, rng)
             second = int((np.flatnonzero(np.diff(sp)) + 1)[1])
             flags = run_loop(truth, sp, args.noise, rng, controller)
             found.append(f"{int(np.argmax(flags))} ({second})" if flags.any() else f"- ({second})")
@@ -108,7 +99,7 @@ def main() -> None:
     alarms, samples = 0, 0
     for seed in args.seeds:
         rng = np.random.default_rng(1000 + seed)
-        sp = setpoints(args.nominal_samples, rng)
+        sp = operator_setpoints(args.nominal_samples, 0, 5, rng)
         changes = np.flatnonzero(np.diff(sp)) + 1
         placed = [
             {"load": (int(rng.integers(1000, sp.size - 1000)), 1.4),

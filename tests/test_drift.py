@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from procrl.deploy.simulation import operator_setpoints
 from procrl.rl.controller import Controller
 from procrl.runtime import (
     ONNX_FILE,
@@ -22,14 +23,7 @@ NOISE = 0.05  # 1 % of the set-points' span
 
 def setpoints(samples: int, seed: int) -> np.ndarray:
     """At rest for 50 samples, then integer set-points in 0 … 5 held 100–250 samples."""
-    rng = np.random.default_rng(seed)
-    sp, t, level = np.zeros(samples), 50, 0.0
-    while t < samples:
-        level = float(rng.choice([v for v in range(6) if v != level]))
-        hold = int(rng.integers(100, 251))
-        sp[t : t + hold] = level
-        t += hold
-    return sp
+    return operator_setpoints(samples, 0, 5, np.random.default_rng(seed))
 
 
 def pi_loop(
