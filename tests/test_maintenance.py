@@ -237,6 +237,26 @@ def test_a_new_controller_takes_over_from_the_input_the_plant_holds(
     assert abs(history[-1][0] - 3.0) < 0.05  # the new controller settles the loop
 
 
+def test_a_controller_of_another_loop_is_refused_naming_what_differs(paper_run) -> None:
+    """The checks of a hand-over: another input range, operating point or set-point range
+    than the running controller's is named; the same controller passes."""
+    from types import SimpleNamespace
+
+    from procrl.runtime import OperatingPoint
+
+    running = OnnxController.load(paper_run)
+    same = {k: getattr(running, k) for k in ("signals", "u_min", "u_max", "setpoint_range")}
+    same["operating_point"] = running.operating_point
+    assert mismatch(running, SimpleNamespace(**same)) is None
+    for change, named in (
+        ({"u_max": running.u_max + 5.0}, "u_max"),
+        ({"operating_point": OperatingPoint(u=40.0, y=50.0)}, "operating point"),
+        ({"setpoint_range": (0.0, 10.0)}, "trained for set-points"),
+    ):
+        reason = mismatch(running, SimpleNamespace(**(same | change)))
+        assert reason is not None and named in reason, (change, reason)
+
+
 def test_a_file_that_fails_its_checks_is_refused(paper_run, tmp_path) -> None:
     deployed = tmp_path / "deployed.onnx"
     shutil.copy(paper_run / ONNX_FILE, deployed)

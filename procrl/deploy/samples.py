@@ -92,9 +92,11 @@ def identify_command(samples: Path, metadata: dict) -> str:
     """The ``procrl.identify`` line that re-identifies the plant from the loop's log
     ``samples``, for the fine-tune of the controller whose ONNX ``metadata`` names its
     training run."""
+    words = ["python", "-m", "procrl.identify", f"data={samples.resolve()}"]
     run = metadata.get(META_RUN)
-    init = shlex.quote(f"init={run}") if run else "init=<the controller's training run>"
-    return f"{shlex.join(['python', '-m', 'procrl.identify', f'data={samples.resolve()}'])} {init}"
+    if run:
+        return shlex.join([*words, f"init={run}"])
+    return f"{shlex.join(words)} init=<the controller's training run>"
 
 
 class SampleLog:

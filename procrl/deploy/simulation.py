@@ -65,22 +65,19 @@ def simulate_serve(
     seed: int = 0,
     period: float = 1.0,
     run: Path | None = None,
-    u_start: float | None = None,
 ) -> Path:
     """Run the loop of ``controller`` on ``plant`` (the truth, in the controller's units:
     deviations from its operating point) for ``len(setpoint)`` samples, the operator's
     set-point ``setpoint[k]`` [y unit] at sample ``k``; write ``folder/samples.csv`` (and
     ``folder/.hydra/config.yaml`` naming ``run``, the controller's run, where given) and
-    return the log's path. The plant starts at rest at the operating point (or at
-    ``u_start`` [u unit] held); the loop bumplessly, at the input the plant has."""
+    return the log's path. The plant starts at rest at the operating point; the loop
+    bumplessly, at the input the plant has."""
     d = disturbances or Disturbances()
     rng = np.random.default_rng(seed)
     point = controller.operating_point
     u_op, y_op = (point.u, point.y) if point is not None else (0.0, 0.0)
     truth = make_internal_model(plant, StructureSpec())  # steps by its state space
-    u_plant = u_op if u_start is None else float(u_start)
-    for _ in range(200 if u_start is not None else 0):  # at rest at the held input
-        truth.hold(u_plant - u_op)
+    u_plant = u_op
     trained = controller.setpoint_range
     supervisor = Supervisor(
         controller,
@@ -102,11 +99,7 @@ def simulate_serve(
             for _ in range(d.skipped.get(k, 0)):  # the plant runs on at the held input
                 truth.hold(u_plant - u_op + _load(d, k))
                 tick += 1
-            y = (
-                y_op + truth.y_model + rng.normal(0.0, d.noise_std)
-                if d.noise_std
-                else (y_op + truth.y_model)
-            )
+            y = y_op + truth.y_model + (rng.normal(0.0, d.noise_std) if d.noise_std else 0.0)
             if d.output_step is not None and k >= d.output_step[0]:
                 y += d.output_step[1]
             problem = d.faults.get(k)
