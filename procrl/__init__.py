@@ -4,14 +4,17 @@ from __future__ import annotations
 
 __version__ = "0.18.0"
 
-__all__ = ["Controller", "__version__"]
+__all__ = ["Controller", "OnnxController", "__version__"]
 
 
 def __getattr__(name: str):
-    # Controller needs torch; imported on first use, so ``procrl.runtime`` (numpy and
-    # onnxruntime only) can run where torch is not installed.
+    # imported on first use: Controller needs torch, OnnxController the runtime alone
     if name == "Controller":
         from procrl.rl.controller import Controller
 
         return Controller
+    if name == "OnnxController":  # the runtime's (procrl_runtime), numpy and onnxruntime
+        from procrl_runtime import OnnxController
+
+        return OnnxController
     raise AttributeError(f"module 'procrl' has no attribute {name!r}")

@@ -1,9 +1,9 @@
-"""``python -m procrl.certificate``: make an OPC UA certificate.
+"""``python -m procrl.certificate``: write a self-signed OPC UA certificate and key.
 
-The command's work is :mod:`procrl.deploy.certificate`.
+The command is the runtime's (``procrl-certificate``, :mod:`procrl_runtime.certificate`).
 """
 
-from procrl.deploy.certificate import cli
+from procrl_runtime.certificate import cli
 
 __all__ = ["cli"]
 

@@ -8,12 +8,16 @@ defined here and imported everywhere else.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
+
+# the folder hydra keeps of a command, and the removal of a run folder a command left
+# empty: the runtime's, which its commands share with procrl's
+from procrl_runtime.files import HYDRA_DIR as HYDRA_DIR
+from procrl_runtime.files import remove_unused_run_dir as remove_unused_run_dir
 
 # The hydra configs ship inside the package (package data), so an installed procrl
 # finds them from any working directory.
@@ -29,7 +33,6 @@ LOG_FILE = "train.log"  # procrl.train's log of the run
 TENSORBOARD_DIR = "tensorboard"
 COMPARISON_DIR = "comparison"  # the shipped controller against the PI and the optimum
 EVALUATION_DIR = "evaluation"  # procrl.evaluate's reports, one folder per call (evaluate.yaml)
-HYDRA_DIR = ".hydra"
 # What a comparison folder holds (procrl.reports.comparison.write_report).
 REPORT_METRICS_FILE = "metrics.json"
 REPORT_TABLE_FILE = "table.md"
@@ -77,15 +80,3 @@ def source_commit() -> str:
         return "commit unknown"
     described = found.stdout.strip()
     return f"commit {described}" if found.returncode == 0 and described else "commit unknown"
-
-
-def remove_unused_run_dir(folder: Path, hydra_files: set[str]) -> None:
-    """Remove a run folder that holds only ``hydra_files`` (hydra's own: a command that
-    ended before its work began), and its parent when that leaves it empty
-    (``outputs/<date>/`` of a run that was its only one). A folder holding anything
-    else is left as it is."""
-    if folder.is_dir() and {p.name for p in folder.iterdir()} <= hydra_files:
-        shutil.rmtree(folder, ignore_errors=True)
-        parent = folder.parent
-        if parent.is_dir() and not any(parent.iterdir()):
-            parent.rmdir()

@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 from tensordict import TensorDictBase
 
 if TYPE_CHECKING:  # a sibling of the runtime: its type only
-    from procrl.runtime import OperatingPoint
+    from procrl_runtime import OperatingPoint
 
 ZOOM = 40  # samples shown for constant set-points
 

@@ -1,9 +1,9 @@
 """``python -m procrl.serve``: run a controller on a plant over OPC UA.
 
-The command's work is :mod:`procrl.deploy.serve`.
+The command is the runtime's (``procrl-serve``, :mod:`procrl_runtime.serve`).
 """
 
-from procrl.deploy.serve import cli
+from procrl_runtime.serve import cli
 
 __all__ = ["cli"]
 

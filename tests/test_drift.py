@@ -8,7 +8,7 @@ import pytest
 
 from procrl.deploy.simulation import operator_setpoints
 from procrl.rl.controller import Controller
-from procrl.runtime import (
+from procrl_runtime import (
     ONNX_FILE,
     DriftMonitor,
     InternalModel,

@@ -29,7 +29,7 @@ from procrl.plant.protocol import TEST
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.controller import Controller
 from procrl.rl.networks import Dims, NetworkSpec
-from procrl.runtime import FORMAT, ONNX_FILE, OnnxController
+from procrl_runtime import FORMAT, ONNX_FILE, OnnxController
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME_FILE = ROOT / "procrl" / "runtime.py"

@@ -1,5 +1,6 @@
 """The package's layers (pyproject's ``[tool.importlinter]``): the contract ``lint-imports``
-checks in CI holds for procrl as it is, and fails on a deliberate upward import."""
+checks in CI holds for procrl and its runtime as they are, and fails on a deliberate
+upward import, on torch in the runtime and on the runtime importing procrl."""
 
 from __future__ import annotations
 
@@ -29,9 +30,12 @@ def lint_imports(tree: Path) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def copy(tmp_path_factory) -> Path:
-    """procrl's sources and pyproject.toml in a folder of their own, to break at will."""
+    """procrl's and the runtime's sources and pyproject.toml in a folder of their own, to
+    break at will."""
     tree = tmp_path_factory.mktemp("layers")
     shutil.copytree(ROOT / "procrl", tree / "procrl", ignore=shutil.ignore_patterns("conf"))
+    runtime = ROOT / "runtime" / "procrl_runtime"
+    shutil.copytree(runtime, tree / "procrl_runtime", ignore=shutil.ignore_patterns("conf"))
     shutil.copy(ROOT / "pyproject.toml", tree / "pyproject.toml")
     return tree
 
@@ -53,18 +57,25 @@ def test_an_upward_import_breaks_the_contract(copy, tmp_path):
     assert "procrl.plant.protocol -> procrl.reports.comparison" in result.stdout
 
 
-def test_torch_in_the_deployed_loop_breaks_the_contract(copy, tmp_path):
+@pytest.mark.parametrize(
+    ("line", "broken"),
+    [
+        ("import torch", "procrl_runtime.files -> torch"),
+        ("import procrl.files", "procrl_runtime.files -> procrl.files"),
+    ],
+)
+def test_torch_or_procrl_in_the_runtime_breaks_the_contract(copy, tmp_path, line, broken):
     tree = tmp_path / "tree"
     shutil.copytree(copy, tree)
-    files = tree / "procrl" / "files.py"
-    files.write_text(files.read_text() + "\nimport torch  # noqa\n")
+    files = tree / "procrl_runtime" / "files.py"
+    files.write_text(files.read_text() + f"\n{line}  # noqa\n")
     result = lint_imports(tree)
     assert result.returncode == 1
-    assert "procrl.deploy.serve is not allowed to import torch" in result.stdout
+    assert broken in result.stdout
 
 
 def test_no_module_imports_itself_back():
-    graph = grimp.build_graph("procrl", exclude_type_checking_imports=True)
+    graph = grimp.build_graph("procrl", "procrl_runtime", exclude_type_checking_imports=True)
     cycles = sorted(
         (a, b)
         for a in graph.modules

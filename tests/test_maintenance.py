@@ -22,14 +22,14 @@ import pytest
 import yaml
 
 from conftest import run_main
-from procrl.deploy.handover import Handover, mismatch
 from procrl.deploy.simulation import Disturbances, operator_setpoints, simulate_serve
-from procrl.deploy.supervisor import Reading, Supervisor
 from procrl.identification.command import cli
 from procrl.identification.serve_log import GOOD_EVENTS, is_serve_log
 from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
-from procrl.runtime import ONNX_FILE, OnnxController
+from procrl_runtime import ONNX_FILE, OnnxController
+from procrl_runtime.handover import Handover, mismatch
+from procrl_runtime.supervisor import Reading, Supervisor
 
 PAPER = PlantSpec(num=[0.05], den=[1.0, -0.86, 0.0, 0.0], dt=1.0, u_min=-10.0, u_max=30.0)
 NOISE = 0.05  # 1 % of the set-points' span
@@ -156,7 +156,7 @@ def test_a_log_of_several_loops_and_a_folder_without_a_run_are_refused(
 def test_the_good_events_are_the_supervisors_non_faults() -> None:
     """identify reads as good exactly the events the loop counts as no fault (and ok,
     the set-point clipped, the PI outside the trained range)."""
-    from procrl.deploy.supervisor import NOT_FAULTS
+    from procrl_runtime.supervisor import NOT_FAULTS
 
     assert NOT_FAULTS <= GOOD_EVENTS
     assert {"ok", "setpoint_clipped", "y_outside_training"} == GOOD_EVENTS - NOT_FAULTS
@@ -242,7 +242,7 @@ def test_a_controller_of_another_loop_is_refused_naming_what_differs(paper_run) 
     than the running controller's is named; the same controller passes."""
     from types import SimpleNamespace
 
-    from procrl.runtime import OperatingPoint
+    from procrl_runtime import OperatingPoint
 
     running = OnnxController.load(paper_run)
     same = {k: getattr(running, k) for k in ("signals", "u_min", "u_max", "setpoint_range")}

@@ -1,4 +1,4 @@
-"""The OPC UA settings checks (procrl.deploy.opcua) and the certificate command
+"""The OPC UA settings checks (procrl_runtime.opcua) and the certificate command
 (procrl.certificate).
 
 Everything here runs before anything connects: the security settings and their files,
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from procrl.deploy.certificate import cli
-from procrl.deploy.opcua import (
+from procrl_runtime.certificate import cli
+from procrl_runtime.opcua import (
     PASSWORD_ENV,
     USER_ENV,
     OpcUaSettingsError,

@@ -14,7 +14,7 @@ from procrl.identification.models import LagModel
 from procrl.plant.lti import PlantSpec
 from procrl.plant.mimo import TransferMatrix
 from procrl.plant.structure import StructureSpec, make_internal_model
-from procrl.runtime import model_from_dict
+from procrl_runtime import model_from_dict
 
 PREDICT = StructureSpec(predict=True)
 INPUTS = np.random.default_rng(0).uniform(-10.0, 30.0, 40)

@@ -20,7 +20,7 @@ from procrl.plant.lti import PlantSpec
 from procrl.plant.ode import ODEPlant, ODESpec
 from procrl.plant.setpoints import FixedSetpoints, PiecewiseConstantSetpoints
 from procrl.plant.structure import StructureSpec, make_internal_model
-from procrl.runtime import ODEModel, StateWindow, model_from_dict
+from procrl_runtime import ODEModel, StateWindow, model_from_dict
 
 SETPOINTS = PiecewiseConstantSetpoints(0.85, 0.91)
 PAPER_PLANT = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
@@ -109,7 +109,12 @@ def test_the_runtime_model_rests_at_the_steady_state_and_reloads_from_its_record
     model = make_internal_model(spec, StructureSpec(model="nonlinear"))
     again = model_from_dict(model.as_dict())
     assert again.as_dict() == model.as_dict()
-    assert model.as_dict()["rhs"] == "procrl.plant.cstr:cstr"
+    assert model.as_dict()["rhs"] == "procrl_runtime.cstr:cstr"  # the runtime's, torch-free
+    # a model recorded under procrl's name of the reactor loads the same right-hand side
+    renamed = model_from_dict({**model.as_dict(), "rhs": "procrl.plant.cstr:cstr"})
+    assert renamed.step_state(model.x_start, [296.0]).tolist() == (
+        model.step_state(model.x_start, [296.0]).tolist()
+    )
     again.rest([296.0], [0.92])
     np.testing.assert_allclose(again.x, spec.steady_state([296.0], spec.x_start), rtol=1e-9)
     assert float(again.mismatch[0]) == pytest.approx(0.92 - again.x[0])

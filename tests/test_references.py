@@ -22,7 +22,7 @@ from procrl.plant.lti import PlantSpec
 from procrl.plant.metrics import episode_metrics
 from procrl.plant.mimo import TransferMatrix
 from procrl.plant.ode import ODESpec, rk4
-from procrl.runtime import PIController
+from procrl_runtime import PIController
 
 SETPOINTS = [[0.5, -0.5], [-0.5, 0.5]]
 

@@ -203,7 +203,7 @@ def test_a_run_with_every_robustness_lever_ships_an_actor_that_reads_only_measur
     import onnx
 
     from procrl.rl.controller import Controller
-    from procrl.runtime import OnnxController
+    from procrl_runtime import OnnxController
 
     graph = onnx.load(asymmetric_run / "controller.onnx").graph
     inputs = {i.name: [d.dim_value for d in i.type.tensor_type.shape.dim] for i in graph.input}

@@ -29,10 +29,10 @@ from pathlib import Path
 
 import pytest
 
-from procrl.deploy.opcua import PASSWORD_ENV, USER_ENV, make_certificate
-from procrl.deploy.serve import UNREACHABLE
-from procrl.deploy.supervisor import HOLD, PI, RL
-from procrl.runtime import ONNX_FILE, OnnxController, PIController
+from procrl_runtime import ONNX_FILE, OnnxController, PIController
+from procrl_runtime.opcua import PASSWORD_ENV, USER_ENV, make_certificate
+from procrl_runtime.serve import UNREACHABLE
+from procrl_runtime.supervisor import HOLD, PI, RL
 
 # every test starts processes; the loops on the wall clock are marked realtime as well
 pytestmark = pytest.mark.slow
@@ -641,7 +641,7 @@ def serve_config(*overrides: str):
     ],
 )
 def test_bad_serve_settings_are_named(exported, overrides, message):
-    from procrl.deploy.serve import ServeError, ServeSettings
+    from procrl_runtime.serve import ServeError, ServeSettings
 
     with pytest.raises(ServeError, match=re.escape(message)) as error:
         ServeSettings.from_config(serve_config(*overrides), OnnxController.load(exported))
@@ -649,7 +649,7 @@ def test_bad_serve_settings_are_named(exported, overrides, message):
 
 
 def test_a_short_loop_reports_ten_times_and_a_long_one_every_minute(exported):
-    from procrl.deploy.serve import ServeSettings
+    from procrl_runtime.serve import ServeSettings
 
     ctrl = OnnxController.load(exported)
     settings = ServeSettings.from_config(serve_config("period=0.02", "steps=300"), ctrl)
@@ -660,7 +660,7 @@ def test_a_short_loop_reports_ten_times_and_a_long_one_every_minute(exported):
 
 
 def test_a_secure_loop_needs_the_servers_certificate_or_says_any(exported, certificates):
-    from procrl.deploy.serve import ServeError, ServeSettings
+    from procrl_runtime.serve import ServeError, ServeSettings
 
     ctrl = OnnxController.load(exported)
     secure = [
@@ -722,8 +722,8 @@ def test_a_run_without_its_onnx_file_names_the_export_command(tmp_path):
     ],
 )
 def test_bad_plant_server_settings_are_named(overrides, message):
-    from procrl.deploy.opcua import OpcUaSettingsError
     from procrl.deploy.plant_server import PlantServerError, check
+    from procrl_runtime.opcua import OpcUaSettingsError
 
     with pytest.raises((PlantServerError, OpcUaSettingsError), match=re.escape(message)):
         check(deploy_config("plant_server", *overrides))
@@ -772,7 +772,7 @@ def test_a_taken_port_is_a_clear_error(secure_server):
 
 def test_the_loop_imports_no_torch():
     code = (
-        "import sys, procrl.serve, procrl.deploy.supervisor, procrl.deploy.opcua, "
+        "import sys, procrl.serve, procrl_runtime.supervisor, procrl_runtime.opcua, "
         "procrl.certificate, procrl.plant_server; print('torch' in sys.modules)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

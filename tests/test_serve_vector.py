@@ -14,8 +14,8 @@ from test_serve import free_port, plant_server, serve
 
 from conftest import vector_run
 from procrl.deploy.export import export
-from procrl.deploy.supervisor import HOLD, PI, RL, Reading, Supervisor
-from procrl.runtime import OnnxController
+from procrl_runtime import OnnxController
+from procrl_runtime.supervisor import HOLD, PI, RL, Reading, Supervisor
 
 REACTOR_NODES = [
     "nodes.y=['ns=2;s=Ca']",

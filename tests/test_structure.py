@@ -14,7 +14,7 @@ from procrl.plant.env import make_eval_env
 from procrl.plant.lti import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.networks import Dims, NetworkSpec
-from procrl.runtime import InternalModel, mismatch_smoothing
+from procrl_runtime import InternalModel, mismatch_smoothing
 
 NOMINAL = PlantSpec(**PAPER)
 SECOND_ORDER = PlantSpec(num=[0.1], den=[1, -1.2, 0.35], dt=1.0, u_min=-10.0, u_max=30.0)

@@ -1,4 +1,4 @@
-"""The per-sample rules of a deployed loop (procrl.deploy.supervisor) and the PI's tracking.
+"""The per-sample rules of a deployed loop (procrl_runtime.supervisor) and the PI's tracking.
 
 One fresh velocity actor is made to step exactly like a PI (``start_from_pi`` and zero
 last-layer weights) and exported once per module, from a run directory that carries the
@@ -22,13 +22,13 @@ from onnx import TensorProto, helper
 
 from conftest import PAPER
 from procrl.deploy.export import export
-from procrl.deploy.supervisor import Decision, Reading, Supervisor
 from procrl.files import BEST_FILE, CONFIG_FILE, METRICS_FILE
 from procrl.plant.lti import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.controller import Controller
 from procrl.rl.networks import Dims, NetworkSpec
-from procrl.runtime import FORMAT, ONNX_FILE, TRACKING_SAMPLES, OnnxController, PIController
+from procrl_runtime import FORMAT, ONNX_FILE, TRACKING_SAMPLES, OnnxController, PIController
+from procrl_runtime.supervisor import Decision, Reading, Supervisor
 
 KP, KI = 2.0, 0.5  # the PI the actor steps like, and the run's tuned PI
 U_MIN, U_MAX = -10.0, 30.0

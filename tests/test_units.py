@@ -22,7 +22,7 @@ from procrl.plant.setpoints import PiecewiseConstantSetpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.networks import Dims, NetworkSpec
-from procrl.runtime import OperatingPoint, PIController
+from procrl_runtime import OperatingPoint, PIController
 
 DIMS = Dims(window=3, n_features=2, d_a=2, n_u=1, u_min=-40.0, u_max=60.0, y_scale=5.0)
 SPEC = NetworkSpec(hidden_size=8, actor="absolute")
@@ -218,7 +218,7 @@ def offset_run(tmp_path_factory) -> Path:
 def test_the_offset_record_trains_a_controller_that_speaks_its_units(offset_run):
     """The identified plant file holds the operating point and the tags; the controller
     file, ``Controller`` and ``OnnxController`` take the PV and return the OP."""
-    from procrl.runtime import OnnxController
+    from procrl_runtime import OnnxController
 
     torch_ctrl, onnx_ctrl = Controller.load(offset_run), OnnxController.load(offset_run)
     point = torch_ctrl.operating_point

@@ -64,7 +64,7 @@ def test_a_vector_controller_names_what_it_reads():
 @pytest.mark.parametrize(("name", "structure"), PAIRS)
 def test_the_exported_controller_steps_as_the_torch_one(tmp_path, name, structure):
     from procrl.deploy.export import export
-    from procrl.runtime import OnnxController
+    from procrl_runtime import OnnxController
 
     plant, env, controller = vector_run(tmp_path, name, structure)
     path, worst = export(tmp_path)
@@ -108,7 +108,7 @@ def test_a_resumed_vector_controller_moves_from_the_input_the_plant_holds(tmp_pa
     """Bumpless take-over: with the window and inputs of a loop at rest at ``u``, the
     internal model at rest there too, the first step moves from ``u`` as a rest would."""
     from procrl.deploy.export import export
-    from procrl.runtime import OnnxController
+    from procrl_runtime import OnnxController
 
     vector_run(tmp_path, "woodberry", "internal_model")
     onnx = OnnxController.load(export(tmp_path)[0])

@@ -11,7 +11,7 @@ from procrl.plant.disturbances import Disturbances
 from procrl.plant.env import make_env
 from procrl.plant.setpoints import SetpointSequences
 from procrl.plant.transforms import U_HISTORY_KEY, WINDOW_KEY
-from procrl.runtime import StateWindow
+from procrl_runtime import StateWindow
 
 INPUTS = [3.0, -2.0, 7.0, 12.0, 5.0, 20.0, 14.0, 14.0, -4.0, 9.0, 25.0, 0.0]
 D_Y = 3

@@ -21,7 +21,7 @@ from procrl.files import METRICS_FILE
 from procrl.plant.env import make_eval_env
 from procrl.plant.metrics import episode_metrics
 from procrl.plant.protocol import EVAL_ALPHA, EVAL_STEPS
-from procrl.runtime import DecentralisedPI
+from procrl_runtime import DecentralisedPI
 
 # The tuning's cross-entropy search: candidates per generation (one batched rollout
 # each), the best kept to shape the next, and generations.

@@ -19,7 +19,7 @@ from procrl.plant.metrics import episode_metrics
 from procrl.plant.protocol import EVAL_ALPHA, TUNING_SETPOINTS, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plant.transforms import check_alpha
-from procrl.runtime import PIController
+from procrl_runtime import PIController
 
 _GRID_POINTS = 31  # per gain axis of the coarse tuning grid
 

@@ -19,7 +19,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, StepCounter
 from tqdm import tqdm
 
-from procrl.runtime import operating_point_of
+from procrl_runtime import operating_point_of
 
 # The names of the controllers in every comparison's tables and figures.
 RL, PI, OPTIMUM = "procrl", "PI (tuned)", "optimum (knows the plant)"

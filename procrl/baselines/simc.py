@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from procrl.plant.spec import PlantSpec
-from procrl.runtime import PIController
+from procrl_runtime import PIController
 
 SIMC = "PI (SIMC)"  # its label in every comparison's tables and figures
 

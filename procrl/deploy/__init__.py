@@ -3,5 +3,5 @@ module here that needs torch), the supervisor with its fault handling
 (:mod:`.supervisor`), the OPC UA loop (:mod:`.serve`, :mod:`.opcua`,
 :mod:`.certificate`) and a simulated plant served over OPC UA for testing it
 (:mod:`.plant_server`, which steps :mod:`procrl.plant`). The loop itself needs only
-numpy, onnxruntime and asyncua (:mod:`procrl.runtime`).
+numpy, onnxruntime and asyncua (:mod:`procrl_runtime`).
 """

@@ -3,7 +3,7 @@
 ``python -m procrl.export run=<run dir> [out=<file>] [controller=controller.pt]`` writes
 the run's shipped controller (``Controller.load(<run dir>/<controller>)``) to ``out``
 (default ``<run dir>/controller.onnx``), to be run without torch by
-:class:`procrl.runtime.OnnxController`.
+:class:`procrl_runtime.OnnxController`.
 
 The graph is the actor alone, with batch size 1 and no hidden state: ``window
 [1, d_y + 1, n_features]`` (the features of each sample, oldest first: ``(y, sp - y)``
@@ -13,7 +13,7 @@ and the input history are the caller's: the file's ``metadata_props`` say how to
 them (``procrl.dims``, ``procrl.window_padding``, the bounds, ``procrl.signals``: the
 names of the outputs and inputs of a plant with several, and ``procrl.structure``: the
 internal model's matrices and trim, which the runtime steps in numpy beside the graph),
-with the procrl version and the source run (see :mod:`procrl.runtime` for the keys).
+with the procrl version and the source run (see :mod:`procrl_runtime` for the keys).
 
 The exporter is torch's ``torch.export``-based one (``torch.onnx.export(dynamo=True)``,
 which needs ``onnxscript``: the ``deploy`` extra). The TorchScript one (``dynamo=False``)
@@ -47,8 +47,9 @@ from procrl.cli import check_overrides
 from procrl.config import load_run_config
 from procrl.files import BEST_FILE, CONF_DIR, CONFIG_FILE
 from procrl.plant.build import make_plant
+from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.controller import Controller
-from procrl.runtime import (
+from procrl_runtime import (
     FORMAT,
     INPUT_HISTORY,
     INPUT_WINDOW,
@@ -60,6 +61,7 @@ from procrl.runtime import (
     META_PADDING,
     META_PI,
     META_PLANT,
+    META_PLANT_MODEL,
     META_PROCRL,
     META_RUN,
     META_SETPOINT_RANGE,
@@ -187,6 +189,9 @@ def _run_facts(run_dir: Path, vector: bool) -> dict[str, str]:
             facts[META_SETPOINT_RANGE] = json.dumps([float(low), float(high)])
         if "plant" in run_cfg:
             facts[META_PLANT] = json.dumps(OmegaConf.to_container(run_cfg.plant, resolve=True))
+            model = plant_model(make_plant(run_cfg.plant))
+            if model is not None:
+                facts[META_PLANT_MODEL] = json.dumps(model)
         if "plant" in run_cfg and vector:  # several loops: the signals' names, their PI
             plant = make_plant(run_cfg.plant)
             facts[META_SIGNALS] = json.dumps(
@@ -203,6 +208,19 @@ def _run_facts(run_dir: Path, vector: bool) -> dict[str, str]:
     if gains is not None:
         facts[META_PI] = json.dumps(gains)
     return facts
+
+
+def plant_model(plant: object) -> dict | None:
+    """The nominal plant as the runtime's model of it records it (its state space, dead
+    time included; an ODE plant's own right-hand side): what ``procrl-plant-server
+    model=<this file>`` simulates. None for a plant the model cannot hold (an unstable
+    or integrating one)."""
+    nonlinear = "nonlinear" if hasattr(plant, "rhs") else "linearised"
+    try:
+        model = make_internal_model(plant, StructureSpec(model=nonlinear))
+    except ValueError:
+        return None
+    return None if model is None else model.as_dict()
 
 
 def _numbers(value: float | tuple[float, ...]) -> float | list[float]:
@@ -315,7 +333,7 @@ def _check(ctrl: Controller, path: Path) -> float:
     """Largest ``|u_onnx - u_torch|`` on random windows and histories (an error beyond
     :data:`CHECK_TOLERANCE` actuator spans); NaN without onnxruntime."""
     try:
-        from procrl.runtime import OnnxController
+        from procrl_runtime import OnnxController
 
         session = OnnxController.load(path).session
     except ImportError:

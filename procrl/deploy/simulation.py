@@ -1,6 +1,6 @@
 """``procrl.serve``'s loop run against a simulated plant, in process and as fast as it
-computes: the same :class:`procrl.deploy.supervisor.Supervisor` and the same
-``samples.csv`` (:class:`procrl.deploy.samples.SampleLog`), with the OPC UA client
+computes: the same :class:`procrl_runtime.supervisor.Supervisor` and the same
+``samples.csv`` (:class:`procrl_runtime.samples.SampleLog`), with the OPC UA client
 replaced by a transfer function stepped sample by sample.
 
 For what a serve run's log is used for before a plant has one: the drift monitor's
@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from procrl.deploy.samples import SAMPLES_FILE, SampleLog
-from procrl.deploy.supervisor import PLAUSIBLE_MARGIN, Reading, Supervisor, widened
 from procrl.files import HYDRA_DIR
 from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
-from procrl.runtime import OnnxController
+from procrl_runtime import OnnxController
+from procrl_runtime.samples import SAMPLES_FILE, SampleLog
+from procrl_runtime.supervisor import PLAUSIBLE_MARGIN, Reading, Supervisor, widened
 
 START = datetime(2026, 1, 1, tzinfo=UTC)  # the log's first time stamp
 

@@ -41,7 +41,7 @@ from procrl.identification.serve_log import (
     read_serve_log,
 )
 from procrl.plant.family import PlantRandomization
-from procrl.runtime import OperatingPoint
+from procrl_runtime import OperatingPoint
 
 PROG = "procrl.identify"
 REPORT_FILE = "identification.json"

@@ -16,7 +16,7 @@ from procrl.cli import FULL_STRUCTURE, SETPOINTS, STRUCTURES
 from procrl.identification.fit import Identification
 from procrl.identification.record import Record
 from procrl.plant.spec import PlantSpec
-from procrl.runtime import OperatingPoint
+from procrl_runtime import OperatingPoint
 
 PLANT_OPTION = "identified"  # the plant group option: plant=identified
 # the structure options a plant file's structure settings are written for (conf/config.yaml:

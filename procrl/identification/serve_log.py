@@ -34,15 +34,15 @@ from procrl.files import BEST_FILE, CONFIG_FILE, HYDRA_DIR
 from procrl.identification.reader import DataError, Table, at_lines, count
 from procrl.identification.record import Record, sampling, split_at_gaps
 
-# the columns a serve log has whatever its controller (procrl.deploy.samples.COLUMNS
+# the columns a serve log has whatever its controller (procrl_runtime.samples.COLUMNS
 # without the per-signal ones, which a log of several loops names per signal)
 HEADER = ("time_utc", "elapsed_s", "sample", "written", "source", "status")
 # events of a sample whose reading and input can be trusted: the set-point clipped, the
 # PI acting outside the trained range, the controller resuming, the drift monitor's flag
-# (procrl.deploy.supervisor's names: identify does not import the loop's modules)
+# (procrl_runtime.supervisor's names: identify does not import the loop's modules)
 GOOD_EVENTS = frozenset(
     {"ok", "setpoint_clipped", "y_outside_training", "resumed", "model_drift"}
-    | {"controller_replaced", "controller_refused"}  # a hand-over (procrl.deploy.handover)
+    | {"controller_replaced", "controller_refused"}  # a hand-over (procrl_runtime.handover)
 )
 MIN_SETPOINT_CHANGES = 2  # responses in the log: one cannot tell the gain from a disturbance
 
@@ -133,7 +133,7 @@ def _training_run(run: Path) -> Path:
     if run.suffix != ".onnx" or (run.parent / CONFIG_FILE).is_file():
         return run.parent if run.suffix == ".onnx" else run
     try:
-        from procrl.runtime import META_RUN, OnnxController
+        from procrl_runtime import META_RUN, OnnxController
 
         source = OnnxController.load(run).metadata.get(META_RUN)
     except (ImportError, OSError, ValueError, RuntimeError):

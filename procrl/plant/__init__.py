@@ -3,7 +3,7 @@
 windowed RL state and the internal-model structure, the evaluation protocols and
 their metrics.
 
-Below it: :mod:`procrl.runtime` (the numpy laws shared with deployment) and
+Below it: :mod:`procrl_runtime` (the numpy laws shared with deployment) and
 :mod:`procrl.config`. Nothing here imports the RL agent, the baselines, the reports
 or deployment.
 """

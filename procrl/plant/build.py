@@ -21,7 +21,7 @@ from procrl.plant.protocol import TEST, VALIDATION, Protocol, range_protocols
 from procrl.plant.setpoints import PiecewiseConstantSetpoints, SetpointSchedule
 from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import make_internal_model
-from procrl.runtime import InternalModel, OperatingPoint
+from procrl_runtime import InternalModel, OperatingPoint
 
 
 def make_plant(node: DictConfig) -> PlantSpec:

@@ -20,7 +20,7 @@ from procrl.plant.setpoints import (
     episode_schedules,
 )
 from procrl.plant.transforms import make_state_transforms
-from procrl.runtime import InternalModel
+from procrl_runtime import InternalModel
 
 
 def make_env(

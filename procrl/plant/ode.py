@@ -8,7 +8,7 @@ its parameters beside it (``_partial_: true``), as ``conf/plant/cstr.yaml`` does
 Runge-Kutta (RK4) over the whole batch at once, ``substeps`` steps per sample, with the
 input held over the sample (zero-order hold). No TorchRL or torch integrator steps a
 batch at a fixed step without Python per copy, hence the few lines of RK4
-(:func:`procrl.runtime.rk4`, shared with the nonlinear internal model).
+(:func:`procrl_runtime.rk4`, shared with the nonlinear internal model).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from procrl.plant.disturbances import NO_DISTURBANCES, Disturbances
 from procrl.plant.process import ProcessEnv, bounds
 from procrl.plant.setpoints import SetpointSchedule
 from procrl.plant.spec import numbers_per
-from procrl.runtime import rk4
+from procrl_runtime import rk4
 
 Y_AUX_KEY = "y_aux"  # measured outputs without a set-point, [*B, n_aux]
 ODE_STATE_LIMIT = 1e6  # a state beyond this, or not finite, stops the episode with an error

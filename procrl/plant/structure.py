@@ -9,7 +9,7 @@ The actor's window holds ``(ŷ_t, ê_t)`` instead of ``(y_t, sp_t - y_t)``, with
 
 frozen while ``u_t`` sits at a bound and the error pushes further (anti-windup). With
 ``predict`` the window holds the model's output over its dead time, ``ŷ(t + h | t)``,
-and the error against it instead (the Smith predictor's; :func:`procrl.runtime.prediction`).
+and the error against it instead (the Smith predictor's; :func:`procrl_runtime.prediction`).
 
 Why it is offset-free: at a rest point of the loop with the input inside its bounds,
 ``z`` is constant, so ``clip(sp - y) = 0``, i.e. ``sp = y`` exactly, whatever the actor's
@@ -19,7 +19,7 @@ on a drifted plant or under a disturbance the trim moves ``ê`` until the actor'
 input is the one the plant needs. The band ``b`` keeps the trim from winding up during
 transients (an unsaturated trim integrates every set-point step).
 
-:class:`procrl.runtime.InternalModel` is the same structure for one loop in numpy (the
+:class:`procrl_runtime.InternalModel` is the same structure for one loop in numpy (the
 controller files and the torch-free runtime); :class:`InternalModelTransform` is the
 batched torch form the env steps. ``tests/test_structure.py`` holds one against the other.
 """
@@ -37,7 +37,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
 from procrl.plant.spec import PlantSpec
-from procrl.runtime import (
+from procrl_runtime import (
     BOUND_TOLERANCE,
     InternalModel,
     MultiLoopModel,
@@ -93,7 +93,7 @@ class StructureSpec:
         The actor sees the model's output over its dead time, ``ŷ(t + h | t)`` from the
         inputs already applied, and the error against it (the Smith predictor's
         feedback) instead of the output now; ``h`` is each output's dead time in the
-        model (:func:`procrl.runtime.prediction`).
+        model (:func:`procrl_runtime.prediction`).
     """
 
     kind: str = "internal_model"

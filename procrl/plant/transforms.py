@@ -28,7 +28,7 @@ from torchrl.envs import CatFrames, Compose, Transform, UnsqueezeTransform
 
 from procrl.plant.ode import Y_AUX_KEY
 from procrl.plant.structure import InternalModelTransform
-from procrl.runtime import InternalModel
+from procrl_runtime import InternalModel
 
 WINDOW_KEY = "window"
 U_HISTORY_KEY = "u_history"

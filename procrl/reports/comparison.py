@@ -30,7 +30,7 @@ from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy
-from procrl.runtime import OperatingPoint
+from procrl_runtime import OperatingPoint
 
 COLUMNS = ("return", "iae", "tv", "ss_err", "overshoot", "settling_time")
 # each reference's gap in a report, and its column's title

@@ -13,7 +13,7 @@ from procrl.plant.build import make_operating_point, make_protocols, training_se
 from procrl.plant.protocol import TEST_SETPOINTS, Protocol
 from procrl.plant.spec import PlantSpec
 from procrl.reports.robustness import RobustnessGrid
-from procrl.runtime import OperatingPoint
+from procrl_runtime import OperatingPoint
 
 
 class UnitsError(ValueError):

@@ -12,7 +12,7 @@ from torch import nn
 
 from procrl.files import BEST_FILE, write_atomic
 from procrl.rl.networks import ACTOR_UNNAMED, Dims, NetworkSpec
-from procrl.runtime import (
+from procrl_runtime import (
     InternalModel,
     OperatingPoint,
     StateWindow,

@@ -20,7 +20,7 @@ from procrl.plotting import tracking_figure
 from procrl.rl.controller import Controller
 from procrl.rl.logs import RunLogger
 from procrl.rl.networks import Dims, NetworkSpec
-from procrl.runtime import InternalModel, OperatingPoint
+from procrl_runtime import InternalModel, OperatingPoint
 
 FAMILY_VALIDATION = "validation_family"  # the validation episodes on the family's corners
 

@@ -48,7 +48,7 @@ from procrl.rl.checkpoint import carried_gain, trained_window
 from procrl.rl.data import make_collector, make_replay_buffer, reward_scale
 from procrl.rl.evaluation import Evaluator
 from procrl.rl.losses import Objective, Optimizers, make_optimizers
-from procrl.runtime import OperatingPoint
+from procrl_runtime import OperatingPoint
 
 if TYPE_CHECKING:
     from torchrl.envs import EnvBase

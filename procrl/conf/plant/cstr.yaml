@@ -8,7 +8,7 @@ defaults:
 
 _target_: procrl.plant.ode.ODESpec
 rhs:                        # dx/dt = f(x, u), batched in torch, its parameters below
-  _target_: procrl.plant.cstr.cstr
+  _target_: procrl_runtime.cstr.cstr
   _partial_: true
   q: 100.0                  # feed flow [L/min]
   volume: 100.0             # [L]

@@ -15,9 +15,9 @@ import sys
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from procrl.cli import check_overrides
-from procrl.deploy.opcua import OpcUaSettingsError, fingerprint, make_certificate
-from procrl.files import CONF_DIR
+from procrl_runtime.files import CONF_DIR
+from procrl_runtime.opcua import OpcUaSettingsError, fingerprint, make_certificate
+from procrl_runtime.overrides import check_overrides
 
 PLANT = "plant_server"  # the server's default name
 

@@ -234,17 +234,20 @@ def check_command_line(
     config_name: str,
     args: Sequence[str],
     *checks: Callable[[Sequence[str]], str | None],
+    overrides: Callable[[str, str, Sequence[str]], None] | None = None,
 ) -> None:
     """Exit 2 with one line for a user or password among the overrides, for what any of
-    ``checks`` objects to, or for a mistyped key (``procrl.cli.check_overrides``)."""
-    from procrl.cli import check_overrides
+    ``checks`` objects to, or for a mistyped key (``overrides``: the command's check of
+    them, by default :func:`procrl_runtime.overrides.check_overrides` on the runtime's
+    configs)."""
+    from procrl_runtime.overrides import check_overrides
 
     for check in (refuse_secrets_on_command_line, *checks):
         message = check(args)
         if message is not None:
             print(f"{prog}: {message}", file=sys.stderr)
             sys.exit(2)
-    check_overrides(prog, config_name, args)
+    (overrides or check_overrides)(prog, config_name, args)
 
 
 def load_certificate(path: str, setting: str) -> x509.Certificate:

@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from procrl.deploy.client import PROG
-from procrl.deploy.supervisor import (
+from procrl_runtime.client import PROG
+from procrl_runtime.metadata import META_RUN
+from procrl_runtime.supervisor import (
     MODEL_DRIFT,
     NOT_FAULTS,
     Decision,
     Reading,
 )
-from procrl.runtime import META_RUN
 
 SAMPLES_FILE = "samples.csv"  # one row per sample, in the serve run folder
 COLUMNS = (

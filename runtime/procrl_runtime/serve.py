@@ -3,7 +3,7 @@
 ``python -m procrl.serve run=<run dir or .onnx> endpoint=opc.tcp://HOST:PORT/PATH
 nodes.y=<id> nodes.setpoint=<id> nodes.u=<id> period=<s> [steps=N]`` (hydra config
 ``serve``). Every ``period`` it reads ``y`` and the set-point, asks
-:class:`procrl.deploy.supervisor.Supervisor` for the input (the ONNX controller, the held input
+:class:`procrl_runtime.supervisor.Supervisor` for the input (the ONNX controller, the held input
 or the tuned PI) and writes ``u``. A controller of several outputs or inputs takes a
 list of node ids per key, in the order of its ``signals`` (and ``nodes.y_aux`` for its
 measured outputs without a set-point). Every sample goes to ``samples.csv`` in its run folder
@@ -15,7 +15,7 @@ back-off up to ``reconnect_max_delay``); procrl adds the sample clock, the read
 timeouts and the checks at start: every node exists and holds a number, the input
 nodes are writable. SIGINT and SIGTERM end the loop after the current sample, writing
 ``safe_u`` if it is set; SIGHUP (or ``watch=true`` and a changed file) reads the
-controller file again and hands the loop to it (:mod:`procrl.deploy.handover`). Imports
+controller file again and hands the loop to it (:mod:`procrl_runtime.handover`). Imports
 no torch: on a target, procrl with numpy,
 onnxruntime, asyncua and hydra-core is enough.
 
@@ -41,22 +41,22 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from procrl.deploy.client import PROG, UNREACHABLE, PlantClient, ServeError
-from procrl.deploy.handover import Handover
-from procrl.deploy.loop_settings import ServeSettings, load_controller
-from procrl.deploy.opcua import (
+from procrl_runtime.client import PROG, UNREACHABLE, PlantClient, ServeError
+from procrl_runtime.controller import OnnxController
+from procrl_runtime.files import CONF_DIR, HYDRA_DIR, remove_unused_run_dir
+from procrl_runtime.handover import Handover
+from procrl_runtime.loop_settings import ServeSettings, load_controller
+from procrl_runtime.opcua import (
     OpcUaSettingsError,
     check_command_line,
     stop_on_signals,
 )
-from procrl.deploy.samples import SAMPLES_FILE, SampleLog, identify_command
-from procrl.deploy.supervisor import (
+from procrl_runtime.samples import SAMPLES_FILE, SampleLog, identify_command
+from procrl_runtime.supervisor import (
     REFUSED,
     REPLACED,
     Supervisor,
 )
-from procrl.files import CONF_DIR, HYDRA_DIR, remove_unused_run_dir
-from procrl.runtime import OnnxController
 
 LOG_FILE = "serve.log"
 SAFE_U_TRIES_S = 5.0  # how long the end of the loop tries to write safe_u

@@ -12,21 +12,21 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from procrl.deploy.client import PROG, ServeError
-from procrl.deploy.opcua import (
+from procrl_runtime.client import PROG, ServeError
+from procrl_runtime.controller import OnnxController
+from procrl_runtime.opcua import (
     ANY_SERVER,
     OpcUaSettingsError,
     Security,
     check_endpoint,
     node_ids,
 )
-from procrl.deploy.supervisor import (
+from procrl_runtime.supervisor import (
     FALLBACKS,
     PLAUSIBLE_MARGIN,
     TRAINED_MARGIN,
     widened,
 )
-from procrl.runtime import OnnxController
 
 log = logging.getLogger(PROG)
 REPORT_EVERY = 60.0  # [s] between console lines of a loop that runs for minutes or longer

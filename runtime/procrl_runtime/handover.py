@@ -7,7 +7,7 @@ checked before anything changes: it must load (a file still being copied does no
 and control the same loop the running one does (the same signals, input bounds,
 operating point and trained set-points: the settings serve checked at start hold for
 it). A file that passes replaces the running controller between two samples; the
-:class:`procrl.deploy.supervisor.Supervisor` restarts it from the input the plant holds
+:class:`procrl_runtime.supervisor.Supervisor` restarts it from the input the plant holds
 (:meth:`procrl.runtime.OnnxController.resume`), so the first new input continues from
 it without a bump. A file that fails is refused, said once in ``serve.log`` and on the
 console, and the running controller goes on.
@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from procrl.runtime import ONNX_FILE, OnnxController
+from procrl_runtime.controller import OnnxController
+from procrl_runtime.metadata import ONNX_FILE
 
 
 class Handover:

@@ -41,7 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from procrl.runtime import DecentralisedPI, OnnxController, PIController
+from procrl_runtime.controller import OnnxController
+from procrl_runtime.pi import DecentralisedPI, PIController
 
 RL, PI, HOLD = "rl", "pi", "hold"  # who chose the input of a sample
 MODEL_DRIFT = "model_drift"  # the sample's event while the drift monitor flags the model
@@ -220,7 +221,7 @@ class Supervisor:
     def replace(
         self, controller: OnnxController, pi: PIController | DecentralisedPI | None = None
     ) -> None:
-        """Hand the loop to ``controller`` (checked by :func:`procrl.deploy.handover.mismatch`)
+        """Hand the loop to ``controller`` (checked by :func:`procrl_runtime.handover.mismatch`)
         from the next sample: it resumes from the input the plant holds, its internal
         model restarted at rest there, so its first input continues without a bump.
         ``pi``: its tuned PI, the fallback from then on (None: the running one stays)."""

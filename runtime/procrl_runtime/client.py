@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from procrl.deploy.opcua import (
+from procrl_runtime.opcua import (
     ANY_SERVER,
     NONE_WARNING,
     PASSWORD_ENV,
@@ -20,12 +20,12 @@ from procrl.deploy.opcua import (
     credentials,
     fingerprint,
 )
-from procrl.deploy.supervisor import (
+from procrl_runtime.supervisor import (
     Reading,
 )
 
 if TYPE_CHECKING:
-    from procrl.deploy.loop_settings import ServeSettings
+    from procrl_runtime.loop_settings import ServeSettings
 
 CONNECT_TIMEOUT_S = 10.0
 UNREACHABLE = ("read_timeout", "read_failed", "disconnected")  # Reading.problem values

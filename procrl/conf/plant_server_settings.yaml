@@ -1,0 +1,1 @@
+../../runtime/procrl_runtime/conf/plant_server.yaml
