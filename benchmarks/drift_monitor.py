@@ -5,7 +5,7 @@ What it measures
     set-points' span) and an operator's set-point changes: at rest for 50 samples, then
     an integer set-point in 0 … 5 held 100–250 samples each. The controller is the PI
     tuned on the nominal plant, or with ``--run`` a trained controller (its own
-    internal model and monitor); the monitor (``procrl.runtime.DriftMonitor``) runs
+    internal model and monitor); the monitor (``procrl_runtime.DriftMonitor``) runs
     beside the nominal model on the input applied. Printed:
 
     * per drifted cell (the grid's corners: gain × 0.75 / 1.25, time constant × 0.7 /
@@ -34,7 +34,7 @@ from procrl.deploy.simulation import operator_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.rl.controller import Controller
-from procrl.runtime import DriftMonitor
+from procrl_runtime import DriftMonitor
 
 PAPER = PlantSpec(num=[0.05], den=[1.0, -0.86, 0.0, 0.0], dt=1.0, u_min=-10.0, u_max=30.0)
 CORNERS = [(g, t, d) for g in (0.75, 1.25) for t in (0.7, 1.3) for d in (-1, 1)]

@@ -41,11 +41,11 @@ from pathlib import Path
 
 import numpy as np
 
-from procrl.deploy.supervisor import Reading, Supervisor
 from procrl.identification.example import simulate
 from procrl.plant.spec import PlantSpec
 from procrl.rl.controller import Controller
-from procrl.runtime import OperatingPoint
+from procrl_runtime import OperatingPoint
+from procrl_runtime.supervisor import Reading, Supervisor
 
 U0, Y0, U_MIN, U_MAX = 40.0, 60.3, 0.0, 100.0  # the true operating point and actuator [%]
 FRACTIONAL_DEAD_TIME = 0.5  # the true dead time is 3.5 s: half a sample beyond the delay
@@ -135,7 +135,7 @@ def steady_errors(y: np.ndarray, sp: np.ndarray) -> float:
 
 def bumpless_first_write(run: Path) -> float:
     """The first input serve's supervisor writes on the plant at rest at OP 40 %."""
-    from procrl.runtime import OnnxController
+    from procrl_runtime import OnnxController
 
     ctrl = OnnxController.load(run)  # exported by main
     supervisor = Supervisor(
@@ -162,7 +162,7 @@ def main() -> None:
     twin = copy.deepcopy(ctrl)
     twin.operating_point, twin._point = None, OperatingPoint()  # the weights in deviations
     print(f"run {run}: {point}; the controller's limits {ctrl.u_min:g} … {ctrl.u_max:g}")
-    from procrl.runtime import OnnxController
+    from procrl_runtime import OnnxController
 
     if not (run / "controller.onnx").is_file():
         subprocess.run([sys.executable, "-m", "procrl.export", f"run={run}"], check=True)

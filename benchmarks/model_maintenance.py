@@ -69,7 +69,7 @@ from procrl.plant.build import make_plant
 from procrl.plant.spec import PlantSpec
 from procrl.reports.comparison import DEPLOYED, DEPLOYED_PI, compare
 from procrl.rl.controller import Controller
-from procrl.runtime import ONNX_FILE, OnnxController
+from procrl_runtime import ONNX_FILE, OnnxController
 
 PAPER = PlantSpec(num=[0.05], den=[1.0, -0.86, 0.0, 0.0], dt=1.0, u_min=-10.0, u_max=30.0)
 DEAD_TIME = 2  # the paper plant's, in samples (z^-3 with the hold's one)

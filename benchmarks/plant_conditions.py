@@ -56,7 +56,7 @@ from procrl.plant.protocol import Protocol
 from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl.reports.comparison import compare
 from procrl.rl.controller import Controller
-from procrl.runtime import ODEModel
+from procrl_runtime import ODEModel
 
 
 def conditions(test: Protocol, plant, args: argparse.Namespace) -> dict[str, Protocol]:

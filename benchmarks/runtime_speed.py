@@ -3,7 +3,7 @@
 What it measures
     One call of ``step(y=…, setpoint=…)``, window and input-history bookkeeping
     included, of the run's shipped controller (``controller.pt``) and of its ONNX
-    export (``procrl.export``, run by ``procrl.runtime.OnnxController``). The inputs are
+    export (``procrl.export``, run by ``procrl_runtime.OnnxController``). The inputs are
     the public test protocol's (``procrl.plant.protocol.TEST``: 8 set-points, 200 steps each
     from rest) on the paper plant, the loop closed by the torch controller, recorded
     once and replayed to both. One block is one episode (``reset`` and 200 steps);
@@ -48,7 +48,7 @@ from procrl.plant.lti import PlantSpec
 from procrl.plant.protocol import TEST
 from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy
-from procrl.runtime import OnnxController
+from procrl_runtime import OnnxController
 
 PAPER = PlantSpec(num=[0.05], den=[1, -0.86, 0, 0], dt=1.0, u_min=-10.0, u_max=30.0)
 
