@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__version__ = "0.18.0"
+__version__ = "0.19.0"
 
 __all__ = ["Controller", "OnnxController", "__version__"]
 

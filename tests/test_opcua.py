@@ -131,7 +131,7 @@ def test_a_secure_policy_without_its_files_names_them_and_the_command(
         Security.from_config(node)
     message = str(error.value)
     assert "security.certificate" in message and "security.private_key" in message
-    assert "procrl.certificate" in message and "security=none" in message
+    assert "procrl-certificate" in message and "security=none" in message
 
 
 def test_a_certificate_with_another_keys_private_key_is_refused_naming_both(pairs):
@@ -391,6 +391,6 @@ def test_bad_arguments_exit_2_with_one_line_naming_them(
     args = [a.replace("OUT", str(tmp_path / "c")).replace("TMP", str(tmp_path)) for a in args]
     assert certificate(monkeypatch, *args) == 2
     out = capsys.readouterr()
-    assert out.out == "" and out.err.startswith("procrl.certificate: ")
+    assert out.out == "" and out.err.startswith("procrl-certificate: ")
     assert out.err.count("\n") == 1 and message in out.err, out.err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -64,7 +65,8 @@ def endpoint(port: int) -> str:
 
 
 class PlantServer:
-    """``python -m procrl.plant_server`` in the background, ready once it says so."""
+    """``python -m procrl.plant_server`` (or ``command``: another plant server) in the
+    background, ready once it says so."""
 
     def __init__(
         self,
@@ -73,11 +75,10 @@ class PlantServer:
         env: dict | None = None,
         setpoint: object = SETPOINT,
         period: float = PERIOD,
+        command: Sequence[str] = (sys.executable, "-m", "procrl.plant_server"),
     ) -> None:
         command = [
-            sys.executable,
-            "-m",
-            "procrl.plant_server",
+            *command,
             f"endpoint={endpoint(port)}",
             f"period={period}",
             f"initial_setpoint={setpoint}",
@@ -118,9 +119,16 @@ class PlantServer:
 
 @contextlib.contextmanager
 def plant_server(
-    port: int, *overrides: str, env: dict | None = None, setpoint=SETPOINT, period=PERIOD
+    port: int,
+    *overrides: str,
+    env: dict | None = None,
+    setpoint=SETPOINT,
+    period=PERIOD,
+    command: Sequence[str] = (sys.executable, "-m", "procrl.plant_server"),
 ):
-    server = PlantServer(port, *overrides, env=env, setpoint=setpoint, period=period)
+    server = PlantServer(
+        port, *overrides, env=env, setpoint=setpoint, period=period, command=command
+    )
     try:
         yield server
     finally:
@@ -424,7 +432,7 @@ def test_faults_hold_the_input_or_hand_over_to_the_pi_and_every_write_is_safe(ex
     assert result.returncode == 0, result.stderr
     assert "neither signed nor encrypted" in result.stderr  # security=none warns
     # the console names the endpoint and the files, and shows the first sample at once
-    assert f"procrl.serve: serving {endpoint(port)}" in result.stdout
+    assert f"procrl-serve: serving {endpoint(port)}" in result.stdout
     assert f"samples: {log / 'samples.csv'}; events: {log / 'serve.log'}" in result.stdout
     assert " sample 0: y " in result.stdout
     rows = samples(log)
@@ -593,7 +601,7 @@ def test_a_bad_start_exits_with_one_line_naming_it(
     result = serve(exported, port, tmp_path / "serve", *security, *extra, "steps=3", env=env)
     assert result.returncode == code, result.stderr
     last = result.stderr.strip().splitlines()[-1]
-    assert last.startswith("procrl.serve: ") and message in last, result.stderr
+    assert last.startswith("procrl-serve: ") and message in last, result.stderr
     assert not (tmp_path / "serve").exists()  # a loop that never sampled leaves no folder
     assert "Traceback" not in result.stderr
     assert env[PASSWORD_ENV] not in result.stderr + result.stdout
@@ -608,10 +616,11 @@ def test_an_unreachable_server_exits_1_naming_the_endpoint(exported, tmp_path):
 
 
 def deploy_config(name: str, *overrides: str):
-    """The packaged ``serve`` or ``plant_server`` config, ``security=none`` unless given."""
+    """The runtime's packaged ``serve`` or ``plant_server`` config, ``security=none``
+    unless given."""
     from hydra import compose, initialize_config_dir
 
-    from procrl.files import CONF_DIR
+    from procrl_runtime.files import CONF_DIR
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return compose(name, overrides=["security=none", *overrides])
@@ -722,8 +731,8 @@ def test_a_run_without_its_onnx_file_names_the_export_command(tmp_path):
     ],
 )
 def test_bad_plant_server_settings_are_named(overrides, message):
-    from procrl.deploy.plant_server import PlantServerError, check
     from procrl_runtime.opcua import OpcUaSettingsError
+    from procrl_runtime.plant_settings import PlantServerError, check
 
     with pytest.raises((PlantServerError, OpcUaSettingsError), match=re.escape(message)):
         check(deploy_config("plant_server", *overrides))
@@ -760,7 +769,7 @@ def test_an_unstable_plant_ends_the_plant_server_with_one_line(monkeypatch, caps
     code, output = run_main(cli, ["security=none", "plant.den=[1,-1.2]"], monkeypatch, capsys)
     assert code == 2, output
     (line,) = output.strip().splitlines()
-    assert line.startswith("procrl.plant_server: ") and "unstable" in line
+    assert line.startswith("procrl-plant-server: ") and "unstable" in line
 
 
 def test_a_taken_port_is_a_clear_error(secure_server):

@@ -1,8 +1,8 @@
-"""Write a self-signed OPC UA certificate and key: ``python -m procrl.certificate``.
+"""Write a self-signed OPC UA certificate and key: ``procrl-certificate``.
 
-``python -m procrl.certificate out=<stem> [role=client|server] [name=<name>] [days=365]``
+``procrl-certificate out=<stem> [role=client|server] [name=<name>] [days=365]``
 writes ``<stem>.der`` (the certificate) and ``<stem>.pem`` (its private key, mode 600)
-for ``procrl.serve`` (``role=client``, the default) or ``procrl.plant_server``
+for ``procrl-serve`` (``role=client``, the default) or ``procrl-plant-server``
 (``role=server``), with asyncua's certificate generator. Give the other side the
 ``.der`` file: the server trusts clients in ``security.trusted``, the client pins the
 server with ``security.server_certificate``.
@@ -21,7 +21,7 @@ from procrl_runtime.overrides import check_overrides
 
 PLANT = "plant_server"  # the server's default name
 
-PROG = "procrl.certificate"
+PROG = "procrl-certificate"
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="certificate")
@@ -49,7 +49,11 @@ def _fail(message: str) -> None:
 
 
 def cli() -> None:
-    """``python -m procrl.certificate``: procrl's own message for a mistyped key, then
+    """``procrl-certificate``: procrl's own message for a mistyped key, then
     hydra."""
     check_overrides(PROG, "certificate", sys.argv[1:])
     main()
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,4 +1,4 @@
-"""The OPC UA side of ``procrl.serve``: one asyncua client, the plant's nodes, and the
+"""The OPC UA side of ``procrl-serve``: one asyncua client, the plant's nodes, and the
 read and the write of one sample, each bounded by a timeout; with the errors that end
 the loop and the reasons a sample has no reading."""
 
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
 CONNECT_TIMEOUT_S = 10.0
 UNREACHABLE = ("read_timeout", "read_failed", "disconnected")  # Reading.problem values
-PROG = "procrl.serve"  # the command: the client's name on the server, and its logger's
+PROG = "procrl-serve"  # the command: the client's name on the server, and its logger's
 log = logging.getLogger(PROG)
 
 
@@ -299,7 +299,7 @@ def _connect_error(endpoint: str, error: Exception, with_user: bool) -> ServeErr
     if isinstance(error, TimeoutError | OSError | ConnectionError):
         return ServeError(
             f"cannot reach {endpoint} ({text or name}): is the server running and the "
-            "address right? (python -m procrl.plant_server serves a simulated plant)",
+            "address right? (procrl-plant-server serves a simulated plant)",
             code=1,
         )
     return ServeError(f"cannot open a session on {endpoint}: {name}: {text}", code=1)

@@ -1,4 +1,4 @@
-"""A new controller taken over by a running ``procrl.serve`` loop, without stopping it.
+"""A new controller taken over by a running ``procrl-serve`` loop, without stopping it.
 
 The loop re-reads its controller file (``run=``, a run folder's ``controller.onnx`` or
 an ``.onnx`` file) on SIGHUP, or with ``watch=true`` when the file's modification time

@@ -1,4 +1,4 @@
-"""The settings of ``procrl.serve``, checked before anything connects: the endpoint,
+"""The settings of ``procrl-serve``, checked before anything connects: the endpoint,
 nodes, period, timeouts, ranges, start, fallback and security (``ServeSettings``), and
 the exported controller they run."""
 
@@ -131,7 +131,7 @@ def _nodes_and_security(
     if security.secure and security.server_certificate is None:
         raise ServeError(
             "security.server_certificate=<file> is required: the server's certificate "
-            "(python -m procrl.plant_server's is the .der given to it), or "
+            "(procrl-plant-server's is the .der given to it), or "
             f"security.server_certificate={ANY_SERVER} to accept whichever the server "
             "presents (its fingerprint is printed)"
         )
@@ -147,7 +147,7 @@ def _nodes_and_security(
                 f"'ns=2;s={name + '.' if name == 'setpoint' else ''}{n}'" for n in names[name]
             )
             hint = (
-                f" ({labels}; procrl.plant_server serves them as {served})"
+                f" ({labels}; procrl-plant-server serves them as {served})"
                 if controller.vector and size
                 else ""
             )

@@ -1,4 +1,4 @@
-"""What ``procrl.serve`` and ``procrl.plant_server`` share about OPC UA: node ids, the
+"""What ``procrl-serve`` and ``procrl-plant-server`` share about OPC UA: node ids, the
 security settings (policy, certificates, user credentials) and certificate files.
 
 Built on ``asyncua`` (its security policies, certificate helpers, trust store and
@@ -99,14 +99,14 @@ class Security:
         Message security with ``Basic256Sha256``.
     certificate, private_key : path or None
         This application's certificate (DER or PEM) and its private key (PEM); required
-        unless ``policy`` is ``none``. ``python -m procrl.certificate`` writes a pair.
+        unless ``policy`` is ``none``. ``procrl-certificate`` writes a pair.
     server_certificate : path, "any" or None
-        For ``procrl.serve`` (required there with a secure policy): the server
+        For ``procrl-serve`` (required there with a secure policy): the server
         certificate to accept (the connection is refused if the server presents
         another); ``any`` accepts the one the server's endpoint presents, and prints its
         SHA-256 fingerprint.
     trusted : path or None
-        For ``procrl.plant_server``: a folder of client certificates (or one file) it
+        For ``procrl-plant-server``: a folder of client certificates (or one file) it
         accepts; None accepts any well-formed, unexpired client certificate.
     credentials_file : path or None
         A file with the user name on its first line and the password on its second;
@@ -153,7 +153,7 @@ class Security:
         if self.certificate is None or self.private_key is None:
             raise OpcUaSettingsError(
                 f"security={self.policy} {self.mode} needs security.certificate=<file> and "
-                "security.private_key=<file> (python -m procrl.certificate out=<stem> writes "
+                "security.private_key=<file> (procrl-certificate out=<stem> writes "
                 "a pair), or security=none on a test bench"
             )
         certificate = load_certificate(self.certificate, "security.certificate")
@@ -284,7 +284,7 @@ def make_certificate(
 ) -> tuple[Path, Path]:
     """Write a self-signed OPC UA application certificate ``<stem>.der`` and its key
     ``<stem>.pem`` (mode 600), with the URI ``urn:<host>:procrl:<name>``, for a
-    ``client`` (procrl.serve) or a ``server`` (procrl.plant_server)."""
+    ``client`` (procrl-serve) or a ``server`` (procrl-plant-server)."""
     from asyncua.crypto.cert_gen import (
         dump_private_key_as_pem,
         generate_private_key,

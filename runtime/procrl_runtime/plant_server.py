@@ -1,24 +1,25 @@
-"""A simulated plant over OPC UA, for demos and tests: ``python -m procrl.plant_server``.
+"""A plant over OPC UA, for benches and tests: ``procrl-plant-server
+model=<run dir or controller.onnx> endpoint=opc.tcp://HOST:PORT/PATH period=<s>``
+(hydra config ``plant_server``).
 
-``python -m procrl.plant_server [plant overrides] endpoint=opc.tcp://HOST:PORT/PATH
-period=<s>`` (hydra config ``plant_server``) serves any procrl plant config as OPC UA
-variables in the namespace ``urn:procrl:plant`` (index 2). A plant of one loop has
-``ns=2;s=y`` (the measured output, read-only), ``ns=2;s=setpoint`` and ``ns=2;s=u``
-(writable); a plant of several outputs or inputs, or an ODE plant, one variable per
-signal named by the plant: ``ns=2;s=<output>`` for each measured output (read-only;
-the Wood–Berry column's ``xD``, ``xB``; the reactor's ``Ca`` and ``T``),
-``ns=2;s=setpoint.<output>`` for each tracked output and ``ns=2;s=<input>`` for each
-input (writable). ``ns=2;s=sample`` is the plant's sample counter. Every ``period``
-seconds of wall time it applies the inputs the input nodes hold for one sample of the
-plant (``dt`` of simulated time), so ``period`` below ``dt`` runs faster than real time.
+It serves a :class:`~procrl_runtime.plant_settings.Plant` as OPC UA variables in the
+namespace ``urn:procrl:plant`` (index 2). A plant of one loop has ``ns=2;s=y`` (the
+measured output, read-only), ``ns=2;s=setpoint`` and ``ns=2;s=u`` (writable); a plant
+of several outputs or inputs, or an ODE plant, one variable per signal named by the
+plant: ``ns=2;s=<output>`` for each measured output (read-only; the Wood–Berry
+column's ``xD``, ``xB``; the reactor's ``Ca`` and ``T``), ``ns=2;s=setpoint.<output>``
+for each tracked output and ``ns=2;s=<input>`` for each input (writable).
+``ns=2;s=sample`` is the plant's sample counter. Every ``period`` seconds of wall time
+it applies the inputs the input nodes hold for one sample of the plant, so a short
+``period`` runs faster than real time.
 
-The plant is procrl's own process env (:func:`procrl.plant.env.make_process`, the one
-training steps), with its measurement noise and step disturbances on the outputs and
-the inputs. ``faults``
-inject what a real installation does now and then: a sensor value (``y: .nan`` or an
-absurd number) for some samples, or a server that stops answering for some seconds
-(``stall``). The server is asyncua's, with its security policies and certificate
-validation.
+This command serves the plant a controller was trained on, from the model its file
+records (:class:`~procrl_runtime.model_plant.ModelPlant`, numpy); procrl's
+``python -m procrl.plant_server plant=<config>`` serves any procrl plant config through
+the same server (:func:`run`). ``faults`` inject what a real installation does now
+and then: a sensor value (``y: .nan`` or an absurd number) for some samples, or a
+server that stops answering for some seconds (``stall``). The server is asyncua's,
+with its security policies and certificate validation.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ from procrl_runtime.opcua import (
 )
 from procrl_runtime.plant_settings import Plant, PlantServerError, check, initial_setpoints
 
-PROG = "procrl.plant_server"
+PROG = "procrl-plant-server"
 VARIABLES = ("y", "setpoint", "u", "sample")  # the nodes of a plant of one loop
 SAMPLE = "sample"
 
@@ -103,7 +104,7 @@ async def serve_plant(cfg: DictConfig, plant: Plant, stop: asyncio.Event | None 
     print(
         f"{PROG}: serving {plant.description} at {cfg.endpoint} every {cfg.period:g} s "
         f"({security.policy}{'' if not security.secure else ' ' + security.mode}); "
-        f"for procrl.serve: {ids}",
+        f"for procrl-serve: {ids}",
         flush=True,
     )
     if cfg.wait_for_client:
@@ -249,7 +250,7 @@ def node_names(names: dict[str, list[str]], vector: bool) -> dict[str, list[str]
 
 
 def _serve_arguments(identifiers: dict[str, list[str]], names, index: int) -> str:
-    """The ``nodes.*`` arguments of ``procrl.serve`` for these variables."""
+    """The ``nodes.*`` arguments of ``procrl-serve`` for these variables."""
     groups = {
         "y": identifiers["measured"][: len(names["y"])],
         "setpoint": identifiers["setpoint"],
@@ -285,7 +286,11 @@ def _one_line(record: logging.LogRecord) -> bool:
     return True
 
 
-def run(cfg: DictConfig, build: Callable[[DictConfig], Plant], errors: tuple = ()) -> None:
+def run(
+    cfg: DictConfig,
+    build: Callable[[DictConfig], Plant],
+    errors: tuple[type[Exception], ...] = (),
+) -> None:
     """Check ``cfg``, build the plant with ``build(cfg)`` and serve it; a bad setting (or
     one of ``errors``, the plant's own) ends the command with one line and exit 2."""
     for handler in logging.getLogger().handlers:  # hydra's console handler
@@ -328,3 +333,7 @@ def cli(args: Sequence[str] | None = None) -> None:
     given = list(sys.argv[1:] if args is None else args)
     check_command_line(PROG, "plant_server", given, _procrl_plant)
     main()
+
+
+if __name__ == "__main__":
+    cli()

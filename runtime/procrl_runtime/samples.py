@@ -1,4 +1,4 @@
-"""``samples.csv`` of ``procrl.serve``: a row per sample, and the line a minute."""
+"""``samples.csv`` of ``procrl-serve``: a row per sample, and the line a minute."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""Run an exported controller against a plant over OPC UA: ``python -m procrl.serve``.
+"""Run an exported controller against a plant over OPC UA: ``procrl-serve``.
 
-``python -m procrl.serve run=<run dir or .onnx> endpoint=opc.tcp://HOST:PORT/PATH
+``procrl-serve run=<run dir or .onnx> endpoint=opc.tcp://HOST:PORT/PATH
 nodes.y=<id> nodes.setpoint=<id> nodes.u=<id> period=<s> [steps=N]`` (hydra config
 ``serve``). Every ``period`` it reads ``y`` and the set-point, asks
 :class:`procrl_runtime.supervisor.Supervisor` for the input (the ONNX controller, the held input
@@ -300,8 +300,12 @@ def unquoted_node_id(args: Sequence[str]) -> str | None:
 
 
 def cli(args: Sequence[str] | None = None) -> None:
-    """``python -m procrl.serve``: refuses secrets, unquoted node ids and mistyped keys,
+    """``procrl-serve``: refuses secrets, unquoted node ids and mistyped keys,
     then hydra."""
     args = list(sys.argv[1:] if args is None else args)
     check_command_line(PROG, "serve", args, unquoted_node_id)
     main()
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,7 +1,7 @@
 """What a deployed control loop does with each sample: the learned controller when the
 measurements can be trusted, the held input or the tuned PI when they cannot.
 
-:class:`Supervisor` has no I/O: ``procrl.serve`` reads the plant, hands the reading to
+:class:`Supervisor` has no I/O: ``procrl-serve`` reads the plant, hands the reading to
 :meth:`Supervisor.decide`, writes the input it returns and reports with
 :meth:`Supervisor.applied` whether the write went through. Every rule lives here, so
 it is tested without a server. Imports no torch.

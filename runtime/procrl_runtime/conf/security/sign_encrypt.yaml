@@ -1,5 +1,5 @@
 # OPC UA Basic256Sha256, messages signed and encrypted (the default).
-# Certificates: python -m procrl.certificate out=<stem> role=client|server writes a pair.
+# Certificates: procrl-certificate out=<stem> role=client|server writes a pair.
 policy: Basic256Sha256
 mode: SignAndEncrypt
 certificate: null          # this application's certificate (.der or .pem): required
