@@ -16,7 +16,20 @@ What it measures
     set-points (``procrl.plant.build.make_protocols``), its loop closed by the torch
     controller in the plant's env; both controllers then step with arrays.
 
+The runtime alone (``--alone``)
+    What a target without torch gets: the runtime's wheel (``runtime/``, built here)
+    installed into a fresh virtual environment (its seconds, from the registry or pip's
+    cache), that environment's installed size against procrl's (every file of the
+    distributions each one's requirements reach), the import of the runtime's controller
+    in a fresh interpreter (median of 7; with onnxruntime, which ``load`` imports), and a
+    controller step's median and 99th percentile there, the loop closed on the plant the
+    file records (:class:`procrl_runtime.model_plant.ModelPlant`, set-points stepping
+    every 100 samples), for a smoke run of the paper plant (150 units), the column
+    (``experiment=woodberry``) and the reactor (``experiment=cstr``), trained and
+    exported first (about a minute each).
+
 How to run
+    ``python benchmarks/runtime_speed.py --alone`` measures the runtime alone.
     ``python benchmarks/runtime_speed.py`` trains a smoke run (``debug=smoke`` with the
     default network size, ``network.hidden_size=150``) into a temporary folder first
     (about 30 s); ``python benchmarks/runtime_speed.py <run dir>`` times that run
@@ -125,13 +138,140 @@ def train_smoke(directory: Path, hidden: int) -> Path:
     return run
 
 
+# the runtime's environment: each measurement in a fresh interpreter of that environment
+INSTALLED_SIZE = """
+import json, sys
+from importlib import metadata
+try:
+    from packaging.requirements import Requirement
+except ImportError:  # a fresh venv has pip's own copy of it alone
+    from pip._vendor.packaging.requirements import Requirement
+def closure(name, seen):
+    key = name.lower().replace("_", "-")
+    if key in seen:
+        return
+    try:
+        dist = metadata.distribution(name)
+    except metadata.PackageNotFoundError:
+        return
+    seen[key] = sum(f.locate().stat().st_size for f in dist.files or () if f.locate().is_file())
+    for text in dist.requires or ():
+        requirement = Requirement(text)
+        if requirement.marker is None or requirement.marker.evaluate({"extra": ""}):
+            closure(requirement.name, seen)
+seen = {}
+closure(sys.argv[1], seen)
+print(json.dumps(seen))
+"""
+IMPORT_TIME = """
+import time
+start = time.perf_counter()
+from procrl_runtime import OnnxController
+alone = time.perf_counter() - start
+import onnxruntime
+print(alone, time.perf_counter() - start)
+"""
+STEP_TIME = """
+import json, sys, time
+import numpy as np
+from procrl_runtime import OnnxController
+from procrl_runtime.model_plant import ModelPlant
+ctrl, plant = OnnxController.load(sys.argv[1]), ModelPlant.from_file(sys.argv[1])
+low, high = json.loads(ctrl.metadata["procrl.setpoint_range"])
+rng = np.random.default_rng(0)
+times, samples = [], int(sys.argv[2])
+ctrl.reset()
+measured, setpoint = plant.measured, None
+n_y = len(plant.names["y"])
+for k in range(samples):
+    if k % 100 == 0:
+        setpoint = rng.uniform(low, high, n_y)
+    y, aux = np.asarray(measured[:n_y]), np.asarray(measured[n_y:])
+    given = {"y": y, "setpoint": setpoint, **({"y_aux": aux} if aux.size else {})}
+    if not ctrl.vector:
+        given = {"y": float(y[0]), "setpoint": float(setpoint[0])}
+    start = time.perf_counter_ns()
+    u = ctrl.step(**given)
+    times.append(time.perf_counter_ns() - start)
+    measured = plant.step(np.atleast_1d(u).tolist())
+times = np.asarray(times[100:]) / 1e3  # after the first 100 steps: warm
+print(json.dumps({"median_us": float(np.median(times)), "p99_us": float(np.percentile(times, 99))}))
+"""
+ALONE_RUNS = {  # the plants of --alone: the overrides of their smoke runs
+    "paper": ["debug=smoke", "network.hidden_size=150"],
+    "column": ["experiment=woodberry", "debug=smoke"],
+    "reactor": ["experiment=cstr", "debug=smoke"],
+}
+
+
+def in_env(python: Path, code: str, *args: str) -> str:
+    return subprocess.run(
+        [str(python), "-c", code, *args], check=True, capture_output=True, text=True, timeout=900
+    ).stdout.strip()
+
+
+def runtime_alone(directory: Path, samples: int) -> None:
+    """The ``--alone`` report (module docstring)."""
+    import json
+    import os
+
+    root = Path(__file__).resolve().parents[1]
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+         "--wheel-dir", str(directory / "dist"), str(root / "runtime")],
+        check=True, timeout=600,
+    )  # fmt: skip
+    (wheel,) = (directory / "dist").glob("procrl_runtime-*.whl")
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "venv", str(directory / "venv")], check=True)
+    python = directory / "venv" / "bin" / "python"
+    subprocess.run([str(python), "-m", "pip", "install", "-q", str(wheel)], check=True)
+    installed_s = time.perf_counter() - start
+    runtime_sizes = json.loads(in_env(python, INSTALLED_SIZE, "procrl-runtime"))
+    procrl_sizes = json.loads(in_env(Path(sys.executable), INSTALLED_SIZE, "procrl"))
+    runtime_mb, procrl_mb = (sum(s.values()) / 2**20 for s in (runtime_sizes, procrl_sizes))
+    largest = sorted(runtime_sizes.items(), key=lambda item: -item[1])[:4]
+    print(f"runtime wheel {wheel.name}: a fresh venv with it installed in {installed_s:.1f} s")
+    print(
+        f"installed: runtime {runtime_mb:.0f} MiB ({len(runtime_sizes)} distributions; "
+        + ", ".join(f"{n} {s / 2**20:.0f}" for n, s in largest)
+        + f") against procrl {procrl_mb:.0f} MiB ({len(procrl_sizes)} distributions): "
+        f"{runtime_mb / procrl_mb:.3f} of it"
+    )
+    imports = [tuple(map(float, in_env(python, IMPORT_TIME).split())) for _ in range(7)]
+    alone, with_onnxruntime = (statistics.median(t[k] for t in imports) for k in (0, 1))
+    print(
+        f"import procrl_runtime.OnnxController: median {alone * 1e3:.0f} ms "
+        f"({with_onnxruntime * 1e3:.0f} ms with onnxruntime)"
+    )
+    quiet = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    for name, overrides in ALONE_RUNS.items():
+        run = directory / name
+        command = [sys.executable, "-m", "procrl.train", *overrides, f"run_dir={run}"]
+        subprocess.run([*command, "logger=none"], check=True, capture_output=True, env=quiet)
+        subprocess.run(
+            [sys.executable, "-m", "procrl.export", f"run={run}"], check=True, capture_output=True
+        )
+        step = json.loads(in_env(python, STEP_TIME, str(run / "controller.onnx"), str(samples)))
+        print(
+            f"{name:8s} ({' '.join(overrides)}): step median {step['median_us']:.0f} us, "
+            f"p99 {step['p99_us']:.0f} us over {samples - 100} steps"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", nargs="?", help="run directory (default: train a smoke run)")
+    parser.add_argument("--alone", action="store_true", help="the runtime alone (docstring)")
+    parser.add_argument("--samples", type=int, default=5100, help="steps per plant (--alone)")
     parser.add_argument("--hidden", type=int, default=150, help="units of the smoke run")
     parser.add_argument("--rounds", type=int, default=5, help="passes over the 8 episodes")
     parser.add_argument("--threads", type=int, default=1, help="torch and onnxruntime threads")
     args = parser.parse_args()
+    if args.alone:
+        with tempfile.TemporaryDirectory() as temporary:
+            runtime_alone(Path(temporary), args.samples)
+        return
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as temporary:
         run = Path(args.run) if args.run else train_smoke(Path(temporary), args.hidden)

@@ -136,10 +136,9 @@ def test_the_recorded_plant_is_procrl_s_plant(name):
     from hydra import compose, initialize_config_dir
 
     import procrl.schemas  # noqa: F401  (the plant configs' typed schemas)
-    from procrl.deploy.export import plant_model
     from procrl.deploy.plant_server import SimulatedPlant
     from procrl.files import CONF_DIR
-    from procrl.plant.build import make_plant
+    from procrl.plant.build import make_plant, plant_model
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("plant_server", overrides=["security=none", f"plant={name}"])

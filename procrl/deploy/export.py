@@ -46,8 +46,7 @@ from procrl.baselines.pi import recorded_gains
 from procrl.cli import check_overrides
 from procrl.config import load_run_config
 from procrl.files import BEST_FILE, CONF_DIR, CONFIG_FILE
-from procrl.plant.build import make_plant
-from procrl.plant.structure import StructureSpec, make_internal_model
+from procrl.plant.build import make_plant, plant_model
 from procrl.rl.controller import Controller
 from procrl_runtime import (
     FORMAT,
@@ -208,19 +207,6 @@ def _run_facts(run_dir: Path, vector: bool) -> dict[str, str]:
     if gains is not None:
         facts[META_PI] = json.dumps(gains)
     return facts
-
-
-def plant_model(plant: object) -> dict | None:
-    """The nominal plant as the runtime's model of it records it (its state space, dead
-    time included; an ODE plant's own right-hand side): what ``procrl-plant-server
-    model=<this file>`` simulates. None for a plant the model cannot hold (an unstable
-    or integrating one)."""
-    nonlinear = "nonlinear" if hasattr(plant, "rhs") else "linearised"
-    try:
-        model = make_internal_model(plant, StructureSpec(model=nonlinear))
-    except ValueError:
-        return None
-    return None if model is None else model.as_dict()
 
 
 def _numbers(value: float | tuple[float, ...]) -> float | list[float]:

@@ -20,7 +20,7 @@ from procrl.plant.ode import ODESpec
 from procrl.plant.protocol import TEST, VALIDATION, Protocol, range_protocols
 from procrl.plant.setpoints import PiecewiseConstantSetpoints, SetpointSchedule
 from procrl.plant.spec import PlantSpec
-from procrl.plant.structure import make_internal_model
+from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl_runtime import InternalModel, OperatingPoint
 
 
@@ -224,3 +224,16 @@ def make_protocols(
     if isinstance(plant, PlantSpec) and point is None:
         return VALIDATION, TEST
     return range_protocols(*setpoint_range(setpoints), getattr(plant, "n_y", 1))
+
+
+def plant_model(plant: object) -> dict | None:
+    """The nominal plant as the runtime's model of it records it (its state space, dead
+    time included; an ODE plant's own right-hand side): what ``procrl-plant-server
+    model=<this file>`` simulates. None for a plant the model cannot hold (an unstable
+    or integrating one)."""
+    nonlinear = "nonlinear" if hasattr(plant, "rhs") else "linearised"
+    try:
+        model = make_internal_model(plant, StructureSpec(model=nonlinear))
+    except ValueError:
+        return None
+    return None if model is None else model.as_dict()
