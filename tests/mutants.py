@@ -73,7 +73,7 @@ MUTANTS = {
                 "        trim = torch.where(pushing, trim, trim + 0 * increment)\n",
             ),
             (
-                "procrl/runtime.py",
+                "runtime/procrl_runtime/linear_model.py",
                 "            self.trim += self.trim_gain * min(max(error, -band), band)\n",
                 "            self.trim += 0.0 * min(max(error, -band), band)\n",
             ),
@@ -87,7 +87,7 @@ MUTANTS = {
         "the deployed controller's window holds the newest sample first",
         (
             (
-                "procrl/runtime.py",
+                "runtime/procrl_runtime/window.py",
                 "            window[:-1] = window[1:]\n        window[-1] = sample\n",
                 "            window[1:] = window[:-1].copy()\n        window[0] = sample\n",
             ),
@@ -98,7 +98,7 @@ MUTANTS = {
         "the supervisor passes a non-finite input of the controller on to the plant",
         (
             (
-                "procrl/deploy/supervisor.py",
+                "runtime/procrl_runtime/supervisor.py",
                 "every input from here\n        if not finite(u):\n",
                 "every input from here\n        if False:\n",
             ),
@@ -146,12 +146,10 @@ def apply(mutant: Mutant, tree: Path) -> None:
 
 
 def run(command: str, tree: Path) -> tuple[int, str]:
-    """``command`` in the copy, importing procrl from it (PYTHONPATH before the
-    editable install of the checkout)."""
-    env = {
-        **os.environ,
-        "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]),
-    }
+    """``command`` in the copy, importing procrl and its runtime from it (PYTHONPATH
+    before the installs of the checkout)."""
+    paths = [str(tree), str(tree / "runtime"), os.environ.get("PYTHONPATH", "")]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(paths)}
     result = subprocess.run(command, shell=True, cwd=tree, env=env, capture_output=True, text=True)
     return result.returncode, result.stdout + result.stderr
 

@@ -1,4 +1,4 @@
-"""ONNX export (procrl.export) and the torch-free runtime (procrl.runtime).
+"""ONNX export (procrl.export) and the torch-free runtime (procrl_runtime).
 
 The fast tests export fresh (untrained) actors of each network and window once per
 module and drive handmade ONNX graphs; the slow ones close the public test protocol's
@@ -32,7 +32,6 @@ from procrl.rl.networks import Dims, NetworkSpec
 from procrl_runtime import FORMAT, ONNX_FILE, OnnxController
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNTIME_FILE = ROOT / "procrl" / "runtime.py"
 TOLERANCE = 1e-5  # |u_onnx - u_torch| [u unit], at every step
 MODEL = make_internal_model(PlantSpec(**PAPER), StructureSpec())
 PREDICTED = make_internal_model(PlantSpec(**PAPER), StructureSpec(predict=True))
@@ -375,20 +374,23 @@ def run_python(code: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     )
 
 
-def test_the_runtime_module_runs_a_controller_without_torch(fresh, tmp_path):
-    """procrl/runtime.py loaded on its own (as copied onto a target) imports no torch."""
+def test_the_runtime_runs_a_controller_where_torch_and_procrl_cannot_be_imported(fresh, tmp_path):
+    """procrl_runtime with torch, TorchRL, tensordict and procrl refused (a target that
+    has the runtime alone) steps the export as torch steps the controller."""
+    from test_runtime import BLOCKED
+
     run = fresh["velocity-lstm"]
-    code = f"""
-import importlib.util, json, sys
-spec = importlib.util.spec_from_file_location("runtime", {str(RUNTIME_FILE)!r})
-runtime = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(runtime)
-ctrl = runtime.OnnxController.load({str(run)!r})
+    code = (
+        BLOCKED
+        + f"""
+import json
+from procrl_runtime import OnnxController
+ctrl = OnnxController.load({str(run)!r})
 ctrl.reset()
 print(json.dumps([ctrl.step(y=0.1 * k, setpoint=3.0) for k in range(5)]))
-assert "torch" not in sys.modules, "torch was imported"
-assert not any(m == "procrl" or m.startswith("procrl.") for m in sys.modules)
+assert not any(m.split(".")[0] in ("torch", "procrl") for m in sys.modules)
 """
+    )
     result = run_python(code, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     expected = Controller.load(run)

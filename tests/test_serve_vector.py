@@ -107,7 +107,7 @@ def test_the_column_needs_a_node_per_signal_and_names_them(column, tmp_path):
     result = serve(column, free_port(), tmp_path, "security=none", "steps=5")
     assert result.returncode == 2
     assert (
-        "nodes.y lists 1 node ids; the controller has 2 outputs (xD, xB; procrl.plant_server "
+        "nodes.y lists 1 node ids; the controller has 2 outputs (xD, xB; procrl-plant-server "
         "serves them as 'ns=2;s=xD' 'ns=2;s=xB'): give 2, as a list: nodes.y=[…]"
     ) in result.stderr
     result = serve(

@@ -1,7 +1,6 @@
-"""Running a trained controller on a plant: ONNX export (:mod:`.export`, the one
-module here that needs torch), the supervisor with its fault handling
-(:mod:`.supervisor`), the OPC UA loop (:mod:`.serve`, :mod:`.opcua`,
-:mod:`.certificate`) and a simulated plant served over OPC UA for testing it
-(:mod:`.plant_server`, which steps :mod:`procrl.plant`). The loop itself needs only
-numpy, onnxruntime and asyncua (:mod:`procrl_runtime`).
+"""A trained controller onto a plant: ONNX export (:mod:`.export`, the one module here
+that needs torch), procrl's plant configs served over OPC UA through the runtime's
+server (:mod:`.plant_server`), and ``serve``'s loop run in process on a transfer
+function (:mod:`.simulation`). The loop itself, its supervisor and its log are the
+runtime's (:mod:`procrl_runtime`, numpy, onnxruntime and asyncua, no torch).
 """

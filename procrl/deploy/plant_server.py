@@ -25,7 +25,7 @@ from procrl.files import CONF_DIR
 from procrl_runtime.model_plant import ModelPlant, ModelPlantError
 from procrl_runtime.opcua import check_command_line
 from procrl_runtime.plant_server import PROG, run
-from procrl_runtime.plant_settings import Plant
+from procrl_runtime.plant_settings import Plant, disturbances
 
 
 class SimulatedPlant:
@@ -55,13 +55,7 @@ class SimulatedPlant:
             self.spec,
             PiecewiseConstantSetpoints(0.0, 0.0),  # the set-point is the OPC UA node's
             horizon=1,
-            disturbances=Disturbances(
-                noise_std=cfg.noise_std,
-                output_step=cfg.disturbance.size,
-                output_step_time=int(cfg.disturbance.time),
-                input_step=cfg.input_disturbance.size,
-                input_step_time=int(cfg.input_disturbance.time),
-            ),
+            disturbances=Disturbances(**disturbances(cfg)),
             seed=int(cfg.seed),
         )
         self.state = self.env.reset()

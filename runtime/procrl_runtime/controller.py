@@ -1,3 +1,11 @@
+"""The exported controller run with onnxruntime: :class:`OnnxController`.
+
+It has the interface of procrl's torch ``Controller`` (``load``, ``reset``, ``step``)
+and rebuilds the same window, input history and internal model from the ONNX file's
+metadata (:mod:`procrl_runtime.metadata`), so it returns the same inputs (to float32
+rounding) for the same measurements, in the plant's units where the file has them.
+"""
+
 from __future__ import annotations
 
 import math

@@ -1,3 +1,8 @@
+"""Whether the internal model still matches the plant, from the loop's own signals:
+:class:`DriftMonitor` compares the plant's and the model's responses to each input move
+the loop makes (set-point changes), and flags a gain error beyond its tolerance.
+"""
+
 from __future__ import annotations
 
 import math

@@ -1,3 +1,8 @@
+"""The internal model of one linear loop (:class:`InternalModel`): the plant's nominal
+state space beside it, driven by the applied input, with the trim that makes every rest
+point offset-free; and the prediction over the dead time (:func:`prediction`).
+"""
+
 from __future__ import annotations
 
 import math

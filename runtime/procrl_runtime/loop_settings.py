@@ -25,6 +25,7 @@ from procrl_runtime.supervisor import (
     FALLBACKS,
     PLAUSIBLE_MARGIN,
     TRAINED_MARGIN,
+    Supervisor,
     widened,
 )
 
@@ -262,3 +263,18 @@ def load_controller(run: str) -> OnnxController:
         return OnnxController.load(run)
     except (FileNotFoundError, ValueError, ImportError) as error:
         raise ServeError(f"run={run}: {error}") from None
+
+
+def make_supervisor(settings: ServeSettings, controller: OnnxController, u_start) -> Supervisor:
+    """The supervisor of the loop these settings describe, around ``controller``, from
+    the input the plant holds at the start (``u_start``; None: unknown)."""
+    return Supervisor(
+        controller,
+        y_range=settings.y_range,
+        setpoint_range=settings.setpoint_range,
+        trained_range=settings.trained_range,
+        fallback=settings.fallback,
+        pi=controller.tuned_pi(),
+        u_start=u_start,
+        start=settings.start,
+    )

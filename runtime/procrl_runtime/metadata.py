@@ -38,7 +38,7 @@ META_STRUCTURE = "procrl.structure"  # JSON of the internal model's as_dict(), a
 META_SIGNALS = "procrl.signals"  # JSON {"y", "y_aux", "u"}: the plant's names (several loops)
 # JSON of OperatingPoint.as_dict(): the plant's units the controller speaks; absent: deviations
 META_OPERATING_POINT = "procrl.operating_point"
-INSTALL_HINT = "pip install procrl-runtime"
+INSTALL_HINT = "pip install numpy onnxruntime==1.32.0 (procrl-runtime's dependencies)"
 
 
 def _json(text: str | None) -> Any:

@@ -32,6 +32,7 @@ from procrl_runtime.metadata import (
 from procrl_runtime.models import model_from_dict
 from procrl_runtime.ode_model import ODEModel
 from procrl_runtime.operating_point import OperatingPoint
+from procrl_runtime.plant_settings import disturbances
 
 
 class ModelPlantError(ValueError):
@@ -140,15 +141,7 @@ class ModelPlant:
                 "was trained on is served (procrl's plant configs: python -m "
                 "procrl.plant_server plant=<name>, with procrl installed)"
             )
-        return cls.from_file(
-            str(cfg.model),
-            noise_std=cfg.noise_std,
-            output_step=cfg.disturbance.size,
-            output_step_time=int(cfg.disturbance.time),
-            input_step=cfg.input_disturbance.size,
-            input_step_time=int(cfg.input_disturbance.time),
-            seed=int(cfg.seed),
-        )
+        return cls.from_file(str(cfg.model), **disturbances(cfg), seed=int(cfg.seed))
 
     def reset(self) -> None:
         """The plant at its start: at rest at the operating point (an ODE plant at the

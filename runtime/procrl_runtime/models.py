@@ -1,3 +1,6 @@
+"""The internal model a controller file records, rebuilt from its fields
+(:func:`model_from_dict`: ``kind`` names the class)."""
+
 from __future__ import annotations
 
 from collections.abc import Mapping

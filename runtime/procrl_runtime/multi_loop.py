@@ -1,3 +1,8 @@
+"""The internal model of a plant of several loops (:class:`MultiLoopModel`): a
+transfer-function matrix's state space (or an ODE plant's linearisation), a trim per
+paired output and input, the anti-windup at the input bounds.
+"""
+
 from __future__ import annotations
 
 from collections.abc import Mapping

@@ -1,3 +1,8 @@
+"""The nonlinear internal model (:class:`ODEModel`): an ODE plant's own right-hand
+side, recorded by name and imported where the controller runs, integrated by the RK4
+(:func:`rk4`) that procrl's env uses too.
+"""
+
 from __future__ import annotations
 
 import importlib
@@ -67,7 +72,7 @@ class ODEModel(MultiLoopModel):
 
     The right-hand side is recorded by name (``module:function``) with its nominal
     parameters, and imported when the model is built: it must take numpy arrays as well
-    as torch tensors (``procrl.plant.cstr`` shows how), and be importable where the
+    as torch tensors (``procrl_runtime.cstr`` shows how), and be importable where the
     controller runs.
 
     Parameters

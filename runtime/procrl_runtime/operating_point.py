@@ -1,3 +1,6 @@
+"""The operating point a plant's model is written around, and the units of its
+signals (:class:`OperatingPoint`): a controller with one speaks the plant's units."""
+
 from __future__ import annotations
 
 import math

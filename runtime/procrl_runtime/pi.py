@@ -1,3 +1,6 @@
+"""The PIs of the loop's fallback: :class:`PIController` for one loop, velocity form
+without windup, and :class:`DecentralisedPI`, one per paired output and input."""
+
 from __future__ import annotations
 
 import math

@@ -139,6 +139,19 @@ def check(
     return faults, security, credentials(security), changes
 
 
+def disturbances(cfg: DictConfig) -> dict[str, float | int]:
+    """The noise and the steps on the outputs and the inputs, as every plant the server
+    steps takes them (``noise_std``, ``output_step``, ``output_step_time``,
+    ``input_step``, ``input_step_time``)."""
+    return {
+        "noise_std": float(cfg.noise_std),
+        "output_step": float(cfg.disturbance.size),
+        "output_step_time": int(cfg.disturbance.time),
+        "input_step": float(cfg.input_disturbance.size),
+        "input_step_time": int(cfg.input_disturbance.time),
+    }
+
+
 def setpoint_changes(cfg: DictConfig) -> list[tuple[int, list[float]]]:
     """``setpoint_changes``: ``(sample, values)`` in time order, the set-point nodes
     written by the server at those samples (an operator on a test bench)."""

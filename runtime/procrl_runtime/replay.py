@@ -26,9 +26,9 @@ from omegaconf import OmegaConf
 
 from procrl_runtime.client import UNREACHABLE
 from procrl_runtime.files import HYDRA_DIR
-from procrl_runtime.loop_settings import ServeSettings, load_controller
+from procrl_runtime.loop_settings import ServeSettings, load_controller, make_supervisor
 from procrl_runtime.samples import SAMPLES_FILE, columns
-from procrl_runtime.supervisor import REFUSED, REPLACED, Reading, Supervisor
+from procrl_runtime.supervisor import REFUSED, REPLACED, Reading
 
 # the problems of a reading the log records as the sample's event
 READ_PROBLEMS = (*UNREACHABLE, "bad_status", "not_a_number")
@@ -73,16 +73,7 @@ def replay(folder: str | Path, run: str | None = None) -> Replayed:
     if list(rows[0]) != header:
         raise ReplayError(f"{log}: its columns are not this controller's ({header})")
     values = _values(signals)
-    supervisor = Supervisor(
-        controller,
-        y_range=settings.y_range,
-        setpoint_range=settings.setpoint_range,
-        trained_range=settings.trained_range,
-        fallback=settings.fallback,
-        pi=controller.tuned_pi(),
-        u_start=values(rows[0], "u_before", "u"),
-        start=settings.start,
-    )
+    supervisor = make_supervisor(settings, controller, values(rows[0], "u_before", "u"))
     chosen, logged, replayed = [], [], []
     for row in rows:
         events = [] if row["status"] == "ok" else row["status"].split(";")

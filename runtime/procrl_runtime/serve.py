@@ -45,7 +45,7 @@ from procrl_runtime.client import PROG, UNREACHABLE, PlantClient, ServeError
 from procrl_runtime.controller import OnnxController
 from procrl_runtime.files import CONF_DIR, HYDRA_DIR, remove_unused_run_dir
 from procrl_runtime.handover import Handover
-from procrl_runtime.loop_settings import ServeSettings, load_controller
+from procrl_runtime.loop_settings import ServeSettings, load_controller, make_supervisor
 from procrl_runtime.opcua import (
     OpcUaSettingsError,
     check_command_line,
@@ -83,16 +83,7 @@ async def serve(
     await plant.connect()
     try:
         u_start = await plant.check_nodes()
-        supervisor = Supervisor(
-            controller,
-            y_range=settings.y_range,
-            setpoint_range=settings.setpoint_range,
-            trained_range=settings.trained_range,
-            fallback=settings.fallback,
-            pi=controller.tuned_pi(),
-            u_start=u_start,
-            start=settings.start,
-        )
+        supervisor = make_supervisor(settings, controller, u_start)
         samples = SampleLog(
             run_dir / SAMPLES_FILE,
             settings.report_every,

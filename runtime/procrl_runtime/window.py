@@ -1,3 +1,6 @@
+"""The RL state the actor reads, one sample at a time (:class:`StateWindow`), and the
+check of one sample of a controller of several loops (:func:`checked_sample`)."""
+
 from __future__ import annotations
 
 import numpy as np
