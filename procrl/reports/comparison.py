@@ -28,6 +28,7 @@ from procrl.plant.metrics import episode_metrics, evaluate_policy, summarize
 from procrl.plant.protocol import TEST, Protocol
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
+from procrl.reports.outside import Outside
 from procrl.rl.controller import Controller
 from procrl.rl.evaluation import controller_policy
 from procrl_runtime import OperatingPoint
@@ -57,7 +58,7 @@ def gap_percent(value: float, reference: float) -> float:
 
 
 def compare(
-    controller: Controller,
+    controller: Controller | Outside,
     plant: PlantSpec,
     protocol: Protocol,
     *,
@@ -72,12 +73,23 @@ def compare(
     optimum's steps on a terminal (a grid has its own bar). A learned controller among
     ``others`` runs in an env of its own window and internal model.
 
+    A controller from outside procrl (:class:`procrl.reports.outside.Outside`) runs one
+    copy per episode under its own name, on the memoryless state.
+
     Returns the report (per-episode and mean figures per controller, gaps to the optimum
-    and to each PI in percent of their returns) and the rollouts by controller label.
+    and to each PI in percent of their returns, ``judged``: the label of ``controller``)
+    and the rollouts by controller label.
     """
-    env = controller_env(controller, plant, protocol)
     episodes = len(protocol.setpoints)
-    rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}
+    if isinstance(controller, Outside):  # from outside procrl: one per episode, checked
+        label = controller.name
+        env = make_protocol_env(plant, protocol, d_y=0, d_a=0)
+        copies = [controller.make(episode) for episode in range(episodes)]
+        rollouts = {label: rollout_controllers(env, copies)}
+    else:
+        label = RL
+        env = controller_env(controller, plant, protocol)
+        rollouts = {RL: evaluate_policy(env, controller_policy(controller), protocol.steps)}
     if pi is not None:
         rollouts[PI] = rollout_controllers(env, [copy.deepcopy(pi) for _ in range(episodes)])
     if simc is not None:
@@ -93,7 +105,7 @@ def compare(
     if optimum_horizon:
         optima = [make_optimum(plant, protocol.alpha, optimum_horizon) for _ in range(episodes)]
         rollouts[OPTIMUM] = rollout_controllers(env, optima, progress=OPTIMUM if progress else None)
-    report: dict = {"protocol": asdict(protocol), "controllers": {}}
+    report: dict = {"protocol": asdict(protocol), "judged": label, "controllers": {}}
     scales = plant_scales(plant)
     for label, rollout in rollouts.items():
         per_episode = episode_metrics(rollout, **scales)

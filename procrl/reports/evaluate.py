@@ -17,6 +17,11 @@ the plant it controls.
 The controller runs in the structure it was trained in; ``structure=internal_model``
 (with its ``structure.trim_*`` fields) puts a trained actor inside the internal model of
 its training plant instead, ``structure=none`` runs the actor alone.
+
+``controller=<spec>`` without ``run=`` judges a controller from outside procrl
+(:mod:`procrl.reports.outside`: a class, an exported ``.onnx``, a PI by its gains) on
+``plant=`` the same way, beside the PI tuned on that plant, its SIMC PI and the
+optimum, into ``outputs/evaluate/<its name>/<protocol>-<time>/``.
 """
 
 from __future__ import annotations
@@ -42,16 +47,35 @@ from procrl.baselines.decentralised import (
 from procrl.baselines.pi import recorded_gains, run_pi, tune_pi
 from procrl.cli import check_overrides
 from procrl.config import ConfigError, build, load_run_config
-from procrl.files import CONF_DIR, CONFIG_FILE, HYDRA_DIR, TENSORBOARD_DIR, remove_unused_run_dir
+from procrl.files import (
+    BEST_FILE,
+    CONF_DIR,
+    CONFIG_FILE,
+    HYDRA_DIR,
+    TENSORBOARD_DIR,
+    remove_unused_run_dir,
+)
 from procrl.plant.build import (
     make_plant,
     make_protocols,
     make_structure,
 )
-from procrl.plant.protocol import TEST, TEST_SETPOINTS, Protocol, register_configs, tuning_setpoints
+from procrl.plant.protocol import (
+    TEST,
+    TEST_SETPOINTS,
+    Protocol,
+    register_configs,
+    tuning_setpoints,
+)
 from procrl.plant.spec import PlantSpec
 from procrl.plotting import tracking_figure
 from procrl.reports.comparison import compare, markdown_table, simc_of, write_report
+from procrl.reports.evaluate_outside import (
+    OutsideEvaluationError,
+    evaluate_outside,
+    evaluation_dir,
+    quoted_controller,
+)
 from procrl.reports.plant_units import (
     UnitsError,
     check_units,
@@ -81,7 +105,13 @@ OmegaConf.register_new_resolver(
 )
 
 
-RUN_REQUIRED = "run=<run dir> is required: python -m procrl.evaluate run=outputs/<date>/<time>"
+OmegaConf.register_new_resolver("procrl.evaluation_dir", evaluation_dir, replace=True)
+
+
+RUN_REQUIRED = (
+    "run=<run dir> or controller=<spec> is required: python -m procrl.evaluate "
+    "run=outputs/<date>/<time>, or controller=<module>:<Class> plant=<plant>"
+)
 
 
 class EvaluationError(ValueError):
@@ -132,12 +162,14 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
 
     ``overrides``: the command line's overrides (they say which ``plant`` fields change).
     """
-    if OmegaConf.is_missing(cfg, "run"):
-        raise EvaluationError(RUN_REQUIRED)
+    if cfg.run is None:
+        if cfg.controller is None:
+            raise EvaluationError(RUN_REQUIRED)
+        return evaluate_outside(cfg, output_dir)
     run_dir, run_cfg = load_run(cfg.run)
     grid = "gains" in cfg.protocol
     try:
-        controller = Controller.load(run_dir / cfg.controller)
+        controller = Controller.load(run_dir / (cfg.controller or BEST_FILE))
         fields = OmegaConf.to_container(cfg.protocol, resolve=True)
         protocol = RobustnessGrid(**fields) if grid else Protocol(**fields)
         training_plant = make_plant(run_cfg.plant) if run_cfg is not None else None
@@ -331,7 +363,7 @@ def main(cfg: DictConfig) -> None:
     output_dir = Path(hydra_cfg.runtime.output_dir)
     try:
         report = evaluate(cfg, output_dir, hydra_cfg.overrides.task)
-    except (EvaluationError, ConfigError, OmegaConfBaseException) as error:
+    except (EvaluationError, OutsideEvaluationError, ConfigError, OmegaConfBaseException) as error:
         remove_unused_run_dir(output_dir, {HYDRA_DIR})  # hydra's record alone
         print(f"procrl.evaluate: {error}", file=sys.stderr)
         sys.exit(2)
@@ -342,7 +374,8 @@ def main(cfg: DictConfig) -> None:
 def cli() -> None:
     """``python -m procrl.evaluate``: procrl's own message for a mistyped key or a missing
     ``run=`` (hydra's folder for the evaluation lies in the run), then hydra."""
-    args = sys.argv[1:]
+    args = quoted_controller(sys.argv[1:])
+    sys.argv[1:] = args
     check_overrides("procrl.evaluate", "evaluate", args)
     problem = _run_problem(args)
     if problem is not None:
@@ -353,12 +386,13 @@ def cli() -> None:
 
 def _run_problem(args: Sequence[str]) -> str | None:
     """What is wrong with the ``run=`` argument, checked before hydra makes its folder for
-    the evaluation inside it; None when it names directories (or hydra's help is asked)."""
+    the evaluation inside it; None when it names directories (or hydra's help is asked),
+    or when a controller from outside procrl is given instead."""
     if any(a.startswith("--help") or a.startswith("--hydra-help") for a in args):
         return None
     runs = [a.removeprefix("run=") for a in args if a.startswith("run=")]
     if not runs:
-        return RUN_REQUIRED
+        return None if any(a.startswith("controller=") for a in args) else RUN_REQUIRED
     for run in runs[-1].split(","):  # a sweep's runs: -m run=a,b
         if not Path(run).is_dir():
             return _not_a_directory(run)

@@ -169,7 +169,8 @@ def run_grid(
             "protocol=robustness has nothing to run: no cell of the grid can be simulated "
             f"({'; '.join(skipped)}) and both steps are 0"
         )
-    return {"grid": asdict(grid), "cells": rows, "skipped": skipped}
+    judged = next(iter(rows[0]["controllers"]))  # compare puts the judged one first
+    return {"grid": asdict(grid), "judged": judged, "cells": rows, "skipped": skipped}
 
 
 def vector_cells(plant, grid: RobustnessGrid) -> list[tuple[str, dict, object]]:
@@ -272,6 +273,7 @@ def run_vector_grid(
 
 
 def _means(name: str, report: dict, **where) -> dict:
+    judged = report.get("judged", RL)  # the controller judged: procrl's, or one from outside
     means = {
         label: {k: c["mean"][k] for k in COLUMNS} for label, c in report["controllers"].items()
     }
@@ -279,9 +281,9 @@ def _means(name: str, report: dict, **where) -> dict:
         "cell": name,
         **where,
         "controllers": means,
-        "gap_to_pi_pct": report.get("gap_to_pi_pct", {}).get(RL),
-        "gap_to_simc_pct": report.get("gap_to_simc_pct", {}).get(RL),
-        "gap_to_optimum_pct": report.get("gap_to_optimum_pct", {}).get(RL),
+        "gap_to_pi_pct": report.get("gap_to_pi_pct", {}).get(judged),
+        "gap_to_simc_pct": report.get("gap_to_simc_pct", {}).get(judged),
+        "gap_to_optimum_pct": report.get("gap_to_optimum_pct", {}).get(judged),
     }
 
 
@@ -331,25 +333,28 @@ def region_text(ranges: dict) -> str:
 def markdown(result: dict) -> str:
     """One row per cell: each controller's return and steady-state error; then the cells
     of the identified plant's uncertainty region, where the run has one."""
-    lines = _cell_table(result["cells"]) + [f"\nnot run: {s}" for s in result["skipped"]]
+    judged = result.get("judged", RL)
+    lines = _cell_table(result["cells"], judged)
+    lines += [f"\nnot run: {s}" for s in result["skipped"]]
     region = result.get("identified_region")
     if region:
         lines += [f"\nthe identified uncertainty region ({region_text(region['ranges'])}):\n"]
-        lines += _cell_table(region["cells"]) + [f"\nnot run: {s}" for s in region["skipped"]]
+        lines += _cell_table(region["cells"], judged)
+        lines += [f"\nnot run: {s}" for s in region["skipped"]]
     return "\n".join(lines)
 
 
-def _cell_table(rows: list[dict]) -> list[str]:
+def _cell_table(rows: list[dict], judged: str = RL) -> list[str]:
     present = rows[0]["controllers"] if rows else {}
-    labels = [c for c in (RL, PI, SIMC, OPTIMUM) if c in present]
-    errors = [c for c in (RL, PI, SIMC) if c in present]
+    labels = [c for c in (judged, PI, SIMC, OPTIMUM) if c in present]
+    errors = [c for c in (judged, PI, SIMC) if c in present]
     gaps = [
         (k, t)
         for k, t in (("gap_to_pi_pct", "PI"), ("gap_to_simc_pct", "SIMC"))
         if rows and rows[0].get(k) is not None
     ]
     header = ["cell", *(f"{c} return" for c in labels), *(f"{c} ss err" for c in errors)]
-    header += [f"procrl vs {title} [%]" for _, title in gaps]
+    header += [f"{judged} vs {title} [%]" for _, title in gaps]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         figures = row["controllers"]

@@ -1,0 +1,119 @@
+"""The evaluation of a controller from outside procrl (``python -m procrl.evaluate
+controller=<spec> plant=<plant>``, :mod:`procrl.reports.outside`): the protocols, tables
+and figures of a run's evaluation, beside the PI tuned on that plant, its SIMC PI and
+the optimum, in a folder of its own (:func:`evaluation_dir`)."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from procrl.baselines.pi import tune_pi
+from procrl.plant.build import make_plant
+from procrl.plant.protocol import TUNING_SETPOINTS, Protocol
+from procrl.plant.spec import PlantSpec
+from procrl.reports.comparison import compare, simc_of, write_report
+from procrl.reports.outside import PI_PREFIX, OutsideControllerError, outside_controller
+from procrl.reports.robustness import RobustnessGrid, run_grid
+from procrl.reports.robustness import markdown as robustness_markdown
+from procrl.reports.robustness import write as write_robustness
+
+OUTSIDE_DIR = "outputs/evaluate"  # the evaluations of controllers from outside procrl
+
+
+class OutsideEvaluationError(ValueError):
+    """An evaluation of a controller from outside procrl that cannot be carried out."""
+
+
+def evaluation_dir(run: str | None, controller: str | None) -> str:
+    """Where an evaluation's folders lie: the run's ``evaluation/``, or for a controller
+    from outside procrl ``outputs/evaluate/<its name>``."""
+    if run is not None:
+        return f"{run}/evaluation"
+    name = str(controller or "controller").rpartition(":")[2] or "controller"
+    if str(controller).startswith(PI_PREFIX):
+        name = "pi-" + str(controller).removeprefix(PI_PREFIX)
+    name = Path(name).stem if name.endswith(".onnx") else name
+    return f"{OUTSIDE_DIR}/" + "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def quoted_controller(args: Sequence[str]) -> list[str]:
+    """``args`` with ``controller=pi:kp=0.5,ki=0.1`` quoted for hydra, whose override
+    grammar reads ``=`` and ``,`` in a value as syntax (a sweep)."""
+    quoted = []
+    for arg in args:
+        key, _, value = arg.partition("=")
+        if key == "controller" and value[:1] not in "'\"" and ("=" in value or "," in value):
+            arg = f'controller="{value}"'
+        quoted.append(arg)
+    return quoted
+
+
+def evaluate_outside(cfg: DictConfig, output_dir: Path) -> dict:
+    """:func:`evaluate` of a controller from outside procrl (``controller=<spec>``) on
+    ``plant=``: the same protocols, tables and figures, beside the PI tuned on that plant,
+    its SIMC PI and the optimum."""
+    grid = "gains" in cfg.protocol
+    try:
+        fields = OmegaConf.to_container(cfg.protocol, resolve=True)
+        protocol = RobustnessGrid(**fields) if grid else Protocol(**fields)
+        plant = make_plant(cfg.plant)
+        if not isinstance(plant, PlantSpec):
+            raise OutsideEvaluationError(
+                f"controller={cfg.controller} is judged on a plant of one loop; a controller "
+                f"of this plant ({type(plant).__name__}) is judged from its run directory, run="
+            )
+        outside = outside_controller(cfg.controller, plant)
+        if outside.make(0).operating_point is not None:
+            raise OutsideEvaluationError(
+                f"controller={cfg.controller} speaks an identified plant's units: judge it "
+                "from its run directory (run=<run dir>), which knows that plant"
+            )
+    except OutsideControllerError as error:
+        raise OutsideEvaluationError(str(error)) from None
+    pi = None
+    if cfg.baselines.pi:
+        _say("tuning the PI on the plant given")
+        pi = tune_pi(plant, TUNING_SETPOINTS)
+    simc = simc_of(plant) if cfg.baselines.simc else None
+    horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
+    output_dir.mkdir(parents=True, exist_ok=True)
+    _say_what_runs(protocol, pi is not None, horizon, simc is not None, outside.name)
+    references = {"pi": pi, "simc": simc, "optimum_horizon": horizon}
+    try:
+        if grid:
+            result = run_grid(outside, plant, protocol, **references)
+        else:
+            report, rollouts = compare(outside, plant, protocol, **references, progress=True)
+    except OutsideControllerError as error:
+        raise OutsideEvaluationError(str(error)) from None
+    if grid:
+        result["controller"] = outside.record()
+        paths = write_robustness(result, output_dir)
+        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
+    report["controller"] = outside.record()
+    report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
+    if pi is not None:
+        report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
+    if simc is not None:
+        report["simc_gains"] = {"kp": simc.kp, "ki": simc.ki}
+    paths = write_report(report, rollouts, output_dir, dt=plant.period)
+    report["files"] = [str(p) for p in paths]
+    return report
+
+
+def _say(message: str) -> None:
+    print(f"procrl.evaluate: {message}", file=sys.stderr, flush=True)
+
+
+def _say_what_runs(protocol, pi: bool, horizon: int | None, simc: bool, judged: str) -> None:
+    names = [judged, *(["the PI"] if pi else []), *(["the SIMC PI"] if simc else [])]
+    names += [f"the optimum (horizon {horizon})"] if horizon else []
+    if isinstance(protocol, RobustnessGrid):
+        _say(f"scoring {', '.join(names)} on each cell of the drift grid and each step")
+    else:
+        episodes = len(protocol.setpoints)
+        _say(f"scoring {', '.join(names)} on {episodes} episodes of {protocol.steps} steps")
