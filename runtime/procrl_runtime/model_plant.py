@@ -170,6 +170,11 @@ class ModelPlant:
         return self._measured[: len(self._names["y"])]
 
     @property
+    def tracked_true(self) -> np.ndarray:
+        """The tracked outputs now without the measurement noise (what a reward scores)."""
+        return self.y_true.copy()
+
+    @property
     def description(self) -> str:
         kind = type(self.model).__name__
         inputs = ", ".join(
@@ -183,6 +188,7 @@ class ModelPlant:
         y = np.atleast_1d(np.asarray(self.model.y_model, float)) + self._y0
         if self.output_step and self._t >= self.output_step_time:
             y = y + self.output_step  # on the tracked outputs, as the process env adds it
+        self.y_true = y.copy()  # the tracked outputs without the noise
         if isinstance(self.model, ODEModel) and self.model.aux.size:
             y = np.concatenate([y, self.model.aux_model])
         if self.noise_std:
