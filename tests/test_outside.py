@@ -215,3 +215,37 @@ def test_the_command_judges_a_pi_by_its_gains_and_refuses_a_bad_one(tmp_path, mo
     assert not list((tmp_path / "outputs" / "evaluate").glob("Text/*"))
     assert "Traceback" not in output
     del sys.modules["procrl_outside_bad"]
+
+
+@pytest.mark.slow
+def test_the_report_ranks_a_run_and_outside_controllers_in_one_table(
+    paper_run, tuned, tmp_path, capsys
+):
+    from procrl.reports.report import main as report_main
+
+    (tmp_path / "site.py").write_text(PI_CLASS.format(kp=tuned[0], ki=tuned[1]))
+    folders = {
+        "site-test": (f"controller={tmp_path / 'site.py'}:SitePI",),
+        "site-grid": (f"controller={tmp_path / 'site.py'}:SitePI", *SMALL_GRID),
+        "onnx-test": (f"controller={paper_run / 'controller.onnx'}",),
+        "run-test": (f"run={paper_run}",),
+    }
+    for name, overrides in folders.items():
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose("evaluate", overrides=[*overrides, *FAST])
+        evaluate(cfg, tmp_path / "evaluations" / name, list(overrides))
+        (tmp_path / "evaluations" / name / ".hydra").mkdir()  # as hydra leaves it
+    report_main(["--rank", str(tmp_path / "evaluations")])
+    table = (tmp_path / "evaluations" / "ranking.md").read_text()
+    assert table == capsys.readouterr().out.split("\nwritten: ")[0].strip() + "\n"
+    rows = {line.split(" | ")[1]: line.split(" | ") for line in table.splitlines()[4:]}
+    assert set(rows) == {
+        "PI (tuned)",
+        "SitePI",
+        f"{paper_run.name}/controller",
+        "procrl (shared-paper)",
+    }
+    assert rows["SitePI"][2] == "class" and rows["SitePI"][6] == "0 of 4"  # equal, not ahead
+    assert rows["SitePI"][3] == rows["PI (tuned)"][3]  # the same PI: the same test return
+    assert rows[onnx][3] == rows[run][3] and rows[onnx][2] == "onnx"
+    assert rows[run][-1].strip(" |") == str(paper_run)

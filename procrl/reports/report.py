@@ -33,6 +33,7 @@ import procrl
 from procrl.baselines.reference import RL
 from procrl.files import CONFIG_FILE, HYDRA_DIR, METRICS_FILE, TENSORBOARD_DIR
 from procrl.plant.protocol import EVAL_ALPHA
+from procrl.reports.ranking import write_ranking
 
 INTERVALS = (  # ± 95 % CI
     "return",
@@ -299,9 +300,29 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m procrl.report", description=__doc__.splitlines()[0]
     )
-    parser.add_argument("root", type=Path, help="a multirun directory (or any folder of runs)")
+    parser.add_argument(
+        "root", type=Path, nargs="+", help="a multirun directory (or any folder of runs)"
+    )
     parser.add_argument("--out", type=Path, default=None, help="where to write (default: root)")
+    parser.add_argument(
+        "--rank",
+        action="store_true",
+        help="rank the controllers of every evaluation folder under the roots (runs and "
+        "controllers from outside procrl): ranking.md",
+    )
     args = parser.parse_args(argv)
+    if args.rank:
+        try:
+            path = write_ranking(args.root, args.out or args.root[0])
+        except ValueError as error:
+            print(f"procrl.report: {error}", file=sys.stderr)
+            sys.exit(2)
+        print(path.read_text())
+        print(f"written: {path}")
+        return
+    if len(args.root) != 1:
+        parser.error("one multirun directory (several folders: --rank)")
+    args.root = args.root[0]
     try:
         path = report(args.root, args.out)
     except ValueError as error:
