@@ -239,12 +239,8 @@ def test_the_report_ranks_a_run_and_outside_controllers_in_one_table(
     table = (tmp_path / "evaluations" / "ranking.md").read_text()
     assert table == capsys.readouterr().out.split("\nwritten: ")[0].strip() + "\n"
     rows = {line.split(" | ")[1]: line.split(" | ") for line in table.splitlines()[4:]}
-    assert set(rows) == {
-        "PI (tuned)",
-        "SitePI",
-        f"{paper_run.name}/controller",
-        "procrl (shared-paper)",
-    }
+    run, onnx = f"procrl ({paper_run.name})", f"{paper_run.name}/controller"
+    assert set(rows) == {"PI (tuned)", "SitePI", onnx, run}
     assert rows["SitePI"][2] == "class" and rows["SitePI"][6] == "0 of 4"  # equal, not ahead
     assert rows["SitePI"][3] == rows["PI (tuned)"][3]  # the same PI: the same test return
     assert rows[onnx][3] == rows[run][3] and rows[onnx][2] == "onnx"
