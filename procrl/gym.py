@@ -123,6 +123,7 @@ class ProcessEnv(gymnasium.Env):
         size = self._observation_size()
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
         self._rng_torch = torch.Generator().manual_seed(0)
+        self.observer = Observation(self)
 
     def _names(self) -> dict[str, list[str]]:
         if not self.vector:
@@ -166,18 +167,7 @@ class ProcessEnv(gymnasium.Env):
             )
             trajectory = drawn.double().numpy()
         self.trajectory = np.array(trajectory, dtype=np.float64)
-        self.model = None
-        if self.observation_kind == "internal_model":
-            self.model = make_structure(self.structure_node, spec)
-            if self.model is None:
-                raise ValueError("observation='internal_model' needs structure=internal_model")
-            self.model.reset()
-        u_start = self.plant.u if self.vector else self.plant.u[0]
-        self.window = StateWindow(
-            self.d_y + 1, self.d_a, "same", n_features=2 * self.n_y + self.n_aux,
-            n_u=self.n_u, u_start=tuple(u_start) if self.vector else u_start,
-        )  # fmt: skip
-        self.window.reset()
+        self.observer.reset()
         self._u_cost = np.tile(np.asarray(self.plant.u, float), (len(self.alpha) + 1, 1))
         self.t = 0
         return self._observe(), {"setpoint": self.trajectory[0].copy()}
@@ -192,22 +182,12 @@ class ProcessEnv(gymnasium.Env):
 
     def _observe(self) -> np.ndarray:
         y, setpoint, aux = self._sample()
-        if self.observation_kind == "raw":
-            parts = [np.atleast_1d(y), np.atleast_1d(setpoint)]
-            return np.concatenate([*parts, *([aux] if aux is not None else [])]).astype(np.float32)
-        self.window.push(y=y, setpoint=setpoint, model=self.model, y_aux=aux)
-        return np.concatenate([self.window.window.ravel(), self.window.u_history.ravel()]).astype(
-            np.float32
-        )
+        return self.observer.observe(y=y, setpoint=setpoint, y_aux=aux)
 
     def step(self, action):
         u = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_u), *self._bounds())
-        y, setpoint, _ = self._sample()
         self.plant.step(u.tolist())
-        if self.observation_kind != "raw":
-            self.window.record(u if self.vector else float(u[0]))
-        if self.model is not None:
-            self.model.advance(y=y, setpoint=setpoint, u=u if self.vector else float(u[0]))
+        self.observer.applied(u)
         reward = self._reward(self.trajectory[self.t], u)
         self.t += 1
         truncated = self.t >= self.max_steps
@@ -224,6 +204,56 @@ class ProcessEnv(gymnasium.Env):
         increments = np.diff(self._u_cost, axis=0)[::-1] / self.u_scale
         penalty = math.sqrt(float((self.alpha[:, None] * increments**2).sum()))
         return float(-error.sum() - penalty)
+
+
+class Observation:
+    """What a policy trained on a :class:`ProcessEnv` reads, built from measured samples:
+    to run that policy as a controller (``procrl.evaluate controller=…``, or a plant),
+    ``reset()`` before an episode, then each sample ``observe(y=…, setpoint=…)`` and, once
+    the policy has chosen, ``applied(u)``."""
+
+    def __init__(self, env: ProcessEnv) -> None:
+        self.env = env
+
+    def reset(self) -> None:
+        env = self.env
+        env.model = None
+        if env.observation_kind == "internal_model":
+            env.model = make_structure(env.structure_node, env.spec_plant)
+            if env.model is None:
+                raise ValueError("observation='internal_model' needs structure=internal_model")
+            env.model.reset()
+        u_start = env.plant.u if env.vector else env.plant.u[0]
+        env.window = StateWindow(
+            env.d_y + 1, env.d_a, "same", n_features=2 * env.n_y + env.n_aux,
+            n_u=env.n_u, u_start=tuple(u_start) if env.vector else u_start,
+        )  # fmt: skip
+        env.window.reset()
+        self._last = None
+
+    def observe(self, *, y, setpoint, y_aux=None) -> np.ndarray:
+        """The observation of the sample ``y``, ``setpoint`` (and ``y_aux``)."""
+        env = self.env
+        self._last = (y, setpoint)
+        if env.observation_kind == "raw":
+            parts = [np.atleast_1d(y), np.atleast_1d(setpoint)]
+            parts += [np.atleast_1d(y_aux)] if y_aux is not None else []
+            return np.concatenate(parts).astype(np.float32)
+        env.window.push(y=y, setpoint=setpoint, model=env.model, y_aux=y_aux)
+        return np.concatenate([env.window.window.ravel(), env.window.u_history.ravel()]).astype(
+            np.float32
+        )
+
+    def applied(self, u) -> None:
+        """The input the plant got after the last observation."""
+        env = self.env
+        u = np.asarray(u, dtype=np.float64).reshape(env.n_u)
+        u = u if env.vector else float(u[0])
+        if env.observation_kind != "raw":
+            env.window.record(u)
+        if env.model is not None:
+            y, setpoint = self._last
+            env.model.advance(y=y, setpoint=setpoint, u=u)
 
 
 def _scale(value: Any, n: int) -> np.ndarray:
