@@ -99,7 +99,7 @@ def rank(roots: list[Path]) -> list[Entry]:
             entry = entries.setdefault(
                 key,
                 Entry(name if label == judged else label, kind if label == judged else "baseline",
-                      source if label == judged else "tuned on the plant judged"),
+                      source if label == judged else f"beside {name}, {folder}"),
             )  # fmt: skip
             entry.folders.append(str(folder))
             if grid_file.is_file():
