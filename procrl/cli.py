@@ -181,3 +181,21 @@ def check_overrides(prog: str, config_name: str, args: Sequence[str]) -> None:
     if message is not None:
         print(f"{prog}: {message}", file=sys.stderr)
         sys.exit(2)
+
+
+def training_config(plant: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """procrl's training config for ``plant`` (an option's name or a plant file's path),
+    with the experiment of the same name where there is one (``experiment=woodberry``:
+    the column's set-points, window and structure) before ``overrides``."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    own = (CONF_DIR / "experiment" / f"{plant}.yaml").is_file()
+    args = [*([f"experiment={plant}"] if own else []), *overrides, f"plant={plant}"]
+    args = plant_file_arguments(args, structure=True)
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose("config", overrides=args)
+    finally:
+        GlobalHydra.instance().clear()

@@ -41,13 +41,10 @@ import gymnasium
 import numpy as np
 import torch
 from gymnasium import spaces
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 
 import procrl.schemas  # noqa: F401  (the typed schemas the plant configs extend)
-from procrl.cli import plant_file_arguments
+from procrl.cli import training_config
 from procrl.config import build
-from procrl.files import CONF_DIR
 from procrl.plant.build import (
     make_operating_point,
     make_plant,
@@ -58,28 +55,19 @@ from procrl.plant.build import (
     window_inputs,
 )
 from procrl.plant.spec import PlantSpec
+from procrl.plant.structure import StructureSpec, make_internal_model
 from procrl_runtime import StateWindow
 from procrl_runtime.model_plant import ModelPlant
 
 OBSERVATIONS = ("window", "raw", "internal_model")
-# the registered plants: their option and the experiment that trains procrl on them (its
-# set-points, window and structure)
-REGISTERED = {
-    "Paper": ("paper", ()),
-    "Column": ("woodberry", ("experiment=woodberry",)),
-    "Reactor": ("cstr", ("experiment=cstr",)),
-}
+# the registered plants: their option (with the experiment of the same name: its
+# set-points, window and structure) and overrides
+REGISTERED = {"Paper": ("paper", ()), "Column": ("woodberry", ()), "Reactor": ("cstr", ())}
 
 
 def plant_config(plant: str, overrides: Sequence[str] = ()):
-    """procrl's training config for ``plant`` (an option's name or a plant file's path)."""
-    args = plant_file_arguments([*overrides, f"plant={plant}"], structure=True)
-    GlobalHydra.instance().clear()
-    try:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return compose("config", overrides=args)
-    finally:
-        GlobalHydra.instance().clear()
+    """procrl's training config for ``plant`` (:func:`procrl.cli.training_config`)."""
+    return training_config(plant, overrides)
 
 
 class ProcessEnv(gymnasium.Env):
@@ -218,10 +206,10 @@ class Observation:
     def reset(self) -> None:
         env = self.env
         env.model = None
-        if env.observation_kind == "internal_model":
-            env.model = make_structure(env.structure_node, env.spec_plant)
-            if env.model is None:
-                raise ValueError("observation='internal_model' needs structure=internal_model")
+        if env.observation_kind == "internal_model":  # the config's structure, or the default
+            env.model = make_structure(env.structure_node, env.spec_plant) or (
+                make_internal_model(env.spec_plant, StructureSpec())
+            )
             env.model.reset()
         u_start = env.plant.u if env.vector else env.plant.u[0]
         env.window = StateWindow(

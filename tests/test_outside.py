@@ -183,10 +183,33 @@ def test_a_class_without_step_is_refused(tmp_path):
         outside_controller(f"{tmp_path / 'bad.py'}:NoStep", make_plant_paper())
 
 
-def test_a_plant_of_several_loops_is_judged_from_its_run(tmp_path):
+COLUMN_PIS = """
+import numpy as np
+
+class TwoPIs:
+    kp, ki = np.array([0.2, -0.1]), np.array([0.05, -0.02])
+
+    def reset(self):
+        self.u, self.e = np.zeros(2), np.zeros(2)
+
+    def step(self, y, setpoint):
+        e = np.asarray(setpoint) - np.asarray(y)
+        self.u = np.clip(self.u + self.kp * (e - self.e) + self.ki * e, -1, 1)
+        self.e = e
+        return self.u
+"""
+
+
+@pytest.mark.slow
+def test_a_controller_of_the_column_is_judged_on_its_own_test_and_a_scalar_refused(tmp_path):
+    (tmp_path / "column.py").write_text(COLUMN_PIS)
     (tmp_path / "bad.py").write_text(MISBEHAVING)
-    with pytest.raises(OutsideEvaluationError, match="judged from its run directory, run="):
-        judged(tmp_path, f"{tmp_path / 'bad.py'}:Raises", "plant=woodberry")
+    report = judged(tmp_path, f"{tmp_path / 'column.py'}:TwoPIs", "plant=woodberry")
+    episodes = report["controllers"]["TwoPIs"]["episodes"]["return"]
+    assert len(episodes) == len(report["protocol"]["setpoints"]) and np.all(np.isfinite(episodes))
+    assert PI in report["controllers"] and report["pi_gains"]["pairs"] == [[0, 0], [1, 1]]
+    with pytest.raises(OutsideEvaluationError, match=re.escape("the plant has 2 input(s)")):
+        judged(tmp_path / "b", f"{tmp_path / 'bad.py'}:Raises", "plant=woodberry")
 
 
 def test_each_controller_has_a_folder_of_its_own():

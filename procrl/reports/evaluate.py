@@ -165,7 +165,7 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
     if cfg.run is None:
         if cfg.controller is None:
             raise EvaluationError(RUN_REQUIRED)
-        return evaluate_outside(cfg, output_dir)
+        return evaluate_outside(cfg, output_dir, overrides)
     run_dir, run_cfg = load_run(cfg.run)
     grid = "gains" in cfg.protocol
     try:

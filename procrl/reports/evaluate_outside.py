@@ -7,17 +7,21 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from procrl.baselines.decentralised import pi_record, tune_decentralised_pi
 from procrl.baselines.pi import tune_pi
-from procrl.plant.build import make_plant
-from procrl.plant.protocol import TUNING_SETPOINTS, Protocol
+from procrl.cli import training_config
+from procrl.config import build
+from procrl.plant.build import make_plant, make_protocols
+from procrl.plant.protocol import TEST_SETPOINTS, TUNING_SETPOINTS, Protocol
 from procrl.plant.spec import PlantSpec
 from procrl.reports.comparison import compare, simc_of, write_report
 from procrl.reports.outside import PI_PREFIX, OutsideControllerError, outside_controller
-from procrl.reports.robustness import RobustnessGrid, run_grid
+from procrl.reports.robustness import RobustnessGrid, run_grid, run_vector_grid, vector_cells
 from procrl.reports.robustness import markdown as robustness_markdown
 from procrl.reports.robustness import write as write_robustness
 
@@ -52,7 +56,7 @@ def quoted_controller(args: Sequence[str]) -> list[str]:
     return quoted
 
 
-def evaluate_outside(cfg: DictConfig, output_dir: Path) -> dict:
+def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -> dict:
     """:func:`evaluate` of a controller from outside procrl (``controller=<spec>``) on
     ``plant=``: the same protocols, tables and figures, beside the PI tuned on that plant,
     its SIMC PI and the optimum."""
@@ -61,11 +65,6 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path) -> dict:
         fields = OmegaConf.to_container(cfg.protocol, resolve=True)
         protocol = RobustnessGrid(**fields) if grid else Protocol(**fields)
         plant = make_plant(cfg.plant)
-        if not isinstance(plant, PlantSpec):
-            raise OutsideEvaluationError(
-                f"controller={cfg.controller} is judged on a plant of one loop; a controller "
-                f"of this plant ({type(plant).__name__}) is judged from its run directory, run="
-            )
         outside = outside_controller(cfg.controller, plant)
         if outside.make(0).operating_point is not None:
             raise OutsideEvaluationError(
@@ -74,6 +73,8 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path) -> dict:
             )
     except OutsideControllerError as error:
         raise OutsideEvaluationError(str(error)) from None
+    if not isinstance(plant, PlantSpec):
+        return _evaluate_vector(cfg, outside, plant, protocol, output_dir, overrides)
     pi = None
     if cfg.baselines.pi:
         _say("tuning the PI on the plant given")
@@ -117,3 +118,46 @@ def _say_what_runs(protocol, pi: bool, horizon: int | None, simc: bool, judged: 
     else:
         episodes = len(protocol.setpoints)
         _say(f"scoring {', '.join(names)} on {episodes} episodes of {protocol.steps} steps")
+
+
+def _evaluate_vector(cfg, outside, plant, protocol, output_dir: Path, overrides) -> dict:
+    """:func:`evaluate_outside` on a plant of several loops or an ODE plant: the test
+    set-points of its training config (``procrl.cli.training_config``: the experiment of
+    its name), one PI per loop tuned on its validation set-points, and the optimum. The
+    controller gets the tracked outputs (not the measured ones without a set-point)."""
+    chosen = next((o.split("=", 1)[1] for o in overrides if o.startswith("plant=")), "paper")
+    training = training_config(chosen)
+    validation, test = make_protocols(plant, build(training.setpoint))
+    grid = isinstance(protocol, RobustnessGrid)
+    if grid:
+        try:
+            vector_cells(plant, protocol)  # the drifts it names, before any minute is spent
+        except ValueError as error:
+            raise OutsideEvaluationError(str(error)) from None
+    elif list(protocol.setpoints) == list(TEST_SETPOINTS):  # not given: its own test
+        protocol = replace(protocol, setpoints=test.setpoints, figure_episodes=test.figure_episodes)
+    pi = None
+    if cfg.baselines.pi:
+        _say("tuning one PI per loop on the plant's validation set-points")
+        pi = tune_decentralised_pi(plant, validation.setpoints)
+    horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
+    output_dir.mkdir(parents=True, exist_ok=True)
+    _say_what_runs(protocol, pi is not None, horizon, False, outside.name)
+    try:
+        if grid:
+            result = run_vector_grid(outside, plant, protocol, test, pi=pi, optimum_horizon=horizon)
+        else:
+            report, rollouts = compare(outside, plant, protocol, pi=pi, optimum_horizon=horizon)
+    except OutsideControllerError as error:
+        raise OutsideEvaluationError(str(error)) from None
+    if grid:
+        result["controller"] = outside.record()
+        paths = write_robustness(result, output_dir)
+        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
+    report["controller"] = outside.record()
+    report["plant"] = OmegaConf.to_container(cfg.plant, resolve=True)
+    if pi is not None:
+        report["pi_gains"] = pi_record(pi)
+    paths = write_report(report, rollouts, output_dir, dt=plant.period, plant=plant)
+    report["files"] = [str(p) for p in paths]
+    return report
