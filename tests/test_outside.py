@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -268,3 +269,42 @@ def test_the_report_ranks_a_run_and_outside_controllers_in_one_table(
     assert rows["SitePI"][3] == rows["PI (tuned)"][3]  # the same PI: the same test return
     assert rows[onnx][3] == rows[run][3] and rows[onnx][2] == "onnx"
     assert rows[run][-1].strip(" |") == str(paper_run)
+
+
+PV_PI = """
+class PVPI:
+    def reset(self):
+        self.u, self.e = 40.0, 0.0  # FIC101.OP [%] at the record's operating point
+
+    def step(self, y, setpoint):
+        assert 40.0 < y < 80.0 and 40.0 < setpoint < 80.0, (y, setpoint)  # FIC101.PV
+        e = setpoint - y
+        self.u = min(max(self.u + 1.0 * (e - self.e) + 0.2 * e, 0.0), 100.0)
+        self.e = e
+        return self.u
+"""
+
+
+@pytest.mark.slow
+def test_on_an_identified_plant_the_controller_speaks_the_records_units(
+    tmp_path, monkeypatch, capsys
+):
+    from test_units import offset_record
+
+    from procrl.evaluate import cli
+
+    data = offset_record(tmp_path / "historian.csv")
+    subprocess.run(
+        [sys.executable, "-m", "procrl.identify", f"data={data}", "time=Timestamp",
+         "u=FIC101.OP", "y=FIC101.PV", "u_min=0", "u_max=100", f"out={tmp_path / 'model'}"],
+        check=True, capture_output=True, timeout=300,
+    )  # fmt: skip
+    (tmp_path / "pvpi.py").write_text(PV_PI)
+    monkeypatch.chdir(tmp_path)
+    plant = f"plant={tmp_path / 'model' / 'plant' / 'identified.yaml'}"
+    code, output = run_main(cli, ["controller=pvpi.py:PVPI", plant, *FAST], monkeypatch, capsys)
+    assert code == 0, output
+    (metrics,) = (tmp_path / "outputs" / "evaluate").glob("PVPI/test-*/metrics.json")
+    report = json.loads(metrics.read_text())
+    assert report["operating_point"]["y_name"] == "FIC101.PV"
+    assert np.all(np.isfinite(report["controllers"]["PVPI"]["episodes"]["return"]))

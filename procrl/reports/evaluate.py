@@ -362,7 +362,9 @@ def main(cfg: DictConfig) -> None:
     hydra_cfg = HydraConfig.get()
     output_dir = Path(hydra_cfg.runtime.output_dir)
     try:
-        report = evaluate(cfg, output_dir, hydra_cfg.overrides.task)
+        # a plant file's folder too (procrl.cli.plant_file_arguments: a hydra.searchpath)
+        found = [o for o in hydra_cfg.overrides.hydra if o.startswith("hydra.searchpath=")]
+        report = evaluate(cfg, output_dir, [*hydra_cfg.overrides.task, *found])
     except (EvaluationError, OutsideEvaluationError, ConfigError, OmegaConfBaseException) as error:
         remove_unused_run_dir(output_dir, {HYDRA_DIR})  # hydra's record alone
         print(f"procrl.evaluate: {error}", file=sys.stderr)

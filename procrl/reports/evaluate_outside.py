@@ -16,11 +16,12 @@ from procrl.baselines.decentralised import pi_record, tune_decentralised_pi
 from procrl.baselines.pi import tune_pi
 from procrl.cli import training_config
 from procrl.config import build
-from procrl.plant.build import make_plant, make_protocols
-from procrl.plant.protocol import TEST_SETPOINTS, TUNING_SETPOINTS, Protocol
+from procrl.plant.build import make_operating_point, make_plant, make_protocols
+from procrl.plant.protocol import TEST_SETPOINTS, TUNING_SETPOINTS, Protocol, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.reports.comparison import compare, simc_of, write_report
 from procrl.reports.outside import PI_PREFIX, OutsideControllerError, outside_controller
+from procrl.reports.plant_units import UnitsError, grid_in_deviations, in_deviations
 from procrl.reports.robustness import RobustnessGrid, run_grid, run_vector_grid, vector_cells
 from procrl.reports.robustness import markdown as robustness_markdown
 from procrl.reports.robustness import write as write_robustness
@@ -65,20 +66,31 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
         fields = OmegaConf.to_container(cfg.protocol, resolve=True)
         protocol = RobustnessGrid(**fields) if grid else Protocol(**fields)
         plant = make_plant(cfg.plant)
-        outside = outside_controller(cfg.controller, plant)
-        if outside.make(0).operating_point is not None:
+        point = None if not isinstance(plant, PlantSpec) else make_operating_point(cfg.plant)
+        outside = outside_controller(cfg.controller, plant, point)
+        if outside.make(0).operating_point != point:
             raise OutsideEvaluationError(
-                f"controller={cfg.controller} speaks an identified plant's units: judge it "
-                "from its run directory (run=<run dir>), which knows that plant"
+                f"controller={cfg.controller} speaks the units of the plant it was trained on, "
+                "not this one's: judge it from its run directory (run=<run dir>)"
             )
-    except OutsideControllerError as error:
+        if point is not None:  # the plant's units: the protocol in its model's deviations
+            training = training_config(*_chosen(overrides))
+            if grid:
+                protocol, cell_test, _ = grid_in_deviations(protocol, point, training, plant)
+            else:
+                protocol = in_deviations(protocol, point, training, plant)
+    except (OutsideControllerError, UnitsError) as error:
         raise OutsideEvaluationError(str(error)) from None
     if not isinstance(plant, PlantSpec):
         return _evaluate_vector(cfg, outside, plant, protocol, output_dir, overrides)
     pi = None
     if cfg.baselines.pi:
         _say("tuning the PI on the plant given")
-        pi = tune_pi(plant, TUNING_SETPOINTS)
+        tuning = TUNING_SETPOINTS
+        if point is not None:  # on the set-points of its training config, in deviations
+            low, high = (float(training.setpoint[k]) - point.y for k in ("low", "high"))
+            tuning = tuning_setpoints(low, high)
+        pi = tune_pi(plant, tuning)
     simc = simc_of(plant) if cfg.baselines.simc else None
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -86,7 +98,8 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
     references = {"pi": pi, "simc": simc, "optimum_horizon": horizon}
     try:
         if grid:
-            result = run_grid(outside, plant, protocol, **references)
+            test = {} if point is None else {"test": cell_test}
+            result = run_grid(outside, plant, protocol, **references, **test)
         else:
             report, rollouts = compare(outside, plant, protocol, **references, progress=True)
     except OutsideControllerError as error:
@@ -97,13 +110,22 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
         return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
     report["controller"] = outside.record()
     report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
+    if point is not None:
+        report["operating_point"] = point.as_dict()
     if pi is not None:
         report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
     if simc is not None:
         report["simc_gains"] = {"kp": simc.kp, "ki": simc.ki}
-    paths = write_report(report, rollouts, output_dir, dt=plant.period)
+    paths = write_report(report, rollouts, output_dir, dt=plant.period, operating_point=point)
     report["files"] = [str(p) for p in paths]
     return report
+
+
+def _chosen(overrides: Sequence[str]) -> tuple[str, list[str]]:
+    """The plant option the command line chose, and where a plant file's options lie
+    (``hydra.searchpath``, as ``procrl.cli.plant_file_arguments`` spells a file)."""
+    plant = next((o.split("=", 1)[1] for o in overrides if o.startswith("plant=")), "paper")
+    return plant, [o for o in overrides if o.startswith("hydra.searchpath=")]
 
 
 def _say(message: str) -> None:
@@ -125,8 +147,7 @@ def _evaluate_vector(cfg, outside, plant, protocol, output_dir: Path, overrides)
     set-points of its training config (``procrl.cli.training_config``: the experiment of
     its name), one PI per loop tuned on its validation set-points, and the optimum. The
     controller gets the tracked outputs (not the measured ones without a set-point)."""
-    chosen = next((o.split("=", 1)[1] for o in overrides if o.startswith("plant=")), "paper")
-    training = training_config(chosen)
+    training = training_config(*_chosen(overrides))
     validation, test = make_protocols(plant, build(training.setpoint))
     grid = isinstance(protocol, RobustnessGrid)
     if grid:

@@ -24,7 +24,7 @@ import importlib.util
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +50,8 @@ class Outside:
     n_u: int = 1
     gains: dict = field(default_factory=dict)  # a PI's kp and ki
 
+    point: Any = None  # the plant's units (an identified plant), which the controller speaks
+
     def make(self, episode: int) -> Checked:
         """The controller of episode ``episode`` (0-based), checked at every step."""
         try:
@@ -58,7 +60,7 @@ class Outside:
             raise OutsideControllerError(
                 f"controller={self.spec}: building it raised {type(error).__name__}: {error}"
             ) from None
-        return Checked(controller, episode, self.spec, self.n_u)
+        return Checked(controller, episode, self.spec, self.n_u, self.point)
 
     def record(self) -> dict:
         """What ``metrics.json`` keeps of it."""
@@ -69,11 +71,13 @@ class Checked:
     """One episode's controller: its ``reset`` and ``step`` with every failure named by
     episode (1-based, as the tables count them) and step."""
 
-    def __init__(self, controller: Any, episode: int, spec: str, n_u: int) -> None:
+    def __init__(
+        self, controller: Any, episode: int, spec: str, n_u: int, point: Any = None
+    ) -> None:
         self.controller, self.episode, self.spec, self.n_u = controller, episode, spec, n_u
         self.t = 0
-        # a controller of an identified plant's units: the rollout gives it those units
-        self.operating_point = getattr(controller, "operating_point", None)
+        # a plant's units (its own, or an exported file's): the rollout gives it those units
+        self.operating_point = getattr(controller, "operating_point", None) or point
 
     def _where(self) -> str:
         return f"controller={self.spec}: episode {self.episode + 1}, step {self.t}"
@@ -125,12 +129,13 @@ def _shown(value: Any) -> str:
     return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
 
 
-def outside_controller(spec: str, plant: Any) -> Outside:
-    """The controller ``spec`` names (module docstring), for ``plant``."""
+def outside_controller(spec: str, plant: Any, point: Any = None) -> Outside:
+    """The controller ``spec`` names (module docstring), for ``plant``; ``point``: the
+    plant's operating point, whose units the controller speaks (None: its model's)."""
     spec = str(spec).strip()
     n_u = int(getattr(plant, "n_u", 1))
     if spec.startswith(PI_PREFIX):
-        return _pi(spec, plant, n_u)
+        return replace(_pi(spec, plant, n_u, point), point=point)
     if spec.endswith(".onnx"):
         path = Path(spec)
         if not path.is_file():
@@ -140,7 +145,7 @@ def outside_controller(spec: str, plant: Any) -> Outside:
         except (ValueError, ImportError) as error:
             raise OutsideControllerError(f"controller={spec}: {error}") from None
         name = f"{path.resolve().parent.name}/{path.stem}"  # the run's folder and the file
-        return Outside(spec, name, "onnx", lambda: OnnxController.load(path), n_u)
+        return Outside(spec, name, "onnx", lambda: OnnxController.load(path), n_u, point=point)
     target, _, name = spec.rpartition(":")
     if not target or not name.isidentifier():
         raise OutsideControllerError(
@@ -156,7 +161,7 @@ def outside_controller(spec: str, plant: Any) -> Outside:
             f"controller={spec}: {name} has no {' or '.join(missing)}(): a controller has "
             "reset() and step(y=…, setpoint=…) returning the input"
         )
-    return Outside(spec, name, "class", cls, n_u)
+    return Outside(spec, name, "class", cls, n_u, point=point)
 
 
 def _module(spec: str, target: str):
@@ -183,7 +188,7 @@ def _module(spec: str, target: str):
         ) from None
 
 
-def _pi(spec: str, plant: Any, n_u: int) -> Outside:
+def _pi(spec: str, plant: Any, n_u: int, point: Any) -> Outside:
     if n_u != 1:
         raise OutsideControllerError(
             f"controller={spec}: a PI by its gains is for a plant of one loop; this one "
@@ -200,12 +205,12 @@ def _pi(spec: str, plant: Any, n_u: int) -> Outside:
         raise OutsideControllerError(
             f"controller={spec}: give both gains as numbers, e.g. pi:kp=0.5,ki=0.1"
         )
-    low, high = float(plant.u_min), float(plant.u_max)
+    u0 = 0.0 if point is None else point.u  # in the plant's units, from its operating point
+    low, high = float(plant.u_min) + u0, float(plant.u_max) + u0
+    kp, ki = gains["kp"], gains["ki"]
     try:
-        PIController(gains["kp"], gains["ki"], low, high)
+        PIController(kp, ki, low, high, u_start=u0)
     except ValueError as error:
         raise OutsideControllerError(f"controller={spec}: {error}") from None
-    name = f"PI (kp {gains['kp']:g}, ki {gains['ki']:g})"
-    return Outside(
-        spec, name, "pi", lambda: PIController(gains["kp"], gains["ki"], low, high), 1, gains
-    )
+    name = f"PI (kp {kp:g}, ki {ki:g})"
+    return Outside(spec, name, "pi", lambda: PIController(kp, ki, low, high, u_start=u0), 1, gains)
