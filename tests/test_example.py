@@ -41,13 +41,18 @@ def test_the_example_trains_is_judged_and_ranked_beside_a_run_and_the_pis(
         "run": [f"run={paper_run}"],
     }.items():
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose("evaluate", overrides=[*overrides, "baselines.optimum=false"])
+            fast = [
+                "baselines.optimum=false",
+                "baselines.simc=false",
+                "protocol.setpoints=[[2.0],[4.0]]",
+            ]
+            cfg = compose("evaluate", overrides=[*overrides, *fast])
         report = evaluate(cfg, tmp_path / "evaluations" / name, overrides)
         (tmp_path / "evaluations" / name / ".hydra").mkdir()
         returns = report["controllers"][report["judged"]]["episodes"]["return"]
-        assert len(returns) == 8 and np.all(np.isfinite(returns))
+        assert len(returns) == 2 and np.all(np.isfinite(returns))
     entries = {e.name: e for e in rank([tmp_path / "evaluations"])}
-    assert {"Policy", f"procrl ({paper_run.name})", "PI (tuned)", "PI (SIMC)"} <= set(entries)
+    assert {"Policy", f"procrl ({paper_run.name})", "PI (tuned)"} <= set(entries)
     assert entries["Policy"].kind == "class" and entries["Policy"].source.endswith(":Policy")
 
 

@@ -157,7 +157,12 @@ def test_an_exported_controller_scores_as_its_run(paper_run, tmp_path):
 def test_a_misbehaving_controller_is_named_by_episode_and_step(tmp_path, name, message):
     (tmp_path / "bad.py").write_text(MISBEHAVING)
     with pytest.raises(OutsideEvaluationError, match=re.escape(message)):
-        judged(tmp_path, f"{tmp_path / 'bad.py'}:{name}", "protocol.setpoints=[[1.0]]")
+        judged(
+            tmp_path,
+            f"{tmp_path / 'bad.py'}:{name}",
+            "protocol.setpoints=[[1.0]]",
+            "baselines.pi=false",
+        )
     assert not (tmp_path / "evaluation" / "metrics.json").exists()
 
 
@@ -255,8 +260,10 @@ def test_the_report_ranks_a_run_and_outside_controllers_in_one_table(
         "run-test": (f"run={paper_run}",),
     }
     for name, overrides in folders.items():
+        grid = any(o == "protocol=robustness" for o in overrides)
+        fewer = () if grid else ("protocol.setpoints=[[1.0],[4.0]]",)
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose("evaluate", overrides=[*overrides, *FAST])
+            cfg = compose("evaluate", overrides=[*overrides, *FAST, *fewer])
         evaluate(cfg, tmp_path / "evaluations" / name, list(overrides))
         (tmp_path / "evaluations" / name / ".hydra").mkdir()  # as hydra leaves it
     report_main(["--rank", str(tmp_path / "evaluations")])

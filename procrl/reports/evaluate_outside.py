@@ -5,6 +5,7 @@ the optimum, in a folder of its own (:func:`evaluation_dir`)."""
 
 from __future__ import annotations
 
+import copy
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -90,7 +91,7 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
         if point is not None:  # on the set-points of its training config, in deviations
             low, high = (float(training.setpoint[k]) - point.y for k in ("low", "high"))
             tuning = tuning_setpoints(low, high)
-        pi = tune_pi(plant, tuning)
+        pi = _tuned_pi(plant, tuning)
     simc = simc_of(plant) if cfg.baselines.simc else None
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -119,6 +120,19 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
     paths = write_report(report, rollouts, output_dir, dt=plant.period, operating_point=point)
     report["files"] = [str(p) for p in paths]
     return report
+
+
+# the PI tuned on a plant and set-points, kept for the process: a sweep of controllers
+# (-m controller=a,b) or a script judging several on one plant tunes it once
+_TUNED: dict[str, object] = {}
+
+
+def _tuned_pi(plant: PlantSpec, setpoints: Sequence[float]):
+    """:func:`procrl.baselines.pi.tune_pi` of ``plant`` on ``setpoints``, once per process."""
+    key = repr((plant, tuple(setpoints)))
+    if key not in _TUNED:
+        _TUNED[key] = tune_pi(plant, setpoints)
+    return copy.deepcopy(_TUNED[key])
 
 
 def _chosen(overrides: Sequence[str]) -> tuple[str, list[str]]:
