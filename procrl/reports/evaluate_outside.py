@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from procrl.baselines.decentralised import pi_record, tune_decentralised_pi
@@ -127,11 +128,14 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
 _TUNED: dict[str, object] = {}
 
 
-def _tuned_pi(plant: PlantSpec, setpoints: Sequence[float]):
-    """:func:`procrl.baselines.pi.tune_pi` of ``plant`` on ``setpoints``, once per process."""
-    key = repr((plant, tuple(setpoints)))
+def _tuned_pi(plant, setpoints: Sequence):
+    """The PI tuned on ``plant``'s ``setpoints``, once per process: procrl's
+    (:func:`procrl.baselines.pi.tune_pi`) for one loop, one per loop
+    (:func:`procrl.baselines.decentralised.tune_decentralised_pi`) for several."""
+    key = repr((plant, [np.asarray(s).tolist() for s in setpoints]))
     if key not in _TUNED:
-        _TUNED[key] = tune_pi(plant, setpoints)
+        tune = tune_pi if isinstance(plant, PlantSpec) else tune_decentralised_pi
+        _TUNED[key] = tune(plant, setpoints)
     return copy.deepcopy(_TUNED[key])
 
 
@@ -174,7 +178,7 @@ def _evaluate_vector(cfg, outside, plant, protocol, output_dir: Path, overrides)
     pi = None
     if cfg.baselines.pi:
         _say("tuning one PI per loop on the plant's validation set-points")
-        pi = tune_decentralised_pi(plant, validation.setpoints)
+        pi = _tuned_pi(plant, validation.setpoints)
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
     _say_what_runs(protocol, pi is not None, horizon, False, outside.name)
