@@ -49,6 +49,7 @@ def test_a_plant_file_and_a_family_with_noise(tmp_path):
         gymnasium.make("procrl/Paper-v0", observation="pixels")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "setpoint"), [("Paper", 3.0), ("Column", [0.5, -0.3]), ("Reactor", 0.89)]
 )

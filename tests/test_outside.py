@@ -145,6 +145,7 @@ def test_an_exported_controller_scores_as_its_run(paper_run, tmp_path):
     np.testing.assert_allclose(exported["iae"], trained["iae"], rtol=5e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "message"),
     [

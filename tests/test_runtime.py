@@ -130,6 +130,7 @@ def test_the_exported_file_records_its_plant_and_a_missing_one_is_named(tmp_path
         ModelPlant.from_file(tmp_path / "broken.onnx")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper", "woodberry", "cstr"])
 def test_the_recorded_plant_is_procrl_s_plant(name):
     """The runtime's model plant and procrl's process env (float32) on the same inputs."""
