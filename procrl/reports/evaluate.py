@@ -29,7 +29,6 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
 import hydra
@@ -40,7 +39,6 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
 from procrl.baselines.decentralised import (
-    pi_record,
     recorded_decentralised_pi,
     tune_decentralised_pi,
 )
@@ -57,12 +55,10 @@ from procrl.files import (
 )
 from procrl.plant.build import (
     make_plant,
-    make_protocols,
     make_structure,
 )
 from procrl.plant.protocol import (
     TEST,
-    TEST_SETPOINTS,
     Protocol,
     register_configs,
     tuning_setpoints,
@@ -75,6 +71,14 @@ from procrl.reports.evaluate_outside import (
     evaluate_outside,
     evaluation_dir,
     quoted_controller,
+)
+from procrl.reports.judging import (
+    JudgeError,
+    grid_files,
+    judge_vector,
+    say,
+    say_what_runs,
+    siso_record,
 )
 from procrl.reports.plant_units import (
     UnitsError,
@@ -89,11 +93,7 @@ from procrl.reports.robustness import (
     region_text,
     register_config,
     run_grid,
-    run_vector_grid,
-    vector_cells,
 )
-from procrl.reports.robustness import markdown as robustness_markdown
-from procrl.reports.robustness import write as write_robustness
 from procrl.rl.controller import Controller
 from procrl.rl.logs import RunLogger
 
@@ -188,7 +188,7 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         if point is not None and grid:
             protocol, cell_test, note = grid_in_deviations(protocol, point, run_cfg, plant)
             if note is not None:
-                _say(note)
+                say(note)
         elif point is not None:
             protocol = in_deviations(protocol, point, run_cfg, plant)
     except UnitsError as error:
@@ -200,17 +200,17 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         if point is not None and None not in low_high:  # the plant's units: to deviations
             low_high = tuple(v - point.y for v in low_high)
         if training_plant is None:  # a bare controller file: the PI of the plant given
-            _say("tuning the PI on the plant given")
+            say("tuning the PI on the plant given")
             pi = tune_pi(plant, tuning_setpoints(*low_high))
         else:  # the one the run recorded, tuned on its training plant
             if recorded_gains(run_dir) is None:
-                _say("tuning the PI on the run's training plant (the run recorded none)")
+                say("tuning the PI on the run's training plant (the run recorded none)")
             pi = run_pi(run_dir, training_plant, tuning_setpoints(*low_high))
     # the engineer's rule on the same model as the tuned PI: the training plant's FOPDT
     simc = simc_of(training_plant or plant) if cfg.baselines.simc else None
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
-    _say_what_runs(protocol, pi is not None, horizon, simc is not None)
+    say_what_runs(protocol, pi is not None, horizon, simc is not None)
     if grid:
         try:
             result = run_grid(
@@ -224,7 +224,7 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
             )
             ranges = _identified_region(run_cfg)
             if ranges is not None:
-                _say(f"and on the identified plant's uncertainty region: {region_text(ranges)}")
+                say(f"and on the identified plant's uncertainty region: {region_text(ranges)}")
                 region = run_grid(
                     controller,
                     plant,
@@ -240,19 +240,11 @@ def evaluate(cfg: DictConfig, output_dir: Path, overrides: Sequence[str] = ()) -
         result["run"] = str(run_dir)
         if point is not None:  # the grid's step_setpoint is in deviations from it
             result["operating_point"] = point.as_dict()
-        paths = write_robustness(result, output_dir)
-        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
+        return grid_files(result, output_dir)
     report, rollouts = compare(
         controller, plant, protocol, pi=pi, simc=simc, optimum_horizon=horizon, progress=True
     )
-    report["run"] = str(run_dir)
-    report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
-    if pi is not None:
-        report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
-    if simc is not None:
-        report["simc_gains"] = {"kp": simc.kp, "ki": simc.ki}
-    if point is not None:
-        report["operating_point"] = point.as_dict()
+    report.update(run=str(run_dir), **siso_record(plant, pi, simc, point))
     paths = write_report(report, rollouts, output_dir, dt=plant.period, operating_point=point)
     if (run_dir / TENSORBOARD_DIR).is_dir():
         logger = RunLogger(run_dir)
@@ -277,69 +269,35 @@ def _identified_region(run_cfg: DictConfig | None) -> dict | None:
     try:
         return json.loads(Path(path).read_text())["randomize"]
     except (OSError, ValueError, KeyError) as error:
-        _say(f"note: no uncertainty region to drift over ({path}: {error})")
+        say(f"note: no uncertainty region to drift over ({path}: {error})")
         return None
 
 
 def _evaluate_vector(cfg, run_dir, run_cfg, controller, plant, protocol, output_dir) -> dict:
-    """:func:`evaluate` for a plant with several loops or an ODE: the run's own test
-    set-points (placed in its training range) unless ``protocol.setpoints`` gives others,
-    the decentralised PI the run recorded (else tuned on its validation set-points) and
-    the receding-horizon optimum."""
+    """:func:`evaluate` for a plant with several loops or an ODE
+    (:func:`procrl.reports.judging.judge_vector`): the run's own test set-points and the
+    decentralised PI the run recorded (else tuned on its validation set-points)."""
     if run_cfg is None:
         raise EvaluationError("a controller of this plant is evaluated from its run directory")
-    validation, test = make_protocols(plant, build(run_cfg.setpoint))
-    grid = isinstance(protocol, RobustnessGrid)
-    if grid:
-        try:
-            vector_cells(plant, protocol)  # the drifts it names, before any minute is spent
-        except ValueError as error:
-            raise EvaluationError(str(error)) from None
-    elif list(protocol.setpoints) == list(TEST_SETPOINTS):  # not given: the run's own test
-        protocol = replace(protocol, setpoints=test.setpoints, figure_episodes=test.figure_episodes)
-    pi = None
-    if cfg.baselines.pi:
+
+    def pi_for(validation: Protocol):
+        if not cfg.baselines.pi:
+            return None
         pi = recorded_decentralised_pi(run_dir, plant)
         if pi is None:
-            _say("tuning one PI per loop on the run's validation set-points")
+            say("tuning one PI per loop on the run's validation set-points")
             pi = tune_decentralised_pi(plant, validation.setpoints)
+        return pi
+
+    record = {"run": str(run_dir), "plant": OmegaConf.to_container(run_cfg.plant, resolve=True)}
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
-    output_dir.mkdir(parents=True, exist_ok=True)
-    _say_what_runs(protocol, pi is not None, horizon, False)
-    if grid:
-        result = run_vector_grid(controller, plant, protocol, test, pi=pi, optimum_horizon=horizon)
-        result["run"] = str(run_dir)
-        paths = write_robustness(result, output_dir)
-        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
-    report, rollouts = compare(
-        controller, plant, protocol, pi=pi, optimum_horizon=horizon, progress=True
-    )
-    report["run"] = str(run_dir)
-    report["plant"] = OmegaConf.to_container(run_cfg.plant, resolve=True)
-    if pi is not None:
-        report["pi_gains"] = pi_record(pi)
-    paths = write_report(report, rollouts, output_dir, dt=plant.period, plant=plant)
-    report["files"] = [str(p) for p in paths]
-    return report
-
-
-def _say(message: str) -> None:
-    """A progress line on stderr: the PI's tuning and the optimum take seconds to
-    minutes, and a bar (the optimum's steps, the grid's cells) shows only on a terminal."""
-    print(f"procrl.evaluate: {message}", file=sys.stderr, flush=True)
-
-
-def _say_what_runs(
-    protocol: Protocol | RobustnessGrid, pi: bool, horizon: int | None, simc: bool
-) -> None:
-    names = ["the controller", *(["the PI"] if pi else []), *(["the SIMC PI"] if simc else [])]
-    names += [f"the optimum (horizon {horizon})"] if horizon else []
-    who = ", ".join(names)
-    if isinstance(protocol, RobustnessGrid):
-        _say(f"scoring {who} on each cell of the drift grid and each step")
-    else:
-        episodes = len(protocol.setpoints)
-        _say(f"scoring {who} on {episodes} episodes of {protocol.steps} steps")
+    try:
+        return judge_vector(
+            controller, plant, protocol, build(run_cfg.setpoint), output_dir,
+            pi_for=pi_for, horizon=horizon, record=record,
+        )  # fmt: skip
+    except JudgeError as error:
+        raise EvaluationError(str(error)) from None
 
 
 def _note_bounds(controller: Controller, plant: PlantSpec) -> None:

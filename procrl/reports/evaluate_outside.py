@@ -6,27 +6,31 @@ the optimum, in a folder of its own (:func:`evaluation_dir`)."""
 from __future__ import annotations
 
 import copy
-import sys
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from procrl.baselines.decentralised import pi_record, tune_decentralised_pi
+from procrl.baselines.decentralised import tune_decentralised_pi
 from procrl.baselines.pi import tune_pi
 from procrl.cli import training_config
 from procrl.config import build
-from procrl.plant.build import make_operating_point, make_plant, make_protocols
-from procrl.plant.protocol import TEST_SETPOINTS, TUNING_SETPOINTS, Protocol, tuning_setpoints
+from procrl.plant.build import make_operating_point, make_plant
+from procrl.plant.protocol import TUNING_SETPOINTS, Protocol, tuning_setpoints
 from procrl.plant.spec import PlantSpec
 from procrl.reports.comparison import compare, simc_of, write_report
+from procrl.reports.judging import (
+    JudgeError,
+    grid_files,
+    judge_vector,
+    say,
+    say_what_runs,
+    siso_record,
+)
 from procrl.reports.outside import PI_PREFIX, OutsideControllerError, outside_controller
 from procrl.reports.plant_units import UnitsError, grid_in_deviations, in_deviations
-from procrl.reports.robustness import RobustnessGrid, run_grid, run_vector_grid, vector_cells
-from procrl.reports.robustness import markdown as robustness_markdown
-from procrl.reports.robustness import write as write_robustness
+from procrl.reports.robustness import RobustnessGrid, run_grid
 
 OUTSIDE_DIR = "outputs/evaluate"  # the evaluations of controllers from outside procrl
 
@@ -87,7 +91,7 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
         return _evaluate_vector(cfg, outside, plant, protocol, output_dir, overrides)
     pi = None
     if cfg.baselines.pi:
-        _say("tuning the PI on the plant given")
+        say("tuning the PI on the plant given")
         tuning = TUNING_SETPOINTS
         if point is not None:  # on the set-points of its training config, in deviations
             low, high = (float(training.setpoint[k]) - point.y for k in ("low", "high"))
@@ -96,7 +100,7 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
     simc = simc_of(plant) if cfg.baselines.simc else None
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
     output_dir.mkdir(parents=True, exist_ok=True)
-    _say_what_runs(protocol, pi is not None, horizon, simc is not None, outside.name)
+    say_what_runs(protocol, pi is not None, horizon, simc is not None, outside.name)
     references = {"pi": pi, "simc": simc, "optimum_horizon": horizon}
     try:
         if grid:
@@ -107,17 +111,8 @@ def evaluate_outside(cfg: DictConfig, output_dir: Path, overrides: Sequence[str]
     except OutsideControllerError as error:
         raise OutsideEvaluationError(str(error)) from None
     if grid:
-        result["controller"] = outside.record()
-        paths = write_robustness(result, output_dir)
-        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
-    report["controller"] = outside.record()
-    report["plant"] = {"num": list(plant.num), "den": list(plant.den), "delay": plant.delay}
-    if point is not None:
-        report["operating_point"] = point.as_dict()
-    if pi is not None:
-        report["pi_gains"] = {"kp": pi.kp, "ki": pi.ki}
-    if simc is not None:
-        report["simc_gains"] = {"kp": simc.kp, "ki": simc.ki}
+        return grid_files({**result, "controller": outside.record()}, output_dir)
+    report.update(controller=outside.record(), **siso_record(plant, pi, simc, point))
     paths = write_report(report, rollouts, output_dir, dt=plant.period, operating_point=point)
     report["files"] = [str(p) for p in paths]
     return report
@@ -146,57 +141,28 @@ def _chosen(overrides: Sequence[str]) -> tuple[str, list[str]]:
     return plant, [o for o in overrides if o.startswith("hydra.searchpath=")]
 
 
-def _say(message: str) -> None:
-    print(f"procrl.evaluate: {message}", file=sys.stderr, flush=True)
-
-
-def _say_what_runs(protocol, pi: bool, horizon: int | None, simc: bool, judged: str) -> None:
-    names = [judged, *(["the PI"] if pi else []), *(["the SIMC PI"] if simc else [])]
-    names += [f"the optimum (horizon {horizon})"] if horizon else []
-    if isinstance(protocol, RobustnessGrid):
-        _say(f"scoring {', '.join(names)} on each cell of the drift grid and each step")
-    else:
-        episodes = len(protocol.setpoints)
-        _say(f"scoring {', '.join(names)} on {episodes} episodes of {protocol.steps} steps")
-
-
 def _evaluate_vector(cfg, outside, plant, protocol, output_dir: Path, overrides) -> dict:
-    """:func:`evaluate_outside` on a plant of several loops or an ODE plant: the test
-    set-points of its training config (``procrl.cli.training_config``: the experiment of
-    its name), one PI per loop tuned on its validation set-points, and the optimum. The
-    controller gets the tracked outputs (not the measured ones without a set-point)."""
-    training = training_config(*_chosen(overrides))
-    validation, test = make_protocols(plant, build(training.setpoint))
-    grid = isinstance(protocol, RobustnessGrid)
-    if grid:
-        try:
-            vector_cells(plant, protocol)  # the drifts it names, before any minute is spent
-        except ValueError as error:
-            raise OutsideEvaluationError(str(error)) from None
-    elif list(protocol.setpoints) == list(TEST_SETPOINTS):  # not given: its own test
-        protocol = replace(protocol, setpoints=test.setpoints, figure_episodes=test.figure_episodes)
-    pi = None
-    if cfg.baselines.pi:
-        _say("tuning one PI per loop on the plant's validation set-points")
-        pi = _tuned_pi(plant, validation.setpoints)
+    """:func:`evaluate_outside` on a plant of several loops or an ODE plant
+    (:func:`procrl.reports.judging.judge_vector`): the test set-points of its training
+    config (``procrl.cli.training_config``: the experiment of its name) and one PI per
+    loop tuned on its validation set-points. The controller gets the tracked outputs (not
+    the measured ones without a set-point)."""
+
+    def pi_for(validation: Protocol):
+        if not cfg.baselines.pi:
+            return None
+        say("tuning one PI per loop on the plant's validation set-points")
+        return _tuned_pi(plant, validation.setpoints)
+
+    record = {
+        "controller": outside.record(),
+        "plant": OmegaConf.to_container(cfg.plant, resolve=True),
+    }
     horizon = cfg.baselines.optimum_horizon if cfg.baselines.optimum else None
-    output_dir.mkdir(parents=True, exist_ok=True)
-    _say_what_runs(protocol, pi is not None, horizon, False, outside.name)
     try:
-        if grid:
-            result = run_vector_grid(outside, plant, protocol, test, pi=pi, optimum_horizon=horizon)
-        else:
-            report, rollouts = compare(outside, plant, protocol, pi=pi, optimum_horizon=horizon)
-    except OutsideControllerError as error:
+        return judge_vector(
+            outside, plant, protocol, build(training_config(*_chosen(overrides)).setpoint),
+            output_dir, pi_for=pi_for, horizon=horizon, record=record, label=outside.name,
+        )  # fmt: skip
+    except (JudgeError, OutsideControllerError) as error:
         raise OutsideEvaluationError(str(error)) from None
-    if grid:
-        result["controller"] = outside.record()
-        paths = write_robustness(result, output_dir)
-        return {**result, "table": robustness_markdown(result), "files": [str(p) for p in paths]}
-    report["controller"] = outside.record()
-    report["plant"] = OmegaConf.to_container(cfg.plant, resolve=True)
-    if pi is not None:
-        report["pi_gains"] = pi_record(pi)
-    paths = write_report(report, rollouts, output_dir, dt=plant.period, plant=plant)
-    report["files"] = [str(p) for p in paths]
-    return report
