@@ -65,11 +65,6 @@ OBSERVATIONS = ("window", "raw", "internal_model")
 REGISTERED = {"Paper": ("paper", ()), "Column": ("woodberry", ()), "Reactor": ("cstr", ())}
 
 
-def plant_config(plant: str, overrides: Sequence[str] = ()):
-    """procrl's training config for ``plant`` (:func:`procrl.cli.training_config`)."""
-    return training_config(plant, overrides)
-
-
 class ProcessEnv(gymnasium.Env):
     """One copy of a procrl plant with its set-points and reward (module docstring)."""
 
@@ -87,7 +82,7 @@ class ProcessEnv(gymnasium.Env):
     ) -> None:
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation={observation!r} must be one of {OBSERVATIONS}")
-        cfg = plant_config(plant, overrides)
+        cfg = training_config(plant, overrides)
         self.spec_plant = make_plant(cfg.plant)
         self.vector = not isinstance(self.spec_plant, PlantSpec)
         point = None if self.vector else make_operating_point(cfg.plant)
@@ -205,18 +200,18 @@ class Observation:
 
     def reset(self) -> None:
         env = self.env
-        env.model = None
+        self.model = None
         if env.observation_kind == "internal_model":  # the config's structure, or the default
-            env.model = make_structure(env.structure_node, env.spec_plant) or (
+            self.model = make_structure(env.structure_node, env.spec_plant) or (
                 make_internal_model(env.spec_plant, StructureSpec())
             )
-            env.model.reset()
+            self.model.reset()
         u_start = env.plant.u if env.vector else env.plant.u[0]
-        env.window = StateWindow(
+        self.window = StateWindow(
             env.d_y + 1, env.d_a, "same", n_features=2 * env.n_y + env.n_aux,
             n_u=env.n_u, u_start=tuple(u_start) if env.vector else u_start,
         )  # fmt: skip
-        env.window.reset()
+        self.window.reset()
         self._last = None
 
     def observe(self, *, y, setpoint, y_aux=None) -> np.ndarray:
@@ -227,8 +222,8 @@ class Observation:
             parts = [np.atleast_1d(y), np.atleast_1d(setpoint)]
             parts += [np.atleast_1d(y_aux)] if y_aux is not None else []
             return np.concatenate(parts).astype(np.float32)
-        env.window.push(y=y, setpoint=setpoint, model=env.model, y_aux=y_aux)
-        return np.concatenate([env.window.window.ravel(), env.window.u_history.ravel()]).astype(
+        self.window.push(y=y, setpoint=setpoint, model=self.model, y_aux=y_aux)
+        return np.concatenate([self.window.window.ravel(), self.window.u_history.ravel()]).astype(
             np.float32
         )
 
@@ -238,10 +233,10 @@ class Observation:
         u = np.asarray(u, dtype=np.float64).reshape(env.n_u)
         u = u if env.vector else float(u[0])
         if env.observation_kind != "raw":
-            env.window.record(u)
-        if env.model is not None:
+            self.window.record(u)
+        if self.model is not None:
             y, setpoint = self._last
-            env.model.advance(y=y, setpoint=setpoint, u=u)
+            self.model.advance(y=y, setpoint=setpoint, u=u)
 
 
 def _scale(value: Any, n: int) -> np.ndarray:

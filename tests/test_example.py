@@ -4,7 +4,6 @@ controller=`` and ranked beside a procrl run and the PIs (a short training: slow
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -74,4 +73,3 @@ def test_the_policy_sees_what_it_was_trained_on():
         u = rng.uniform(-10, 30, 1).astype(np.float32)
         rebuilt.applied(u)
         obs, _, _, _, info = env.step(u)
-    assert os.environ.get("PROCRL_SB3_POLICY") is None

@@ -15,7 +15,8 @@ gymnasium = pytest.importorskip("gymnasium")  # the optional extra: pip install 
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import procrl.gym  # noqa: E402, F401  (registers the environments)
-from procrl.gym import REGISTERED, plant_config  # noqa: E402
+from procrl.cli import training_config  # noqa: E402
+from procrl.gym import REGISTERED  # noqa: E402
 from procrl.plant.build import make_plant, window_inputs  # noqa: E402
 from procrl.plant.env import make_env  # noqa: E402
 from procrl.plant.setpoints import FixedSetpoints  # noqa: E402
@@ -41,7 +42,12 @@ def test_the_other_observations_pass_the_checker(observation):
 
 
 def test_a_plant_file_and_a_family_with_noise(tmp_path):
-    env = gymnasium.make("procrl/Plant-v0", plant="fopdt", randomize=True, noise_std=0.01)
+    from procrl.files import CONF_DIR
+
+    (tmp_path / "site.yaml").write_text((CONF_DIR / "plant" / "fopdt.yaml").read_text())
+    file = str(tmp_path / "site.yaml")
+    env = gymnasium.make("procrl/Plant-v0", plant=file, randomize=True, noise_std=0.01)
+    assert env.unwrapped.spec_plant.delay == 3  # the file's dead time
     first, _ = env.reset(seed=0)
     other, _ = env.reset(seed=1)
     assert first.shape == other.shape and not np.array_equal(first, other)
@@ -56,7 +62,7 @@ def test_a_plant_file_and_a_family_with_noise(tmp_path):
 def test_a_fixed_input_sequence_earns_the_torchrl_envs_rewards(name, setpoint):
     plant_name, overrides = REGISTERED[name]
     env = gymnasium.make(f"procrl/{name}-v0").unwrapped
-    cfg = plant_config(plant_name, overrides)
+    cfg = training_config(plant_name, overrides)
     plant = make_plant(cfg.plant)
     n_y, n_u = env.n_y, env.n_u
     low, high = env.action_space.low.astype(float), env.action_space.high.astype(float)
